@@ -1,0 +1,32 @@
+# One-command set-up on a fresh Python 3.11 machine without ROS: a local venv with everything pinned.
+# `make demo` = set up + run the demo; `make test` = set up + lint + the whole test suite.
+PY ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+
+.PHONY: setup demo test lint bench clean
+
+$(STAMP): requirements.txt setup.py
+	test -x $(BIN)/python || $(PY) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade "pip>=24"
+	$(BIN)/python -m pip install --quiet -r requirements.txt
+	$(BIN)/python -m pip install --quiet --no-deps --no-build-isolation -e .
+	touch $(STAMP)
+
+setup: $(STAMP)
+
+demo: setup
+	$(BIN)/splatblox-demo --out demo_output
+
+lint: setup
+	$(BIN)/ruff check splatblox_ros test launch
+
+test: lint
+	$(BIN)/python -m pytest -n 2 $(PYTEST_ARGS)
+
+bench: setup
+	$(BIN)/splatblox-bench --json bench_results.json
+
+clean:
+	rm -rf $(VENV) build install log *.egg-info

@@ -1,0 +1,137 @@
+"""Robot presets (``config/robots/<name>.yaml``): footprint, limits, motion model, extrinsics."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from splatblox_ros.core.camera import CameraModel
+from splatblox_ros.core.transforms import make_transform
+
+MOTION_MODELS = ("omni", "diff_drive")
+
+
+def config_dir() -> Path:
+    """The package's ``config/`` folder: the source tree's, or the installed share folder."""
+    here = Path(__file__).resolve().parents[2] / "config"
+    if here.is_dir():
+        return here
+    try:  # installed with colcon / ament
+        from ament_index_python.packages import get_package_share_directory  # noqa: PLC0415
+
+        return Path(get_package_share_directory("splatblox_ros")) / "config"
+    except Exception as exc:  # noqa: BLE001 - re-raised with context
+        raise FileNotFoundError(f"cannot find splatblox_ros config/ (looked in {here}): {exc}") from exc
+
+
+def rpy_to_rot(roll: float, pitch: float, yaw: float) -> np.ndarray:
+    """R = Rz(yaw) @ Ry(pitch) @ Rx(roll) (URDF / REP 103 fixed-axis rpy)."""
+    cr, sr, cp, sp, cy, sy = np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch), np.cos(yaw), np.sin(yaw)
+    rx = np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
+    ry = np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
+    rz = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]])
+    return rz @ ry @ rx
+
+
+def _transform(spec, name: str) -> np.ndarray:
+    if isinstance(spec, dict) and "xyz" in spec:
+        return make_transform(rpy_to_rot(*spec.get("rpy", (0.0, 0.0, 0.0))), spec["xyz"])
+    m = np.asarray(spec, dtype=np.float64)
+    if m.size != 16:
+        raise ValueError(f"robot extrinsic '{name}' must be {{xyz, rpy}} or 16 numbers, got {spec!r}")
+    return m.reshape(4, 4)
+
+
+@dataclass(frozen=True)
+class Limits:
+    vx_max: float
+    vx_min: float
+    vy_max: float
+    wz_max: float
+    ax_max: float
+    ay_max: float
+    az_max: float
+
+
+@dataclass(frozen=True)
+class RobotConfig:
+    """A robot preset. Lengths in metres; ``T_base_lidar`` and ``T_base_camera`` are 4x4 with
+    the camera transform to its optical frame (z forward, x right, y down)."""
+
+    name: str
+    length: float
+    width: float
+    height: float
+    motion_model: str
+    limits: Limits
+    T_base_lidar: np.ndarray
+    T_base_camera: np.ndarray
+    frames: dict = field(default_factory=dict)
+    camera: dict = field(default_factory=dict)
+    lidar: dict = field(default_factory=dict)
+
+    @property
+    def inscribed_radius(self) -> float:
+        return 0.5 * min(self.length, self.width)
+
+    @property
+    def circumscribed_radius(self) -> float:
+        return 0.5 * float(np.hypot(self.length, self.width))
+
+    @property
+    def T_lidar_camera(self) -> np.ndarray:
+        return np.linalg.inv(self.T_base_lidar) @ self.T_base_camera
+
+    @property
+    def T_camera_lidar(self) -> np.ndarray:
+        """The paper's T_lidar->cam: maps LiDAR points into the camera optical frame."""
+        return np.linalg.inv(self.T_base_camera) @ self.T_base_lidar
+
+    def footprint_polygon(self) -> np.ndarray:
+        """Footprint corners [4, 2] in base_link."""
+        hl, hw = self.length / 2, self.width / 2
+        return np.array([[hl, hw], [-hl, hw], [-hl, -hw], [hl, -hw]])
+
+    def camera_model(self) -> CameraModel:
+        c = self.camera
+        return CameraModel.from_fov(int(c["width"]), int(c["height"]), float(c["hfov_deg"]), c.get("D", (0, 0, 0, 0, 0)))
+
+    def frame(self, role: str) -> str:
+        return self.frames.get(role, {"base": "base_link", "lidar": "lidar_link", "camera": "camera_optical_frame"}[role])
+
+
+def load_robot(name_or_path: str) -> RobotConfig:
+    """Load a preset by name (``ghost``, ``jackal``) or from a YAML path."""
+    p = Path(name_or_path)
+    if not p.suffix:
+        p = config_dir() / "robots" / f"{name_or_path}.yaml"
+    if not p.is_file():
+        avail = sorted(f.stem for f in (config_dir() / "robots").glob("*.yaml"))
+        raise FileNotFoundError(f"robot preset '{name_or_path}' not found ({p}); available: {avail}")
+    d = yaml.safe_load(p.read_text())
+    try:
+        mm = d["motion_model"]
+        if mm not in MOTION_MODELS:
+            raise ValueError(f"robot '{p}': motion_model '{mm}' not one of {MOTION_MODELS}")
+        fp = d["footprint"]
+        robot = RobotConfig(
+            name=d["name"],
+            length=float(fp["length"]),
+            width=float(fp["width"]),
+            height=float(d["height"]),
+            motion_model=mm,
+            limits=Limits(**{k: float(v) for k, v in d["limits"].items()}),
+            T_base_lidar=_transform(d["extrinsics"]["T_base_lidar"], "T_base_lidar"),
+            T_base_camera=_transform(d["extrinsics"]["T_base_camera"], "T_base_camera"),
+            frames=dict(d.get("frames", {})),
+            camera=dict(d.get("camera", {})),
+            lidar=dict(d.get("lidar", {})),
+        )
+    except KeyError as exc:
+        raise ValueError(f"robot preset {p} lacks key {exc}") from exc
+    if robot.length <= 0 or robot.width <= 0 or robot.height <= 0:
+        raise ValueError(f"robot preset {p}: footprint and height must be > 0")
+    return robot

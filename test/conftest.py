@@ -1,0 +1,37 @@
+"""Shared test fixtures: isolated DDS domain per test process, paths to ../shared/data."""
+
+from __future__ import annotations
+
+import os
+import random
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+SHARED_DATA = Path(os.environ.get("SPLATBLOX_SHARED_DATA", REPO.parent / "shared" / "data"))
+
+# Every test process gets its own DDS domain and localhost-only discovery, so parallel workers,
+# parallel CI jobs and a developer's running graph cannot hear each other. Set before any rclpy
+# context is created (rclpy reads these at init).
+os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+os.environ.setdefault("ROS_DOMAIN_ID", str(random.SystemRandom().randint(1, 100)))
+os.environ.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
+
+
+def shared_data(*parts: str) -> Path:
+    """A path under ../shared/data, or skip the test with the reason when it is absent."""
+    p = SHARED_DATA.joinpath(*parts)
+    if not p.exists():
+        pytest.skip(f"real data not available: {p} is missing (clone with ../shared/data to run this test)")
+    return p
+
+
+@pytest.fixture
+def kitti_object():
+    return shared_data("kitti_object")
+
+
+@pytest.fixture
+def semantickitti_seq00():
+    return shared_data("semantickitti_seq00", "sequences", "00")

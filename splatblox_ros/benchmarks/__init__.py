@@ -1,0 +1,45 @@
+"""Benchmark registry. A benchmark is a set-up function decorated with :func:`benchmark` that
+returns ``(run, reference_run)``: two callables timed alternately in the same process, so the ratio
+survives the drift of absolute times on shared machines. Modules in this package register on import.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class Benchmark:
+    name: str
+    setup: Callable[[], tuple[Callable[[], object], Callable[[], object]]]
+    reference: str
+    target_ms: float | None
+    repeats: int
+    warmup: int
+    area: str
+
+
+REGISTRY: dict[str, Benchmark] = {}
+
+
+def benchmark(name: str, reference: str, target_ms: float | None = None, repeats: int = 15, warmup: int = 2):
+    """Register ``setup`` under ``name``; ``reference`` says what the reference callable measures."""
+
+    def deco(setup):
+        if name in REGISTRY:
+            raise ValueError(f"benchmark '{name}' registered twice")
+        REGISTRY[name] = Benchmark(name, setup, reference, target_ms, repeats, warmup, setup.__module__.rsplit(".", 1)[-1])
+        return setup
+
+    return deco
+
+
+def load_all() -> dict[str, Benchmark]:
+    """Import every module of this package (registering their benchmarks)."""
+    import importlib
+    import pkgutil
+
+    for mod in pkgutil.iter_modules(__path__):
+        importlib.import_module(f"{__name__}.{mod.name}")
+    return REGISTRY

@@ -1,0 +1,35 @@
+"""The Jazzy ``main()`` pattern shared by every node."""
+
+from __future__ import annotations
+
+import sys
+
+import rclpy
+from rclpy.executors import ExternalShutdownException
+
+from splatblox_ros.ros.params import ParameterError
+
+
+def run_node(node_cls, args=None, **kwargs) -> int:
+    """Init rclpy, build ``node_cls(**kwargs)``, spin until Ctrl-C or shutdown; returns the exit code.
+
+    A start-up error (bad parameter, missing model folder, bad robot preset) is printed plainly
+    and gives exit code 2 instead of a traceback.
+    """
+    rclpy.init(args=args)
+    node = None
+    try:
+        try:
+            node = node_cls(**kwargs)
+        except (ParameterError, FileNotFoundError, ValueError) as exc:
+            name = getattr(node_cls, "NODE_NAME", node_cls.__name__)
+            print(f"[{name}] start-up failed: {exc}", file=sys.stderr)
+            return 2
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0

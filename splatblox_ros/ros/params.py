@@ -1,0 +1,68 @@
+"""ROS parameters that mirror a core config dataclass one to one.
+
+``declare_config(node, GSplatConfig, prefix="gsplat")`` declares ``gsplat.<field>`` for every field
+(nested dataclasses become ``gsplat.<sub>.<field>``) with the dataclass default, reads the values
+and builds the (validated) config. A wrong type or a value the config rejects raises
+:class:`ParameterError` naming the parameter, so the node fails at start-up with a clear message.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import typing
+
+from rclpy.node import Node
+
+
+class ParameterError(ValueError):
+    """A parameter with a bad value or type; the message names the parameter and the allowed range."""
+
+
+def _default(f: dataclasses.Field):
+    if f.default is not dataclasses.MISSING:
+        return f.default
+    if f.default_factory is not dataclasses.MISSING:
+        return f.default_factory()
+    raise ParameterError(f"config field '{f.name}' has no default: it cannot be a ROS parameter")
+
+
+def _to_param(v):
+    if isinstance(v, tuple):
+        return list(v)
+    return v
+
+
+def declare_config(node: Node, cls, prefix: str = "", overrides: dict | None = None):
+    """Declare and read parameters for every field of the dataclass ``cls``; return an instance."""
+    hints = typing.get_type_hints(cls)
+    values = {}
+    for f in dataclasses.fields(cls):
+        if not f.init:
+            continue
+        name = f"{prefix}.{f.name}" if prefix else f.name
+        default = _default(f)
+        if dataclasses.is_dataclass(default):
+            values[f.name] = declare_config(node, type(default), name, overrides)
+            continue
+        if overrides and name in overrides:
+            default = overrides[name]
+        pdefault = _to_param(default)
+        if isinstance(pdefault, list) and not pdefault:
+            raise ParameterError(f"parameter '{name}': empty list defaults cannot be typed")
+        try:
+            node.declare_parameter(name, pdefault)
+            value = node.get_parameter(name).value
+        except Exception as exc:  # noqa: BLE001 - rclpy raises several types; re-raised with the name
+            raise ParameterError(f"parameter '{name}': {exc}") from exc
+        if isinstance(default, tuple):
+            value = tuple(value)
+        if isinstance(default, float) and isinstance(value, int):
+            value = float(value)
+        hint = hints.get(f.name)
+        if hint is float and isinstance(value, int):
+            value = float(value)
+        values[f.name] = value
+    try:
+        return cls(**values)
+    except (ValueError, TypeError) as exc:
+        raise ParameterError(f"parameter '{prefix + '.' if prefix else ''}{exc}") from exc

@@ -1,0 +1,240 @@
+"""Cost volume to a front-region traversability ESDF.
+
+Input: points sampled from the Gaussian map (``GaussianMapper.sample_points``), each with its
+Gaussian's traversability cost ``c in [0, 1]`` and opacity ``o in [0, 1]``, in ``odom``.
+
+1. Grid: an axis-aligned odom grid (5 cm) over the robot's front region F (:class:`FrontRegion`,
+   rotating with the heading), on the global cell lattice; cells whose centres lie outside F are
+   NaN in the output.
+2. Height band: a point counts if its height above the local ground lies in
+   ``[height_min, height_max]`` (the ground itself included, canopy above the robot excluded), and
+   its opacity reaches ``min_opacity``.
+3. Cell cost: the opacity-weighted maximum ``max_i(w_i c_i)`` over the cell's points, with weight
+   ``w_i = min(1, o_i / full_opacity)``: a point at least ``full_opacity`` opaque counts at its full
+   cost, a fainter one in proportion, so a faint floater cannot make a cell lethal while a solid
+   obstacle always does (``full_opacity = 1`` gives the plain ``max_i(o_i c_i)``). Cells with no
+   points are unknown (NaN), never free; optionally, unknown cells within ``fill_holes`` of
+   observed ones take their neighbours' highest cost (conservative).
+4. Distance: ``d_gs = min((1 - c) * d_max, d_geo)`` where ``d_geo`` is the signed Euclidean
+   distance to the cells whose cost reaches ``lethal_threshold``: for a non-lethal cell, the exact
+   centre-to-centre distance to the nearest lethal cell (it equals
+   ``scipy.ndimage.distance_transform_edt`` on the same mask, times the resolution); for a lethal
+   cell, ``-(distance to the nearest non-lethal cell - resolution)``, so a boundary obstacle cell is
+   0 and cells deeper inside are negative. Without any lethal cell ``d_geo = +inf``. The paper's
+   ``(1 - c) * d_max`` alone (``d_max`` 100 m there) would give a traversable cell a huge distance
+   right next to a tree; the ``min`` keeps its true clearance, and intermediate costs shrink it.
+
+Defaults: ``d_max = 2.0 m`` (a cost 0.6 "high-resistance vegetation" cell gets 0.8 m, the edge of
+the 0.8 m inflation, so it stays traversable; cost 0.8 gets 0.4 m), ``lethal_threshold = 0.9``
+(obstacles are segmented at cost 1; the optimisation blurs them a little). Lethal obstacles just
+outside the grid are not seen, so distances near the grid border are upper bounds.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage
+
+from splatblox_ros.core.grid import Grid2D
+from splatblox_ros.core.traversability.ground import GroundModel
+from splatblox_ros.core.traversability.region import FrontRegion
+
+try:  # the exact EDT of the `edt` package is ~3x faster than scipy's; scipy is the fallback.
+    import edt as _edt
+except ImportError:  # pragma: no cover - exercised only where the wheel is missing
+    _edt = None
+
+
+def _check(name: str, value: float, lo: float, hi: float, unit: str = "") -> None:
+    if not (np.isfinite(value) and lo <= value <= hi):
+        raise ValueError(f"{name} must be in [{lo}, {hi}]{' ' + unit if unit else ''}, got {value}")
+
+
+@dataclass(frozen=True)
+class TraversabilityConfig:
+    """Settings of the cost-volume ESDF.
+
+    Attributes:
+        front_width: width of the front region F [m], (0, 100]; the paper's 8 m.
+        front_depth: depth of F ahead of the robot [m], (0, 100]; 2 m is the paper's minimum.
+        resolution: grid cell size [m], [0.01, 1]; the paper's 5 cm.
+        height_min: lowest counted point above the local ground [m], [-2, 2] (below 0: keep the ground).
+        height_max: highest counted point above the local ground [m], [height_min, 10].
+        min_opacity: points fainter than this are ignored [1], [0, 1].
+        full_opacity: points at least this opaque count at their full cost, fainter ones weighted by
+            o / full_opacity [1], (0, 1].
+        d_max: distance given to a zero-cost cell by (1 - c) * d_max [m], (0, 1000].
+        lethal_threshold: a cell whose cost reaches this is an obstacle [1], (0, 1].
+        fill_holes: unknown cells within this distance of observed ones take their highest cost [m], [0, 1].
+        edt_backend: "edt" (the `edt` package) or "scipy".
+    """
+
+    front_width: float = 8.0
+    front_depth: float = 4.0
+    resolution: float = 0.05
+    height_min: float = -0.15
+    height_max: float = 1.0
+    min_opacity: float = 0.05
+    full_opacity: float = 0.5
+    d_max: float = 2.0
+    lethal_threshold: float = 0.9
+    fill_holes: float = 0.05
+    edt_backend: str = "edt"
+
+    def __post_init__(self) -> None:
+        _check("front_width", self.front_width, 1e-3, 100.0, "m")
+        _check("front_depth", self.front_depth, 1e-3, 100.0, "m")
+        _check("resolution", self.resolution, 0.01, 1.0, "m")
+        _check("height_min", self.height_min, -2.0, 2.0, "m")
+        _check("height_max", self.height_max, self.height_min, 10.0, "m")
+        _check("min_opacity", self.min_opacity, 0.0, 1.0)
+        _check("full_opacity", self.full_opacity, 1e-6, 1.0)
+        _check("d_max", self.d_max, 1e-3, 1000.0, "m")
+        _check("lethal_threshold", self.lethal_threshold, 1e-6, 1.0)
+        _check("fill_holes", self.fill_holes, 0.0, 1.0, "m")
+        if self.edt_backend not in ("edt", "scipy"):
+            raise ValueError(f"edt_backend must be one of ['edt', 'scipy'], got {self.edt_backend!r}")
+
+    @property
+    def region(self) -> FrontRegion:
+        return FrontRegion(width=self.front_width, depth=self.front_depth)
+
+
+@dataclass
+class TraversabilityGrids:
+    """What one extraction produces (all on the same odom grid, rows ~ +y, cols ~ +x).
+
+    Attributes:
+        esdf: d_gs [m] float32, NaN unknown or outside F; ``z`` = ground height under the robot.
+        cost: cell cost in [0, 1] float32, NaN unknown or outside F.
+        in_region: [rows, cols] bool, cell centre inside F.
+        points_used: how many points fell in the grid and the height band.
+    """
+
+    esdf: Grid2D
+    cost: Grid2D
+    in_region: np.ndarray
+    points_used: int
+
+
+def euclidean_distance(mask: np.ndarray, resolution: float, backend: str = "edt") -> np.ndarray:
+    """Exact distance [m] from each True cell to the nearest False cell centre (0 at False cells).
+
+    Args:
+        mask: [rows, cols] bool.
+    Returns:
+        [rows, cols] float32; +inf everywhere when the mask has no False cell.
+    """
+    mask = np.ascontiguousarray(mask, dtype=bool)
+    if mask.all():
+        return np.full(mask.shape, np.inf, dtype=np.float32)
+    if backend == "edt" and _edt is not None:
+        return _edt.edt(mask, anisotropy=(resolution, resolution), black_border=False, parallel=1).astype(np.float32)
+    return (ndimage.distance_transform_edt(mask) * resolution).astype(np.float32)
+
+
+def signed_distance_to_lethal(lethal: np.ndarray, resolution: float, backend: str = "edt") -> np.ndarray:
+    """Signed distance [m] to the lethal cells (see the module docstring for the convention).
+
+    Args:
+        lethal: [rows, cols] bool, obstacle cells.
+    Returns:
+        [rows, cols] float32: > 0 outside obstacles, 0 on their boundary cells, < 0 deeper inside;
+        +inf everywhere without any lethal cell.
+    """
+    if not lethal.any():
+        return np.full(lethal.shape, np.inf, dtype=np.float32)
+    outside = euclidean_distance(~lethal, resolution, backend)
+    inside = euclidean_distance(lethal, resolution, backend)
+    return np.where(lethal, resolution - inside, outside).astype(np.float32)
+
+
+def cell_costs(rows: np.ndarray, cols: np.ndarray, cost: np.ndarray, weight: np.ndarray,
+               shape: tuple[int, int]) -> np.ndarray:
+    """Weighted maximum cost per cell, ``max_i(w_i c_i)``; NaN for cells without points.
+
+    Args:
+        rows, cols: [M] int cell indices (inside the grid).
+        cost: [M] float in [0, 1].
+        weight: [M] float in [0, 1], the points' opacity weights.
+    Returns:
+        [rows, cols] float32.
+    """
+    n = shape[0] * shape[1]
+    flat = rows * shape[1] + cols
+    peak = np.full(n, np.nan, dtype=np.float64)
+    seen = np.bincount(flat, minlength=n) > 0
+    peak[seen] = 0.0
+    np.maximum.at(peak, flat, weight * cost)
+    return peak.reshape(shape).astype(np.float32)
+
+
+def opacity_weight(opacity: np.ndarray, full_opacity: float) -> np.ndarray:
+    """[M] weights ``min(1, o / full_opacity)`` of points with opacity ``o`` in [0, 1]."""
+    return np.minimum(1.0, np.asarray(opacity, dtype=np.float64) / full_opacity)
+
+
+def fill_holes(cost: np.ndarray, radius_cells: int) -> np.ndarray:
+    """Unknown (NaN) cells within ``radius_cells`` of observed cells take the highest neighbour cost."""
+    if radius_cells <= 0:
+        return cost
+    unknown = np.isnan(cost)
+    if not unknown.any() or unknown.all():
+        return cost
+    filled = ndimage.maximum_filter(np.where(unknown, -1.0, cost), size=2 * radius_cells + 1, mode="constant", cval=-1.0)
+    out = cost.copy()
+    take = unknown & (filled >= 0.0)
+    out[take] = filled[take]
+    return out
+
+
+def cost_volume_esdf(xyz_odom: np.ndarray, cost: np.ndarray, opacity: np.ndarray, T_odom_base: np.ndarray,
+                     ground: GroundModel, cfg: TraversabilityConfig) -> TraversabilityGrids:
+    """The traversability ESDF of the front region from cost-volume points.
+
+    Args:
+        xyz_odom: [M, 3] float, sampled Gaussian points, odom frame [m].
+        cost: [M] float in [0, 1], each point's Gaussian cost (NaN points are ignored).
+        opacity: [M] float in [0, 1], each point's Gaussian opacity.
+        T_odom_base: 4x4 robot pose in odom (at the scan's stamp).
+        ground: local ground height model (odom frame).
+        cfg: settings.
+    Returns:
+        :class:`TraversabilityGrids` on an axis-aligned odom grid covering F.
+    """
+    xyz = np.asarray(xyz_odom, dtype=np.float64).reshape(-1, 3)
+    cost = np.asarray(cost, dtype=np.float64).reshape(-1)
+    opacity = np.asarray(opacity, dtype=np.float64).reshape(-1)
+    if not (len(xyz) == len(cost) == len(opacity)):
+        raise ValueError(f"xyz, cost and opacity must have the same length, got {len(xyz)}, {len(cost)}, {len(opacity)}")
+    region = cfg.region
+    grid = region.bounding_grid(T_odom_base, cfg.resolution)
+    in_region = region.grid_mask(grid, T_odom_base)
+    robot_xy = np.asarray(T_odom_base, dtype=np.float64)[:2, 3].reshape(1, 2)
+    z_slice = float(ground.height_at(robot_xy)[0])
+
+    row, col, inside = grid.index_of(xyz[:, :2])
+    keep = inside & np.isfinite(cost) & np.isfinite(opacity) & (opacity >= cfg.min_opacity) & np.all(np.isfinite(xyz), axis=1)
+    idx = np.flatnonzero(keep)
+    h = xyz[idx, 2] - ground.height_at(xyz[idx, :2])
+    band = (h >= cfg.height_min) & (h <= cfg.height_max)
+    idx = idx[band]
+
+    w = opacity_weight(np.clip(opacity[idx], 0.0, 1.0), cfg.full_opacity)
+    c_cell = cell_costs(row[idx], col[idx], np.clip(cost[idx], 0.0, 1.0), w, grid.shape)
+    c_cell = fill_holes(c_cell, int(round(cfg.fill_holes / cfg.resolution)))
+    lethal = c_cell >= cfg.lethal_threshold  # NaN compares False: unknown is never an obstacle
+    d_geo = signed_distance_to_lethal(lethal, cfg.resolution, cfg.edt_backend)
+    with np.errstate(invalid="ignore"):
+        d = np.minimum((1.0 - c_cell) * cfg.d_max, d_geo)
+    d[~in_region] = np.nan
+    c_out = c_cell.copy()
+    c_out[~in_region] = np.nan
+    return TraversabilityGrids(
+        esdf=Grid2D(d.astype(np.float32), grid.origin, grid.resolution, z_slice),
+        cost=Grid2D(c_out, grid.origin, grid.resolution, z_slice),
+        in_region=in_region,
+        points_used=int(len(idx)),
+    )

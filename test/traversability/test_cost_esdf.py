@@ -1,0 +1,204 @@
+"""Cost volume to the front-region ESDF, on synthetic Gaussian-like points."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy import ndimage
+
+from splatblox_ros.core.transforms import pose2d
+from splatblox_ros.core.traversability import (
+    FlatGround,
+    GroundConfig,
+    TraversabilityConfig,
+    cell_costs,
+    cost_volume_esdf,
+    estimate_ground,
+    opacity_weight,
+    signed_distance_to_lethal,
+)
+
+RES = 0.05
+
+
+def ground_points(rng, x_range, y_range, n, z_fn=lambda x, y: 0.0 * x, cost=0.1):
+    x = rng.uniform(*x_range, n)
+    y = rng.uniform(*y_range, n)
+    z = z_fn(x, y) + rng.normal(0, 0.01, n)
+    return np.stack([x, y, z], 1), np.full(n, cost), np.full(n, 0.9)
+
+
+def cylinder_points(rng, cx, cy, radius, height, n, cost=1.0, opacity=0.95, z0=0.0):
+    a = rng.uniform(0, 2 * np.pi, n)
+    r = radius * np.sqrt(rng.uniform(0, 1, n))
+    z = rng.uniform(z0, z0 + height, n)
+    return np.stack([cx + r * np.cos(a), cy + r * np.sin(a), z], 1), np.full(n, cost), np.full(n, opacity)
+
+
+def stack(*parts):
+    return tuple(np.concatenate([p[i] for p in parts]) for i in range(3))
+
+
+@pytest.fixture
+def scene():
+    """Flat ground ahead of a robot at the origin, a trunk, a grass patch and an overhanging canopy."""
+    rng = np.random.default_rng(1)
+    ground = ground_points(rng, (-1, 5), (-5, 5), 200_000)
+    trunk = cylinder_points(rng, 2.0, 1.0, 0.2, 1.5, 20_000)
+    grass = cylinder_points(rng, 2.5, -2.0, 0.6, 0.7, 30_000, cost=0.5, opacity=0.6)
+    canopy = cylinder_points(rng, 1.0, -0.5, 0.5, 0.5, 10_000, cost=1.0, z0=2.5)  # above the band
+    return stack(ground, trunk, grass, canopy)
+
+
+def test_trunk_is_lethal_grass_is_not_and_distances_follow_geometry(scene):
+    xyz, cost, opacity = scene
+    cfg = TraversabilityConfig(front_width=8.0, front_depth=4.0)
+    out = cost_volume_esdf(xyz, cost, opacity, np.eye(4), FlatGround(0.0), cfg)
+    g = out.esdf
+
+    def at(x, y):
+        return float(g.sample(np.array([[x, y]]))[0])
+
+    # Inside the trunk: zero or negative; its centre deep inside.
+    assert at(2.0, 1.0) < -0.1
+    # Ring around the trunk: the clearance to its boundary (radius 0.2) within one cell + sampling.
+    for ang in np.linspace(0, 2 * np.pi, 12, endpoint=False):
+        for r_out in (0.4, 0.7):
+            x, y = 2.0 + r_out * np.cos(ang), 1.0 + r_out * np.sin(ang)
+            assert abs(at(x, y) - (r_out - 0.2)) < 1.5 * RES, (x, y, at(x, y))
+    # Grass: not lethal, positive, and capped by (1 - c) d_max = 1 m (clearance to the trunk is more).
+    assert out.cost.sample(np.array([[2.5, -2.0]]))[0] == pytest.approx(0.5, abs=1e-6)
+    assert 0 < at(2.5, -2.0) <= (1 - 0.5) * cfg.d_max + 1e-6
+    # The canopy at 2.5 m is above the band: the cell under it is ground-cost, not lethal.
+    assert out.cost.sample(np.array([[1.0, -0.5]]))[0] == pytest.approx(0.1, abs=1e-6)
+    assert at(1.0, -0.5) > 0.5
+    # Outside the region (behind the robot) NaN although ground points exist there.
+    assert np.isnan(at(-0.5, 0.0))
+    assert np.isnan(out.esdf.data[~out.in_region]).all()
+
+
+def test_esdf_equals_min_of_cost_bound_and_scipy_edt(scene):
+    xyz, cost, opacity = scene
+    cfg = TraversabilityConfig(fill_holes=0.0, edt_backend="edt")
+    out = cost_volume_esdf(xyz, cost, opacity, pose2d(0.3, -0.2, 0.4), FlatGround(0.0), cfg)
+    assert out.points_used > 0
+    # Independent recomputation from the cost grid with scipy.
+    c = out.cost.data  # NaN outside F and where unknown
+    lethal = np.nan_to_num(c, nan=0.0) >= cfg.lethal_threshold
+    assert lethal.any()
+    outside = ndimage.distance_transform_edt(~lethal) * RES
+    inside = ndimage.distance_transform_edt(lethal) * RES
+    d_geo = np.where(lethal, RES - inside, outside)
+    expect = np.minimum((1 - c) * cfg.d_max, d_geo)
+    got = out.esdf.data
+    known = np.isfinite(expect)
+    assert known.sum() > 1000
+    assert np.array_equal(np.isfinite(got), known)
+    # The only lethal object (the trunk; the canopy is above the band) lies inside F, so the mask
+    # rebuilt from the in-F costs is the one the core used.
+    T = pose2d(0.3, -0.2, 0.4)
+    assert cfg.region.contains(np.array([[1.8, 1.0], [2.2, 1.0], [2.0, 0.8], [2.0, 1.2]]), T).all()
+    np.testing.assert_allclose(got[known], expect[known], atol=1e-5)
+
+
+def test_signed_distance_matches_scipy_and_sign_convention():
+    rng = np.random.default_rng(3)
+    lethal = rng.uniform(size=(60, 80)) > 0.97
+    lethal[20:30, 20:35] = True
+    d = signed_distance_to_lethal(lethal, RES, "edt")
+    d_scipy = signed_distance_to_lethal(lethal, RES, "scipy")
+    np.testing.assert_allclose(d, d_scipy, atol=1e-5)
+    np.testing.assert_allclose(d[~lethal], (ndimage.distance_transform_edt(~lethal) * RES)[~lethal], atol=1e-5)
+    assert (d[lethal] <= 1e-7).all()
+    assert d[25, 21] == pytest.approx(-RES) and d[20, 25] == pytest.approx(0.0) and d[25, 27] < -2 * RES
+    assert np.isinf(signed_distance_to_lethal(np.zeros((4, 4), bool), RES)).all()
+
+
+def test_cell_costs_opacity_weighted_max_against_brute_force():
+    rng = np.random.default_rng(7)
+    shape = (6, 7)
+    n = 400
+    rows, cols = rng.integers(0, 6, n), rng.integers(0, 7, n)
+    rows[rows == 5] = 4  # keep row 5 empty
+    cost, opac = rng.uniform(size=n), rng.uniform(0.01, 1, n)
+    full = 0.4
+    got = cell_costs(rows, cols, cost, opacity_weight(opac, full), shape)
+    for r in range(shape[0]):
+        for c in range(shape[1]):
+            m = (rows == r) & (cols == c)
+            if not m.any():
+                assert np.isnan(got[r, c])
+            else:
+                assert got[r, c] == pytest.approx(np.max(np.minimum(1, opac[m] / full) * cost[m]), rel=1e-6)
+
+
+def test_opacity_weighting_intent_in_the_full_pipeline():
+    """An opaque cheap surface outvotes a faint expensive floater; a solid obstacle over ground stays lethal."""
+    rng = np.random.default_rng(5)
+    ground = ground_points(rng, (0, 4), (-4, 4), 100_000)
+    floater = cylinder_points(rng, 1.0, 1.0, 0.3, 0.5, 5_000, cost=1.0, opacity=0.1)
+    solid = cylinder_points(rng, 3.0, -1.0, 0.3, 0.5, 5_000, cost=1.0, opacity=0.8)
+    xyz, cost, opac = stack(ground, floater, solid)
+    out = cost_volume_esdf(xyz, cost, opac, np.eye(4), FlatGround(0.0), TraversabilityConfig(full_opacity=0.5))
+    c_floater, c_solid = out.cost.sample(np.array([[1.0, 1.0], [3.0, -1.0]]))
+    assert c_floater == pytest.approx(0.2, abs=1e-6) and c_solid == pytest.approx(1.0)
+    # full_opacity = 1 is the plain max(o c): the solid obstacle at opacity 0.8 would not reach 0.9.
+    plain = cost_volume_esdf(xyz, cost, opac, np.eye(4), FlatGround(0.0), TraversabilityConfig(full_opacity=1.0))
+    assert plain.cost.sample(np.array([[3.0, -1.0]]))[0] == pytest.approx(0.8)
+
+
+def test_cells_without_points_are_unknown_and_holes_fill_conservatively():
+    rng = np.random.default_rng(2)
+    ground = ground_points(rng, (0, 4), (-4, 4), 150_000)
+    block = cylinder_points(rng, 3.0, -2.0, 0.3, 0.5, 20_000)
+    xyz, cost, opac = stack(ground, block)
+    # A 1 m x 1 m patch with no points (unknown) and a one-cell pin-hole inside the lethal block
+    # (the cell whose centre is (3.025, -1.975): x in [3.0, 3.05), y in [-2.0, -1.95)).
+    gap = (xyz[:, 0] > 1.0) & (xyz[:, 0] < 2.0) & (xyz[:, 1] > 0.0) & (xyz[:, 1] < 1.0)
+    pin = (xyz[:, 0] >= 3.0) & (xyz[:, 0] < 3.05) & (xyz[:, 1] >= -2.0) & (xyz[:, 1] < -1.95)
+    keep = ~(gap | pin)
+    xyz, cost, opac = xyz[keep], cost[keep], opac[keep]
+    no_fill = cost_volume_esdf(xyz, cost, opac, np.eye(4), FlatGround(0.0), TraversabilityConfig(fill_holes=0.0))
+    fill = cost_volume_esdf(xyz, cost, opac, np.eye(4), FlatGround(0.0), TraversabilityConfig(fill_holes=0.05))
+    q_gap, q_pin = np.array([[1.5, 0.5]]), np.array([[3.025, -1.975]])
+    assert np.isnan(no_fill.esdf.sample(q_gap)[0]) and np.isnan(no_fill.cost.sample(q_gap)[0])
+    assert np.isnan(fill.esdf.sample(q_gap)[0])  # a 1 m gap is not a hole
+    assert np.isnan(no_fill.cost.sample(q_pin)[0])
+    assert fill.cost.sample(q_pin)[0] == pytest.approx(1.0) and fill.esdf.sample(q_pin)[0] < 0
+    # Filling touches only unknown cells next to observed ones.
+    known = np.isfinite(no_fill.cost.data)
+    np.testing.assert_array_equal(fill.cost.data[known], no_fill.cost.data[known])
+
+
+def test_sloped_ground_is_not_an_obstacle_with_estimated_ground():
+    rng = np.random.default_rng(4)
+    slope = np.tan(np.radians(15.0))
+    xyz, cost, opac = ground_points(rng, (-1, 5), (-5, 5), 150_000, z_fn=lambda x, y: slope * x, cost=0.1)
+    post = cylinder_points(rng, 3.0, 0.0, 0.15, 0.8, 10_000, z0=slope * 3.0)
+    xyz, cost, opac = stack((xyz, cost, opac), post)
+    T = pose2d(0.0, 0.0, 0.0)
+    ground = estimate_ground(xyz, (-1, -5), (5, 5), GroundConfig(cell_size=0.5))
+    out = cost_volume_esdf(xyz, cost, opac, T, ground, TraversabilityConfig(height_min=-0.1, height_max=1.0))
+    d = out.esdf.data
+    far = out.esdf.sample(np.array([[1.0, 2.0], [3.5, -3.0]]))
+    assert (far > 0.5).all()
+    assert out.esdf.sample(np.array([[3.0, 0.0]]))[0] <= 0.0
+    lethal_area = np.nansum(out.cost.data >= 0.9) * RES * RES
+    assert lethal_area < 0.2  # only the post (0.07 m^2 + a ring of cells), no slope cells
+    # With a flat ground at 0 the band is wrong on the slope: the upper slope leaves it and cells go unknown.
+    flat = cost_volume_esdf(xyz, cost, opac, T, FlatGround(0.0), TraversabilityConfig(height_min=-0.1, height_max=1.0))
+    assert np.isnan(flat.esdf.sample(np.array([[3.9, 2.0]]))[0]) and np.isfinite(d).sum() > np.isfinite(flat.esdf.data).sum()
+
+
+def test_bad_lengths_and_config_values_are_rejected():
+    with pytest.raises(ValueError, match="same length"):
+        cost_volume_esdf(np.zeros((3, 3)), np.zeros(2), np.zeros(3), np.eye(4), FlatGround(), TraversabilityConfig())
+    for field, value in (("d_max", 0.0), ("lethal_threshold", 1.5), ("resolution", 0.0), ("height_max", -1.0),
+                         ("edt_backend", "fast"), ("front_depth", -2.0)):
+        with pytest.raises(ValueError, match=field):
+            TraversabilityConfig(**{field: value})
+
+
+def test_empty_input_gives_an_all_unknown_grid():
+    out = cost_volume_esdf(np.zeros((0, 3)), np.zeros(0), np.zeros(0), np.eye(4), FlatGround(), TraversabilityConfig())
+    assert out.esdf.data.size > 0 and np.isnan(out.esdf.data).all() and out.points_used == 0

@@ -76,7 +76,7 @@ def _validate(msg: PointCloud2) -> None:
             f"PointCloud2 row_step {msg.row_step} is smaller than width*point_step = {msg.width * msg.point_step}"
         )
     need = msg.row_step * msg.height
-    if len(msg.data) < need or (msg.height > 0 and len(msg.data) - need >= msg.row_step):
+    if len(msg.data) != need:
         raise ConversionError(
             f"PointCloud2 data has {len(msg.data)} bytes, expected row_step*height = "
             f"{msg.row_step}*{msg.height} = {need}"
@@ -110,7 +110,10 @@ def _finite_xyz(arr: np.ndarray) -> np.ndarray:
     missing = [c for c in "xyz" if c not in (arr.dtype.names or ())]
     if missing:
         raise ConversionError(f"PointCloud2 lacks field(s) {missing}: cannot read x/y/z")
-    return np.isfinite(arr["x"]) & np.isfinite(arr["y"]) & np.isfinite(arr["z"])
+    ok = np.ones(arr.shape[0], dtype=bool)
+    for c in "xyz":
+        ok &= np.isfinite(arr[c].reshape(arr.shape[0], -1)).all(axis=1)
+    return ok
 
 
 def xyz_from_cloud(msg: PointCloud2, skip_nans: bool = True) -> np.ndarray:

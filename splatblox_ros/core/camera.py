@@ -103,15 +103,41 @@ class CameraModel:
         yd = yn * radial + p1 * (r2 + 2 * yn * yn) + 2 * p2 * xn * yn
         return xd, yd
 
-    def undistort_normalized(self, xd: np.ndarray, yd: np.ndarray, iterations: int = 20) -> tuple[np.ndarray, np.ndarray]:
-        """Invert ``distort`` by fixed-point iteration (as OpenCV's undistortPoints)."""
+    def undistort_normalized(self, xd: np.ndarray, yd: np.ndarray, iterations: int = 30) -> tuple[np.ndarray, np.ndarray]:
+        """Invert ``distort`` iteratively (OpenCV's scheme: divide out the radial factor)."""
         if not self.has_distortion:
             return xd, yd
+        if self.distortion_model == "equidistant":
+            x, y = xd.copy(), yd.copy()
+            return self._newton(xd, yd, x, y, steps=12)
+        d = np.zeros(8)
+        d[: min(8, self.D.size)] = self.D[:8]
+        k1, k2, p1, p2, k3, k4, k5, k6 = d
         x, y = xd.copy(), yd.copy()
         for _ in range(iterations):
-            xe, ye = self.distort(x, y)
-            x = x + (xd - xe)
-            y = y + (yd - ye)
+            r2 = x * x + y * y
+            icdist = (1 + r2 * (k4 + r2 * (k5 + r2 * k6))) / (1 + r2 * (k1 + r2 * (k2 + r2 * k3)))
+            dx = 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
+            dy = p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
+            x = (xd - dx) * icdist
+            y = (yd - dy) * icdist
+        return self._newton(xd, yd, x, y)
+
+    def _newton(self, xd, yd, x, y, steps: int = 6, eps: float = 1e-7):
+        """Polish an inverse of ``distort`` with Newton steps (numerical 2x2 Jacobian), where the
+        fixed-point scheme converges slowly (strong barrel distortion near the corners)."""
+        for _ in range(steps):
+            fx, fy = self.distort(x, y)
+            ex, ey = fx - xd, fy - yd
+            ax, ay = self.distort(x + eps, y)
+            bx, by = self.distort(x, y + eps)
+            j11, j21 = (ax - fx) / eps, (ay - fy) / eps
+            j12, j22 = (bx - fx) / eps, (by - fy) / eps
+            det = j11 * j22 - j12 * j21
+            ok = np.abs(det) > 1e-12
+            det = np.where(ok, det, 1.0)
+            x = x - np.where(ok, (j22 * ex - j12 * ey) / det, 0.0)
+            y = y - np.where(ok, (-j21 * ex + j11 * ey) / det, 0.0)
         return x, y
 
     # ------------------------------------------------------------ projection

@@ -1,0 +1,1 @@
+"""ROS-free readers for public datasets (KITTI, SemanticKITTI, RELLIS-3D)."""

@@ -1,0 +1,58 @@
+"""Traversability segmentation: RGB frame -> per-pixel cost class and cost (ROS-free).
+
+``make_segmenter(cfg)`` builds the backend ``cfg.backend`` names behind one interface
+(:class:`Segmenter`): ``clipseg`` (CLIPSeg prompts, the paper's method) or ``color`` (weight-free
+colour rules, a degraded mode). ``transformers`` is imported only when the clipseg backend is built.
+"""
+
+from __future__ import annotations
+
+from splatblox_ros.core.segmentation.base import CostTable, Segmentation, Segmenter, check_rgb, class_colors, overlay
+from splatblox_ros.core.segmentation.config import (
+    DEFAULT_PROMPTS,
+    FAST_PROMPTS,
+    UNKNOWN_CLASS,
+    UNKNOWN_NAME,
+    ClipSegConfig,
+    ColorConfig,
+    CostClassConfig,
+    PromptSet,
+    SegmentationConfig,
+)
+
+
+def make_segmenter(cfg: SegmentationConfig) -> Segmenter:
+    """The backend ``cfg.backend`` names, ready to segment.
+
+    Raises FileNotFoundError (naming the folder and how to get the weights) when the clipseg
+    model folder is missing, ValueError for a configuration the backend rejects.
+    """
+    if cfg.backend == "clipseg":
+        from splatblox_ros.core.segmentation.clipseg import ClipSegSegmenter
+
+        return ClipSegSegmenter.from_config(cfg)
+    if cfg.backend == "color":
+        from splatblox_ros.core.segmentation.color import ColorSegmenter
+
+        return ColorSegmenter(cfg)
+    raise ValueError(f"backend must be one of ('clipseg', 'color'), got {cfg.backend!r}")
+
+
+__all__ = [
+    "DEFAULT_PROMPTS",
+    "FAST_PROMPTS",
+    "UNKNOWN_CLASS",
+    "UNKNOWN_NAME",
+    "ClipSegConfig",
+    "ColorConfig",
+    "CostClassConfig",
+    "CostTable",
+    "PromptSet",
+    "Segmentation",
+    "SegmentationConfig",
+    "Segmenter",
+    "check_rgb",
+    "class_colors",
+    "make_segmenter",
+    "overlay",
+]

@@ -1,0 +1,194 @@
+"""CLIPSeg backend: one vision-encoder pass per frame, the light decoder once per prompt.
+
+HuggingFace's ``CLIPSegForImageSegmentation.forward`` takes one image per prompt, so N prompts
+cost N passes of the ViT-B/16 encoder (the paper: 309 ms for 4 prompts, 479 ms for 14). The
+decoder only needs the encoder's hidden states at ``config.extract_layers`` and the prompt's
+text embedding, so this backend
+
+1. computes the prompt text embeddings once, at start-up ([P, projection_dim]);
+2. runs ``model.clip.vision_model`` once per frame, with the encoder cut after the deepest
+   extracted layer (later layers only feed the pooled CLIP output, which segmentation never
+   uses), and broadcasts the extracted hidden states to the P prompts (``expand``, no copy);
+3. runs ``model.decoder`` on the P prompts as one batch -> logits [P, S, S];
+4. upsamples the logits bilinearly to the input resolution, takes the arg-max prompt per pixel
+   and marks pixels whose best probability is below ``min_score`` as unknown.
+
+The result equals ``model(pixel_values=image repeated P times, conditional_embeddings=...)``
+(the tests check it against the unmodified model).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from splatblox_ros.core.segmentation.base import CostTable, Segmentation, check_rgb
+from splatblox_ros.core.segmentation.config import UNKNOWN_CLASS, ClipSegConfig, PromptSet, SegmentationConfig
+
+#: How to get the weights, in every "model not found" message.
+WEIGHTS_HINT = (
+    "download them where a network is reachable, e.g. "
+    "`huggingface-cli download CIDAS/clipseg-rd64-refined --local-dir {path}`, "
+    "or run the weight-free colour backend with `-p backend:=color`"
+)
+#: ImageNet statistics, used when a model folder carries no image processor.
+_DEFAULT_MEAN = (0.485, 0.456, 0.406)
+_DEFAULT_STD = (0.229, 0.224, 0.225)
+
+
+def resolve_model_path(model_path: str) -> str:
+    """The folder (``~`` expanded) or hub id to load; FileNotFoundError naming the path otherwise.
+
+    A string that names no existing folder is taken as a hub id only when it looks like one
+    (``org/name``, not absolute, no ``~`` or ``.`` prefix).
+    """
+    expanded = os.path.expanduser(model_path)
+    if os.path.isdir(expanded):
+        if not os.path.isfile(os.path.join(expanded, "config.json")):
+            raise FileNotFoundError(
+                f"CLIPSeg model folder '{expanded}' holds no config.json: it is not a saved model; "
+                + WEIGHTS_HINT.format(path=expanded)
+            )
+        return expanded
+    looks_like_hub_id = (
+        model_path.count("/") == 1 and not model_path.startswith(("/", "~", ".")) and not os.path.exists(expanded)
+    )
+    if looks_like_hub_id:
+        return model_path
+    raise FileNotFoundError(f"CLIPSeg model folder '{expanded}' does not exist; " + WEIGHTS_HINT.format(path=expanded))
+
+
+def load_clipseg(cfg: ClipSegConfig):
+    """(model, processor) from ``cfg.model_path``; FileNotFoundError with the weights hint on failure."""
+    from transformers import CLIPSegForImageSegmentation, CLIPSegProcessor
+
+    path = resolve_model_path(cfg.model_path)
+    try:
+        model = CLIPSegForImageSegmentation.from_pretrained(path)
+        processor = CLIPSegProcessor.from_pretrained(path)
+    except OSError as exc:  # transformers raises OSError for missing files / unreachable hubs
+        raise FileNotFoundError(
+            f"could not load CLIPSeg from '{path}': {exc}; " + WEIGHTS_HINT.format(path=os.path.expanduser(path))
+        ) from exc
+    return model, processor
+
+
+class ClipSegSegmenter:
+    """The promptable backend.
+
+    Build it with :meth:`from_config` (loads a folder) or directly from an in-memory model and
+    tokenizer (tests, benchmarks). ``encoder_calls`` counts vision-encoder passes.
+    """
+
+    def __init__(
+        self,
+        model,
+        tokenizer,
+        prompts: PromptSet,
+        table: CostTable,
+        class_of_prompt: np.ndarray,
+        min_score: float = 0.3,
+        device: str = "cpu",
+        half: bool = False,
+        input_size: int = 352,
+        image_mean: tuple[float, ...] = _DEFAULT_MEAN,
+        image_std: tuple[float, ...] = _DEFAULT_STD,
+    ) -> None:
+        """Args:
+        model: a ``CLIPSegForImageSegmentation`` (it is cut and moved to ``device`` here).
+        tokenizer: the model's CLIP tokenizer (called once, here).
+        prompts: the prompt texts.
+        table: class -> cost table.
+        class_of_prompt: [P] int class id of each prompt.
+        min_score: probability below which a pixel is unknown.
+        input_size: [px] side of the square model input, a multiple of the patch size.
+        image_mean, image_std: per-channel normalisation of [0, 1] RGB (the processor's).
+        """
+        patch = int(model.config.vision_config.patch_size)
+        if input_size % patch:
+            raise ValueError(f"input_size must be a multiple of the model's patch size {patch} px, got {input_size}")
+        self.table = table
+        self.prompts = prompts.prompts
+        self.device = torch.device(device)
+        self.dtype = torch.float16 if half else torch.float32
+        self.input_size = int(input_size)
+        self.min_logit = math.log(min_score / (1.0 - min_score)) if min_score > 0 else -math.inf
+        self.encoder_calls = 0
+
+        model = model.eval().to(device=self.device, dtype=self.dtype)
+        self._extract = [int(i) + 1 for i in model.config.extract_layers]  # hidden_states[0] = embeddings
+        vision = model.clip.vision_model
+        # Layers past the deepest extracted one only feed the pooled CLIP output: drop them.
+        vision.encoder.layers = vision.encoder.layers[: max(self._extract)]
+        self._vision = vision
+        self._text_model = model.clip.text_model  # used here, at start-up, only
+        self._decoder = model.decoder
+        self._mean = torch.tensor(image_mean, dtype=torch.float32, device=self.device).view(1, 3, 1, 1)
+        self._std = torch.tensor(image_std, dtype=torch.float32, device=self.device).view(1, 3, 1, 1)
+        self._class_of_prompt = torch.as_tensor(np.asarray(class_of_prompt, dtype=np.int64), device=self.device)
+
+        tokens = tokenizer(list(self.prompts), padding=True, return_tensors="pt")
+        with torch.inference_mode():
+            text = model.clip.get_text_features(
+                input_ids=tokens["input_ids"].to(self.device), attention_mask=tokens["attention_mask"].to(self.device)
+            )
+        self.text_embeddings = text.pooler_output.to(self.dtype)  # [P, projection_dim]
+
+    @classmethod
+    def from_config(cls, cfg: SegmentationConfig) -> ClipSegSegmenter:
+        """Load the model folder named by ``cfg.clipseg.model_path`` and embed the active prompts."""
+        c = cfg.clipseg
+        if c.num_threads > 0:
+            torch.set_num_threads(c.num_threads)
+        if c.device.startswith("cuda") and not torch.cuda.is_available():
+            raise ValueError(f"clipseg.device is '{c.device}' but torch sees no CUDA device")
+        model, processor = load_clipseg(c)
+        ip = getattr(processor, "image_processor", None)
+        mean = tuple(getattr(ip, "image_mean", None) or _DEFAULT_MEAN)
+        std = tuple(getattr(ip, "image_std", None) or _DEFAULT_STD)
+        table = CostTable(cfg.classes)
+        prompts = cfg.prompts
+        class_of_prompt = np.array([cfg.classes.index(name) for name in prompts.classes], dtype=np.int64)
+        return cls(
+            model, processor.tokenizer, prompts, table, class_of_prompt,
+            min_score=cfg.min_score, device=c.device, half=c.half, input_size=c.input_size,
+            image_mean=mean, image_std=std,
+        )  # fmt: skip
+
+    def preprocess(self, rgb: np.ndarray) -> torch.Tensor:
+        """[1, 3, S, S] normalised model input from [H, W, 3] uint8 RGB (bilinear, antialiased)."""
+        x = torch.from_numpy(rgb).to(self.device).permute(2, 0, 1).unsqueeze(0).float()
+        x = F.interpolate(
+            x, size=(self.input_size, self.input_size), mode="bilinear", antialias=True, align_corners=False
+        )
+        return ((x / 255.0 - self._mean) / self._std).to(self.dtype)
+
+    @torch.inference_mode()
+    def logits(self, rgb: np.ndarray) -> torch.Tensor:
+        """[P, S, S] float32 prompt logits at model resolution; one encoder pass for all prompts."""
+        pixel_values = self.preprocess(check_rgb(rgb))
+        hidden = self._vision(pixel_values=pixel_values, output_hidden_states=True).hidden_states
+        self.encoder_calls += 1
+        p = self.text_embeddings.shape[0]
+        activations = [hidden[i].expand(p, -1, -1) for i in self._extract]
+        return (
+            self._decoder(activations, self.text_embeddings).logits.float().reshape(p, self.input_size, self.input_size)
+        )
+
+    @torch.inference_mode()
+    def segment(self, rgb: np.ndarray) -> Segmentation:
+        """Classes and costs at the input resolution ([H, W])."""
+        rgb = check_rgb(rgb)
+        h, w = rgb.shape[:2]
+        logits = self.logits(rgb)  # [P, S, S]
+        up = F.interpolate(logits.unsqueeze(0), size=(h, w), mode="bilinear", align_corners=False)[0]  # [P, H, W]
+        best, idx = up.max(dim=0)  # [H, W]
+        cls = self._class_of_prompt[idx]
+        cls = torch.where(best >= self.min_logit, cls, torch.full_like(cls, UNKNOWN_CLASS))
+        class_image = cls.to(torch.uint8).cpu().numpy()
+        score = torch.sigmoid(best).cpu().numpy().astype(np.float32)
+        return self.table.result(class_image, score)

@@ -1,0 +1,80 @@
+"""Randomly initialised CLIPSeg models for tests and benchmarks (no weights can be downloaded here).
+
+Compute does not depend on the weights, so a random full-size model times the real thing, and a
+tiny one runs the real transformers code path in milliseconds. The tokenizer is CLIP's (byte-level
+BPE with ``</w>`` word ends) over a vocabulary of single bytes and no merges: every prompt
+tokenizes, into one token per character.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import torch
+
+
+def byte_level_tokenizer():
+    """A ``CLIPTokenizer`` with 514 tokens: ``<|startoftext|>`` 0, ``<|endoftext|>`` 1, then bytes."""
+    from tokenizers.pre_tokenizers import ByteLevel
+    from transformers import CLIPTokenizer
+
+    chars = sorted(ByteLevel.alphabet())
+    vocab = {"<|startoftext|>": 0, "<|endoftext|>": 1}
+    vocab.update({c: 2 + i for i, c in enumerate(chars)})
+    vocab.update({c + "</w>": 2 + len(chars) + i for i, c in enumerate(chars)})
+    return CLIPTokenizer(vocab=vocab, merges=[])
+
+
+def _text_ids() -> dict:
+    return {"vocab_size": 2 + 2 * 256, "bos_token_id": 0, "eos_token_id": 1, "pad_token_id": 1}
+
+
+def tiny_config(image_size: int = 64, patch_size: int = 16):
+    """A few-layer ``CLIPSegConfig`` (hidden size 32) that builds and runs in tens of ms."""
+    from transformers import CLIPSegConfig
+
+    return CLIPSegConfig(
+        text_config=dict(hidden_size=32, intermediate_size=64, num_hidden_layers=2, num_attention_heads=2,
+                         max_position_embeddings=77, **_text_ids()),
+        vision_config=dict(hidden_size=32, intermediate_size=64, num_hidden_layers=4, num_attention_heads=2,
+                           image_size=image_size, patch_size=patch_size),
+        projection_dim=16, reduce_dim=16, extract_layers=[0, 1, 2], decoder_num_attention_heads=2,
+        decoder_intermediate_size=32,
+    )  # fmt: skip
+
+
+def full_config():
+    """The default ``CLIPSegConfig`` (the rd64 architecture, ~150 M parameters) with our tokenizer's ids."""
+    from transformers import CLIPSegConfig
+
+    cfg = CLIPSegConfig()
+    for k, v in _text_ids().items():
+        setattr(cfg.text_config, k, v)
+    return cfg
+
+
+def random_model(config, seed: int = 0):
+    """``CLIPSegForImageSegmentation(config)`` with seeded random weights, in eval mode."""
+    from transformers import CLIPSegForImageSegmentation
+
+    torch.manual_seed(seed)
+    return CLIPSegForImageSegmentation(config).eval()
+
+
+def processor(size: int = 352):
+    """A ``CLIPSegProcessor`` (PIL image processor, ImageNet statistics) around :func:`byte_level_tokenizer`."""
+    from transformers import CLIPSegProcessor
+    from transformers.models.vit import ViTImageProcessorPil
+
+    ip = ViTImageProcessorPil(
+        size={"height": size, "width": size}, image_mean=[0.485, 0.456, 0.406], image_std=[0.229, 0.224, 0.225]
+    )
+    return CLIPSegProcessor(image_processor=ip, tokenizer=byte_level_tokenizer())
+
+
+def save_model_folder(folder: str | Path, config=None, seed: int = 0) -> Path:
+    """Save a random model (tiny by default) and its processor into ``folder``, as a hub download would."""
+    folder = Path(folder)
+    random_model(config if config is not None else tiny_config(), seed).save_pretrained(folder)
+    processor().save_pretrained(folder)
+    return folder

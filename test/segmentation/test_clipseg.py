@@ -1,0 +1,170 @@
+"""The CLIPSeg backend on a tiny randomly initialised model: the real transformers code path."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+import torch.nn.functional as F
+
+from splatblox_ros.core.segmentation import (
+    UNKNOWN_CLASS,
+    ClipSegConfig,
+    CostTable,
+    SegmentationConfig,
+    make_segmenter,
+    testing,
+)
+from splatblox_ros.core.segmentation.clipseg import ClipSegSegmenter
+
+SIZE = 64  # the tiny model's input side [px]
+
+
+@pytest.fixture(scope="module")
+def tokenizer():
+    return testing.byte_level_tokenizer()
+
+
+def _segmenter(tokenizer, prompt_set="default", min_score=0.3, seed=0):
+    cfg = SegmentationConfig(prompt_set=prompt_set, min_score=min_score)
+    cop = np.array([cfg.classes.index(c) for c in cfg.prompts.classes])
+    model = testing.random_model(testing.tiny_config(image_size=SIZE), seed=seed)
+    seg = ClipSegSegmenter(
+        model, tokenizer, cfg.prompts, CostTable(cfg.classes), cop, min_score=min_score, input_size=SIZE
+    )
+    return seg, cfg
+
+
+def _image(h, w, seed=1):
+    rng = np.random.default_rng(seed)
+    # smooth structure plus noise, so that logits vary across the frame
+    yy, xx = np.mgrid[0:h, 0:w]
+    base = np.stack([np.sin(xx / 7.0), np.cos(yy / 5.0), np.sin((xx + yy) / 11.0)], axis=-1)
+    img = 127 + 80 * base + rng.normal(0, 20, (h, w, 3))
+    return np.clip(img, 0, 255).astype(np.uint8)
+
+
+def _count_calls(module):
+    calls = []
+    handle = module.register_forward_hook(lambda *_: calls.append(1))
+    return calls, handle
+
+
+def test_one_encoder_pass_for_fourteen_prompts(tokenizer):
+    seg, cfg = _segmenter(tokenizer)
+    assert seg.text_embeddings.shape == (14, 16)
+    vision_calls, h1 = _count_calls(seg._vision)
+    text_calls, h2 = _count_calls(seg._text_model)
+    decoder_calls, h3 = _count_calls(seg._decoder)
+    try:
+        for i in range(3):
+            out = seg.segment(_image(48, 80, seed=i))
+    finally:
+        for h in (h1, h2, h3):
+            h.remove()
+    assert len(vision_calls) == 3, "the vision encoder must run once per frame, not once per prompt"
+    assert len(text_calls) == 0, "prompt embeddings are computed at start-up only"
+    assert len(decoder_calls) == 3, "the decoder runs once per frame on all prompts as one batch"
+    assert seg.encoder_calls == 3
+    assert out.class_image.shape == (48, 80) and out.class_image.dtype == np.uint8
+    assert out.cost_image.shape == (48, 80) and out.cost_image.dtype == np.float32
+    assert out.score.shape == (48, 80)
+
+
+def test_logits_equal_the_unmodified_model_batched_per_prompt(tokenizer):
+    """The one-pass path (cut encoder, expanded hidden states) equals HF's forward with the image repeated."""
+    seg, _ = _segmenter(tokenizer)
+    reference = testing.random_model(testing.tiny_config(image_size=SIZE), seed=0)  # same weights, not cut
+    rgb = _image(40, 72)
+    px = seg.preprocess(rgb)
+    with torch.no_grad():
+        ref = reference(pixel_values=px.expand(14, -1, -1, -1), conditional_embeddings=seg.text_embeddings).logits
+        # and the embeddings equal the model's own text path
+        tok = tokenizer(list(seg.prompts), padding=True, return_tensors="pt")
+        ref_text = reference.get_conditional_embeddings(
+            batch_size=14, input_ids=tok["input_ids"], attention_mask=tok["attention_mask"]
+        )
+    assert len(seg._vision.encoder.layers) == 3 < len(reference.clip.vision_model.encoder.layers)
+    torch.testing.assert_close(seg.text_embeddings, ref_text)
+    torch.testing.assert_close(seg.logits(rgb), ref, rtol=1e-5, atol=1e-5)
+
+
+def test_classes_costs_and_upsampling_follow_the_logits(tokenizer):
+    """Per pixel: arg-max prompt of the bilinearly upsampled logits -> its class -> its cost."""
+    seg, cfg = _segmenter(tokenizer, min_score=0.0)
+    rgb = _image(37, 91)  # odd, non-square: the output still has the input's size
+    out = seg.segment(rgb)
+    logits = seg.logits(rgb)  # [P, S, S]
+    up = F.interpolate(logits[None], size=(37, 91), mode="bilinear", align_corners=False)[0].numpy()
+    prompt = up.argmax(axis=0)
+    prompt_class = np.array([cfg.classes.index(c) for c in cfg.prompts.classes])
+    np.testing.assert_array_equal(out.class_image, prompt_class[prompt])
+    np.testing.assert_allclose(out.score, 1 / (1 + np.exp(-up.max(axis=0))), rtol=1e-5)
+    np.testing.assert_array_equal(out.cost_image, np.asarray(cfg.classes.costs, np.float32)[prompt_class[prompt]])
+    assert not np.isnan(out.cost_image).any()
+    assert len(np.unique(prompt)) > 1, "a random model should still pick different prompts across the frame"
+
+
+def test_no_prompt_fits_gives_nan_and_255(tokenizer):
+    seg, _ = _segmenter(tokenizer, min_score=0.0)
+    rgb = _image(30, 30)
+    score = seg.segment(rgb).score
+    threshold = float(np.median(score))  # half the pixels fall below it
+    seg_t, _ = _segmenter(tokenizer, min_score=threshold)
+    out = seg_t.segment(rgb)
+    unknown = out.class_image == UNKNOWN_CLASS
+    np.testing.assert_array_equal(unknown, out.score < threshold)
+    assert 0 < unknown.sum() < unknown.size
+    np.testing.assert_array_equal(np.isnan(out.cost_image), unknown)
+    assert np.all((out.cost_image[~unknown] >= 0) & (out.cost_image[~unknown] <= 1))
+
+
+def test_fast_set_has_four_prompts(tokenizer):
+    seg, _ = _segmenter(tokenizer, prompt_set="fast")
+    assert seg.prompts == ("concrete", "grass", "bush", "dirt")
+    assert seg.logits(_image(20, 20)).shape == (4, SIZE, SIZE)
+
+
+def test_bad_frames_raise_value_error(tokenizer):
+    seg, _ = _segmenter(tokenizer)
+    for bad in (np.zeros((0, 5, 3), np.uint8), np.zeros((5, 5), np.uint8), np.zeros((5, 5, 3), np.float32)):
+        with pytest.raises(ValueError):
+            seg.segment(bad)
+
+
+def test_input_size_must_fit_the_patch(tokenizer):
+    cfg = SegmentationConfig()
+    cop = np.array([cfg.classes.index(c) for c in cfg.prompts.classes])
+    model = testing.random_model(testing.tiny_config(image_size=SIZE))
+    with pytest.raises(ValueError, match="input_size"):
+        ClipSegSegmenter(model, tokenizer, cfg.prompts, CostTable(cfg.classes), cop, input_size=70)
+
+
+def test_load_from_folder_through_the_config(tmp_path):
+    folder = testing.save_model_folder(tmp_path / "clipseg-tiny", testing.tiny_config(image_size=SIZE), seed=3)
+    cfg = SegmentationConfig(
+        backend="clipseg", prompt_set="fast", clipseg=ClipSegConfig(model_path=str(folder), input_size=SIZE)
+    )
+    seg = make_segmenter(cfg)
+    assert isinstance(seg, ClipSegSegmenter)
+    out = seg.segment(_image(33, 50))
+    assert out.class_image.shape == (33, 50)
+    # the saved weights came back: the same as the in-memory model with that seed
+    ref = testing.random_model(testing.tiny_config(image_size=SIZE), seed=3)
+    w = ref.decoder.film_mul.weight
+    torch.testing.assert_close(seg._decoder.film_mul.weight, w)
+
+
+def test_missing_model_folder_fails_naming_path_and_how_to_get_weights(tmp_path):
+    missing = tmp_path / "no-such-model"
+    cfg = SegmentationConfig(clipseg=ClipSegConfig(model_path=str(missing)))
+    with pytest.raises(FileNotFoundError) as err:
+        make_segmenter(cfg)
+    msg = str(err.value)
+    assert str(missing) in msg and "huggingface-cli download CIDAS/clipseg-rd64-refined" in msg
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    with pytest.raises(FileNotFoundError, match="config.json"):
+        make_segmenter(dataclasses.replace(cfg, clipseg=ClipSegConfig(model_path=str(empty))))

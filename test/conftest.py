@@ -35,3 +35,15 @@ def kitti_object():
 @pytest.fixture
 def semantickitti_seq00():
     return shared_data("semantickitti_seq00", "sequences", "00")
+
+
+@pytest.fixture
+def ros():
+    """A :class:`test.rosutil.RosHarness`: real rclpy on loopback DDS, closed after the test."""
+    from test.rosutil import RosHarness
+
+    h = RosHarness()
+    try:
+        yield h
+    finally:
+        h.close()

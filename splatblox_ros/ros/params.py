@@ -65,4 +65,18 @@ def declare_config(node: Node, cls, prefix: str = "", overrides: dict | None = N
     try:
         return cls(**values)
     except (ValueError, TypeError) as exc:
-        raise ParameterError(f"parameter '{prefix + '.' if prefix else ''}{exc}") from exc
+        raise config_error(exc, prefix, [f.name for f in dataclasses.fields(cls)]) from exc
+
+
+def config_error(exc: Exception, prefix: str = "", fields: list[str] | None = None) -> ParameterError:
+    """A config's validation error as a ParameterError naming the full parameter.
+
+    Config messages start with the field name (``"window_size must be in (1, 200] m, got -3"``).
+    """
+    text = str(exc)
+    head = text.split(" ", 1)[0].strip(":'\"")
+    if fields is None or head in fields:
+        name = f"{prefix}.{head}" if prefix else head
+        rest = text.split(" ", 1)[1] if " " in text else ""
+        return ParameterError(f"parameter '{name}' {rest}".rstrip())
+    return ParameterError(f"parameters '{prefix}.*': {text}" if prefix else f"parameter error: {text}")

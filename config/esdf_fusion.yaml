@@ -1,0 +1,13 @@
+# esdf_fusion node parameters (ROS 2 params file). Units: metres, seconds.
+esdf_fusion:
+  ros__parameters:
+    robot: ghost                       # robot preset (config/robots/<name>.yaml): inscribed radius, frames
+    odometry_topic: /lio_sam/mapping/odometry
+    odometry_pose_frame: base          # base | lidar: whose pose the odometry reports
+    fusion.window_size: 20.0           # [m] side of the robot-centred output window
+    fusion.resolution: 0.05            # [m] output cell size
+    fusion.front_width: 8.0            # [m] front region F width (same as the mapper's)
+    fusion.front_depth: 4.0            # [m] front region F depth ahead of base_link
+    fusion.max_gsplat_age: 1.5         # [s] older GSplat ESDFs are ignored (LiDAR fallback, in /diagnostics)
+    inflation_radius: 0.8              # [m] Nav2 inflation radius (the paper: 0.8 m for every method)
+    cost_scaling_factor: 3.0           # [1/m] Nav2 exponential decay

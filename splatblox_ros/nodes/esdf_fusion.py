@@ -1,0 +1,106 @@
+"""Node ``esdf_fusion``: GSplat ESDF in the front region + LiDAR ESDF elsewhere -> ``/fused_esdf``
+(ESDF slice PointCloud2, the public output) and ``/fused_costmap`` (Nav2-convention OccupancyGrid).
+
+Runs once per LiDAR ESDF (its rate), with the robot pose at that ESDF's stamp.
+"""
+
+from __future__ import annotations
+
+import time
+
+from nav_msgs.msg import OccupancyGrid
+from rclpy.node import Node
+from sensor_msgs.msg import PointCloud2
+
+from splatblox_ros.convert import ConversionError
+from splatblox_ros.convert.esdf import esdf_from_cloud, esdf_to_cloud
+from splatblox_ros.convert.occupancy import costmap_to_occupancy
+from splatblox_ros.convert.time import make_header, stamp_to_ns
+from splatblox_ros.core.costmap import InflationConfig, costs_from_distance
+from splatblox_ros.core.fusion import FusionConfig, fuse
+from splatblox_ros.core.grid import Grid2D
+from splatblox_ros.core.robot import load_robot
+from splatblox_ros.core.tf import TransformError
+from splatblox_ros.ros.diagnostics import OK, WARN, Diagnostics
+from splatblox_ros.ros.log import Throttled
+from splatblox_ros.ros.main import run_node
+from splatblox_ros.ros.params import ParameterError, config_error, declare_config
+from splatblox_ros.ros.qos import MAP_QOS
+from splatblox_ros.ros.tf import RosTfBuffer
+
+
+class EsdfFusionNode(Node):
+    NODE_NAME = "esdf_fusion"
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__(self.NODE_NAME, **kwargs)
+        robot_name = self.declare_parameter("robot", "ghost").value
+        try:
+            self._robot = load_robot(robot_name)
+        except (FileNotFoundError, ValueError) as exc:
+            raise ParameterError(f"parameter 'robot': {exc}") from exc
+        self._cfg = declare_config(self, FusionConfig, "fusion")
+        infl = float(self.declare_parameter("inflation_radius", 0.8).value)
+        k = float(self.declare_parameter("cost_scaling_factor", 3.0).value)
+        try:
+            self._inflation = InflationConfig(infl, self._robot.inscribed_radius, k)
+        except ValueError as exc:
+            raise config_error(exc) from exc
+        self._tf = RosTfBuffer(self, self._robot)
+        self._log = Throttled(self.get_logger())
+        self._diag = Diagnostics(self, self.NODE_NAME)
+        self._gsplat: Grid2D | None = None
+        self._gsplat_stamp: int | None = None
+        self._pub_esdf = self.create_publisher(PointCloud2, "fused_esdf", MAP_QOS)
+        self._pub_costmap = self.create_publisher(OccupancyGrid, "fused_costmap", MAP_QOS)
+        self._sub_gsplat = self.create_subscription(PointCloud2, "gsplat/esdf", self._on_gsplat, MAP_QOS)
+        self._sub_lidar = self.create_subscription(PointCloud2, "lidar_esdf/esdf", self._on_lidar, MAP_QOS)
+        self.get_logger().info(
+            f"fusing gsplat/esdf (front {self._cfg.front_depth} x {self._cfg.front_width} m) with lidar_esdf/esdf, "
+            f"window {self._cfg.window_size} m at {self._cfg.resolution} m, robot '{self._robot.name}'"
+        )
+
+    def _on_gsplat(self, msg: PointCloud2) -> None:
+        try:
+            self._gsplat = esdf_from_cloud(msg)
+        except ConversionError as exc:
+            self._log.warn("bad_gsplat", f"dropping gsplat/esdf: {exc}")
+            self._diag.drop("bad_gsplat")
+            return
+        self._gsplat_stamp = stamp_to_ns(msg.header.stamp)
+        self._diag.tick("gsplat_esdf")
+
+    def _on_lidar(self, msg: PointCloud2) -> None:
+        t0 = time.perf_counter()
+        self._diag.tick("lidar_esdf")
+        stamp = stamp_to_ns(msg.header.stamp)
+        try:
+            lidar = esdf_from_cloud(msg)
+            T_odom_base = self._tf.lookup(self._tf.fixed_frame, self._tf.base_frame, stamp)
+        except (ConversionError, TransformError) as exc:
+            cause = type(exc).__name__
+            self._log.warn(cause, f"dropping lidar_esdf/esdf at {stamp} ns: {exc}")
+            self._diag.drop(cause)
+            return
+        res = fuse(lidar, stamp, self._gsplat, self._gsplat_stamp, T_odom_base, self._cfg)
+        header = make_header(msg.header.frame_id or self._tf.fixed_frame, stamp)
+        self._pub_esdf.publish(esdf_to_cloud(res.esdf, header))
+        costs = costs_from_distance(res.esdf.data, self._inflation)
+        self._pub_costmap.publish(costmap_to_occupancy(Grid2D(costs, res.esdf.origin, res.esdf.resolution, res.esdf.z), header))
+        self._diag.timing("fuse", (time.perf_counter() - t0) * 1e3)
+        self._diag.tick("fused_esdf")
+        self._diag.set("front_gsplat_fraction", f"{res.stats['front_gsplat_fraction']:.2f}")
+        age = (stamp - self._gsplat_stamp) / 1e9 if self._gsplat_stamp is not None else float("nan")
+        self._diag.set("gsplat_age [s]", f"{age:.2f}")
+        if res.reason:
+            self._diag.status(WARN, f"LiDAR fallback: {res.reason}")
+        else:
+            self._diag.status(OK, "fusing GSplat and LiDAR ESDFs")
+
+
+def main(args=None) -> int:
+    return run_node(EsdfFusionNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,44 @@
+"""``ros2 launch splatblox_ros splatblox.launch.py robot:=ghost bag:=/path/to/bag rate:=1.0 follower:=false``
+
+The same graph as ``splatblox-launch`` for a real Jazzy install: one process per node, parameters
+from the package's ``config/<node>.yaml``, ``robot`` for every node, ``use_sim_time`` when a bag
+is replayed (the bag's /clock drives time).
+"""
+
+import os
+
+from ament_index_python.packages import get_package_share_directory
+from launch import LaunchDescription
+from launch.actions import DeclareLaunchArgument, ExecuteProcess, OpaqueFunction
+from launch.substitutions import LaunchConfiguration
+from launch_ros.actions import Node
+
+NODES = ["segmentation", "lidar_esdf", "gsplat_mapper", "esdf_fusion"]
+
+
+def _nodes(context):
+    share = get_package_share_directory("splatblox_ros")
+    robot = LaunchConfiguration("robot").perform(context)
+    bag = LaunchConfiguration("bag").perform(context)
+    sim_time = bool(bag)
+    actions = []
+    names = NODES + (["mppi_follower"] if LaunchConfiguration("follower").perform(context).lower() == "true" else [])
+    for name in names:
+        params = [os.path.join(share, "config", f"{name}.yaml"), {"robot": robot, "use_sim_time": sim_time}]
+        actions.append(Node(package="splatblox_ros", executable=name, name=name, output="screen", parameters=params))
+    if bag:
+        rate = LaunchConfiguration("rate").perform(context)
+        actions.append(ExecuteProcess(cmd=["splatblox-replay", bag, "--rate", rate, "--clock"], output="screen"))
+    return actions
+
+
+def generate_launch_description():
+    return LaunchDescription(
+        [
+            DeclareLaunchArgument("robot", default_value="ghost", description="robot preset: ghost | jackal"),
+            DeclareLaunchArgument("bag", default_value="", description="rosbag2 bag to replay (empty: live sensors)"),
+            DeclareLaunchArgument("rate", default_value="1.0", description="bag replay rate"),
+            DeclareLaunchArgument("follower", default_value="false", description="also start mppi_follower"),
+            OpaqueFunction(function=_nodes),
+        ]
+    )

@@ -1,0 +1,177 @@
+"""``splatblox-launch``: start the splatblox graph as separate processes (no ros2 launch needed).
+
+    splatblox-launch [--robot ghost|jackal] [--bag PATH [--rate R] | --sim S3] [--nodes a,b,...]
+                     [--config-dir DIR] [--param node:name=value ...] [--rviz-extras] [--log-dir DIR]
+
+Every node gets its YAML from ``config/<node>.yaml``, ``robot:=<preset>``, and ``use_sim_time:=true``
+when the clock comes from a bag or the simulator. Ctrl-C (SIGINT) or SIGTERM is forwarded to every
+child, which then gets a grace period before it is killed. A child that dies on its own is reported
+with its exit code and the last lines of its log, and the whole graph is shut down (exit code 1).
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from splatblox_ros.core.robot import config_dir
+
+#: The graph, in start order. The follower is optional (it needs a goal to do anything).
+GRAPH = ["segmentation", "lidar_esdf", "gsplat_mapper", "esdf_fusion", "mppi_follower"]
+DEFAULT_NODES = ["segmentation", "lidar_esdf", "gsplat_mapper", "esdf_fusion"]
+
+
+@dataclass
+class Child:
+    name: str
+    cmd: list[str]
+    log_path: Path
+    proc: subprocess.Popen | None = None
+
+    def last_lines(self, n: int = 15) -> str:
+        try:
+            lines = self.log_path.read_text(errors="replace").splitlines()
+        except OSError:
+            return "(no log)"
+        return "\n".join(lines[-n:])
+
+
+def node_command(node: str, robot: str, cfg_dir: Path, sim_time: bool, extra: list[str]) -> list[str]:
+    """The command line that runs one node (``python -m splatblox_ros.nodes.<node>`` + ROS args)."""
+    cmd = [sys.executable, "-m", f"splatblox_ros.nodes.{node}", "--ros-args"]
+    params = cfg_dir / f"{node}.yaml"
+    if params.is_file():
+        cmd += ["--params-file", str(params)]
+    cmd += ["-p", f"robot:={robot}"]
+    if sim_time:
+        cmd += ["-p", "use_sim_time:=true"]
+    for e in extra:
+        cmd += ["-p", e]
+    return cmd
+
+
+class Graph:
+    """A set of child processes started together and stopped together."""
+
+    def __init__(self, log_dir: Path, grace_s: float = 8.0) -> None:
+        self.children: list[Child] = []
+        self.log_dir = log_dir
+        self.grace_s = grace_s
+        log_dir.mkdir(parents=True, exist_ok=True)
+
+    def start(self, name: str, cmd: list[str], env: dict | None = None) -> Child:
+        c = Child(name, cmd, self.log_dir / f"{name}.log")
+        f = open(c.log_path, "w")  # noqa: SIM115 - the child owns it for its lifetime
+        c.proc = subprocess.Popen(cmd, stdout=f, stderr=subprocess.STDOUT, env=env, start_new_session=True)
+        f.close()
+        self.children.append(c)
+        return c
+
+    def dead(self) -> list[Child]:
+        return [c for c in self.children if c.proc is not None and c.proc.poll() is not None]
+
+    def stop(self) -> None:
+        for c in self.children:
+            if c.proc and c.proc.poll() is None:
+                c.proc.send_signal(signal.SIGINT)
+        end = time.monotonic() + self.grace_s
+        for c in self.children:
+            if c.proc is None:
+                continue
+            try:
+                c.proc.wait(timeout=max(0.1, end - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                c.proc.kill()
+                c.proc.wait()
+
+    def report(self, c: Child) -> str:
+        return f"[splatblox-launch] '{c.name}' exited with code {c.proc.returncode}; last log lines ({c.log_path}):\n{c.last_lines()}"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="splatblox-launch", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--robot", default="ghost", help="robot preset (config/robots/<name>.yaml)")
+    src = ap.add_mutually_exclusive_group()
+    src.add_argument("--bag", help="replay this rosbag2 bag (MCAP or db3) with /clock")
+    src.add_argument("--sim", metavar="SCENARIO", help="run the sim node on this scenario (S1..S4, L1, L2)")
+    ap.add_argument("--rate", type=float, default=1.0, help="bag replay rate")
+    ap.add_argument("--loop", action="store_true", help="loop the bag")
+    ap.add_argument("--nodes", default=",".join(DEFAULT_NODES), help=f"comma list from {GRAPH}")
+    ap.add_argument("--follower", action="store_true", help="also start mppi_follower")
+    ap.add_argument("--config-dir", type=Path, default=None, help="folder of <node>.yaml files (default: the package's)")
+    ap.add_argument("--param", action="append", default=[], metavar="NODE:NAME=VALUE", help="extra parameter for one node")
+    ap.add_argument("--rviz-extras", action="store_true", help="enable RViz-only outputs (overlay, cost cloud)")
+    ap.add_argument("--log-dir", type=Path, default=Path("log/splatblox"), help="one log file per child")
+    ap.add_argument("--duration", type=float, default=None, help="stop after this many seconds (default: bag end / Ctrl-C)")
+    return ap
+
+
+def main(argv=None) -> int:
+    a = build_parser().parse_args(argv)
+    nodes = [n.strip() for n in a.nodes.split(",") if n.strip()]
+    if a.follower and "mppi_follower" not in nodes:
+        nodes.append("mppi_follower")
+    bad = [n for n in nodes if n not in GRAPH]
+    if bad:
+        print(f"unknown node(s) {bad}; choose from {GRAPH}", file=sys.stderr)
+        return 2
+    cfg_dir = a.config_dir or config_dir()
+    per_node: dict[str, list[str]] = {}
+    for p in a.param:
+        if ":" not in p or "=" not in p:
+            print(f"--param '{p}' must look like node:name=value", file=sys.stderr)
+            return 2
+        node, kv = p.split(":", 1)
+        per_node.setdefault(node, []).append(kv.replace("=", ":=", 1))
+    if a.rviz_extras:
+        per_node.setdefault("segmentation", []).append("publish_overlay:=true")
+    sim_time = bool(a.bag or a.sim)
+    graph = Graph(a.log_dir)
+    stop = {"now": False}
+
+    def on_signal(signum, _frame):
+        stop["now"] = True
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    for n in nodes:
+        graph.start(n, node_command(n, a.robot, cfg_dir, sim_time, per_node.get(n, [])))
+        print(f"[splatblox-launch] started {n} (log: {graph.log_dir / (n + '.log')})", flush=True)
+    source = None
+    if a.bag:
+        cmd = [sys.executable, "-m", "splatblox_ros.tools.replay", a.bag, "--rate", str(a.rate), "--clock"]
+        if a.loop:
+            cmd.append("--loop")
+        time.sleep(2.0)  # let the nodes discover each other before the first messages
+        source = graph.start("replay", cmd)
+    elif a.sim:
+        source = graph.start("sim", node_command("sim", a.robot, cfg_dir, False, [f"scenario:={a.sim}", *per_node.get("sim", [])]))
+    t_end = None if a.duration is None else time.monotonic() + a.duration
+    rc = 0
+    try:
+        while not stop["now"]:
+            time.sleep(0.2)
+            dead = graph.dead()
+            if source is not None and source in dead and source.proc.returncode == 0 and a.bag:
+                print("[splatblox-launch] bag finished", flush=True)
+                break
+            failed = [c for c in dead if c is not source or c.proc.returncode != 0]
+            if failed:
+                for c in failed:
+                    print(graph.report(c), file=sys.stderr, flush=True)
+                rc = 1
+                break
+            if t_end is not None and time.monotonic() > t_end:
+                break
+    finally:
+        graph.stop()
+    return rc
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -12,6 +12,8 @@ from splatblox_ros.core.segmentation import (
     ClipSegConfig,
     ColorConfig,
     CostClassConfig,
+    DefaultPromptSet,
+    FastPromptSet,
     PromptSet,
     SegmentationConfig,
 )
@@ -107,8 +109,8 @@ def test_yaml_mirrors_the_config_and_validates():
     tree = nest(core)
     subs = {
         "classes": CostClassConfig,
-        "default": PromptSet,
-        "fast": PromptSet,
+        "default": DefaultPromptSet,
+        "fast": FastPromptSet,
         "clipseg": ClipSegConfig,
         "color": ColorConfig,
     }

@@ -16,6 +16,8 @@ from splatblox_ros.core.segmentation.config import (
     ClipSegConfig,
     ColorConfig,
     CostClassConfig,
+    DefaultPromptSet,
+    FastPromptSet,
     PromptSet,
     SegmentationConfig,
 )
@@ -47,6 +49,8 @@ __all__ = [
     "ColorConfig",
     "CostClassConfig",
     "CostTable",
+    "DefaultPromptSet",
+    "FastPromptSet",
     "PromptSet",
     "Segmentation",
     "SegmentationConfig",

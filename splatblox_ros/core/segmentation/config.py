@@ -91,28 +91,46 @@ class PromptSet:
             raise ValueError(f"classes must name one class per prompt ({len(self.prompts)}), got {len(self.classes)}")
 
 
-#: The paper's 14 prompts in the AMCO classes plus obstacles.
-DEFAULT_PROMPTS = PromptSet(
-    prompts=(
-        "concrete", "pavement", "asphalt road",
-        "sand", "gravel", "dirt",
+@dataclass(frozen=True)
+class DefaultPromptSet(PromptSet):
+    """The paper's 14 prompts in the AMCO classes plus obstacles (a class of its own so that the
+    ROS parameter defaults, which come from the class, are these)."""
+
+    prompts: tuple[str, ...] = (
+        "concrete",
+        "pavement",
+        "asphalt road",
+        "sand",
+        "gravel",
+        "dirt",
         "rocks",
-        "tall grass", "vines", "shrubs",
-        "tree", "dense bush", "wall", "person",
-    ),
-    classes=(
+        "tall grass",
+        "vines",
+        "shrubs",
+        "tree",
+        "dense bush",
+        "wall",
+        "person",
+    )
+    classes: tuple[str, ...] = (
         "stable", "stable", "stable",
         "granular", "granular", "granular",
         "poor_foothold",
         "high_resistance", "high_resistance", "high_resistance",
         "obstacle", "obstacle", "obstacle", "obstacle",
-    ),
-)  # fmt: skip
-#: The paper's 4-prompt fast preset; "bush" is pliable vegetation here (rigid obstacles come from the LiDAR).
-FAST_PROMPTS = PromptSet(
-    prompts=("concrete", "grass", "bush", "dirt"),
-    classes=("stable", "high_resistance", "high_resistance", "granular"),
-)
+    )  # fmt: skip
+
+
+@dataclass(frozen=True)
+class FastPromptSet(PromptSet):
+    """The paper's 4-prompt fast preset; "bush" is pliable vegetation here (rigid obstacles come from the LiDAR)."""
+
+    prompts: tuple[str, ...] = ("concrete", "grass", "bush", "dirt")
+    classes: tuple[str, ...] = ("stable", "high_resistance", "high_resistance", "granular")
+
+
+DEFAULT_PROMPTS = DefaultPromptSet()
+FAST_PROMPTS = FastPromptSet()
 
 
 @dataclass(frozen=True)
@@ -237,8 +255,8 @@ class SegmentationConfig:
     prompt_set: str = "default"
     min_score: float = 0.3
     classes: CostClassConfig = field(default_factory=CostClassConfig)
-    default: PromptSet = field(default_factory=lambda: DEFAULT_PROMPTS)
-    fast: PromptSet = field(default_factory=lambda: FAST_PROMPTS)
+    default: PromptSet = field(default_factory=DefaultPromptSet)
+    fast: PromptSet = field(default_factory=FastPromptSet)
     clipseg: ClipSegConfig = field(default_factory=ClipSegConfig)
     color: ColorConfig = field(default_factory=ColorConfig)
 

@@ -1,0 +1,100 @@
+"""Node ``segmentation``: camera image -> per-pixel traversability cost and class images.
+
+Subscribes (keep-latest sensor QoS: always the newest frame, never a backlog):
+    ``camera/image_raw`` (sensor_msgs/Image), or ``camera/image_raw/compressed``
+    (sensor_msgs/CompressedImage) when ``compressed`` is true.
+Publishes, with the input's header (stamp and frame) and size:
+    ``traversability/cost_image`` (Image 32FC1): cost in [0, 1], NaN where no prompt / rule fits;
+    ``traversability/class_image`` (Image mono8): class id (index into ``classes.names``), 255 unknown;
+    ``traversability/overlay`` (Image rgb8): class colours over the camera image, computed only
+    while someone subscribes (RViz).
+Parameters mirror :class:`splatblox_ros.core.segmentation.SegmentationConfig` one to one (see
+``config/segmentation.yaml``), plus ``compressed`` and ``overlay_alpha``.
+"""
+
+from __future__ import annotations
+
+import re
+import time
+
+from rclpy.node import Node
+from sensor_msgs.msg import CompressedImage, Image
+
+from splatblox_ros.convert import ConversionError
+from splatblox_ros.convert.image import array_to_image, compressed_to_rgb, rgb_from_image
+from splatblox_ros.core.segmentation import SegmentationConfig, make_segmenter, overlay
+from splatblox_ros.ros.diagnostics import OK, Diagnostics
+from splatblox_ros.ros.log import Throttled
+from splatblox_ros.ros.main import run_node
+from splatblox_ros.ros.params import ParameterError, declare_config
+from splatblox_ros.ros.qos import SENSOR_PUB_QOS, SENSOR_QOS
+
+
+def drop_cause(exc: Exception) -> str:
+    """A stable key for a kind of bad input: the error text with its numbers blanked out."""
+    return f"{type(exc).__name__}: " + re.sub(r"\d+", "#", str(exc))
+
+
+class SegmentationNode(Node):
+    NODE_NAME = "segmentation"
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__(self.NODE_NAME, **kwargs)
+        self._compressed = bool(self.declare_parameter("compressed", False).value)
+        self._alpha = float(self.declare_parameter("overlay_alpha", 0.5).value)
+        if not 0.0 <= self._alpha <= 1.0:
+            raise ParameterError(f"parameter 'overlay_alpha' must be in [0, 1], got {self._alpha}")
+        self._cfg = declare_config(self, SegmentationConfig)
+        self._segmenter = make_segmenter(self._cfg)  # FileNotFoundError names the model folder
+        self._num_classes = len(self._cfg.classes.names)
+        self._log = Throttled(self.get_logger())
+        self._diag = Diagnostics(self, self.NODE_NAME)
+        self._diag.set("backend", self._cfg.backend)
+        self._pub_cost = self.create_publisher(Image, "traversability/cost_image", SENSOR_PUB_QOS)
+        self._pub_class = self.create_publisher(Image, "traversability/class_image", SENSOR_PUB_QOS)
+        self._pub_overlay = self.create_publisher(Image, "traversability/overlay", SENSOR_PUB_QOS)
+        if self._compressed:
+            self._decode = compressed_to_rgb
+            topic, msg_type = "camera/image_raw/compressed", CompressedImage
+        else:
+            self._decode = rgb_from_image
+            topic, msg_type = "camera/image_raw", Image
+        self._sub_image = self.create_subscription(msg_type, topic, self._on_image, SENSOR_QOS)
+        what = (
+            f"{len(self._cfg.prompts.prompts)} prompts ({self._cfg.prompt_set} set)"
+            if self._cfg.backend == "clipseg"
+            else f"{len(self._cfg.color.rule_names)} colour rules (degraded mode, no CLIPSeg weights)"
+        )
+        self.get_logger().info(f"segmenting {self.resolve_topic_name(topic)} with {self._cfg.backend}: {what}")
+
+    def _on_image(self, msg: Image | CompressedImage) -> None:
+        t0 = time.perf_counter()
+        self._diag.tick("image")
+        try:
+            rgb = self._decode(msg)
+            result = self._segmenter.segment(rgb)
+        except (ConversionError, ValueError, RuntimeError) as exc:  # bad frame, or the model failed on it
+            cause = drop_cause(exc)
+            self._log.warn(cause, f"dropping camera frame (frame '{msg.header.frame_id}'): {exc}")
+            self._diag.drop(type(exc).__name__)
+            return
+        t1 = time.perf_counter()
+        self._pub_cost.publish(array_to_image(result.cost_image, "32FC1", msg.header))
+        self._pub_class.publish(array_to_image(result.class_image, "mono8", msg.header))
+        if self._pub_overlay.get_subscription_count() > 0:
+            self._pub_overlay.publish(
+                array_to_image(overlay(rgb, result.class_image, self._num_classes, self._alpha), "rgb8", msg.header)
+            )
+        t2 = time.perf_counter()
+        self._diag.timing("segment", (t1 - t0) * 1e3)
+        self._diag.timing("publish", (t2 - t1) * 1e3)
+        self._diag.tick("cost_image")
+        self._diag.status(OK, f"segmenting with {self._cfg.backend}")
+
+
+def main(args=None) -> int:
+    return run_node(SegmentationNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

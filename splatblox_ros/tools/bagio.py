@@ -6,7 +6,9 @@ that replay and record are byte-exact; helpers turn them into rclpy message obje
 Writing (:func:`write_bag`, :class:`BagWriter`) goes through ``rosbags`` as a rosbag2 version 9
 bag with MCAP storage (``<dir>/<dir>.mcap`` + ``metadata.yaml``), type definitions from the
 ROS 2 Jazzy typestore, optional offered QoS profiles per topic. The same input gives the same
-bytes (no wall-clock time or random ids are written).
+bytes: no wall-clock time or random ids are written, and rclpy message objects are serialized
+with their CDR padding zeroed (:func:`serialize`; rclpy leaves it uninitialised). Raw bytes are
+stored exactly as given.
 
 Reading (:func:`read_bag`, :func:`bag_info`) accepts a bag directory, a bare ``.mcap`` file or a
 ``.db3`` (sqlite3) file and yields ``(topic, type_name, raw_bytes, stamp_ns)`` in log-time order.
@@ -72,6 +74,7 @@ __all__ = [
     "qos_to_rclpy",
     "read_bag",
     "read_messages",
+    "serialize",
     "type_name_of",
     "write_bag",
 ]
@@ -190,6 +193,22 @@ def message_class(type_name: str) -> type:
     if cls is None:
         raise TypeError(f"message type {type_name!r}: {pkg}.{kind} has no {name}")
     return cls
+
+
+def serialize(msg: Any) -> bytes:
+    """CDR bytes of an rclpy message with every alignment padding byte zero (deterministic).
+
+    ``rclpy.serialization.serialize_message`` leaves CDR padding bytes uninitialised, so the same
+    message can serialize to different bytes; passing them once through the rosbags typestore
+    (about 1 ms for a 1.5 MB cloud, numpy views for the big arrays) makes them canonical. Types the
+    Jazzy typestore does not know keep rclpy's bytes.
+    """
+    data = serialize_message(msg)
+    type_name = type_name_of(msg)
+    store = _typestore()
+    if type_name not in store.fielddefs:
+        return data
+    return bytes(store.serialize_cdr(store.deserialize_cdr(data, type_name), type_name))
 
 
 def deserialize(data: bytes, type_name: str) -> Any:
@@ -329,7 +348,7 @@ class BagWriter:
             if type_name is not None and type_name != msg_type:
                 raise BagError(self.path, f"{topic}: message is {msg_type}, declared {type_name}")
             type_name = msg_type
-            data = serialize_message(msg)
+            data = serialize(msg)
         if topic not in self._types:
             self.add_topic(topic, type_name)
         elif self._types[topic] != type_name:
@@ -520,7 +539,11 @@ def read_bag(
             yield BagMessage(conn.topic, conn.msgtype, bytes(data), int(stamp))
             index += 1
     except _READ_ERRORS as exc:
-        raise BagError(target, f"damaged bag: {type(exc).__name__}: {exc}", index=index) from exc
+        offset, file = None, target
+        if recover_file is not None:  # find the damaged byte with the scanner
+            file = recover_file
+            offset = _locate_fault(recover_file)
+        raise BagError(file, f"damaged bag: {type(exc).__name__}: {exc}", offset=offset, index=index) from exc
     finally:
         reader.close()
 
@@ -532,6 +555,16 @@ def _recover(file: Path, wanted: set[str] | None, start_ns: int | None, stop_ns:
     for _cid, topic, type_name, data, stamp in scan.messages():
         if (wanted is None or topic in wanted) and lo <= stamp < hi:
             yield BagMessage(topic, type_name, data, stamp)
+
+
+def _locate_fault(file: Path) -> int | None:
+    """Byte offset of the first damaged record of an MCAP file (None if the scan finds none)."""
+    try:
+        for _ in _McapScan(file).messages():
+            pass
+    except BagError as err:
+        return err.offset
+    return None
 
 
 def read_messages(
@@ -617,6 +650,9 @@ class _McapScan:
                 op, length = head[0], struct.unpack_from("<Q", head, 1)[0]
                 body_at = pos + 9
                 if op == _OP_FOOTER:
+                    f.seek(body_at + length)
+                    if f.read(8) != MCAP_MAGIC:
+                        raise self._error("truncated or corrupt: no MCAP end magic after the footer", pos)
                     return
                 if op == 0 or op > 0x10:
                     raise self._error(f"corrupt: unknown record opcode 0x{op:02x}", pos)

@@ -189,6 +189,11 @@ class Progress:
         self._last_t = now
         self._next_t = now + self.interval_s
 
+    def averages(self, wall_s: float) -> str:
+        """Per-topic message counts and average rates over ``wall_s`` wall seconds."""
+        dt = max(wall_s, 1e-6)
+        return ", ".join(f"{t} {n} ({n / dt:.1f} Hz)" for t, n in sorted(self.counts.items()))
+
     def finish(self, summary: str) -> None:
         if self.tty and self._drawn:
             self.stream.write("\n")
@@ -358,6 +363,7 @@ def _play(
             f"published {stats.total} messages in {stats.wall_s:.2f} s"
             + (f" over {stats.passes} passes" if stats.passes > 1 else "")
             + ("; stopped" if stop.is_set() else "")
+            + (f": {progress.averages(stats.wall_s)}" if stats.total else "")
         )
 
 

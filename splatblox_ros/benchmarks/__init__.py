@@ -35,11 +35,21 @@ def benchmark(name: str, reference: str, target_ms: float | None = None, repeats
     return deco
 
 
-def load_all() -> dict[str, Benchmark]:
-    """Import every module of this package (registering their benchmarks)."""
+def load_all(areas: list[str] | None = None) -> tuple[dict[str, Benchmark], dict[str, str]]:
+    """Import the benchmark modules (all, or those named in ``areas``), registering their benchmarks.
+
+    Returns the registry and ``{module: error}`` for modules that failed to import (reported by the
+    harness as failed benchmarks, never hidden).
+    """
     import importlib
     import pkgutil
 
+    errors = {}
     for mod in pkgutil.iter_modules(__path__):
-        importlib.import_module(f"{__name__}.{mod.name}")
-    return REGISTRY
+        if areas is not None and mod.name not in areas:
+            continue
+        try:
+            importlib.import_module(f"{__name__}.{mod.name}")
+        except Exception as exc:  # noqa: BLE001 - reported to the caller with the module name
+            errors[mod.name] = f"{type(exc).__name__}: {exc}"
+    return REGISTRY, errors

@@ -74,7 +74,8 @@ def main(argv=None) -> int:
     ap.add_argument("--list", action="store_true", help="list the benchmarks and exit")
     ap.add_argument("--repeats", type=int, default=None, help="override each benchmark's repeat count")
     a = ap.parse_args(argv)
-    reg = load_all()
+    # benchmark names are "<module>.<case>": import only the modules that were asked for
+    reg, import_errors = load_all(sorted({n.split(".", 1)[0] for n in a.names}) if a.names else None)
     if a.list:
         for b in reg.values():
             print(f"{b.name:40s} [{b.area}] reference: {b.reference}")
@@ -84,7 +85,9 @@ def main(argv=None) -> int:
     if unknown:
         print(f"unknown benchmark(s): {unknown}; see --list", file=sys.stderr)
         return 2
-    records = []
+    records = [{"name": f"{m}.*", "error": f"import failed: {e}"} for m, e in import_errors.items()]
+    for r in records:
+        print(f"{r['name']:40s} FAILED: {r['error']}", file=sys.stderr)
     print(f"{'benchmark':40s} {'median ms':>10s} {'ref ms':>9s} {'ratio':>8s} {'target':>8s}  reference")
     for n in names:
         try:

@@ -1,0 +1,107 @@
+"""Segmentation benchmarks (issue #4).
+
+CLIPSeg: the full default ``CLIPSegConfig`` (rd64 architecture, ~150 M parameters), randomly
+initialised (compute does not depend on the weights), at 352x352 on this machine's CPU threads.
+The reference is the ViT-B/16 vision encoder alone (all 12 layers) on one image: the floor any
+method that looks at the image at least once must pay. The paper's per-prompt batching runs that
+encoder once per prompt; the backend runs it once per frame (cut after the deepest layer the
+decoder reads) plus one batched decoder pass.
+
+Colour backend: one 640x480 frame; reference: OpenCV's RGB -> HSV conversion of the same frame.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+
+from splatblox_ros.benchmarks import benchmark
+
+_SIZE = 352
+
+
+def _frame(h: int, w: int) -> np.ndarray:
+    """[h, w, 3] uint8 RGB with structure (smooth bands) and noise."""
+    rng = np.random.default_rng(0)
+    yy, xx = np.mgrid[0:h, 0:w]
+    base = np.stack([np.sin(xx / 23.0), np.cos(yy / 17.0), np.sin((xx + yy) / 31.0)], axis=-1)
+    return np.clip(127 + 90 * base + rng.normal(0, 12, (h, w, 3)), 0, 255).astype(np.uint8)
+
+
+@functools.lru_cache(maxsize=1)
+def _vision_reference():
+    """(run) the full 12-layer CLIPSeg vision encoder on one 352x352 image."""
+    import torch
+    from transformers.models.clipseg.modeling_clipseg import CLIPSegVisionModel
+
+    from splatblox_ros.core.segmentation import testing
+
+    torch.manual_seed(1)
+    vision = CLIPSegVisionModel(testing.full_config().vision_config).eval()
+    px = torch.randn(1, 3, _SIZE, _SIZE)
+
+    def run():
+        with torch.inference_mode():
+            return vision(pixel_values=px, output_hidden_states=True).hidden_states
+
+    return run
+
+
+def _segmenter(num_prompts: int):
+    from splatblox_ros.core.segmentation import CostTable, PromptSet, SegmentationConfig, testing
+    from splatblox_ros.core.segmentation.clipseg import ClipSegSegmenter
+
+    cfg = SegmentationConfig()
+    prompts = (
+        cfg.default
+        if num_prompts == 14
+        else PromptSet(cfg.default.prompts[:num_prompts], cfg.default.classes[:num_prompts])
+    )
+    cop = np.array([cfg.classes.index(c) for c in prompts.classes])
+    model = testing.random_model(testing.full_config())
+    return ClipSegSegmenter(
+        model, testing.byte_level_tokenizer(), prompts, CostTable(cfg.classes), cop, input_size=_SIZE
+    )
+
+
+@benchmark(
+    "segmentation.clipseg_1_prompt_352",
+    reference="CLIPSeg ViT-B/16 vision encoder alone (12 layers), one 352x352 image, default CLIPSegConfig, random weights",
+    repeats=7,
+    warmup=1,
+)
+def _clipseg_one():
+    seg = _segmenter(1)
+    rgb = _frame(_SIZE, _SIZE)
+    return (lambda: seg.segment(rgb)), _vision_reference()
+
+
+@benchmark(
+    "segmentation.clipseg_14_prompts_352",
+    reference="CLIPSeg ViT-B/16 vision encoder alone (12 layers), one 352x352 image, default CLIPSegConfig, random weights",
+    target_ms=600.0,
+    repeats=7,
+    warmup=1,
+)
+def _clipseg_fourteen():
+    seg = _segmenter(14)
+    rgb = _frame(_SIZE, _SIZE)
+    return (lambda: seg.segment(rgb)), _vision_reference()
+
+
+@benchmark(
+    "segmentation.color_640x480",
+    reference="cv2.cvtColor(RGB -> HSV, float32) of the same 640x480 frame",
+    target_ms=20.0,
+    repeats=30,
+)
+def _color():
+    import cv2
+
+    from splatblox_ros.core.segmentation import SegmentationConfig, make_segmenter
+
+    seg = make_segmenter(SegmentationConfig(backend="color"))
+    rgb = _frame(480, 640)
+    f = rgb.astype(np.float32) / 255.0
+    return (lambda: seg.segment(rgb)), (lambda: cv2.cvtColor(f, cv2.COLOR_RGB2HSV))

@@ -1,0 +1,406 @@
+"""Configuration of the MPPI follower: optimizer, critics, guide-path planner, goals, freeze/recovery.
+
+Names and defaults follow Nav2's MPPI controller (``nav2_mppi_controller``) where a parameter
+exists there (``batch_size``, ``time_steps``, ``model_dt``, ``temperature``, ``gamma``, ``vx_std``,
+each critic's ``cost_weight`` / ``cost_power`` / ``threshold_to_consider``...), so a Nav2 user
+finds them where expected. Velocity and acceleration limits come from the robot preset
+(``config/robots/<robot>.yaml``), not from here. Every field maps 1:1 to a ROS parameter of the
+``mppi_follower`` node (nested sections become ``<section>.<field>``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields, is_dataclass
+
+#: Critic names in the order Nav2's example configuration lists them.
+ALL_CRITICS = (
+    "constraint",
+    "cost",
+    "goal",
+    "goal_angle",
+    "path_align",
+    "path_follow",
+    "path_angle",
+    "prefer_forward",
+    "twirling",
+)
+
+
+def check_range(name: str, value: float, lo: float | None = None, hi: float | None = None, *, lo_open: bool = False) -> None:
+    """Raise ``ValueError('<name> must be in ...')`` when ``value`` lies outside [lo, hi] (or (lo, hi])."""
+    bad = (lo is not None and (value <= lo if lo_open else value < lo)) or (hi is not None and value > hi)
+    if bad:
+        left = "(" if lo_open else "["
+        lo_s = "-inf" if lo is None else f"{lo:g}"
+        hi_s = "inf" if hi is None else f"{hi:g}"
+        raise ValueError(f"{name} must be in {left}{lo_s}, {hi_s}], got {value!r}")
+
+
+def _check_weights(cfg) -> None:
+    check_range("cost_weight", cfg.cost_weight, 0.0)
+    check_range("cost_power", cfg.cost_power, 1, 10)
+
+
+# ----------------------------------------------------------------------------------------- critics
+
+
+@dataclass(frozen=True)
+class ConstraintCriticConfig:
+    """Penalises velocities outside the robot's limits (Nav2 ConstraintCritic)."""
+
+    cost_weight: float = 4.0  # [-]
+    cost_power: int = 1  # [-]
+
+    def __post_init__(self) -> None:
+        _check_weights(self)
+
+
+@dataclass(frozen=True)
+class CostCriticConfig:
+    """Costmap cost and footprint collision (Nav2 CostCritic).
+
+    Attributes:
+        cost_weight: weight of the mean per-point cost (cost units 0..252).
+        consider_footprint: check the robot's footprint (yaw-binned) for collision, not only its centre.
+        collision_cost: added to a rollout that collides (any footprint cell lethal, centre inscribed).
+        critical_cost: added per point whose footprint touches a cost >= ``near_collision_cost``.
+        near_collision_cost: footprint cost [0, 253] from which a point is "near collision".
+        near_goal_distance: [m] within this distance to the goal only collisions are scored.
+        unknown_cost: cost [0, 254] given to unknown (255) cells and to points off the map;
+            254 makes unknown space a collision.
+        trajectory_point_step: score every n-th point of a rollout.
+        footprint_yaw_bins: number of footprint orientations precomputed over [0, pi).
+    """
+
+    cost_weight: float = 3.81
+    cost_power: int = 1
+    consider_footprint: bool = True
+    collision_cost: float = 1000000.0
+    critical_cost: float = 300.0
+    near_collision_cost: int = 253
+    near_goal_distance: float = 0.5
+    unknown_cost: int = 200
+    trajectory_point_step: int = 2
+    footprint_yaw_bins: int = 16
+
+    def __post_init__(self) -> None:
+        _check_weights(self)
+        check_range("collision_cost", self.collision_cost, 0.0)
+        check_range("critical_cost", self.critical_cost, 0.0)
+        check_range("near_collision_cost", self.near_collision_cost, 0, 253)
+        check_range("near_goal_distance", self.near_goal_distance, 0.0)
+        check_range("unknown_cost", self.unknown_cost, 0, 254)
+        check_range("trajectory_point_step", self.trajectory_point_step, 1, 56)
+        check_range("footprint_yaw_bins", self.footprint_yaw_bins, 1, 180)
+
+
+@dataclass(frozen=True)
+class GoalCriticConfig:
+    """Mean distance of a rollout to the goal, within ``threshold_to_consider`` [m] of it (Nav2 GoalCritic)."""
+
+    cost_weight: float = 5.0
+    cost_power: int = 1
+    threshold_to_consider: float = 1.4  # [m]
+
+    def __post_init__(self) -> None:
+        _check_weights(self)
+        check_range("threshold_to_consider", self.threshold_to_consider, 0.0)
+
+
+@dataclass(frozen=True)
+class GoalAngleCriticConfig:
+    """Mean heading error to the goal's yaw, within ``threshold_to_consider`` [m] (Nav2 GoalAngleCritic)."""
+
+    cost_weight: float = 3.0
+    cost_power: int = 1
+    threshold_to_consider: float = 0.5  # [m]
+
+    def __post_init__(self) -> None:
+        _check_weights(self)
+        check_range("threshold_to_consider", self.threshold_to_consider, 0.0)
+
+
+@dataclass(frozen=True)
+class PathAlignCriticConfig:
+    """Mean distance of rollout points to the guide path (Nav2 PathAlignCritic).
+
+    Attributes:
+        max_path_occupancy_ratio: skip the critic when more than this fraction of the local path
+            is in collision (the path is blocked: let the robot leave it).
+        trajectory_point_step: score every n-th point.
+        threshold_to_consider: [m] not applied within this distance to the goal.
+        local_path_length: [m] length of the path ahead of the robot checked for occupancy.
+    """
+
+    cost_weight: float = 14.0
+    cost_power: int = 1
+    max_path_occupancy_ratio: float = 0.05
+    trajectory_point_step: int = 4
+    threshold_to_consider: float = 0.5
+    local_path_length: float = 3.0
+
+    def __post_init__(self) -> None:
+        _check_weights(self)
+        check_range("max_path_occupancy_ratio", self.max_path_occupancy_ratio, 0.0, 1.0)
+        check_range("trajectory_point_step", self.trajectory_point_step, 1, 56)
+        check_range("threshold_to_consider", self.threshold_to_consider, 0.0)
+        check_range("local_path_length", self.local_path_length, 0.0, lo_open=True)
+
+
+@dataclass(frozen=True)
+class PathFollowCriticConfig:
+    """Distance of a rollout's end to the path point ``offset_from_furthest`` past the furthest one
+    reached (Nav2 PathFollowCritic); not applied within ``threshold_to_consider`` [m] of the goal."""
+
+    cost_weight: float = 5.0
+    cost_power: int = 1
+    offset_from_furthest: int = 5  # [path points, spaced one costmap cell]
+    threshold_to_consider: float = 1.4  # [m]
+
+    def __post_init__(self) -> None:
+        _check_weights(self)
+        check_range("offset_from_furthest", self.offset_from_furthest, 0)
+        check_range("threshold_to_consider", self.threshold_to_consider, 0.0)
+
+
+@dataclass(frozen=True)
+class PathAngleCriticConfig:
+    """Heading of a rollout's end relative to a path point ahead (Nav2 PathAngleCritic).
+
+    Attributes:
+        offset_from_furthest: [path points] past the furthest reached.
+        threshold_to_consider: [m] not applied within this distance to the goal.
+        max_angle_to_furthest: [rad] applied only when the robot's heading error exceeds it.
+        mode: 0 forward preference, 1 no direction preference (either end may lead).
+    """
+
+    cost_weight: float = 2.0
+    cost_power: int = 1
+    offset_from_furthest: int = 4
+    threshold_to_consider: float = 0.5
+    max_angle_to_furthest: float = 1.0
+    mode: int = 0
+
+    def __post_init__(self) -> None:
+        _check_weights(self)
+        check_range("offset_from_furthest", self.offset_from_furthest, 0)
+        check_range("threshold_to_consider", self.threshold_to_consider, 0.0)
+        check_range("max_angle_to_furthest", self.max_angle_to_furthest, 0.0, 3.1416)
+        check_range("mode", self.mode, 0, 1)
+
+
+@dataclass(frozen=True)
+class PreferForwardCriticConfig:
+    """Penalises reverse motion (integral of max(-vx, 0) dt) away from the goal (Nav2 PreferForwardCritic)."""
+
+    cost_weight: float = 5.0
+    cost_power: int = 1
+    threshold_to_consider: float = 0.5  # [m]
+
+    def __post_init__(self) -> None:
+        _check_weights(self)
+        check_range("threshold_to_consider", self.threshold_to_consider, 0.0)
+
+
+@dataclass(frozen=True)
+class TwirlingCriticConfig:
+    """Penalises mean |wz| (omnidirectional robots; Nav2 TwirlingCritic)."""
+
+    cost_weight: float = 10.0
+    cost_power: int = 1
+
+    def __post_init__(self) -> None:
+        _check_weights(self)
+
+
+# ------------------------------------------------------------------------------ planner / goals
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    """Cost-aware guide path on the costmap (Dijkstra = A* with a zero heuristic, compiled in scipy).
+
+    Attributes:
+        replan_rate_hz: [Hz] replanning rate while following (also replans on a new goal).
+        downsample: plan on a grid ``downsample`` times coarser than the costmap (max-pooled
+            costs, so lethal cells survive); 1 plans at full resolution.
+        cost_penalty: [-] an edge costs ``length * (1 + cost_penalty * cost / 252)``.
+        allow_unknown: whether the path may cross unknown (255) cells.
+        unknown_cost: cost [0, 252] of an unknown cell when ``allow_unknown``.
+        smoothing_window: [m] moving-average window applied to the grid path (0 = none).
+        start_escape_radius: [m] non-lethal cells this close to the robot are passable, so a robot
+            inside an inscribed band can still plan out of it.
+    """
+
+    replan_rate_hz: float = 2.0
+    downsample: int = 2
+    cost_penalty: float = 3.0
+    allow_unknown: bool = True
+    unknown_cost: int = 150
+    smoothing_window: float = 0.4
+    start_escape_radius: float = 0.3
+
+    def __post_init__(self) -> None:
+        check_range("replan_rate_hz", self.replan_rate_hz, 0.0, 100.0, lo_open=True)
+        check_range("downsample", self.downsample, 1, 16)
+        check_range("cost_penalty", self.cost_penalty, 0.0)
+        check_range("unknown_cost", self.unknown_cost, 0, 252)
+        check_range("smoothing_window", self.smoothing_window, 0.0, 10.0)
+        check_range("start_escape_radius", self.start_escape_radius, 0.0, 5.0)
+
+
+@dataclass(frozen=True)
+class FreezeConfig:
+    """Freeze detection (the paper: stuck, or oscillating for more than 10 s while not at the goal)
+    and the recovery behaviour (back up, rotate toward the plan), tried a bounded number of times.
+
+    Attributes:
+        freeze_time_s: [s] no progress for this long is a freeze.
+        min_progress: [m] the remaining distance to the goal (along the guide path) must shrink by
+            this much within ``freeze_time_s``; otherwise the robot is frozen ("stuck" when it also
+            stayed within ``stuck_radius`` of where it was, "oscillating" otherwise).
+        stuck_radius: [m] see above.
+        max_recoveries: recoveries tried per goal (waypoint) before the state becomes failed.
+        backup_distance: [m] how far the recovery backs up (skipped when the footprint behind
+            collides).
+        backup_speed: [m/s] reverse speed while backing up.
+        rotate_tolerance: [rad] the rotation ends when the heading is this close to the plan.
+        recovery_timeout_s: [s] each recovery phase ends after this long at most.
+    """
+
+    freeze_time_s: float = 10.0
+    min_progress: float = 0.5
+    stuck_radius: float = 0.3
+    max_recoveries: int = 3
+    backup_distance: float = 0.4
+    backup_speed: float = 0.2
+    rotate_tolerance: float = 0.3
+    recovery_timeout_s: float = 6.0
+
+    def __post_init__(self) -> None:
+        check_range("freeze_time_s", self.freeze_time_s, 0.0, lo_open=True)
+        check_range("min_progress", self.min_progress, 0.0, lo_open=True)
+        check_range("stuck_radius", self.stuck_radius, 0.0)
+        check_range("max_recoveries", self.max_recoveries, 0, 100)
+        check_range("backup_distance", self.backup_distance, 0.0, 5.0)
+        check_range("backup_speed", self.backup_speed, 0.0, 5.0, lo_open=True)
+        check_range("rotate_tolerance", self.rotate_tolerance, 0.0, 3.1416, lo_open=True)
+        check_range("recovery_timeout_s", self.recovery_timeout_s, 0.0, lo_open=True)
+
+
+# --------------------------------------------------------------------------------------- top level
+
+
+@dataclass(frozen=True)
+class MppiConfig:
+    """The follower's whole configuration (one ROS parameter per field; sections nest).
+
+    Attributes:
+        robot: robot preset name or YAML path (footprint, limits, motion model).
+        motion_model: "" = the preset's; else "diff_drive" or "omni".
+        controller_frequency: [Hz] control rate of the node (Nav2's controller_server default 20).
+        time_steps: rollout length [steps]; horizon = time_steps * model_dt.
+        model_dt: [s] rollout step.
+        batch_size: rollouts per iteration.
+        iteration_count: optimizer iterations per control cycle.
+        vx_std, vy_std, wz_std: [m/s, m/s, rad/s] sampling noise standard deviations.
+        temperature: softmax temperature [-] (lower = greedier).
+        gamma: [-] weight of the control cost term (Nav2's gamma).
+        regenerate_noises: draw fresh noise every iteration (Nav2 default false: one noise set
+            drawn at start, reused; the mean still moves every cycle).
+        seed: noise generator seed.
+        critics: active critics, from ``ALL_CRITICS``.
+        xy_goal_tolerance: [m] final goal position tolerance.
+        yaw_goal_tolerance: [rad] final goal heading tolerance (goals with a heading).
+        waypoint_tolerance: [m] an intermediate waypoint counts as visited this close.
+        costmap_timeout_s: [s] an older costmap gives a zero command.
+        odom_timeout_s: [s] older odometry gives a zero command.
+        use_twist_stamped: publish geometry_msgs/TwistStamped instead of Twist.
+        visualize_rollouts: candidate rollouts published as markers (when subscribed); 0 = none.
+    """
+
+    robot: str = "jackal"
+    motion_model: str = ""
+    controller_frequency: float = 20.0
+    time_steps: int = 56
+    model_dt: float = 0.05
+    batch_size: int = 2000
+    iteration_count: int = 1
+    vx_std: float = 0.2
+    vy_std: float = 0.2
+    wz_std: float = 0.4
+    temperature: float = 0.3
+    gamma: float = 0.015
+    regenerate_noises: bool = False
+    seed: int = 0
+    critics: tuple[str, ...] = ("constraint", "cost", "goal", "goal_angle", "path_align", "path_follow",
+                                "path_angle", "prefer_forward")
+    xy_goal_tolerance: float = 0.25
+    yaw_goal_tolerance: float = 0.25
+    waypoint_tolerance: float = 0.5
+    costmap_timeout_s: float = 1.0
+    odom_timeout_s: float = 0.5
+    use_twist_stamped: bool = False
+    visualize_rollouts: int = 50
+    constraint: ConstraintCriticConfig = field(default_factory=ConstraintCriticConfig)
+    cost: CostCriticConfig = field(default_factory=CostCriticConfig)
+    goal: GoalCriticConfig = field(default_factory=GoalCriticConfig)
+    goal_angle: GoalAngleCriticConfig = field(default_factory=GoalAngleCriticConfig)
+    path_align: PathAlignCriticConfig = field(default_factory=PathAlignCriticConfig)
+    path_follow: PathFollowCriticConfig = field(default_factory=PathFollowCriticConfig)
+    path_angle: PathAngleCriticConfig = field(default_factory=PathAngleCriticConfig)
+    prefer_forward: PreferForwardCriticConfig = field(default_factory=PreferForwardCriticConfig)
+    twirling: TwirlingCriticConfig = field(default_factory=TwirlingCriticConfig)
+    planner: PlannerConfig = field(default_factory=PlannerConfig)
+    freeze: FreezeConfig = field(default_factory=FreezeConfig)
+
+    def __post_init__(self) -> None:
+        if self.motion_model not in ("", "diff_drive", "omni"):
+            raise ValueError(f"motion_model must be one of '', 'diff_drive', 'omni', got {self.motion_model!r}")
+        check_range("controller_frequency", self.controller_frequency, 0.0, 1000.0, lo_open=True)
+        check_range("time_steps", self.time_steps, 2, 1000)
+        check_range("model_dt", self.model_dt, 0.0, 1.0, lo_open=True)
+        check_range("batch_size", self.batch_size, 1, 100000)
+        check_range("iteration_count", self.iteration_count, 1, 100)
+        for name in ("vx_std", "vy_std", "wz_std"):
+            check_range(name, getattr(self, name), 0.0, 10.0)
+        check_range("temperature", self.temperature, 0.0, lo_open=True)
+        check_range("gamma", self.gamma, 0.0)
+        unknown = [c for c in self.critics if c not in ALL_CRITICS]
+        if unknown:
+            raise ValueError(f"critics must be a subset of {list(ALL_CRITICS)}, got unknown {unknown}")
+        if len(set(self.critics)) != len(self.critics):
+            raise ValueError(f"critics must not repeat a name, got {list(self.critics)}")
+        check_range("xy_goal_tolerance", self.xy_goal_tolerance, 0.0, lo_open=True)
+        check_range("yaw_goal_tolerance", self.yaw_goal_tolerance, 0.0, 3.1416, lo_open=True)
+        check_range("waypoint_tolerance", self.waypoint_tolerance, 0.0, lo_open=True)
+        check_range("costmap_timeout_s", self.costmap_timeout_s, 0.0, lo_open=True)
+        check_range("odom_timeout_s", self.odom_timeout_s, 0.0, lo_open=True)
+        check_range("visualize_rollouts", self.visualize_rollouts, 0, 100000)
+
+    def critic_config(self, name: str):
+        """The config section of critic ``name``."""
+        return getattr(self, name)
+
+
+def replace_nested(cfg, **changes):
+    """``dataclasses.replace`` that also accepts ``section__field=value`` for nested sections."""
+    from dataclasses import replace  # noqa: PLC0415 - local helper
+
+    flat, nested = {}, {}
+    for k, v in changes.items():
+        if "__" in k:
+            sec, sub = k.split("__", 1)
+            nested.setdefault(sec, {})[sub] = v
+        else:
+            flat[k] = v
+    for sec, sub in nested.items():
+        cur = getattr(cfg, sec)
+        if not is_dataclass(cur):
+            raise ValueError(f"{sec} is not a config section")
+        flat[sec] = replace_nested(cur, **sub)
+    names = {f.name for f in fields(cfg)}
+    bad = [k for k in flat if k not in names]
+    if bad:
+        raise ValueError(f"unknown config fields {bad} for {type(cfg).__name__}")
+    return replace(cfg, **flat)

@@ -1,0 +1,359 @@
+"""The ROS-free MPPI follower: costmap + goal(s) + robot state in, velocity command out.
+
+Used by the ``mppi_follower`` node and by closed-loop simulations and benchmarks alike::
+
+    ctrl = MppiController(MppiConfig(), load_robot("jackal"))
+    ctrl.set_costmap(costmap_grid, stamp_ns)          # Grid2D of uint8 Nav2 costs, odom frame
+    ctrl.set_goal(Goal(10.0, 2.0))                    # or ctrl.set_waypoints([...])
+    cmd, info = ctrl.compute(RobotState(x, y, yaw, vx, vy, wz, stamp_ns), now_ns)
+    ctrl.state                                        # idle | following | recovering | reached | failed
+
+Frames: costmap, goals and the robot pose share one fixed frame (``odom``); velocities and commands
+are in base_link. Time: int nanoseconds.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from enum import StrEnum
+
+import numpy as np
+
+from splatblox_ros.core.costmap import INSCRIBED, UNKNOWN
+from splatblox_ros.core.grid import Grid2D
+from splatblox_ros.core.mppi.config import MppiConfig
+from splatblox_ros.core.mppi.costmap_view import CostmapView
+from splatblox_ros.core.mppi.critics import make_critics
+from splatblox_ros.core.mppi.critics.base import wrap_angle
+from splatblox_ros.core.mppi.freeze import NS, FreezeDetector, Recovery
+from splatblox_ros.core.mppi.goals import Goal, GoalRejected, Mission
+from splatblox_ros.core.mppi.models import make_motion_model
+from splatblox_ros.core.mppi.optimizer import Optimizer, OptimizerResult
+from splatblox_ros.core.mppi.path import PathView
+from splatblox_ros.core.mppi.planner import GuidePlanner, PlanResult
+from splatblox_ros.core.robot import RobotConfig
+
+
+class FollowerState(StrEnum):
+    IDLE = "idle"
+    FOLLOWING = "following"
+    RECOVERING = "recovering"
+    REACHED = "reached"
+    FAILED = "failed"
+
+
+@dataclass
+class RobotState:
+    """Robot pose in the costmap frame and body velocity.
+
+    Attributes:
+        x, y: [m]; yaw: [rad] (odom frame).
+        vx, vy: [m/s]; wz: [rad/s] (base_link).
+        stamp_ns: time of the odometry sample (None: as fresh as the compute call).
+    """
+
+    x: float
+    y: float
+    yaw: float
+    vx: float = 0.0
+    vy: float = 0.0
+    wz: float = 0.0
+    stamp_ns: int | None = None
+
+    @property
+    def pose(self) -> np.ndarray:
+        return np.array([self.x, self.y, self.yaw])
+
+    @property
+    def velocity(self) -> np.ndarray:
+        return np.array([self.vx, self.vy, self.wz], np.float32)
+
+
+@dataclass
+class Event:
+    stamp_ns: int
+    kind: str  # goal, waypoint_reached, reached, freeze, recovery_done, failed, rejected, safety_stop
+    detail: str = ""
+
+
+@dataclass
+class ControlInfo:
+    """What happened in one ``compute`` call (for diagnostics and visualisation).
+
+    Attributes:
+        state: follower state after the call.
+        reason: why the command is what it is (e.g. "costmap stale (1.3 s > 1.0 s)").
+        cmd: [3] the command (vx, vy, wz).
+        plan: [P, 2] guide path or None.
+        optimal_path: [T, 3] (x, y, yaw) of the optimal sequence, or None.
+        rollouts: [K, T, 2] a subset of candidate rollouts (x, y), or None.
+        loop_ms: [ms] time of the call; optimizer_ms: of the MPPI cycle.
+        costmap_age_s, odom_age_s: [s].
+        dist_to_goal: [m] to the current target; remaining: [m] along the plan to the final goal.
+        waypoint_index: current waypoint; recoveries: tried for it; freeze_reason: last freeze.
+    """
+
+    state: FollowerState
+    reason: str = ""
+    cmd: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    plan: np.ndarray | None = None
+    optimal_path: np.ndarray | None = None
+    rollouts: np.ndarray | None = None
+    loop_ms: float = 0.0
+    optimizer_ms: float = 0.0
+    costmap_age_s: float = math.nan
+    odom_age_s: float = math.nan
+    dist_to_goal: float = math.nan
+    remaining: float = math.nan
+    waypoint_index: int = 0
+    recoveries: int = 0
+    freeze_reason: str = ""
+
+
+class MppiController:
+    """Nav2-style MPPI path follower on a costmap, with a guide path, waypoints, freeze detection
+    and recovery. Not thread-safe: call from one thread (the node's executor)."""
+
+    def __init__(self, cfg: MppiConfig, robot: RobotConfig) -> None:
+        self.cfg = cfg
+        self.robot = robot
+        self.model = make_motion_model(cfg.motion_model or robot.motion_model, robot.limits)
+        self.critics = make_critics(cfg, robot)
+        self.optimizer = Optimizer(cfg, self.model, self.critics)
+        self.planner = GuidePlanner(cfg.planner)
+        self.freeze = FreezeDetector(cfg.freeze)
+        self.recovery = Recovery(cfg.freeze, robot.limits.wz_max)
+        self.state = FollowerState.IDLE
+        self.events: list[Event] = []
+        self._costmap_grid: Grid2D | None = None
+        self._view: CostmapView | None = None
+        self._view_stale = False
+        self.costmap_stamp_ns: int | None = None
+        self.mission: Mission | None = None
+        self.plan: PlanResult | None = None
+        self.path: PathView | None = None
+        self.last_result: OptimizerResult | None = None
+        self._plan_stamp_ns: int | None = None
+        self._plan_due = True
+        self._last_compute_ns: int | None = None
+        self._recoveries = 0
+        self._freeze_reason = ""
+        self._xy_reached = False
+        self._stop_reason = ""
+
+    # ------------------------------------------------------------------------------- inputs
+    def set_costmap(self, costmap: Grid2D, stamp_ns: int) -> None:
+        """A new costmap: Grid2D of uint8 Nav2 costs in the odom frame, stamped ``stamp_ns``."""
+        if costmap.data.dtype != np.uint8 or costmap.data.ndim != 2:
+            raise ValueError(f"costmap must be a 2D grid of uint8 Nav2 costs, got {costmap.data.dtype} {costmap.data.shape}")
+        self._costmap_grid = costmap
+        self._view_stale = True  # the lookups are rebuilt lazily, once per control cycle at most
+        self.planner.set_costmap(costmap)
+        self.costmap_stamp_ns = int(stamp_ns)
+
+    @property
+    def costmap(self) -> CostmapView | None:
+        """Lookups of the latest costmap (built on first use after an update)."""
+        if self._view_stale and self._costmap_grid is not None:
+            c = self.cfg.cost
+            self._view = CostmapView(self._costmap_grid, self.robot.footprint_polygon(), c.unknown_cost,
+                                     c.footprint_yaw_bins if c.consider_footprint else 0)
+            self._view_stale = False
+        return self._view
+
+    def check_goal(self, goal: Goal) -> None:
+        """Raise GoalRejected for a goal in a lethal or inscribed cell of the current costmap."""
+        g = self._costmap_grid
+        if g is None:
+            return
+        r, c, inside = g.index_of(np.array([[goal.x, goal.y]]))
+        if not inside[0]:
+            return
+        cost = int(g.data[r[0], c[0]])
+        if cost != UNKNOWN and cost >= INSCRIBED:
+            kind = "lethal" if cost > INSCRIBED else "inscribed (closer to an obstacle than the robot's inscribed radius)"
+            raise GoalRejected(f"goal ({goal.x:.2f}, {goal.y:.2f}) rejected: its costmap cell is {kind}, cost {cost}")
+
+    def set_goal(self, goal: Goal, stamp_ns: int = 0) -> None:
+        """A single goal (preempts any current one). Raises GoalRejected."""
+        self.set_waypoints([goal], stamp_ns)
+
+    def set_waypoints(self, goals: list[Goal], stamp_ns: int = 0) -> None:
+        """Waypoints followed in order, the last one the final goal (preempts). Raises GoalRejected
+        (naming the waypoint) when one lies in a lethal or inscribed cell."""
+        goals = [g if isinstance(g, Goal) else Goal(*g) for g in goals]
+        if not goals:
+            raise GoalRejected("empty waypoint list")
+        for i, g in enumerate(goals):
+            try:
+                self.check_goal(g)
+            except GoalRejected as exc:
+                self.events.append(Event(stamp_ns, "rejected", str(exc)))
+                raise GoalRejected(f"waypoint {i}: {exc}" if len(goals) > 1 else str(exc)) from None
+        self.mission = Mission(goals)
+        self.state = FollowerState.FOLLOWING
+        self.optimizer.reset()
+        self.plan = self.path = None
+        self._plan_due = True
+        self._recoveries = 0
+        self._freeze_reason = ""
+        self._xy_reached = False
+        self.freeze = FreezeDetector(self.cfg.freeze)
+        self.events.append(Event(stamp_ns, "goal", f"{len(goals)} goal(s), final ({goals[-1].x:.2f}, {goals[-1].y:.2f})"))
+
+    def cancel(self, stamp_ns: int = 0) -> None:
+        """Drop the mission: state idle, zero commands."""
+        self.mission = None
+        self.state = FollowerState.IDLE
+        self.optimizer.reset()
+        self.events.append(Event(stamp_ns, "cancel"))
+
+    # ------------------------------------------------------------------------------ control
+    def compute(self, state: RobotState, stamp_ns: int) -> tuple[np.ndarray, ControlInfo]:
+        """The command (vx, vy, wz) [m/s, m/s, rad/s] for now and what led to it."""
+        t0 = time.perf_counter()
+        dt_s = self.cfg.model_dt if self._last_compute_ns is None else max((stamp_ns - self._last_compute_ns) / NS, 0.0)
+        self._last_compute_ns = stamp_ns
+        info = ControlInfo(self.state)
+        if self.costmap_stamp_ns is not None:
+            info.costmap_age_s = (stamp_ns - self.costmap_stamp_ns) / NS
+        info.odom_age_s = 0.0 if state.stamp_ns is None else (stamp_ns - state.stamp_ns) / NS
+        cmd = self._compute(state, stamp_ns, dt_s, info)
+        info.cmd = cmd
+        info.state = self.state
+        info.plan = None if self.plan is None else self.plan.path
+        info.recoveries = self._recoveries
+        info.freeze_reason = self._freeze_reason
+        info.loop_ms = (time.perf_counter() - t0) * 1e3
+        return cmd, info
+
+    def _zero(self, info: ControlInfo, reason: str) -> np.ndarray:
+        info.reason = reason
+        return np.zeros(3)
+
+    def _compute(self, state: RobotState, now: int, dt_s: float, info: ControlInfo) -> np.ndarray:
+        if self.state in (FollowerState.IDLE, FollowerState.REACHED, FollowerState.FAILED):
+            return self._zero(info, {"idle": "no goal", "reached": "goal reached", "failed": "mission failed"}[self.state.value])
+        if self._costmap_grid is None:
+            return self._safety_stop(now, state, info, "no costmap received yet")
+        if info.costmap_age_s > self.cfg.costmap_timeout_s:
+            return self._safety_stop(now, state, info, f"costmap stale ({info.costmap_age_s:.2f} s > {self.cfg.costmap_timeout_s} s)")
+        if info.odom_age_s > self.cfg.odom_timeout_s:
+            return self._safety_stop(now, state, info, f"odometry stale ({info.odom_age_s:.2f} s > {self.cfg.odom_timeout_s} s)")
+        if self._stop_reason:  # inputs are fresh again: restart the freeze clock
+            self._stop_reason = ""
+            self.freeze.reset(now, (state.x, state.y), math.inf)
+        pose = state.pose
+        mission = self.mission
+        goal = mission.current
+        d_goal = math.hypot(goal.x - state.x, goal.y - state.y)
+        if not mission.is_final and d_goal < self.cfg.waypoint_tolerance:
+            self.events.append(Event(now, "waypoint_reached", f"waypoint {mission.index}"))
+            mission.advance()
+            self._recoveries = 0
+            self._plan_due = True
+            goal = mission.current
+            d_goal = math.hypot(goal.x - state.x, goal.y - state.y)
+        info.waypoint_index = mission.index
+        info.dist_to_goal = d_goal
+        if mission.is_final and (self._xy_reached or d_goal < self.cfg.xy_goal_tolerance):
+            return self._at_goal(state, now, dt_s, info, goal)
+        if self._plan_due or self._plan_stamp_ns is None or (now - self._plan_stamp_ns) / NS >= 1.0 / self.cfg.planner.replan_rate_hz:
+            self._replan(pose, goal, now)
+        remaining = self._remaining(state)
+        info.remaining = remaining
+        if self.state == FollowerState.FOLLOWING:
+            why = self.freeze.update(now, (state.x, state.y), remaining)
+            if why:
+                self._freeze_reason = why
+                self.events.append(Event(now, "freeze", f"{why}: no progress for {self.cfg.freeze.freeze_time_s} s"))
+                if self._recoveries >= self.cfg.freeze.max_recoveries:
+                    self.state = FollowerState.FAILED
+                    self.events.append(Event(now, "failed", f"frozen ({why}) after {self._recoveries} recoveries"))
+                    return self._zero(info, f"failed: frozen ({why}) after {self._recoveries} recoveries")
+                self._recoveries += 1
+                self.state = FollowerState.RECOVERING
+                self.recovery.start(now, pose, self.costmap)
+        if self.state == FollowerState.RECOVERING:
+            cmd = self.recovery.step(now, pose, self._plan_heading(state), self.costmap, self.cfg.model_dt)
+            if cmd is not None:
+                info.reason = f"recovery {self._recoveries}/{self.cfg.freeze.max_recoveries}: {self.recovery.phase}"
+                return self._ramp(cmd, state, dt_s)
+            self.events.append(Event(now, "recovery_done", f"recovery {self._recoveries}"))
+            self.state = FollowerState.FOLLOWING
+            self.optimizer.reset()
+            self.freeze.reset(now, (state.x, state.y), remaining)
+            self._plan_due = True
+            self._replan(pose, goal, now)
+        self.optimizer.shift(int(round(dt_s / self.cfg.model_dt)))
+        final = mission.is_final
+        res = self.optimizer.optimize(pose, state.velocity, self.costmap, self.path, goal.as_tuple(), final,
+                                      d_goal if final else math.inf, self.cfg.xy_goal_tolerance)
+        self.last_result = res
+        info.optimizer_ms = res.total_ms
+        info.optimal_path = res.optimal_path(self.model, pose, self.cfg.model_dt)
+        k = min(self.cfg.visualize_rollouts, res.x.shape[1])
+        if k:
+            idx = np.linspace(0, res.x.shape[1] - 1, k).astype(int)
+            info.rollouts = np.stack([res.x[:, idx].T, res.y[:, idx].T], axis=2)
+        info.reason = "all rollouts collide" if res.all_collide else "following"
+        return res.cmd.astype(np.float64)
+
+    def _safety_stop(self, now: int, state: RobotState, info: ControlInfo, reason: str) -> np.ndarray:
+        if reason != self._stop_reason:
+            self.events.append(Event(now, "safety_stop", reason))
+        self._stop_reason = reason
+        self.optimizer.reset()
+        return self._zero(info, reason)
+
+    def _at_goal(self, state: RobotState, now: int, dt_s: float, info: ControlInfo, goal: Goal) -> np.ndarray:
+        """Inside the xy tolerance (latched, as Nav2's stateful goal checker): rotate to the goal
+        heading in place, then report reached."""
+        self._xy_reached = True
+        err = 0.0 if not goal.has_yaw else float(wrap_angle(np.float32(goal.yaw - state.yaw)))
+        if abs(err) <= self.cfg.yaw_goal_tolerance:
+            self.state = FollowerState.REACHED
+            self.mission.advance()
+            self.events.append(Event(now, "reached", f"goal ({goal.x:.2f}, {goal.y:.2f})"))
+            return self._zero(info, "goal reached")
+        wz_max = self.robot.limits.wz_max
+        wz = math.copysign(min(max(2.0 * abs(err), 0.2), wz_max), err)
+        info.reason = f"rotating to the goal heading ({err:+.2f} rad)"
+        return self._ramp(np.array([0.0, 0.0, wz]), state, dt_s)
+
+    def _ramp(self, cmd: np.ndarray, state: RobotState, dt_s: float) -> np.ndarray:
+        """Limit the change from the current velocity to the acceleration limits over ``dt_s``."""
+        dt = max(dt_s, self.cfg.model_dt)
+        step = self.model.a_max * dt
+        v0 = state.velocity
+        out = np.clip(cmd, v0 - step, v0 + step)
+        return self.model.clip_velocity(out.astype(np.float32)).astype(np.float64)
+
+    def _replan(self, pose: np.ndarray, goal: Goal, now: int) -> None:
+        self.plan = self.planner.plan(pose[:2], (goal.x, goal.y))
+        self.path = PathView(self.plan.path, self.costmap.resolution, self.planner.grid)
+        self._plan_stamp_ns = now
+        self._plan_due = False
+
+    def _remaining(self, state: RobotState) -> float:
+        """[m] distance left to the current target along the guide path (plus the straight part
+        beyond the path's end when the plan stops short)."""
+        if self.path is None or len(self.path) == 0:
+            return math.inf
+        i = int(self.path.nearest_index(np.float32(state.x), np.float32(state.y)))
+        px, py = self.path.points[i]
+        tail = self.plan.remaining - self.path.length if self.plan is not None else 0.0
+        return float(self.path.length - self.path.arc[i] + math.hypot(px - state.x, py - state.y) + max(tail, 0.0))
+
+    def _plan_heading(self, state: RobotState) -> float | None:
+        """Heading [rad] from the robot to the guide path ~1 m ahead, or None without a plan."""
+        if self.path is None or len(self.path) < 2:
+            return None
+        i = int(self.path.nearest_index(np.float32(state.x), np.float32(state.y)))
+        j = min(i + int(round(1.0 / self.path.spacing)), len(self.path) - 1)
+        tx, ty = self.path.points[j]
+        if math.hypot(tx - state.x, ty - state.y) < 1e-3:
+            return None
+        return math.atan2(ty - state.y, tx - state.x)

@@ -1,0 +1,144 @@
+"""Fast lookups of a Nav2 uint8 costmap for rollout points, including the robot's footprint.
+
+Built once per costmap update: the cost map with unknown cells replaced by a configured cost and a
+one-cell ring of that cost around it (points off the map clip onto the ring), plus, per yaw bin,
+the maximum cost under the footprint (a grey dilation with the rotated footprint), so a footprint
+check per rollout point is one gather.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import cv2
+import numpy as np
+
+from splatblox_ros.core.costmap import INSCRIBED, LETHAL, UNKNOWN
+from splatblox_ros.core.grid import Grid2D
+
+
+def points_in_convex_polygon(pts: np.ndarray, polygon: np.ndarray) -> np.ndarray:
+    """Whether points [N, 2] lie inside (or on) the convex polygon [M, 2] (either winding)."""
+    a = polygon
+    b = np.roll(polygon, -1, axis=0)
+    edge = b - a  # [M, 2]
+    rel = pts[:, None, :] - a[None]  # [N, M, 2]
+    cross = edge[None, :, 0] * rel[..., 1] - edge[None, :, 1] * rel[..., 0]  # [N, M]
+    eps = 1e-9
+    return np.all(cross >= -eps, axis=1) | np.all(cross <= eps, axis=1)
+
+
+def footprint_kernel(polygon: np.ndarray, resolution: float, yaws: np.ndarray) -> np.ndarray:
+    """uint8 kernel [k, k] (k odd, centre = robot cell): cells whose centre is inside the footprint
+    polygon [M, 2] (base_link, metres) rotated by any of ``yaws`` [rad]."""
+    r = float(np.max(np.hypot(polygon[:, 0], polygon[:, 1])))
+    h = int(np.ceil(r / resolution)) + 1
+    off = np.arange(-h, h + 1) * resolution
+    dx, dy = np.meshgrid(off, off)  # kernel[row ~ y, col ~ x]
+    pts = np.stack([dx.ravel(), dy.ravel()], axis=1)
+    inside = np.zeros(len(pts), bool)
+    for yaw in np.atleast_1d(yaws):  # a handful of orientations
+        c, s = np.cos(yaw), np.sin(yaw)
+        rot = polygon @ np.array([[c, s], [-s, c]])  # rotate the polygon by +yaw
+        inside |= points_in_convex_polygon(pts, rot)
+    return inside.reshape(dx.shape).astype(np.uint8)
+
+
+@lru_cache(maxsize=8)
+def _bin_kernels(polygon_key: tuple, resolution: float, bins: int, span: float) -> tuple[np.ndarray, ...]:
+    """Kernels of every yaw bin (cached: they depend on footprint, resolution and bins only)."""
+    polygon = np.array(polygon_key, np.float64).reshape(-1, 2)
+    half = 0.5 * span
+    return tuple(
+        footprint_kernel(polygon, resolution, np.array([k * span - half, k * span, k * span + half])) for k in range(bins)
+    )
+
+
+class CostmapView:
+    """Precomputed lookups of a costmap for rollouts.
+
+    Args:
+        grid: Grid2D of uint8 Nav2 costs [rows, cols] (254 lethal, 253 inscribed, 255 unknown),
+            in the frame the rollouts live in (``odom``).
+        footprint: [M, 2] convex footprint polygon in base_link [m] (symmetric under a half turn
+            for a rectangle centred on base_link; bins cover [0, pi) then).
+        unknown_cost: the cost [0, 254] that replaces 255 and that off-map points get.
+        yaw_bins: footprint orientations precomputed (0 = centre cost only).
+    """
+
+    def __init__(self, grid: Grid2D, footprint: np.ndarray, unknown_cost: int, yaw_bins: int = 16) -> None:
+        if grid.data.dtype != np.uint8:
+            raise ValueError(f"costmap must hold uint8 Nav2 costs, got {grid.data.dtype}")
+        self.grid = grid
+        self.resolution = float(grid.resolution)
+        self.rows, self.cols = grid.shape
+        self.unknown_cost = int(unknown_cost)
+        eff = np.where(grid.data == UNKNOWN, np.uint8(self.unknown_cost), grid.data).astype(np.uint8)
+        self.centre = np.pad(eff, 1, constant_values=self.unknown_cost)  # [rows+2, cols+2]
+        self._centre_flat = self.centre.ravel()
+        self._inv_res = np.float32(1.0 / self.resolution)
+        self._ox = np.float32(grid.origin[0] - 1.5 * self.resolution)  # padded col p <-> floor((x - ox) / res)
+        self._oy = np.float32(grid.origin[1] - 1.5 * self.resolution)
+        self.footprint = np.asarray(footprint, np.float64)
+        self.yaw_bins = int(yaw_bins)
+        self._fp_flat = None
+        if self.yaw_bins > 0:
+            sym = self._half_turn_symmetric(self.footprint)
+            self._yaw_span = (np.pi if sym else 2 * np.pi) / self.yaw_bins
+            kernels = _bin_kernels(tuple(self.footprint.ravel()), self.resolution, self.yaw_bins, self._yaw_span)
+            m = kernels[0].shape[0] // 2
+            big = np.pad(eff, m + 1, constant_values=self.unknown_cost)
+            stack = []
+            for kern in kernels:  # a few orientations, each one image-wide grey dilation
+                dil = cv2.dilate(big, kern, borderType=cv2.BORDER_CONSTANT, borderValue=self.unknown_cost)
+                stack.append(dil[m : m + self.rows + 2, m : m + self.cols + 2])
+            self.footprint_max = np.stack(stack)  # [K, rows+2, cols+2] uint8
+            self._fp_flat = self.footprint_max.ravel()
+            self._plane = (self.rows + 2) * (self.cols + 2)
+
+    @staticmethod
+    def _half_turn_symmetric(poly: np.ndarray) -> bool:
+        neg = -poly
+        d = np.linalg.norm(poly[:, None, :] - neg[None, :, :], axis=2)
+        return bool(np.all(d.min(axis=1) < 1e-9))
+
+    def flat_index(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Flat indices into the padded maps for points (x, y) [any shape, m]; off-map points land
+        on the unknown ring."""
+        col = (x - self._ox) * self._inv_res
+        row = (y - self._oy) * self._inv_res
+        np.clip(col, 0, self.cols + 1, out=col)
+        np.clip(row, 0, self.rows + 1, out=row)
+        return row.astype(np.int32) * np.int32(self.cols + 2) + col.astype(np.int32)
+
+    def centre_cost(self, flat: np.ndarray) -> np.ndarray:
+        """uint8 cost at the points' cells (unknown replaced)."""
+        return self._centre_flat.take(flat)
+
+    def yaw_bin(self, yaw: np.ndarray) -> np.ndarray:
+        """Footprint bin [int32] of headings ``yaw`` [rad]."""
+        return np.floor(yaw * np.float32(1.0 / self._yaw_span) + np.float32(0.5)).astype(np.int32) % self.yaw_bins
+
+    def footprint_cost(self, flat: np.ndarray, yaw: np.ndarray) -> np.ndarray:
+        """uint8 maximum cost under the footprint at the points' cells and headings (centre cost if
+        no bins were built)."""
+        if self._fp_flat is None:
+            return self.centre_cost(flat)
+        idx = self.yaw_bin(yaw) * np.int32(self._plane) + flat
+        return self._fp_flat.take(idx)
+
+    def pose_cost(self, x, y, yaw) -> tuple[np.ndarray, np.ndarray]:
+        """(centre cost, footprint cost) at poses (arrays or scalars)."""
+        xa = np.atleast_1d(np.asarray(x, np.float32)).copy()
+        ya = np.atleast_1d(np.asarray(y, np.float32)).copy()
+        flat = self.flat_index(xa, ya)
+        return self.centre_cost(flat), self.footprint_cost(flat, np.atleast_1d(np.asarray(yaw, np.float32)))
+
+    def in_collision(self, x, y, yaw, use_footprint: bool = True) -> np.ndarray:
+        """Collision at poses: centre inscribed or lethal, or (``use_footprint``) a lethal cell under
+        the footprint."""
+        c, f = self.pose_cost(x, y, yaw)
+        hit = c >= INSCRIBED
+        if use_footprint:
+            hit |= f >= LETHAL
+        return hit

@@ -3,8 +3,8 @@
 The mapper works on the newest data only: a cost image waits for at most one decision and a newer
 image replaces a waiting one, so stale pairs never queue up behind a slow update.
 
-Rules, with ``tolerance_ns`` the largest accepted |t_image - t_scan|:
-- Scans are kept in a short history (``history_ns`` behind the newest, at most ``max_scans``).
+Rules, with ``tolerance`` the largest accepted |t_image - t_scan|:
+- Scans are kept in a short history (``history`` behind the newest, at most ``max_scans``).
 - When an image arrives and a scan at or after its stamp is already there, the closest scan is
   final (scans arrive in stamp order, later ones are farther away): the pair is emitted if it is
   within tolerance, otherwise the image is dropped (``no_scan_within_tolerance``).
@@ -17,6 +17,7 @@ Rules, with ``tolerance_ns`` the largest accepted |t_image - t_scan|:
 
 from __future__ import annotations
 
+import math
 from collections import Counter, deque
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -33,20 +34,30 @@ class SyncConfig:
     """Settings of :class:`NearestScanSync`.
 
     Attributes:
-        tolerance_ns: largest accepted |t_image - t_scan| [ns], [0, 10 s].
-        history_ns: how far behind the newest scan scans are kept [ns], [0, 60 s].
+        tolerance: largest accepted |t_image - t_scan| [s], [0, 10].
+        history: how far behind the newest scan scans are kept [s], (0, 60].
         max_scans: most scans kept, [1, 1000].
     """
 
-    tolerance_ns: int = 60_000_000
-    history_ns: int = 3_000_000_000
+    tolerance: float = 0.06
+    history: float = 3.0
     max_scans: int = 40
 
     def __post_init__(self) -> None:
-        for name, lo, hi in (("tolerance_ns", 0, 10_000_000_000), ("history_ns", 0, 60_000_000_000), ("max_scans", 1, 1000)):
+        for name, lo, hi in (("tolerance", 0.0, 10.0), ("history", 1e-3, 60.0)):
             v = getattr(self, name)
-            if not (isinstance(v, int) and lo <= v <= hi):
-                raise ValueError(f"{name} must be an integer in [{lo}, {hi}], got {v!r}")
+            if not (isinstance(v, int | float) and math.isfinite(v) and lo <= v <= hi):
+                raise ValueError(f"{name} must be in [{lo}, {hi}] s, got {v!r}")
+        if not (isinstance(self.max_scans, int) and 1 <= self.max_scans <= 1000):
+            raise ValueError(f"max_scans must be an integer in [1, 1000], got {self.max_scans!r}")
+
+    @property
+    def tolerance_ns(self) -> int:
+        return int(round(self.tolerance * 1e9))
+
+    @property
+    def history_ns(self) -> int:
+        return int(round(self.history * 1e9))
 
 
 @dataclass(frozen=True)

@@ -11,7 +11,7 @@ MS = 1_000_000
 
 def make(tol_ms=60, **kw):
     drops = []
-    s = NearestScanSync(SyncConfig(tolerance_ns=tol_ms * MS, **kw), on_drop=lambda r, t: drops.append((r, t)))
+    s = NearestScanSync(SyncConfig(tolerance=tol_ms * 1e-3, **kw), on_drop=lambda r, t: drops.append((r, t)))
     return s, drops
 
 
@@ -85,7 +85,7 @@ def test_flush_decides_a_waiting_image_when_scans_stop():
 
 
 def test_history_is_bounded_and_time_going_back_resets():
-    s, _ = make(history_ns=250 * MS, max_scans=100)
+    s, _ = make(history=0.25, max_scans=100)
     for k in range(10):
         s.add_scan(k * 100 * MS, k)
     assert s.scan_count == 3  # 700, 800, 900 ms (within 250 ms of the newest)
@@ -108,7 +108,7 @@ def test_no_scans_at_all_drops_on_flush():
     assert drops == [("no_scan_within_tolerance", 5 * MS)]
 
 
-@pytest.mark.parametrize("field,value", [("tolerance_ns", -1), ("max_scans", 0), ("history_ns", 0.5)])
+@pytest.mark.parametrize("field,value", [("tolerance", -1.0), ("max_scans", 0), ("history", 0.0), ("max_scans", 2.5), ("tolerance", float("nan"))])
 def test_invalid_config_names_the_field(field, value):
     with pytest.raises(ValueError, match=field):
         SyncConfig(**{field: value})

@@ -74,7 +74,7 @@ class GroundConfig:
 
 
 def estimate_ground(points_odom: np.ndarray, lo_xy, hi_xy, cfg: GroundConfig = GroundConfig(),
-                    fallback_z: float | None = None) -> GroundModel:
+                    fallback_z: float | None = None, prior: Grid2D | None = None) -> GroundModel:
     """Estimate the local ground over the box ``[lo_xy, hi_xy]`` from points.
 
     Args:
@@ -83,6 +83,9 @@ def estimate_ground(points_odom: np.ndarray, lo_xy, hi_xy, cfg: GroundConfig = G
         cfg: the estimator's settings.
         fallback_z: ground height used when no point falls in the box; if None, the lowest of all
             points (or 0 with no points at all).
+        prior: an earlier estimate (odom, any lattice, NaN unknown): cells without points of their
+            own take its height before the nearest-cell fill (ground seen by earlier scans, e.g.
+            the LiDAR's blind ring around the robot).
     Returns:
         A :class:`GridGround` (or :class:`FlatGround` when there is nothing to go on).
     """
@@ -93,12 +96,19 @@ def estimate_ground(points_odom: np.ndarray, lo_xy, hi_xy, cfg: GroundConfig = G
     grid = Grid2D.centred((lo + hi) / 2.0, hi[0] - lo[0], hi[1] - lo[1], cfg.cell_size, fill=np.inf,
                           dtype=np.float64)
     row, col, inside = grid.index_of(pts[:, :2])
-    if not np.any(inside):
+    prior_h = None
+    if prior is not None:
+        X, Y = grid.cell_centres()
+        prior_h = prior.sample(np.stack([X.ravel(), Y.ravel()], axis=1)).reshape(grid.shape)
+        prior_h = np.where(np.isfinite(prior_h), prior_h, np.inf)
+    if not np.any(inside) and (prior_h is None or not np.isfinite(prior_h).any()):
         z = fallback_z if fallback_z is not None else (float(pts[:, 2].min()) if len(pts) else 0.0)
         return FlatGround(z)
     flat = grid.data.reshape(-1)
     np.minimum.at(flat, row[inside] * grid.cols + col[inside], pts[inside, 2])
     h = grid.data
+    if prior_h is not None:
+        h = np.where(np.isfinite(h), h, prior_h)
     known = np.isfinite(h)
     if not np.all(known):
         # Fill every empty cell from its nearest observed cell.

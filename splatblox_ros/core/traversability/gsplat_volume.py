@@ -1,0 +1,41 @@
+"""The ``gsplat`` cost-volume backend: a thin adapter over the Gaussian splat core (issue #5)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from splatblox_ros.core.camera import CameraModel
+from splatblox_ros.core.gsplat import GaussianMapper, GSplatConfig
+
+
+def _numpy(x) -> np.ndarray:
+    """Tensor or array -> numpy float32 on the host."""
+    if hasattr(x, "detach"):
+        x = x.detach().cpu().numpy()
+    return np.asarray(x, dtype=np.float32)
+
+
+class GSplatVolume:
+    """:class:`~splatblox_ros.core.traversability.volume.CostVolume` over ``GaussianMapper``."""
+
+    def __init__(self, cfg: GSplatConfig | None = None) -> None:
+        self.cfg = cfg or GSplatConfig()
+        self.mapper = GaussianMapper(self.cfg)
+
+    @property
+    def size(self) -> int:
+        return len(self.mapper)
+
+    def integrate(self, points_odom: np.ndarray, stamp_ns: int, cost_image: np.ndarray, camera: CameraModel,
+                  T_odom_cam: np.ndarray) -> None:
+        self.mapper.integrate(np.asarray(points_odom, dtype=np.float32), int(stamp_ns), cost_image, camera, T_odom_cam)
+
+    def optimise(self, budget_s: float | None = None) -> int:
+        return int(self.mapper.optimise(self.cfg.update_budget_s if budget_s is None else budget_s) or 0)
+
+    def sample_points(self, sample_fraction: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        xyz, cost, opacity = self.mapper.sample_points(sample_fraction)
+        return _numpy(xyz).reshape(-1, 3), _numpy(cost).reshape(-1), _numpy(opacity).reshape(-1)
+
+    def render_cost(self, camera: CameraModel, T_odom_cam: np.ndarray) -> np.ndarray | None:
+        return _numpy(self.mapper.render_cost(camera, T_odom_cam))

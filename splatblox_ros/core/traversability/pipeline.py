@@ -1,0 +1,125 @@
+"""One mapper update, ROS-free: spawn, optimise, sample, ground, grid + ESDF.
+
+:class:`TraversabilityMapper` is the algorithm object of the ``gsplat_mapper`` node (the node only
+converts messages, looks up poses and publishes), and what bag replays and benchmarks call directly.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from splatblox_ros.core.camera import CameraModel
+from splatblox_ros.core.grid import Grid2D
+from splatblox_ros.core.traversability.cost_esdf import TraversabilityConfig, TraversabilityGrids, cost_volume_esdf
+from splatblox_ros.core.traversability.ground import FlatGround, GridGround, GroundConfig, GroundModel, estimate_ground
+from splatblox_ros.core.traversability.volume import BACKENDS, CostVolume
+
+
+@dataclass(frozen=True)
+class MapperConfig:
+    """Settings of one mapper update.
+
+    Attributes:
+        backend: cost volume, one of ``BACKENDS`` ("gsplat": the paper's Gaussian splats; "projected":
+            LiDAR points painted with the cost image).
+        sample_fraction: share of ``samples_per_gaussian`` points drawn per Gaussian for the cost
+            volume [1], [0, 1]; 0 = Gaussian means only (the paper's ablation).
+        ground_memory: keep the previous ground estimate as a prior (covers the LiDAR's blind ring
+            around the robot from earlier scans).
+    """
+
+    backend: str = "gsplat"
+    sample_fraction: float = 1.0
+    ground_memory: bool = True
+
+    def __post_init__(self) -> None:
+        if self.backend not in BACKENDS:
+            raise ValueError(f"backend must be one of {list(BACKENDS)}, got {self.backend!r}")
+        if not (np.isfinite(self.sample_fraction) and 0.0 <= self.sample_fraction <= 1.0):
+            raise ValueError(f"sample_fraction must be in [0, 1], got {self.sample_fraction}")
+
+
+@dataclass
+class MapperUpdate:
+    """The result of one update.
+
+    Attributes:
+        grids: the front-region ESDF and cost grids (odom).
+        xyz, cost, opacity: the sampled cost-volume points ([M, 3] odom, [M], [M], float32).
+        timings_ms: per stage: spawn, optimise, to_points, ground, grid_esdf, total [ms].
+        iterations: optimisation iterations run.
+        size: active primitives after the update.
+    """
+
+    grids: TraversabilityGrids
+    xyz: np.ndarray
+    cost: np.ndarray
+    opacity: np.ndarray
+    timings_ms: dict[str, float] = field(default_factory=dict)
+    iterations: int = 0
+    size: int = 0
+
+
+class TraversabilityMapper:
+    """Cost volume + front-region ESDF. ``update`` per synchronised (scan, cost image) pair."""
+
+    def __init__(self, volume: CostVolume, cfg: MapperConfig | None = None, trav: TraversabilityConfig | None = None,
+                 ground: GroundConfig | None = None) -> None:
+        self.volume = volume
+        self.cfg = cfg or MapperConfig()
+        self.trav = trav or TraversabilityConfig()
+        self.ground_cfg = ground or GroundConfig()
+        self._ground_prior: Grid2D | None = None
+
+    def estimate_ground(self, points_odom: np.ndarray, T_odom_base: np.ndarray) -> GroundModel:
+        """Local ground over the front region from a scan (odom), with the previous estimate as prior."""
+        corners = self.trav.region.corners(T_odom_base)
+        pts = np.asarray(points_odom, dtype=np.float64).reshape(-1, 3)
+        pts = pts[np.all(np.isfinite(pts), axis=1)]
+        fallback = float(np.percentile(pts[:, 2], 2)) if len(pts) else float(T_odom_base[2, 3])
+        prior = self._ground_prior if self.cfg.ground_memory else None
+        model = estimate_ground(pts, corners.min(axis=0), corners.max(axis=0), self.ground_cfg, fallback_z=fallback,
+                                prior=prior)
+        if isinstance(model, GridGround):
+            self._ground_prior = model.heights
+        return model
+
+    def update(self, points_odom: np.ndarray, scan_stamp_ns: int, T_odom_base: np.ndarray, cost_image: np.ndarray,
+               camera: CameraModel, T_odom_cam: np.ndarray, ground: GroundModel | None = None) -> MapperUpdate:
+        """Integrate one pair and extract the ESDF.
+
+        Args:
+            points_odom: [N, 3] float32 LiDAR scan in odom (transformed with the scan stamp's pose).
+            scan_stamp_ns: the scan's stamp [ns].
+            T_odom_base: robot pose at the scan stamp (4x4).
+            cost_image: [H, W] float32 cost in [0, 1], NaN unknown, at the camera's resolution.
+            camera: camera model of the cost image.
+            T_odom_cam: camera optical frame pose at the image stamp (4x4).
+            ground: ground model to use; None estimates it from the scan.
+        """
+        t0 = time.perf_counter()
+        timings: dict[str, float] = {}
+        self.volume.integrate(points_odom, scan_stamp_ns, cost_image, camera, T_odom_cam)
+        t1 = time.perf_counter()
+        timings["spawn"] = 1e3 * (t1 - t0)
+        iterations = self.volume.optimise(None)  # the backend's own budget (gsplat.update_budget_s)
+        t2 = time.perf_counter()
+        timings["optimise"] = 1e3 * (t2 - t1)
+        xyz, cost, opacity = self.volume.sample_points(self.cfg.sample_fraction)
+        t3 = time.perf_counter()
+        timings["to_points"] = 1e3 * (t3 - t2)
+        if ground is None:
+            ground = self.estimate_ground(points_odom, T_odom_base)
+        t4 = time.perf_counter()
+        timings["ground"] = 1e3 * (t4 - t3)
+        grids = cost_volume_esdf(xyz, cost, opacity, T_odom_base, ground, self.trav)
+        t5 = time.perf_counter()
+        timings["grid_esdf"] = 1e3 * (t5 - t4)
+        timings["total"] = 1e3 * (t5 - t0)
+        return MapperUpdate(grids, xyz, cost, opacity, timings, int(iterations or 0), int(self.volume.size))
+
+
+__all__ = ["FlatGround", "MapperConfig", "MapperUpdate", "TraversabilityMapper"]

@@ -1,0 +1,153 @@
+"""Cost-volume backends behind one small interface.
+
+The mapper pipeline needs four things from a traversability cost volume: integrate a LiDAR scan
+with a cost image, optimise within a time budget, sample points with cost and opacity, and
+(optionally) render the cost image of a view. Two backends:
+
+- ``gsplat``: the Gaussian splat map (``splatblox_ros.core.gsplat``), the paper's method.
+- ``projected``: no splats: the LiDAR points that project into the cost image, each with the cost
+  of its pixel and opacity 1, kept in a rolling voxel map (one point per voxel, the newest). It is
+  the "semantics painted on LiDAR" baseline, and a light backend for tests of the plumbing.
+
+:func:`make_cost_volume` is the factory the node calls.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from splatblox_ros.core.camera import CameraModel
+from splatblox_ros.core.transforms import apply, invert
+
+BACKENDS = ("gsplat", "projected")
+
+
+class CostVolume(Protocol):
+    """What the traversability pipeline needs from a cost volume (odom frame throughout)."""
+
+    def integrate(self, points_odom: np.ndarray, stamp_ns: int, cost_image: np.ndarray, camera: CameraModel,
+                  T_odom_cam: np.ndarray) -> None:
+        """Add a scan ([N, 3] float32, odom) seen with a cost image ([H, W] float32 in [0, 1], NaN unknown)."""
+        ...
+
+    def optimise(self, budget_s: float | None = None) -> int:
+        """Refine the volume for at most ``budget_s`` seconds (None: the backend's default); returns the iterations run."""
+        ...
+
+    def sample_points(self, sample_fraction: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(xyz [M, 3] float32 odom, cost [M] float32, opacity [M] float32)."""
+        ...
+
+    def render_cost(self, camera: CameraModel, T_odom_cam: np.ndarray) -> np.ndarray | None:
+        """The cost image [h, w] float32 of a view (NaN where nothing renders), or None if unsupported."""
+        ...
+
+    @property
+    def size(self) -> int:
+        """Active primitives (Gaussians, or points for the projected backend)."""
+        ...
+
+
+def sample_cost_image(cost_image: np.ndarray, camera: CameraModel, points_cam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Cost of the pixel each point projects to (nearest pixel).
+
+    Args:
+        cost_image: [H, W] float32 cost in [0, 1], NaN unknown; H, W equal the camera's size.
+        camera: the camera model at the image's resolution.
+        points_cam: [N, 3] float, camera optical frame [m].
+    Returns:
+        cost [N] float32 (NaN where not seen) and seen [N] bool (in front, inside, finite cost).
+    """
+    uv, valid = camera.project(points_cam)
+    cost = np.full(len(points_cam), np.nan, dtype=np.float32)
+    if valid.any():
+        u = np.clip(np.rint(uv[valid, 0]).astype(np.int64), 0, camera.width - 1)
+        v = np.clip(np.rint(uv[valid, 1]).astype(np.int64), 0, camera.height - 1)
+        cost[valid] = cost_image[v, u]
+    seen = valid & np.isfinite(cost)
+    return cost, seen
+
+
+@dataclass(frozen=True)
+class ProjectedVolumeConfig:
+    """Settings of the ``projected`` backend.
+
+    Attributes:
+        voxel_size: one point kept per voxel [m], [0.01, 1].
+        max_points: most points kept; the oldest go first, [1000, 10_000_000].
+    """
+
+    voxel_size: float = 0.05
+    max_points: int = 400_000
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.voxel_size) and 0.01 <= self.voxel_size <= 1.0):
+            raise ValueError(f"voxel_size must be in [0.01, 1] m, got {self.voxel_size}")
+        if not (isinstance(self.max_points, int) and 1000 <= self.max_points <= 10_000_000):
+            raise ValueError(f"max_points must be an integer in [1000, 10000000], got {self.max_points!r}")
+
+
+class ProjectedVolume:
+    """LiDAR points painted with the cost image: a rolling voxel map (see the module docstring)."""
+
+    def __init__(self, cfg: ProjectedVolumeConfig = ProjectedVolumeConfig()) -> None:
+        self.cfg = cfg
+        self._xyz = np.zeros((0, 3), dtype=np.float32)
+        self._cost = np.zeros(0, dtype=np.float32)
+        self._stamp = np.zeros(0, dtype=np.int64)
+
+    @property
+    def size(self) -> int:
+        return len(self._xyz)
+
+    def integrate(self, points_odom: np.ndarray, stamp_ns: int, cost_image: np.ndarray, camera: CameraModel,
+                  T_odom_cam: np.ndarray) -> None:
+        pts = np.asarray(points_odom, dtype=np.float32).reshape(-1, 3)
+        cost, seen = sample_cost_image(cost_image, camera, apply(invert(T_odom_cam), pts))
+        xyz = np.concatenate([self._xyz, pts[seen]])
+        c = np.concatenate([self._cost, cost[seen]])
+        st = np.concatenate([self._stamp, np.full(int(seen.sum()), stamp_ns, dtype=np.int64)])
+        # One point per voxel, the newest: unique on the reversed arrays keeps the last occurrence.
+        keys = np.floor(xyz / self.cfg.voxel_size).astype(np.int64)
+        _, first_rev = np.unique(keys[::-1], axis=0, return_index=True)
+        keep = np.sort(len(xyz) - 1 - first_rev)
+        if len(keep) > self.cfg.max_points:
+            keep = keep[np.argsort(st[keep], kind="stable")[-self.cfg.max_points:]]
+            keep.sort()
+        self._xyz, self._cost, self._stamp = xyz[keep], c[keep], st[keep]
+
+    def optimise(self, budget_s: float | None = None) -> int:
+        return 0
+
+    def sample_points(self, sample_fraction: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        return self._xyz.copy(), self._cost.copy(), np.ones(len(self._cost), dtype=np.float32)
+
+    def render_cost(self, camera: CameraModel, T_odom_cam: np.ndarray) -> np.ndarray | None:
+        """Nearest-point z-buffer splat of the stored points (one pixel each)."""
+        img = np.full((camera.height, camera.width), np.nan, dtype=np.float32)
+        if not len(self._xyz):
+            return img
+        pc = apply(invert(T_odom_cam), self._xyz)
+        uv, valid = camera.project(pc)
+        if not valid.any():
+            return img
+        u = np.clip(np.rint(uv[valid, 0]).astype(np.int64), 0, camera.width - 1)
+        v = np.clip(np.rint(uv[valid, 1]).astype(np.int64), 0, camera.height - 1)
+        z = pc[valid, 2]
+        order = np.argsort(-z)  # far first, so nearer points overwrite
+        img[v[order], u[order]] = self._cost[valid][order]
+        return img
+
+
+def make_cost_volume(backend: str, gsplat_cfg=None, projected_cfg: ProjectedVolumeConfig | None = None) -> CostVolume:
+    """Build a cost volume by name (``BACKENDS``)."""
+    if backend == "projected":
+        return ProjectedVolume(projected_cfg or ProjectedVolumeConfig())
+    if backend == "gsplat":
+        from splatblox_ros.core.traversability.gsplat_volume import GSplatVolume  # torch only when asked for
+
+        return GSplatVolume(gsplat_cfg)
+    raise ValueError(f"backend must be one of {list(BACKENDS)}, got {backend!r}")

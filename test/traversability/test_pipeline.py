@@ -1,0 +1,80 @@
+"""TraversabilityMapper end to end without ROS, on the projected backend and the small scene."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from splatblox_ros.core.robot import load_robot
+from splatblox_ros.core.transforms import pose2d
+from splatblox_ros.core.traversability import GroundConfig, TraversabilityConfig
+from splatblox_ros.core.traversability.pipeline import MapperConfig, TraversabilityMapper
+from splatblox_ros.core.traversability.volume import ProjectedVolume, make_cost_volume
+from test.traversability.scene import GRASS, PILLAR, cost_image, scene_points
+
+
+@pytest.fixture(scope="module")
+def setup():
+    robot = load_robot("ghost")
+    cam = robot.camera_model()
+    T_odom_base = pose2d(0.0, 0.0, 0.0, z=0.5)
+    T_odom_cam = T_odom_base @ robot.T_base_camera
+    frame = scene_points()
+    return cam, T_odom_base, T_odom_cam, frame, cost_image(frame, cam, T_odom_cam)
+
+
+def test_update_produces_the_scene_esdf_and_stage_timings(setup):
+    cam, T_odom_base, T_odom_cam, frame, img = setup
+    m = TraversabilityMapper(make_cost_volume("projected"), MapperConfig(backend="projected"))
+    up = m.update(frame.points_odom, 1_000, T_odom_base, img, cam, T_odom_cam)
+    assert set(up.timings_ms) == {"spawn", "optimise", "to_points", "ground", "grid_esdf", "total"}
+    assert up.size == len(up.xyz) > 10_000
+    g = up.grids.esdf
+    px, py, pr = PILLAR
+    assert g.sample(np.array([[px - pr + 0.02, py]]))[0] <= 0
+    assert g.sample(np.array([[px - 0.8, py]]))[0] == pytest.approx(0.6, abs=0.1)
+    assert 0 < g.sample(np.array([GRASS[:2]]))[0] <= 1.0 + 1e-6
+    assert g.z == pytest.approx(0.0, abs=0.05)  # slice at the ground under the robot
+
+
+def test_points_outside_the_camera_view_get_no_cost(setup):
+    cam, T_odom_base, T_odom_cam, frame, img = setup
+    vol = ProjectedVolume()
+    behind = frame.points_odom[frame.points_odom[:, 0] < -0.5]
+    vol.integrate(behind, 0, img, cam, T_odom_cam)
+    assert vol.size == 0
+    vol.integrate(frame.points_odom, 1, img, cam, T_odom_cam)
+    xyz, cost, opac = vol.sample_points(1.0)
+    assert len(xyz) > 0 and np.isfinite(cost).all() and (opac == 1).all()
+    # One point per 5 cm voxel: integrating the same scan again does not grow the map.
+    n = vol.size
+    vol.integrate(frame.points_odom, 2, img, cam, T_odom_cam)
+    assert vol.size == n
+
+
+def test_ground_memory_covers_the_blind_ring(setup):
+    """With the area near the robot unseen by the current scan, the previous estimate fills it."""
+    cam, T_odom_base, T_odom_cam, frame, img = setup
+    raised = frame.points_odom.copy()
+    raised[:, 2] += 0.3  # terrain 0.3 m higher than where the robot stands
+    near = np.hypot(raised[:, 0], raised[:, 1]) < 2.5
+    far_only = raised[~near]
+    for memory in (True, False):
+        m = TraversabilityMapper(make_cost_volume("projected"), MapperConfig(backend="projected", ground_memory=memory),
+                                 TraversabilityConfig(), GroundConfig())
+        m.estimate_ground(raised, T_odom_base)  # an earlier scan saw the ground near the robot ...
+        # ... but with a dip there now: the current scan has points only far away, 0.3 m lower.
+        near_low = far_only.copy()
+        near_low[:, 2] -= 0.3
+        ground = m.estimate_ground(near_low, T_odom_base)
+        z = ground.height_at(np.array([[1.0, 0.0]]))[0]
+        assert z == pytest.approx(0.3 if memory else 0.0, abs=0.05)
+
+
+def test_bad_mapper_config_names_the_field():
+    with pytest.raises(ValueError, match="backend"):
+        MapperConfig(backend="voxblox")
+    with pytest.raises(ValueError, match="sample_fraction"):
+        MapperConfig(sample_fraction=-0.1)
+    with pytest.raises(ValueError, match="backend"):
+        make_cost_volume("voxblox")

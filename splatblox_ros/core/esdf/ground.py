@@ -1,0 +1,465 @@
+"""Robust local ground height from one LiDAR scan, for uneven and sloped terrain.
+
+A flat ground plane fails on hills, ditches and banks, so the ground is a height field on a
+coarse lattice (``GroundConfig.cell_size``, 0.5 m by default), estimated in three vectorised
+stages:
+
+1. **Low quantile per cell.** The ``low_quantile`` height of the points in each coarse cell (a
+   low quantile, not the minimum, so single points below the surface from multipath do not drag
+   the ground down).
+2. **Slope cone.** Ground cannot rise faster than ``max_slope_deg`` between cells:
+   ``g(c) = min_n (z_low(n) + tan(max_slope) * |c - n|)``, computed with iterated grey erosion
+   under a 3x3 cone. A cell whose low quantile sits above that bound by more than
+   ``ground_tolerance`` saw no ground (a car roof, the upper part of a wall, a canopy) and is
+   marked unsupported; its ground comes from its neighbours instead.
+3. **Plane refit.** Points within a band around the stage-2 surface are ground inliers; a
+   least-squares plane per cell (ridge-regularised so one scan line across a cell still gives a
+   stable estimate) gives the height at the cell centre. Done twice with a tightening band.
+   This removes the low bias that a quantile has on a slope.
+
+Cells without ground support take the height of the nearest supported cell within
+``fill_radius``; beyond it they are NaN. Heights are in the points' frame (``odom``), metres.
+
+``estimate_ground(points_odom, grid_spec)`` returns a ``Grid2D`` of ground height on any lattice
+(bilinear interpolation between coarse cell centres); ``estimate_ground_coarse`` returns the
+coarse ``GroundEstimate`` that the LiDAR ESDF mapper keeps and fuses over time.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage
+
+from splatblox_ros.core.grid import Grid2D
+
+_BIG = np.float32(1e6)  # stands in for "no value" inside min-filters
+
+
+def _check(name: str, value: float, lo: float, hi: float, lo_open: bool = False) -> None:
+    ok = (value > lo if lo_open else value >= lo) and value <= hi and math.isfinite(value)
+    if not ok:
+        bracket = "(" if lo_open else "["
+        raise ValueError(f"{name} must be in {bracket}{lo}, {hi}], got {value}")
+
+
+@dataclass(frozen=True)
+class GroundConfig:
+    """Ground estimation parameters.
+
+    Attributes:
+        cell_size: [m] coarse ground lattice spacing.
+        max_slope_deg: [deg] steepest slope still followed as ground.
+        low_quantile: [1] quantile of a cell's heights taken as its stage-1 ground.
+        min_points: [1] points a cell needs for a stage-1 value (and for a plane fit).
+        ground_tolerance: [m] half-width of the final inlier band around the ground surface;
+            also how far above the slope cone a cell's low quantile may sit before the cell is
+            treated as having no visible ground.
+        fill_radius: [m] how far the nearest supported cell's height is extended into cells
+            without ground support; NaN beyond.
+        ridge: [1] plane-fit regulariser as a fraction of a well-spread cell's variance
+            (cell_size^2 / 12); keeps fits stable for points on one scan line.
+        column_size: [m] side of the vertical columns used to reject walls: a point more than
+            ``ground_tolerance`` above the lowest point of its column is never a ground inlier
+            (the foot of a wall or trunk is, the rest of it is not).
+    """
+
+    cell_size: float = 0.5
+    max_slope_deg: float = 30.0
+    low_quantile: float = 0.05
+    min_points: int = 1
+    ground_tolerance: float = 0.12
+    fill_radius: float = 4.0
+    ridge: float = 0.1
+    column_size: float = 0.1
+
+    def __post_init__(self) -> None:
+        _check("cell_size", self.cell_size, 0.0, 10.0, lo_open=True)
+        _check("max_slope_deg", self.max_slope_deg, 0.0, 80.0, lo_open=True)
+        _check("low_quantile", self.low_quantile, 0.0, 0.5)
+        _check("min_points", self.min_points, 1, 1000)
+        _check("ground_tolerance", self.ground_tolerance, 0.0, 2.0, lo_open=True)
+        _check("fill_radius", self.fill_radius, 0.0, 1000.0)
+        _check("ridge", self.ridge, 0.0, 100.0)
+        _check("column_size", self.column_size, 0.0, 10.0, lo_open=True)
+
+    @property
+    def max_slope(self) -> float:
+        """tan(max_slope_deg): the largest height change per metre."""
+        return math.tan(math.radians(self.max_slope_deg))
+
+
+@dataclass
+class GroundEstimate:
+    """A coarse ground height field.
+
+    Attributes:
+        height: [rows, cols] float32 ground height [m] at cell centres, NaN where unknown
+            (no support within ``fill_radius``).
+        supported: [rows, cols] bool, cells whose height came from their own ground points
+            (or from the prior), not from filling.
+        n_ground: [rows, cols] int32 number of ground inlier points per cell this scan.
+        origin: (x, y) of cell (0, 0)'s centre [m].
+        cell_size: lattice spacing [m].
+    """
+
+    height: np.ndarray
+    supported: np.ndarray
+    n_ground: np.ndarray
+    origin: tuple[float, float]
+    cell_size: float
+
+    def grid(self) -> Grid2D:
+        """The coarse height field as a ``Grid2D``."""
+        return Grid2D(self.height, self.origin, self.cell_size)
+
+    def height_at(self, xy: np.ndarray) -> np.ndarray:
+        """Ground height [N] float32 at points ``xy`` [N, 2] (bilinear, NaN-aware; NaN where unknown)."""
+        return bilinear(self.height, self.origin, self.cell_size, xy)
+
+
+def bilinear(values: np.ndarray, origin: tuple[float, float], spacing: float, xy: np.ndarray) -> np.ndarray:
+    """NaN-aware bilinear interpolation of a lattice at points.
+
+    Args:
+        values: [rows, cols] float lattice values at cell centres (row ~ +y, col ~ +x), NaN unknown.
+        origin: (x, y) of cell (0, 0)'s centre [m]; spacing: lattice spacing [m].
+        xy: [N, 2] query points [m].
+
+    Returns:
+        [N] float32: the weighted mean of the valid corners (weights renormalised), NaN when no
+        corner is valid. Points outside the lattice clamp to its border cells.
+    """
+    rows, cols = values.shape
+    xy = np.asarray(xy, dtype=np.float64)
+    fx = np.clip((xy[:, 0] - origin[0]) / spacing, 0.0, cols - 1.0)
+    fy = np.clip((xy[:, 1] - origin[1]) / spacing, 0.0, rows - 1.0)
+    c0 = np.minimum(np.floor(fx).astype(np.int64), max(cols - 2, 0))
+    r0 = np.minimum(np.floor(fy).astype(np.int64), max(rows - 2, 0))
+    c1 = np.minimum(c0 + 1, cols - 1)
+    r1 = np.minimum(r0 + 1, rows - 1)
+    ax = (fx - c0).astype(np.float32)
+    ay = (fy - r0).astype(np.float32)
+    acc = np.zeros(len(xy), dtype=np.float32)
+    wsum = np.zeros(len(xy), dtype=np.float32)
+    for r, c, w in ((r0, c0, (1 - ax) * (1 - ay)), (r0, c1, ax * (1 - ay)), (r1, c0, (1 - ax) * ay), (r1, c1, ax * ay)):
+        v = values[r, c]
+        ok = np.isfinite(v)
+        w = np.where(ok, w, 0.0).astype(np.float32)
+        acc += w * np.where(ok, v, 0.0)
+        wsum += w
+    with np.errstate(invalid="ignore", divide="ignore"):
+        out = acc / wsum
+    out[wsum <= 1e-6] = np.nan
+    return out.astype(np.float32)
+
+
+def _cell_index(xy: np.ndarray, origin: tuple[float, float], cell: float, shape: tuple[int, int]):
+    """Flat coarse-cell index [N] int64 of points and whether they fall inside."""
+    col = np.floor((xy[:, 0] - origin[0]) / cell + 0.5).astype(np.int64)
+    row = np.floor((xy[:, 1] - origin[1]) / cell + 0.5).astype(np.int64)
+    inside = (row >= 0) & (row < shape[0]) & (col >= 0) & (col < shape[1])
+    return row * shape[1] + col, inside
+
+
+def _low_quantile(flat: np.ndarray, z: np.ndarray, ncell: int, q: float, min_points: int) -> np.ndarray:
+    """Per-cell q-quantile of z [ncell] float32 (NaN for cells with fewer than min_points)."""
+    out = np.full(ncell, np.nan, dtype=np.float32)
+    if len(flat) == 0:
+        return out
+    order = np.lexsort((z, flat))
+    fs, zs = flat[order], z[order]
+    cells, start, count = np.unique(fs, return_index=True, return_counts=True)
+    pick = start + np.floor(q * (count - 1)).astype(np.int64)
+    ok = count >= min_points
+    out[cells[ok]] = zs[pick[ok]]
+    return out
+
+
+def slope_cone(z: np.ndarray, step: float, max_iter: int | None = None) -> np.ndarray:
+    """Lower envelope of cones: ``min_n (z[n] + step * d(c, n) / spacing)`` over the 8-connected chamfer metric.
+
+    Args:
+        z: [rows, cols] float32 heights, NaN where none.
+        step: [m] allowed rise per lattice spacing (tan(max_slope) * spacing).
+        max_iter: erosion passes (default: until stable, at most rows + cols).
+
+    Returns:
+        [rows, cols] float32 bound, NaN where no cell had a value.
+    """
+    g = np.where(np.isfinite(z), z, _BIG).astype(np.float32)
+    d = np.array([[math.sqrt(2), 1, math.sqrt(2)], [1, 0, 1], [math.sqrt(2), 1, math.sqrt(2)]], dtype=np.float32)
+    structure = -step * d  # grey_erosion takes min(input - structure)
+    n = max_iter if max_iter is not None else z.shape[0] + z.shape[1]
+    for _ in range(n):  # passes over the whole lattice, not a loop over cells
+        nxt = ndimage.grey_erosion(g, structure=structure, mode="nearest")
+        if np.array_equal(nxt, g):
+            break
+        g = nxt
+    g[g >= _BIG * 0.5] = np.nan
+    return g
+
+
+def _column_min(pts: np.ndarray, size: float) -> np.ndarray:
+    """Lowest z [N] of each point's vertical column (square columns of side ``size``)."""
+    if len(pts) == 0:
+        return np.zeros(0, dtype=np.float32)
+    ij = np.floor(pts[:, :2] / size).astype(np.int64)
+    key = (ij[:, 0] << 32) ^ (ij[:, 1] & 0xFFFFFFFF)
+    _, inv = np.unique(key, return_inverse=True)
+    zmin = np.full(inv.max() + 1, np.inf, dtype=np.float32)
+    np.minimum.at(zmin, inv, pts[:, 2])
+    return zmin[inv]
+
+
+def _plane_fit(
+    flat: np.ndarray, xy: np.ndarray, z: np.ndarray, shape: tuple[int, int], origin: tuple[float, float], cfg: GroundConfig
+) -> tuple[np.ndarray, np.ndarray]:
+    """Ground height at each cell centre from a plane through the inlier points of its 3x3 cells.
+
+    Moving least squares: per-cell point moments (bincount) are summed over the 3x3
+    neighbourhood (box filter) and one ridge-regularised 3x3 system per cell is solved, so a cell
+    with a single point, or with points on one scan line, still gets its slope from its
+    neighbours. Exact on planar ground.
+
+    Args:
+        flat: [M] int64 flat cell index of each inlier point; xy: [M, 2] [m]; z: [M] [m].
+
+    Returns:
+        (height [rows, cols] float32, NaN where the cell has fewer than ``min_points`` own
+        inliers; own inlier count [rows, cols] int32).
+    """
+    rows, cols = shape
+    ncell = rows * cols
+    c = cfg.cell_size
+    count = np.bincount(flat, minlength=ncell).reshape(shape)
+    out = np.full(shape, np.nan, dtype=np.float32)
+    if len(flat) == 0:
+        return out, count.astype(np.int32)
+    # coordinates relative to the lattice origin, in metres
+    x = xy[:, 0].astype(np.float64) - origin[0]
+    y = xy[:, 1].astype(np.float64) - origin[1]
+    zz = z.astype(np.float64)
+
+    def mom(w=None):
+        m = np.bincount(flat, weights=w, minlength=ncell).reshape(shape).astype(np.float64)
+        return ndimage.uniform_filter(m, size=3, mode="constant", cval=0.0) * 9.0
+
+    n, sx, sy, sz = mom(), mom(x), mom(y), mom(zz)
+    sxx, syy, sxy, sxz, syz = mom(x * x), mom(y * y), mom(x * y), mom(x * zz), mom(y * zz)
+    zmin = np.full(ncell, np.inf)
+    zmax = np.full(ncell, -np.inf)
+    np.minimum.at(zmin, flat, zz)
+    np.maximum.at(zmax, flat, zz)
+    zmin = ndimage.minimum_filter(zmin.reshape(shape), size=3, mode="nearest")
+    zmax = ndimage.maximum_filter(zmax.reshape(shape), size=3, mode="nearest")
+
+    own = count >= max(cfg.min_points, 1)
+    if not own.any():
+        return out, count.astype(np.int32)
+    r_i, c_i = np.nonzero(own)
+    cx, cy = c_i * c, r_i * c  # cell centres relative to the origin
+    N, Sx, Sy, Sz = n[own], sx[own], sy[own], sz[own]
+    # moments about the cell centre
+    mx, my = Sx - cx * N, Sy - cy * N
+    mxx = sxx[own] - 2 * cx * Sx + cx * cx * N
+    myy = syy[own] - 2 * cy * Sy + cy * cy * N
+    mxy = sxy[own] - cx * Sy - cy * Sx + cx * cy * N
+    mxz, myz = sxz[own] - cx * Sz, syz[own] - cy * Sz
+    lam = cfg.ridge * N * c * c / 12.0 + 1e-9
+    A = np.stack([np.stack([N, mx, my], -1), np.stack([mx, mxx + lam, mxy], -1), np.stack([my, mxy, myy + lam], -1)], -2)
+    b = np.stack([Sz, mxz, myz], -1)
+    sol = np.linalg.solve(A, b[..., None])[..., 0]
+    h, gx, gy = sol[:, 0], sol[:, 1], sol[:, 2]
+    steep = np.hypot(gx, gy) > cfg.max_slope
+    h = np.where(steep, Sz / N, h)  # a fit steeper than ground can be is not ground: the mean height instead
+    slack = cfg.max_slope * c
+    h = np.clip(h, zmin[own] - slack, zmax[own] + slack)
+    out[own] = h.astype(np.float32)
+    return out, count.astype(np.int32)
+
+
+def estimate_ground_coarse(
+    points: np.ndarray,
+    origin: tuple[float, float],
+    shape: tuple[int, int],
+    cfg: GroundConfig = GroundConfig(),
+    prior: np.ndarray | None = None,
+) -> GroundEstimate:
+    """Ground height field on a coarse lattice from one scan.
+
+    Args:
+        points: [N, 3] float32 points in a z-up frame (``odom``) [m], NaN-free.
+        origin: (x, y) of coarse cell (0, 0)'s centre [m]; shape: (rows, cols) of the lattice.
+        cfg: ground parameters (``cfg.cell_size`` is the lattice spacing).
+        prior: optional [rows, cols] float32 ground heights from earlier scans (NaN unknown):
+            used where this scan has no ground support, and as a bound for the slope cone.
+
+    Returns:
+        ``GroundEstimate`` on the lattice.
+    """
+    rows, cols = shape
+    ncell = rows * cols
+    c = cfg.cell_size
+    pts = np.asarray(points, dtype=np.float32).reshape(-1, 3)
+    flat, inside = _cell_index(pts[:, :2], origin, c, shape)
+    flat, pts = flat[inside], pts[inside]
+    z = pts[:, 2]
+    step = cfg.max_slope * c
+
+    # Stage 1: low quantile per cell; stage 2: slope cone (prior cells take part as bounds).
+    z_low = _low_quantile(flat, z, ncell, cfg.low_quantile, cfg.min_points).reshape(shape)
+    cone_in = z_low if prior is None else np.where(np.isfinite(z_low), z_low, prior)
+    if prior is not None:
+        cone_in = np.fmin(cone_in, np.where(np.isfinite(prior), prior + cfg.ground_tolerance, np.nan))
+    bound = slope_cone(cone_in, step)
+    seen = np.isfinite(z_low) & (z_low <= bound + cfg.ground_tolerance)
+    g0 = np.where(seen, np.fmin(z_low, bound), np.nan).astype(np.float32)
+
+    # Stage 3: inlier band around the surface, plane refit, twice with a tightening band.
+    vertical_ok = (z - _column_min(pts, cfg.column_size)) <= cfg.ground_tolerance
+    est = g0
+    n_ground = np.zeros(shape, dtype=np.int32)
+    for above in (cfg.ground_tolerance + step * 0.5, cfg.ground_tolerance):
+        g_pts = bilinear(est, origin, c, pts[:, :2])
+        dz = z - g_pts
+        inl = vertical_ok & np.isfinite(dz) & (dz >= -cfg.ground_tolerance - step * 0.5) & (dz <= above)
+        h, n_ground = _plane_fit(flat[inl], pts[inl, :2], z[inl], shape, origin, cfg)
+        # keep only cells whose own stage-2 value was a ground observation
+        est = np.where(np.isfinite(g0), np.where(np.isfinite(h), h, g0), np.nan).astype(np.float32)
+
+    supported = np.isfinite(est)
+    if prior is not None:
+        use_prior = ~supported & np.isfinite(prior)
+        est = np.where(use_prior, prior, est).astype(np.float32)
+        supported = supported | use_prior
+    height = fill_ground(est, supported, cfg.fill_radius / c)
+    return GroundEstimate(height.astype(np.float32), supported, n_ground, (float(origin[0]), float(origin[1])), c)
+
+
+def _fill_nearest(values: np.ndarray, valid: np.ndarray, radius_cells: float) -> np.ndarray:
+    """Values with invalid cells taken from the nearest valid cell within ``radius_cells``; NaN beyond."""
+    if valid.all():
+        return values.astype(np.float32, copy=True)
+    if not valid.any():
+        return np.full(values.shape, np.nan, dtype=np.float32)
+    dist, (ri, ci) = ndimage.distance_transform_edt(~valid, return_indices=True)
+    out = values[ri, ci].astype(np.float32)
+    out[dist > radius_cells] = np.nan
+    return out
+
+
+def fill_ground(values: np.ndarray, valid: np.ndarray, radius_cells: float, min_cells: int = 1) -> np.ndarray:
+    """Fill cells without ground support by a local plane through the supported cells around them.
+
+    For each unsupported cell, a least-squares plane through the supported cell heights in the
+    (2r+1) x (2r+1) window around it (r = ``radius_cells``), ridge-regularised, is evaluated at
+    the cell (moving least squares, with box-filter moments, so it is exact on planar ground and
+    costs the same for any window). Cells with fewer than ``min_cells`` supported cells in their
+    window take the nearest supported cell's height; cells farther than ``radius_cells`` from any
+    supported cell are NaN.
+
+    Args:
+        values: [rows, cols] float32 heights [m] (only ``valid`` cells are read).
+        valid: [rows, cols] bool supported cells.
+        radius_cells: fill radius in cells.
+
+    Returns:
+        [rows, cols] float32 heights, NaN where nothing is within reach.
+    """
+    near = _fill_nearest(values, valid, radius_cells)
+    if valid.all() or not valid.any():
+        return near
+    r = max(1, int(math.ceil(radius_cells)))
+    size = 2 * r + 1
+    rows, cols = values.shape
+    yy, xx = np.mgrid[0:rows, 0:cols].astype(np.float64)
+    w = valid.astype(np.float64)
+    h = np.where(valid, values, 0.0).astype(np.float64)
+
+    def box(a):
+        return ndimage.uniform_filter(a, size=size, mode="constant", cval=0.0) * (size * size)
+
+    sw, sx, sy = box(w), box(w * xx), box(w * yy)
+    sxx, syy, sxy = box(w * xx * xx), box(w * yy * yy), box(w * xx * yy)
+    sh, sxh, syh = box(w * h), box(w * xx * h), box(w * yy * h)
+    # moments about each cell's own position (dx = x_n - x_c)
+    mx = sx - xx * sw
+    my = sy - yy * sw
+    mxx = sxx - 2 * xx * sx + xx * xx * sw
+    myy = syy - 2 * yy * sy + yy * yy * sw
+    mxy = sxy - xx * sy - yy * sx + xx * yy * sw
+    mxh = sxh - xx * sh
+    myh = syh - yy * sh
+    lam = 0.05 * np.maximum(sw, 1.0)  # ridge on the slope terms [cells^2 per supported cell]
+    A = np.stack(
+        [np.stack([sw, mx, my], -1), np.stack([mx, mxx + lam, mxy], -1), np.stack([my, mxy, myy + lam], -1)], -2
+    )
+    b = np.stack([sh, mxh, myh], -1)
+    todo = ~valid & np.isfinite(near) & (sw >= min_cells)
+    out = near.copy()
+    if todo.any():
+        A_t, b_t = A[todo], b[todo]
+        det_ok = np.abs(np.linalg.det(A_t)) > 1e-9
+        sol = np.zeros_like(b_t)
+        sol[det_ok] = np.linalg.solve(A_t[det_ok], b_t[det_ok][..., None])[..., 0]
+        fill = np.where(det_ok, sol[:, 0], out[todo])
+        out[todo] = fill.astype(np.float32)
+    return out
+
+
+def coarse_lattice_for(grid_spec: Grid2D, cell_size: float) -> tuple[tuple[float, float], tuple[int, int]]:
+    """A coarse lattice (origin, shape) of spacing ``cell_size`` whose cells tile ``grid_spec``'s extent."""
+    x0 = grid_spec.origin[0] - 0.5 * grid_spec.resolution
+    y0 = grid_spec.origin[1] - 0.5 * grid_spec.resolution
+    cols = max(1, int(math.ceil(grid_spec.cols * grid_spec.resolution / cell_size - 1e-9)))
+    rows = max(1, int(math.ceil(grid_spec.rows * grid_spec.resolution / cell_size - 1e-9)))
+    return (x0 + 0.5 * cell_size, y0 + 0.5 * cell_size), (rows, cols)
+
+
+def upsample(est: GroundEstimate, grid_spec: Grid2D) -> Grid2D:
+    """The coarse field sampled at ``grid_spec``'s cell centres (bilinear), NaN where the
+    containing coarse cell is unknown."""
+    xs, ys = grid_spec.xs(), grid_spec.ys()
+    # Separable: interpolate along x for every coarse row, then along y (exact bilinear).
+    rows, cols = est.height.shape
+    c = est.cell_size
+    fx = np.clip((xs - est.origin[0]) / c, 0.0, cols - 1.0)
+    fy = np.clip((ys - est.origin[1]) / c, 0.0, rows - 1.0)
+    X, Y = np.meshgrid(xs, ys)
+    h = bilinear(est.height, est.origin, c, np.stack([X.ravel(), Y.ravel()], axis=1)).reshape(grid_spec.shape)
+    # cells whose own coarse cell is unknown stay NaN (no bleeding across the boundary)
+    own_c = np.clip(np.floor(fx + 0.5).astype(np.int64), 0, cols - 1)
+    own_r = np.clip(np.floor(fy + 0.5).astype(np.int64), 0, rows - 1)
+    known = np.isfinite(est.height)[own_r[:, None], own_c[None, :]]
+    h = np.where(known, h, np.nan).astype(np.float32)
+    return Grid2D(h, grid_spec.origin, grid_spec.resolution, grid_spec.z)
+
+
+def estimate_ground(
+    points_odom: np.ndarray, grid_spec: Grid2D, cfg: GroundConfig = GroundConfig(), prior: Grid2D | None = None
+) -> Grid2D:
+    """Ground height per cell of ``grid_spec`` from one scan.
+
+    Args:
+        points_odom: [N, 3] float32 points in ``odom`` (z up) [m]; NaN rows are ignored.
+        grid_spec: the output lattice (its ``data`` is not read; its shape, origin and resolution are).
+        cfg: ground parameters.
+        prior: optional earlier ground estimate on any lattice (sampled onto the coarse one).
+
+    Returns:
+        ``Grid2D`` float32 [rows, cols] of ground height [m] on ``grid_spec``'s lattice, NaN where
+        no ground support lies within ``cfg.fill_radius``.
+    """
+    pts = np.asarray(points_odom, dtype=np.float32).reshape(-1, 3)
+    pts = pts[np.isfinite(pts).all(axis=1)]
+    origin, shape = coarse_lattice_for(grid_spec, cfg.cell_size)
+    prior_c = None
+    if prior is not None:
+        yy, xx = np.mgrid[0 : shape[0], 0 : shape[1]]
+        centres = np.stack([origin[0] + xx.ravel() * cfg.cell_size, origin[1] + yy.ravel() * cfg.cell_size], axis=1)
+        prior_c = prior.sample(centres).astype(np.float32).reshape(shape)
+    est = estimate_ground_coarse(pts, origin, shape, cfg, prior_c)
+    return upsample(est, grid_spec)

@@ -1,0 +1,492 @@
+"""Rolling 360-degree 2D ESDF from LiDAR alone: the CPU counterpart of nvblox's LiDAR ESDF.
+
+One object, one entry method (``LidarEsdfMapper.integrate``), a typed config. Per scan:
+
+1. **Points to odom.** Range-gated (``min_range`` drops the robot's own body), transformed with
+   the pose at the scan stamp, or with per-point times and pose knots (``deskew``).
+2. **Re-centre.** The map is a window of ``size_x`` x ``size_y`` metres on the odom lattice
+   (cell centres at ``(i + 0.5) * resolution``), moved in whole ground cells when the sensor is
+   more than ``recenter_distance`` from its centre; the overlap is kept.
+3. **Ground.** ``estimate_ground_coarse`` (slope-tolerant local ground height field) with the
+   map's ground so far as prior; the map's ground is a running mean per coarse cell.
+4. **Classify.** Height above local ground: ``[min_obstacle_height, max_obstacle_height]`` is
+   obstacle (the band from the robot preset: a few cm above ground up to the robot's height
+   plus a margin); below is ground/traversable; above is overhang and ignored.
+5. **Integrate with free-space clearing (log-odds).** Every obstacle point's cell gets a hit.
+   Space the beams crossed is cleared per azimuth sector: in each of ``azimuth_bins`` sectors
+   around the sensor, cells closer than ``min(farthest ground/obstacle return, nearest obstacle
+   return) - clear_margin`` get a miss (the 2D projection of ray casting, as Nav2's obstacle
+   layer does it, vectorised over cells with a precomputed polar table instead of walking
+   32k rays). Log-odds are clamped so an obstacle that left the scene is cleared within
+   ``ceil(log_odds_max / -log_odds_miss)`` scans (4 with the defaults).
+6. **ESDF on demand.** ``esdf()`` runs the exact signed EDT (``signed_distance``) on the
+   occupied cells; never-observed cells are NaN.
+
+Frames: everything the mapper returns is in ``odom``; ``Grid2D`` conventions (row ~ +y,
+col ~ +x, origin = centre of cell (0, 0)).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from splatblox_ros.core.esdf.deskew import deskew
+from splatblox_ros.core.esdf.distance import signed_distance
+from splatblox_ros.core.esdf.ground import (
+    GroundConfig,
+    GroundEstimate,
+    _check,
+    _fill_nearest,
+    bilinear,
+    estimate_ground_coarse,
+    fill_ground,
+    upsample,
+)
+from splatblox_ros.core.grid import Grid2D
+
+
+@dataclass(frozen=True)
+class LidarEsdfConfig:
+    """LiDAR ESDF parameters (lengths in metres).
+
+    Attributes:
+        size_x, size_y: [m] extent of the rolling window (40 m x 40 m).
+        resolution: [m] cell size (5 cm).
+        recenter_distance: [m] sensor offset from the window centre that triggers a re-centre.
+        min_range, max_range: [m] points outside this range from the sensor are dropped
+            (``min_range`` removes returns from the robot itself).
+        min_obstacle_height: [m] lowest obstacle height above the local ground.
+        max_obstacle_height: [m] highest; 0 = the robot preset's height + ``height_margin``.
+        height_margin: [m] added to the robot height when ``max_obstacle_height`` is 0.
+        azimuth_bins: [1] sectors of the free-space clearing.
+        clear_erode_bins: [1] a sector's clearing range is the minimum over this many
+            neighbouring sectors on each side (keeps clearing from grazing obstacle edges).
+        clear_margin: [m] cells this close to a sector's first return are not cleared.
+        clear_max_range: [m] no clearing beyond this range from the sensor.
+        log_odds_hit, log_odds_miss: [1] log-odds update of a hit (> 0) and of a miss (< 0).
+        log_odds_min, log_odds_max: [1] clamping bounds.
+        occupied_threshold: [1] cells with log-odds above it are obstacles.
+        ground_weight_max: [scans] the ground map's running mean saturates at this many scans.
+        edt_threads: [1] threads of the distance transform.
+        deskew_knots: [1] pose knots per scan for motion compensation.
+        ground: the local ground estimator's parameters.
+    """
+
+    size_x: float = 40.0
+    size_y: float = 40.0
+    resolution: float = 0.05
+    recenter_distance: float = 2.0
+    min_range: float = 0.5
+    max_range: float = 60.0
+    min_obstacle_height: float = 0.2
+    max_obstacle_height: float = 0.0
+    height_margin: float = 0.5
+    azimuth_bins: int = 720
+    clear_erode_bins: int = 1
+    clear_margin: float = 0.1
+    clear_max_range: float = 30.0
+    log_odds_hit: float = 0.85
+    log_odds_miss: float = -0.5
+    log_odds_min: float = -2.0
+    log_odds_max: float = 2.0
+    occupied_threshold: float = 0.0
+    ground_weight_max: float = 5.0
+    edt_threads: int = 1
+    deskew_knots: int = 8
+    ground: GroundConfig = field(default_factory=GroundConfig)
+
+    def __post_init__(self) -> None:
+        _check("resolution", self.resolution, 0.0, 5.0, lo_open=True)
+        _check("size_x", self.size_x, self.resolution, 2000.0)
+        _check("size_y", self.size_y, self.resolution, 2000.0)
+        _check("recenter_distance", self.recenter_distance, 0.0, min(self.size_x, self.size_y) / 4.0)
+        _check("min_range", self.min_range, 0.0, 100.0)
+        _check("max_range", self.max_range, self.min_range, 10000.0, lo_open=True)
+        _check("min_obstacle_height", self.min_obstacle_height, 0.0, 10.0)
+        if self.max_obstacle_height != 0.0:
+            _check("max_obstacle_height", self.max_obstacle_height, self.min_obstacle_height, 100.0, lo_open=True)
+        _check("height_margin", self.height_margin, 0.0, 10.0)
+        _check("azimuth_bins", self.azimuth_bins, 8, 32767)
+        _check("clear_erode_bins", self.clear_erode_bins, 0, 16)
+        _check("clear_margin", self.clear_margin, 0.0, 10.0)
+        _check("clear_max_range", self.clear_max_range, 0.0, 10000.0)
+        _check("log_odds_hit", self.log_odds_hit, 0.0, 20.0, lo_open=True)
+        _check("log_odds_miss", self.log_odds_miss, -20.0, 0.0)
+        if self.log_odds_miss >= 0:
+            raise ValueError(f"log_odds_miss must be in [-20.0, 0.0), got {self.log_odds_miss}")
+        _check("log_odds_max", self.log_odds_max, 0.0, 100.0, lo_open=True)
+        _check("log_odds_min", self.log_odds_min, -100.0, 0.0)
+        _check("occupied_threshold", self.occupied_threshold, self.log_odds_min, self.log_odds_max)
+        _check("ground_weight_max", self.ground_weight_max, 1.0, 1e6)
+        _check("edt_threads", self.edt_threads, 1, 64)
+        _check("deskew_knots", self.deskew_knots, 2, 64)
+        k = self.ground.cell_size / self.resolution
+        if abs(k - round(k)) > 1e-6 or round(k) < 1:
+            raise ValueError(
+                f"ground.cell_size must be a whole multiple (>= 1) of resolution={self.resolution} m, "
+                f"got {self.ground.cell_size}"
+            )
+        for name, size in (("size_x", self.size_x), ("size_y", self.size_y)):
+            n = size / self.ground.cell_size
+            if abs(n - round(n)) > 1e-6:
+                raise ValueError(f"{name} must be a whole multiple of ground.cell_size={self.ground.cell_size} m, got {size}")
+
+    def for_robot(self, robot_height: float) -> LidarEsdfConfig:
+        """This config with ``max_obstacle_height`` resolved from the robot's height when it is 0."""
+        if self.max_obstacle_height != 0.0:
+            return self
+        return replace(self, max_obstacle_height=float(robot_height) + self.height_margin)
+
+
+@dataclass
+class IntegrationStats:
+    """What one ``integrate`` call did.
+
+    Attributes:
+        n_points: points used (finite, in range); n_obstacle / n_ground / n_overhang: their classes.
+        n_hit_cells / n_cleared_cells: cells that got a hit / a miss.
+        reset: the map was cleared first (time went backwards).
+        recentred: the window moved.
+        timings_ms: stage -> milliseconds.
+    """
+
+    n_points: int = 0
+    n_obstacle: int = 0
+    n_ground: int = 0
+    n_overhang: int = 0
+    n_hit_cells: int = 0
+    n_cleared_cells: int = 0
+    reset: bool = False
+    recentred: bool = False
+    timings_ms: dict[str, float] = field(default_factory=dict)
+
+
+def _shift(a: np.ndarray, dr: int, dc: int, fill) -> np.ndarray:
+    """``out[r, c] = a[r + dr, c + dc]`` where that exists, ``fill`` elsewhere."""
+    rows, cols = a.shape
+    out = np.full_like(a, fill)
+    if abs(dr) >= rows or abs(dc) >= cols:
+        return out
+    src_r = slice(max(dr, 0), rows + min(dr, 0))
+    dst_r = slice(max(-dr, 0), rows + min(-dr, 0))
+    src_c = slice(max(dc, 0), cols + min(dc, 0))
+    dst_c = slice(max(-dc, 0), cols + min(-dc, 0))
+    out[dst_r, dst_c] = a[src_r, src_c]
+    return out
+
+
+class LidarEsdfMapper:
+    """Rolling local 2D occupancy + ground map in ``odom`` and its signed distance field.
+
+    Args:
+        cfg: parameters; ``max_obstacle_height`` 0 needs ``robot_height``.
+        robot_height: [m] the robot preset's height, used when ``cfg.max_obstacle_height`` is 0.
+    """
+
+    def __init__(self, cfg: LidarEsdfConfig = LidarEsdfConfig(), robot_height: float | None = None) -> None:
+        if cfg.max_obstacle_height == 0.0:
+            if robot_height is None:
+                raise ValueError("max_obstacle_height is 0 (auto): pass robot_height (the robot preset's height)")
+            cfg = cfg.for_robot(robot_height)
+        self.cfg = cfg
+        self._res = cfg.resolution
+        self._k = int(round(cfg.ground.cell_size / cfg.resolution))
+        self._cols = int(round(cfg.size_x / cfg.resolution))
+        self._rows = int(round(cfg.size_y / cfg.resolution))
+        self._ccols, self._crows = self._cols // self._k, self._rows // self._k
+        self._table_range: np.ndarray | None = None
+        self._table_bin: np.ndarray | None = None
+        self.reset()
+
+    # ------------------------------------------------------------------ state
+    def reset(self) -> None:
+        """Forget everything (the window is placed again at the next scan)."""
+        self._ix0: int | None = None  # lattice index (floor(x / res)) of column 0
+        self._iy0: int | None = None
+        self._logodds = np.zeros((self._rows, self._cols), dtype=np.float32)
+        self._observed = np.zeros((self._rows, self._cols), dtype=bool)
+        self._ground = np.full((self._crows, self._ccols), np.nan, dtype=np.float32)
+        self._ground_w = np.zeros((self._crows, self._ccols), dtype=np.float32)
+        self._last_stamp_ns: int | None = None
+        self._sensor_xyz = np.zeros(3)
+        self._esdf_cache: Grid2D | None = None
+        self._ground_cache: Grid2D | None = None
+        self.last_ground: GroundEstimate | None = None
+
+    @property
+    def origin(self) -> tuple[float, float]:
+        """(x, y) of cell (0, 0)'s centre in odom [m] (undefined before the first scan: (0, 0))."""
+        if self._ix0 is None:
+            return (0.0, 0.0)
+        return ((self._ix0 + 0.5) * self._res, (self._iy0 + 0.5) * self._res)
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return (self._rows, self._cols)
+
+    @property
+    def last_stamp_ns(self) -> int | None:
+        return self._last_stamp_ns
+
+    def _coarse_origin(self) -> tuple[float, float]:
+        c = self._k * self._res
+        return ((self._ix0 // self._k + 0.5) * c, (self._iy0 // self._k + 0.5) * c)
+
+    # ------------------------------------------------------------------ window
+    def _place(self, sx: float, sy: float) -> bool:
+        """Place or move the window around the sensor; True when it moved."""
+        k, res = self._k, self._res
+        ix0 = int(math.floor((sx - 0.5 * self.cfg.size_x) / (k * res))) * k
+        iy0 = int(math.floor((sy - 0.5 * self.cfg.size_y) / (k * res))) * k
+        if self._ix0 is None:
+            self._ix0, self._iy0 = ix0, iy0
+            return False
+        cx = (self._ix0 + 0.5 * self._cols) * res
+        cy = (self._iy0 + 0.5 * self._rows) * res
+        if max(abs(sx - cx), abs(sy - cy)) <= self.cfg.recenter_distance:
+            return False
+        dc, dr = ix0 - self._ix0, iy0 - self._iy0
+        if dc == 0 and dr == 0:
+            return False
+        self._logodds = _shift(self._logodds, dr, dc, 0.0)
+        self._observed = _shift(self._observed, dr, dc, False)
+        self._ground = _shift(self._ground, dr // k, dc // k, np.nan)
+        self._ground_w = _shift(self._ground_w, dr // k, dc // k, 0.0)
+        self._ix0, self._iy0 = ix0, iy0
+        return True
+
+    def _polar_table(self) -> tuple[np.ndarray, np.ndarray]:
+        """Range [m] and azimuth bin of every cell offset from the sensor cell, [(2R-1), (2C-1)]."""
+        if self._table_range is None:
+            dr = np.arange(-(self._rows - 1), self._rows, dtype=np.float32) * self._res
+            dc = np.arange(-(self._cols - 1), self._cols, dtype=np.float32) * self._res
+            dy, dx = np.meshgrid(dr, dc, indexing="ij")
+            self._table_range = np.hypot(dx, dy).astype(np.float32)
+            self._table_bin = self._azimuth_bin(dx, dy).astype(np.int16)
+        return self._table_range, self._table_bin
+
+    def _azimuth_bin(self, dx: np.ndarray, dy: np.ndarray) -> np.ndarray:
+        nb = self.cfg.azimuth_bins
+        b = np.floor((np.arctan2(dy, dx) + np.pi) * (nb / (2.0 * np.pi))).astype(np.int64)
+        return np.mod(b, nb)
+
+    # ------------------------------------------------------------------ integrate
+    def integrate(
+        self,
+        points_lidar: np.ndarray,
+        T_odom_lidar: np.ndarray,
+        stamp_ns: int,
+        point_times_ns: np.ndarray | None = None,
+        knot_times_ns: np.ndarray | None = None,
+        T_odom_lidar_knots: np.ndarray | None = None,
+    ) -> IntegrationStats:
+        """Integrate one scan.
+
+        Args:
+            points_lidar: [N, 3] float32 points in the LiDAR frame [m]; NaN/inf rows are dropped.
+            T_odom_lidar: [4, 4] float64 sensor pose at ``stamp_ns`` (the clearing origin).
+            stamp_ns: scan stamp [ns]; earlier than the previous scan's resets the map.
+            point_times_ns: optional [N] int64 absolute time of each point [ns] (motion compensation).
+            knot_times_ns, T_odom_lidar_knots: optional [K] int64 and [K, 4, 4] sensor poses across
+                the scan; with ``point_times_ns`` each point uses the pose at its own time.
+
+        Returns:
+            ``IntegrationStats``.
+        """
+        cfg = self.cfg
+        stats = IntegrationStats()
+        tm = stats.timings_ms
+        t0 = time.perf_counter()
+        stamp_ns = int(stamp_ns)
+        if self._last_stamp_ns is not None and stamp_ns < self._last_stamp_ns:
+            self.reset()
+            stats.reset = True
+        T = np.asarray(T_odom_lidar, dtype=np.float64)
+        if T.shape != (4, 4) or not np.isfinite(T).all():
+            raise ValueError(f"T_odom_lidar must be a finite 4x4 transform, got shape {T.shape}")
+        pts = np.asarray(points_lidar, dtype=np.float32).reshape(-1, 3)
+        r3 = np.sqrt(np.einsum("ij,ij->i", pts, pts))
+        keep = np.isfinite(r3) & (r3 >= cfg.min_range) & (r3 <= cfg.max_range)
+        pts = pts[keep]
+        if point_times_ns is not None and knot_times_ns is not None and T_odom_lidar_knots is not None:
+            times = np.asarray(point_times_ns, dtype=np.int64).reshape(-1)
+            if len(times) != len(keep):
+                raise ValueError(f"point_times_ns has {len(times)} entries for {len(keep)} points")
+            p_odom = deskew(pts, times[keep], knot_times_ns, T_odom_lidar_knots)
+        else:
+            p_odom = (pts.astype(np.float64) @ T[:3, :3].T + T[:3, 3]).astype(np.float32)
+        stats.n_points = len(p_odom)
+        self._last_stamp_ns = stamp_ns
+        self._sensor_xyz = T[:3, 3].copy()
+        sx, sy = float(T[0, 3]), float(T[1, 3])
+        stats.recentred = self._place(sx, sy)
+        tm["transform"] = (time.perf_counter() - t0) * 1e3
+
+        # ground: this scan with the map's ground as prior
+        t1 = time.perf_counter()
+        prior = np.where(self._ground_w > 0, self._ground, np.nan).astype(np.float32)
+        est = estimate_ground_coarse(p_odom, self._coarse_origin(), self._ground.shape, cfg.ground, prior)
+        self.last_ground = est
+        self._fuse_ground(est)
+        h_cls = _fill_nearest(est.height, np.isfinite(est.height), np.inf)  # classify everything we can
+        g_pts = bilinear(h_cls, est.origin, est.cell_size, p_odom[:, :2])
+        h = p_odom[:, 2] - g_pts
+        known = np.isfinite(h)
+        # beyond the window the ground is extrapolated: such points may clear (up to the window's
+        # edge) but never mark
+        x0, y0 = self.origin
+        half = 0.5 * self._res
+        in_win = (
+            (p_odom[:, 0] >= x0 - half) & (p_odom[:, 0] < x0 - half + self._cols * self._res)
+            & (p_odom[:, 1] >= y0 - half) & (p_odom[:, 1] < y0 - half + self._rows * self._res)
+        )
+        band = known & (h >= cfg.min_obstacle_height) & (h <= cfg.max_obstacle_height)
+        obstacle = band & in_win
+        lowpts = (known & (h < cfg.min_obstacle_height)) | (band & ~in_win)
+        stats.n_obstacle = int(obstacle.sum())
+        stats.n_ground = int(lowpts.sum())
+        stats.n_overhang = int((known & (h > cfg.max_obstacle_height)).sum())
+        tm["ground"] = (time.perf_counter() - t1) * 1e3
+
+        t2 = time.perf_counter()
+        self._update_occupancy(p_odom, obstacle, lowpts, stats)
+        tm["occupancy"] = (time.perf_counter() - t2) * 1e3
+        self._esdf_cache = None
+        self._ground_cache = None
+        tm["integrate_total"] = (time.perf_counter() - t0) * 1e3
+        return stats
+
+    def _fuse_ground(self, est: GroundEstimate) -> None:
+        """Running mean (saturating at ``ground_weight_max`` scans) of the cells this scan saw ground in."""
+        seen = est.n_ground >= self.cfg.ground.min_points
+        seen &= np.isfinite(est.height)
+        w = self._ground_w
+        g_old = np.where(w > 0, self._ground, 0.0)
+        w_new = np.minimum(w + 1.0, self.cfg.ground_weight_max)
+        a = np.where(seen, 1.0 / np.maximum(w_new, 1.0), 0.0).astype(np.float32)
+        a = np.where(w > 0, a, seen.astype(np.float32))
+        g = np.where(seen, g_old + a * (est.height - g_old), self._ground)
+        self._ground = g.astype(np.float32)
+        self._ground_w = np.where(seen, w_new, w).astype(np.float32)
+
+    def _update_occupancy(self, p_odom: np.ndarray, obstacle: np.ndarray, lowpts: np.ndarray, stats: IntegrationStats):
+        cfg, res = self.cfg, self._res
+        rows, cols = self._rows, self._cols
+        # sensor cell and its centre (the polar table's origin)
+        sc = int(math.floor(self._sensor_xyz[0] / res)) - self._ix0
+        sr = int(math.floor(self._sensor_xyz[1] / res)) - self._iy0
+        ox, oy = (self._ix0 + sc + 0.5) * res, (self._iy0 + sr + 0.5) * res
+
+        # hits: obstacle points' cells
+        col = np.floor(p_odom[:, 0] / res).astype(np.int64) - self._ix0
+        row = np.floor(p_odom[:, 1] / res).astype(np.int64) - self._iy0
+        inside = (row >= 0) & (row < rows) & (col >= 0) & (col < cols)
+        hit_flat = np.unique(row[obstacle & inside] * cols + col[obstacle & inside])
+
+        # per-sector clearing range
+        nb = cfg.azimuth_bins
+        clearing = obstacle | lowpts
+        dx = p_odom[:, 0] - ox
+        dy = p_odom[:, 1] - oy
+        r2 = np.hypot(dx, dy)
+        b = self._azimuth_bin(dx, dy)
+        far = np.zeros(nb, dtype=np.float32)
+        np.maximum.at(far, b[clearing], r2[clearing])
+        near_obs = np.full(nb, np.inf, dtype=np.float32)
+        np.minimum.at(near_obs, b[obstacle], r2[obstacle])
+        free = np.minimum(far, near_obs)
+        if cfg.clear_erode_bins > 0:
+            e = cfg.clear_erode_bins
+            stacked = np.stack([np.roll(free, s) for s in range(-e, e + 1)])  # 2e+1 shifted copies
+            free = stacked.min(axis=0)
+        free = np.minimum(free, cfg.clear_max_range) - cfg.clear_margin
+
+        miss = np.zeros((rows, cols), dtype=bool)
+        if 0 <= sr < rows and 0 <= sc < cols:
+            t_range, t_bin = self._polar_table()
+            r_view = t_range[rows - 1 - sr : 2 * rows - 1 - sr, cols - 1 - sc : 2 * cols - 1 - sc]
+            b_view = t_bin[rows - 1 - sr : 2 * rows - 1 - sr, cols - 1 - sc : 2 * cols - 1 - sc]
+            # only the box the clearing can reach
+            reach = float(max(free.max(), 0.0))
+            nr = int(math.ceil(reach / res)) + 1
+            r_lo, r_hi = max(sr - nr, 0), min(sr + nr + 1, rows)
+            c_lo, c_hi = max(sc - nr, 0), min(sc + nr + 1, cols)
+            rv = r_view[r_lo:r_hi, c_lo:c_hi]
+            miss[r_lo:r_hi, c_lo:c_hi] = rv < free[b_view[r_lo:r_hi, c_lo:c_hi]]
+
+        lo = self._logodds
+        np.add(lo, cfg.log_odds_miss, out=lo, where=miss)
+        lo_flat = lo.reshape(-1)
+        miss_flat = miss.reshape(-1)
+        # a cell hit this scan is not also missed
+        lo_flat[hit_flat] += cfg.log_odds_hit - cfg.log_odds_miss * miss_flat[hit_flat]
+        np.clip(lo, cfg.log_odds_min, cfg.log_odds_max, out=lo)
+        self._observed |= miss
+        self._observed.reshape(-1)[hit_flat] = True
+        stats.n_hit_cells = int(len(hit_flat))
+        stats.n_cleared_cells = int(miss.sum())
+
+    # ------------------------------------------------------------------ outputs
+    def occupied(self) -> np.ndarray:
+        """[rows, cols] bool obstacle cells."""
+        return (self._logodds > self.cfg.occupied_threshold) & self._observed
+
+    def observed(self) -> np.ndarray:
+        """[rows, cols] bool cells that have had a hit or a miss."""
+        return self._observed.copy()
+
+    def log_odds(self) -> Grid2D:
+        """Occupancy log-odds, float32 (0 where never observed)."""
+        return Grid2D(self._logodds.copy(), self.origin, self._res, self.slice_z())
+
+    def obstacles(self) -> Grid2D:
+        """uint8 [rows, cols]: 1 obstacle, 0 free, 255 never observed."""
+        occ = np.where(self.occupied(), 1, 0).astype(np.uint8)
+        occ[~self._observed] = 255
+        return Grid2D(occ, self.origin, self._res, self.slice_z())
+
+    def slice_z(self) -> float:
+        """Height of the ESDF slice [m]: the map's ground under the sensor (the sensor's height when unknown)."""
+        if self._ix0 is None:
+            return 0.0
+        g = bilinear(
+            np.where(self._ground_w > 0, self._ground, np.nan), self._coarse_origin(), self._k * self._res,
+            self._sensor_xyz[None, :2],
+        )[0]
+        return float(g) if np.isfinite(g) else float(self._sensor_xyz[2])
+
+    def esdf(self) -> Grid2D:
+        """Signed distance [m] float32 [rows, cols] (negative inside obstacles, NaN unobserved)."""
+        if self._esdf_cache is None:
+            d = signed_distance(self.occupied(), self._res, self._observed, self.cfg.edt_threads)
+            self._esdf_cache = Grid2D(d, self.origin, self._res, self.slice_z())
+        return self._esdf_cache
+
+    def ground(self) -> Grid2D:
+        """Ground height [m] float32 per cell [rows, cols] of the observed cells, NaN elsewhere.
+
+        The coarse ground map (cells where ground was seen and that hold no obstacle) is extended to the nearest seen cell
+        within ``ground.fill_radius`` (beams reach the ground in rings), interpolated bilinearly
+        to the fine cells and masked to the cells the occupancy map has observed.
+        """
+        if self._ground_cache is None:
+            # cells holding an obstacle read high at its foot: fill them from their neighbours
+            k = self._k
+            blocked = self.occupied().reshape(self._crows, k, self._ccols, k).any(axis=(1, 3))
+            seen = (self._ground_w > 0) & ~blocked
+            h = fill_ground(self._ground, seen, self.cfg.ground.fill_radius / (self._k * self._res))
+            est = GroundEstimate(h, seen, np.zeros(h.shape, np.int32), self._coarse_origin(), self._k * self._res)
+            spec = Grid2D(np.empty((self._rows, self._cols), dtype=np.float32), self.origin, self._res)
+            g = upsample(est, spec)
+            g.data[~self._observed] = np.nan
+            self._ground_cache = g
+        return self._ground_cache
+
+    def ground_coarse(self) -> Grid2D:
+        """The ground map on its own lattice (``ground.cell_size``), NaN where never observed."""
+        h = np.where(self._ground_w > 0, self._ground, np.nan).astype(np.float32)
+        return Grid2D(h, self._coarse_origin(), self._k * self._res)

@@ -32,10 +32,11 @@ from splatblox_ros.sim.objects import Objects, ObjectsBuilder
 from splatblox_ros.sim.odometry import OdometryConfig, OdometryModel
 from splatblox_ros.sim.render import Frame, RenderConfig
 from splatblox_ros.sim.robots import RobotState
+from splatblox_ros.sim.scenarios import BLOCKED_FOR_GEOMETRY, SCENARIOS, Scenario, make_scenario
 from splatblox_ros.sim.world import FREE, PLIABLE, RIGID, LidarScan, StepResult, World
 
 __all__ = [
     "CLASS_TABLE", "CLASSES", "GROUND", "PLIABLE_KIND", "RIGID_KIND", "SKY_ID", "UNKNOWN_ID", "ClassTable", "SemanticClass",
     "GroundMap", "Heightfield", "OS1_DTYPE", "LidarConfig", "Objects", "ObjectsBuilder", "OdometryConfig", "OdometryModel",
-    "Frame", "RenderConfig", "RobotState", "FREE", "PLIABLE", "RIGID", "LidarScan", "StepResult", "World",
+    "Frame", "RenderConfig", "RobotState", "BLOCKED_FOR_GEOMETRY", "SCENARIOS", "Scenario", "make_scenario", "FREE", "PLIABLE", "RIGID", "LidarScan", "StepResult", "World",
 ]

@@ -1,0 +1,627 @@
+"""``splatblox-frame``: one LiDAR scan + one image through the whole mapping pipeline, offline, no ROS.
+
+::
+
+    splatblox-frame --points SCAN --image IMAGE --calib CALIB
+                    [--labels LABEL_IMAGE --label-costs COSTS.yaml | --backend color|clipseg]
+                    [--robot ghost|jackal] [--config FILE.yaml] [--front-depth M] [--front-width M]
+                    --out DIR
+
+Stages (each timed): read the inputs, the cost image (a segmentation backend, or an "oracle"
+label image mapped through a label -> cost table), projection of the scan into the image (with
+the inverted-extrinsic check), the LiDAR ESDF (``core.esdf``), the cost volume (Gaussian splats
+by default, ``core.traversability.volume``) and its front-region ESDF
+(``core.traversability.cost_esdf``), the fusion (``core.fusion``) and the Nav2 costmap
+(``core.costmap``).
+
+Frames: for one offline frame the ``odom`` frame of the cores is the robot base at the frame's
+time (identity pose). The base frame comes from the calibration's ``T_base_lidar`` (the LiDAR
+frame when it has none): x forward, z up. Every output grid is in that frame; row index follows
+y, column index follows x; ``origin`` is the (x, y) of cell (0, 0)'s centre.
+
+Outputs in DIR: ``point_costs.npy`` (N x 5 float32: x, y, z in the base frame, cost (NaN unknown),
+in-image flag 0/1), ``point_uv.npy`` (N x 2 float32 pixel of each point, NaN behind the camera),
+``gsplat_esdf.npz``, ``lidar_esdf.npz``, ``fused_esdf.npz`` (``distance`` rows x cols float32 [m],
+NaN unknown, ``origin``, ``resolution``), ``costmap.npz`` (``data`` rows x cols int8 OccupancyGrid
+values, ``origin``, ``resolution``), ``projection.png`` and ``grids.png``, ``summary.json``; a
+one-line summary on stdout. Errors (missing file, unreadable format, inverted extrinsic, size
+mismatch) print one line on stderr and exit with status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import yaml
+
+from splatblox_ros.core.costmap import LETHAL, InflationConfig, costs_from_distance, occupancy_from_costs
+from splatblox_ros.core.esdf import LidarEsdfConfig, LidarEsdfMapper
+from splatblox_ros.core.fusion import FusionConfig, FusionResult, fuse, resample
+from splatblox_ros.core.grid import Grid2D
+from splatblox_ros.core.robot import RobotConfig, load_robot
+from splatblox_ros.core.segmentation.config import SegmentationConfig
+from splatblox_ros.core.transforms import apply, invert
+from splatblox_ros.core.traversability import TraversabilityConfig, cost_volume_esdf
+from splatblox_ros.core.traversability.volume import BACKENDS as VOLUME_BACKENDS
+from splatblox_ros.core.traversability.volume import ProjectedVolumeConfig, make_cost_volume
+from splatblox_ros.datasets.calib import CalibrationError, FrameCalib, read_frame_calib
+from splatblox_ros.datasets.pointfiles import PointFile, PointFileError, read_points
+
+
+class FrameError(ValueError):
+    """An input combination that cannot give a meaningful result (said in one line)."""
+
+
+# ------------------------------------------------------------------------------------------ config
+@dataclass(frozen=True)
+class FrameConfig:
+    """Settings of the offline pipeline itself (the cores' settings are their own configs).
+
+    Attributes:
+        volume: cost-volume backend, ``gsplat`` (the paper's Gaussian splats) or ``projected``
+            (LiDAR points painted with the cost image, no splats).
+        optimise_budget_s: [s] time given to the cost volume's optimisation, [0, 600].
+        sample_fraction: [1] fraction of the per-Gaussian samples turned into points, [0, 1]
+            (0: the Gaussian means only).
+        min_in_image: [points] fewer LiDAR points projecting into the image is an error, [1, 1e6].
+        point_radius_px: [px] size of a projected point in ``projection.png``, [0, 10].
+        panel_px: [px] side of one panel of ``grids.png``, [64, 4096].
+    """
+
+    volume: str = "gsplat"
+    optimise_budget_s: float = 1.0
+    sample_fraction: float = 1.0
+    min_in_image: int = 1
+    point_radius_px: int = 1
+    panel_px: int = 400
+
+    def __post_init__(self) -> None:
+        if self.volume not in VOLUME_BACKENDS:
+            raise ValueError(f"volume must be one of {list(VOLUME_BACKENDS)}, got {self.volume!r}")
+        for name, lo, hi in (("optimise_budget_s", 0.0, 600.0), ("sample_fraction", 0.0, 1.0), ("min_in_image", 1, 1e6),
+                             ("point_radius_px", 0, 10), ("panel_px", 64, 4096)):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and np.isfinite(v) and lo <= v <= hi):
+                raise ValueError(f"{name} must be in [{lo}, {hi}], got {v!r}")
+
+
+def _gsplat_config_class():
+    from splatblox_ros.core.gsplat.config import GSplatConfig
+
+    return GSplatConfig
+
+
+@dataclass(frozen=True)
+class PipelineConfig:
+    """Every configuration the frame goes through; ``--config FILE.yaml`` overrides any field of
+    any section (``frame``, ``lidar_esdf``, ``traversability``, ``fusion``, ``inflation``,
+    ``segmentation``, ``gsplat``, ``projected``), nested sections as nested mappings."""
+
+    frame: FrameConfig = field(default_factory=FrameConfig)
+    lidar_esdf: LidarEsdfConfig = field(default_factory=LidarEsdfConfig)
+    traversability: TraversabilityConfig = field(default_factory=TraversabilityConfig)
+    fusion: FusionConfig = field(default_factory=FusionConfig)
+    inflation: InflationConfig | None = None  # None: the robot's inscribed radius, 0.8 m inflation
+    segmentation: SegmentationConfig = field(default_factory=lambda: SegmentationConfig(backend="color"))
+    gsplat: Any = None  # GSplatConfig (built on demand: torch is imported only for the gsplat volume)
+    projected: ProjectedVolumeConfig = field(default_factory=ProjectedVolumeConfig)
+
+
+def _override(obj: Any, values: dict, where: str) -> Any:
+    """``obj`` (a dataclass instance) with the fields in ``values`` replaced (nested dataclasses recursively)."""
+    if not isinstance(values, dict):
+        raise FrameError(f"{where}: expected a mapping of fields, got {values!r}")
+    names = {f.name: f for f in dataclasses.fields(obj)}
+    changes = {}
+    for key, val in values.items():
+        if key not in names:
+            raise FrameError(f"{where}: unknown parameter '{key}' (known: {', '.join(sorted(names))})")
+        cur = getattr(obj, key)
+        if dataclasses.is_dataclass(cur) and isinstance(val, dict):
+            changes[key] = _override(cur, val, f"{where}.{key}")
+        elif isinstance(cur, tuple) and isinstance(val, list):
+            changes[key] = tuple(val)
+        elif isinstance(cur, float) and isinstance(val, int) and not isinstance(val, bool):
+            changes[key] = float(val)
+        else:
+            changes[key] = val
+    try:
+        return dataclasses.replace(obj, **changes)
+    except (ValueError, TypeError) as exc:
+        raise FrameError(f"{where}: {exc}") from exc
+
+
+def load_pipeline_config(path: str | Path | None = None, front_depth: float | None = None,
+                         front_width: float | None = None, needs_gsplat: bool = True) -> PipelineConfig:
+    """The defaults, then the YAML's sections, then the front-region overrides.
+
+    The fusion's front region always follows the traversability one (they must agree)."""
+    cfg = PipelineConfig()
+    sections: dict = {}
+    if path is not None:
+        p = Path(path)
+        if not p.is_file():
+            raise FileNotFoundError(f"config file not found: {p}")
+        try:
+            sections = yaml.safe_load(p.read_text()) or {}
+        except yaml.YAMLError as exc:
+            raise FrameError(f"{p}: not valid YAML ({exc})") from exc
+        if not isinstance(sections, dict):
+            raise FrameError(f"{p}: expected a mapping of sections")
+        known = [f.name for f in dataclasses.fields(cfg)]
+        for name in sections:
+            if name not in known:
+                raise FrameError(f"{p}: unknown section '{name}' (known: {', '.join(known)})")
+    changes = {}
+    for name, values in sections.items():
+        cur = getattr(cfg, name)
+        if name == "gsplat" and cur is None:
+            cur = _gsplat_config_class()()
+        elif name == "inflation" and cur is None:
+            cur = InflationConfig()
+        changes[name] = _override(cur, values, f"{path}: {name}")
+    cfg = dataclasses.replace(cfg, **changes)
+    trav = cfg.traversability
+    if front_depth is not None or front_width is not None:
+        trav = _override(trav, {k: v for k, v in (("front_depth", front_depth), ("front_width", front_width)) if v is not None},
+                         "--front-depth/--front-width")
+    fusion = _override(cfg.fusion, {"front_depth": trav.front_depth, "front_width": trav.front_width}, "fusion")
+    gs = cfg.gsplat
+    if gs is None and needs_gsplat and cfg.frame.volume == "gsplat":
+        gs = _gsplat_config_class()()
+    return dataclasses.replace(cfg, traversability=trav, fusion=fusion, gsplat=gs)
+
+
+# ------------------------------------------------------------------------------------------ inputs
+def read_image(path: str | Path) -> np.ndarray:
+    """[H, W, 3] uint8 RGB of a png / jpg."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"image file not found: {path}")
+    bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if bgr is None:
+        raise FrameError(f"{path}: cannot decode as an image (png or jpg expected)")
+    return np.ascontiguousarray(bgr[:, :, ::-1])
+
+
+def read_label_image(path: str | Path, size: tuple[int, int]) -> np.ndarray:
+    """[H, W] int64 label ids of a one-channel (8 or 16 bit) png; ``size`` = the image's (width, height)."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"label image not found: {path}")
+    lab = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if lab is None:
+        raise FrameError(f"{path}: cannot decode as an image (a one-channel png of label ids expected)")
+    if lab.ndim == 3:
+        if not (np.all(lab[..., 0] == lab[..., 1]) and np.all(lab[..., 0] == lab[..., 2])):
+            raise FrameError(f"{path}: a colour label image; label ids must be a one-channel (grey) png")
+        lab = lab[..., 0]
+    if (lab.shape[1], lab.shape[0]) != tuple(size):
+        raise FrameError(f"{path}: label image is {lab.shape[1]}x{lab.shape[0]}, the image is {size[0]}x{size[1]}")
+    return lab.astype(np.int64)
+
+
+def read_label_costs(path: str | Path) -> dict[int, float]:
+    """``{label id: cost in [0, 1]}`` from a YAML mapping (``{3: 0.2, 4: 1.0}``; a ``costs:`` key may wrap it)."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"label cost file not found: {path}")
+    try:
+        d = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        raise FrameError(f"{path}: not valid YAML ({exc})") from exc
+    if isinstance(d, dict) and set(d) == {"costs"}:
+        d = d["costs"]
+    if not isinstance(d, dict) or not d:
+        raise FrameError(f"{path}: expected a mapping of label ids to costs, e.g. {{3: 0.2, 4: 1.0}}")
+    out = {}
+    for k, v in d.items():
+        try:
+            ik = int(k)
+            fv = float(v)
+        except (TypeError, ValueError) as exc:
+            raise FrameError(f"{path}: entry {k!r}: {v!r} is not 'integer id: cost'") from exc
+        if not (0 <= ik < 2**16):
+            raise FrameError(f"{path}: label id {ik} must be in [0, 65535]")
+        if not (np.isfinite(fv) and 0.0 <= fv <= 1.0):
+            raise FrameError(f"{path}: cost of label {ik} must be in [0, 1], got {v!r}")
+        out[ik] = fv
+    return out
+
+
+def label_cost_image(labels: np.ndarray, costs: dict[int, float]) -> np.ndarray:
+    """[H, W] float32 cost of each pixel's label (a look-up table); unknown ids are NaN."""
+    lut = np.full(max(int(labels.max(initial=0)), max(costs)) + 1, np.nan, dtype=np.float32)
+    ids = np.fromiter(costs.keys(), dtype=np.int64)
+    lut[ids] = np.fromiter(costs.values(), dtype=np.float32)
+    return lut[np.clip(labels, 0, None)]
+
+
+def segment(rgb: np.ndarray, cfg: SegmentationConfig) -> np.ndarray:
+    """[H, W] float32 cost image of a segmentation backend (NaN unknown)."""
+    from splatblox_ros.core.segmentation import make_segmenter
+
+    return make_segmenter(cfg).segment(rgb).cost_image.astype(np.float32)
+
+
+# ------------------------------------------------------------------------------------------ projection
+@dataclass
+class Projection:
+    """Where each LiDAR point lands in the image.
+
+    Attributes:
+        uv: [N, 2] float64 pixel (NaN behind the camera).
+        in_image: [N] bool, in front of the camera and inside the image.
+        depth: [N] float64 z in the camera optical frame [m].
+    """
+
+    uv: np.ndarray
+    in_image: np.ndarray
+    depth: np.ndarray
+
+
+def project_points(points_lidar: np.ndarray, calib: FrameCalib, min_in_image: int = 1) -> Projection:
+    """Project LiDAR points [N, 3] into the image; FrameError when (almost) none land in it.
+
+    The error says whether the inverse extrinsic would have worked (the usual cause: the file
+    holds T_lidar_cam where T_cam_lidar is expected).
+    """
+    cam = calib.camera
+    pc = apply(calib.T_cam_lidar, points_lidar.astype(np.float64))
+    uv, valid = cam.project(pc)
+    n_in = int(valid.sum())
+    if n_in < min_in_image:
+        n_front = int((pc[:, 2] > 0.05).sum())
+        _, valid_inv = cam.project(apply(invert(calib.T_cam_lidar), points_lidar.astype(np.float64)))
+        n_inv = int(valid_inv.sum())
+        where = f" ({calib.source})" if calib.source else ""
+        if n_front == 0:
+            head = f"the calibration{where} puts no LiDAR point in front of the camera ({len(pc)} points)"
+        else:
+            head = (f"only {n_in} of {len(pc)} LiDAR points project into the {cam.width}x{cam.height} image"
+                    f"{where} ({n_front} are in front of the camera)")
+        if n_inv > n_in:
+            raise FrameError(f"{head}: the extrinsic is almost certainly inverted (with its inverse {n_inv} points "
+                             "would land in the image); T_cam_lidar must map LiDAR points into the camera optical frame")
+        raise FrameError(f"{head}: check the extrinsic (an inverted T_cam_lidar is the usual cause: it must map "
+                         "LiDAR points into the camera optical frame) and that scan, image and calibration belong together")
+    return Projection(uv, valid, pc[:, 2])
+
+
+def sample_costs(cost_image: np.ndarray, proj: Projection) -> np.ndarray:
+    """[N] float32 cost of each point's nearest pixel; NaN outside the image or where the cost is unknown."""
+    h, w = cost_image.shape
+    out = np.full(len(proj.uv), np.nan, dtype=np.float32)
+    idx = np.flatnonzero(proj.in_image)
+    u = np.clip(np.rint(proj.uv[idx, 0]).astype(np.int64), 0, w - 1)
+    v = np.clip(np.rint(proj.uv[idx, 1]).astype(np.int64), 0, h - 1)
+    out[idx] = cost_image[v, u]
+    return out
+
+
+# ------------------------------------------------------------------------------------------ pipeline
+class _GroundWithFallback:
+    """A GroundModel: the LiDAR ESDF core's ground estimate, a flat plane where it is unknown."""
+
+    def __init__(self, estimate, z_fallback: float) -> None:
+        self._est = estimate
+        self._z = z_fallback
+
+    def height_at(self, xy: np.ndarray) -> np.ndarray:
+        z = np.asarray(self._est.height_at(np.asarray(xy, dtype=np.float64).reshape(-1, 2)), dtype=np.float64)
+        return np.where(np.isfinite(z), z, self._z)
+
+
+@dataclass
+class FrameResult:
+    """What one frame produced (grids in the base frame)."""
+
+    point_costs: np.ndarray  # [N, 5] float32: x, y, z (base), cost, in-image flag
+    projection: Projection
+    cost_image: np.ndarray  # [H, W] float32
+    lidar_esdf: Grid2D
+    gsplat_esdf: Grid2D
+    gsplat_cost: Grid2D
+    fusion: FusionResult
+    costmap: Grid2D  # int8 OccupancyGrid values
+    costs_nav2: np.ndarray  # [rows, cols] uint8 Nav2 costs
+    timings_ms: dict[str, float]
+    stats: dict[str, Any]
+
+
+class _Timer:
+    def __init__(self, timings: dict[str, float]) -> None:
+        self.timings = timings
+
+    def __call__(self, stage: str):
+        timer = self
+
+        class _Stage:
+            def __enter__(self):
+                self.t0 = time.perf_counter()
+
+            def __exit__(self, *exc):
+                timer.timings[stage] = timer.timings.get(stage, 0.0) + (time.perf_counter() - self.t0) * 1e3
+
+        return _Stage()
+
+
+def ground_fallback_z(calib: FrameCalib) -> float:
+    """Ground height in the base frame below the LiDAR (NaN when ``lidar_height`` is unknown)."""
+    if calib.lidar_height is None:
+        return float("nan")
+    return float(apply(calib.T_base_lidar, np.array([[0.0, 0.0, -calib.lidar_height]]))[0, 2])
+
+
+def run_frame(points_lidar: np.ndarray, cost_image: np.ndarray, calib: FrameCalib, robot: RobotConfig,
+              cfg: PipelineConfig, timings: dict[str, float] | None = None) -> FrameResult:
+    """One frame through the mapping pipeline.
+
+    Args:
+        points_lidar: [N, 3] float32, LiDAR frame [m] (no-returns already dropped).
+        cost_image: [H, W] float32 cost in [0, 1], NaN unknown, at the camera's size.
+        calib: camera, ``T_cam_lidar``, ``T_base_lidar``.
+        robot: footprint (inscribed radius) and height (the LiDAR obstacle band).
+        cfg: the pipeline's configuration.
+        timings: stage -> ms, filled in (a new dict when None).
+    """
+    timings = {} if timings is None else timings
+    tick = _Timer(timings)
+    cam = calib.camera
+    if cost_image.shape != (cam.height, cam.width):
+        raise FrameError(f"cost image is {cost_image.shape[1]}x{cost_image.shape[0]}, the camera is {cam.width}x{cam.height}")
+    pts = np.ascontiguousarray(points_lidar, dtype=np.float32)
+    T_odom_base = np.eye(4)  # one offline frame: odom = the robot base at the frame's time
+    T_odom_lidar = calib.T_base_lidar
+    T_odom_cam = T_odom_lidar @ invert(calib.T_cam_lidar)
+
+    with tick("project"):
+        proj = project_points(pts, calib, cfg.frame.min_in_image)
+        cost = sample_costs(cost_image, proj)
+        xyz_base = apply(T_odom_lidar, pts.astype(np.float64)).astype(np.float32)
+        point_costs = np.column_stack([xyz_base, cost, proj.in_image.astype(np.float32)]).astype(np.float32)
+
+    with tick("lidar_esdf"):
+        mapper = LidarEsdfMapper(cfg.lidar_esdf, robot_height=robot.height)
+        mapper.integrate(pts, T_odom_lidar, 0)
+        lidar_esdf = mapper.esdf()
+        ground = _GroundWithFallback(mapper.last_ground, ground_fallback_z(calib))
+
+    with tick("cost_volume"):
+        volume = make_cost_volume(cfg.frame.volume, gsplat_cfg=cfg.gsplat, projected_cfg=cfg.projected)
+        points_odom = apply(T_odom_lidar, pts.astype(np.float64)).astype(np.float32)
+        volume.integrate(points_odom, 0, cost_image.astype(np.float32), cam, T_odom_cam)
+    with tick("optimise"):
+        iterations = volume.optimise(cfg.frame.optimise_budget_s) if cfg.frame.optimise_budget_s > 0 else 0
+    with tick("gsplat_esdf"):
+        xyz_s, cost_s, opa_s = volume.sample_points(cfg.frame.sample_fraction)
+        trav = cost_volume_esdf(xyz_s, cost_s, opa_s, T_odom_base, ground, cfg.traversability)
+
+    with tick("fusion"):
+        fused = fuse(lidar_esdf, 0, trav.esdf, 0, T_odom_base, cfg.fusion)
+
+    with tick("costmap"):
+        infl = cfg.inflation or InflationConfig(inscribed_radius=min(robot.inscribed_radius, 0.8))
+        semantic = np.where(fused.from_gsplat, resample(trav.cost, fused.esdf), np.nan).astype(np.float32)
+        costs = costs_from_distance(fused.esdf.data, infl, semantic)
+        costmap = Grid2D(occupancy_from_costs(costs), fused.esdf.origin, fused.esdf.resolution, fused.esdf.z)
+
+    in_f = trav.in_region
+    stats = {
+        "points": int(len(pts)),
+        "points_in_image": int(proj.in_image.sum()),
+        "points_with_cost": int(np.isfinite(cost).sum()),
+        "cost_volume": cfg.frame.volume,
+        "cost_volume_size": int(volume.size),
+        "optimise_iterations": int(iterations),
+        "sampled_points": int(len(xyz_s)),
+        "lidar_obstacle_cells": int(np.sum(lidar_esdf.data <= 0)),
+        "gsplat_known_fraction": float(np.isfinite(trav.esdf.data[in_f]).mean()) if in_f.any() else 0.0,
+        "gsplat_lethal_cells": int(np.sum(trav.esdf.data <= 0)),
+        "fused_gsplat_used": bool(fused.gsplat_used),
+        "fused_reason": fused.reason,
+        "costmap_lethal_fraction": float(np.mean(costs == LETHAL)),
+        "costmap_unknown_fraction": float(np.mean(costmap.data == -1)),
+    }
+    return FrameResult(point_costs, proj, cost_image, lidar_esdf, trav.esdf, trav.cost, fused, costmap, costs,
+                       timings, stats)
+
+
+# ------------------------------------------------------------------------------------------ outputs
+def cost_colors(cost: np.ndarray) -> np.ndarray:
+    """[N, 3] uint8 RGB: green (cost 0) through yellow to red (cost 1); light grey for NaN."""
+    c = np.clip(np.nan_to_num(cost, nan=0.0), 0.0, 1.0)
+    rgb = np.stack([np.minimum(1.0, 2.0 * c), np.minimum(1.0, 2.0 * (1.0 - c)), np.zeros_like(c)], axis=1)
+    out = np.rint(rgb * 255).astype(np.uint8)
+    out[np.isnan(cost)] = (200, 200, 200)
+    return out
+
+
+def projection_image(rgb: np.ndarray, proj: Projection, cost: np.ndarray, radius: int = 1) -> np.ndarray:
+    """[H, W, 3] uint8 RGB: the image with the in-image points drawn as squares coloured by cost (near on top)."""
+    out = rgb.copy()
+    h, w = out.shape[:2]
+    idx = np.flatnonzero(proj.in_image)
+    idx = idx[np.argsort(-proj.depth[idx])]  # far first: nearer points overwrite
+    u = np.rint(proj.uv[idx, 0]).astype(np.int64)
+    v = np.rint(proj.uv[idx, 1]).astype(np.int64)
+    col = cost_colors(cost[idx])
+    for du in range(-radius, radius + 1):  # a loop over the square's offsets, not over points
+        for dv in range(-radius, radius + 1):
+            uu, vv = u + du, v + dv
+            ok = (uu >= 0) & (uu < w) & (vv >= 0) & (vv < h)
+            out[vv[ok], uu[ok]] = col[ok]
+    return out
+
+
+def _to_view(data: np.ndarray) -> np.ndarray:
+    """A grid [rows ~ y, cols ~ x] as a top-down view with x (forward) up and y (left) to the left."""
+    return np.swapaxes(data, 0, 1)[::-1, ::-1]
+
+
+def distance_panel(distance: np.ndarray, d_max: float = 3.0) -> np.ndarray:
+    """[rows, cols, 3] uint8 RGB view of an ESDF: colour by distance up to ``d_max`` m, black for
+    obstacles (d <= 0), dark grey unknown."""
+    d = np.asarray(distance, dtype=np.float32)
+    lvl = np.rint(np.clip(np.nan_to_num(d, nan=0.0) / d_max, 0.0, 1.0) * 255).astype(np.uint8)
+    rgb = cv2.applyColorMap(lvl, cv2.COLORMAP_VIRIDIS)[..., ::-1].copy()
+    rgb[d <= 0] = (0, 0, 0)
+    rgb[np.isnan(d)] = (60, 60, 60)
+    return rgb
+
+
+def costmap_panel(occ: np.ndarray) -> np.ndarray:
+    """[rows, cols, 3] uint8 RGB view of OccupancyGrid values: white free to black lethal, blue-grey unknown."""
+    o = np.asarray(occ, dtype=np.int16)
+    g = np.rint(255 - np.clip(o, 0, 100) * 2.55).astype(np.uint8)
+    rgb = np.repeat(g[..., None], 3, axis=2)
+    rgb[o == 100] = (120, 0, 0)
+    rgb[o < 0] = (90, 100, 130)
+    return rgb
+
+
+def grids_image(result: FrameResult, cfg: PipelineConfig) -> np.ndarray:
+    """[H, W, 3] uint8 RGB: GSplat ESDF, LiDAR ESDF, fused ESDF and costmap side by side, on the
+    fused window, x forward up, with the front region outlined and the robot at the centre."""
+    win = result.fusion.esdf
+    px = cfg.frame.panel_px
+    panels = [
+        ("GSplat ESDF", distance_panel(resample(result.gsplat_esdf, win))),
+        ("LiDAR ESDF", distance_panel(resample(result.lidar_esdf, win))),
+        ("fused ESDF", distance_panel(win.data)),
+        ("costmap", costmap_panel(result.costmap.data)),
+    ]
+    # front region corners in the view's pixel coordinates
+    reg = cfg.traversability.region
+    corners = reg.corners(np.eye(4))  # [4, 2] x, y in the base frame
+    col = (corners[:, 0] - win.origin[0]) / win.resolution  # grid column of x
+    row = (corners[:, 1] - win.origin[1]) / win.resolution
+    # the view: view_row = cols-1-col_index(x), view_col = rows-1-row_index(y)
+    sx, sy = px / win.rows, px / win.cols
+    poly = np.stack([(win.rows - 1 - row) * sx, (win.cols - 1 - col) * sy], axis=1).round().astype(np.int32)
+    robot_x = (win.rows - 1 - (0 - win.origin[1]) / win.resolution) * sx
+    robot_y = (win.cols - 1 - (0 - win.origin[0]) / win.resolution) * sy
+    tiles = []
+    for title, rgb in panels:
+        view = cv2.resize(np.ascontiguousarray(_to_view(rgb)), (px, px), interpolation=cv2.INTER_NEAREST)
+        view = np.ascontiguousarray(view)
+        cv2.polylines(view, [poly.reshape(-1, 1, 2)], True, (255, 255, 255), 1)
+        tri = np.array([[robot_x, robot_y - 8], [robot_x - 5, robot_y + 5], [robot_x + 5, robot_y + 5]], np.int32)
+        cv2.fillPoly(view, [tri.reshape(-1, 1, 2)], (255, 60, 200))
+        bar = np.full((24, px, 3), 255, np.uint8)
+        cv2.putText(bar, title, (6, 17), cv2.FONT_HERSHEY_SIMPLEX, 0.55, (0, 0, 0), 1, cv2.LINE_AA)
+        tiles.append(np.concatenate([bar, view], axis=0))
+        tiles.append(np.full((px + 24, 4, 3), 255, np.uint8))
+    return np.concatenate(tiles[:-1], axis=1)
+
+
+def _save_grid(path: Path, grid: Grid2D, key: str = "distance") -> None:
+    np.savez_compressed(path, **{key: grid.data}, origin=np.asarray(grid.origin, np.float64),
+                        resolution=np.float64(grid.resolution), z=np.float64(grid.z), frame="base")
+
+
+def write_outputs(out_dir: str | Path, result: FrameResult, rgb: np.ndarray, cfg: PipelineConfig) -> Path:
+    """Write every output file (see the module docstring) into ``out_dir`` (created)."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    np.save(out / "point_costs.npy", result.point_costs)
+    np.save(out / "point_uv.npy", result.projection.uv.astype(np.float32))
+    _save_grid(out / "gsplat_esdf.npz", result.gsplat_esdf)
+    _save_grid(out / "lidar_esdf.npz", result.lidar_esdf)
+    _save_grid(out / "fused_esdf.npz", result.fusion.esdf)
+    _save_grid(out / "costmap.npz", result.costmap, key="data")
+    proj = projection_image(rgb, result.projection, result.point_costs[:, 3], cfg.frame.point_radius_px)
+    cv2.imwrite(str(out / "projection.png"), proj[:, :, ::-1])
+    cv2.imwrite(str(out / "grids.png"), grids_image(result, cfg)[:, :, ::-1])
+    (out / "summary.json").write_text(json.dumps({"stats": result.stats, "timings_ms": result.timings_ms}, indent=2))
+    return out
+
+
+def summary_line(result: FrameResult, out_dir: str | Path, total_s: float) -> str:
+    s = result.stats
+    return (
+        f"splatblox-frame: {s['points']} points ({s['points_in_image']} in image, {s['points_with_cost']} with cost); "
+        f"LiDAR ESDF {s['lidar_obstacle_cells']} obstacle cells; {s['cost_volume']} volume {s['cost_volume_size']} "
+        f"({s['optimise_iterations']} iterations), GSplat ESDF {100 * s['gsplat_known_fraction']:.0f}% of the front "
+        f"region known, {s['gsplat_lethal_cells']} lethal cells; costmap {100 * s['costmap_lethal_fraction']:.1f}% "
+        f"lethal, {100 * s['costmap_unknown_fraction']:.0f}% unknown; {total_s:.2f} s -> {out_dir}"
+    )
+
+
+# ------------------------------------------------------------------------------------------ CLI
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="splatblox-frame", description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--points", required=True, help="scan: KITTI .bin, .ply, .pcd or .npy (N x 3+)")
+    p.add_argument("--image", required=True, help="camera image (png or jpg)")
+    p.add_argument("--calib", required=True, help="KITTI calib .txt or calibration .yaml (see docs/frame.md)")
+    p.add_argument("--labels", help="label-id image (one-channel png, the image's size): oracle costs")
+    p.add_argument("--label-costs", help="YAML {label id: cost in [0, 1]}; unknown ids get NaN")
+    p.add_argument("--backend", choices=("color", "clipseg"), help="segmentation backend for the costs")
+    p.add_argument("--robot", default="ghost", help="robot preset (ghost, jackal) or a preset YAML path")
+    p.add_argument("--config", help="YAML overriding core parameters by section (see docs/frame.md)")
+    p.add_argument("--front-depth", type=float, help="[m] depth of the front region (default the mapper's)")
+    p.add_argument("--front-width", type=float, help="[m] width of the front region (default the mapper's)")
+    p.add_argument("--out", required=True, help="output folder (created)")
+    return p
+
+
+def run_cli(args: argparse.Namespace) -> tuple[FrameResult, float]:
+    t0 = time.perf_counter()
+    timings: dict[str, float] = {}
+    tick = _Timer(timings)
+    if (args.labels is None) != (args.label_costs is None):
+        raise FrameError("--labels and --label-costs go together")
+    if args.labels and args.backend:
+        raise FrameError("give either --labels/--label-costs or --backend, not both")
+    with tick("read"):
+        cfg = load_pipeline_config(args.config, args.front_depth, args.front_width)
+        if args.backend:
+            cfg = dataclasses.replace(cfg, segmentation=dataclasses.replace(cfg.segmentation, backend=args.backend))
+        robot = load_robot(args.robot)
+        points: PointFile = read_points(args.points)
+        if len(points) == 0:
+            raise FrameError(f"{args.points}: no points left after dropping no-returns at (0, 0, 0)")
+        rgb = read_image(args.image)
+        calib = read_frame_calib(args.calib, (rgb.shape[1], rgb.shape[0]))
+        label_ids = read_label_image(args.labels, (rgb.shape[1], rgb.shape[0])) if args.labels else None
+        label_costs = read_label_costs(args.label_costs) if args.label_costs else None
+    with tick("costs"):
+        if label_ids is not None:
+            cost_image = label_cost_image(label_ids, label_costs)
+        else:
+            cost_image = segment(rgb, cfg.segmentation)
+    result = run_frame(points.xyz, cost_image, calib, robot, cfg, timings)
+    with tick("write"):
+        write_outputs(args.out, result, rgb, cfg)
+    total = time.perf_counter() - t0
+    timings["total"] = total * 1e3
+    (Path(args.out) / "summary.json").write_text(json.dumps({"stats": result.stats, "timings_ms": timings}, indent=2))
+    return result, total
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        result, total = run_cli(args)
+    except (FileNotFoundError, PointFileError, CalibrationError, FrameError) as exc:
+        print(f"splatblox-frame: error: {exc}", file=sys.stderr)
+        return 2
+    except ValueError as exc:  # a core configuration the YAML made invalid, a robot preset, ...
+        print(f"splatblox-frame: error: {exc}", file=sys.stderr)
+        return 2
+    print(summary_line(result, args.out, total))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -6,14 +6,15 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
+from splatblox_ros.core.esdf.ground import GroundConfig, estimate_ground
+from splatblox_ros.core.grid import Grid2D
 from splatblox_ros.core.transforms import pose2d
 from splatblox_ros.core.traversability import (
     FlatGround,
-    GroundConfig,
+    GridGround,
     TraversabilityConfig,
     cell_costs,
     cost_volume_esdf,
-    estimate_ground,
     opacity_weight,
     signed_distance_to_lethal,
 )
@@ -177,7 +178,7 @@ def test_sloped_ground_is_not_an_obstacle_with_estimated_ground():
     post = cylinder_points(rng, 3.0, 0.0, 0.15, 0.8, 10_000, z0=slope * 3.0)
     xyz, cost, opac = stack((xyz, cost, opac), post)
     T = pose2d(0.0, 0.0, 0.0)
-    ground = estimate_ground(xyz, (-1, -5), (5, 5), GroundConfig(cell_size=0.5))
+    ground = GridGround(estimate_ground(xyz, Grid2D.centred((2.0, 0.0), 8.0, 12.0, 0.5), GroundConfig(cell_size=0.5)))
     out = cost_volume_esdf(xyz, cost, opac, T, ground, TraversabilityConfig(height_min=-0.1, height_max=1.0))
     d = out.esdf.data
     far = out.esdf.sample(np.array([[1.0, 2.0], [3.5, -3.0]]))

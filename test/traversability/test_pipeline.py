@@ -5,9 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from splatblox_ros.core.esdf.ground import GroundConfig
 from splatblox_ros.core.robot import load_robot
 from splatblox_ros.core.transforms import pose2d
-from splatblox_ros.core.traversability import GroundConfig, TraversabilityConfig
+from splatblox_ros.core.traversability import TraversabilityConfig
 from splatblox_ros.core.traversability.pipeline import MapperConfig, TraversabilityMapper
 from splatblox_ros.core.traversability.volume import ProjectedVolume, make_cost_volume
 from test.traversability.scene import GRASS, PILLAR, cost_image, scene_points

@@ -9,20 +9,18 @@ from splatblox_ros.core.traversability.cost_esdf import (
     opacity_weight,
     signed_distance_to_lethal,
 )
-from splatblox_ros.core.traversability.ground import FlatGround, GridGround, GroundConfig, GroundModel, estimate_ground
+from splatblox_ros.core.traversability.ground import FlatGround, GridGround, GroundModel
 from splatblox_ros.core.traversability.region import FrontRegion
 
 __all__ = [
     "FlatGround",
     "FrontRegion",
     "GridGround",
-    "GroundConfig",
     "GroundModel",
     "TraversabilityConfig",
     "TraversabilityGrids",
     "cell_costs",
     "cost_volume_esdf",
-    "estimate_ground",
     "euclidean_distance",
     "opacity_weight",
     "signed_distance_to_lethal",

@@ -204,9 +204,9 @@ def cost_volume_esdf(xyz_odom: np.ndarray, cost: np.ndarray, opacity: np.ndarray
     Returns:
         :class:`TraversabilityGrids` on an axis-aligned odom grid covering F.
     """
-    xyz = np.asarray(xyz_odom, dtype=np.float64).reshape(-1, 3)
-    cost = np.asarray(cost, dtype=np.float64).reshape(-1)
-    opacity = np.asarray(opacity, dtype=np.float64).reshape(-1)
+    xyz = np.asarray(xyz_odom).reshape(-1, 3)
+    cost = np.asarray(cost).reshape(-1)
+    opacity = np.asarray(opacity).reshape(-1)
     if not (len(xyz) == len(cost) == len(opacity)):
         raise ValueError(f"xyz, cost and opacity must have the same length, got {len(xyz)}, {len(cost)}, {len(opacity)}")
     region = cfg.region
@@ -214,16 +214,25 @@ def cost_volume_esdf(xyz_odom: np.ndarray, cost: np.ndarray, opacity: np.ndarray
     in_region = region.grid_mask(grid, T_odom_base)
     robot_xy = np.asarray(T_odom_base, dtype=np.float64)[:2, 3].reshape(1, 2)
     z_slice = float(ground.height_at(robot_xy)[0])
+    if not np.isfinite(z_slice):  # no ground known under the robot: the slice at the base height
+        z_slice = float(np.asarray(T_odom_base)[2, 3])
 
-    row, col, inside = grid.index_of(xyz[:, :2])
-    keep = inside & np.isfinite(cost) & np.isfinite(opacity) & (opacity >= cfg.min_opacity) & np.all(np.isfinite(xyz), axis=1)
-    idx = np.flatnonzero(keep)
-    h = xyz[idx, 2] - ground.height_at(xyz[idx, :2])
-    band = (h >= cfg.height_min) & (h <= cfg.height_max)
-    idx = idx[band]
-
-    w = opacity_weight(np.clip(opacity[idx], 0.0, 1.0), cfg.full_opacity)
-    c_cell = cell_costs(row[idx], col[idx], np.clip(cost[idx], 0.0, 1.0), w, grid.shape)
+    # Cheap box test on the raw columns first (NaN compares False), then the exact work on the few left.
+    half = 0.5 * cfg.resolution
+    x0, y0 = grid.origin[0] - half, grid.origin[1] - half
+    x1, y1 = x0 + grid.cols * cfg.resolution, y0 + grid.rows * cfg.resolution
+    x, y = xyz[:, 0], xyz[:, 1]
+    idx = np.flatnonzero((x >= x0) & (x < x1) & (y >= y0) & (y < y1) & (opacity >= cfg.min_opacity))
+    sub = xyz[idx].astype(np.float64)
+    row, col, inside = grid.index_of(sub[:, :2])
+    c_sub = cost[idx].astype(np.float64)
+    ok = inside & np.isfinite(c_sub) & np.isfinite(sub[:, 2])
+    h = sub[:, 2] - ground.height_at(sub[:, :2])
+    ok &= (h >= cfg.height_min) & (h <= cfg.height_max)  # NaN ground drops the point
+    row, col, c_sub = row[ok], col[ok], c_sub[ok]
+    w = opacity_weight(np.clip(opacity[idx][ok], 0.0, 1.0), cfg.full_opacity)
+    c_cell = cell_costs(row, col, np.clip(c_sub, 0.0, 1.0), w, grid.shape)
+    n_used = int(ok.sum())
     c_cell = fill_holes(c_cell, int(round(cfg.fill_holes / cfg.resolution)))
     lethal = c_cell >= cfg.lethal_threshold  # NaN compares False: unknown is never an obstacle
     d_geo = signed_distance_to_lethal(lethal, cfg.resolution, cfg.edt_backend)
@@ -236,5 +245,5 @@ def cost_volume_esdf(xyz_odom: np.ndarray, cost: np.ndarray, opacity: np.ndarray
         esdf=Grid2D(d.astype(np.float32), grid.origin, grid.resolution, z_slice),
         cost=Grid2D(c_out, grid.origin, grid.resolution, z_slice),
         in_region=in_region,
-        points_used=int(len(idx)),
+        points_used=n_used,
     )

@@ -12,9 +12,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from splatblox_ros.core.camera import CameraModel
+from splatblox_ros.core.esdf.ground import GroundConfig, estimate_ground
 from splatblox_ros.core.grid import Grid2D
 from splatblox_ros.core.traversability.cost_esdf import TraversabilityConfig, TraversabilityGrids, cost_volume_esdf
-from splatblox_ros.core.traversability.ground import FlatGround, GridGround, GroundConfig, GroundModel, estimate_ground
+from splatblox_ros.core.traversability.ground import FlatGround, GridGround, GroundModel
 from splatblox_ros.core.traversability.volume import BACKENDS, CostVolume
 
 
@@ -29,17 +30,21 @@ class MapperConfig:
             volume [1], [0, 1]; 0 = Gaussian means only (the paper's ablation).
         ground_memory: keep the previous ground estimate as a prior (covers the LiDAR's blind ring
             around the robot from earlier scans).
+        ground_margin: border around the front region that the ground estimate covers [m], [0, 20].
     """
 
     backend: str = "gsplat"
     sample_fraction: float = 1.0
     ground_memory: bool = True
+    ground_margin: float = 1.0
 
     def __post_init__(self) -> None:
         if self.backend not in BACKENDS:
             raise ValueError(f"backend must be one of {list(BACKENDS)}, got {self.backend!r}")
         if not (np.isfinite(self.sample_fraction) and 0.0 <= self.sample_fraction <= 1.0):
             raise ValueError(f"sample_fraction must be in [0, 1], got {self.sample_fraction}")
+        if not (np.isfinite(self.ground_margin) and 0.0 <= self.ground_margin <= 20.0):
+            raise ValueError(f"ground_margin must be in [0, 20] m, got {self.ground_margin}")
 
 
 @dataclass
@@ -75,17 +80,20 @@ class TraversabilityMapper:
         self._ground_prior: Grid2D | None = None
 
     def estimate_ground(self, points_odom: np.ndarray, T_odom_base: np.ndarray) -> GroundModel:
-        """Local ground over the front region from a scan (odom), with the previous estimate as prior."""
+        """Local ground over the front region (+ margin) from a scan (odom), with the previous estimate as prior.
+
+        Uses the LiDAR ESDF core's estimator on its coarse lattice; cells with no ground support
+        within its fill radius are NaN (points over them do not count).
+        """
         corners = self.trav.region.corners(T_odom_base)
-        pts = np.asarray(points_odom, dtype=np.float64).reshape(-1, 3)
-        pts = pts[np.all(np.isfinite(pts), axis=1)]
-        fallback = float(np.percentile(pts[:, 2], 2)) if len(pts) else float(T_odom_base[2, 3])
+        lo = corners.min(axis=0) - self.cfg.ground_margin
+        hi = corners.max(axis=0) + self.cfg.ground_margin
+        spec = Grid2D.centred((lo + hi) / 2.0, hi[0] - lo[0], hi[1] - lo[1], self.ground_cfg.cell_size)
+        pts = np.asarray(points_odom, dtype=np.float32).reshape(-1, 3)
         prior = self._ground_prior if self.cfg.ground_memory else None
-        model = estimate_ground(pts, corners.min(axis=0), corners.max(axis=0), self.ground_cfg, fallback_z=fallback,
-                                prior=prior)
-        if isinstance(model, GridGround):
-            self._ground_prior = model.heights
-        return model
+        heights = estimate_ground(pts, spec, self.ground_cfg, prior=prior)
+        self._ground_prior = heights
+        return GridGround(heights)
 
     def update(self, points_odom: np.ndarray, scan_stamp_ns: int, T_odom_base: np.ndarray, cost_image: np.ndarray,
                camera: CameraModel, T_odom_cam: np.ndarray, ground: GroundModel | None = None) -> MapperUpdate:
@@ -122,4 +130,4 @@ class TraversabilityMapper:
         return MapperUpdate(grids, xyz, cost, opacity, timings, int(iterations or 0), int(self.volume.size))
 
 
-__all__ = ["FlatGround", "MapperConfig", "MapperUpdate", "TraversabilityMapper"]
+__all__ = ["FlatGround", "GroundConfig", "MapperConfig", "MapperUpdate", "TraversabilityMapper"]

@@ -1,0 +1,93 @@
+"""GSplat mapper benchmarks (issue #6): the cost-volume ESDF stage and whole mapper updates.
+
+Synthetic cost volume: 100k Gaussians' worth of points (8 samples each, 800k points) around a
+robot, as ``GaussianMapper.sample_points(1.0)`` would give them: ground, tree trunks, grass
+patches, canopy, spread over 12 m x 12 m so part of it falls outside the front region.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from splatblox_ros.benchmarks import benchmark
+
+N_GAUSSIANS = 100_000
+SAMPLES = 8
+
+
+def _volume(seed: int = 0, n: int = N_GAUSSIANS * SAMPLES):
+    """(xyz [n, 3] float32 odom, cost [n], opacity [n]) of a vegetation scene around the origin."""
+    rng = np.random.default_rng(seed)
+    k_ground, k_trunk, k_grass = int(0.6 * n), int(0.1 * n), int(0.25 * n)
+    k_canopy = n - k_ground - k_trunk - k_grass
+    ground = np.stack([rng.uniform(-6, 6, k_ground), rng.uniform(-6, 6, k_ground), rng.normal(0, 0.02, k_ground)], 1)
+    centres = rng.uniform(-5, 5, (12, 2))
+    which = rng.integers(0, 12, k_trunk)
+    a, r = rng.uniform(0, 2 * np.pi, k_trunk), 0.15 + rng.normal(0, 0.01, k_trunk)
+    trunk = np.stack([centres[which, 0] + r * np.cos(a), centres[which, 1] + r * np.sin(a), rng.uniform(0, 2, k_trunk)], 1)
+    patches = rng.uniform(-5, 5, (8, 2))
+    which = rng.integers(0, 8, k_grass)
+    grass = np.stack([patches[which, 0] + rng.normal(0, 0.6, k_grass), patches[which, 1] + rng.normal(0, 0.6, k_grass),
+                      rng.uniform(0, 0.8, k_grass)], 1)
+    canopy = np.stack([rng.uniform(-6, 6, k_canopy), rng.uniform(-6, 6, k_canopy), rng.uniform(2.5, 4, k_canopy)], 1)
+    xyz = np.concatenate([ground, trunk, grass, canopy]).astype(np.float32)
+    cost = np.concatenate([np.full(k_ground, 0.1), np.full(k_trunk, 1.0), np.full(k_grass, 0.55),
+                           np.full(k_canopy, 1.0)]).astype(np.float32)
+    opacity = rng.uniform(0.3, 1.0, n).astype(np.float32)
+    return xyz, cost, opacity
+
+
+@benchmark("gsplat_mapper.grid_esdf_800k_points",
+           reference="scipy.ndimage.distance_transform_edt on the same front grid's lethal mask", target_ms=100.0, repeats=10)
+def _grid_esdf():
+    from scipy import ndimage
+
+    from splatblox_ros.core.transforms import pose2d
+    from splatblox_ros.core.traversability import FlatGround, TraversabilityConfig, cost_volume_esdf
+
+    xyz, cost, opacity = _volume()
+    T = pose2d(0.2, -0.1, 0.5)
+    cfg = TraversabilityConfig()
+    ground = FlatGround(0.0)
+    lethal = np.nan_to_num(cost_volume_esdf(xyz, cost, opacity, T, ground, cfg).cost.data) >= cfg.lethal_threshold
+    return (lambda: cost_volume_esdf(xyz, cost, opacity, T, ground, cfg)), (lambda: ndimage.distance_transform_edt(~lethal))
+
+
+@benchmark("gsplat_mapper.ground_estimate_os1_scan",
+           reference="one np.percentile of the scan's z", target_ms=30.0, repeats=10)
+def _ground():
+    from splatblox_ros.core.transforms import pose2d
+    from splatblox_ros.core.traversability.pipeline import MapperConfig, TraversabilityMapper
+    from splatblox_ros.core.traversability.volume import ProjectedVolume
+
+    rng = np.random.default_rng(1)
+    n = 32 * 1024
+    scan = np.stack([rng.uniform(-20, 20, n), rng.uniform(-20, 20, n), rng.normal(0, 0.03, n)], 1).astype(np.float32)
+    m = TraversabilityMapper(ProjectedVolume(), MapperConfig(backend="projected"))
+    T = pose2d(0.0, 0.0, 0.3)
+    return (lambda: m.estimate_ground(scan, T)), (lambda: np.percentile(scan[:, 2], 2))
+
+
+@benchmark("gsplat_mapper.update_projected_backend",
+           reference="the grid + ESDF stage alone on the same points", target_ms=500.0, repeats=8)
+def _update_projected():
+    from splatblox_ros.core.robot import load_robot
+    from splatblox_ros.core.transforms import pose2d
+    from splatblox_ros.core.traversability import FlatGround, cost_volume_esdf
+    from splatblox_ros.core.traversability.pipeline import MapperConfig, TraversabilityMapper
+    from splatblox_ros.core.traversability.volume import ProjectedVolume
+
+    robot = load_robot("ghost")
+    cam = robot.camera_model()
+    T_odom_base = pose2d(0.0, 0.0, 0.0, z=0.5)
+    T_odom_cam = T_odom_base @ robot.T_base_camera
+    xyz, cost, _ = _volume(n=32 * 1024 * 4)
+    scan = xyz[: 32 * 1024]
+    img = np.full((cam.height, cam.width), 0.2, dtype=np.float32)
+    m = TraversabilityMapper(ProjectedVolume(), MapperConfig(backend="projected"))
+    for k in range(4):  # a map of a few scans first
+        m.update(xyz[k * 32 * 1024:(k + 1) * 32 * 1024], k, T_odom_base, img, cam, T_odom_cam)
+    pts, c, o = m.volume.sample_points(1.0)
+    ground = FlatGround(0.0)
+    return (lambda: m.update(scan, 10, T_odom_base, img, cam, T_odom_cam)), (
+        lambda: cost_volume_esdf(pts, c, o, T_odom_base, ground, m.trav))

@@ -33,17 +33,18 @@ segmentation:
       num_threads: 0                 # torch CPU threads; 0 keeps torch's default
 
     color:                           # ordered rules, the first that holds gives the class; one column per rule
-      rule_names:   [sky, bark, foliage, grass, soil, rock, pavement]                                      # rule labels
-      rule_classes: [unknown, obstacle, obstacle, high_resistance, granular, poor_foothold, stable]        # cost class per rule (or unknown)
-      hue_min:      [180.0, 0.0, 60.0, 50.0, 15.0, 0.0, 0.0]            # [deg] lower hue bound, in [0, 360]; hue_min > hue_max wraps around 360
-      hue_max:      [260.0, 40.0, 170.0, 170.0, 50.0, 360.0, 360.0]     # [deg] upper hue bound, in [0, 360]
-      sat_min:      [0.15, 0.25, 0.25, 0.2, 0.2, 0.0, 0.0]              # [-] lower HSV saturation bound, in [0, 1]
-      sat_max:      [1.0, 1.0, 1.0, 1.0, 1.0, 0.2, 0.2]                 # [-] upper HSV saturation bound, in [0, 1]
-      val_min:      [0.55, 0.0, 0.0, 0.25, 0.3, 0.0, 0.0]               # [-] lower HSV value (brightness) bound, in [0, 1]
-      val_max:      [1.0, 0.35, 0.4, 1.0, 1.0, 1.0, 1.0]                # [-] upper HSV value bound, in [0, 1]
-      exg_min:      [-1.0, -1.0, 0.02, 0.02, -1.0, -1.0, -1.0]          # [-] lower excess-green 2g-r-b (chromaticity) bound, in [-1, 2]
-      exg_max:      [2.0, 2.0, 2.0, 2.0, 2.0, 2.0, 2.0]                 # [-] upper excess-green bound, in [-1, 2]
-      texture_min:  [0.0, 0.0, 0.0, 0.0, 0.0, 0.04, 0.0]                # [-] lower local std-dev of brightness, in [0, 1]
-      texture_max:  [0.03, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0]                # [-] upper local std-dev of brightness, in [0, 1]
+      # tuned on the simulator's palette (splatblox_ros/sim/classes.py); re-tune for a real camera
+      rule_names:   [sky, foliage, shade, grey_wall, lawn, grass, soil, gravel, pavement]                                          # rule labels
+      rule_classes: [unknown, obstacle, obstacle, obstacle, granular, high_resistance, granular, poor_foothold, stable]           # cost class per rule (or unknown)
+      hue_min:      [190.0, 110.0, 0.0, 0.0, 84.0, 55.0, 10.0, 0.0, 0.0]          # [deg] lower hue bound, in [0, 360]; hue_min > hue_max wraps around 360
+      hue_max:      [250.0, 200.0, 360.0, 360.0, 110.0, 110.0, 55.0, 360.0, 360.0] # [deg] upper hue bound, in [0, 360]
+      sat_min:      [0.1, 0.2, 0.0, 0.0, 0.35, 0.0, 0.2, 0.0, 0.0]                # [-] lower HSV saturation bound, in [0, 1]
+      sat_max:      [0.7, 1.0, 1.0, 0.15, 1.0, 1.0, 1.0, 0.2, 0.2]                # [-] upper HSV saturation bound, in [0, 1]
+      val_min:      [0.7, 0.0, 0.0, 0.0, 0.45, 0.0, 0.0, 0.0, 0.0]                # [-] lower HSV value (brightness) bound, in [0, 1]
+      val_max:      [1.0, 1.0, 0.32, 0.44, 1.0, 1.0, 1.0, 1.0, 1.0]               # [-] upper HSV value bound, in [0, 1]
+      exg_min:      [-1.0, 0.03, -1.0, -1.0, -1.0, 0.12, -1.0, -1.0, -1.0]        # [-] lower excess-green 2g-r-b (chromaticity) bound, in [-1, 2]
+      exg_max:      [2.0, 2.0, 2.0, 2.0, 2.0, 2.0, 2.0, 2.0, 2.0]                 # [-] upper excess-green bound, in [-1, 2]
+      texture_min:  [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.04, 0.0]                # [-] lower local std-dev of brightness, in [0, 1]
+      texture_max:  [1.0, 1.0, 1.0, 1.0, 0.032, 1.0, 1.0, 1.0, 1.0]               # [-] upper local std-dev of brightness, in [0, 1]
       texture_window: 7              # [px] odd box size of the texture measure
       default_class: unknown         # class of pixels no rule takes (a class name or unknown)

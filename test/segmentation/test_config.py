@@ -18,6 +18,7 @@ from splatblox_ros.core.segmentation import (
     SegmentationConfig,
 )
 
+_N = len(ColorConfig().rule_names)  # rules in the default colour table
 YAML = Path(__file__).resolve().parents[2] / "config" / "segmentation.yaml"
 
 
@@ -54,8 +55,9 @@ def test_defaults_are_the_papers_prompt_sets():
         (lambda: ClipSegConfig(model_path=""), "model_path"),
         (lambda: ColorConfig(texture_window=4), "texture_window"),
         (lambda: ColorConfig(hue_min=(0.0,)), "hue_min"),
-        (lambda: ColorConfig(sat_min=(0.5,) * 7, sat_max=(0.4,) * 7), "sat_min"),
-        (lambda: ColorConfig(exg_max=(3.0,) * 7), "exg_max"),
+        (lambda: ColorConfig(sat_min=(0.5,) * _N, sat_max=(0.4,) * _N), "sat_min must be <="),
+        (lambda: ColorConfig(exg_max=(3.0,) * _N), "exg_max must be in"),
+        (lambda: ColorConfig(hue_max=(400.0,) * _N), "hue_max must be in"),
         (lambda: SegmentationConfig(default=PromptSet(prompts=("x",), classes=("lava",))), "default.classes"),
         (lambda: SegmentationConfig(color=ColorConfig(default_class="lava")), "color.rule_classes"),
     ],

@@ -34,7 +34,8 @@ def colour_features(rgb: np.ndarray) -> np.ndarray:
     f2 = np.ascontiguousarray(f.reshape(-1, 1, 3))
     hsv = cv2.cvtColor(f2, cv2.COLOR_RGB2HSV)  # H in [0, 360), S, V in [0, 1]
     r, g, b = f2[..., 0], f2[..., 1], f2[..., 2]
-    exg = cv2.divide(2.0 * g - r - b, r + g + b)  # OpenCV gives 0 where R + G + B = 0
+    total = r + g + b
+    exg = np.divide(2.0 * g - r - b, total, out=np.zeros_like(total), where=total > 0)  # black: 0
     return np.concatenate([hsv, exg[..., None]], axis=-1).reshape(*shape, 4)
 
 

@@ -189,20 +189,31 @@ class ColorConfig:
         default_class: class of pixels no rule takes (a class name or ``unknown``).
     """
 
-    rule_names: tuple[str, ...] = ("sky", "bark", "foliage", "grass", "soil", "rock", "pavement")
+    # Tuned on the simulator's palette (splatblox_ros.sim.classes); re-tune for a real camera.
+    rule_names: tuple[str, ...] = (
+        "sky",
+        "foliage",
+        "shade",
+        "grey_wall",
+        "lawn",
+        "grass",
+        "soil",
+        "gravel",
+        "pavement",
+    )
     rule_classes: tuple[str, ...] = (
-        "unknown", "obstacle", "obstacle", "high_resistance", "granular", "poor_foothold", "stable",
+        "unknown", "obstacle", "obstacle", "obstacle", "granular", "high_resistance", "granular", "poor_foothold", "stable",
     )  # fmt: skip
-    hue_min: tuple[float, ...] = (180.0, 0.0, 60.0, 50.0, 15.0, 0.0, 0.0)
-    hue_max: tuple[float, ...] = (260.0, 40.0, 170.0, 170.0, 50.0, 360.0, 360.0)
-    sat_min: tuple[float, ...] = (0.15, 0.25, 0.25, 0.2, 0.2, 0.0, 0.0)
-    sat_max: tuple[float, ...] = (1.0, 1.0, 1.0, 1.0, 1.0, 0.2, 0.2)
-    val_min: tuple[float, ...] = (0.55, 0.0, 0.0, 0.25, 0.3, 0.0, 0.0)
-    val_max: tuple[float, ...] = (1.0, 0.35, 0.4, 1.0, 1.0, 1.0, 1.0)
-    exg_min: tuple[float, ...] = (-1.0, -1.0, 0.02, 0.02, -1.0, -1.0, -1.0)
-    exg_max: tuple[float, ...] = (2.0, 2.0, 2.0, 2.0, 2.0, 2.0, 2.0)
-    texture_min: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0, 0.0, 0.04, 0.0)
-    texture_max: tuple[float, ...] = (0.03, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0)
+    hue_min: tuple[float, ...] = (190.0, 110.0, 0.0, 0.0, 84.0, 55.0, 10.0, 0.0, 0.0)
+    hue_max: tuple[float, ...] = (250.0, 200.0, 360.0, 360.0, 110.0, 110.0, 55.0, 360.0, 360.0)
+    sat_min: tuple[float, ...] = (0.1, 0.2, 0.0, 0.0, 0.35, 0.0, 0.2, 0.0, 0.0)
+    sat_max: tuple[float, ...] = (0.7, 1.0, 1.0, 0.15, 1.0, 1.0, 1.0, 0.2, 0.2)
+    val_min: tuple[float, ...] = (0.7, 0.0, 0.0, 0.0, 0.45, 0.0, 0.0, 0.0, 0.0)
+    val_max: tuple[float, ...] = (1.0, 1.0, 0.32, 0.44, 1.0, 1.0, 1.0, 1.0, 1.0)
+    exg_min: tuple[float, ...] = (-1.0, 0.03, -1.0, -1.0, -1.0, 0.12, -1.0, -1.0, -1.0)
+    exg_max: tuple[float, ...] = (2.0, 2.0, 2.0, 2.0, 2.0, 2.0, 2.0, 2.0, 2.0)
+    texture_min: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.04, 0.0)
+    texture_max: tuple[float, ...] = (1.0, 1.0, 1.0, 1.0, 0.032, 1.0, 1.0, 1.0, 1.0)
     texture_window: int = 7
     default_class: str = "unknown"
 

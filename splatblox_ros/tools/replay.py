@@ -55,7 +55,7 @@ class ReplayOptions:
     remaps: bag topic -> published topic.
     clock_hz: publish /clock at this wall-clock rate [Hz, >= 0]; 0 = no /clock.
     qos_depth: minimum history depth of every publisher [messages, >= 1].
-    wait_subscribers_s: before playing, wait up to this long until every publisher has a subscriber [s, >= 0].
+    wait_subscribers_s: before playing, wait up to this long until every publisher (/clock included) has a subscriber [s, >= 0].
     delay_s: sleep this long after creating publishers, before playing (discovery) [s, >= 0].
     ack_timeout_s: at the end, wait up to this long until reliable subscribers acknowledged everything [s, >= 0].
     progress: print a progress line (stderr) with per-topic rates.
@@ -272,7 +272,8 @@ def replay(
             clock_cls = message_class("rosgraph_msgs/msg/Clock")
             clock_pub = node.create_publisher(clock_cls, "/clock", CLOCK_QOS)
         if opts.wait_subscribers_s > 0:
-            missing = _wait_subscribers(pubs, opts.wait_subscribers_s, stop)
+            waited = dict(pubs) if clock_pub is None else {**pubs, "/clock": clock_pub}
+            missing = _wait_subscribers(waited, opts.wait_subscribers_s, stop)
             if missing:
                 stream.write(f"[replay] no subscriber after {opts.wait_subscribers_s:g} s on: {', '.join(missing)}\n")
         if opts.delay_s > 0:
@@ -330,7 +331,6 @@ def _play(
     while not stop.is_set():
         wall0 = time.monotonic()
         next_clock = wall0
-        stats.passes += 1
         played_any = False
         try:
             for m in read_bag(bag, topics=list(pubs), start_ns=begin_ns, stop_ns=stop_ns):
@@ -348,7 +348,9 @@ def _play(
                 if stop.is_set():
                     break
                 pubs[m.topic].publish(m.data)
-                played_any = True
+                if not played_any:
+                    played_any = True
+                    stats.passes += 1
                 stats.published[m.topic] += 1
                 if progress is not None:
                     progress.count(m.topic)

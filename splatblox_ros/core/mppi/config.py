@@ -227,7 +227,8 @@ class PlannerConfig:
         cost_penalty: [-] an edge costs ``length * (1 + cost_penalty * cost / 252)``.
         allow_unknown: whether the path may cross unknown (255) cells.
         unknown_cost: cost [0, 252] of an unknown cell when ``allow_unknown``.
-        smoothing_window: [m] moving-average window applied to the grid path (0 = none).
+        any_angle: straighten the grid path by line of sight (Theta*-like, cost-aware).
+        smoothing_window: [m] moving-average window applied to the path (0 = none).
         start_escape_radius: [m] non-lethal cells this close to the robot are passable, so a robot
             inside an inscribed band can still plan out of it.
     """
@@ -237,7 +238,8 @@ class PlannerConfig:
     cost_penalty: float = 3.0
     allow_unknown: bool = True
     unknown_cost: int = 150
-    smoothing_window: float = 0.4
+    any_angle: bool = True
+    smoothing_window: float = 0.0
     start_escape_radius: float = 0.3
 
     def __post_init__(self) -> None:

@@ -153,6 +153,11 @@ class MppiController:
         self.planner.set_costmap(costmap)
         self.costmap_stamp_ns = int(stamp_ns)
 
+    def refresh_costmap(self, stamp_ns: int) -> None:
+        """The current costmap is still valid at ``stamp_ns`` (a static map in simulation)."""
+        if self._costmap_grid is not None:
+            self.costmap_stamp_ns = int(stamp_ns)
+
     @property
     def costmap(self) -> CostmapView | None:
         """Lookups of the latest costmap (built on first use after an update)."""
@@ -254,6 +259,7 @@ class MppiController:
             mission.advance()
             self._recoveries = 0
             self._plan_due = True
+            self.freeze.reset(now, (state.x, state.y), math.inf)
             goal = mission.current
             d_goal = math.hypot(goal.x - state.x, goal.y - state.y)
         info.waypoint_index = mission.index

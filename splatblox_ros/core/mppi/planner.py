@@ -4,9 +4,12 @@ Dijkstra (A* with a zero heuristic) from the robot over an 8-connected grid, run
 compiled ``csgraph.dijkstra``; an edge costs ``length * (1 + cost_penalty * cost / 252)`` with the
 cost the mean of its two cells; inscribed and lethal cells (and unknown ones unless allowed) are
 not entered. One search from the robot gives the cost to every cell, so a goal beyond the map or
-unreachable is handled by ending at the reachable cell that minimises ``cost_to_come +
-distance_to_goal`` (for a goal beyond the map border: a border cell toward it). The path is read
-from the predecessor tree by pointer doubling (vectorised), then smoothed.
+unreachable is handled by ending at the reachable cell that minimises ``distance_to_goal +
+0.5 * cost_to_come`` (for a goal beyond the map border: a border cell toward it). The path is read
+from the predecessor tree by pointer doubling (vectorised), then straightened as Theta* would:
+from each vertex, jump to the furthest later path cell in line of sight whose straight segment
+costs no more than the grid path it replaces (all candidates checked at once), which removes the
+8-connected grid's zig-zag (up to 8 % extra length) without cutting through costlier cells.
 
 The search runs on a grid ``downsample`` times coarser than the costmap (costs max-pooled, so
 lethal cells survive): 10 cm cells by default on a 5 cm costmap.
@@ -25,6 +28,7 @@ from splatblox_ros.core.grid import Grid2D
 from splatblox_ros.core.mppi.config import PlannerConfig
 from splatblox_ros.core.mppi.path import path_length
 
+_PARTIAL_COST_WEIGHT = 0.5  # trade-off for partial paths: distance left vs cost so far
 _NEIGHBOURS = np.array([(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)])  # (drow, dcol)
 
 
@@ -151,15 +155,18 @@ class GuidePlanner:
         if goal >= 0 and reach[goal]:
             target, reaches, reason = goal, True, ""
         else:
-            # Best reachable cell toward the goal: cost so far + straight distance left.
+            # Best reachable cell toward the goal: straight distance left plus half the cost so far
+            # (the closest reachable cell to the goal unless it needs a long detour).
             X, Y = np.meshgrid(xs, ys)
             h = np.hypot(X - goal_xy[0], Y - goal_xy[1]).ravel()
-            score = np.where(reach, dist + h, np.inf)
+            score = np.where(reach, h + _PARTIAL_COST_WEIGHT * dist, np.inf)
             target = int(np.argmin(score))
             reaches = False
             reason = "goal off the map" if goal < 0 else "goal unreachable"
         root = int(src_of[target]) if src_of[target] >= 0 else start
         cells = self._chain(pred, root, target)
+        if self.cfg.any_angle and len(cells) > 2:
+            cells = self._line_of_sight(cells, dist)
         rr, cc = np.divmod(cells, cols)
         pts = np.stack([g.origin[0] + cc * g.resolution, g.origin[1] + rr * g.resolution], axis=1)
         if root == start:
@@ -189,6 +196,34 @@ class GuidePlanner:
             jump = jump[jump]
         first = int(np.argmax(chain == start))
         return chain[: first + 1][::-1]
+
+    def _line_of_sight(self, cells: np.ndarray, dist: np.ndarray, lookahead: int = 80) -> np.ndarray:
+        """Vertices of the straightened path (a subset of ``cells``, both ends kept). One pass per
+        output vertex; each pass tests up to ``lookahead`` candidate cells with one vectorised
+        sampling of every candidate segment."""
+        g = self.grid
+        cols = g.cols
+        cost = g.data.ravel().astype(np.float32)
+        rr, cc = np.divmod(cells, cols)
+        scale = 0.5 * self.cfg.cost_penalty / 252.0
+        out = [0]
+        i, n = 0, len(cells)
+        n_s = 2 * lookahead + 2  # samples per segment: >= 2 per cell of the longest candidate
+        u = (np.arange(n_s) + 0.5) / n_s  # [S]
+        while i < n - 1:  # once per output vertex
+            j = np.arange(i + 1, min(i + 1 + lookahead, n))  # [J] candidates
+            sr = rr[i] + (rr[j, None] - rr[i]) * u[None]  # [J, S] sample rows (cells)
+            sc = cc[i] + (cc[j, None] - cc[i]) * u[None]
+            flat = np.rint(sr).astype(np.int64) * cols + np.rint(sc).astype(np.int64)
+            c = cost[flat]
+            free = (c < INSCRIBED).all(axis=1)
+            seg_len = np.hypot(rr[j] - rr[i], cc[j] - cc[i]) * g.resolution  # [J]
+            seg_cost = seg_len * (1.0 + 2.0 * scale * c.mean(axis=1))
+            ok = free & (seg_cost <= (dist[cells[j]] - dist[cells[i]]) * (1.0 + 1e-6) + 1e-9)
+            ok[0] = True  # the next grid cell is always reachable
+            i = int(j[np.flatnonzero(ok)[-1]])
+            out.append(i)
+        return cells[np.array(out)]
 
     def _smooth(self, pts: np.ndarray) -> np.ndarray:
         """Moving average over ``smoothing_window`` metres, end points kept."""

@@ -37,6 +37,6 @@ class CostCritic(Critic):
             out = np.zeros(data.batch, np.float32)
         else:
             point[collide] = 0.0
-            out = self.weighted(point.mean(axis=0))
+            out = self.weighted(point.sum(axis=0) * np.float32(1.0 / (254.0 * data.x.shape[0])))
         out += collided * np.float32(cfg.collision_cost)
         return out

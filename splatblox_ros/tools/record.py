@@ -42,7 +42,7 @@ from rclpy.signals import SignalHandlerOptions
 from splatblox_ros.tools.bagio import BagError, BagWriter, message_class, qos_from_rclpy
 from splatblox_ros.tools.replay import Progress, split_ros_args
 
-__all__ = ["RecordOptions", "RecordStats", "main", "record", "subscription_qos"]
+__all__ = ["RecordOptions", "RecordStats", "Recording", "main", "record", "subscription_qos"]
 
 NODE_NAME = "splatblox_record"
 #: Topics that ``--all`` leaves out (graph bookkeeping, not data).
@@ -261,6 +261,60 @@ def record(
         per_topic = ", ".join(f"{t} {n}" for t, n in sorted(rec.stats.received.items()))
         rec.progress.finish(f"wrote {rec.stats.total} messages in {rec.stats.wall_s:.2f} s to {out} ({per_topic})")
     return rec.stats
+
+
+class Recording:
+    """:func:`record` on a background thread, for tests and the demo.
+
+        with Recording(out, RecordOptions(topics=("/fused_costmap",)), context=ctx) as rec:
+            rec.wait_ready(10.0)
+            ...  # run the graph
+        stats = rec.stats
+
+    ``stop()`` (also on leaving the ``with``) ends the recording, waits for the file to be closed
+    and returns the stats; an error in the recorder is re-raised there.
+    """
+
+    def __init__(self, out: Path | str, options: RecordOptions | None = None, *, context: Any = None):
+        self.out = Path(out)
+        self.options = options or RecordOptions(progress=False)
+        self.context = context
+        self.ready = threading.Event()
+        self.stats: RecordStats | None = None
+        self._stop = threading.Event()
+        self._error: BaseException | None = None
+        self._thread = threading.Thread(target=self._run, name=f"record {self.out.name}", daemon=True)
+
+    def _run(self) -> None:
+        try:
+            self.stats = record(self.out, self.options, context=self.context, stop=self._stop, ready=self.ready)
+        except (BagError, OSError, RuntimeError) as exc:  # handed to the thread that calls stop()
+            self._error = exc
+            self.ready.set()
+
+    def start(self) -> Recording:
+        self._thread.start()
+        return self
+
+    def wait_ready(self, timeout: float) -> bool:
+        """Wait until every requested topic is subscribed; False on timeout."""
+        return self.ready.wait(timeout) and self._error is None
+
+    def stop(self, timeout: float = 10.0) -> RecordStats:
+        self._stop.set()
+        self._thread.join(timeout)
+        if self._thread.is_alive():
+            raise RuntimeError(f"recorder for {self.out} did not stop within {timeout} s")
+        if self._error is not None:
+            raise self._error
+        assert self.stats is not None
+        return self.stats
+
+    def __enter__(self) -> Recording:
+        return self.start()
+
+    def __exit__(self, exc_type: Any, exc: Any, tb: Any) -> None:
+        self.stop()
 
 
 def _drain(executor: SingleThreadedExecutor, rec: _Recorder, quiet_s: float = 0.2, max_s: float = 2.0) -> None:

@@ -20,7 +20,7 @@ from std_msgs.msg import String
 from splatblox_ros.tools import record as record_tool
 from splatblox_ros.tools import replay as replay_tool
 from splatblox_ros.tools.bagio import bag_info, message_class, read_bag, write_bag
-from splatblox_ros.tools.record import RecordOptions, record
+from splatblox_ros.tools.record import Recording, RecordOptions, record
 from splatblox_ros.tools.replay import ReplayOptions, adapt_qos, parse_remap, replay
 
 from .conftest import RELIABLE, SAMPLE_TOPICS, T0_NS, run_tool, start_tool
@@ -199,18 +199,11 @@ def test_record_stops_after_duration_and_reports_missing_topics(ctx, tmp_path: P
 
 
 def test_record_all_topics_in_process(ctx, sample_bag: Path, tmp_path: Path):
-    stop = threading.Event()
     out = tmp_path / "all"
-    result = {}
-    worker = threading.Thread(
-        target=lambda: result.update(stats=record(out, RecordOptions(progress=False), context=ctx, stop=stop))
-    )
-    worker.start()
-    try:
-        replay(sample_bag, ReplayOptions(topics=("/chatter", "/camera/image_raw"), wait_subscribers_s=10, rate=4.0, progress=False), context=ctx)  # fmt: skip
-    finally:
-        stop.set()
-        worker.join(timeout=10)
+    with Recording(out, RecordOptions(progress=False), context=ctx) as rec:
+        opts = ReplayOptions(topics=("/chatter", "/camera/image_raw"), wait_subscribers_s=10, rate=4.0, progress=False)
+        replay(sample_bag, opts, context=ctx)
+    assert rec.stats is not None and rec.stats.received == {"/chatter": 20, "/camera/image_raw": 10}
     info = bag_info(out)
     assert set(info.topics) == {"/chatter", "/camera/image_raw"}  # /rosout and /parameter_events left out
     for t in info.topics:

@@ -1,0 +1,121 @@
+"""The Gaussian map: parameter tensors, bookkeeping and a masked (sparse) Adam, rows added and removed together."""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor
+
+# Optimised parameters (leaf tensors with gradients) and their activations:
+#   means [N, 3] odom frame (m); log_scales [N, 3] log standard deviations (log m);
+#   quats [N, 4] xyzw, unnormalised; opacity_logits [N] (opacity = sigmoid); costs [N] in [0, 1].
+PARAMS = ("means", "log_scales", "quats", "opacity_logits", "costs")
+# Bookkeeping (no gradients):
+#   anchors [N, 3] spawn position (m); voxel_keys [N] int64 spawn voxel; created_ns, last_seen_ns [N]
+#   int64; obs_count [N] int64 LiDAR points that observed the Gaussian; adam_step [N] int64.
+BOOK = ("anchors", "voxel_keys", "created_ns", "last_seen_ns", "obs_count", "adam_step")
+
+
+class GaussianMap:
+    """Structure-of-arrays store of N Gaussians on one device (float32 parameters)."""
+
+    def __init__(self, device: str | torch.device = "cpu") -> None:
+        self.device = torch.device(device)
+        f = dict(dtype=torch.float32, device=self.device)
+        i = dict(dtype=torch.int64, device=self.device)
+        self.means = torch.zeros(0, 3, **f)
+        self.log_scales = torch.zeros(0, 3, **f)
+        self.quats = torch.zeros(0, 4, **f)
+        self.opacity_logits = torch.zeros(0, **f)
+        self.costs = torch.zeros(0, **f)
+        self.anchors = torch.zeros(0, 3, **f)
+        self.voxel_keys = torch.zeros(0, **i)
+        self.created_ns = torch.zeros(0, **i)
+        self.last_seen_ns = torch.zeros(0, **i)
+        self.obs_count = torch.zeros(0, **i)
+        self.adam_step = torch.zeros(0, **i)
+        # Adam moments per parameter, same shapes as the parameters.
+        self.exp_avg = {k: torch.zeros_like(getattr(self, k)) for k in PARAMS}
+        self.exp_avg_sq = {k: torch.zeros_like(getattr(self, k)) for k in PARAMS}
+        self._sorted_keys: tuple[Tensor, Tensor] | None = None
+        self._require_grad()
+
+    def __len__(self) -> int:
+        return int(self.means.shape[0])
+
+    # ------------------------------------------------------------------ activations
+    @property
+    def scales(self) -> Tensor:
+        """[N, 3] standard deviations (m)."""
+        return self.log_scales.exp()
+
+    @property
+    def opacities(self) -> Tensor:
+        """[N] opacities in (0, 1)."""
+        return torch.sigmoid(self.opacity_logits)
+
+    # ------------------------------------------------------------------ rows
+    def _require_grad(self) -> None:
+        for k in PARAMS:
+            setattr(self, k, getattr(self, k).detach().requires_grad_(True))
+
+    def append(self, **rows: Tensor) -> None:
+        """Append M new Gaussians: every name of ``PARAMS`` and ``BOOK`` but ``adam_step`` ([M, ...] each)."""
+        rows = dict(rows)
+        m = rows["means"].shape[0]
+        rows["adam_step"] = torch.zeros(m, dtype=torch.int64, device=self.device)
+        for k in PARAMS + BOOK:
+            old = getattr(self, k).detach()
+            setattr(self, k, torch.cat([old, rows[k].to(old.dtype).to(self.device)], dim=0))
+        for k in PARAMS:
+            self.exp_avg[k] = torch.cat([self.exp_avg[k], torch.zeros_like(rows[k], dtype=torch.float32)])
+            self.exp_avg_sq[k] = torch.cat([self.exp_avg_sq[k], torch.zeros_like(rows[k], dtype=torch.float32)])
+        self._sorted_keys = None
+        self._require_grad()
+
+    def keep(self, index: Tensor) -> None:
+        """Keep only the rows ``index`` [K] int64 (in that order), dropping every other Gaussian."""
+        for k in PARAMS + BOOK:
+            setattr(self, k, getattr(self, k).detach()[index])
+        for k in PARAMS:
+            self.exp_avg[k] = self.exp_avg[k][index]
+            self.exp_avg_sq[k] = self.exp_avg_sq[k][index]
+        self._sorted_keys = None
+        self._require_grad()
+
+    def sorted_keys(self) -> tuple[Tensor, Tensor]:
+        """``(keys ascending [N], row of each key [N])`` of the spatial hash (cached until rows change)."""
+        if self._sorted_keys is None:
+            keys, rows = torch.sort(self.voxel_keys)
+            self._sorted_keys = (keys, rows)
+        return self._sorted_keys
+
+    # ------------------------------------------------------------------ optimisation
+    def zero_grad(self) -> None:
+        for k in PARAMS:
+            getattr(self, k).grad = None
+
+    @torch.no_grad()
+    def adam_step_rows(self, rows: Tensor, lrs: dict[str, float], beta1: float, beta2: float, eps: float) -> None:
+        """One Adam step on the rows ``rows`` [K] only (masked / sparse Adam): other rows and their moments are untouched.
+
+        Each row keeps its own step count, so its bias correction follows how often it was
+        optimised, as in sparse Adam for on-the-fly 3DGS.
+        """
+        if rows.numel() == 0:
+            return
+        step = self.adam_step[rows] + 1
+        self.adam_step[rows] = step
+        bc1 = 1.0 - beta1 ** step.to(torch.float32)
+        bc2 = 1.0 - beta2 ** step.to(torch.float32)
+        for k in PARAMS:
+            p = getattr(self, k)
+            if p.grad is None or lrs[k] == 0:
+                continue
+            g = p.grad[rows]
+            m = self.exp_avg[k][rows].mul_(beta1).add_(g, alpha=1 - beta1)
+            v = self.exp_avg_sq[k][rows].mul_(beta2).addcmul_(g, g, value=1 - beta2)
+            self.exp_avg[k][rows] = m
+            self.exp_avg_sq[k][rows] = v
+            shape = (-1,) + (1,) * (g.dim() - 1)
+            denom = (v / bc2.view(shape)).sqrt_().add_(eps)
+            p[rows] = p[rows] - lrs[k] * (m / bc1.view(shape)) / denom

@@ -1,0 +1,121 @@
+"""Keyframes: cost images resampled to the undistorted render pinhole, and a bounded store."""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from splatblox_ros.core.camera import CameraModel
+
+
+def render_intrinsics(camera: CameraModel, width: int, height: int) -> tuple[float, float, float, float]:
+    """``(fx, fy, cx, cy)`` [px] of the undistorted pinhole at the render resolution (the camera's K rescaled)."""
+    s = camera.scaled(width, height)
+    return s.fx, s.fy, s.cx, s.cy
+
+
+class CostImageResampler:
+    """Maps a cost image [H, W] (camera resolution, distorted, NaN = unknown) to the render pinhole [h, w].
+
+    The image is first box-averaged over its valid pixels by the largest integer factor that
+    keeps it at least the render size, then each render pixel takes the nearest pixel of that
+    image at the distorted position of its ray (NaN where it falls outside). The lookup table is
+    cached per camera.
+    """
+
+    def __init__(self, width: int, height: int, cache_size: int = 8) -> None:
+        self.width, self.height = width, height
+        self._cache: OrderedDict[tuple, tuple[int, np.ndarray, np.ndarray]] = OrderedDict()
+        self._cache_size = cache_size
+
+    def _table(self, camera: CameraModel) -> tuple[int, np.ndarray, np.ndarray]:
+        key = (camera.width, camera.height, camera.K.tobytes(), camera.D.tobytes(), camera.distortion_model)
+        hit = self._cache.get(key)
+        if hit is not None:
+            self._cache.move_to_end(key)
+            return hit
+        f = max(1, min(camera.width // self.width, camera.height // self.height))
+        fx, fy, cx, cy = render_intrinsics(camera, self.width, self.height)
+        v, u = np.mgrid[0 : self.height, 0 : self.width].astype(np.float64)
+        xn, yn = (u - cx) / fx, (v - cy) / fy
+        xd, yd = camera.distort(xn, yn)
+        us = camera.K[0, 0] * xd + camera.K[0, 1] * yd + camera.K[0, 2]  # source pixel (full resolution)
+        vs = camera.K[1, 1] * yd + camera.K[1, 2]
+        hd, wd = camera.height // f, camera.width // f
+        ud = np.rint((us + 0.5) / f - 0.5)
+        vd = np.rint((vs + 0.5) / f - 0.5)
+        inside = (ud >= 0) & (ud < wd) & (vd >= 0) & (vd < hd) & np.isfinite(ud) & np.isfinite(vd)
+        flat = np.where(inside, vd * wd + ud, 0).astype(np.int64).ravel()
+        table = (f, flat, inside.ravel())
+        self._cache[key] = table
+        if len(self._cache) > self._cache_size:
+            self._cache.popitem(last=False)
+        return table
+
+    def __call__(self, cost_image: np.ndarray, camera: CameraModel) -> np.ndarray:
+        """[h, w] float32 cost image of the render pinhole (NaN unknown) from ``cost_image`` [H, W]."""
+        img = np.asarray(cost_image, dtype=np.float32)
+        if img.shape != (camera.height, camera.width):
+            raise ValueError(f"cost_image shape {img.shape} does not match the camera ({camera.height}, {camera.width})")
+        f, flat, inside = self._table(camera)
+        hd, wd = camera.height // f, camera.width // f
+        if f > 1:
+            blocks = img[: hd * f, : wd * f].reshape(hd, f, wd, f)
+            valid = np.isfinite(blocks)
+            n = valid.sum(axis=(1, 3))
+            s = np.where(valid, blocks, 0.0).sum(axis=(1, 3))
+            with np.errstate(invalid="ignore", divide="ignore"):
+                img = np.where(n > 0, s / np.maximum(n, 1), np.nan).astype(np.float32)
+        out = img.reshape(-1)[flat]
+        out[~inside] = np.nan
+        return out.reshape(self.height, self.width)
+
+
+@dataclass
+class Keyframe:
+    """One optimisation view.
+
+    Attributes:
+        target: [h, w] float32 cost at the render resolution (0 where invalid).
+        valid: [h, w] bool, pixels with a known cost.
+        T_cam_odom: [4, 4] odom -> camera optical frame.
+        T_odom_cam: [4, 4] camera pose in odom (float64 numpy, for keyframe selection).
+        intrinsics: (fx, fy, cx, cy) of the render pinhole [px].
+        stamp_ns: camera stamp.
+    """
+
+    target: Tensor
+    valid: Tensor
+    T_cam_odom: Tensor
+    T_odom_cam: np.ndarray
+    intrinsics: tuple[float, float, float, float]
+    stamp_ns: int
+
+
+def make_keyframe(
+    cost_render: np.ndarray, T_odom_cam: np.ndarray, intrinsics, stamp_ns: int, device: torch.device
+) -> Keyframe:
+    """A keyframe from a render-resolution cost image [h, w] (NaN unknown) and the camera pose."""
+    valid = np.isfinite(cost_render)
+    target = np.where(valid, np.clip(cost_render, 0.0, 1.0), 0.0).astype(np.float32)
+    T_cam_odom = np.linalg.inv(np.asarray(T_odom_cam, dtype=np.float64))
+    return Keyframe(
+        torch.from_numpy(target).to(device),
+        torch.from_numpy(valid).to(device),
+        torch.from_numpy(T_cam_odom.astype(np.float32)).to(device),
+        np.asarray(T_odom_cam, dtype=np.float64).copy(),
+        tuple(float(v) for v in intrinsics),
+        int(stamp_ns),
+    )
+
+
+def moved_enough(T_a: np.ndarray, T_b: np.ndarray, translation: float, rotation_deg: float) -> bool:
+    """Whether two camera poses [4, 4] differ by more than ``translation`` (m) or ``rotation_deg``."""
+    dt = float(np.linalg.norm(T_a[:3, 3] - T_b[:3, 3]))
+    R = T_a[:3, :3].T @ T_b[:3, :3]
+    angle = float(np.degrees(np.arccos(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0))))
+    return dt > translation or angle > rotation_deg

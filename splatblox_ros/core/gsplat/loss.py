@@ -1,0 +1,57 @@
+"""The paper's objective L = L1(I, I_gt) + (1 - SSIM(I, I_gt)) over pixels with a valid cost."""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor
+
+SSIM_WINDOW = 11  # [px] Gaussian window of SSIM (Wang et al. 2004, as in 3DGS)
+SSIM_SIGMA = 1.5  # [px]
+SSIM_C1 = 0.01**2  # data range 1 (costs in [0, 1])
+SSIM_C2 = 0.03**2
+
+
+def _gauss_kernel(dtype: torch.dtype, device: torch.device) -> Tensor:
+    x = torch.arange(SSIM_WINDOW, dtype=dtype, device=device) - (SSIM_WINDOW - 1) / 2
+    k = torch.exp(-0.5 * (x / SSIM_SIGMA) ** 2)
+    return k / k.sum()
+
+
+def _blur(img: Tensor, k: Tensor) -> Tensor:
+    """Separable Gaussian blur of [B, 1, H, W] with zero padding ('same' size)."""
+    pad = SSIM_WINDOW // 2
+    img = F.conv2d(img, k.view(1, 1, 1, -1), padding=(0, pad))
+    return F.conv2d(img, k.view(1, 1, -1, 1), padding=(pad, 0))
+
+
+def ssim_map(img: Tensor, ref: Tensor) -> Tensor:
+    """Per-pixel SSIM [H, W] between images [H, W] (values in [0, 1])."""
+    k = _gauss_kernel(img.dtype, img.device)
+    x = torch.stack([img, ref, img * img, ref * ref, img * ref])[:, None]  # [5, 1, H, W]
+    mu_x, mu_y, xx, yy, xy = _blur(x, k)[:, 0]
+    var_x = xx - mu_x * mu_x
+    var_y = yy - mu_y * mu_y
+    cov = xy - mu_x * mu_y
+    num = (2 * mu_x * mu_y + SSIM_C1) * (2 * cov + SSIM_C2)
+    den = (mu_x * mu_x + mu_y * mu_y + SSIM_C1) * (var_x + var_y + SSIM_C2)
+    return num / den
+
+
+def cost_loss(rendered: Tensor, target: Tensor, valid: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+    """L1 + (1 - SSIM) over valid pixels.
+
+    Args:
+        rendered: [H, W] rendered cost image.
+        target: [H, W] segmentation cost image (values at invalid pixels are ignored).
+        valid: [H, W] bool, pixels with a known cost.
+
+    Returns ``(loss, l1, ssim)`` scalars. Invalid target pixels are filled with the (detached)
+    rendering, so they carry no error into the SSIM windows of their valid neighbours; both
+    terms average over valid pixels only.
+    """
+    n = valid.sum().clamp_min(1)
+    filled = torch.where(valid, target, rendered.detach())
+    l1 = ((rendered - filled).abs() * valid).sum() / n
+    ssim = (ssim_map(rendered, filled) * valid).sum() / n
+    return l1 + (1.0 - ssim), l1, ssim

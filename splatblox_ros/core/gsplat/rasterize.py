@@ -1,0 +1,281 @@
+"""Differentiable cost rasterizer: 3D Gaussians -> cost, accumulated alpha and depth images.
+
+Pure torch, vectorised, the same code on CPU and CUDA; gradients through torch autograd.
+
+Camera: an undistorted pinhole ``(fx, fy, cx, cy)`` at the render resolution (pixel centres at
+integer coordinates, the top-left pixel's centre at (0, 0), as in ``core.camera``); skew is
+ignored. Gaussians are given in a world frame (here ``odom``) with ``T_cam_world`` the 4x4
+transform from that frame to the camera optical frame (x right, y down, z forward).
+
+Per Gaussian i (as in 3DGS): the 2D covariance is ``Sigma'_i = J_i W Sigma_i W^T J_i^T +
+dilation * I`` with ``W`` the rotation of ``T_cam_world`` and ``J_i`` the affine (first-order)
+projection at the mean; its footprint is the ``sigma_cutoff`` ellipse; at pixel x,
+``alpha_i(x) = min(max_alpha, o_i * g_i(x))`` and pairs with ``alpha < min_alpha`` are skipped.
+Compositing is front to back in depth order,
+
+    C(x) = sum_i c_i alpha_i T_i,   T_i = prod_{j<i} (1 - alpha_j),
+
+and stops at a pixel before the Gaussian that would take the transmittance below
+``min_transmittance`` (early termination). Also rendered: accumulated alpha ``sum_i alpha_i T_i``
+and accumulated depth ``sum_i z_i alpha_i T_i`` (divide by alpha for the mean depth).
+
+Implementation (``rasterize``): cull to the frustum, project, enumerate every (Gaussian, pixel)
+pair inside each footprint's bounding box with Gaussians in depth order, drop pairs outside the
+ellipse or below ``min_alpha``, stable-sort the pairs by pixel (so each pixel's list stays in
+depth order), get transmittance from a per-pixel exclusive cumulative sum of ``log(1 - alpha)``,
+apply early termination, then recompute alpha with gradients on the surviving pairs only and
+scatter-add the weights into the images. ``rasterize_reference`` is the slow dense twin (every
+Gaussian against every pixel, explicit matrices, ``torch.cumprod``) that the tests compare against.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from .geometry import covariances, quat_to_rotmat
+
+# The affine projection is evaluated with x/z, y/z clamped to this multiple of the image's
+# half-angle tangents (as in 3DGS): Gaussians far outside the view would otherwise get huge,
+# meaningless 2D footprints.
+JACOBIAN_CLAMP = 1.3
+
+
+@dataclass(frozen=True)
+class RasterSettings:
+    """Image size and compositing constants (see ``GSplatConfig`` for their meaning and units)."""
+
+    width: int
+    height: int
+    near_plane: float = 0.1
+    far_plane: float = 60.0
+    sigma_cutoff: float = 3.0
+    screen_dilation: float = 0.3
+    min_alpha: float = 1.0 / 255.0
+    max_alpha: float = 0.99
+    min_transmittance: float = 1e-4
+
+    @classmethod
+    def from_config(cls, cfg) -> RasterSettings:
+        """The settings of a ``GSplatConfig`` (render resolution and compositing constants)."""
+        return cls(
+            cfg.render_width, cfg.render_height, cfg.near_plane, cfg.far_plane, cfg.sigma_cutoff,
+            cfg.screen_dilation, cfg.min_alpha, cfg.max_alpha, cfg.min_transmittance,
+        )
+
+
+@dataclass
+class RenderOutput:
+    """Rendered images and bookkeeping.
+
+    Attributes:
+        cost: [H, W] composited cost, sum_i c_i alpha_i T_i.
+        alpha: [H, W] accumulated alpha (opacity), in [0, 1].
+        depth: [H, W] accumulated depth sum_i z_i alpha_i T_i [m] (camera z); ``depth / alpha`` is the mean.
+        visible: [N] bool, Gaussians that contributed to at least one pixel.
+        n_pairs: number of (Gaussian, pixel) pairs composited.
+    """
+
+    cost: Tensor
+    alpha: Tensor
+    depth: Tensor
+    visible: Tensor
+    n_pairs: int
+
+
+def _as_tensor(T, like: Tensor) -> Tensor:
+    return torch.as_tensor(np.asarray(T) if not isinstance(T, Tensor) else T, dtype=like.dtype, device=like.device)
+
+
+def _tangent_limits(intrinsics, width: int, height: int) -> tuple[float, float, float, float]:
+    """x/z and y/z of the outer image edges (left, right, top, bottom)."""
+    fx, fy, cx, cy = (float(v) for v in intrinsics)
+    return -(cx + 0.5) / fx, (width - 0.5 - cx) / fx, -(cy + 0.5) / fy, (height - 0.5 - cy) / fy
+
+
+def _segment_exclusive_cumsum(values: Tensor, pix: Tensor, n_pix: int) -> Tensor:
+    """Exclusive cumulative sum of ``values`` [P] within runs of equal ``pix`` [P] (sorted, int64)."""
+    cs = torch.cumsum(values, dim=0)
+    counts = torch.bincount(pix, minlength=n_pix)
+    starts = torch.cumsum(counts, dim=0) - counts
+    before = torch.cat([cs.new_zeros(1), cs])[starts]  # cumulative sum before each pixel's run
+    return cs - values - before[pix]
+
+
+def rasterize(
+    means: Tensor,  # [N, 3] world frame (m)
+    quats: Tensor,  # [N, 4] xyzw, any norm > 0
+    scales: Tensor,  # [N, 3] standard deviations (m), positive
+    opacities: Tensor,  # [N] in (0, 1)
+    costs: Tensor,  # [N] in [0, 1]
+    T_cam_world,  # [4, 4] tensor or array: world -> camera optical frame
+    intrinsics,  # (fx, fy, cx, cy) of the render camera [px]
+    settings: RasterSettings,
+) -> RenderOutput:
+    """Render cost, alpha and depth images [H, W] of the Gaussians (differentiable w.r.t. all inputs but the camera)."""
+    W, H = settings.width, settings.height
+    n_pix = W * H
+    dtype, dev = means.dtype, means.device
+    fx, fy, cx, cy = (float(v) for v in intrinsics)
+    T = _as_tensor(T_cam_world, means)
+    R, t = T[:3, :3], T[:3, 3]
+    cutoff = settings.sigma_cutoff
+    lo_x, hi_x, lo_y, hi_y = _tangent_limits(intrinsics, W, H)
+    N = means.shape[0]
+
+    p_all = means @ R.T + t  # [N, 3] camera frame
+    with torch.no_grad():
+        # Conservative frustum culling of each Gaussian's cutoff sphere (doubled for the affine
+        # approximation's error, plus the dilation's footprint at that depth).
+        z = p_all[:, 2]
+        x, y = p_all[:, 0], p_all[:, 1]
+        r = 2.0 * cutoff * scales.max(dim=1).values + (cutoff * settings.screen_dilation**0.5 + 1.0) * z.abs() / min(fx, fy)
+        cand = (z > settings.near_plane) & (z < settings.far_plane)
+        cand &= (x - hi_x * z) <= r * (1 + hi_x**2) ** 0.5
+        cand &= (lo_x * z - x) <= r * (1 + lo_x**2) ** 0.5
+        cand &= (y - hi_y * z) <= r * (1 + hi_y**2) ** 0.5
+        cand &= (lo_y * z - y) <= r * (1 + lo_y**2) ** 0.5
+        idx = torch.nonzero(cand).squeeze(1)
+
+    p = p_all[idx]
+    x, y, z = p.unbind(1)
+    M = R @ (quat_to_rotmat(quats[idx]) * scales[idx][:, None, :])  # [n, 3, 3]: W R_i S_i
+    tx = z * (x / z).clamp(JACOBIAN_CLAMP * lo_x, JACOBIAN_CLAMP * hi_x)
+    ty = z * (y / z).clamp(JACOBIAN_CLAMP * lo_y, JACOBIAN_CLAMP * hi_y)
+    A0 = (fx / z)[:, None] * M[:, 0, :] - (fx * tx / (z * z))[:, None] * M[:, 2, :]  # row 0 of J W R S
+    A1 = (fy / z)[:, None] * M[:, 1, :] - (fy * ty / (z * z))[:, None] * M[:, 2, :]
+    cov_a = (A0 * A0).sum(1) + settings.screen_dilation
+    cov_b = (A0 * A1).sum(1)
+    cov_c = (A1 * A1).sum(1) + settings.screen_dilation
+    det = cov_a * cov_c - cov_b * cov_b
+    con_a, con_b, con_c = cov_c / det, -cov_b / det, cov_a / det
+    mu_u = fx * x / z + cx
+    mu_v = fy * y / z + cy
+
+    op = opacities[idx]
+    with torch.no_grad():
+        # Footprint: the cutoff ellipse, shrunk where the opacity makes alpha fall below min_alpha sooner.
+        r2 = torch.full_like(op, cutoff * cutoff)
+        if settings.min_alpha > 0:
+            r2 = torch.minimum(r2, 2.0 * torch.log(op.clamp_min(1e-30) / settings.min_alpha).clamp_min(0.0))
+        ex = (r2 * cov_a).sqrt()
+        ey = (r2 * cov_c).sqrt()
+        u0, u1 = torch.ceil(mu_u - ex), torch.floor(mu_u + ex)
+        v0, v1 = torch.ceil(mu_v - ey), torch.floor(mu_v + ey)
+        ok = (det > 0) & (u1 >= 0) & (u0 <= W - 1) & (u0 <= u1) & (v1 >= 0) & (v0 <= H - 1) & (v0 <= v1)
+        sel = torch.nonzero(ok).squeeze(1)
+        sel = sel[torch.argsort(z[sel])]  # front to back
+        v0s = v0[sel].clamp(0, H - 1)
+        bh = (v1[sel].clamp(0, H - 1) - v0s).long() + 1
+        # Scanlines: one row per (Gaussian, image row) inside its ellipse, Gaussians in depth order.
+        n_rows = int(bh.sum())
+        jr = torch.repeat_interleave(torch.arange(sel.numel(), device=dev), bh, output_size=n_rows)
+        row_v = v0s[jr] + (torch.arange(n_rows, device=dev) - (torch.cumsum(bh, 0) - bh)[jr]).to(dtype)
+        gs = sel[jr]
+        ca, cb, cc, mu = con_a[gs], con_b[gs], con_c[gs], mu_u[gs]
+        dy = row_v - mu_v[gs]
+        # Ellipse a dx^2 + 2 b dx dy + c dy^2 <= r2 on this row: an interval of dx.
+        half = (cb * cb * dy * dy - ca * (cc * dy * dy - r2[gs])).clamp_min(0.0).sqrt() / ca
+        mid = -cb * dy / ca
+        ru0 = torch.ceil(mu + mid - half).clamp_min(0)
+        ru1 = torch.floor(mu + mid + half).clamp_max(W - 1)
+        row_n = (ru1 - ru0 + 1).clamp_min(0).long()
+        # log alpha on the row = q0 + q1 dx + q2 dx^2 with dx = u - mu_u.
+        q0 = torch.log(op[gs]) - 0.5 * cc * dy * dy
+        row_table = torch.stack([ru0, row_v * W, mu, q0, -cb * dy, -0.5 * ca], dim=1)
+        del ca, cb, cc, dy, half, mid, ru1, q0, gs
+        n_cand = int(row_n.sum())
+        jp = torch.repeat_interleave(torch.arange(n_rows, device=dev), row_n, output_size=n_cand)
+        local = (torch.arange(n_cand, device=dev) - (torch.cumsum(row_n, 0) - row_n)[jp]).to(dtype)
+        tab = row_table[jp]
+        u = tab[:, 0] + local
+        dx = u - tab[:, 2]
+        alpha = torch.exp(tab[:, 3] + dx * (tab[:, 4] + dx * tab[:, 5])).clamp_max(settings.max_alpha)
+        pix_all = (tab[:, 1] + u).long()
+        del tab, u, dx, local
+        keep = torch.nonzero(alpha >= settings.min_alpha).squeeze(1)
+        pix = pix_all.index_select(0, keep)
+        order = keep.index_select(0, torch.sort(pix.to(torch.int32), stable=True).indices)
+        pix = pix_all.index_select(0, order)
+        g = sel.index_select(0, jr.index_select(0, jp.index_select(0, order)))  # index into the culled set
+        alpha = alpha.index_select(0, order)
+        del pix_all, jp, keep, order
+        log1m = torch.log1p(-alpha.double())
+        log_t = _segment_exclusive_cumsum(log1m, pix, n_pix)
+        if settings.min_transmittance > 0:
+            keep = torch.nonzero((log_t + log1m) >= np.log(settings.min_transmittance)).squeeze(1)
+            g, pix, alpha, log_t = (v.index_select(0, keep) for v in (g, pix, alpha, log_t))
+
+    needs_grad = torch.is_grad_enabled() and any(
+        v.requires_grad for v in (means, quats, scales, opacities, costs)
+    )
+    if needs_grad:
+        # Differentiable pass on the surviving pairs: they are a prefix of each pixel's list, so
+        # their transmittance is unchanged by dropping the rest.
+        tab = torch.stack([mu_u, mu_v, con_a, con_b, con_c, op], dim=1)[g]
+        dx = (pix % W).to(dtype) - tab[:, 0]
+        dy = (pix // W).to(dtype) - tab[:, 1]
+        power = -0.5 * (tab[:, 2] * dx * dx + tab[:, 4] * dy * dy) - tab[:, 3] * dx * dy
+        alpha = (tab[:, 5] * torch.exp(power)).clamp_max(settings.max_alpha)
+        log_t = _segment_exclusive_cumsum(torch.log1p(-alpha.double()), pix, n_pix)
+    weight = alpha * torch.exp(log_t).to(dtype)
+    zero = torch.zeros(n_pix, dtype=dtype, device=dev)
+    cost_img = zero.index_add(0, pix, weight * costs[idx][g])
+    alpha_img = zero.index_add(0, pix, weight)
+    depth_img = zero.index_add(0, pix, weight * z[g])
+    visible = torch.zeros(N, dtype=torch.bool, device=dev)
+    visible[idx[torch.unique(g)]] = True
+    return RenderOutput(
+        cost_img.reshape(H, W), alpha_img.reshape(H, W), depth_img.reshape(H, W), visible, int(pix.numel())
+    )
+
+
+def rasterize_reference(
+    means: Tensor, quats: Tensor, scales: Tensor, opacities: Tensor, costs: Tensor, T_cam_world, intrinsics,
+    settings: RasterSettings,
+) -> RenderOutput:
+    """Slow dense twin of ``rasterize`` (same arguments): every Gaussian against every pixel, for tests."""
+    W, H = settings.width, settings.height
+    fx, fy, cx, cy = (float(v) for v in intrinsics)
+    T = _as_tensor(T_cam_world, means)
+    Rw, tw = T[:3, :3], T[:3, 3]
+    lo_x, hi_x, lo_y, hi_y = _tangent_limits(intrinsics, W, H)
+    N = means.shape[0]
+    p = (Rw @ means.T).T + tw  # [N, 3]
+    x, y, z = p[:, 0], p[:, 1], p[:, 2]
+    cov_cam = Rw @ covariances(quats, scales) @ Rw.T  # [N, 3, 3]
+    tx = z * torch.clamp(x / z, JACOBIAN_CLAMP * lo_x, JACOBIAN_CLAMP * hi_x)
+    ty = z * torch.clamp(y / z, JACOBIAN_CLAMP * lo_y, JACOBIAN_CLAMP * hi_y)
+    J = torch.zeros(N, 2, 3, dtype=means.dtype, device=means.device)
+    J[:, 0, 0] = fx / z
+    J[:, 0, 2] = -fx * tx / z**2
+    J[:, 1, 1] = fy / z
+    J[:, 1, 2] = -fy * ty / z**2
+    eye = torch.eye(2, dtype=means.dtype, device=means.device)
+    cov2d = J @ cov_cam @ J.transpose(1, 2) + settings.screen_dilation * eye
+    conic = torch.linalg.inv(cov2d)  # [N, 2, 2]
+    K = torch.tensor([[fx, 0, cx], [0, fy, cy], [0, 0, 1]], dtype=means.dtype, device=means.device)
+    uv = (p / z[:, None]) @ K.T  # [N, 3]
+    vv, uu = torch.meshgrid(torch.arange(H), torch.arange(W), indexing="ij")
+    grid = torch.stack([uu.reshape(-1), vv.reshape(-1)], dim=1).to(means)  # [HW, 2]
+    d = grid[None, :, :] - uv[:, None, :2]  # [N, HW, 2]
+    maha = torch.einsum("nhi,nij,nhj->nh", d, conic, d)
+    alpha = torch.clamp(opacities[:, None] * torch.exp(-0.5 * maha), max=settings.max_alpha)
+    front = (z > settings.near_plane) & (z < settings.far_plane)
+    valid = (maha <= settings.sigma_cutoff**2) & (alpha >= settings.min_alpha) & front[:, None]
+    alpha = torch.where(valid, alpha, torch.zeros_like(alpha))
+    order = torch.argsort(torch.where(front, z, torch.full_like(z, float("inf"))).detach())
+    alpha = alpha[order]
+    survive = torch.cumprod(1 - alpha, dim=0)  # transmittance after each Gaussian
+    trans = torch.cat([torch.ones_like(survive[:1]), survive[:-1]], dim=0)
+    w = alpha * trans * (survive >= settings.min_transmittance)
+    cost = (w * costs[order][:, None]).sum(0)
+    acc = w.sum(0)
+    depth = (w * z[order][:, None]).sum(0)
+    visible = torch.zeros(N, dtype=torch.bool, device=means.device)
+    visible[order] = (w > 0).any(dim=1)
+    n_pairs = int((w > 0).sum())
+    return RenderOutput(cost.reshape(H, W), acc.reshape(H, W), depth.reshape(H, W), visible, n_pairs)

@@ -65,6 +65,9 @@ class LidarEsdfConfig:
         azimuth_bins: [1] sectors of the free-space clearing.
         clear_erode_bins: [1] a sector's clearing range is the minimum over this many
             neighbouring sectors on each side (keeps clearing from grazing obstacle edges).
+        clear_block_points: [1] a sector is cleared up to its k-th nearest obstacle return
+            (k = this), so one stray return (dust, a reflection off the robot) does not blind
+            a whole sector.
         clear_margin: [m] cells this close to a sector's first return are not cleared.
         clear_max_range: [m] no clearing beyond this range from the sensor.
         log_odds_hit, log_odds_miss: [1] log-odds update of a hit (> 0) and of a miss (< 0).
@@ -87,6 +90,7 @@ class LidarEsdfConfig:
     height_margin: float = 0.5
     azimuth_bins: int = 720
     clear_erode_bins: int = 1
+    clear_block_points: int = 2
     clear_margin: float = 0.1
     clear_max_range: float = 30.0
     log_odds_hit: float = 0.85
@@ -112,6 +116,7 @@ class LidarEsdfConfig:
         _check("height_margin", self.height_margin, 0.0, 10.0)
         _check("azimuth_bins", self.azimuth_bins, 8, 32767)
         _check("clear_erode_bins", self.clear_erode_bins, 0, 16)
+        _check("clear_block_points", self.clear_block_points, 1, 1000)
         _check("clear_margin", self.clear_margin, 0.0, 10.0)
         _check("clear_max_range", self.clear_max_range, 0.0, 10000.0)
         _check("log_odds_hit", self.log_odds_hit, 0.0, 20.0, lo_open=True)
@@ -165,6 +170,23 @@ class IntegrationStats:
     timings_ms: dict[str, float] = field(default_factory=dict)
 
 
+def _kth_smallest_per_bin(bins: np.ndarray, values: np.ndarray, nbins: int, k: int) -> np.ndarray:
+    """[nbins] float32: the k-th smallest value per bin (k >= 1), inf where a bin has fewer than k."""
+    out = np.full(nbins, np.inf, dtype=np.float32)
+    if len(bins) == 0:
+        return out
+    if k == 1:
+        np.minimum.at(out, bins, values.astype(np.float32))
+        return out
+    order = np.lexsort((values, bins))
+    sb, sv = bins[order], values[order]
+    first = np.searchsorted(sb, np.arange(nbins), side="left")
+    count = np.searchsorted(sb, np.arange(nbins), side="right") - first
+    ok = count >= k
+    out[ok] = sv[first[ok] + k - 1]
+    return out
+
+
 def _shift(a: np.ndarray, dr: int, dc: int, fill) -> np.ndarray:
     """``out[r, c] = a[r + dr, c + dc]`` where that exists, ``fill`` elsewhere."""
     rows, cols = a.shape
@@ -198,8 +220,8 @@ class LidarEsdfMapper:
         self._cols = int(round(cfg.size_x / cfg.resolution))
         self._rows = int(round(cfg.size_y / cfg.resolution))
         self._ccols, self._crows = self._cols // self._k, self._rows // self._k
-        self._table_range: np.ndarray | None = None
-        self._table_bin: np.ndarray | None = None
+        self._n_range = int(math.ceil(cfg.clear_max_range / cfg.resolution))
+        self._table: np.ndarray | None = None
         self.reset()
 
     # ------------------------------------------------------------------ state
@@ -259,15 +281,19 @@ class LidarEsdfMapper:
         self._ix0, self._iy0 = ix0, iy0
         return True
 
-    def _polar_table(self) -> tuple[np.ndarray, np.ndarray]:
-        """Range [m] and azimuth bin of every cell offset from the sensor cell, [(2R-1), (2C-1)]."""
-        if self._table_range is None:
+    def _polar_table(self) -> np.ndarray:
+        """Flat (sector, range bin) index of every cell offset from the sensor cell, [(2R-1), (2C-1)] int32.
+
+        Range bins are ``resolution`` wide; offsets beyond ``clear_max_range`` map to the
+        always-False column ``n_range`` of their sector.
+        """
+        if self._table is None:
             dr = np.arange(-(self._rows - 1), self._rows, dtype=np.float32) * self._res
             dc = np.arange(-(self._cols - 1), self._cols, dtype=np.float32) * self._res
             dy, dx = np.meshgrid(dr, dc, indexing="ij")
-            self._table_range = np.hypot(dx, dy).astype(np.float32)
-            self._table_bin = self._azimuth_bin(dx, dy).astype(np.int16)
-        return self._table_range, self._table_bin
+            ridx = np.minimum(np.floor(np.hypot(dx, dy) / self._res), self._n_range).astype(np.int32)
+            self._table = (self._azimuth_bin(dx, dy).astype(np.int32) * (self._n_range + 1) + ridx).astype(np.int32)
+        return self._table
 
     def _azimuth_bin(self, dx: np.ndarray, dy: np.ndarray) -> np.ndarray:
         nb = self.cfg.azimuth_bins
@@ -344,16 +370,17 @@ class LidarEsdfMapper:
             (p_odom[:, 0] >= x0 - half) & (p_odom[:, 0] < x0 - half + self._cols * self._res)
             & (p_odom[:, 1] >= y0 - half) & (p_odom[:, 1] < y0 - half + self._rows * self._res)
         )
-        band = known & (h >= cfg.min_obstacle_height) & (h <= cfg.max_obstacle_height)
-        obstacle = band & in_win
-        lowpts = (known & (h < cfg.min_obstacle_height)) | (band & ~in_win)
+        obstacle = known & (h >= cfg.min_obstacle_height) & (h <= cfg.max_obstacle_height) & in_win
+        lowpts = known & (h < cfg.min_obstacle_height)
         stats.n_obstacle = int(obstacle.sum())
         stats.n_ground = int(lowpts.sum())
         stats.n_overhang = int((known & (h > cfg.max_obstacle_height)).sum())
         tm["ground"] = (time.perf_counter() - t1) * 1e3
 
         t2 = time.perf_counter()
-        self._update_occupancy(p_odom, obstacle, lowpts, stats)
+        g_s = float(bilinear(h_cls, est.origin, est.cell_size, self._sensor_xyz[None, :2])[0])
+        h_sensor = float(self._sensor_xyz[2]) - g_s if np.isfinite(g_s) else 0.0
+        self._update_occupancy(p_odom, h, known, obstacle, h_sensor, stats)
         tm["occupancy"] = (time.perf_counter() - t2) * 1e3
         self._esdf_cache = None
         self._ground_cache = None
@@ -373,9 +400,20 @@ class LidarEsdfMapper:
         self._ground = g.astype(np.float32)
         self._ground_w = np.where(seen, w_new, w).astype(np.float32)
 
-    def _update_occupancy(self, p_odom: np.ndarray, obstacle: np.ndarray, lowpts: np.ndarray, stats: IntegrationStats):
+    def _update_occupancy(
+        self, p_odom: np.ndarray, h: np.ndarray, known: np.ndarray, obstacle: np.ndarray, h_sensor: float,
+        stats: IntegrationStats,
+    ) -> None:
+        """Hits at obstacle points; misses where beams crossed the obstacle band.
+
+        Args:
+            p_odom: [N, 3] points in odom; h: [N] height above local ground [m] (NaN unknown);
+            known: [N] finite ``h``; obstacle: [N] obstacle points inside the window;
+            h_sensor: sensor height above its local ground [m].
+        """
         cfg, res = self.cfg, self._res
         rows, cols = self._rows, self._cols
+        top = cfg.max_obstacle_height
         # sensor cell and its centre (the polar table's origin)
         sc = int(math.floor(self._sensor_xyz[0] / res)) - self._ix0
         sr = int(math.floor(self._sensor_xyz[1] / res)) - self._iy0
@@ -384,39 +422,54 @@ class LidarEsdfMapper:
         # hits: obstacle points' cells
         col = np.floor(p_odom[:, 0] / res).astype(np.int64) - self._ix0
         row = np.floor(p_odom[:, 1] / res).astype(np.int64) - self._iy0
-        inside = (row >= 0) & (row < rows) & (col >= 0) & (col < cols)
-        hit_flat = np.unique(row[obstacle & inside] * cols + col[obstacle & inside])
+        hit_flat = np.unique(row[obstacle] * cols + col[obstacle])
 
-        # per-sector clearing range
-        nb = cfg.azimuth_bins
-        clearing = obstacle | lowpts
-        dx = p_odom[:, 0] - ox
-        dy = p_odom[:, 1] - oy
+        # Each beam clears, in 2D, the part of its path where it runs below the band's top
+        # (height linear along the beam from the sensor's to the point's height above ground):
+        # a beam passing over a car at 1.3 m does not clear the car. Intervals are accumulated
+        # per (sector, range bin) with a difference array.
+        nb, nrng = cfg.azimuth_bins, self._n_range
+        dx = p_odom[known, 0] - ox
+        dy = p_odom[known, 1] - oy
         r2 = np.hypot(dx, dy)
+        hp = h[known]
         b = self._azimuth_bin(dx, dy)
-        far = np.zeros(nb, dtype=np.float32)
-        np.maximum.at(far, b[clearing], r2[clearing])
-        near_obs = np.full(nb, np.inf, dtype=np.float32)
-        np.minimum.at(near_obs, b[obstacle], r2[obstacle])
-        free = np.minimum(far, near_obs)
-        if cfg.clear_erode_bins > 0:
-            e = cfg.clear_erode_bins
-            stacked = np.stack([np.roll(free, s) for s in range(-e, e + 1)])  # 2e+1 shifted copies
-            free = stacked.min(axis=0)
-        free = np.minimum(free, cfg.clear_max_range) - cfg.clear_margin
+        hs = np.float32(h_sensor)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            if hs <= top:
+                u_a = np.zeros_like(hp)
+                u_b = np.where(hp <= top, 1.0, (top - hs) / (hp - hs))
+            else:
+                u_a = np.where(hp < top, (hs - top) / (hs - hp), 1.0)
+                u_b = np.where(hp < top, 1.0, 0.0)
+        # a beam ending on an obstacle stops short of it; one ending on the ground clears its own cell
+        ob = obstacle[known]
+        end = np.where(u_b >= 1.0, np.where(ob, r2 - cfg.clear_margin, r2 + 0.5 * res), u_b * r2)
+        ia = np.clip(np.ceil(u_a * r2 / res), 0, nrng).astype(np.int64)
+        ib = np.clip(np.floor(end / res), 0, nrng).astype(np.int64)
+        ok = ib > ia
+        diff = np.zeros((nb, nrng + 2), dtype=np.int32)
+        np.add.at(diff, (b[ok], ia[ok]), 1)
+        np.add.at(diff, (b[ok], ib[ok]), -1)
+        cleared = np.cumsum(diff, axis=1)[:, : nrng + 1] > 0
+        # no clearing behind the nearest obstacle of a sector (nor of its neighbours)
+        near = _kth_smallest_per_bin(b[ob], r2[ob], nb, cfg.clear_block_points)
+        e = cfg.clear_erode_bins
+        if e > 0:
+            near = np.stack([np.roll(near, s) for s in range(-e, e + 1)]).min(axis=0)  # 2e+1 shifted copies
+        cap = np.floor(np.maximum(near - cfg.clear_margin, 0.0) / res)
+        cleared &= np.arange(nrng + 1)[None, :] < cap[:, None]
+        cleared[:, nrng] = False
 
         miss = np.zeros((rows, cols), dtype=bool)
-        if 0 <= sr < rows and 0 <= sc < cols:
-            t_range, t_bin = self._polar_table()
-            r_view = t_range[rows - 1 - sr : 2 * rows - 1 - sr, cols - 1 - sc : 2 * cols - 1 - sc]
-            b_view = t_bin[rows - 1 - sr : 2 * rows - 1 - sr, cols - 1 - sc : 2 * cols - 1 - sc]
+        if 0 <= sr < rows and 0 <= sc < cols and cleared.any():
+            table = self._polar_table()
+            view = table[rows - 1 - sr : 2 * rows - 1 - sr, cols - 1 - sc : 2 * cols - 1 - sc]
             # only the box the clearing can reach
-            reach = float(max(free.max(), 0.0))
-            nr = int(math.ceil(reach / res)) + 1
-            r_lo, r_hi = max(sr - nr, 0), min(sr + nr + 1, rows)
-            c_lo, c_hi = max(sc - nr, 0), min(sc + nr + 1, cols)
-            rv = r_view[r_lo:r_hi, c_lo:c_hi]
-            miss[r_lo:r_hi, c_lo:c_hi] = rv < free[b_view[r_lo:r_hi, c_lo:c_hi]]
+            reach = int(np.flatnonzero(cleared.any(axis=0)).max()) + 1
+            r_lo, r_hi = max(sr - reach, 0), min(sr + reach + 1, rows)
+            c_lo, c_hi = max(sc - reach, 0), min(sc + reach + 1, cols)
+            miss[r_lo:r_hi, c_lo:c_hi] = cleared.reshape(-1)[view[r_lo:r_hi, c_lo:c_hi]]
 
         lo = self._logodds
         np.add(lo, cfg.log_odds_miss, out=lo, where=miss)

@@ -159,3 +159,44 @@ def test_clipseg_from_a_folder_through_the_node_parameters(ros, tmp_path):
     assert set(np.unique(values[~np.isnan(values)]).tolist()) <= allowed
     assert node._segmenter.encoder_calls >= 1
     assert node._segmenter.prompts == ("concrete", "grass", "bush", "dirt")
+
+
+def test_the_yaml_params_file_loads_through_rcl(tmp_path):
+    """config/segmentation.yaml parses with ROS's own YAML reader and gives the documented config."""
+    import dataclasses
+    from pathlib import Path
+
+    import rclpy
+    from rclpy.parameter import Parameter
+
+    text = (Path(__file__).resolve().parents[2] / "config" / "segmentation.yaml").read_text()
+    assert "min_score: 0.3 " in text
+    yaml_path = tmp_path / "segmentation.yaml"  # one value changed, to see that the file is what is read
+    yaml_path.write_text(text.replace("min_score: 0.3 ", "min_score: 0.45 "))
+    ctx = rclpy.Context()
+    rclpy.init(args=["--ros-args", "--params-file", str(yaml_path)], context=ctx)
+    try:
+        node = SegmentationNode(context=ctx, parameter_overrides=[Parameter("backend", value="color")])
+        try:
+            assert node._cfg == dataclasses.replace(SegmentationConfig(), backend="color", min_score=0.45)
+            assert node.get_parameter("clipseg.model_path").value == "~/.cache/splatblox_ros/clipseg-rd64-refined"
+            assert len(node.get_parameter("default.prompts").value) == 14
+        finally:
+            node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=ctx)
+
+
+@pytest.mark.slow
+def test_console_entry_exits_2_naming_the_missing_model_folder(tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    missing = tmp_path / "clipseg-rd64-refined"
+    proc = subprocess.run(
+        [sys.executable, "-m", "splatblox_ros.nodes.segmentation", "--ros-args", "-p", f"clipseg.model_path:={missing}"],
+        capture_output=True, text=True, timeout=120, env=dict(os.environ),
+    )  # fmt: skip
+    assert proc.returncode == 2, proc.stderr
+    assert str(missing) in proc.stderr and "huggingface-cli download CIDAS/clipseg-rd64-refined" in proc.stderr

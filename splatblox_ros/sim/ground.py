@@ -37,6 +37,9 @@ class Heightfield:
             raise ValueError(f"amplitudes, wavevectors and phases must have the same length, got {a.size}, {w.shape[0]}, {p.size}")
         if np.any(np.abs(self.slope) > 0.3):
             raise ValueError(f"slope must be within [-0.3, 0.3] m/m, got {self.slope}")
+        # plain floats: numpy float64 scalars would promote float32 ray arrays to float64 (NEP 50)
+        object.__setattr__(self, "z0", float(self.z0))
+        object.__setattr__(self, "slope", (float(self.slope[0]), float(self.slope[1])))
         object.__setattr__(self, "amplitudes", a)
         object.__setattr__(self, "wavevectors", w)
         object.__setattr__(self, "phases", p)

@@ -152,6 +152,10 @@ class Renderer:
         self.classes = classes
         self._bundles = CameraBundleCache()
         self._sun = cfg.sun()
+        up = np.sqrt(np.linspace(0.0, 1.0, 256, dtype=np.float32))[:, None]
+        zenith = np.array([0.38, 0.55, 0.85], np.float32)
+        horizon = np.array([0.78, 0.84, 0.90], np.float32)
+        self._sky_lut = horizon + (zenith - horizon) * up  # [256, 3] by elevation
         # classes lit softly (light scatters inside foliage)
         self._soft = classes.is_pliable.copy()
         for name in ("dense_bush", "tree_canopy"):
@@ -193,7 +197,7 @@ class Renderer:
         col = self.classes.albedo[hcls] * (shade * (1.0 + mod))[:, None]
         col[:, 0] += hue * col[:, 1]  # yellow shift: more red with the green
         haze = (1.0 - np.exp(-hits.t[hi] / np.float32(self.cfg.haze_distance)))[:, None]
-        out = self._sky(hits.dirs)  # [N, 3] sky everywhere, then the surfaces
+        out = self._sky(hits.dirs[:, 2])  # [N, 3] sky everywhere, then the surfaces
         out[hi] = col + (out[hi] - col) * haze
         if rng is not None and self.cfg.noise > 0:
             # uniform noise with the configured standard deviation (much cheaper than Gaussian)
@@ -205,8 +209,7 @@ class Renderer:
         depth[hi] = hits.t[hi] * dz[hi]
         return Frame(bundle.to_grid(rgb), bundle.to_grid(cls), bundle.to_grid(depth))
 
-    def _sky(self, dirs: np.ndarray) -> np.ndarray:
-        up = np.sqrt(np.clip(dirs[:, 2], 0.0, 1.0))[:, None]
-        zenith = np.array([0.38, 0.55, 0.85], np.float32)
-        horizon = np.array([0.78, 0.84, 0.90], np.float32)
-        return horizon + (zenith - horizon) * up
+    def _sky(self, dir_z: np.ndarray) -> np.ndarray:
+        """Sky colour [N, 3] for ray elevations (world z of unit directions [N]): a lookup table."""
+        i = np.clip((dir_z * 255.0).astype(np.int32), 0, 255)
+        return self._sky_lut[i]

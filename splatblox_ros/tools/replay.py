@@ -201,7 +201,9 @@ class Progress:
         self.stream.flush()
 
 
-def _make_publishers(node: Node, info: BagInfo, opts: ReplayOptions) -> dict[str, Any]:
+def _make_publishers(node: Node, info: BagInfo, opts: ReplayOptions, stream: TextIO) -> dict[str, Any]:
+    """One publisher per played topic; a topic whose type is not installed is skipped with a warning
+    (or is an error when it was asked for by name)."""
     pubs: dict[str, Any] = {}
     for topic in sorted(info.topics):
         if opts.topics is not None and topic not in opts.topics:
@@ -210,7 +212,10 @@ def _make_publishers(node: Node, info: BagInfo, opts: ReplayOptions) -> dict[str
         try:
             cls = message_class(t.type_name)
         except TypeError as exc:
-            raise BagError(info.path, f"cannot publish {topic}: {exc}") from exc
+            if opts.topics is not None:
+                raise BagError(info.path, f"cannot publish {topic}: {exc}") from exc
+            stream.write(f"[replay] skipping {topic}: {exc}\n")
+            continue
         pubs[topic] = node.create_publisher(cls, opts.remaps.get(topic, topic), adapt_qos(t.qos, opts.qos_depth))
     return pubs
 
@@ -266,7 +271,7 @@ def replay(
         node = rclpy.create_node(NODE_NAME, context=context)
     stats = ReplayStats()
     try:
-        pubs = _make_publishers(node, info, opts)
+        pubs = _make_publishers(node, info, opts, stream)
         clock_pub = None
         if opts.clock_hz > 0:
             clock_cls = message_class("rosgraph_msgs/msg/Clock")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 import shutil
 from pathlib import Path
 
@@ -197,3 +198,51 @@ def test_not_a_bag(tmp_path: Path):
     (tmp_path / "empty").mkdir()
     with pytest.raises(BagError, match="not a bag"):
         bag_info(tmp_path / "empty")
+
+
+def test_aborted_writer_keeps_the_flushed_chunks(tmp_path: Path):
+    """A recorder that dies (no close) leaves no footer and no metadata.yaml; the flushed chunks stay readable."""
+    items = _strings(3000)
+    w = BagWriter(tmp_path / "killed")
+    for topic, msg, stamp in items:
+        w.write(topic, msg, stamp)
+    w.abort()
+    assert not (tmp_path / "killed" / "metadata.yaml").exists()
+    got, err = _read_until_error(tmp_path / "killed")
+    assert err is not None and "without the MCAP footer" in str(err)
+    assert 1000 < len(got) < 3000  # whole 1 MiB chunks survive, the pending one in memory is lost
+    assert [m.data for m in got] == [serialize(m) for _t, m, _s in items[: len(got)]]
+
+
+def test_truncated_sqlite3_bag_fails_clearly(tmp_path: Path):
+    write_bag(tmp_path / "full", _strings(3000), storage="sqlite3")
+    (tmp_path / "cut").mkdir()
+    data = (tmp_path / "full" / "full.db3").read_bytes()
+    (tmp_path / "cut" / "full.db3").write_bytes(data[: len(data) // 2])
+    shutil.copy(tmp_path / "full" / "metadata.yaml", tmp_path / "cut")
+    with pytest.raises(BagError, match="cut.*malformed"):
+        list(read_bag(tmp_path / "cut"))
+
+
+class _FakeTty(io.StringIO):
+    def isatty(self) -> bool:
+        return True
+
+
+def test_progress_line_redraws_on_a_tty_and_prints_lines_otherwise():
+    from splatblox_ros.tools.replay import Progress  # noqa: PLC0415
+
+    tty, pipe = _FakeTty(), io.StringIO()
+    for stream in (tty, pipe):
+        p = Progress(stream, "replay", 10.0, interval_s=0.01)
+        for _ in range(4):
+            p.count("/a")
+        p.count("/b")
+        p.draw(5.0)
+        p.finish("done")
+    # TTY: the line is redrawn in place (carriage return + clear), a newline only before the summary
+    assert tty.getvalue().startswith("\r\x1b[K[replay]") and tty.getvalue().endswith("\n[replay] done\n")
+    assert tty.getvalue().count("\n") == 2
+    line = pipe.getvalue().splitlines()[0]
+    assert "5.0/10.0 s" in line and "( 50.0%)" in line and "5 msgs" in line and "/a " in line and "/b " in line
+    assert pipe.getvalue().splitlines()[1] == "[replay] done"

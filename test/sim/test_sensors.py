@@ -1,0 +1,172 @@
+"""Simulator sensors: LiDAR ranges against analytic distances, camera/LiDAR consistency, layout."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from splatblox_ros.core.robot import load_robot
+from splatblox_ros.core.transforms import apply, invert, pose2d
+from splatblox_ros.sim import (
+    CLASS_TABLE,
+    OS1_DTYPE,
+    GroundMap,
+    Heightfield,
+    LidarConfig,
+    ObjectsBuilder,
+    World,
+    make_scenario,
+)
+
+C = CLASS_TABLE
+
+
+def _world(builder: ObjectsBuilder, lidar: LidarConfig | None = None, hf: Heightfield | None = None) -> World:
+    bounds = (-30.0, 30.0, -30.0, 30.0)
+    return World(builder.build(), hf or Heightfield(), GroundMap.filled(bounds, 0.2, C.id("dirt")), bounds, seed=3,
+                 lidar=lidar or LidarConfig())
+
+
+def _column_towards(cfg: LidarConfig, azimuth: float) -> int:
+    az = cfg.azimuths()
+    return int(np.argmin(np.abs(np.angle(np.exp(1j * (az - azimuth))))))
+
+
+def test_os1_dtype_matches_convert():
+    pc = pytest.importorskip("splatblox_ros.convert.pointcloud")
+    assert OS1_DTYPE == pc.OS1_DTYPE
+
+
+def test_lidar_range_to_cylinder_matches_analytic_distance():
+    b = ObjectsBuilder()
+    cx, cy, r = 6.0, 2.0, 0.4
+    b.cylinder(C.id("tree_trunk"), cx, cy, -0.5, 4.0, r)
+    cfg = LidarConfig(range_noise=0.02, dropout=0.0)
+    w = _world(b, cfg)
+    T = pose2d(0.0, 0.0, 0.0, z=1.0)
+    scan = w.lidar_scan(T, 123)
+    assert scan.shape == (32, 1024) and scan.dtype == OS1_DTYPE
+    j = _column_towards(cfg, np.arctan2(cy, cx))
+    # beams that hit the trunk straight on: horizontal distance = |c| - r, range = that / cos(el)
+    el = cfg.elevations()
+    dxy = np.hypot(cx, cy) - r
+    z_hit = 1.0 + dxy * np.tan(el)
+    rows = np.nonzero((z_hit > 0.1) & (z_hit < 3.9) & (dxy / np.cos(el) > 0))[0]
+    rng_m = scan["range"][rows, j] / 1000.0
+    expected = dxy / np.cos(el[rows])
+    assert rows.size >= 10
+    assert np.all(np.abs(rng_m - expected) < 5 * 0.02 + 0.01), np.c_[rng_m, expected]
+    assert abs(np.mean(rng_m - expected)) < 0.02
+    # xyz agrees with range, ring is the row
+    xyz = np.stack([scan["x"], scan["y"], scan["z"]], -1)[rows, j]
+    assert np.allclose(np.linalg.norm(xyz, axis=1), rng_m, atol=2e-3)
+    assert np.array_equal(scan["ring"][:, 0], np.arange(32))
+
+
+def test_lidar_range_to_rotated_box_face():
+    b = ObjectsBuilder()
+    b.box(C.id("wall"), (8.0, -3.0, 1.0), (0.2, 3.0, 1.5), yaw=0.0)
+    cfg = LidarConfig(range_noise=0.0, dropout=0.0)
+    w = _world(b, cfg)
+    T = pose2d(0.0, 0.0, 0.0, z=0.8)
+    scan = w.lidar_scan(T, 5)
+    ring = int(np.argmin(np.abs(cfg.elevations())))  # the beam nearest the horizon
+    j = _column_towards(cfg, np.arctan2(-2.0, 7.8))
+    az = cfg.azimuths()[j]
+    el = cfg.elevations()[ring]
+    expected = 7.8 / (np.cos(az) * np.cos(el))  # ray meets the face x = 7.8
+    assert scan["range"][ring, j] / 1000.0 == pytest.approx(expected, abs=2e-3)
+
+
+def test_lidar_sees_ground_at_known_height_and_sky_is_no_return():
+    cfg = LidarConfig(range_noise=0.0, dropout=0.0)
+    w = _world(ObjectsBuilder(), cfg, hf=Heightfield(z0=-0.5))
+    scan = w.lidar_scan(pose2d(0, 0, 0, z=1.0), 1)
+    up = cfg.elevations() > 0.01
+    assert np.all(scan["range"][up] == 0) and np.all(scan["x"][up] == 0)
+    down = cfg.elevations() < -0.1
+    z = scan["z"][down]
+    assert np.allclose(z, -1.5, atol=1e-3)  # sensor frame: ground 1.5 m below
+
+
+def test_pliable_volume_returns_scattered_points_and_rigid_returns_surface():
+    b = ObjectsBuilder()
+    b.box(C.id("tall_grass"), (6.0, 0.0, 0.5), (1.5, 3.0, 0.6))
+    cfg = LidarConfig(range_noise=0.0, dropout=0.0)
+    w = _world(b, cfg)
+    lab = w.lidar_scan_labeled(pose2d(0, 0, 0, z=0.5), 9)
+    m = lab.class_id == C.id("tall_grass")
+    r = lab.points["range"][m] / 1000.0
+    assert m.sum() > 100
+    # hits spread into the volume (entry at 4.5 m / cos), not a single surface
+    assert np.percentile(r, 90) - np.percentile(r, 10) > 0.3
+    assert np.all(r >= 4.5 - 1e-3)
+    # the same stamp gives the same scan, another stamp another sample
+    again = w.lidar_scan(pose2d(0, 0, 0, z=0.5), 9)
+    other = w.lidar_scan(pose2d(0, 0, 0, z=0.5), 10)
+    assert again.tobytes() == lab.points.tobytes()
+    assert other.tobytes() != again.tobytes()
+
+
+@pytest.mark.parametrize("name", ["S2", "S4"])
+def test_lidar_returns_project_onto_their_class_in_the_camera(name):
+    robot = load_robot("ghost")
+    sc = make_scenario(name, 1, robot)
+    w = sc.world
+    cam = robot.camera_model()
+    T_odom_lidar, T_odom_cam = w.T_odom_lidar, w.T_odom_camera
+    lab = w.lidar_scan_labeled(T_odom_lidar, 77)
+    frame = w.render(cam, T_odom_cam, 77)
+    ok = lab.points["range"] > 0
+    xyz = np.stack([lab.points["x"], lab.points["y"], lab.points["z"]], -1)[ok].astype(np.float64)
+    cls = lab.class_id[ok]
+    # published calibration: T_camera_lidar from the robot preset
+    p_cam = apply(robot.T_camera_lidar, xyz)
+    uv, valid = cam.project(p_cam)
+    uv, cls, p_cam = uv[valid], cls[valid], p_cam[valid]
+    px = np.rint(uv).astype(int)
+    depth = frame.depth[px[:, 1], px[:, 0]]
+    seen = frame.class_id[px[:, 1], px[:, 0]]
+    # unoccluded: the camera sees nothing nearer than the point along its pixel ray (beyond a
+    # margin for volumes, whose camera surface is where the ray enters them)
+    margin = np.where(C.is_pliable[cls], 3.5, 0.15)
+    unocc = np.isfinite(depth) & (depth >= p_cam[:, 2] - margin)
+    assert unocc.sum() > 500
+    agree = np.mean(seen[unocc] == cls[unocc])
+    assert agree >= 0.95, agree
+
+
+def test_render_shapes_classes_and_depth():
+    robot = load_robot("ghost")
+    sc = make_scenario("S3", 0, robot)
+    cam = robot.camera_model()
+    f = sc.world.render(cam, sc.world.T_odom_camera, 5)
+    assert f.rgb.shape == (480, 640, 3) and f.rgb.dtype == np.uint8
+    assert f.class_id.shape == (480, 640) and f.depth.shape == (480, 640)
+    present = set(np.unique(f.class_id).tolist())
+    assert 0 in present and C.id("dense_bush") in present and C.id("dirt") in present
+    assert np.all(np.isnan(f.depth[f.class_id == 0]))
+    assert np.nanmin(f.depth) > 0
+    # dense bush and grass-like pliable vegetation are both green but differ in shade
+    bush = f.rgb[f.class_id == C.id("dense_bush")].astype(float)
+    shrub = f.rgb[f.class_id == C.id("low_shrub")].astype(float)
+    assert bush[:, 1].mean() > bush[:, 0].mean() and shrub[:, 1].mean() > shrub[:, 0].mean()
+    assert shrub.mean() > bush.mean() + 30
+    # deterministic per stamp
+    g = sc.world.render(cam, sc.world.T_odom_camera, 5)
+    assert np.array_equal(f.rgb, g.rgb)
+
+
+def test_depth_matches_geometry_of_a_wall():
+    b = ObjectsBuilder()
+    b.box(C.id("wall"), (5.0, 0.0, 1.0), (0.1, 10.0, 3.0))
+    w = _world(b)
+    cam = load_robot("ghost").camera_model()
+    # optical frame looking along +x: z forward = world x
+    T_base_cam = load_robot("ghost").T_base_camera
+    T = pose2d(0, 0, 0) @ T_base_cam
+    f = w.render(cam, T, 1)
+    wall = f.class_id == C.id("wall")
+    assert wall.mean() > 0.3
+    assert np.allclose(f.depth[wall], 4.9 - T[0, 3], atol=2e-3)
+    assert np.allclose(invert(T)[:3, :3] @ np.array([1.0, 0, 0]), [0, 0, 1], atol=1e-9)

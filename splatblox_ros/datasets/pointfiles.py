@@ -66,9 +66,10 @@ def drop_no_returns(points: PointFile) -> PointFile:
 def read_bin(path: str | Path) -> PointFile:
     """KITTI Velodyne ``.bin``: float32 (x, y, z, intensity) per point, little-endian."""
     path = Path(path)
+    size = path.stat().st_size
+    if size % 16:
+        raise PointFileError(f"{path}: {size} bytes is not a whole number of 16-byte (x, y, z, intensity) points")
     raw = np.fromfile(path, dtype="<f4")
-    if raw.size % 4:
-        raise PointFileError(f"{path}: {raw.size * 4} bytes is not a whole number of 16-byte (x, y, z, intensity) points")
     pts = raw.reshape(-1, 4)
     return PointFile(np.ascontiguousarray(pts[:, :3]), {"intensity": pts[:, 3].copy()})
 

@@ -12,11 +12,16 @@ REPO = Path(__file__).resolve().parents[1]
 SHARED_DATA = Path(os.environ.get("SPLATBLOX_SHARED_DATA", REPO.parent / "shared" / "data"))
 
 # Every test process gets its own DDS domain and localhost-only discovery, so parallel workers,
-# parallel CI jobs and a developer's running graph cannot hear each other. Set before any rclpy
-# context is created (rclpy reads these at init).
+# parallel CI jobs and a developer's running graph cannot hear each other. The pytest-xdist controller
+# draws a random base once (its environment is inherited by the workers); each worker gwN then takes
+# base + N. Set before any rclpy context is created (rclpy reads these at init). Fast DDS domain ids
+# must stay below 233 for its port arithmetic.
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-os.environ.setdefault("ROS_DOMAIN_ID", str(random.SystemRandom().randint(1, 100)))
 os.environ.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
+os.environ.setdefault("SPLATBLOX_TEST_DOMAIN_BASE", str(random.SystemRandom().randint(1, 200)))
+_worker = os.environ.get("PYTEST_XDIST_WORKER", "gw0")
+_index = int(_worker[2:]) if _worker.startswith("gw") and _worker[2:].isdigit() else 0
+os.environ["ROS_DOMAIN_ID"] = str((int(os.environ["SPLATBLOX_TEST_DOMAIN_BASE"]) + _index - 1) % 230 + 1)
 
 
 def shared_data(*parts: str) -> Path:

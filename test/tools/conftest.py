@@ -18,16 +18,6 @@ from splatblox_ros.convert.pointcloud import OS1_DTYPE, array_to_cloud
 from splatblox_ros.convert.time import make_header
 from splatblox_ros.tools.bagio import serialize, write_bag
 
-# test/conftest.py picks ROS_DOMAIN_ID with os.environ.setdefault in the pytest-xdist *controller*,
-# whose environment every worker inherits: all workers then share one domain and the replay/record
-# tests of one worker hear the other's. Give each worker its own domain (distinct from the shared one)
-# before any rclpy context exists. (Reported to the lead: belongs in test/conftest.py.)
-_worker = os.environ.get("PYTEST_XDIST_WORKER", "")
-if _worker.startswith("gw") and _worker[2:].isdigit() and "SPLATBLOX_WORKER_DOMAIN" not in os.environ:
-    _base = int(os.environ.get("ROS_DOMAIN_ID", "0"))
-    os.environ["ROS_DOMAIN_ID"] = str((_base + 1 + int(_worker[2:])) % 100 + 1)
-    os.environ["SPLATBLOX_WORKER_DOMAIN"] = os.environ["ROS_DOMAIN_ID"]
-
 T0_NS = 1_700_000_000_000_000_000  # bag start, ns since the epoch
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 

@@ -130,29 +130,36 @@ def bilinear(values: np.ndarray, origin: tuple[float, float], spacing: float, xy
 
     Returns:
         [N] float32: the weighted mean of the valid corners (weights renormalised), NaN when no
-        corner is valid. Points outside the lattice clamp to its border cells.
+        corner is valid. Up to half a cell beyond the outer cell centres the field is
+        extrapolated linearly; farther out it clamps to the border cells.
     """
     rows, cols = values.shape
     xy = np.asarray(xy, dtype=np.float64)
-    fx = np.clip((xy[:, 0] - origin[0]) / spacing, 0.0, cols - 1.0)
-    fy = np.clip((xy[:, 1] - origin[1]) / spacing, 0.0, rows - 1.0)
-    c0 = np.minimum(np.floor(fx).astype(np.int64), max(cols - 2, 0))
-    r0 = np.minimum(np.floor(fy).astype(np.int64), max(rows - 2, 0))
+    # within half a cell outside the outer centres the field is extrapolated linearly (when all
+    # four corners are known); farther out it clamps to the border cells
+    fx = np.clip((xy[:, 0] - origin[0]) / spacing, -0.5, cols - 0.5)
+    fy = np.clip((xy[:, 1] - origin[1]) / spacing, -0.5, rows - 0.5)
+    c0 = np.clip(np.floor(fx).astype(np.int64), 0, max(cols - 2, 0))
+    r0 = np.clip(np.floor(fy).astype(np.int64), 0, max(rows - 2, 0))
     c1 = np.minimum(c0 + 1, cols - 1)
     r1 = np.minimum(r0 + 1, rows - 1)
-    ax = (fx - c0).astype(np.float32)
-    ay = (fy - r0).astype(np.float32)
+    ax_lin = (fx - c0).astype(np.float32) if cols > 1 else np.zeros(len(xy), np.float32)
+    ay_lin = (fy - r0).astype(np.float32) if rows > 1 else np.zeros(len(xy), np.float32)
+    corners = [values[r0, c0], values[r0, c1], values[r1, c0], values[r1, c1]]
+    valid = [np.isfinite(v) for v in corners]
+    all_ok = valid[0] & valid[1] & valid[2] & valid[3]
+    ax = np.where(all_ok, ax_lin, np.clip(ax_lin, 0.0, 1.0))
+    ay = np.where(all_ok, ay_lin, np.clip(ay_lin, 0.0, 1.0))
+    weights = [(1 - ax) * (1 - ay), ax * (1 - ay), (1 - ax) * ay, ax * ay]
     acc = np.zeros(len(xy), dtype=np.float32)
     wsum = np.zeros(len(xy), dtype=np.float32)
-    for r, c, w in ((r0, c0, (1 - ax) * (1 - ay)), (r0, c1, ax * (1 - ay)), (r1, c0, (1 - ax) * ay), (r1, c1, ax * ay)):
-        v = values[r, c]
-        ok = np.isfinite(v)
+    for v, ok, w in zip(corners, valid, weights):  # the four corners
         w = np.where(ok, w, 0.0).astype(np.float32)
         acc += w * np.where(ok, v, 0.0)
         wsum += w
     with np.errstate(invalid="ignore", divide="ignore"):
         out = acc / wsum
-    out[wsum <= 1e-6] = np.nan
+    out[~(wsum > 1e-6)] = np.nan
     return out.astype(np.float32)
 
 

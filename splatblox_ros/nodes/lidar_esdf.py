@@ -1,0 +1,196 @@
+"""Node ``lidar_esdf``: LiDAR scans + odometry -> a rolling 360-degree ESDF (``lidar_esdf/esdf``,
+the ESDF slice PointCloud2 of DESIGN.md) and its Nav2-convention costmap (``lidar_esdf/costmap``).
+
+A thin shell over :class:`splatblox_ros.core.esdf.LidarEsdfMapper`: convert the cloud, look up the
+sensor pose at the scan stamp (and across the scan when it carries a per-point ``t``), integrate,
+publish. Every scan is integrated; the ESDF and the costmap are computed only while someone
+subscribes. Bad input never stops the node: clouds without x/y/z or without one finite point are
+dropped (throttled warning); a scan whose stamp has no pose yet waits up to
+``pending_timeout_s`` and is retried; a scan older than the last one resets the map (logged).
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+from nav_msgs.msg import OccupancyGrid
+from rclpy.node import Node
+from sensor_msgs.msg import PointCloud2
+
+from splatblox_ros.convert import ConversionError
+from splatblox_ros.convert.esdf import esdf_to_cloud
+from splatblox_ros.convert.occupancy import costmap_to_occupancy
+from splatblox_ros.convert.pointcloud import cloud_fields, cloud_to_array, xyz_from_cloud
+from splatblox_ros.convert.time import make_header, stamp_to_ns
+from splatblox_ros.core.costmap import InflationConfig, costs_from_distance
+from splatblox_ros.core.esdf import LidarEsdfConfig, LidarEsdfMapper, knot_times
+from splatblox_ros.core.grid import Grid2D
+from splatblox_ros.core.robot import load_robot
+from splatblox_ros.core.tf import ExtrapolationError, TransformError
+from splatblox_ros.ros.diagnostics import OK, WARN, Diagnostics
+from splatblox_ros.ros.log import Throttled
+from splatblox_ros.ros.main import run_node
+from splatblox_ros.ros.params import ParameterError, config_error, declare_config
+from splatblox_ros.ros.qos import MAP_QOS, SENSOR_QOS
+from splatblox_ros.ros.tf import RosTfBuffer
+
+
+@dataclass
+class _Scan:
+    """A converted scan waiting for (or getting) its pose."""
+
+    points: np.ndarray  # [N, 3] float32, sensor frame
+    times_ns: np.ndarray | None  # [N] int64 absolute point times, or None
+    stamp_ns: int
+    frame: str
+    received: float  # time.monotonic() at arrival
+
+
+class LidarEsdfNode(Node):
+    NODE_NAME = "lidar_esdf"
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__(self.NODE_NAME, **kwargs)
+        robot_name = self.declare_parameter("robot", "ghost").value
+        try:
+            self._robot = load_robot(robot_name)
+        except (FileNotFoundError, ValueError) as exc:
+            raise ParameterError(f"parameter 'robot': {exc}") from exc
+        cfg = declare_config(self, LidarEsdfConfig, "esdf")
+        infl = float(self.declare_parameter("inflation_radius", 0.8).value)
+        k = float(self.declare_parameter("cost_scaling_factor", 3.0).value)
+        self._pending_timeout_s = float(self.declare_parameter("pending_timeout_s", 0.5).value)
+        if not 0.0 <= self._pending_timeout_s <= 10.0:
+            raise ParameterError(f"parameter 'pending_timeout_s' must be in [0, 10] s, got {self._pending_timeout_s}")
+        try:
+            self._inflation = InflationConfig(infl, self._robot.inscribed_radius, k)
+        except ValueError as exc:
+            raise config_error(exc) from exc
+        self._mapper = LidarEsdfMapper(cfg, robot_height=self._robot.height)
+        self._tf = RosTfBuffer(self, self._robot)
+        self._log = Throttled(self.get_logger())
+        self._diag = Diagnostics(self, self.NODE_NAME)
+        self._pending: deque[_Scan] = deque(maxlen=4)
+        self._last_integrated_at = float("-inf")  # arrival time of the last integrated scan
+        self._pub_esdf = self.create_publisher(PointCloud2, "lidar_esdf/esdf", MAP_QOS)
+        self._pub_costmap = self.create_publisher(OccupancyGrid, "lidar_esdf/costmap", MAP_QOS)
+        self._sub_points = self.create_subscription(PointCloud2, "ouster/points", self._on_points, SENSOR_QOS)
+        self._timer = self.create_timer(0.02, self._on_retry)
+        c = self._mapper.cfg
+        self.get_logger().info(
+            f"LiDAR ESDF {c.size_x} x {c.size_y} m at {c.resolution} m, obstacle band "
+            f"{c.min_obstacle_height}..{c.max_obstacle_height:.2f} m above local ground, robot '{self._robot.name}'"
+        )
+
+    # ------------------------------------------------------------------ input
+    def _on_points(self, msg: PointCloud2) -> None:
+        self._diag.tick("points")
+        stamp = stamp_to_ns(msg.header.stamp)
+        try:
+            xyz = xyz_from_cloud(msg, skip_nans=False)
+            times = None
+            if "t" in cloud_fields(msg):  # Ouster: ns since the scan's stamp
+                times = stamp + cloud_to_array(msg)["t"].astype(np.int64)
+        except ConversionError as exc:
+            self._drop("bad_cloud", f"dropping cloud at {stamp} ns: {exc}")
+            return
+        finite = np.isfinite(xyz).all(axis=1) & (np.abs(xyz).sum(axis=1) > 0)  # (0, 0, 0): no return
+        if not finite.any():
+            self._drop("empty_cloud", f"dropping cloud at {stamp} ns: no finite point among {len(xyz)}")
+            return
+        last = self._mapper.last_stamp_ns
+        if last is not None and stamp < last:
+            self._pending.clear()  # time went backwards: what waits belongs to the old timeline
+        scan = _Scan(xyz, times, stamp, msg.header.frame_id or self._tf.lidar_frame, time.monotonic())
+        if not self._try_integrate(scan):
+            self._pending.append(scan)
+
+    def _on_retry(self) -> None:
+        while self._pending:
+            scan = self._pending[0]
+            if self._try_integrate(scan):
+                self._pending.popleft()
+                continue
+            if time.monotonic() - scan.received > self._pending_timeout_s:
+                self._pending.popleft()
+                self._drop("no_pose", f"dropping scan at {scan.stamp_ns} ns: no odometry for its stamp within "
+                           f"{self._pending_timeout_s} s")
+                continue
+            break
+
+    def _try_integrate(self, scan: _Scan) -> bool:
+        """Integrate and publish; False when the pose is not available yet (retry later)."""
+        last = self._mapper.last_stamp_ns
+        if last is not None and scan.stamp_ns < last and scan.received < self._last_integrated_at:
+            self._drop("stale", f"dropping scan at {scan.stamp_ns} ns: a newer scan was integrated first")
+            return True
+        t0 = time.perf_counter()
+        fixed = self._tf.fixed_frame
+        try:
+            T = self._tf.lookup(fixed, scan.frame, scan.stamp_ns)
+            knots = T_knots = None
+            if scan.times_ns is not None:
+                t_lo, t_hi = int(scan.times_ns.min()), int(scan.times_ns.max())
+                if t_hi > t_lo:
+                    knots = knot_times(t_lo, t_hi, self._mapper.cfg.deskew_knots)
+                    T_knots = np.stack([self._tf.lookup(fixed, scan.frame, int(t)) for t in knots])  # K lookups
+        except ExtrapolationError:
+            return False
+        except TransformError as exc:
+            self._drop(type(exc).__name__, f"dropping scan at {scan.stamp_ns} ns: {exc}")
+            return True
+        try:
+            stats = self._mapper.integrate(scan.points, T, scan.stamp_ns, scan.times_ns, knots, T_knots)
+        except ValueError as exc:
+            self._drop("bad_scan", f"dropping scan at {scan.stamp_ns} ns: {exc}")
+            return True
+        self._last_integrated_at = scan.received
+        while self._pending and self._pending[0].stamp_ns < scan.stamp_ns and self._pending[0] is not scan:
+            self._pending.popleft()  # older scans still waiting are stale now
+        if stats.reset:
+            self.get_logger().warning(
+                f"scan stamp {scan.stamp_ns} ns is {(last - scan.stamp_ns) / 1e9:.3f} s before the previous scan "
+                "(bag loop?): LiDAR ESDF map reset"
+            )
+        for stage, ms in stats.timings_ms.items():
+            self._diag.timing(stage, ms)
+        self._diag.set("obstacle_points", stats.n_obstacle)
+        self._diag.set("cleared_cells", stats.n_cleared_cells)
+        self._publish(scan.stamp_ns)
+        self._diag.timing("total", (time.perf_counter() - t0) * 1e3)
+        self._diag.status(OK, "integrating scans")
+        return True
+
+    # ------------------------------------------------------------------ output
+    def _publish(self, stamp_ns: int) -> None:
+        want_esdf = self._pub_esdf.get_subscription_count() > 0
+        want_cost = self._pub_costmap.get_subscription_count() > 0
+        if not (want_esdf or want_cost):
+            return
+        t0 = time.perf_counter()
+        esdf = self._mapper.esdf()
+        self._diag.timing("esdf", (time.perf_counter() - t0) * 1e3)
+        header = make_header(self._tf.fixed_frame, stamp_ns)
+        if want_esdf:
+            self._pub_esdf.publish(esdf_to_cloud(esdf, header))
+            self._diag.tick("esdf")
+        if want_cost:
+            costs = costs_from_distance(esdf.data, self._inflation)
+            self._pub_costmap.publish(costmap_to_occupancy(Grid2D(costs, esdf.origin, esdf.resolution, esdf.z), header))
+            self._diag.tick("costmap")
+
+    def _drop(self, cause: str, message: str) -> None:
+        self._log.warn(cause, message)
+        self._diag.drop(cause)
+        self._diag.status(WARN, message)
+
+
+def main(args=None) -> int:
+    return run_node(LidarEsdfNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -75,7 +75,7 @@ class TraversabilityConfig:
     front_depth: float = 4.0
     resolution: float = 0.05
     height_min: float = -0.15
-    height_max: float = 1.0
+    height_max: float = 1.5
     min_opacity: float = 0.05
     full_opacity: float = 0.5
     d_max: float = 2.0

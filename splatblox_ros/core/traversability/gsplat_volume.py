@@ -31,7 +31,7 @@ class GSplatVolume:
         self.mapper.integrate(np.asarray(points_odom, dtype=np.float32), int(stamp_ns), cost_image, camera, T_odom_cam)
 
     def optimise(self, budget_s: float | None = None) -> int:
-        return int(self.mapper.optimise(self.cfg.update_budget_s if budget_s is None else budget_s) or 0)
+        return int(self.mapper.optimise(budget_s))  # OptimiseStats: int() is the iterations run
 
     def sample_points(self, sample_fraction: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         xyz, cost, opacity = self.mapper.sample_points(sample_fraction)

@@ -78,6 +78,7 @@ class TraversabilityMapper:
         self.trav = trav or TraversabilityConfig()
         self.ground_cfg = ground or GroundConfig()
         self._ground_prior: Grid2D | None = None
+        self.last_ground: GroundModel | None = None  # the ground model of the latest update
 
     def estimate_ground(self, points_odom: np.ndarray, T_odom_base: np.ndarray) -> GroundModel:
         """Local ground over the front region (+ margin) from a scan (odom), with the previous estimate as prior.
@@ -121,6 +122,7 @@ class TraversabilityMapper:
         timings["to_points"] = 1e3 * (t3 - t2)
         if ground is None:
             ground = self.estimate_ground(points_odom, T_odom_base)
+        self.last_ground = ground
         t4 = time.perf_counter()
         timings["ground"] = 1e3 * (t4 - t3)
         grids = cost_volume_esdf(xyz, cost, opacity, T_odom_base, ground, self.trav)

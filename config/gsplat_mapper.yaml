@@ -1,0 +1,63 @@
+# gsplat_mapper node parameters (ROS 2 params file). Units: metres, seconds, radians unless stated.
+# Every field of the core configs is a parameter (<prefix>.<field>); the GSplat ones not listed here
+# keep the defaults of splatblox_ros/core/gsplat/config.py (see docs/gsplat_mapper.md).
+gsplat_mapper:
+  ros__parameters:
+    robot: ghost                         # robot preset (config/robots/<name>.yaml): frames and extrinsics
+    odometry_topic: /lio_sam/mapping/odometry
+    odometry_pose_frame: base            # base | lidar: whose pose the odometry reports
+    tf_window_s: 10.0                    # [s] odometry history kept for per-stamp poses
+    tf_tolerance_s: 0.06                 # [s] how far a pose lookup may reach past the newest odometry
+    cost_cloud_max_points: 200000        # [count] most points per gsplat/cost_cloud message (strided)
+    camera_timeout_s: 2.0                # [s] no cost image for this long -> /diagnostics warns
+    pose_wait_s: 0.5                     # [s] a pair waits this long for odometry at its stamps, then drops
+    flush_after_s: 0.2                   # [s] a cost image waiting for a later scan is decided after this
+    poll_period_s: 0.02                  # [s] period of the processing timer
+
+    # Synchronisation of cost images with LiDAR scans (core/sync.py)
+    sync.tolerance: 0.06                 # [s] largest |t_image - t_scan| of a pair
+    sync.history: 3.0                    # [s] scans kept behind the newest one
+    sync.max_scans: 40                   # [count] scans kept at most
+
+    # One mapper update (core/traversability/pipeline.py)
+    mapper.backend: gsplat               # gsplat (Gaussian splats, the paper) | projected (LiDAR points painted with the cost image)
+    mapper.sample_fraction: 1.0          # [0, 1] share of gsplat.samples_per_gaussian drawn per Gaussian; 0 = means only
+    mapper.ground_memory: true           # keep the previous ground estimate as prior (LiDAR blind ring near the robot)
+    mapper.ground_margin: 1.0            # [m] border around the front region that the ground estimate covers
+
+    # Cost volume -> front-region ESDF (core/traversability/cost_esdf.py)
+    traversability.front_width: 8.0      # [m] front region F width (the paper's 8 m; the fusion uses the same)
+    traversability.front_depth: 4.0      # [m] front region F depth ahead of base_link (2 m is the paper's minimum)
+    traversability.resolution: 0.05      # [m] grid cell (the paper's 5 cm)
+    traversability.height_min: -0.15     # [m] lowest counted point above the local ground (< 0 keeps the ground itself)
+    traversability.height_max: 1.5       # [m] highest counted point above the local ground (tree canopy above is ignored)
+    traversability.min_opacity: 0.05     # [0, 1] fainter points are ignored
+    traversability.full_opacity: 0.5     # [0, 1] points at least this opaque count at full cost, fainter ones weighted o / full_opacity
+    traversability.d_max: 2.0            # [m] distance of a zero-cost cell in (1 - c) * d_max (cost 0.6 -> 0.8 m, the inflation edge)
+    traversability.lethal_threshold: 0.9 # [0, 1] a cell whose cost reaches this is an obstacle (distance <= 0)
+    traversability.fill_holes: 0.05      # [m] unknown cells this close to observed ones take their highest cost
+    traversability.edt_backend: edt      # edt (the `edt` package) | scipy
+
+    # Local ground: the LiDAR ESDF core's estimator (core/esdf/ground.py), same settings as lidar_esdf
+    ground.cell_size: 0.5                # [m] coarse ground lattice spacing
+    ground.max_slope_deg: 30.0           # [deg] steepest slope still followed as ground
+    ground.low_quantile: 0.05            # [0, 0.5] quantile of a cell's heights taken as its first ground guess
+    ground.min_points: 3                 # [count] points a cell needs for a ground value
+    ground.ground_tolerance: 0.12        # [m] half-width of the ground inlier band
+    ground.fill_radius: 4.0              # [m] unsupported cells take the nearest supported height within this; NaN beyond
+    ground.ridge: 0.1                    # [1] plane-fit regulariser
+
+    # The projected backend (mapper.backend: projected)
+    projected.voxel_size: 0.05           # [m] one point kept per voxel
+    projected.max_points: 400000         # [count] points kept; the oldest go first
+
+    # Gaussian splat core (core/gsplat/config.py): the ones the paper and the issue name
+    gsplat.device: cpu                   # torch device: cpu | cuda | cuda:0
+    gsplat.num_threads: 0                # [count] torch intra-op threads; 0 keeps torch's default
+    gsplat.max_gaussians: 100000         # [count] active Gaussians at most (the paper's budget)
+    gsplat.spawn_resolution: 0.1         # [m] at most one Gaussian spawned per voxel of this size
+    gsplat.render_width: 160             # [px] width of rendered and keyframe cost images
+    gsplat.render_height: 120            # [px] height of rendered and keyframe cost images
+    gsplat.max_iterations: 10            # [count] optimisation iterations per update at most
+    gsplat.update_budget_s: 0.2          # [s] time budget of the optimisation per update
+    gsplat.samples_per_gaussian: 8       # [count] points drawn per Gaussian at mapper.sample_fraction 1

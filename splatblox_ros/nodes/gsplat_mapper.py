@@ -1,0 +1,270 @@
+"""``gsplat_mapper`` node: cost images + LiDAR -> Gaussian cost volume -> front-region traversability ESDF.
+
+Subscribes (relative names, remap with ``--ros-args -r``):
+    ``ouster/points`` (PointCloud2), ``traversability/cost_image`` (Image 32FC1),
+    ``camera/camera_info`` (CameraInfo), odometry (``odometry_topic`` parameter, see ros.tf).
+Publishes:
+    ``gsplat/esdf`` (ESDF slice PointCloud2, odom, stamped with the scan's stamp),
+    ``gsplat/cost_cloud`` (x, y, z, cost, opacity; only while subscribed),
+    ``gsplat/rendered_cost`` (Image 32FC1 of the current view; only while subscribed),
+    ``/diagnostics``.
+
+Each cost image is paired with the LiDAR scan closest in time (``core.sync``); the newest pair is
+processed, older ones are never queued. Poses come from odometry at each message's own stamp.
+The algorithm is ``core.traversability.TraversabilityMapper``; this file only converts and publishes.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from rclpy.node import Node
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import CameraInfo, Image, PointCloud2
+
+from splatblox_ros.convert import ConversionError
+from splatblox_ros.convert.camera_info import camera_from_info
+from splatblox_ros.convert.esdf import esdf_to_cloud
+from splatblox_ros.convert.image import array_to_image, image_to_array
+from splatblox_ros.convert.pointcloud import xyz_from_cloud, xyz_to_cloud
+from splatblox_ros.convert.time import make_header, stamp_to_ns
+from splatblox_ros.core.camera import CameraModel
+from splatblox_ros.core.esdf.ground import GroundConfig
+from splatblox_ros.core.gsplat.config import GSplatConfig
+from splatblox_ros.core.robot import load_robot
+from splatblox_ros.core.sync import NearestScanSync, Pair, SyncConfig
+from splatblox_ros.core.tf import ExtrapolationError, TransformError
+from splatblox_ros.core.transforms import apply
+from splatblox_ros.core.traversability import TraversabilityConfig
+from splatblox_ros.core.traversability.pipeline import MapperConfig, TraversabilityMapper
+from splatblox_ros.core.traversability.volume import ProjectedVolumeConfig, make_cost_volume
+from splatblox_ros.ros.diagnostics import OK, WARN, Diagnostics
+from splatblox_ros.ros.log import Throttled
+from splatblox_ros.ros.main import run_node
+from splatblox_ros.ros.params import ParameterError, declare_config
+from splatblox_ros.ros.qos import MAP_QOS, SENSOR_PUB_QOS, SENSOR_QOS
+from splatblox_ros.ros.tf import RosTfBuffer
+
+#: Scans are only stored on receipt, but an update blocks the executor for a few hundred ms: keep
+#: the scans that arrive meanwhile so the next cost image still finds its nearest one.
+SCAN_BUFFER_QOS = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.BEST_EFFORT)
+
+
+@dataclass(frozen=True)
+class MapperIoConfig:
+    """Node plumbing.
+
+    Attributes:
+        robot: robot preset name or YAML path (frames, extrinsics).
+        cost_cloud_max_points: most points in one ``gsplat/cost_cloud`` message (evenly strided), [1, 10^7].
+        camera_timeout_s: no cost image for this long -> ``/diagnostics`` warns [s], (0, 3600].
+        pose_wait_s: how long a pair waits for odometry at its stamps [s], [0, 10].
+        flush_after_s: a cost image waiting for a later scan is decided after this long [s], [0, 10].
+        poll_period_s: period of the processing timer [s], [0.001, 1].
+    """
+
+    robot: str = "ghost"
+    cost_cloud_max_points: int = 200_000
+    camera_timeout_s: float = 2.0
+    pose_wait_s: float = 0.5
+    flush_after_s: float = 0.2
+    poll_period_s: float = 0.02
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.cost_cloud_max_points, int) and 1 <= self.cost_cloud_max_points <= 10_000_000):
+            raise ValueError(f"cost_cloud_max_points must be in [1, 10000000], got {self.cost_cloud_max_points}")
+        for name, lo, hi in (("camera_timeout_s", 1e-3, 3600.0), ("pose_wait_s", 0.0, 10.0),
+                             ("flush_after_s", 0.0, 10.0), ("poll_period_s", 1e-3, 1.0)):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and lo <= v <= hi):
+                raise ValueError(f"{name} must be in [{lo}, {hi}] s, got {v}")
+
+
+class _Drop(Exception):
+    """A pair that cannot be used; ``reason`` is the diagnostics key."""
+
+    def __init__(self, reason: str, message: str) -> None:
+        super().__init__(message)
+        self.reason = reason
+
+
+class GSplatMapperNode(Node):
+    NODE_NAME = "gsplat_mapper"
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__(self.NODE_NAME, **kwargs)
+        self.io = declare_config(self, MapperIoConfig)
+        mapper_cfg = declare_config(self, MapperConfig, "mapper")
+        gsplat_cfg = declare_config(self, GSplatConfig, "gsplat")
+        trav_cfg = declare_config(self, TraversabilityConfig, "traversability")
+        ground_cfg = declare_config(self, GroundConfig, "ground")
+        projected_cfg = declare_config(self, ProjectedVolumeConfig, "projected")
+        sync_cfg = declare_config(self, SyncConfig, "sync")
+        try:
+            robot = load_robot(self.io.robot)
+        except (FileNotFoundError, KeyError, ValueError) as exc:
+            raise ParameterError(f"parameter 'robot': {exc}") from exc
+        self._tf = RosTfBuffer(self, robot)
+        self._mapper = TraversabilityMapper(make_cost_volume(mapper_cfg.backend, gsplat_cfg, projected_cfg),
+                                            mapper_cfg, trav_cfg, ground_cfg)
+        self._log = Throttled(self.get_logger())
+        self._diag = Diagnostics(self, self.NODE_NAME)
+        self._sync: NearestScanSync[Image, PointCloud2] = NearestScanSync(sync_cfg, on_drop=self._on_sync_drop)
+        self._camera: CameraModel | None = None
+        self._camera_key: tuple | None = None
+        self._ready: Pair[Image, PointCloud2] | None = None
+        self._ready_since = 0.0
+        self._waiting_since = 0.0
+        self._last_image_wall: float | None = None
+        self._start_wall = time.monotonic()
+        self._updates = 0
+
+        self._pub_esdf = self.create_publisher(PointCloud2, "gsplat/esdf", MAP_QOS)
+        self._pub_cloud = self.create_publisher(PointCloud2, "gsplat/cost_cloud", SENSOR_PUB_QOS)
+        self._pub_render = self.create_publisher(Image, "gsplat/rendered_cost", SENSOR_PUB_QOS)
+        self._sub_points = self.create_subscription(PointCloud2, "ouster/points", self._on_points, SCAN_BUFFER_QOS)
+        self._sub_cost = self.create_subscription(Image, "traversability/cost_image", self._on_cost, SENSOR_QOS)
+        self._sub_info = self.create_subscription(CameraInfo, "camera/camera_info", self._on_info, SENSOR_QOS)
+        self._timer = self.create_timer(self.io.poll_period_s, self._on_timer)
+        self._diag.set("backend", mapper_cfg.backend)
+        self._diag.status(WARN, "waiting for cost images")
+        self.get_logger().info(
+            f"gsplat_mapper: backend {mapper_cfg.backend}, front region {trav_cfg.front_width} x {trav_cfg.front_depth} m "
+            f"at {trav_cfg.resolution} m, d_max {trav_cfg.d_max} m, lethal >= {trav_cfg.lethal_threshold}")
+
+    # -- callbacks: a few lines each ---------------------------------------------------------------
+    def _on_info(self, msg: CameraInfo) -> None:
+        key = (msg.width, msg.height, tuple(msg.k), tuple(msg.d), msg.distortion_model)
+        if key == self._camera_key:
+            return
+        try:
+            self._camera, self._camera_key = camera_from_info(msg), key
+        except (ConversionError, ValueError) as exc:
+            self._log.warn("bad_camera_info", f"dropping camera info: {exc}")
+
+    def _on_points(self, msg: PointCloud2) -> None:
+        self._diag.tick("scan")
+        self._offer(self._sync.add_scan(stamp_to_ns(msg.header.stamp), msg))
+
+    def _on_cost(self, msg: Image) -> None:
+        self._diag.tick("cost_image")
+        self._last_image_wall = time.monotonic()
+        self._offer(self._sync.add_image(stamp_to_ns(msg.header.stamp), msg))
+        if self._sync.waiting:
+            self._waiting_since = time.monotonic()
+
+    def _on_sync_drop(self, reason: str, stamp_ns: int) -> None:
+        self._diag.drop(reason)
+        if reason == "no_scan_within_tolerance":
+            self._log.warn(reason, f"cost image at {stamp_ns * 1e-9:.3f} s has no LiDAR scan within "
+                                   f"{self._sync.cfg.tolerance} s: dropped")
+
+    def _offer(self, pair: Pair | None) -> None:
+        if pair is None:
+            return
+        if self._ready is not None:
+            self._diag.drop("superseded_while_busy")
+        self._ready, self._ready_since = pair, time.monotonic()
+
+    def _on_timer(self) -> None:
+        now = time.monotonic()
+        if self._sync.waiting and now - self._waiting_since > self.io.flush_after_s:
+            self._offer(self._sync.flush())
+        self._check_camera(now)
+        if self._ready is None:
+            return
+        pair = self._ready
+        try:
+            self._process(pair)
+            self._ready = None
+        except _Drop as drop:
+            if drop.reason == "waiting_for_pose" and now - self._ready_since <= self.io.pose_wait_s:
+                return  # odometry for the stamp has not arrived yet: retry on the next tick
+            self._ready = None
+            reason = "pose_gap" if drop.reason == "waiting_for_pose" else drop.reason
+            self._diag.drop(reason)
+            self._log.warn(reason, f"dropping cost image at {pair.image_stamp_ns * 1e-9:.3f} s: {drop}")
+
+    def _check_camera(self, now: float) -> None:
+        last = self._last_image_wall if self._last_image_wall is not None else self._start_wall
+        if now - last > self.io.camera_timeout_s:
+            self._diag.status(WARN, f"no cost image for {now - last:.1f} s: nothing new published (fusion uses LiDAR)")
+
+    # -- one update --------------------------------------------------------------------------------
+    def _pose(self, target: str, source: str, stamp_ns: int) -> np.ndarray:
+        try:
+            return self._tf.lookup(target, source, stamp_ns)
+        except ExtrapolationError as exc:
+            newest = self._tf.buffer.latest_stamp_ns
+            reason = "waiting_for_pose" if newest is None or stamp_ns > newest else "pose_gap"
+            raise _Drop(reason, str(exc)) from exc
+        except TransformError as exc:
+            raise _Drop("unknown_frame", str(exc)) from exc
+
+    def _inputs(self, pair: Pair[Image, PointCloud2]):
+        """Convert and check one pair: (points_odom, cost image, camera, T_odom_base, T_odom_cam)."""
+        camera = self._camera
+        if camera is None:
+            raise _Drop("no_camera_info", "no camera info received yet")
+        image, scan = pair.image, pair.scan
+        try:
+            cost = image_to_array(image)
+            points_lidar = xyz_from_cloud(scan)
+        except ConversionError as exc:
+            raise _Drop("bad_message", str(exc)) from exc
+        if cost.ndim != 2 or cost.dtype.kind != "f":
+            raise _Drop("bad_cost_image", f"cost image must be 32FC1, got encoding '{image.encoding}'")
+        if cost.shape != (camera.height, camera.width):
+            raise _Drop("size_mismatch", f"cost image is {cost.shape[1]}x{cost.shape[0]} but camera info says "
+                                         f"{camera.width}x{camera.height}")
+        fixed = self._tf.fixed_frame
+        T_odom_lidar = self._pose(fixed, scan.header.frame_id, pair.scan_stamp_ns)
+        T_odom_base = self._pose(fixed, self._tf.base_frame, pair.scan_stamp_ns)
+        T_odom_cam = self._pose(fixed, image.header.frame_id, pair.image_stamp_ns)
+        points_odom = apply(T_odom_lidar, points_lidar).astype(np.float32)
+        return points_odom, np.ascontiguousarray(cost, dtype=np.float32), camera, T_odom_base, T_odom_cam
+
+    def _process(self, pair: Pair[Image, PointCloud2]) -> None:
+        points_odom, cost, camera, T_odom_base, T_odom_cam = self._inputs(pair)
+        try:
+            up = self._mapper.update(points_odom, pair.scan_stamp_ns, T_odom_base, cost, camera, T_odom_cam)
+        except (ValueError, RuntimeError) as exc:  # torch raises RuntimeError on bad shapes/devices
+            raise _Drop("update_failed", str(exc)) from exc
+        t0 = time.perf_counter()
+        header = make_header(self._tf.fixed_frame, pair.scan_stamp_ns)
+        self._pub_esdf.publish(esdf_to_cloud(up.grids.esdf, header))
+        if self._pub_cloud.get_subscription_count() > 0:
+            stride = max(1, -(-len(up.xyz) // self.io.cost_cloud_max_points))
+            self._pub_cloud.publish(xyz_to_cloud(up.xyz[::stride], header, cost=up.cost[::stride],
+                                                 opacity=up.opacity[::stride]))
+        if self._pub_render.get_subscription_count() > 0:
+            rendered = self._mapper.volume.render_cost(camera, T_odom_cam)
+            if rendered is not None:
+                self._pub_render.publish(array_to_image(np.ascontiguousarray(rendered, dtype=np.float32), "32FC1",
+                                                        pair.image.header))
+        self._record(pair, up, 1e3 * (time.perf_counter() - t0))
+
+    def _record(self, pair: Pair, up, publish_ms: float) -> None:
+        self._updates += 1
+        self._diag.tick("update")
+        for stage, ms in up.timings_ms.items():
+            self._diag.timing(stage, ms)
+        self._diag.timing("publish", publish_ms)
+        latency_ms = (self.get_clock().now().nanoseconds - pair.scan_stamp_ns) * 1e-6
+        self._diag.timing("latency_scan_to_publish", latency_ms)
+        self._diag.set("gaussians_active", up.size)
+        self._diag.set("cost_points", len(up.xyz))
+        self._diag.set("optimise_iterations", up.iterations)
+        self._diag.set("updates", self._updates)
+        self._diag.set("pair_dt_ms", f"{pair.dt_ns * 1e-6:.1f}")
+        self._diag.status(OK, "ok")
+
+
+def main(args=None) -> int:
+    return run_node(GSplatMapperNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

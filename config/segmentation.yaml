@@ -9,7 +9,7 @@ segmentation:
     overlay_alpha: 0.5               # [-] weight of the class colour in traversability/overlay (computed only while subscribed), in [0, 1]
 
     # --- core ---
-    backend: clipseg                 # clipseg (CLIPSeg prompts, the paper's method) | color (weight-free colour rules: a degraded mode)
+    backend: color                   # color (weight-free colour rules: a DEGRADED mode, runs anywhere) | clipseg (CLIPSeg prompts, the paper's method; needs clipseg.model_path)
     prompt_set: default              # default (14 prompts) | fast (the paper's 4-prompt preset, about 35% faster on a GPU)
     min_score: 0.3                   # [-] CLIPSeg probability below which no prompt fits: class 255, cost NaN; in [0, 1)
 

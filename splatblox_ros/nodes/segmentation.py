@@ -65,7 +65,11 @@ class SegmentationNode(Node):
             if self._cfg.backend == "clipseg"
             else f"{len(self._cfg.color.rule_names)} colour rules (degraded mode, no CLIPSeg weights)"
         )
-        self.get_logger().info(f"segmenting {self.resolve_topic_name(topic)} with {self._cfg.backend}: {what}")
+        line = f"segmenting {self.resolve_topic_name(topic)} with {self._cfg.backend}: {what}"
+        if self._cfg.backend == "color":
+            self.get_logger().warning(line + "; for CLIPSeg set backend:=clipseg and clipseg.model_path")
+        else:
+            self.get_logger().info(line)
 
     def _on_image(self, msg: Image | CompressedImage) -> None:
         t0 = time.perf_counter()

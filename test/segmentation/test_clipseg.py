@@ -159,7 +159,7 @@ def test_load_from_folder_through_the_config(tmp_path):
 
 def test_missing_model_folder_fails_naming_path_and_how_to_get_weights(tmp_path):
     missing = tmp_path / "no-such-model"
-    cfg = SegmentationConfig(clipseg=ClipSegConfig(model_path=str(missing)))
+    cfg = SegmentationConfig(backend="clipseg", clipseg=ClipSegConfig(model_path=str(missing)))
     with pytest.raises(FileNotFoundError) as err:
         make_segmenter(cfg)
     msg = str(err.value)

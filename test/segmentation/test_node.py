@@ -167,7 +167,6 @@ def test_the_yaml_params_file_loads_through_rcl(tmp_path):
     from pathlib import Path
 
     import rclpy
-    from rclpy.parameter import Parameter
 
     text = (Path(__file__).resolve().parents[2] / "config" / "segmentation.yaml").read_text()
     assert "min_score: 0.3 " in text
@@ -176,9 +175,11 @@ def test_the_yaml_params_file_loads_through_rcl(tmp_path):
     ctx = rclpy.Context()
     rclpy.init(args=["--ros-args", "--params-file", str(yaml_path)], context=ctx)
     try:
-        node = SegmentationNode(context=ctx, parameter_overrides=[Parameter("backend", value="color")])
+        node = SegmentationNode(context=ctx)
         try:
-            assert node._cfg == dataclasses.replace(SegmentationConfig(), backend="color", min_score=0.45)
+            # the shipped file runs anywhere (colour backend) and otherwise holds the documented defaults
+            assert node._cfg == dataclasses.replace(SegmentationConfig(), min_score=0.45)
+            assert node._cfg.backend == "color"
             assert node.get_parameter("clipseg.model_path").value == "~/.cache/splatblox_ros/clipseg-rd64-refined"
             assert len(node.get_parameter("default.prompts").value) == 14
         finally:
@@ -195,7 +196,7 @@ def test_console_entry_exits_2_naming_the_missing_model_folder(tmp_path):
 
     missing = tmp_path / "clipseg-rd64-refined"
     proc = subprocess.run(
-        [sys.executable, "-m", "splatblox_ros.nodes.segmentation", "--ros-args", "-p", f"clipseg.model_path:={missing}"],
+        [sys.executable, "-m", "splatblox_ros.nodes.segmentation", "--ros-args", "-p", "backend:=clipseg", "-p", f"clipseg.model_path:={missing}"],
         capture_output=True, text=True, timeout=120, env=dict(os.environ),
     )  # fmt: skip
     assert proc.returncode == 2, proc.stderr

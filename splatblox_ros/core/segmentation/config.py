@@ -253,7 +253,8 @@ class SegmentationConfig:
     """Everything the segmentation core needs; the node's parameters mirror it one to one.
 
     Attributes:
-        backend: ``clipseg`` (the paper's promptable model) or ``color`` (weight-free, degraded).
+        backend: ``color`` (weight-free colour rules, a degraded mode; the default, as it runs
+            anywhere) or ``clipseg`` (the paper's promptable model; needs the weights).
         prompt_set: which prompt set the clipseg backend uses: ``default`` (14) or ``fast`` (4).
         min_score: [-] CLIPSeg probability (sigmoid of the logit) below which no prompt fits and
             the pixel is unknown (class 255, cost NaN); in [0, 1).
@@ -262,7 +263,7 @@ class SegmentationConfig:
         clipseg, color: backend settings.
     """
 
-    backend: str = "clipseg"
+    backend: str = "color"
     prompt_set: str = "default"
     min_score: float = 0.3
     classes: CostClassConfig = field(default_factory=CostClassConfig)

@@ -82,3 +82,19 @@ def test_sim_node_rejects_bad_parameters(ros):
         ros.make(SimNode, {"lidar_columns": 1000})
     with pytest.raises(ParameterError, match="real_time_factor"):
         ros.make(SimNode, {"real_time_factor": -1.0})
+
+
+def test_yaml_mirrors_the_parameters():
+    import dataclasses  # noqa: PLC0415
+    from pathlib import Path  # noqa: PLC0415
+
+    import yaml  # noqa: PLC0415
+
+    from splatblox_ros.sim.runner import SimConfig  # noqa: PLC0415
+
+    p = yaml.safe_load((Path(__file__).resolve().parents[2] / "config" / "sim.yaml").read_text())["sim"]["ros__parameters"]
+    fields = {f.name for f in dataclasses.fields(SimConfig)}
+    assert fields <= set(p)
+    assert set(p["odometry"]) == {"drift_xy", "drift_yaw", "noise_xy", "noise_yaw"}
+    cfg = SimConfig(**{k: v for k, v in p.items() if k in fields and k != "odometry"})
+    assert cfg == SimConfig(), "the YAML holds the defaults"

@@ -12,7 +12,15 @@ import numpy as np
 import pytest
 
 from splatblox_ros.core.costmap import LETHAL
-from splatblox_ros.core.mppi import FollowerState, Goal, GoalRejected, MppiConfig, MppiController, RobotState, replace_nested
+from splatblox_ros.core.mppi import (
+    FollowerState,
+    Goal,
+    GoalRejected,
+    MppiConfig,
+    MppiController,
+    RobotState,
+    replace_nested,
+)
 from splatblox_ros.core.mppi.loop import run_kinematic
 from splatblox_ros.core.robot import load_robot
 from test.mppi import scenes

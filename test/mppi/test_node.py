@@ -1,0 +1,87 @@
+"""The mppi_follower node over real DDS: costmap, odometry and goal in, /cmd_vel out at the control rate."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseStamped, Twist
+from nav_msgs.msg import OccupancyGrid, Odometry, Path
+
+from splatblox_ros.convert.geometry import odometry_from_transform, pose_stamped
+from splatblox_ros.convert.occupancy import costmap_to_occupancy
+from splatblox_ros.convert.time import make_header
+from splatblox_ros.core.grid import Grid2D
+from splatblox_ros.core.transforms import pose2d
+from splatblox_ros.nodes.mppi_follower import GOAL_SUB_QOS, MppiFollowerNode
+from splatblox_ros.ros.params import ParameterError
+from splatblox_ros.ros.qos import MAP_QOS, ODOMETRY_QOS
+
+pytestmark = pytest.mark.ros
+
+PARAMS = {"robot": "jackal", "batch_size": 300, "controller_frequency": 20.0}
+
+
+def _diag_values(box) -> dict:
+    for _, msg in reversed(box):
+        for st in msg.status:
+            if st.name == "splatblox/mppi_follower":
+                return {kv.key: kv.value for kv in st.values} | {"_message": st.message}
+    return {}
+
+
+def test_costmap_odometry_goal_in_cmd_vel_out_at_the_control_rate(ros):
+    node = ros.make(MppiFollowerNode, PARAMS)
+    cmds = ros.subscribe(Twist, "/cmd_vel", MAP_QOS)
+    plans = ros.subscribe(Path, "/mppi/plan", MAP_QOS)
+    diags = ros.subscribe(DiagnosticArray, "/diagnostics", MAP_QOS)
+    pub_odom = ros.publisher(Odometry, "/lio_sam/mapping/odometry", ODOMETRY_QOS)
+    pub_map = ros.publisher(OccupancyGrid, "/fused_costmap", MAP_QOS)
+    pub_goal = ros.publisher(PoseStamped, "/goal_pose", GOAL_SUB_QOS)
+    assert ros.wait_for_subscribers(pub_odom) and ros.wait_for_subscribers(pub_map) and ros.wait_for_subscribers(pub_goal)
+    clock = ros.probe.get_clock()
+    grid = Grid2D.centred((0.0, 0.0), 10.0, 10.0, 0.05, fill=0, dtype=np.uint8)
+    grid.data[:, 150:160] = 254  # a wall at x = 2.5..3.0 with a gap at the top
+    grid.data[180:, 150:160] = 0
+
+    def feed():
+        now = clock.now().nanoseconds
+        pub_odom.publish(odometry_from_transform(pose2d(0.0, 0.0, 0.0), make_header("odom", now), "base_link"))
+        pub_map.publish(costmap_to_occupancy(grid, make_header("odom", now)))
+
+    for _ in range(5):
+        feed()
+        ros.wait_for(lambda: False, timeout=0.05)
+    assert ros.wait_for(lambda: len(cmds) >= 3, timeout=10.0), "no /cmd_vel while idle"
+    assert not any(m.linear.x for _, m in cmds)  # idle: zero commands
+    # a goal inside the wall is rejected; the follower stays idle
+    pub_goal.publish(pose_stamped(pose2d(2.7, 0.0, 0.0), make_header("odom", clock.now().nanoseconds)))
+    ros.wait_for(lambda: False, timeout=0.3)
+    assert node._ctrl.state == "idle"
+    pub_goal.publish(pose_stamped(pose2d(4.0, 0.0, 0.0), make_header("odom", clock.now().nanoseconds)))
+    n0 = len(cmds)
+    t_start = cmds[-1][0]
+    for _ in range(30):  # 1.5 s of fresh inputs
+        feed()
+        ros.wait_for(lambda: False, timeout=0.05)
+    window = [m for t, m in cmds[n0:] if t > t_start + 0.3]
+    times = [t for t, _ in cmds[n0:] if t > t_start + 0.3]
+    rate = (len(times) - 1) / (times[-1] - times[0])
+    assert 12.0 < rate < 25.0, f"cmd_vel at {rate:.1f} Hz, expected ~20"
+    # a standing robot (odometry twist 0) gets commands within one acceleration step: non-zero
+    assert max(abs(m.linear.x) + abs(m.angular.z) for m in window) > 0.02
+    assert ros.wait_for(lambda: plans, timeout=5.0)
+    plan = np.array([[p.pose.position.x, p.pose.position.y] for p in plans[-1][1].poses])
+    assert plan[:, 1].max() > 4.0  # the guide path goes round the wall through the gap
+    assert ros.wait_for(lambda: _diag_values(diags).get("state") == "following", timeout=5.0)
+    # stop feeding: costmap and odometry go stale -> zero command with the reason
+    ok = ros.wait_for(lambda: "stale" in _diag_values(diags).get("reason", ""), timeout=5.0)
+    assert ok, [(k, v) for k, v in _diag_values(diags).items() if not k.startswith(("rate", "time"))]
+    assert cmds[-1][1].linear.x == 0.0 and cmds[-1][1].angular.z == 0.0
+
+
+def test_bad_parameter_fails_at_start_naming_it(ros):
+    with pytest.raises(ParameterError, match="batch_size"):
+        ros.make(MppiFollowerNode, {"batch_size": 0})
+    with pytest.raises(ParameterError, match="robot"):
+        ros.make(MppiFollowerNode, {"robot": "no_such_robot"})

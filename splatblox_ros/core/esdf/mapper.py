@@ -222,6 +222,7 @@ class LidarEsdfMapper:
         self._ccols, self._crows = self._cols // self._k, self._rows // self._k
         self._n_range = int(math.ceil(cfg.clear_max_range / cfg.resolution))
         self._table: np.ndarray | None = None
+        self._polar_table()  # built once here (about 0.1 s for 800 x 800), not on the first scan
         self.reset()
 
     # ------------------------------------------------------------------ state

@@ -201,3 +201,37 @@ def test_console_entry_exits_2_naming_the_missing_model_folder(tmp_path):
     )  # fmt: skip
     assert proc.returncode == 2, proc.stderr
     assert str(missing) in proc.stderr and "huggingface-cli download CIDAS/clipseg-rd64-refined" in proc.stderr
+
+
+def test_keeps_only_the_newest_frame_when_segmentation_is_slow(ros):
+    """A burst of frames into a slow segmenter: most are skipped, the newest one is served."""
+    import time
+
+    node = ros.make(SegmentationNode, {"backend": "color"})
+    inner = node._segmenter
+    calls = []
+
+    class _Slow:
+        table = inner.table
+
+        def segment(self, rgb):
+            calls.append(1)
+            time.sleep(0.25)
+            return inner.segment(rgb)
+
+    node._segmenter = _Slow()
+    cost = ros.subscribe(Image, COST, SENSOR_QOS)
+    pub = _wait_pub(ros, "/camera/image_raw")
+    first = array_to_image(_scene(), "rgb8", make_header("cam", 1))
+    assert ros.wait_for(lambda: (pub.publish(first), bool(cost))[1], timeout=10.0, period=0.3)
+    ros.wait_for(lambda: False, timeout=0.6)  # let any queued warm-up frames finish
+    cost.clear()
+    n_before = len(calls)
+    for k in range(20):  # 20 frames in 0.4 s, each taking 0.25 s to segment
+        pub.publish(array_to_image(_scene(), "rgb8", make_header("cam", 100 + k)))
+        time.sleep(0.02)
+    assert ros.wait_for(lambda: cost and stamp_to_ns(cost[-1][1].header.stamp) == 119, timeout=10.0)
+    ros.wait_for(lambda: False, timeout=0.6)
+    served = len(calls) - n_before
+    assert served <= 6, f"{served} of 20 frames segmented: the node queued a backlog"
+    assert stamp_to_ns(cost[-1][1].header.stamp) == 119, "the newest frame is the last one served"

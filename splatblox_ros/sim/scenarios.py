@@ -256,8 +256,8 @@ def _s3(sc: _Scene, rng):
     sc.hedge(xb + 1.6, yg + 0.5 * w + 0.6, ymax + 0.3, depth=0.8)
     for dx in (-0.9, -0.2, 0.5, 1.2):  # the opening is full of low shrubs
         sc.shrub(xb + dx, yg + rng.uniform(-0.15, 0.15), 0.5 * w + 0.3, height=rng.uniform(0.8, 1.1))
-    for _ in range(4):  # more shrubs and a few bushes in front of and behind the hedge
-        sc.shrub(rng.uniform(2, 4), rng.uniform(-4, 4), rng.uniform(0.4, 0.7), height=0.8)
+    for _ in range(4):  # more shrubs (off the start's line of sight) and a few bushes behind the hedge
+        sc.shrub(rng.uniform(2, 4), rng.choice([-1, 1]) * rng.uniform(2.2, 4.5), rng.uniform(0.4, 0.7), height=0.8)
     for _ in range(2):
         sc.bush(rng.uniform(9.5, 11), rng.choice([-1, 1]) * rng.uniform(2.0, 4.0), 0.8, 0.8)
     return start, goal, "dirt", [("lawn", (9, 14, -6, 6))]

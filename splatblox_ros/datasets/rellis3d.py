@@ -18,8 +18,9 @@ A sequence folder (``Rellis-3D/00000``) holds:
 parent. Without distortion coefficients in ``camera_info.txt`` the dataset's published pylon
 camera coefficients (:data:`PYLON_DISTORTION`, from the RELLIS-3D projection example) are used.
 
-Scan times: ``times.txt`` (seconds) if present, otherwise interpolated over frame numbers from the
-image stamps (the images and scans share frame numbers in the released sequences).
+Scan times: ``times.txt`` (seconds) if present, otherwise interpolated (linearly extrapolated at
+the ends) over frame numbers from the image stamps (images and scans share frame numbers in the
+released sequences).
 """
 
 from __future__ import annotations
@@ -134,9 +135,16 @@ class Rellis3dSequence:
                 raise PointFileError(f"{times_path}: {len(t)} times, but scan {scan_ids.max()} exists")
             scan_stamps = np.rint(t[scan_ids] * 1e9).astype(np.int64)
         elif len(image_ids) >= 2:
-            scan_stamps = np.rint(np.interp(scan_ids, image_ids, image_stamps.astype(np.float64))).astype(np.int64)
+            rel = (image_stamps - image_stamps[0]).astype(np.float64)  # relative: float64 keeps the nanoseconds
+            t = np.interp(scan_ids, image_ids, rel)
+            period = (rel[-1] - rel[0]) / max(image_ids[-1] - image_ids[0], 1)  # ns per frame number
+            t = np.where(scan_ids < image_ids[0], rel[0] + (scan_ids - image_ids[0]) * period, t)
+            t = np.where(scan_ids > image_ids[-1], rel[-1] + (scan_ids - image_ids[-1]) * period, t)
+            scan_stamps = image_stamps[0] + np.rint(t).astype(np.int64)
         else:
             raise FileNotFoundError(f"{root}: no times.txt and fewer than two stamped images: scan times unknown")
+        if np.any(np.diff(scan_stamps) <= 0):
+            raise PointFileError(f"{root}: scan times do not increase (times.txt or image names)")
         poses = None
         if (root / "poses.txt").is_file():
             p = read_poses(root / "poses.txt")

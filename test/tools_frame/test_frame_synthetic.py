@@ -1,0 +1,136 @@
+"""splatblox-frame on a synthetic frame built here: the box is lethal, the ground free, and bad
+inputs (inverted extrinsic, missing files, unreadable formats, size mismatches) give one clear
+error line and exit status 2 instead of an empty result."""
+
+from __future__ import annotations
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+from splatblox_ros.core.grid import Grid2D
+from splatblox_ros.tools.frame import label_cost_image, load_pipeline_config, main
+from test.tools_frame.scene import BOX_HI, BOX_LO, frame_args, write_scene
+
+
+def _grid(path, key="distance") -> Grid2D:
+    z = np.load(path)
+    return Grid2D(z[key], tuple(z["origin"]), float(z["resolution"]))
+
+
+def test_synthetic_frame_box_lethal_ground_free(tmp_path, capsys):
+    files = write_scene(tmp_path / "in")
+    out = tmp_path / "out"
+    assert main(frame_args(files, out, "--front-depth", "8")) == 0
+    line = capsys.readouterr().out.strip().splitlines()
+    assert len(line) == 1 and line[0].startswith("splatblox-frame:") and str(out) in line[0]
+    pc = np.load(out / "point_costs.npy")
+    on_box = (pc[:, 0] >= BOX_LO[0] - 1e-3) & (np.abs(pc[:, 1]) <= BOX_HI[1]) & (pc[:, 2] > BOX_LO[2] + 0.05)
+    seen = pc[:, 4] == 1
+    assert np.mean(pc[on_box & seen, 3] == 1.0) > 0.97  # box pixels carry the box's label cost
+    assert np.mean(pc[~on_box & seen, 3] == 0.0) > 0.97
+    box_xy = np.array([[BOX_LO[0] + 0.1, 0.0], [0.5 * (BOX_LO[0] + BOX_HI[0]), 0.3]])
+    free_xy = np.array([[3.0, 0.0], [3.0, 0.8], [2.5, -0.6]])
+    gs, fu = _grid(out / "gsplat_esdf.npz"), _grid(out / "fused_esdf.npz")
+    assert (gs.sample(box_xy) <= 0).all() and (fu.sample(box_xy) <= 0).all()
+    assert (gs.sample(free_xy) > 0.5).all() and (fu.sample(free_xy) > 0.5).all()
+    assert (_grid(out / "lidar_esdf.npz").sample(np.array([[BOX_LO[0] + 0.02, 0.0]])) <= 0).all()  # its front face
+    cm = _grid(out / "costmap.npz", "data")
+    assert (cm.sample(box_xy) == 100).all() and (cm.sample(free_xy) < 99).all()
+    summary = json.loads((out / "summary.json").read_text())
+    assert {"project", "lidar_esdf", "cost_volume", "gsplat_esdf", "fusion", "costmap", "total"} <= set(summary["timings_ms"])
+
+
+def test_inverted_extrinsic_is_reported_not_an_empty_result(tmp_path, capsys):
+    files = write_scene(tmp_path / "in", inverted=True)
+    assert main(frame_args(files, tmp_path / "out")) == 2
+    err = capsys.readouterr().err
+    assert "inverted" in err and "T_cam_lidar" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "out" / "point_costs.npy").exists()
+
+
+def test_scan_behind_the_camera(tmp_path, capsys):
+    files = write_scene(tmp_path / "in", behind=True)
+    assert main(frame_args(files, tmp_path / "out")) == 2
+    err = capsys.readouterr().err
+    assert "no LiDAR point in front of the camera" in err and "inverted" in err
+
+
+def _swap(files, **kw):
+    return {**files, **kw}
+
+
+@pytest.mark.parametrize("case", ["missing_points", "bad_points", "bad_image", "image_size", "label_size",
+                                  "bad_costs", "costs_range", "config_key", "config_value", "labels_alone"])
+def test_bad_inputs_exit_2_with_one_line(tmp_path, capsys, case):
+    files = write_scene(tmp_path / "in")
+    extra: list[str] = []
+    if case == "missing_points":
+        files = _swap(files, points=tmp_path / "nope.pcd")
+        match = "not found"
+    elif case == "bad_points":
+        (tmp_path / "p.ply").write_bytes(b"not a ply")
+        files = _swap(files, points=tmp_path / "p.ply")
+        match = "not a PLY"
+    elif case == "bad_image":
+        (tmp_path / "i.png").write_bytes(b"\x89PNG broken")
+        files = _swap(files, image=tmp_path / "i.png")
+        match = "cannot decode"
+    elif case == "image_size":
+        img = cv2.imread(str(files["image"]))
+        cv2.imwrite(str(tmp_path / "big.png"), cv2.resize(img, (640, 480)))
+        files = _swap(files, image=tmp_path / "big.png")
+        match = "mismatched image and calibration size"
+    elif case == "label_size":
+        cv2.imwrite(str(tmp_path / "l.png"), np.zeros((10, 10), np.uint8))
+        files = _swap(files, labels=tmp_path / "l.png")
+        match = "label image is 10x10"
+    elif case == "bad_costs":
+        (tmp_path / "c.yaml").write_text("[1, 2, 3]\n")
+        files = _swap(files, costs=tmp_path / "c.yaml")
+        match = "mapping of label ids"
+    elif case == "costs_range":
+        (tmp_path / "c.yaml").write_text("1: 0.5\n2: 3.0\n")
+        files = _swap(files, costs=tmp_path / "c.yaml")
+        match = r"cost of label 2 must be in \[0, 1\]"
+    elif case == "config_key":
+        (tmp_path / "k.yaml").write_text("fusion: {window_sise: 10}\n")
+        files = _swap(files, config=tmp_path / "k.yaml")
+        match = "unknown parameter 'window_sise'"
+    elif case == "config_value":
+        (tmp_path / "k.yaml").write_text("traversability: {d_max: -1.0}\n")
+        files = _swap(files, config=tmp_path / "k.yaml")
+        match = "d_max must be in"
+    else:
+        extra = ["--backend", "color"]
+        match = "either --labels"
+    assert main(frame_args(files, tmp_path / "out", *extra)) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("splatblox-frame: error:") and len(err.splitlines()) == 1
+    assert __import__("re").search(match, err), err
+
+
+def test_label_cost_image_unknown_ids_are_nan():
+    labels = np.array([[0, 3, 4], [7, 3, 65535]])
+    c = label_cost_image(labels, {3: 0.2, 4: 1.0, 0: 0.0})
+    np.testing.assert_array_equal(c[0], np.array([0.0, 0.2, 1.0], np.float32))
+    assert np.isnan(c[1, 0]) and c[1, 1] == np.float32(0.2) and np.isnan(c[1, 2])
+
+
+def test_front_region_overrides_reach_fusion(tmp_path):
+    (tmp_path / "k.yaml").write_text("traversability: {front_depth: 3.0}\nlidar_esdf: {ground: {cell_size: 1.0}}\n")
+    cfg = load_pipeline_config(tmp_path / "k.yaml", front_width=6.0, needs_gsplat=False)
+    assert (cfg.traversability.front_depth, cfg.traversability.front_width) == (3.0, 6.0)
+    assert (cfg.fusion.front_depth, cfg.fusion.front_width) == (3.0, 6.0)
+    assert cfg.lidar_esdf.ground.cell_size == 1.0
+
+
+def test_color_backend_runs(tmp_path):
+    files = write_scene(tmp_path / "in")
+    args = [a for a in frame_args(files, tmp_path / "out") if a not in ("--labels", str(files["labels"]),
+                                                                        "--label-costs", str(files["costs"]))]
+    assert main([*args, "--backend", "color"]) == 0
+    pc = np.load(tmp_path / "out" / "point_costs.npy")
+    assert pc.shape[1] == 5 and (pc[:, 4] == 1).any()

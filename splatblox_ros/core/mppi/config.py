@@ -60,7 +60,7 @@ class CostCriticConfig:
     """Costmap cost and footprint collision (Nav2 CostCritic).
 
     Attributes:
-        cost_weight: weight of the mean per-point cost (cost units 0..252).
+        cost_weight: weight of the point costs (normalised by 254, summed, divided by the rollout length).
         consider_footprint: check the robot's footprint (yaw-binned) for collision, not only its centre.
         collision_cost: added to a rollout that collides (any footprint cell lethal, centre inscribed).
         critical_cost: added per point whose footprint touches a cost >= ``near_collision_cost``.

@@ -1,0 +1,88 @@
+"""MPPI follower benchmarks (issue #8): one optimizer iteration and one guide-path replan on a
+20 m x 20 m, 5 cm costmap with obstacles (Nav2 inflation, 0.8 m)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from splatblox_ros.benchmarks import benchmark
+
+
+def _scene():
+    """A 400 x 400 costmap (5 cm) with 40 lethal discs, inflated the Nav2 way for the Jackal."""
+    from scipy.ndimage import distance_transform_edt
+
+    from splatblox_ros.core.costmap import InflationConfig, costs_from_distance
+    from splatblox_ros.core.grid import Grid2D
+    from splatblox_ros.core.robot import load_robot
+
+    robot = load_robot("jackal")
+    g = Grid2D.centred((0.0, 0.0), 20.0, 20.0, 0.05, fill=0, dtype=np.uint8)
+    X, Y = g.cell_centres()
+    rng = np.random.default_rng(7)
+    lethal = np.zeros(g.shape, bool)
+    for cx, cy, r in zip(rng.uniform(-9, 9, 40), rng.uniform(-9, 9, 40), rng.uniform(0.1, 0.5, 40)):  # 40 discs
+        if np.hypot(cx + 8.0, cy) > 1.5 and np.hypot(cx - 8.0, cy) > 1.5:
+            lethal |= np.hypot(X - cx, Y - cy) <= r
+    d = np.where(lethal, 0.0, distance_transform_edt(~lethal) * g.resolution).astype(np.float32)
+    costs = costs_from_distance(d, InflationConfig(0.8, robot.inscribed_radius, 3.0))
+    return robot, Grid2D(costs, g.origin, g.resolution)
+
+
+@benchmark(
+    "mppi.iteration_2000x56_all_critics",
+    reference="the same 2000 x 56 state updates (noise + unicycle integration) in one numpy pass, no critics",
+    target_ms=33.0,
+    repeats=20,
+)
+def _iteration():
+    from splatblox_ros.core.mppi import ALL_CRITICS, Goal, MppiConfig, MppiController, RobotState, replace_nested
+
+    robot, grid = _scene()
+    cfg = replace_nested(MppiConfig(), critics=ALL_CRITICS)
+    ctrl = MppiController(cfg, robot)
+    ctrl.set_costmap(grid, 0)
+    ctrl.set_goal(Goal(8.0, 0.0, 0.0))
+    state = RobotState(-8.0, 0.0, 0.0, 0.5, 0.0, 0.0)
+    ctrl.compute(state, 0)  # plans, builds the costmap lookups, warms the solution
+    opt, pose, vel = ctrl.optimizer, state.pose, state.velocity
+    view, path = ctrl.costmap, ctrl.path
+
+    def run():
+        return opt.optimize(pose, vel, view, path, (8.0, 0.0, 0.0), True, 16.0)
+
+    noise = np.random.default_rng(0).standard_normal((3, cfg.time_steps, cfg.batch_size), dtype=np.float32)
+    model = ctrl.model
+
+    def reference():
+        v = noise + opt.sequence[:, :, None]
+        return model.integrate(pose[0], pose[1], pose[2], v, cfg.model_dt)
+
+    return run, reference
+
+
+@benchmark(
+    "mppi.replan_guide_path_20m_5cm",
+    reference="the same replan at full 5 cm resolution (planner.downsample = 1)",
+    target_ms=50.0,
+    repeats=10,
+)
+def _replan():
+    from splatblox_ros.core.mppi.config import PlannerConfig
+    from splatblox_ros.core.mppi.planner import GuidePlanner
+
+    _, grid = _scene()
+    coarse, full = GuidePlanner(PlannerConfig()), GuidePlanner(PlannerConfig(downsample=1))
+    for p in (coarse, full):
+        p.set_costmap(grid)
+        p.plan((-8.0, 0.0), (8.0, 0.0))
+
+    def run():  # a new costmap arrived: rebuild the graph and plan
+        coarse.set_costmap(grid)
+        return coarse.plan((-8.0, 0.0), (8.0, 0.0))
+
+    def reference():
+        full.set_costmap(grid)
+        return full.plan((-8.0, 0.0), (8.0, 0.0))
+
+    return run, reference

@@ -136,3 +136,38 @@ def test_no_goal_is_idle_with_zero_command():
     c = _ctrl(scenes.empty())
     cmd, info = c.compute(RobotState(0.0, 0.0, 0.0), 0)
     assert info.state == FollowerState.IDLE and not cmd.any()
+
+
+@pytest.mark.slow
+def test_goal_beyond_a_robot_centred_costmap_is_reached_through_a_moving_window():
+    """The paper's long missions: a 10 m local costmap that follows the robot, goal 24 m away."""
+    from splatblox_ros.core.grid import Grid2D
+
+    world = Grid2D.centred((12.0, 0.0), 40.0, 12.0, 0.05, fill=0, dtype=np.uint8)
+    X, Y = world.cell_centres()
+    lethal = np.zeros(world.shape, bool)
+    for cx, cy in ((6.0, 0.2), (12.0, -0.5), (18.0, 0.6)):  # obstacles on the straight line
+        lethal |= np.hypot(X - cx, Y - cy) < 0.5
+    world = scenes.costmap_from_lethal(lethal, world, JACKAL.inscribed_radius)
+    c = MppiController(CFG, JACKAL)
+    state = RobotState(0.0, 0.0, 0.0)
+    goal = Goal(24.0, 0.0)
+    now, dt, plans_short = 0, 0.05, 0
+    for k in range(int(80 / dt)):  # simulated time steps
+        if k % 10 == 0:  # a new local costmap every 0.5 s, centred on the robot
+            local = Grid2D.centred((state.x, state.y), 10.0, 10.0, 0.05, fill=0, dtype=np.uint8)
+            lx, ly = local.cell_centres()
+            local.data[:] = world.sample(np.stack([lx.ravel(), ly.ravel()], 1), fill=255).reshape(local.shape)
+            c.set_costmap(local, now)
+            if k == 0:
+                c.set_goal(goal)
+        cmd, info = c.compute(RobotState(state.x, state.y, state.yaw, state.vx, state.vy, state.wz, now), now)
+        plans_short += c.plan is not None and not c.plan.reaches_goal
+        pose = c.model.step(state.pose, cmd, dt)
+        assert world.sample(pose[None, :2])[0] < 253, f"centre entered an obstacle at {pose}"
+        state = RobotState(pose[0], pose[1], pose[2], cmd[0], 0.0, cmd[2])
+        now += int(dt * 1e9)
+        if info.state != FollowerState.FOLLOWING:
+            break
+    assert c.state == FollowerState.REACHED, [(e.kind, e.detail) for e in c.events]
+    assert plans_short > 100  # most of the way the goal lay beyond the local costmap

@@ -119,6 +119,10 @@ def test_bad_clouds_are_dropped_and_the_node_keeps_working(ros) -> None:
     t = T0 + 100 * MS
     rig.odometry(t - 10 * MS)
     rig.odometry(t + 120 * MS)
+    unknown = rig.os1_cloud(t - 5 * MS)
+    unknown.header.frame_id = "velodyne"  # not a frame of the robot preset
+    rig.scan.publish(unknown)
+    assert ros.wait_for(lambda: rig.node._diag.drops.get("FrameLookupError") == 1)
     rig.scan.publish(rig.os1_cloud(t))
     assert ros.wait_for(lambda: t in rig.stamps(rig.esdf), 10.0)
     assert rig.stamps(rig.esdf) == [t]  # nothing was published for the bad clouds

@@ -72,11 +72,15 @@ class Objects:
             la = axis[np.arange(idx.size), order[:, 0]]  # [k, 3] long axis
             piece_c = c[rep] + (frac * longest[rep])[:, None] * la[rep]
             half_long = longest[rep] / n[rep]
-            others = np.sqrt(np.sum(ext[rep] ** 2, 1) - longest[rep] ** 2)
-            if k == ELLIPSOID:  # the ellipsoid lies inside its bounding box: same proxies
-                pass
+            if k == CYLINDER:  # a piece of a cylinder: farthest point on the rim at the piece's end
+                others = ext[rep, 0]
+            else:  # a piece of a box (or of the ellipsoid's bounding box): half-diagonal of the cross-section
+                others = np.sqrt(np.sum(ext[rep] ** 2, 1) - longest[rep] ** 2)
+            r = np.sqrt(half_long**2 + others**2)
+            if k == ELLIPSOID:  # an unsplit ellipsoid lies inside the sphere of its largest semi-axis
+                r = np.where(n[rep] == 1, np.minimum(r, longest[rep]), r)
             centres.append(piece_c)
-            radii.append(np.sqrt(half_long**2 + others**2))
+            radii.append(r)
             owner.append(idx[rep])
         if not centres:
             return np.zeros((0, 3)), np.zeros(0), np.zeros(0, np.int64)

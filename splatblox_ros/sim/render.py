@@ -182,13 +182,14 @@ class Renderer:
         if g.size:
             normals[g] = self.caster.ground.normal(pts[g, 0], pts[g, 1])
         # light: ambient + sun; vegetation volumes scatter light, so their shading is softer
-        lam = np.clip(normals @ self._sun, 0.0, 1.0)
+        sx, sy, sz = (float(v) for v in self._sun)
+        lam = np.clip(normals[:, 0] * sx + normals[:, 1] * sy + normals[:, 2] * sz, 0.0, 1.0)  # (matmul with a 3-vector is slow)
         soft = self._soft[hcls]
         amb = np.float32(self.cfg.ambient)
         shade = np.where(soft, 0.75 + 0.35 * lam, amb + (1 - amb) * lam).astype(np.float32)
         mod = np.zeros(hi.size, np.float32)
         hue = np.zeros(hi.size, np.float32)
-        for cid in np.unique(hcls):  # per class present (a handful)
+        for cid in np.nonzero(np.bincount(hcls, minlength=256))[0]:  # per class present (a handful)
             c = self.classes[int(cid)]
             idx = np.nonzero(hcls == cid)[0]
             m, h = texture(c.texture, pts[idx], c.texture_scale)
@@ -197,8 +198,10 @@ class Renderer:
         col = self.classes.albedo[hcls] * (shade * (1.0 + mod))[:, None]
         col[:, 0] += hue * col[:, 1]  # yellow shift: more red with the green
         haze = (1.0 - np.exp(-hits.t[hi] / np.float32(self.cfg.haze_distance)))[:, None]
-        out = self._sky(hits.dirs[:, 2])  # [N, 3] sky everywhere, then the surfaces
-        out[hi] = col + (out[hi] - col) * haze
+        out = np.empty((N, 3), np.float32)
+        miss = np.nonzero(~hit)[0]
+        out[miss] = self._sky(hits.dirs[miss, 2])
+        out[hi] = col + (self._sky_lut[0] - col) * haze  # haze towards the horizon colour
         if rng is not None and self.cfg.noise > 0:
             # uniform noise with the configured standard deviation (much cheaper than Gaussian)
             a = np.float32(self.cfg.noise * np.sqrt(3.0) * 2.0)

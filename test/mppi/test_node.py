@@ -85,3 +85,29 @@ def test_bad_parameter_fails_at_start_naming_it(ros):
         ros.make(MppiFollowerNode, {"batch_size": 0})
     with pytest.raises(ParameterError, match="robot"):
         ros.make(MppiFollowerNode, {"robot": "no_such_robot"})
+
+
+def test_waypoints_path_and_twist_stamped(ros):
+    from geometry_msgs.msg import TwistStamped
+
+    node = ros.make(MppiFollowerNode, PARAMS | {"use_twist_stamped": True})
+    cmds = ros.subscribe(TwistStamped, "/cmd_vel", MAP_QOS)
+    pub_odom = ros.publisher(Odometry, "/lio_sam/mapping/odometry", ODOMETRY_QOS)
+    pub_map = ros.publisher(OccupancyGrid, "/fused_costmap", MAP_QOS)
+    pub_wp = ros.publisher(Path, "/waypoints", GOAL_SUB_QOS)
+    assert ros.wait_for_subscribers(pub_odom) and ros.wait_for_subscribers(pub_map) and ros.wait_for_subscribers(pub_wp)
+    clock = ros.probe.get_clock()
+    grid = Grid2D.centred((0.0, 0.0), 10.0, 10.0, 0.05, fill=0, dtype=np.uint8)
+    now = clock.now().nanoseconds
+    pub_odom.publish(odometry_from_transform(pose2d(0.0, 0.0, 0.0), make_header("odom", now), "base_link"))
+    pub_map.publish(costmap_to_occupancy(grid, make_header("odom", now)))
+    path = Path(header=make_header("odom", now))
+    path.poses = [pose_stamped(pose2d(x, y, 0.0), make_header("odom", now)) for x, y in ((1.0, 1.0), (2.0, -1.0), (3.0, 0.0))]
+    assert ros.wait_for(lambda: node._ctrl._costmap_grid is not None, timeout=5.0)
+    pub_wp.publish(path)
+    assert ros.wait_for(lambda: node._ctrl.mission is not None, timeout=5.0)
+    goals = node._ctrl.mission.goals
+    assert [(g.x, g.y) for g in goals] == [(1.0, 1.0), (2.0, -1.0), (3.0, 0.0)]
+    assert np.isnan(goals[0].yaw) and goals[-1].yaw == 0.0  # positions only, except the last
+    assert ros.wait_for(lambda: len(cmds) >= 3, timeout=5.0)
+    assert cmds[-1][1].header.frame_id == "base_link"

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from splatblox_ros.core.esdf import LidarEsdfConfig, LidarEsdfMapper
+from splatblox_ros.core.esdf import LidarEsdfConfig, LidarEsdfMapper, signed_distance
 from test.esdf.scene import Scene, os1_scan, pose
 
 NOISE = 0.01  # [m] range noise of the synthetic scans
@@ -187,3 +187,22 @@ def test_config_validation_names_the_field() -> None:
         LidarEsdfMapper(LidarEsdfConfig())
     assert LidarEsdfConfig().for_robot(0.65).max_obstacle_height == pytest.approx(1.15)
     assert LidarEsdfConfig(max_obstacle_height=2.0).for_robot(0.65).max_obstacle_height == 2.0
+
+
+def test_esdf_reuse_when_obstacles_do_not_change_still_follows_observed_cells() -> None:
+    m = _mapper()
+    T = pose(0.0, 0.0, SENSOR_HEIGHT)
+    _integrate(m, TRUNKS, [T])
+    e1 = m.esdf().data.copy()
+    # ground returns in the shadow behind the trunk at (6, -5): the beams graze past it (one miss
+    # leaves it occupied), the obstacles do not change, the shadow becomes observed
+    u = np.array([6.0, -5.0]) / np.hypot(6.0, -5.0)
+    pts = np.array([[*(u * 9.2 + [0.0, 0.02]), -SENSOR_HEIGHT], [*(u * 9.3 - [0.0, 0.02]), -SENSOR_HEIGHT]], dtype=np.float32)
+    occ_before = m.occupied()
+    m.integrate(pts, T, 100_000_000)
+    assert np.array_equal(m.occupied(), occ_before)
+    full_before = m._edt_full
+    e2 = m.esdf().data
+    assert m._edt_full is full_before  # the distances were reused, not recomputed
+    np.testing.assert_array_equal(e2, signed_distance(m.occupied(), m.cfg.resolution, m.observed()))
+    assert (np.isnan(e1) & ~np.isnan(e2)).any()  # newly observed cells got their distances

@@ -20,7 +20,8 @@ One object, one entry method (``LidarEsdfMapper.integrate``), a typed config. Pe
    32k rays). Log-odds are clamped so an obstacle that left the scene is cleared within
    ``ceil(log_odds_max / -log_odds_miss)`` scans (4 with the defaults).
 6. **ESDF on demand.** ``esdf()`` runs the exact signed EDT (``signed_distance``) on the
-   occupied cells; never-observed cells are NaN.
+   occupied cells (reused when neither the obstacles nor the window changed); never-observed
+   cells are NaN.
 
 Frames: everything the mapper returns is in ``odom``; ``Grid2D`` conventions (row ~ +y,
 col ~ +x, origin = centre of cell (0, 0)).
@@ -238,6 +239,9 @@ class LidarEsdfMapper:
         self._sensor_xyz = np.zeros(3)
         self._esdf_cache: Grid2D | None = None
         self._ground_cache: Grid2D | None = None
+        self._edt_occ: np.ndarray | None = None  # occupancy of the last distance transform
+        self._edt_full: np.ndarray | None = None  # its distances (no NaN mask)
+        self._edt_key: tuple | None = None  # window placement it was computed for
         self.last_ground: GroundEstimate | None = None
 
     @property
@@ -516,7 +520,14 @@ class LidarEsdfMapper:
     def esdf(self) -> Grid2D:
         """Signed distance [m] float32 [rows, cols] (negative inside obstacles, NaN unobserved)."""
         if self._esdf_cache is None:
-            d = signed_distance(self.occupied(), self._res, self._observed, self.cfg.edt_threads)
+            occ = self.occupied()
+            key = (self._ix0, self._iy0)
+            if self._edt_key == key and self._edt_occ is not None and np.array_equal(occ, self._edt_occ):
+                d = self._edt_full.copy()  # same obstacles, same window: the distances have not changed
+            else:
+                d = signed_distance(occ, self._res, None, self.cfg.edt_threads)
+                self._edt_occ, self._edt_full, self._edt_key = occ, d.copy(), key
+            d[~self._observed] = np.nan
             self._esdf_cache = Grid2D(d, self.origin, self._res, self.slice_z())
         return self._esdf_cache
 

@@ -12,7 +12,9 @@ ODOMETRY_QOS = QoSProfile(depth=100, history=HistoryPolicy.KEEP_LAST, reliabilit
 MAP_QOS = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE)
 #: Commands (/cmd_vel): reliable, newest only.
 COMMAND_QOS = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE)
-#: Goals and missions: reliable and latched, so a goal sent before the follower starts still arrives.
+#: Goal and mission publishers: reliable and latched, so a goal sent before the follower starts still
+#: arrives. Subscribers use COMMAND_QOS (volatile): a transient-local subscription would not match
+#: RViz's volatile goal tool, while a volatile one matches both.
 GOAL_QOS = QoSProfile(
     depth=1, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
 )

@@ -44,14 +44,14 @@ import numpy as np
 import yaml
 
 from splatblox_ros.core.costmap import LETHAL, InflationConfig, costs_from_distance, occupancy_from_costs
-from splatblox_ros.core.esdf import LidarEsdfConfig, LidarEsdfMapper
+from splatblox_ros.core.esdf import GroundConfig, LidarEsdfConfig, LidarEsdfMapper
 from splatblox_ros.core.fusion import FusionConfig, FusionResult, fuse, resample
 from splatblox_ros.core.grid import Grid2D
 from splatblox_ros.core.robot import RobotConfig, load_robot
 from splatblox_ros.core.segmentation.config import SegmentationConfig
 from splatblox_ros.core.transforms import apply, invert
-from splatblox_ros.core.traversability import TraversabilityConfig, cost_volume_esdf
-from splatblox_ros.core.traversability.volume import BACKENDS as VOLUME_BACKENDS
+from splatblox_ros.core.traversability import TraversabilityConfig
+from splatblox_ros.core.traversability.pipeline import MapperConfig, TraversabilityMapper
 from splatblox_ros.core.traversability.volume import ProjectedVolumeConfig, make_cost_volume
 from splatblox_ros.datasets.calib import CalibrationError, FrameCalib, read_frame_calib
 from splatblox_ros.datasets.pointfiles import PointFile, PointFileError, read_points
@@ -64,34 +64,23 @@ class FrameError(ValueError):
 # ------------------------------------------------------------------------------------------ config
 @dataclass(frozen=True)
 class FrameConfig:
-    """Settings of the offline pipeline itself (the cores' settings are their own configs).
+    """Settings of the offline tool itself (the cores' settings are their own configs).
 
     Attributes:
-        volume: cost-volume backend, ``gsplat`` (the paper's Gaussian splats) or ``projected``
-            (LiDAR points painted with the cost image, no splats).
-        optimise_budget_s: [s] time given to the cost volume's optimisation, [0, 600].
-        sample_fraction: [1] fraction of the per-Gaussian samples turned into points, [0, 1]
-            (0: the Gaussian means only).
         min_in_image: [points] fewer LiDAR points projecting into the image is an error, [1, 1e6].
-        point_radius_px: [px] size of a projected point in ``projection.png``, [0, 10].
+        point_radius_px: [px] half-size of a projected point's square in ``projection.png``, [0, 10].
         panel_px: [px] side of one panel of ``grids.png``, [64, 4096].
     """
 
-    volume: str = "gsplat"
-    optimise_budget_s: float = 1.0
-    sample_fraction: float = 1.0
     min_in_image: int = 1
     point_radius_px: int = 1
     panel_px: int = 400
 
     def __post_init__(self) -> None:
-        if self.volume not in VOLUME_BACKENDS:
-            raise ValueError(f"volume must be one of {list(VOLUME_BACKENDS)}, got {self.volume!r}")
-        for name, lo, hi in (("optimise_budget_s", 0.0, 600.0), ("sample_fraction", 0.0, 1.0), ("min_in_image", 1, 1e6),
-                             ("point_radius_px", 0, 10), ("panel_px", 64, 4096)):
+        for name, lo, hi in (("min_in_image", 1, 1e6), ("point_radius_px", 0, 10), ("panel_px", 64, 4096)):
             v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and np.isfinite(v) and lo <= v <= hi):
-                raise ValueError(f"{name} must be in [{lo}, {hi}], got {v!r}")
+            if not (isinstance(v, int) and not isinstance(v, bool) and lo <= v <= hi):
+                raise ValueError(f"{name} must be an integer in [{lo}, {hi}], got {v!r}")
 
 
 def _gsplat_config_class():
@@ -102,18 +91,64 @@ def _gsplat_config_class():
 
 @dataclass(frozen=True)
 class PipelineConfig:
-    """Every configuration the frame goes through; ``--config FILE.yaml`` overrides any field of
-    any section (``frame``, ``lidar_esdf``, ``traversability``, ``fusion``, ``inflation``,
-    ``segmentation``, ``gsplat``, ``projected``), nested sections as nested mappings."""
+    """Every configuration the frame goes through. ``--config FILE.yaml`` overrides any field of any
+    section: ``frame``, ``lidar_esdf`` (the lidar_esdf node's ``esdf.*``), ``mapper``, ``gsplat``,
+    ``traversability``, ``ground``, ``projected`` (the gsplat_mapper node's), ``fusion``,
+    ``inflation``, ``segmentation``; nested sections as nested mappings."""
 
     frame: FrameConfig = field(default_factory=FrameConfig)
     lidar_esdf: LidarEsdfConfig = field(default_factory=LidarEsdfConfig)
-    traversability: TraversabilityConfig = field(default_factory=TraversabilityConfig)
-    fusion: FusionConfig = field(default_factory=FusionConfig)
-    inflation: InflationConfig | None = None  # None: the robot's inscribed radius, 0.8 m inflation
-    segmentation: SegmentationConfig = field(default_factory=lambda: SegmentationConfig(backend="color"))
+    mapper: MapperConfig = field(default_factory=MapperConfig)
     gsplat: Any = None  # GSplatConfig (built on demand: torch is imported only for the gsplat volume)
+    traversability: TraversabilityConfig = field(default_factory=TraversabilityConfig)
+    ground: GroundConfig = field(default_factory=GroundConfig)
     projected: ProjectedVolumeConfig = field(default_factory=ProjectedVolumeConfig)
+    fusion: FusionConfig = field(default_factory=FusionConfig)
+    inflation: InflationConfig | None = None  # None: 0.8 m inflation, the robot's inscribed radius
+    segmentation: SegmentationConfig = field(default_factory=lambda: SegmentationConfig(backend="color"))
+
+
+#: ROS 2 params files of the nodes: node name -> {parameter prefix: section}; "" = unprefixed keys.
+NODE_SECTIONS = {
+    "lidar_esdf": {"esdf": "lidar_esdf", "inflation_radius": "inflation", "cost_scaling_factor": "inflation"},
+    "gsplat_mapper": {"mapper": "mapper", "gsplat": "gsplat", "traversability": "traversability", "ground": "ground",
+                      "projected": "projected"},
+    "esdf_fusion": {"fusion": "fusion"},
+    "segmentation": {"": "segmentation"},
+}
+
+
+def _unflatten(params: dict) -> dict:
+    """``{"a.b": 1, "a.c.d": 2}`` -> ``{"a": {"b": 1, "c": {"d": 2}}}``."""
+    out: dict = {}
+    for key, val in params.items():
+        parts = str(key).split(".")
+        node = out
+        for p in parts[:-1]:
+            node = node.setdefault(p, {})
+        node[parts[-1]] = val
+    return out
+
+
+def sections_from_node_params(doc: dict) -> dict:
+    """Core sections from a ROS 2 params file of the package's nodes (``<node>: {ros__parameters: ...}``).
+
+    Node I/O parameters (topics, robot, timeouts) have no core counterpart and are ignored."""
+    sections: dict = {}
+    for node, body in doc.items():
+        params = body.get("ros__parameters", {}) if isinstance(body, dict) else {}
+        table = NODE_SECTIONS.get(str(node).lstrip("/"))
+        if table is None:
+            continue
+        for key, val in params.items():
+            head, _, rest = str(key).partition(".")
+            if head in table and rest:  # prefixed core field
+                sections.setdefault(table[head], {}).update(_unflatten({rest: val}))
+            elif head in table:  # an unprefixed key that names its own section (inflation_radius)
+                sections.setdefault(table[head], {})[head] = val
+            elif "" in table:
+                sections.setdefault(table[""], {}).update(_unflatten({key: val}))
+    return sections
 
 
 def _override(obj: Any, values: dict, where: str) -> Any:
@@ -157,6 +192,8 @@ def load_pipeline_config(path: str | Path | None = None, front_depth: float | No
             raise FrameError(f"{p}: not valid YAML ({exc})") from exc
         if not isinstance(sections, dict):
             raise FrameError(f"{p}: expected a mapping of sections")
+        if any(isinstance(v, dict) and "ros__parameters" in v for v in sections.values()):
+            sections = sections_from_node_params(sections)
         known = [f.name for f in dataclasses.fields(cfg)]
         for name in sections:
             if name not in known:
@@ -176,7 +213,7 @@ def load_pipeline_config(path: str | Path | None = None, front_depth: float | No
                          "--front-depth/--front-width")
     fusion = _override(cfg.fusion, {"front_depth": trav.front_depth, "front_width": trav.front_width}, "fusion")
     gs = cfg.gsplat
-    if gs is None and needs_gsplat and cfg.frame.volume == "gsplat":
+    if gs is None and needs_gsplat and cfg.mapper.backend == "gsplat":
         gs = _gsplat_config_class()()
     return dataclasses.replace(cfg, traversability=trav, fusion=fusion, gsplat=gs)
 
@@ -310,7 +347,8 @@ def sample_costs(cost_image: np.ndarray, proj: Projection) -> np.ndarray:
 
 # ------------------------------------------------------------------------------------------ pipeline
 class _GroundWithFallback:
-    """A GroundModel: the LiDAR ESDF core's ground estimate, a flat plane where it is unknown."""
+    """A GroundModel: the mapper's ground estimate, the plane ``lidar_height`` below the LiDAR where
+    the estimate is unknown (e.g. the LiDAR's blind ring around the robot)."""
 
     def __init__(self, estimate, z_fallback: float) -> None:
         self._est = estimate
@@ -391,20 +429,21 @@ def run_frame(points_lidar: np.ndarray, cost_image: np.ndarray, calib: FrameCali
         point_costs = np.column_stack([xyz_base, cost, proj.in_image.astype(np.float32)]).astype(np.float32)
 
     with tick("lidar_esdf"):
-        mapper = LidarEsdfMapper(cfg.lidar_esdf, robot_height=robot.height)
-        mapper.integrate(pts, T_odom_lidar, 0)
-        lidar_esdf = mapper.esdf()
-        ground = _GroundWithFallback(mapper.last_ground, ground_fallback_z(calib))
+        lidar = LidarEsdfMapper(cfg.lidar_esdf, robot_height=robot.height)
+        lidar.integrate(pts, T_odom_lidar, 0)
+        lidar_esdf = lidar.esdf()
 
-    with tick("cost_volume"):
-        volume = make_cost_volume(cfg.frame.volume, gsplat_cfg=cfg.gsplat, projected_cfg=cfg.projected)
+    with tick("cost_volume"):  # what the gsplat_mapper node runs per (scan, cost image) pair
+        volume = make_cost_volume(cfg.mapper.backend, gsplat_cfg=cfg.gsplat, projected_cfg=cfg.projected)
+        mapper = TraversabilityMapper(volume, cfg.mapper, cfg.traversability, cfg.ground)
         points_odom = apply(T_odom_lidar, pts.astype(np.float64)).astype(np.float32)
-        volume.integrate(points_odom, 0, cost_image.astype(np.float32), cam, T_odom_cam)
-    with tick("optimise"):
-        iterations = volume.optimise(cfg.frame.optimise_budget_s) if cfg.frame.optimise_budget_s > 0 else 0
-    with tick("gsplat_esdf"):
-        xyz_s, cost_s, opa_s = volume.sample_points(cfg.frame.sample_fraction)
-        trav = cost_volume_esdf(xyz_s, cost_s, opa_s, T_odom_base, ground, cfg.traversability)
+        ground = None  # the mapper's own estimate
+        if calib.lidar_height is not None:  # ... with the known LiDAR height where it has no support
+            ground = _GroundWithFallback(mapper.estimate_ground(points_odom, T_odom_base), ground_fallback_z(calib))
+        up = mapper.update(points_odom, 0, T_odom_base, cost_image.astype(np.float32), cam, T_odom_cam, ground)
+        trav = up.grids
+        for stage in ("spawn", "optimise", "to_points", "ground", "grid_esdf"):
+            timings[f"gsplat.{stage}"] = up.timings_ms.get(stage, 0.0)
 
     with tick("fusion"):
         fused = fuse(lidar_esdf, 0, trav.esdf, 0, T_odom_base, cfg.fusion)
@@ -420,10 +459,10 @@ def run_frame(points_lidar: np.ndarray, cost_image: np.ndarray, calib: FrameCali
         "points": int(len(pts)),
         "points_in_image": int(proj.in_image.sum()),
         "points_with_cost": int(np.isfinite(cost).sum()),
-        "cost_volume": cfg.frame.volume,
-        "cost_volume_size": int(volume.size),
-        "optimise_iterations": int(iterations),
-        "sampled_points": int(len(xyz_s)),
+        "cost_volume": cfg.mapper.backend,
+        "cost_volume_size": int(up.size),
+        "optimise_iterations": int(up.iterations),
+        "sampled_points": int(len(up.xyz)),
         "lidar_obstacle_cells": int(np.sum(lidar_esdf.data <= 0)),
         "gsplat_known_fraction": float(np.isfinite(trav.esdf.data[in_f]).mean()) if in_f.any() else 0.0,
         "gsplat_lethal_cells": int(np.sum(trav.esdf.data <= 0)),

@@ -68,7 +68,7 @@ def write_scene(folder: Path, inverted: bool = False, behind: bool = False, seed
     T = invert(T_CAM_LIDAR) if inverted else T_CAM_LIDAR
     write_calib_yaml(folder / "calib.yaml", FrameCalib(cam, T, np.eye(4), LIDAR_HEIGHT))
     (folder / "config.yaml").write_text(
-        "frame: {volume: projected}\nlidar_esdf: {size_x: 20.0, size_y: 20.0}\nfusion: {window_size: 16.0}\n"
+        "mapper: {backend: projected}\nlidar_esdf: {size_x: 20.0, size_y: 20.0}\nfusion: {window_size: 16.0}\n"
     )
     return {k: folder / f for k, f in (("points", "points.npy"), ("image", "image.png"), ("labels", "labels.png"),
                                         ("costs", "costs.yaml"), ("calib", "calib.yaml"), ("config", "config.yaml"))}

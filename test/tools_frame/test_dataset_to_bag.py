@@ -143,7 +143,7 @@ def test_kitti_object_bag(tmp_path):
     msgs = _messages(out)
     assert set(msgs) == {TOPIC_POINTS, TOPIC_ODOM, TOPIC_CLOCK, TOPIC_INFO, TOPIC_IMAGE + "/compressed"}
     assert [s for s, _ in msgs[TOPIC_POINTS]] == [1_000_000_000, 2_000_000_000]
-    for k, (stamp, info) in enumerate(msgs[TOPIC_INFO]):
+    for k, (_, info) in enumerate(msgs[TOPIC_INFO]):
         P2 = read_calib(root / "calib" / f"{k:06d}.txt")["P2"].reshape(3, 4)
         cam = camera_from_info(info)
         np.testing.assert_allclose(cam.K, P2[:, :3])

@@ -21,8 +21,8 @@ from test.conftest import shared_data
 
 # 000001's objects are 45-70 m away: a 160 m LiDAR window at 25 cm for that frame.
 CONFIGS = {
-    "000000": "frame: {volume: projected}\n",
-    "000001": "frame: {volume: projected}\n"
+    "000000": "mapper: {backend: projected}\n",
+    "000001": "mapper: {backend: projected}\n"
               "lidar_esdf: {size_x: 160.0, size_y: 160.0, resolution: 0.25, max_range: 90.0, clear_max_range: 80.0}\n",
 }
 

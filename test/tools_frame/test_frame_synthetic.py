@@ -40,7 +40,7 @@ def test_synthetic_frame_box_lethal_ground_free(tmp_path, capsys):
     cm = _grid(out / "costmap.npz", "data")
     assert (cm.sample(box_xy) == 100).all() and (cm.sample(free_xy) < 99).all()
     summary = json.loads((out / "summary.json").read_text())
-    assert {"project", "lidar_esdf", "cost_volume", "gsplat_esdf", "fusion", "costmap", "total"} <= set(summary["timings_ms"])
+    assert {"project", "lidar_esdf", "cost_volume", "gsplat.spawn", "gsplat.grid_esdf", "fusion", "costmap", "total"} <= set(summary["timings_ms"])
 
 
 def test_inverted_extrinsic_is_reported_not_an_empty_result(tmp_path, capsys):

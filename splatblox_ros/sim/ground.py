@@ -76,8 +76,8 @@ class Heightfield:
     def normal(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """Unit up-facing normals [..., 3]."""
         gx, gy = self.gradient(x, y)
-        n = np.stack([-gx, -gy, np.ones_like(gx)], axis=-1)
-        return n / np.linalg.norm(n, axis=-1, keepdims=True)
+        inv = 1.0 / np.sqrt(gx * gx + gy * gy + 1.0)
+        return np.stack([-gx * inv, -gy * inv, inv], axis=-1)
 
     def max_bump(self) -> float:
         """Largest deviation [m] of the surface from its mean plane."""
@@ -88,28 +88,27 @@ class Heightfield:
         within ``max_t``. ``origins`` [N, 3] or [3], ``dirs`` [N, 3] (unit). Starts at the mean
         plane, then refines with Newton steps using the planar slope as the Jacobian (the bumps are
         gentle, so this converges in a few steps for rays that descend)."""
-        o = np.broadcast_to(origins, dirs.shape)
-        ox, oy, oz = o[:, 0], o[:, 1], o[:, 2]
+        origins = np.asarray(origins, dirs.dtype)
+        single = origins.ndim == 1  # one origin for all rays (a sensor): scalars, no gathers
+        ox, oy, oz = (float(v) for v in origins) if single else (origins[:, 0], origins[:, 1], origins[:, 2])
         dx, dy, dz = dirs[:, 0], dirs[:, 1], dirs[:, 2]
         sx, sy = self.slope
         denom = dz - sx * dx - sy * dy  # d/dt of (ray z - plane z)
         with np.errstate(divide="ignore", invalid="ignore"):
             t = (self.z0 + sx * ox + sy * oy - oz) / denom
             descending = denom < -1e-4
-            t = np.where(descending & (t > 0), t, np.inf)
+            t = np.where(descending & (t > 0), t, np.inf).astype(dirs.dtype)
             live = np.isfinite(t) & (t < max_t + 5.0)
             if not np.any(live) or self.amplitudes.size == 0:
                 return np.where(t <= max_t, t, np.inf).astype(dirs.dtype)
             idx = np.nonzero(live)[0]
             tl = t[idx]
-            oxl, oyl, ozl = ox[idx], oy[idx], oz[idx]
             dxl, dyl, dzl, dn = dx[idx], dy[idx], dz[idx], denom[idx]
+            oxl, oyl, ozl = (ox, oy, oz) if single else (ox[idx], oy[idx], oz[idx])
             for _ in range(iterations):
-                px, py = oxl + tl * dxl, oyl + tl * dyl
-                f = ozl + tl * dzl - self.height(px, py)
+                f = ozl + tl * dzl - self.height(oxl + tl * dxl, oyl + tl * dyl)
                 tl = tl - f / dn
-            tl = np.where(tl > 0, tl, np.inf)
-            t[idx] = tl
+            t[idx] = np.where(tl > 0, tl, np.inf)
         return np.where(t <= max_t, t, np.inf).astype(dirs.dtype)
 
 

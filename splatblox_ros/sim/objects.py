@@ -260,8 +260,9 @@ def surface_normals(kind: int, params: np.ndarray, points: np.ndarray) -> np.nda
         nl = local / params[:, 3:6] ** 2
     nx = c * nl[:, 0] - s * nl[:, 1]
     ny = s * nl[:, 0] + c * nl[:, 1]
-    n = np.stack([nx, ny, nl[:, 2]], 1)
-    return (n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)).astype(points.dtype)
+    nz = nl[:, 2]
+    inv = 1.0 / np.maximum(np.sqrt(nx * nx + ny * ny + nz * nz), 1e-12)
+    return np.stack([nx * inv, ny * inv, nz * inv], 1).astype(points.dtype)
 
 
 # ----------------------------------------------------------------------------- 2D cross-sections

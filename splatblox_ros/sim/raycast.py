@@ -188,9 +188,8 @@ class RayCaster:
         ground_wins = tg < t
         t = np.where(ground_wins, tg, t).astype(np.float32)
         obj[ground_wins] = -1
-        points = np.full((N, 3), np.nan, np.float32)
         hit = np.isfinite(t)
-        points[hit] = o32 + t[hit, None] * dirs[hit]
+        points = o32 + np.where(hit, t, np.nan)[:, None] * dirs  # NaN rows for rays without a hit
         cls = np.zeros(N, np.uint8)
         on_obj = obj >= 0
         cls[on_obj] = self.objects.class_id[obj[on_obj]]

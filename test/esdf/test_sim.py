@@ -32,23 +32,24 @@ def _run(name: str, n_scans: int = 5):
     gt_obs = truth.sample(np.stack([X.ravel(), Y.ravel()], axis=1)).reshape(X.shape) != FREE
     d_gt = ndimage.distance_transform_edt(~gt_obs, sampling=RES)
     r = np.hypot(X - T[0, 3], Y - T[1, 3])
-    return m, esdf, gt_obs, d_gt, r
+    return m, esdf, gt_obs, d_gt, r, w.lidar_cfg.range_noise
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("name", ["S1", "S3"])
 def test_sim_scene_esdf_matches_ground_truth(name: str) -> None:
-    m, esdf, gt_obs, d_gt, r = _run(name)
+    m, esdf, gt_obs, d_gt, r, noise = _run(name)
+    tol = RES + 2 * noise  # one cell plus the range noise (2 sigma) [m]
     ours = m.occupied()
     assert ours.sum() > 500
     # no phantom obstacles: every obstacle cell lies on (or a cell beside) a true object
-    assert (d_gt[ours] <= 2 * RES).all()
-    # in free, observed space near the robot the ESDF equals the true distance to within a cell:
-    # lower by up to one cell where a surface return falls in a cell whose centre is just outside
-    # the object, higher only where the nearest object is hidden behind another
+    assert (d_gt[ours] <= 2 * RES + 1e-4).all()
+    # in free, observed space near the robot the ESDF equals the true distance to within a cell
+    # plus the noise: lower where a (noisy) surface return falls in a cell whose centre is just
+    # outside the object, higher only where the nearest object is hidden behind another
     free = ~ours & ~gt_obs & m.observed() & (r < 6.0)
     assert free.sum() > 10000
     err = esdf.data[free] - d_gt[free]
-    assert np.median(np.abs(err)) <= RES + 1e-4
-    assert np.percentile(err, 1) >= -2 * RES - 1e-4
-    assert (np.abs(err) <= 2 * RES + 1e-4).mean() > 0.9
+    assert np.median(np.abs(err)) <= tol
+    assert np.percentile(err, 1) >= -tol - 1e-4
+    assert (np.abs(err) <= tol + 1e-4).mean() > 0.9

@@ -20,7 +20,7 @@ from splatblox_ros.core.costmap import InflationConfig, costs_from_distance
 from splatblox_ros.core.fusion import FusionConfig, fuse
 from splatblox_ros.core.grid import Grid2D
 from splatblox_ros.core.robot import load_robot
-from splatblox_ros.core.tf import TransformError
+from splatblox_ros.core.tf import ExtrapolationError, TransformError
 from splatblox_ros.ros.diagnostics import OK, WARN, Diagnostics
 from splatblox_ros.ros.log import Throttled
 from splatblox_ros.ros.main import run_node
@@ -47,6 +47,12 @@ class EsdfFusionNode(Node):
         except ValueError as exc:
             raise config_error(exc) from exc
         self._tf = RosTfBuffer(self, self._robot)
+        self._tf.add_listener(self._retry)
+        self._pending_timeout_s = float(self.declare_parameter("pending_timeout_s", 0.5).value)
+        if not 0.0 <= self._pending_timeout_s <= 10.0:
+            raise ParameterError(f"parameter 'pending_timeout_s' must be in [0, 10] s, got {self._pending_timeout_s}")
+        self._pending: tuple[PointCloud2, float] | None = None  # newest LiDAR ESDF waiting for its pose
+        self._expire_timer = self.create_timer(0.1, self._expire)
         self._log = Throttled(self.get_logger())
         self._diag = Diagnostics(self, self.NODE_NAME)
         self._gsplat: Grid2D | None = None
@@ -71,13 +77,31 @@ class EsdfFusionNode(Node):
         self._diag.tick("gsplat_esdf")
 
     def _on_lidar(self, msg: PointCloud2) -> None:
-        t0 = time.perf_counter()
         self._diag.tick("lidar_esdf")
+        self._pending = None  # never queue stale work: the newest ESDF replaces one still waiting
+        self._process(msg, time.monotonic())
+
+    def _retry(self) -> None:
+        if self._pending is not None:
+            msg, received = self._pending
+            self._pending = None
+            self._process(msg, received)
+
+    def _expire(self) -> None:
+        """Drop (and report) a waiting ESDF whose pose did not arrive in time."""
+        if self._pending is not None and time.monotonic() - self._pending[1] >= self._pending_timeout_s:
+            self._retry()
+
+    def _process(self, msg: PointCloud2, received: float) -> None:
+        t0 = time.perf_counter()
         stamp = stamp_to_ns(msg.header.stamp)
         try:
             lidar = esdf_from_cloud(msg)
             T_odom_base = self._tf.lookup(self._tf.fixed_frame, self._tf.base_frame, stamp)
         except (ConversionError, TransformError) as exc:
+            if isinstance(exc, ExtrapolationError) and self._tf.is_ahead(stamp) and time.monotonic() - received < self._pending_timeout_s:
+                self._pending = (msg, received)  # its odometry is still on the way: retry when it lands
+                return
             cause = type(exc).__name__
             self._log.warn(cause, f"dropping lidar_esdf/esdf at {stamp} ns: {exc}")
             self._diag.drop(cause)

@@ -54,6 +54,7 @@ class RosTfBuffer:
             self.buffer.add_alias(alias, self.lidar_frame)
         self._node = node
         self._log = Throttled(node.get_logger())
+        self._listeners: list = []
         self.sub = node.create_subscription(Odometry, topic, self._on_odometry, ODOMETRY_QOS)
 
     def _on_odometry(self, msg: Odometry) -> None:
@@ -64,6 +65,17 @@ class RosTfBuffer:
             return
         if not self.buffer.add_odometry(stamp_to_ns(msg.header.stamp), T):
             self._node.get_logger().warning("odometry jumped back in time (bag loop?): tf buffer cleared")
+        for fn in self._listeners:
+            fn()
+
+    def add_listener(self, fn) -> None:
+        """Call ``fn()`` after every odometry sample (to retry work that waited for a pose)."""
+        self._listeners.append(fn)
+
+    def is_ahead(self, stamp_ns: int) -> bool:
+        """True when ``stamp_ns`` is newer than the newest odometry: the pose may still arrive."""
+        latest = self.buffer.latest_stamp_ns
+        return latest is None or stamp_ns > latest + self.buffer.tolerance_ns
 
     def add_odometry(self, stamp_ns: int, T: np.ndarray) -> bool:
         return self.buffer.add_odometry(stamp_ns, T)

@@ -23,7 +23,7 @@ from pathlib import Path
 
 from splatblox_ros.core.robot import config_dir, load_robot
 from splatblox_ros.tools.demo_report import Recording, write_report
-from splatblox_ros.tools.launch import Graph, node_command
+from splatblox_ros.tools.launch import Graph, bag_node_params, node_command
 
 NODES = ["segmentation", "lidar_esdf", "gsplat_mapper", "esdf_fusion"]
 RECORD_TOPICS = [
@@ -72,9 +72,10 @@ def main(argv=None) -> int:
         return 2
     out = a.out
     out.mkdir(parents=True, exist_ok=True)
-    seg_params = []
+    extra = bag_node_params(bag)
+    seg_params = extra.pop("segmentation", [])
     if a.clipseg_model and Path(a.clipseg_model).is_dir():
-        seg_params = ["backend:=clipseg", f"clipseg.model_path:={a.clipseg_model}"]
+        seg_params += ["backend:=clipseg", f"clipseg.model_path:={a.clipseg_model}"]
         print(f"[demo] segmentation: CLIPSeg from {a.clipseg_model}")
     else:
         why = f"{a.clipseg_model} is not a folder" if a.clipseg_model else f"no weights (${CLIPSEG_ENV} unset)"
@@ -85,7 +86,7 @@ def main(argv=None) -> int:
     rec_dir = out / "recorded"
     cfg = config_dir()
     for n in NODES:
-        graph.start(n, node_command(n, robot.name, cfg, True, seg_params if n == "segmentation" else []))
+        graph.start(n, node_command(n, robot.name, cfg, True, seg_params if n == "segmentation" else extra.get(n, [])))
     graph.start("record", [sys.executable, "-m", "splatblox_ros.tools.record", str(rec_dir), "--overwrite", "--topics", *RECORD_TOPICS,
                            "--ros-args", "-p", "use_sim_time:=true"])
     replay = graph.start("replay", [sys.executable, "-m", "splatblox_ros.tools.replay", str(bag), "--rate", str(a.rate), "--clock",

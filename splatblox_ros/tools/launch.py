@@ -55,6 +55,17 @@ def node_command(node: str, robot: str, cfg_dir: Path, sim_time: bool, extra: li
     return cmd
 
 
+def bag_node_params(bag: str | Path) -> dict[str, list[str]]:
+    """Node parameters that a bag's contents call for (e.g. a compressed camera stream)."""
+    from splatblox_ros.tools.bagio import bag_info
+
+    topics = set(bag_info(bag).topics)
+    out: dict[str, list[str]] = {}
+    if "/camera/image_raw/compressed" in topics and "/camera/image_raw" not in topics:
+        out["segmentation"] = ["compressed:=true"]
+    return out
+
+
 class Graph:
     """A set of child processes started together and stopped together."""
 
@@ -131,6 +142,9 @@ def main(argv=None) -> int:
     if a.rviz_extras:
         per_node.setdefault("segmentation", []).append("publish_overlay:=true")
     sim_time = bool(a.bag or a.sim)
+    if a.bag:
+        for node, params in bag_node_params(a.bag).items():
+            per_node.setdefault(node, []).extend(params)
     graph = Graph(a.log_dir)
     stop = {"now": False}
 
@@ -144,10 +158,10 @@ def main(argv=None) -> int:
         print(f"[splatblox-launch] started {n} (log: {graph.log_dir / (n + '.log')})", flush=True)
     source = None
     if a.bag:
-        cmd = [sys.executable, "-m", "splatblox_ros.tools.replay", a.bag, "--rate", str(a.rate), "--clock"]
+        cmd = [sys.executable, "-m", "splatblox_ros.tools.replay", a.bag, "--rate", str(a.rate), "--clock",
+               "--wait-subscribers", "20", "--delay", "2"]
         if a.loop:
             cmd.append("--loop")
-        time.sleep(2.0)  # let the nodes discover each other before the first messages
         source = graph.start("replay", cmd)
     elif a.sim:
         source = graph.start("sim", node_command("sim", a.robot, cfg_dir, False, [f"scenario:={a.sim}", *per_node.get("sim", [])]))

@@ -20,7 +20,9 @@ def _run(name: str, n_scans: int = 5):
     sc = make_scenario(name, 0, robot)
     w = sc.world
     x0, y0, yaw = sc.start
-    m = LidarEsdfMapper(LidarEsdfConfig(size_x=20.0, size_y=20.0, resolution=RES), robot_height=robot.height)
+    # the obstacle band's top at the ground truth's (World.body_band), so both name the same objects
+    cfg = LidarEsdfConfig(size_x=20.0, size_y=20.0, resolution=RES, max_obstacle_height=w.body_band[1])
+    m = LidarEsdfMapper(cfg, robot_height=robot.height)
     for k in range(n_scans):
         T = w.ground_pose(x0 + 0.1 * k * np.cos(yaw), y0 + 0.1 * k * np.sin(yaw), yaw) @ robot.T_base_lidar
         s = w.lidar_scan(T, k * 100_000_000)
@@ -40,6 +42,7 @@ def _run(name: str, n_scans: int = 5):
 def test_sim_scene_esdf_matches_ground_truth(name: str) -> None:
     m, esdf, gt_obs, d_gt, r, noise = _run(name)
     tol = RES + 2 * noise  # one cell plus the range noise (2 sigma) [m]
+    tol_cells = RES * np.ceil(tol / RES)  # the same, for one cell-centre distance (quantised to cells)
     ours = m.occupied()
     assert ours.sum() > 500
     # no phantom obstacles: every obstacle cell lies on (or a cell beside) a true object
@@ -51,5 +54,5 @@ def test_sim_scene_esdf_matches_ground_truth(name: str) -> None:
     assert free.sum() > 10000
     err = esdf.data[free] - d_gt[free]
     assert np.median(np.abs(err)) <= tol
-    assert np.percentile(err, 1) >= -tol - 1e-4
-    assert (np.abs(err) <= tol + 1e-4).mean() > 0.9
+    assert np.percentile(err, 1) >= -tol_cells - 1e-4
+    assert (np.abs(err) <= tol_cells + 1e-4).mean() > 0.9

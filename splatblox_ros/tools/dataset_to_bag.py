@@ -53,7 +53,7 @@ from splatblox_ros.datasets.kitti import read_calib
 from splatblox_ros.datasets.pointfiles import PointFile, PointFileError, drop_no_returns, natural_key, read_bin
 from splatblox_ros.datasets.rellis3d import Rellis3dSequence
 from splatblox_ros.datasets.semantickitti import SemanticKittiSequence
-from splatblox_ros.ros.qos import ODOMETRY_QOS, SENSOR_QOS
+from splatblox_ros.ros.qos import ODOMETRY_QOS, SENSOR_PUB_QOS
 from splatblox_ros.tools.bagio import BagError, write_bag
 
 FORMATS = ("semantickitti", "kitti-object", "rellis3d")
@@ -403,10 +403,10 @@ def convert(
     T_base_camera = ds.T_base_lidar @ invert(ds.T_cam_lidar) if ds.T_cam_lidar is not None else None
     stats: dict = {}
     qos = {
-        TOPIC_POINTS: [SENSOR_QOS],
-        TOPIC_IMAGE: [SENSOR_QOS],
-        TOPIC_IMAGE_COMPRESSED: [SENSOR_QOS],
-        TOPIC_INFO: [SENSOR_QOS],
+        TOPIC_POINTS: [SENSOR_PUB_QOS],
+        TOPIC_IMAGE: [SENSOR_PUB_QOS],
+        TOPIC_IMAGE_COMPRESSED: [SENSOR_PUB_QOS],
+        TOPIC_INFO: [SENSOR_PUB_QOS],
         TOPIC_ODOM: [ODOMETRY_QOS],
     }
     write_bag(out, dataset_messages(ds, robot, compressed, stats), qos=qos, overwrite=overwrite)

@@ -130,6 +130,11 @@ def _unflatten(params: dict) -> dict:
     return out
 
 
+def _section_fields(section: str) -> set[str]:
+    cls = {"segmentation": SegmentationConfig}[section]
+    return {f.name for f in dataclasses.fields(cls)}
+
+
 def sections_from_node_params(doc: dict) -> dict:
     """Core sections from a ROS 2 params file of the package's nodes (``<node>: {ros__parameters: ...}``).
 
@@ -146,7 +151,7 @@ def sections_from_node_params(doc: dict) -> dict:
                 sections.setdefault(table[head], {}).update(_unflatten({rest: val}))
             elif head in table:  # an unprefixed key that names its own section (inflation_radius)
                 sections.setdefault(table[head], {})[head] = val
-            elif "" in table:
+            elif "" in table and head in _section_fields(table[""]):  # unprefixed core fields only
                 sections.setdefault(table[""], {}).update(_unflatten({key: val}))
     return sections
 

@@ -1,0 +1,96 @@
+"""End to end over real DDS: the demo's graph (separate processes) on the bundled bag.
+
+Bring-up on loopback with an isolated domain, replay of the bundled S3 bag, recording of the outputs,
+then: /fused_esdf and /fused_costmap at >= 1 Hz with the right frames and stamps; in the front region
+the pliable vegetation of the scene is traversable in /fused_costmap while it is blocked in
+/lidar_esdf/costmap; rigid objects are blocked in both. The demo exits non-zero if any node died.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from splatblox_ros.convert.occupancy import occupancy_to_grid
+from splatblox_ros.core.robot import load_robot
+from splatblox_ros.core.traversability.region import FrontRegion
+from splatblox_ros.tools.bagio import read_messages
+from splatblox_ros.tools.demo import default_bag
+from splatblox_ros.tools.demo_report import OCC_BLOCKED, Recording
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+RATE = 0.5  # the bag at half speed: the graph shares two cores with the test runner
+
+
+@pytest.fixture(scope="module")
+def demo_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("demo")
+    env = dict(os.environ)
+    env.pop("SPLATBLOX_CLIPSEG_MODEL", None)  # the colour backend, as CI has no weights
+    p = subprocess.run([sys.executable, "-m", "splatblox_ros.tools.demo", "--out", str(out), "--rate", str(RATE)],
+                       capture_output=True, text=True, timeout=420, env=env)
+    assert p.returncode == 0, f"demo failed (a node died?):\n{p.stdout[-3000:]}\n{p.stderr[-3000:]}"
+    return out, Recording.load(out / "recorded"), p.stdout
+
+
+def _truth(bag):
+    for _, msg, _ in read_messages(bag, ["/sim/ground_truth/traversability"]):
+        return occupancy_to_grid(msg)
+    pytest.fail("bundled bag has no /sim/ground_truth/traversability")
+
+
+def test_outputs_arrive_with_frames_and_stamps(demo_run):
+    out, rec, stdout = demo_run
+    assert "colour backend" in stdout and "DEGRADED" in stdout  # says plainly which backend ran
+    for topic in ("/fused_esdf", "/fused_costmap"):
+        assert rec.count(topic) >= 3, f"{topic}: {rec.count(topic)} messages"
+        # receive times are sim time (the bag's /clock), so the rate is in bag time
+        assert rec.rate_hz(topic) >= 1.0, f"{topic} at {rec.rate_hz(topic):.2f} Hz"
+        assert all(m.header.frame_id == "odom" for _, _, m in rec.topics[topic])
+    scans = {s for _, s, _ in rec.topics["/ouster/points"]}
+    lidar = {s for _, s, _ in rec.topics["/lidar_esdf/esdf"]}
+    fused = {s for _, s, _ in rec.topics["/fused_esdf"]}
+    assert lidar <= scans and fused <= lidar  # each output carries the stamp of the scan it came from
+    assert rec.count("/gsplat/esdf") >= 2 and {s for _, s, _ in rec.topics["/gsplat/esdf"]} <= scans
+    assert (out / "overview.png").stat().st_size > 10_000 and (out / "summary.txt").read_text().count("Hz") > 5
+
+
+def test_pliable_crossing_is_traversable_only_in_the_fused_costmap(demo_run):
+    _, rec, _ = demo_run
+    robot = load_robot("ghost")
+    truth = _truth(default_bag())
+    tf = rec.tf(robot)
+    region = FrontRegion()
+    fused = rec.by_stamp("/fused_costmap")
+    lidar = rec.by_stamp("/lidar_esdf/costmap")
+    gs_stamps = sorted(s for _, s, _ in rec.topics.get("/gsplat/esdf", []))
+    checked = []
+    for s in sorted(set(fused) & set(lidar)):
+        if not gs_stamps or s < gs_stamps[0]:
+            continue  # before the first GSplat ESDF the fusion is LiDAR-only by design
+        T = tf.lookup("odom", "base_link", s)
+        fg, lg = occupancy_to_grid(fused[s]), occupancy_to_grid(lidar[s])
+        X, Y = fg.cell_centres()
+        xy = np.stack([X.ravel(), Y.ravel()], 1)
+        gt = truth.sample(xy, fill=-1).reshape(fg.shape)
+        lv = lg.sample(xy, fill=-1).reshape(fg.shape)
+        front = region.grid_mask(fg, T)
+        pliable = front & (gt == 50) & (fg.data >= 0) & (lv >= 0)
+        rigid = front & (gt == 100) & (fg.data >= 0) & (lv >= 0)
+        if pliable.sum() < 50 or rigid.sum() < 20:
+            continue
+        checked.append((
+            np.mean(lv[pliable] >= OCC_BLOCKED),  # LiDAR: the vegetation blocks
+            np.mean(fg.data[pliable] < OCC_BLOCKED),  # fused: it is traversable
+            np.mean(fg.data[rigid] >= OCC_BLOCKED),  # rigid: blocked in both
+            np.mean(lv[rigid] >= OCC_BLOCKED),
+        ))
+    assert checked, "no fused costmap with both pliable and rigid ground truth in the front region"
+    lidar_blocks, fused_frees, fused_rigid, lidar_rigid = np.array(checked).T
+    assert np.median(lidar_blocks) >= 0.6, f"LiDAR should block the vegetation: {lidar_blocks}"
+    assert np.median(fused_frees) >= 0.6, f"fused should pass the vegetation: {fused_frees}"
+    assert np.median(fused_rigid) >= 0.8 and np.median(lidar_rigid) >= 0.8, (fused_rigid, lidar_rigid)

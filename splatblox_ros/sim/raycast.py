@@ -150,6 +150,7 @@ class RayCaster:
         dirs = dirs_t.reshape(-1, 3)  # [N, 3]
         N = dirs.shape[0]
         best = np.full(N, _NO_HIT, np.int64)
+        salt = int(rng.integers(0, 2**32)) if rng is not None else 0
         ti, oi = self.candidate_pairs(bundle, R, origin, max_range)
         o32 = origin.astype(np.float32)
         for kind in (CYLINDER, BOX, ELLIPSOID):
@@ -164,7 +165,10 @@ class RayCaster:
             vol = np.isfinite(rate)
             t_in = np.maximum(t_in, np.float32(min_range))
             if rng is not None:
-                s = rng.exponential(1.0, size=t_in.shape).astype(np.float32) / np.where(vol, rate * volume_rate_scale, 1.0).astype(np.float32)
+                # the free path inside a volume: Exp(rate), drawn from a hash of (ray, object, scan
+                # salt), so it does not depend on which pairs the culling kept or their order
+                u = _uniform_hash(ray, np.broadcast_to(ok[:, None], ray.shape), salt)
+                s = -np.log(u) / np.where(vol, rate * volume_rate_scale, 1.0).astype(np.float32)
                 t_hit = np.where(vol, t_in + s, t_in)
                 valid = (t_out > t_in) & (~vol | (t_hit < t_out))
             else:
@@ -196,6 +200,17 @@ class RayCaster:
         g = obj == -1
         cls[g] = self.ground_map.lookup(points[g, 0], points[g, 1])
         return Hits(t, obj, cls, points, dirs)
+
+
+def _uniform_hash(a: np.ndarray, b: np.ndarray, salt: int) -> np.ndarray:
+    """Deterministic uniform values in (0, 1) (float32) from integer arrays ``a``, ``b`` and a salt."""
+    h = (a.astype(np.uint32) * np.uint32(0x9E3779B1)) ^ (b.astype(np.uint32) * np.uint32(0x85EBCA77)) ^ np.uint32(salt)
+    h ^= h >> np.uint32(16)
+    h *= np.uint32(0x7FEB352D)
+    h ^= h >> np.uint32(15)
+    h *= np.uint32(0x846CA68B)
+    h ^= h >> np.uint32(16)
+    return ((h >> np.uint32(8)).astype(np.float32) + np.float32(0.5)) * np.float32(1.0 / (1 << 24))
 
 
 def _unit(v: np.ndarray) -> np.ndarray:

@@ -170,3 +170,25 @@ def test_depth_matches_geometry_of_a_wall():
     assert wall.mean() > 0.3
     assert np.allclose(f.depth[wall], 4.9 - T[0, 3], atol=2e-3)
     assert np.allclose(invert(T)[:3, :3] @ np.array([1.0, 0, 0]), [0, 0, 1], atol=1e-9)
+
+
+def test_culling_is_exact_against_brute_force(monkeypatch):
+    """Tile/sphere culling only skips pairs that cannot hit: the scan and the frame equal those of
+    a caster that intersects every ray with every object (stochastic volume hits included)."""
+    robot = load_robot("ghost")
+    sc = make_scenario("S2", 0, robot)
+    w = sc.world
+    cam = robot.camera_model().scaled(160, 120)
+    scan = w.lidar_scan_labeled(w.T_odom_lidar, 42)
+    frame = w.render(cam, w.T_odom_camera, 42)
+    c = w.caster
+
+    def all_pairs(bundle, R, origin, max_range):
+        T, M = bundle.dirs.shape[0], len(c.objects)
+        return np.repeat(np.arange(T), M), np.tile(np.arange(M), T)
+
+    monkeypatch.setattr(c, "candidate_pairs", all_pairs)
+    brute = w.lidar_scan_labeled(w.T_odom_lidar, 42)
+    assert brute.points.tobytes() == scan.points.tobytes() and np.array_equal(brute.obj, scan.obj)
+    bf = w.render(cam, w.T_odom_camera, 42)
+    assert np.array_equal(bf.class_id, frame.class_id) and np.array_equal(bf.rgb, frame.rgb)

@@ -168,3 +168,21 @@ def test_missing_model_folder_fails_naming_path_and_how_to_get_weights(tmp_path)
     empty.mkdir()
     with pytest.raises(FileNotFoundError, match="config.json"):
         make_segmenter(dataclasses.replace(cfg, clipseg=ClipSegConfig(model_path=str(empty))))
+
+
+def test_half_precision_path_matches_float32(tokenizer):
+    """float16 plumbing (model, input, text embeddings, float32 logits out), run on the CPU as a
+    stand-in for CUDA: the config allows half only on cuda, the segmenter itself is device-agnostic."""
+    cfg = SegmentationConfig(min_score=0.0)
+    cop = np.array([cfg.classes.index(c) for c in cfg.prompts.classes])
+    args = (tokenizer, cfg.prompts, CostTable(cfg.classes), cop)
+    s16 = ClipSegSegmenter(
+        testing.random_model(testing.tiny_config(image_size=SIZE)), *args, half=True, input_size=SIZE
+    )
+    s32 = ClipSegSegmenter(testing.random_model(testing.tiny_config(image_size=SIZE)), *args, input_size=SIZE)
+    assert s16.text_embeddings.dtype == torch.float16
+    rgb = _image(50, 70)
+    a, b = s16.logits(rgb), s32.logits(rgb)
+    assert a.dtype == torch.float32
+    assert (a - b).abs().max() < 0.02 * b.abs().max()
+    assert (s16.segment(rgb).class_image == s32.segment(rgb).class_image).mean() > 0.9

@@ -627,11 +627,12 @@ def run_cli(args: argparse.Namespace) -> tuple[FrameResult, float]:
         raise FrameError("--labels and --label-costs go together")
     if args.labels and args.backend:
         raise FrameError("give either --labels/--label-costs or --backend, not both")
-    with tick("read"):
+    with tick("config"):  # the gsplat sections import torch: that is most of this stage
         cfg = load_pipeline_config(args.config, args.front_depth, args.front_width)
         if args.backend:
             cfg = dataclasses.replace(cfg, segmentation=dataclasses.replace(cfg.segmentation, backend=args.backend))
         robot = load_robot(args.robot)
+    with tick("read"):
         points: PointFile = read_points(args.points)
         if len(points) == 0:
             raise FrameError(f"{args.points}: no points left after dropping no-returns at (0, 0, 0)")

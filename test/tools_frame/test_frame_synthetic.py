@@ -134,3 +134,20 @@ def test_color_backend_runs(tmp_path):
     assert main([*args, "--backend", "color"]) == 0
     pc = np.load(tmp_path / "out" / "point_costs.npy")
     assert pc.shape[1] == 5 and (pc[:, 4] == 1).any()
+
+
+@pytest.mark.slow
+def test_default_gsplat_volume_on_the_synthetic_frame(tmp_path):
+    """The default pipeline (Gaussian-splat cost volume, as the gsplat_mapper node runs it): the box
+    is an obstacle in the GSplat ESDF, the ground ahead of it is free."""
+    files = write_scene(tmp_path / "in")
+    (tmp_path / "in" / "config.yaml").write_text(
+        "lidar_esdf: {size_x: 20.0, size_y: 20.0}\nfusion: {window_size: 16.0}\ngsplat: {num_threads: 1}\n"
+    )
+    out = tmp_path / "out"
+    assert main(frame_args(files, out, "--front-depth", "8")) == 0
+    summary = json.loads((out / "summary.json").read_text())["stats"]
+    assert summary["cost_volume"] == "gsplat" and summary["cost_volume_size"] > 1000
+    gs = _grid(out / "gsplat_esdf.npz")
+    assert (gs.sample(np.array([[BOX_LO[0] + 0.1, 0.0], [5.5, 0.3]])) <= 0).all()
+    assert (gs.sample(np.array([[3.0, 0.0], [3.0, 0.8], [2.5, -0.6]])) > 0.5).all()

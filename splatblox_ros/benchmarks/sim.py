@@ -1,6 +1,6 @@
 """Simulator benchmarks (issue: outdoor simulator). Reference: one numpy pass over the same number
 of rays (a ray-plane intersection: one division and a mask per ray). Target: a LiDAR scan plus a
-camera frame within 100 ms on one core (10 Hz each, real time)."""
+camera frame within 100 ms on one core (10 Hz each, real time): 20 ms + 80 ms."""
 
 from __future__ import annotations
 
@@ -30,7 +30,7 @@ def _plane_pass(n: int):
     return run
 
 
-@benchmark("sim.lidar_scan_32x1024", reference="one numpy ray-plane pass over 32768 rays", target_ms=40.0, repeats=10)
+@benchmark("sim.lidar_scan_32x1024", reference="one numpy ray-plane pass over 32768 rays", target_ms=20.0, repeats=10)
 def _lidar():
     robot, w = _scene()
     T = w.T_odom_lidar
@@ -43,7 +43,7 @@ def _lidar():
     return run, _plane_pass(32 * 1024)
 
 
-@benchmark("sim.camera_frame_640x480", reference="one numpy ray-plane pass over 307200 rays", target_ms=60.0, repeats=8)
+@benchmark("sim.camera_frame_640x480", reference="one numpy ray-plane pass over 307200 rays", target_ms=80.0, repeats=8)
 def _camera():
     robot, w = _scene()
     cam = robot.camera_model()

@@ -135,7 +135,7 @@ class RayCaster:
         return key // (len(self.objects) + 1), key % (len(self.objects) + 1)
 
     def cast(self, bundle: RayBundle, T_world_sensor: np.ndarray, max_range: float, min_range: float = 0.0,
-             rng: np.random.Generator | None = None, volume_rate_scale: float = 1.0) -> Hits:
+             rng: np.random.Generator | None = None, volume_rate_scale: float = 1.0, ground_iterations: int = 3) -> Hits:
         """Nearest hits of all rays of ``bundle`` from the sensor pose ``T_world_sensor`` (4x4).
 
         With ``rng`` given, volumetric objects are hit stochastically (LiDAR): a ray that enters one
@@ -187,7 +187,7 @@ class RayCaster:
         t[has] = (best[has] >> _OBJ_BITS).astype(np.float32) * np.float32(_T_QUANT)
         obj[has] = (best[has] & ((1 << _OBJ_BITS) - 1)).astype(np.int32)
         # ground
-        tg = self.ground.intersect(o32, dirs, max_range, iterations=3)
+        tg = self.ground.intersect(o32, dirs, max_range, iterations=ground_iterations)
         tg = np.where(tg >= min_range, tg, np.inf)
         ground_wins = tg < t
         t = np.where(ground_wins, tg, t).astype(np.float32)

@@ -165,7 +165,7 @@ class Renderer:
         """Render ``camera`` at pose ``T_world_cam`` (4x4, optical frame). ``rng`` drives the
         sensor noise (None: no noise)."""
         bundle = self._bundles.get(camera)
-        hits = self.caster.cast(bundle, T_world_cam, self.cfg.max_range, min_range=0.05, rng=None)
+        hits = self.caster.cast(bundle, T_world_cam, self.cfg.max_range, min_range=0.05, rng=None, ground_iterations=2)
         N = hits.t.size
         cls = hits.class_id
         hit = np.isfinite(hits.t)

@@ -16,10 +16,10 @@ from splatblox_ros.core.camera import CameraModel, camera_from_projection
 
 def read_velodyne(path: str | Path) -> np.ndarray:
     """[N, 4] float32 (x, y, z, reflectance) of a KITTI ``.bin`` scan."""
-    raw = np.fromfile(path, dtype="<f4")
-    if raw.size % 4:
-        raise ValueError(f"{path}: {raw.size * 4} bytes is not a whole number of 16-byte KITTI points")
-    return raw.reshape(-1, 4)
+    size = Path(path).stat().st_size  # np.fromfile would silently drop a partial trailing float
+    if size % 16:
+        raise ValueError(f"{path}: {size} bytes is not a whole number of 16-byte KITTI points")
+    return np.fromfile(path, dtype="<f4").reshape(-1, 4)
 
 
 def read_calib(path: str | Path) -> dict[str, np.ndarray]:

@@ -24,6 +24,9 @@ gsplat_mapper:
     mapper.sample_fraction: 1.0          # [0, 1] share of gsplat.samples_per_gaussian drawn per Gaussian; 0 = means only
     mapper.ground_memory: true           # keep the previous ground estimate as prior (LiDAR blind ring near the robot)
     mapper.ground_margin: 1.0            # [m] border around the front region that the ground estimate covers
+    mapper.occlusion_check: true         # scan points hidden from the camera behind other scan points get no cost
+    mapper.occlusion_cell_deg: 1.5       # [deg] coarse image cell of the occlusion test (about the LiDAR beam spacing)
+    mapper.occlusion_margin: 0.5         # [m] depth tolerance of the occlusion test (at least 50 % of the depth)
 
     # Cost volume -> front-region ESDF (core/traversability/cost_esdf.py)
     traversability.front_width: 8.0      # [m] front region F width (the paper's 8 m; the fusion uses the same)

@@ -79,3 +79,27 @@ def test_bad_mapper_config_names_the_field():
         MapperConfig(sample_fraction=-0.1)
     with pytest.raises(ValueError, match="backend"):
         make_cost_volume("voxblox")
+
+
+def test_points_behind_a_nearer_surface_are_occluded():
+    from splatblox_ros.core.camera import CameraModel
+    from splatblox_ros.core.traversability.volume import occluded_in_view
+
+    cam = CameraModel.from_fov(160, 120, 90.0)
+    rng = np.random.default_rng(0)
+    # A wall at 2 m covering the left half of the view, a far wall at 6 m over the whole view.
+    # (dense enough that every 1.5 degree image cell of the near wall holds some of its points)
+    near = np.stack([rng.uniform(-2.0, 0.0, 30000), rng.uniform(-1.4, 1.4, 30000), np.full(30000, 2.0)], 1)
+    far = np.stack([rng.uniform(-5.5, 5.5, 8000), rng.uniform(-4, 4, 8000), np.full(8000, 6.0)], 1)
+    occ = occluded_in_view(np.concatenate([near, far]), cam)
+    occ_near, occ_far = occ[:30000], occ[30000:]
+    assert not occ_near.any()
+    u = far[:, 0] / far[:, 2]  # normalised image x of the far points
+    behind = (u < -0.05) & (np.abs(far[:, 1] / far[:, 2]) < 0.65)
+    clear = u > 0.1
+    assert occ_far[behind].mean() > 0.95 and occ_far[clear].mean() < 0.02
+    # A tilted plane (ground seen at a grazing angle) is not self-occluding at these depths.
+    x = rng.uniform(-3, 3, 5000)
+    z = rng.uniform(2.0, 5.0, 5000)
+    ground = np.stack([x, np.full(5000, 0.4), z], 1)  # 0.4 m below the optical axis
+    assert occluded_in_view(ground, cam).mean() < 0.05

@@ -14,9 +14,10 @@ import numpy as np
 from splatblox_ros.core.camera import CameraModel
 from splatblox_ros.core.esdf.ground import GroundConfig, estimate_ground
 from splatblox_ros.core.grid import Grid2D
+from splatblox_ros.core.transforms import apply, invert
 from splatblox_ros.core.traversability.cost_esdf import TraversabilityConfig, TraversabilityGrids, cost_volume_esdf
 from splatblox_ros.core.traversability.ground import FlatGround, GridGround, GroundModel
-from splatblox_ros.core.traversability.volume import BACKENDS, CostVolume
+from splatblox_ros.core.traversability.volume import BACKENDS, CostVolume, occluded_in_view
 
 
 @dataclass(frozen=True)
@@ -31,12 +32,19 @@ class MapperConfig:
         ground_memory: keep the previous ground estimate as a prior (covers the LiDAR's blind ring
             around the robot from earlier scans).
         ground_margin: border around the front region that the ground estimate covers [m], [0, 20].
+        occlusion_check: drop the scan points that the camera cannot see (behind other scan points in
+            the image, see ``volume.occluded_in_view``) before they are painted with a cost.
+        occlusion_cell_deg: coarse image cell of the occlusion test [deg], [0.05, 20].
+        occlusion_margin: depth tolerance of the occlusion test [m], [0, 10]; at least 50 % of the depth.
     """
 
     backend: str = "gsplat"
     sample_fraction: float = 1.0
     ground_memory: bool = True
     ground_margin: float = 1.0
+    occlusion_check: bool = True
+    occlusion_cell_deg: float = 1.5
+    occlusion_margin: float = 0.5
 
     def __post_init__(self) -> None:
         if self.backend not in BACKENDS:
@@ -45,6 +53,10 @@ class MapperConfig:
             raise ValueError(f"sample_fraction must be in [0, 1], got {self.sample_fraction}")
         if not (np.isfinite(self.ground_margin) and 0.0 <= self.ground_margin <= 20.0):
             raise ValueError(f"ground_margin must be in [0, 20] m, got {self.ground_margin}")
+        if not (np.isfinite(self.occlusion_cell_deg) and 0.05 <= self.occlusion_cell_deg <= 20.0):
+            raise ValueError(f"occlusion_cell_deg must be in [0.05, 20] deg, got {self.occlusion_cell_deg}")
+        if not (np.isfinite(self.occlusion_margin) and 0.0 <= self.occlusion_margin <= 10.0):
+            raise ValueError(f"occlusion_margin must be in [0, 10] m, got {self.occlusion_margin}")
 
 
 @dataclass
@@ -111,7 +123,12 @@ class TraversabilityMapper:
         """
         t0 = time.perf_counter()
         timings: dict[str, float] = {}
-        self.volume.integrate(points_odom, scan_stamp_ns, cost_image, camera, T_odom_cam)
+        points_paint = np.asarray(points_odom, dtype=np.float32).reshape(-1, 3)
+        if self.cfg.occlusion_check:
+            hidden = occluded_in_view(apply(invert(T_odom_cam), points_paint), camera, self.cfg.occlusion_cell_deg,
+                                      self.cfg.occlusion_margin)
+            points_paint = points_paint[~hidden]
+        self.volume.integrate(points_paint, scan_stamp_ns, cost_image, camera, T_odom_cam)
         t1 = time.perf_counter()
         timings["spawn"] = 1e3 * (t1 - t0)
         iterations = self.volume.optimise(None)  # the backend's own budget (gsplat.update_budget_s)

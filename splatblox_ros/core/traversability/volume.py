@@ -71,6 +71,45 @@ def sample_cost_image(cost_image: np.ndarray, camera: CameraModel, points_cam: n
     return cost, seen
 
 
+def occluded_in_view(points_cam: np.ndarray, camera: CameraModel, cell_deg: float = 1.5, margin: float = 0.5,
+                     margin_rel: float = 0.5) -> np.ndarray:
+    """Scan points that the camera cannot see because other scan points lie in front of them.
+
+    The LiDAR sits above or beside the camera, so it sees over things the camera cannot (tall grass
+    in front of a low camera, a trunk hiding what is behind it); painting such a point with its
+    pixel's cost gives it the occluder's cost. Per coarse image cell of ``cell_deg`` degrees
+    (about the LiDAR's beam spacing), the nearest scan depth is the visible surface; a point deeper
+    than it by more than ``max(margin, margin_rel * depth)`` is occluded. The relative margin keeps
+    ground seen at a grazing angle (whose depth grows across a cell) from hiding itself.
+
+    Args:
+        points_cam: [N, 3] float, camera optical frame [m].
+        camera: camera model.
+        cell_deg: coarse cell size [deg] (converted to pixels with the focal length).
+        margin, margin_rel: depth tolerance [m] and its share of the visible depth [1].
+    Returns:
+        [N] bool, True for in-view points behind the visible surface.
+    """
+    pc = np.asarray(points_cam, dtype=np.float64).reshape(-1, 3)
+    uv, valid = camera.project(pc)
+    out = np.zeros(len(pc), dtype=bool)
+    idx = np.flatnonzero(valid)
+    if len(idx) == 0:
+        return out
+    cell_px = max(1.0, np.radians(cell_deg) * camera.fx)
+    cols = int(np.ceil(camera.width / cell_px))
+    rows = int(np.ceil(camera.height / cell_px))
+    cu = np.clip(np.floor((uv[idx, 0] + 0.5) / cell_px).astype(np.int64), 0, cols - 1)
+    cv = np.clip(np.floor((uv[idx, 1] + 0.5) / cell_px).astype(np.int64), 0, rows - 1)
+    key = cv * cols + cu
+    depth = pc[idx, 2]
+    zmin = np.full(rows * cols, np.inf)
+    np.minimum.at(zmin, key, depth)
+    front = zmin[key]
+    out[idx] = depth > front + np.maximum(margin, margin_rel * front)
+    return out
+
+
 @dataclass(frozen=True)
 class ProjectedVolumeConfig:
     """Settings of the ``projected`` backend.

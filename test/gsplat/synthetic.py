@@ -36,6 +36,7 @@ class Scene:
     lidar_height: float = 0.8
     camera_height: float = 0.7
     pitch_deg: float = 12.0
+    n_beams: int = 32
     n_azimuth: int = 1024
     max_range: float = 40.0
 
@@ -84,8 +85,8 @@ class Scene:
         return T_odom_base @ T
 
     def lidar_scan(self, T_odom_base: np.ndarray, noise: float = 0.0, rng=None) -> np.ndarray:
-        """Points [M, 3] float32 in odom (finite hits only) of a 32 x n_azimuth scan."""
-        el = np.radians(np.linspace(-16.6, 16.6, 32))
+        """Points [M, 3] float32 in odom (finite hits only) of an n_beams x n_azimuth scan."""
+        el = np.radians(np.linspace(-16.6, 16.6, self.n_beams))
         az = np.linspace(-np.pi, np.pi, self.n_azimuth, endpoint=False)
         E, A = np.meshgrid(el, az, indexing="ij")
         d_base = np.stack([np.cos(E) * np.cos(A), np.cos(E) * np.sin(A), np.sin(E)], axis=-1).reshape(-1, 3)

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import torch
-import torch.nn.functional as F
 from torch import Tensor
 
 SSIM_WINDOW = 11  # [px] Gaussian window of SSIM (Wang et al. 2004, as in 3DGS)
@@ -12,24 +11,28 @@ SSIM_C1 = 0.01**2  # data range 1 (costs in [0, 1])
 SSIM_C2 = 0.03**2
 
 
-def _gauss_kernel(dtype: torch.dtype, device: torch.device) -> Tensor:
+def _blur_matrix(n: int, dtype: torch.dtype, device: torch.device) -> Tensor:
+    """[n, n] banded matrix of the normalised Gaussian window with zero padding ('same' size)."""
     x = torch.arange(SSIM_WINDOW, dtype=dtype, device=device) - (SSIM_WINDOW - 1) / 2
     k = torch.exp(-0.5 * (x / SSIM_SIGMA) ** 2)
-    return k / k.sum()
-
-
-def _blur(img: Tensor, k: Tensor) -> Tensor:
-    """Separable Gaussian blur of [B, 1, H, W] with zero padding ('same' size)."""
-    pad = SSIM_WINDOW // 2
-    img = F.conv2d(img, k.view(1, 1, 1, -1), padding=(0, pad))
-    return F.conv2d(img, k.view(1, 1, -1, 1), padding=(pad, 0))
+    k = k / k.sum()
+    i = torch.arange(n, device=device)
+    d = i[None, :] - i[:, None] + SSIM_WINDOW // 2  # tap index of column j for output row i
+    inside = (d >= 0) & (d < SSIM_WINDOW)
+    return torch.where(inside, k[d.clamp(0, SSIM_WINDOW - 1)], torch.zeros((), dtype=dtype, device=device))
 
 
 def ssim_map(img: Tensor, ref: Tensor) -> Tensor:
-    """Per-pixel SSIM [H, W] between images [H, W] (values in [0, 1])."""
-    k = _gauss_kernel(img.dtype, img.device)
-    x = torch.stack([img, ref, img * img, ref * ref, img * ref])[:, None]  # [5, 1, H, W]
-    mu_x, mu_y, xx, yy, xy = _blur(x, k)[:, 0]
+    """Per-pixel SSIM [H, W] between images [H, W] (values in [0, 1]).
+
+    Local statistics use the 11 x 11 Gaussian window (sigma 1.5 px) with zero padding, applied
+    as two banded matrix products (fast on CPU and GPU, and so is their backward).
+    """
+    H, W = img.shape
+    Gv = _blur_matrix(H, img.dtype, img.device)
+    Gh = _blur_matrix(W, img.dtype, img.device)
+    x = torch.stack([img, ref, img * img, ref * ref, img * ref])  # [5, H, W]
+    mu_x, mu_y, xx, yy, xy = Gv @ x @ Gh.T
     var_x = xx - mu_x * mu_x
     var_y = yy - mu_y * mu_y
     cov = xy - mu_x * mu_y

@@ -200,9 +200,8 @@ class GaussianMapper:
         if n_evict:
             self._evict(n_evict, T_cam_odom, intr)
         if n_new:
-            scales, quats = pca_gaussians(
-                vs.nb_cov[new], vs.nb_count[new], cfg.min_scale, cfg.max_scale, cfg.pca_min_points, cfg.isotropic_scale
-            )
+            nb_count, nb_cov = vs.neighbourhood(new)
+            scales, quats = pca_gaussians(nb_cov, nb_count, cfg.min_scale, cfg.max_scale, cfg.pca_min_points, cfg.isotropic_scale)
             cost = (c_sum[new] / m[new].double()).clamp(0.0, 1.0).float()
             w = cfg.opacity_cost_weight
             opacity = cfg.initial_opacity * ((1.0 - w) + w * cost)

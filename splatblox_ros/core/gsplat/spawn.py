@@ -33,51 +33,83 @@ def lookup(sorted_keys: Tensor, keys: Tensor) -> tuple[Tensor, Tensor]:
     return pos, sorted_keys[pos] == keys
 
 
+# Index pairs of the 6 unique entries of a symmetric 3x3 matrix: xx, xy, xz, yy, yz, zz.
+_SYM_I = (0, 0, 0, 1, 1, 2)
+_SYM_J = (0, 1, 2, 1, 2, 2)
+_SYM_FULL = (0, 1, 2, 1, 3, 4, 2, 4, 5)  # [3, 3] row-major entry -> unique entry
+
+
 @dataclass
 class VoxelStats:
     """Per occupied voxel of one scan (V voxels).
+
+    Moments are about each voxel's own centre, so float32 keeps them exact enough whatever the
+    distance from the odom origin.
 
     Attributes:
         keys: [V] int64 voxel keys, ascending.
         inverse: [N] voxel index of each input point.
         count: [V] points in the voxel.
         centroid: [V, 3] mean of the voxel's points (odom frame, m, float64).
-        nb_count: [V] points in the 3x3x3 neighbourhood.
-        nb_cov: [V, 3, 3] covariance of the neighbourhood's points (m^2, float64).
+        s1: [V, 3] sum of (p - voxel centre) (m).
+        s2: [V, 6] sum of the unique entries of (p - c)(p - c)^T (m^2).
+        resolution: voxel size (m).
     """
 
     keys: Tensor
     inverse: Tensor
     count: Tensor
     centroid: Tensor
-    nb_count: Tensor
-    nb_cov: Tensor
+    s1: Tensor
+    s2: Tensor
+    resolution: float
+
+    def neighbourhood(self, voxels: Tensor) -> tuple[Tensor, Tensor]:
+        """Point count [K] and covariance [K, 3, 3] (m^2, float64) over the 3x3x3 neighbourhood of voxels [K] (indices)."""
+        dev = self.keys.device
+        K = voxels.numel()
+        offsets = torch.tensor(NEIGHBOUR_OFFSETS, dtype=torch.int64, device=dev)
+        queries = (self.keys[voxels][:, None] + offsets[None, :]).reshape(-1)  # [K * 27]
+        pos, found = lookup(self.keys, queries)
+        pos = torch.where(found, pos, torch.full_like(pos, self.keys.numel()))  # missing -> the zero row
+        table = torch.cat([self.count[:, None].to(self.s1.dtype), self.s1, self.s2], dim=1)  # [V, 10]
+        table = torch.cat([table, table.new_zeros(1, 10)])
+        nb = table[pos].reshape(K, 27, 10)
+        # Shift each neighbour's moments to the query voxel's centre (q' = q + delta), summed over
+        # the 27 neighbours as small matrix products.
+        delta = torch.tensor(
+            [[dx, dy, dz] for dx in (-1, 0, 1) for dy in (-1, 0, 1) for dz in (-1, 0, 1)], dtype=torch.float64, device=dev
+        ) * self.resolution  # [27, 3]
+        n27 = nb[..., 0].double()  # [K, 27]
+        s1_27 = nb[..., 1:4].double()  # [K, 27, 3]
+        n = n27.sum(1)
+        s1 = s1_27.sum(1) + n27 @ delta
+        A = s1_27.transpose(1, 2) @ delta  # [K, 3, 3]: sum of s1 delta^T
+        dd = (delta[:, :, None] * delta[:, None, :]).reshape(27, 9)
+        s2 = nb[..., 4:].double().sum(1)[:, list(_SYM_FULL)].reshape(K, 3, 3)
+        s2 = s2 + A + A.transpose(1, 2) + (n27 @ dd).reshape(K, 3, 3)
+        nn = n.clamp_min(1)
+        mean = s1 / nn[:, None]
+        cov = s2 / nn[:, None, None] - mean[:, :, None] * mean[:, None, :]
+        return n.long(), cov
 
 
 def voxel_stats(points: Tensor, resolution: float) -> VoxelStats:
-    """Voxelise points [N, 3] (odom, m) and gather first and second moments over each voxel's 3x3x3 neighbourhood."""
-    p = points.double()
-    origin = p.mean(dim=0) if p.shape[0] else p.new_zeros(3)
-    q = p - origin  # centred: keeps the second moments well conditioned
-    keys, inverse = torch.unique(voxel_keys(points, resolution), return_inverse=True)
+    """Voxelise points [N, 3] (odom, m): keys, counts, centroids and moments per voxel."""
+    keys_all = voxel_keys(points, resolution)
+    keys, inverse = torch.unique(keys_all, return_inverse=True)
     V = keys.numel()
-    count = torch.bincount(inverse, minlength=V).double()
-    s1 = torch.zeros(V, 3, dtype=torch.float64, device=p.device).index_add_(0, inverse, q)
-    outer = (q[:, :, None] * q[:, None, :]).reshape(-1, 9)
-    s2 = torch.zeros(V, 9, dtype=torch.float64, device=p.device).index_add_(0, inverse, outer)
-    nb_n = torch.zeros_like(count)
-    nb_s1 = torch.zeros_like(s1)
-    nb_s2 = torch.zeros_like(s2)
-    for off in NEIGHBOUR_OFFSETS:  # 27 shifts of the whole voxel set, not a loop over points
-        pos, found = lookup(keys, keys + off)
-        f = found.double()
-        nb_n += count[pos] * f
-        nb_s1 += s1[pos] * f[:, None]
-        nb_s2 += s2[pos] * f[:, None]
-    mean = nb_s1 / nb_n[:, None]
-    cov = nb_s2.reshape(V, 3, 3) / nb_n[:, None, None] - mean[:, :, None] * mean[:, None, :]
-    centroid = s1 / count[:, None] + origin
-    return VoxelStats(keys, inverse, count.long(), centroid, nb_n.long(), cov)
+    count = torch.bincount(inverse, minlength=V)
+    centre = (torch.floor(points.double() / resolution) + 0.5) * resolution
+    q64 = points.double() - centre  # in [-res/2, res/2): exact in float32
+    q = q64.float()
+    s1 = torch.zeros(V, 3, dtype=torch.float32, device=points.device).index_add_(0, inverse, q)
+    outer = q[:, list(_SYM_I)] * q[:, list(_SYM_J)]
+    s2 = torch.zeros(V, 6, dtype=torch.float32, device=points.device).index_add_(0, inverse, outer)
+    vox_centre = torch.zeros(V, 3, dtype=torch.float64, device=points.device)
+    vox_centre[inverse] = centre
+    centroid = vox_centre + s1.double() / count[:, None].double()
+    return VoxelStats(keys, inverse, count, centroid, s1, s2, float(resolution))
 
 
 def pca_gaussians(

@@ -1,0 +1,202 @@
+"""GaussianMapper: capacity and eviction, sampling, masked optimisation, the time budget, the optimisation itself."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from splatblox_ros.core.camera import CameraModel
+from splatblox_ros.core.gsplat import GaussianMapper, GSplatConfig
+from splatblox_ros.core.gsplat import mapper as mapper_module
+from splatblox_ros.core.gsplat.geometry import covariances
+from splatblox_ros.core.gsplat.loss import cost_loss, ssim_map
+from splatblox_ros.core.transforms import invert
+
+from .synthetic import Scene
+
+
+def _ground_frame(x0: float, rng: np.random.Generator, n: int = 32 * 1024):
+    """Random ground points in a 20 m x 20 m patch ahead of a camera at x0, and that camera (sees the patch)."""
+    pts = np.stack([x0 + 1.0 + 20.0 * rng.random(n), 20.0 * rng.random(n) - 10.0, np.zeros(n)], axis=1)
+    scene = Scene(camera=CameraModel.from_fov(128, 96, 120.0), pitch_deg=35.0)
+    T_oc = scene.T_odom_cam(scene.robot_pose(x0))
+    img = np.full((96, 128), 0.3, dtype=np.float32)
+    return pts.astype(np.float32), img, scene.camera, T_oc
+
+
+def test_config_validation_names_the_field():
+    with pytest.raises(ValueError, match="max_gaussians"):
+        GSplatConfig(max_gaussians=0)
+    with pytest.raises(ValueError, match="max_scale"):
+        GSplatConfig(min_scale=0.5, max_scale=0.1)
+    with pytest.raises(ValueError, match="initial_opacity"):
+        GSplatConfig(initial_opacity=1.0)
+    with pytest.raises(ValueError, match="device"):
+        GSplatConfig(device="tpu")
+    assert dataclasses.asdict(GSplatConfig())["max_gaussians"] == 100_000
+
+
+def test_cap_holds_at_100k_and_gaussians_in_view_survive():
+    cap = 100_000
+    rng = np.random.default_rng(0)
+    m = GaussianMapper(GSplatConfig(max_gaussians=cap))
+    evicted = 0
+    for i in range(8):  # the robot drives 10 m per frame: ~15-20k new voxels each
+        frame = _ground_frame(10.0 * i, rng)
+        if i == 7:
+            T_cam_odom = invert(frame[3])
+            intr = mapper_module.render_intrinsics(frame[2], m.cfg.render_width, m.cfg.render_height)
+            in_view_keys = m.map.voxel_keys[m.in_view(T_cam_odom, intr)]
+            assert in_view_keys.numel() > 0
+        stats = m.integrate(frame[0], i, frame[1], frame[2], frame[3])
+        assert len(m) <= cap and stats.n_gaussians == len(m)
+        evicted += stats.n_evicted
+    assert evicted > 0 and len(m) == cap
+    assert in_view_keys.numel() + stats.n_spawned <= cap  # the test's premise: room for everything in view
+    assert torch.isin(in_view_keys, m.map.voxel_keys).all()  # every Gaussian in view before the last scan is kept
+    # Eviction took the patches farthest behind the camera first.
+    assert float(m.map.means[:, 0].detach().min()) > 10.0
+
+
+def test_eviction_prefers_far_out_of_view_then_least_recently_seen():
+    m = GaussianMapper(GSplatConfig(max_gaussians=300, spawn_resolution=0.5, view_max_depth=50.0))
+    cam = CameraModel.from_fov(64, 48, 60.0)
+    T_oc = np.array([[0, 0, 1, 0], [-1, 0, 0, 0], [0, -1, 0, 0], [0, 0, 0, 1]], dtype=float)  # looks along +x
+    img = np.full((48, 64), 0.5, dtype=np.float32)
+    behind_near = np.stack(np.meshgrid(np.arange(-3.0, -1.0, 0.5), np.arange(-5, 5, 0.5), [0.25]), -1).reshape(-1, 3)
+    behind_far = behind_near - [20.0, 0, 0]
+    # Out of view (behind the camera) Gaussians: spawn them with a backward camera.
+    T_back = T_oc.copy()
+    T_back[:3, :3] = np.diag([-1, -1, 1]) @ T_oc[:3, :3]
+    m.integrate(np.concatenate([behind_near, behind_far]).astype(np.float32), 1, img, cam, T_back)
+    n_behind = len(m)
+    ahead = np.stack(np.meshgrid(np.arange(4.0, 30.0, 0.5), np.arange(-2, 2, 0.5), [0.25]), -1).reshape(-1, 3)
+    stats = m.integrate(ahead.astype(np.float32), 2, img, cam, T_oc)
+    assert stats.n_evicted > 0 and len(m) == 300
+    x = m.map.means[:, 0].detach().numpy()
+    kept_far = int((x < -15).sum())
+    kept_near = int(((x > -4) & (x < 0)).sum())
+    assert kept_far < n_behind // 2 and (kept_near == n_behind // 2 or kept_far == 0)
+
+
+def test_sample_points_statistics_and_means_only():
+    cfg = GSplatConfig(samples_per_gaussian=10_000, max_scale=1.0)
+    m = GaussianMapper(cfg)
+    q = torch.tensor([[0.3, -0.2, 0.4, 0.85]])
+    q = q / q.norm()
+    s = torch.tensor([[0.4, 0.1, 0.2]])
+    m.map.append(
+        means=torch.tensor([[1.0, 2.0, 3.0], [-1.0, 0.0, 0.5]]), log_scales=torch.log(torch.cat([s, s * 0.5])),
+        quats=torch.cat([q, q]), opacity_logits=torch.tensor([0.0, 1.0]), costs=torch.tensor([0.25, 0.75]),
+        anchors=torch.zeros(2, 3), voxel_keys=torch.tensor([1, 2]), created_ns=torch.zeros(2, dtype=torch.int64),
+        last_seen_ns=torch.zeros(2, dtype=torch.int64), obs_count=torch.ones(2, dtype=torch.int64),
+    )
+    xyz, cost, opac = m.sample_points(1.0)
+    assert xyz.shape == (20_000, 3) and cost.shape == opac.shape == (20_000,)
+    first = xyz[:10_000].astype(np.float64)
+    cov = covariances(q.double(), s.double())[0].numpy()
+    n = first.shape[0]
+    sd = np.sqrt(np.diag(cov))
+    np.testing.assert_allclose(first.mean(axis=0), [1.0, 2.0, 3.0], atol=float(5 * sd.max() / np.sqrt(n)))
+    np.testing.assert_allclose(np.cov(first.T), cov, atol=5 * np.sqrt(2.0 / n) * float(np.max(np.diag(cov))))
+    assert np.all(cost[:10_000] == 0.25) and np.all(cost[10_000:] == 0.75)
+    np.testing.assert_allclose(opac[:10_000], 0.5) and np.testing.assert_allclose(opac[10_000:], 1 / (1 + np.exp(-1)), rtol=1e-6)
+    means, cost0, _ = m.sample_points(0.0)
+    assert np.array_equal(means, m.map.means.detach().numpy()) and np.array_equal(cost0, [0.25, 0.75])
+    quarter, _, _ = m.sample_points(0.25)
+    assert quarter.shape == (2 * 2_500, 3)
+    with pytest.raises(ValueError, match="sample_fraction"):
+        m.sample_points(1.5)
+
+
+_FRAMES: dict = {}
+
+
+def _scene_frames():
+    """The synthetic sequence (6 frames, 0.5 m apart) and a held-out view between them, ray-cast once per session."""
+    if not _FRAMES:
+        scene = Scene(max_range=15.0)
+        _FRAMES["frames"] = [scene.frame(float(x), stamp_ns=i * 100_000_000) for i, x in enumerate(np.arange(0.0, 3.0, 0.5))]
+        _FRAMES["held_out"] = scene.frame(1.25, 0.2, 0.05)
+    return _FRAMES["frames"], _FRAMES["held_out"]
+
+
+def _scene_mapper(**overrides) -> tuple[GaussianMapper, tuple]:
+    frames, held_out = _scene_frames()
+    m = GaussianMapper(GSplatConfig(**overrides))
+    for frame in frames:
+        m.integrate(*frame)
+    return m, held_out
+
+
+def test_only_gaussians_seen_by_the_keyframes_are_updated():
+    m, _ = _scene_mapper(max_iterations=2, keyframes_per_iteration=1, render_width=80, render_height=60)
+    # Gaussians no keyframe can see: far behind the cameras.
+    n = 50
+    far = torch.zeros(n, 3)
+    far[:, 0] = -30.0
+    far[:, 1] = torch.linspace(-2, 2, n)
+    m.map.append(
+        means=far, log_scales=torch.full((n, 3), -3.0), quats=torch.tensor([[0, 0, 0, 1.0]]).repeat(n, 1),
+        opacity_logits=torch.zeros(n), costs=torch.full((n,), 0.5), anchors=far.clone(),
+        voxel_keys=-torch.arange(1, n + 1), created_ns=torch.zeros(n, dtype=torch.int64),
+        last_seen_ns=torch.zeros(n, dtype=torch.int64), obs_count=torch.ones(n, dtype=torch.int64),
+    )
+    before = {k: getattr(m.map, k).detach().clone() for k in ("means", "log_scales", "quats", "opacity_logits", "costs")}
+    stats = m.optimise(budget_s=60.0)
+    assert stats.iterations == 2 and stats.n_updated > 0
+    for k, v in before.items():
+        now = getattr(m.map, k).detach()
+        assert torch.equal(now[-n:], v[-n:]), k
+        assert not torch.equal(now[:-n], v[:-n]), k
+    assert torch.all(m.map.adam_step[-n:] == 0) and m.map.adam_step[:-n].max() == 2
+
+
+def test_optimise_respects_the_time_budget(monkeypatch):
+    m, _ = _scene_mapper(max_iterations=100, keyframes_per_iteration=2, render_width=40, render_height=30)
+    clock = [0.0]
+    monkeypatch.setattr(mapper_module.time, "perf_counter", lambda: clock[0])
+    real_render = m._render
+
+    def slow_render(*args):  # every render "takes" 0.1 s on the fake clock
+        clock[0] += 0.1
+        return real_render(*args)
+
+    monkeypatch.setattr(m, "_render", slow_render)
+    stats = m.optimise(budget_s=1.0)
+    assert stats.iterations == 5 and stats.time_ms == pytest.approx(1000.0)
+    stats = m.optimise(budget_s=0.3)  # one 0.2 s iteration fits, a second does not
+    assert stats.iterations == 1 and stats.time_ms <= 300.0
+    assert m.optimise(budget_s=0.1).iterations == 0  # nothing fits: skip (and shrink the estimate)
+    assert m.optimise(budget_s=0.0).iterations == 0
+
+
+def test_loss_ignores_invalid_pixels_and_ssim_of_identical_images_is_one():
+    g = torch.Generator().manual_seed(0)
+    img = torch.rand(30, 40, generator=g)
+    assert torch.allclose(ssim_map(img, img), torch.ones(30, 40))
+    target = torch.rand(30, 40, generator=g)
+    valid = torch.zeros(30, 40, dtype=torch.bool)
+    valid[5:25, 5:30] = True
+    loss, l1, ssim = cost_loss(img, target, valid)
+    other = torch.where(valid, target, torch.rand(30, 40, generator=g))
+    loss2, _, _ = cost_loss(img, other, valid)
+    assert float(loss) == pytest.approx(float(loss2), rel=1e-6)
+    assert float(l1) == pytest.approx(float((img - target).abs()[valid].mean()), rel=1e-6)
+    assert float(cost_loss(target, target, valid)[0]) == pytest.approx(0.0, abs=1e-6)
+
+
+def test_optimisation_reduces_held_out_loss_and_matches_segmentation():
+    """On the synthetic scene: held-out keyframe loss falls >= 30 % from the spawned state; rendered MAE < 0.1."""
+    m, held_out = _scene_mapper(max_iterations=10)
+    before = m.view_loss(held_out[2], held_out[3], held_out[4])
+    iterations = 0
+    while iterations < 60:
+        iterations += m.optimise(budget_s=60.0).iterations
+    after = m.view_loss(held_out[2], held_out[3], held_out[4])
+    assert after["loss"] <= 0.7 * before["loss"], (before, after)
+    assert after["mae"] < 0.1
+    assert before["n_valid"] > 0.5 * m.cfg.render_width * m.cfg.render_height

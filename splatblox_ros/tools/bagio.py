@@ -5,17 +5,22 @@ that replay and record are byte-exact; helpers turn them into rclpy message obje
 
 Writing (:func:`write_bag`, :class:`BagWriter`) goes through ``rosbags`` as a rosbag2 version 9
 bag with MCAP storage (``<dir>/<dir>.mcap`` + ``metadata.yaml``), type definitions from the
-ROS 2 Jazzy typestore, optional offered QoS profiles per topic. The same input gives the same
-bytes: no wall-clock time or random ids are written, and rclpy message objects are serialized
-with their CDR padding zeroed (:func:`serialize`; rclpy leaves it uninitialised). Raw bytes are
-stored exactly as given.
+ROS 2 Jazzy typestore, optional offered QoS profiles per topic. MCAP chunks are zstd-compressed
+by default (``compression='zstd'``; also ``'lz4'`` or ``'none'``): this is MCAP's own chunk
+compression, invisible to rosbag2 (``metadata.yaml`` keeps ``compression_format: ''``, as
+rosbag2's MCAP plugin writes it for ``--storage-preset-profile zstd_fast``), so every MCAP reader opens the
+bag and only the chunk records differ from an uncompressed one. The same input gives the same
+bytes: no wall-clock time or random ids are written, the compressors are deterministic, and rclpy
+message objects are serialized with their CDR padding zeroed (:func:`serialize`; rclpy leaves it
+uninitialised). Raw bytes are stored exactly as given.
 
 Reading (:func:`read_bag`, :func:`bag_info`) accepts a bag directory, a bare ``.mcap`` file or a
 ``.db3`` (sqlite3) file and yields ``(topic, type_name, raw_bytes, stamp_ns)`` in log-time order.
 An MCAP file that ``rosbags`` refuses to open (a recording that was killed, a copy cut short, a
 missing footer or ``metadata.yaml``) is read by a small record scanner in this module instead:
-it yields every message up to the fault, including the complete messages inside a partly written
-uncompressed chunk, and then raises :class:`BagError` naming the file, the byte offset and the
+it yields every message up to the fault, including the complete messages inside a chunk cut short
+(for a compressed chunk: those in the compressed blocks that arrived whole, zstd 128 KiB, lz4
+64 KiB of messages), and then raises :class:`BagError` naming the file, the byte offset and the
 message index where the file broke. What the libraries do on such a file (checked with
 rosbags 0.11.9 and mcap 1.6.0): ``rosbags`` refuses to open it at all ("File end magic is
 invalid"), ``mcap``'s seeking reader misreads the tail as a record of absurd length, and its
@@ -30,7 +35,7 @@ import struct
 import zlib
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
-from functools import cache
+from functools import cache, partial
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -52,13 +57,17 @@ from rosbags.interfaces import (
     QosTime,
 )
 from rosbags.rosbag2 import Reader, ReaderError, StoragePlugin, Writer, WriterError
+from rosbags.rosbag2.enums import CompressionMode
 from rosbags.rosbag2.metadata import parse_qos
+from rosbags.rosbag2.storage_mcap import McapWriter
 from rosbags.typesys import Stores, get_typestore
 
 try:
     from compression import zstd  # Python >= 3.14
 except ImportError:
     from backports import zstd  # what rosbags uses before 3.14
+from lz4.frame import LZ4FrameDecompressor
+from lz4.frame import compress as _lz4_compress
 from lz4.frame import decompress as _lz4_decompress
 
 __all__ = [
@@ -94,6 +103,8 @@ _READ_ERRORS = (
 )
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
+# MCAP chunk compressions the writer offers -> the range of its compression_level (None: library default).
+CHUNK_COMPRESSIONS = {"zstd": (1, 22), "lz4": (0, 16), "none": None}
 # rosbag2 writes an infinite QoS duration as this (sec, nsec) pair; treat anything this large as "infinite".
 _INFINITE_NS = 2**63 - 1
 
@@ -283,6 +294,67 @@ def _as_qos(p: Qos | QoSProfile) -> Qos:
 # writing
 
 
+def _check_compression(storage: str, compression: str | None, level: int | None) -> str:
+    """The chunk compression to use ('zstd', 'lz4' or 'none'); ValueError naming the bad argument."""
+    if compression is None:
+        compression = "zstd" if storage == "mcap" else "none"
+    if compression not in CHUNK_COMPRESSIONS:
+        raise ValueError(f"compression must be one of {sorted(CHUNK_COMPRESSIONS)}, got {compression!r}")
+    if storage != "mcap" and compression != "none":
+        raise ValueError(f"compression {compression!r} is MCAP chunk compression; storage {storage!r} takes 'none'")
+    if level is not None:
+        limits = CHUNK_COMPRESSIONS[compression]
+        if limits is None:
+            raise ValueError("compression_level needs compression 'zstd' or 'lz4', not 'none'")
+        if isinstance(level, bool) or not isinstance(level, int) or not limits[0] <= level <= limits[1]:
+            raise ValueError(
+                f"compression_level for {compression} must be an int in [{limits[0]}, {limits[1]}], got {level!r}"
+            )
+    return compression
+
+
+class _McapChunkWriter(McapWriter):
+    """rosbags' MCAP storage writer with a chosen chunk compressor.
+
+    rosbags compresses chunks only with zstd at its default level (``CompressionMode.STORAGE``);
+    this sets the two attributes its ``close_chunk`` uses (``compression``, the name written into
+    the chunk and chunk-index records, and ``compressor``), so everything else in the file
+    (schemas, channels, message indexes, summary, rosbag2 metadata record) stays rosbags' own bytes.
+    rosbags leaves the chunk CRC at 0 (not computed), so the compressed streams carry their own
+    checksum instead (zstd frame checksum, lz4 content checksum; 4 bytes a chunk), which every
+    decoder checks: a damaged compressed chunk fails to decode instead of giving wrong bytes.
+    """
+
+    def __init__(self, path: Path, compression_mode: CompressionMode, *, chunk_compression: str, level: int | None):
+        super().__init__(path, compression_mode)
+        if not (isinstance(getattr(self, "compression", None), str) and callable(getattr(self, "compressor", None))):
+            self.abort()
+            raise BagError(path, "this rosbags version's McapWriter has no compression/compressor attributes")
+        if chunk_compression == "zstd":
+            options = {
+                zstd.CompressionParameter.compression_level: zstd.COMPRESSION_LEVEL_DEFAULT if level is None else level,
+                zstd.CompressionParameter.checksum_flag: 1,
+            }
+            self.compression, self.compressor = "zstd", partial(zstd.compress, options=options)
+        elif chunk_compression == "lz4":
+            self.compression = "lz4"
+            self.compressor = partial(
+                _lz4_compress, compression_level=0 if level is None else level, content_checksum=True
+            )
+        # 'none': rosbags' own uncompressed chunks
+
+
+class _Rosbag2Writer(Writer):
+    """rosbags' rosbag2 Writer whose MCAP storage compresses chunks (metadata.yaml unchanged)."""
+
+    def __init__(self, path: Path, *, storage_plugin: StoragePlugin, chunk_compression: str, level: int | None):
+        super().__init__(path, version=9, storage_plugin=storage_plugin)
+        self.STORAGE_PLUGINS = {
+            **Writer.STORAGE_PLUGINS,
+            StoragePlugin.MCAP: partial(_McapChunkWriter, chunk_compression=chunk_compression, level=level),
+        }
+
+
 class BagWriter:
     """Incremental rosbag2 MCAP (or sqlite3) writer for serialized messages or rclpy messages.
 
@@ -292,18 +364,42 @@ class BagWriter:
         with BagWriter(out_dir) as w:
             w.add_topic('/points', 'sensor_msgs/msg/PointCloud2', qos=[SENSOR_QOS])
             w.write('/points', raw_bytes, stamp_ns)
+
+    Args:
+        path: bag directory to create.
+        storage: 'mcap' or 'sqlite3'.
+        overwrite: replace an existing bag directory (only plain files in it).
+        compression: MCAP chunk compression, 'zstd', 'lz4' or 'none'; None: 'zstd' for MCAP,
+            'none' for sqlite3 (which takes nothing else). Chunks hold about 1 MiB of messages
+            before compression (a chunk is closed by the message that takes it past 1 MiB).
+        compression_level: zstd level in [1, 22] (None: 3, zstd's default) or lz4 frame level in
+            [0, 16] (None: 0, the fast mode); higher is smaller and slower.
+
+    Raises:
+        ValueError: an unknown storage or compression, or a level out of range (the message names it).
     """
 
-    def __init__(self, path: Path | str, *, storage: str = "mcap", overwrite: bool = False):
+    def __init__(
+        self,
+        path: Path | str,
+        *,
+        storage: str = "mcap",
+        overwrite: bool = False,
+        compression: str | None = None,
+        compression_level: int | None = None,
+    ):
         self.path = Path(path)
         if storage not in ("mcap", "sqlite3"):
             raise ValueError(f"storage must be 'mcap' or 'sqlite3', got {storage!r}")
+        self.compression = _check_compression(storage, compression, compression_level)
         if self.path.exists():
             if not overwrite:
                 raise BagError(self.path, "exists already; refusing to overwrite (pass overwrite=True)")
             _remove_bag_dir(self.path)
         plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
-        self._writer = Writer(self.path, version=9, storage_plugin=plugin)
+        self._writer = _Rosbag2Writer(
+            self.path, storage_plugin=plugin, chunk_compression=self.compression, level=compression_level
+        )
         self._writer.open()
         self._connections: dict[str, Any] = {}
         self._types: dict[str, str] = {}
@@ -398,6 +494,8 @@ def write_bag(
     types: Mapping[str, str] | None = None,
     storage: str = "mcap",
     overwrite: bool = False,
+    compression: str | None = None,
+    compression_level: int | None = None,
 ) -> Path:
     """Write a rosbag2 bag (MCAP by default) from ``(topic, msg_or_bytes, stamp_ns[, type_name])`` tuples.
 
@@ -408,6 +506,10 @@ def write_bag(
         qos: offered QoS profiles per topic (rosbags ``Qos`` or rclpy ``QoSProfile``), stored in the metadata.
         types: topic -> type name, declares topics up front (also ones without messages).
         storage: 'mcap' or 'sqlite3'.
+        overwrite: replace an existing bag directory.
+        compression: MCAP chunk compression 'zstd' (the default for MCAP), 'lz4' or 'none'
+            (the only choice, and the default, for sqlite3); see :class:`BagWriter`.
+        compression_level: see :class:`BagWriter` (None: the compressor's default).
 
     Returns:
         The bag directory. Topics are registered in order of first appearance (types first, then
@@ -415,7 +517,9 @@ def write_bag(
     """
     qos = dict(qos or {})
     types = dict(types or {})
-    with BagWriter(path, storage=storage, overwrite=overwrite) as writer:
+    with BagWriter(
+        path, storage=storage, overwrite=overwrite, compression=compression, compression_level=compression_level
+    ) as writer:
         for topic, type_name in types.items():
             writer.add_topic(topic, type_name, qos.get(topic, ()))
         for item in messages:
@@ -761,20 +865,38 @@ class _McapScan:
             raise self._error(f"corrupt chunk: {problem}", fault if not compression else pos)
 
     def _partial_chunk(self, rest: bytes, pos: int) -> Iterator[tuple[int, str, str, bytes, int]]:
-        """Salvage the complete messages of an uncompressed chunk cut off by the end of the file.
+        """Salvage the complete messages of a chunk cut off by the end of the file.
 
-        Returns (as the generator's value) the byte offset of the first incomplete record.
+        An uncompressed chunk gives every record that arrived whole; a compressed one is decoded as
+        far as its stream goes (whole zstd blocks of up to 128 KiB, lz4 frame blocks of 64 KiB)
+        and gives the complete records in that. Returns (as the generator's value) the byte offset
+        of the first incomplete record, or for a compressed chunk the chunk record's own offset.
         """
         buf = _Buf(rest)
         try:
             _usize, _crc, compression, _csize = self._chunk_header(buf)
         except (_Truncated, struct.error):
             return pos
-        if compression:
-            return pos  # a cut compressed stream cannot be decoded
-        msgs, fault, _ = self._inner(memoryview(rest)[buf.i :], pos + 9 + buf.i)
+        if not compression:
+            msgs, fault, _ = self._inner(memoryview(rest)[buf.i :], pos + 9 + buf.i)
+            yield from self._emit(msgs)
+            return pos if fault is None else fault
+        records = _decompress_prefix(memoryview(rest)[buf.i :], compression)
+        msgs, _fault, _ = self._inner(records, 0)
         yield from self._emit(msgs)
-        return pos if fault is None else fault
+        return pos
+
+
+def _decompress_prefix(data: bytes | memoryview, compression: str) -> bytes:
+    """What a streaming decoder gets out of the start of a compressed chunk (b'' if nothing decodes)."""
+    try:
+        if compression == "zstd":
+            return zstd.ZstdDecompressor().decompress(data)
+        if compression == "lz4":
+            return LZ4FrameDecompressor().decompress(data)
+    except (zstd.ZstdError, RuntimeError, ValueError):
+        return b""  # the stream is damaged before its first whole block
+    return b""  # an unknown compression: nothing to salvage
 
 
 def _decompress(data: bytes, compression: str, usize: int) -> bytes:

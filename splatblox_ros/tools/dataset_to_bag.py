@@ -20,7 +20,8 @@ point_step 48: x, y, z, intensity from the file, ``range`` [mm] computed, ``t``,
 frame) and ``/clock``. Frame ids come from the robot preset (``--robot``).
 
 The dataset's extrinsics do not fit a robot preset, so a ``robot.yaml`` is written next to the
-bag's files: the preset with ``T_base_lidar`` and ``T_base_camera`` of the dataset. Pass it to the
+bag's files: the preset with ``T_base_lidar`` and ``T_base_camera`` of the dataset (and, with a
+camera, ``calib.yaml``: the calibration YAML of ``splatblox-frame`` for frames of the same data). Pass it to the
 nodes as their robot preset (``robot:=DIR/robot.yaml``). ``T_base_lidar``: KITTI's Velodyne is
 x forward at 1.73 m above the road, so the base sits on the road below it; for RELLIS-3D the base
 yaw follows the camera's heading (an Ouster frame may have x backwards) at ``--lidar-height``.
@@ -48,7 +49,13 @@ from splatblox_ros.convert.time import make_header, ns_to_stamp
 from splatblox_ros.core.camera import CameraModel
 from splatblox_ros.core.robot import RobotConfig, config_dir, load_robot
 from splatblox_ros.core.transforms import invert, make_transform, rot_z
-from splatblox_ros.datasets.calib import KITTI_LIDAR_HEIGHT, CalibrationError, kitti_frame_calib
+from splatblox_ros.datasets.calib import (
+    KITTI_LIDAR_HEIGHT,
+    CalibrationError,
+    FrameCalib,
+    kitti_frame_calib,
+    write_calib_yaml,
+)
 from splatblox_ros.datasets.kitti import read_calib
 from splatblox_ros.datasets.pointfiles import PointFile, PointFileError, drop_no_returns, natural_key, read_bin
 from splatblox_ros.datasets.rellis3d import Rellis3dSequence
@@ -415,6 +422,9 @@ def convert(
         "# Robot preset with this dataset's extrinsics (written by splatblox-dataset-to-bag). Units: metres.\n"
         + yaml.safe_dump(preset, sort_keys=False, default_flow_style=None)
     )
+    if ds.camera is not None and ds.T_cam_lidar is not None:  # for splatblox-frame on the same data
+        lidar_height = float(ds.T_base_lidar[2, 3]) if ds.T_base_lidar[2, 3] > 0 else None
+        write_calib_yaml(Path(out) / "calib.yaml", FrameCalib(ds.camera, ds.T_cam_lidar, ds.T_base_lidar, lidar_height))
     stats["description"] = ds.description
     return stats
 

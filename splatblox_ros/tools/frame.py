@@ -181,10 +181,12 @@ def _override(obj: Any, values: dict, where: str) -> Any:
 
 
 def load_pipeline_config(path: str | Path | None = None, front_depth: float | None = None,
-                         front_width: float | None = None, needs_gsplat: bool = True) -> PipelineConfig:
+                         front_width: float | None = None, needs_gsplat: bool = True,
+                         inscribed_radius: float | None = None) -> PipelineConfig:
     """The defaults, then the YAML's sections, then the front-region overrides.
 
-    The fusion's front region always follows the traversability one (they must agree)."""
+    The fusion's front region always follows the traversability one (they must agree). An
+    ``inflation`` section starts from ``inscribed_radius`` (the robot's) when it is given."""
     cfg = PipelineConfig()
     sections: dict = {}
     if path is not None:
@@ -209,7 +211,7 @@ def load_pipeline_config(path: str | Path | None = None, front_depth: float | No
         if name == "gsplat" and cur is None:
             cur = _gsplat_config_class()()
         elif name == "inflation" and cur is None:
-            cur = InflationConfig()
+            cur = InflationConfig() if inscribed_radius is None else InflationConfig(inscribed_radius=min(inscribed_radius, 0.8))
         changes[name] = _override(cur, values, f"{path}: {name}")
     cfg = dataclasses.replace(cfg, **changes)
     trav = cfg.traversability
@@ -592,11 +594,14 @@ def write_outputs(out_dir: str | Path, result: FrameResult, rgb: np.ndarray, cfg
 
 def summary_line(result: FrameResult, out_dir: str | Path, total_s: float) -> str:
     s = result.stats
+    hint = ""
+    if s["gsplat_known_fraction"] < 0.1:
+        hint = " (the camera sees little of the front region: try a larger --front-depth)"
     return (
         f"splatblox-frame: {s['points']} points ({s['points_in_image']} in image, {s['points_with_cost']} with cost); "
         f"LiDAR ESDF {s['lidar_obstacle_cells']} obstacle cells; {s['cost_volume']} volume {s['cost_volume_size']} "
         f"({s['optimise_iterations']} iterations), GSplat ESDF {100 * s['gsplat_known_fraction']:.0f}% of the front "
-        f"region known, {s['gsplat_lethal_cells']} lethal cells; costmap {100 * s['costmap_lethal_fraction']:.1f}% "
+        f"region known{hint}, {s['gsplat_lethal_cells']} lethal cells; costmap {100 * s['costmap_lethal_fraction']:.1f}% "
         f"lethal, {100 * s['costmap_unknown_fraction']:.0f}% unknown; {total_s:.2f} s -> {out_dir}"
     )
 
@@ -628,10 +633,11 @@ def run_cli(args: argparse.Namespace) -> tuple[FrameResult, float]:
     if args.labels and args.backend:
         raise FrameError("give either --labels/--label-costs or --backend, not both")
     with tick("config"):  # the gsplat sections import torch: that is most of this stage
-        cfg = load_pipeline_config(args.config, args.front_depth, args.front_width)
+        robot = load_robot(args.robot)
+        cfg = load_pipeline_config(args.config, args.front_depth, args.front_width,
+                                   inscribed_radius=robot.inscribed_radius)
         if args.backend:
             cfg = dataclasses.replace(cfg, segmentation=dataclasses.replace(cfg.segmentation, backend=args.backend))
-        robot = load_robot(args.robot)
     with tick("read"):
         points: PointFile = read_points(args.points)
         if len(points) == 0:

@@ -16,6 +16,7 @@ from splatblox_ros.convert.pointcloud import cloud_to_array
 from splatblox_ros.core.esdf import LidarEsdfConfig, LidarEsdfMapper
 from splatblox_ros.core.robot import load_robot
 from splatblox_ros.core.transforms import apply, invert, make_transform, transform_from_quat
+from splatblox_ros.datasets.calib import read_frame_calib
 from splatblox_ros.datasets.kitti import read_calib, read_poses
 from splatblox_ros.datasets.semantickitti import GROUND_CLASSES, OBSTACLE_CLASSES
 from splatblox_ros.tools.bagio import bag_info, deserialize, read_bag
@@ -161,6 +162,11 @@ def test_kitti_object_bag(tmp_path):
     h = raw["P2"].reshape(3, 4) @ R0 @ Tr @ np.column_stack([pts, np.ones(2)]).T
     uv, _ = camera_from_info(msgs[TOPIC_INFO][0][1]).project(apply(robot.T_camera_lidar, pts))
     np.testing.assert_allclose(uv, (h[:2] / h[2]).T, atol=0.1)
+    # ... and so does the calibration YAML written for splatblox-frame
+    calib = read_frame_calib(out / "calib.yaml", (1224, 370))
+    uv2, _ = calib.camera.project(apply(calib.T_cam_lidar, pts))
+    np.testing.assert_allclose(uv2, (h[:2] / h[2]).T, atol=0.1)
+    assert calib.lidar_height == pytest.approx(1.73)
 
 
 def _write_rellis(root, n_scans=4):
@@ -220,6 +226,9 @@ def test_rellis3d_bag_from_a_synthetic_sequence(tmp_path):
     uv, ok = camera_from_info(info).project(apply(robot.T_camera_lidar, p_lidar))
     assert ok.all()
     np.testing.assert_allclose(uv[0], [31.5, 23.5], atol=1e-6)
+    calib = read_frame_calib(out / "calib.yaml", (64, 48))
+    np.testing.assert_allclose(calib.T_cam_lidar, invert(T_lidar_cam), atol=1e-12)
+    np.testing.assert_allclose(calib.T_base_lidar, robot.T_base_lidar, atol=1e-12)
     # odometry: the robot moves forward (base +x) 0.5 m per scan
     x = [transform_from_odometry(o)[0, 3] for _, o in msgs[TOPIC_ODOM]]
     np.testing.assert_allclose(x, [0.0, 0.5, 1.0, 1.5], atol=1e-9)

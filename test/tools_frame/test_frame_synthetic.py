@@ -151,3 +151,25 @@ def test_default_gsplat_volume_on_the_synthetic_frame(tmp_path):
     gs = _grid(out / "gsplat_esdf.npz")
     assert (gs.sample(np.array([[BOX_LO[0] + 0.1, 0.0], [5.5, 0.3]])) <= 0).all()
     assert (gs.sample(np.array([[3.0, 0.0], [3.0, 0.8], [2.5, -0.6]])) > 0.5).all()
+
+
+def test_config_from_the_nodes_params_files(tmp_path):
+    """The nodes' own ROS 2 params files configure the same cores here."""
+    import yaml
+
+    from splatblox_ros.core.robot import config_dir
+
+    lidar = yaml.safe_load((config_dir() / "lidar_esdf.yaml").read_text())["lidar_esdf"]["ros__parameters"]
+    mapper = yaml.safe_load((config_dir() / "gsplat_mapper.yaml").read_text())["gsplat_mapper"]["ros__parameters"]
+    doc = {"lidar_esdf": {"ros__parameters": {**lidar, "esdf.size_x": 30.0, "inflation_radius": 0.6}},
+           "gsplat_mapper": {"ros__parameters": {**mapper, "traversability.front_depth": 2.5, "gsplat.max_iterations": 3}}}
+    (tmp_path / "params.yaml").write_text(yaml.safe_dump(doc))
+    cfg = load_pipeline_config(tmp_path / "params.yaml")
+    assert cfg.lidar_esdf.size_x == 30.0 and cfg.lidar_esdf.size_y == float(lidar["esdf.size_y"])
+    assert cfg.inflation.inflation_radius == 0.6
+    assert cfg.traversability.front_depth == 2.5 and cfg.fusion.front_depth == 2.5
+    assert cfg.gsplat.max_iterations == 3 and cfg.mapper.backend == mapper["mapper.backend"]
+    doc["lidar_esdf"]["ros__parameters"]["esdf.size_q"] = 1.0
+    (tmp_path / "params.yaml").write_text(yaml.safe_dump(doc))
+    with pytest.raises(ValueError, match="unknown parameter 'size_q'"):
+        load_pipeline_config(tmp_path / "params.yaml")

@@ -39,7 +39,7 @@ def test_config_validation_names_the_field():
     assert dataclasses.asdict(GSplatConfig())["max_gaussians"] == 100_000
 
 
-def test_cap_holds_at_100k_and_gaussians_in_view_survive():
+def test_cap_holds_at_100k_and_gaussians_in_view_survive(one_thread):
     cap = 100_000
     rng = np.random.default_rng(0)
     m = GaussianMapper(GSplatConfig(max_gaussians=cap))
@@ -132,7 +132,7 @@ def _scene_mapper(**overrides) -> tuple[GaussianMapper, tuple]:
     return m, held_out
 
 
-def test_only_gaussians_seen_by_the_keyframes_are_updated():
+def test_only_gaussians_seen_by_the_keyframes_are_updated(one_thread):
     m, _ = _scene_mapper(max_iterations=2, keyframes_per_iteration=1, render_width=80, render_height=60)
     # Gaussians no keyframe can see: far behind the cameras.
     n = 50
@@ -155,7 +155,7 @@ def test_only_gaussians_seen_by_the_keyframes_are_updated():
     assert torch.all(m.map.adam_step[-n:] == 0) and m.map.adam_step[:-n].max() == 2
 
 
-def test_optimise_respects_the_time_budget(monkeypatch):
+def test_optimise_respects_the_time_budget(monkeypatch, one_thread):
     m, _ = _scene_mapper(max_iterations=100, keyframes_per_iteration=2, render_width=40, render_height=30)
     clock = [0.0]
     monkeypatch.setattr(mapper_module.time, "perf_counter", lambda: clock[0])
@@ -189,13 +189,21 @@ def test_loss_ignores_invalid_pixels_and_ssim_of_identical_images_is_one():
     assert float(cost_loss(target, target, valid)[0]) == pytest.approx(0.0, abs=1e-6)
 
 
-def test_optimisation_reduces_held_out_loss_and_matches_segmentation():
+@pytest.fixture
+def one_thread():
+    """Run on one torch thread: on a shared 2-core machine OpenMP spin-waits make 2 threads many times slower."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
+def test_optimisation_reduces_held_out_loss_and_matches_segmentation(one_thread):
     """On the synthetic scene: held-out keyframe loss falls >= 30 % from the spawned state; rendered MAE < 0.1."""
-    m, held_out = _scene_mapper(max_iterations=10)
+    m, held_out = _scene_mapper(max_iterations=50)
     before = m.view_loss(held_out[2], held_out[3], held_out[4])
-    iterations = 0
-    while iterations < 60:
-        iterations += m.optimise(budget_s=60.0).iterations
+    stats = m.optimise(budget_s=600.0)
+    assert stats.iterations == 50 and stats.loss_last < stats.loss_first
     after = m.view_loss(held_out[2], held_out[3], held_out[4])
     assert after["loss"] <= 0.7 * before["loss"], (before, after)
     assert after["mae"] < 0.1

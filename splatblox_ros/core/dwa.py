@@ -14,6 +14,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 
 def _pos(name: str, v: float) -> None:
@@ -109,8 +110,12 @@ class DwaPlanner:
         x = np.where(straight[:, None], V[:, None] * t, V[:, None] / Ws[:, None] * np.sin(yaw))
         y = np.where(straight[:, None], 0.0, V[:, None] / Ws[:, None] * (1 - np.cos(yaw)))
         obs = scan_points(ranges, c.max_range)
+        # only points an arc can come within clearance_cap + radius of matter for the clearance
+        reach = max(abs(self.v_max), abs(self.v_min)) * c.sim_time + self.radius + c.clearance_cap
+        obs = obs[np.hypot(obs[:, 0], obs[:, 1]) <= reach]
         if obs.size:
-            d = np.sqrt(((np.stack([x, y], -1)[:, :, None, :] - obs[None, None, :, :]) ** 2).sum(-1)).min(-1)  # [K, S]
+            # exact nearest-point distance per arc sample [K, S] (a KD-tree: O((K S + M) log M))
+            d = cKDTree(obs).query(np.stack([x.ravel(), y.ravel()], -1))[0].reshape(x.shape)
             hit = d < self.radius
             first = np.where(hit.any(1), hit.argmax(1), t.size)
             clearance = np.where(hit.any(1), V * t[np.maximum(first - 1, 0)], np.minimum(d.min(1) - self.radius, c.clearance_cap))

@@ -1,0 +1,213 @@
+"""Configuration of the closed-loop navigation benchmark (issue #9): one frozen dataclass per concern.
+
+Units: metres, seconds, hertz. Every field is validated in ``__post_init__`` (a ``ValueError``
+naming the field and its allowed range). The defaults are what ``splatblox-navbench`` runs and
+what docs/benchmark.md reports; change them only through the CLI flags so a report always states
+what produced it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+METHODS = ("dwa", "lidar_esdf", "ours_means", "ours_all")
+SHORT_RANGE = ("S1", "S2", "S3", "S4")
+LONG_RANGE = ("L1", "L2")
+
+
+def _check(name: str, value: float, lo: float, hi: float, unit: str = "", lo_open: bool = False) -> None:
+    ok = isinstance(value, (int, float)) and not math.isnan(value) and (value > lo if lo_open else value >= lo) and value <= hi
+    if not ok:
+        left = "(" if lo_open else "["
+        raise ValueError(f"{name} must be in {left}{lo}, {hi}]{' ' + unit if unit else ''}, got {value!r}")
+
+
+@dataclass(frozen=True)
+class TimingConfig:
+    """How often each part of the pipeline runs in simulated time, and how long its output takes.
+
+    A pipeline stage processes the newest input it has when it is free (older inputs are dropped,
+    as the nodes do with keep-last-1 QoS); its output is available ``latency`` after it started,
+    and it is busy until then. With ``measured_latency`` the latency is the wall time the stage
+    took on this machine (the trial is then no longer deterministic); otherwise the fixed values
+    below, which were measured on this CPU (docs/navbench.md says how) or, for the GSplat chain,
+    the paper's whole-system rate.
+
+    Attributes:
+        control_rate_hz: [Hz] physics and controller rate (the MPPI follower's 20 Hz).
+        lidar_rate_hz: [Hz] LiDAR scans and odometry.
+        camera_rate_hz: [Hz] camera frames.
+        lidar_columns: OS1 columns per scan (512 or 1024; both are real OS1-32 modes).
+        camera_width, camera_height: [px] rendered camera resolution (segmented at this size).
+        render_width, render_height: [px] GSplat keyframe / optimisation render size.
+        lidar_esdf_latency_s: [s] LiDAR ESDF update (integrate + EDT + costmap).
+        gsplat_latency_s: [s] segmentation + GSplat mapper update; 1 / 2.09 Hz = the paper's rate.
+        fusion_latency_s: [s] ESDF fusion + costmap.
+        dwa_latency_s: [s] scan -> DWA command.
+        measured_latency: use each stage's measured wall time instead of the fixed latencies.
+    """
+
+    control_rate_hz: float = 20.0
+    lidar_rate_hz: float = 10.0
+    camera_rate_hz: float = 10.0
+    lidar_columns: int = 512
+    camera_width: int = 160
+    camera_height: int = 120
+    render_width: int = 80
+    render_height: int = 60
+    lidar_esdf_latency_s: float = 0.05
+    gsplat_latency_s: float = 0.48
+    fusion_latency_s: float = 0.02
+    dwa_latency_s: float = 0.04
+    measured_latency: bool = False
+
+    def __post_init__(self) -> None:
+        _check("control_rate_hz", self.control_rate_hz, 1.0, 200.0, "Hz")
+        for name in ("lidar_rate_hz", "camera_rate_hz"):
+            r = getattr(self, name)
+            _check(name, r, 0.0, self.control_rate_hz, "Hz", lo_open=True)
+            ticks = self.control_rate_hz / r
+            if abs(ticks - round(ticks)) > 1e-6:
+                raise ValueError(f"{name} must divide control_rate_hz={self.control_rate_hz} Hz, got {r}")
+        if self.lidar_columns not in (512, 1024, 2048):
+            raise ValueError(f"lidar_columns must be 512, 1024 or 2048, got {self.lidar_columns}")
+        _check("camera_width", self.camera_width, 16, 1920, "px")
+        _check("camera_height", self.camera_height, 12, 1440, "px")
+        _check("render_width", self.render_width, 16, 1920, "px")
+        _check("render_height", self.render_height, 12, 1440, "px")
+        for name in ("lidar_esdf_latency_s", "gsplat_latency_s", "fusion_latency_s", "dwa_latency_s"):
+            _check(name, getattr(self, name), 0.0, 10.0, "s")
+
+    @property
+    def ticks_per_lidar(self) -> int:
+        return int(round(self.control_rate_hz / self.lidar_rate_hz))
+
+    @property
+    def ticks_per_camera(self) -> int:
+        return int(round(self.control_rate_hz / self.camera_rate_hz))
+
+
+@dataclass(frozen=True)
+class TrialConfig:
+    """When a trial ends and how it is judged (the paper's metric definitions).
+
+    Attributes:
+        goal_tolerance: [m] the robot's centre this close to the final goal = reached.
+        waypoint_tolerance: [m] an intermediate waypoint counts as visited this close.
+        freeze_time_s: [s] stuck or oscillating this long = frozen (the paper's 10 s): the best
+            distance to the final goal has not shrunk by ``freeze_progress`` for this long.
+        freeze_progress: [m] see above.
+        time_limit_s: [s] a trial ends unreached after ``time_limit_s`` + ``time_per_metre`` *
+            straight-line distance (a timeout that is not a freeze is a failure, not a freeze).
+        time_per_metre: [s/m] see above.
+        stop_on_collision: end the trial at the first contact with a rigid object (it already
+            failed; the simulator refuses the motion anyway).
+    """
+
+    goal_tolerance: float = 0.5
+    waypoint_tolerance: float = 1.0
+    freeze_time_s: float = 10.0
+    freeze_progress: float = 0.5
+    time_limit_s: float = 30.0
+    time_per_metre: float = 4.0
+    stop_on_collision: bool = True
+
+    def __post_init__(self) -> None:
+        _check("goal_tolerance", self.goal_tolerance, 0.05, 5.0, "m")
+        _check("waypoint_tolerance", self.waypoint_tolerance, 0.05, 10.0, "m")
+        _check("freeze_time_s", self.freeze_time_s, 0.5, 600.0, "s")
+        _check("freeze_progress", self.freeze_progress, 0.01, 10.0, "m")
+        _check("time_limit_s", self.time_limit_s, 1.0, 10000.0, "s")
+        _check("time_per_metre", self.time_per_metre, 0.0, 100.0, "s/m")
+
+    def time_limit(self, straight_line_m: float) -> float:
+        """[s] simulated time allowed for a mission of ``straight_line_m`` metres."""
+        return self.time_limit_s + self.time_per_metre * straight_line_m
+
+
+@dataclass(frozen=True)
+class CorruptionConfig:
+    """Segmentation corrupted on purpose (the robustness table).
+
+    Attributes:
+        flip_fraction: share of pixels whose class is replaced by a uniformly random other class, [0, 1].
+        blur_px: [px] class boundaries smeared: each pixel within this many pixels of a boundary takes
+            the class of a random pixel within that radius (0 = off), [0, 50].
+        seed: random stream of the corruption.
+    """
+
+    flip_fraction: float = 0.0
+    blur_px: int = 0
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        _check("flip_fraction", self.flip_fraction, 0.0, 1.0)
+        _check("blur_px", self.blur_px, 0, 50, "px")
+
+    @property
+    def active(self) -> bool:
+        return self.flip_fraction > 0 or self.blur_px > 0
+
+    def label(self) -> str:
+        parts = []
+        if self.flip_fraction > 0:
+            parts.append(f"flip {100 * self.flip_fraction:.0f}%")
+        if self.blur_px > 0:
+            parts.append(f"blur {self.blur_px} px")
+        return ", ".join(parts) or "clean"
+
+
+@dataclass(frozen=True)
+class MethodConfig:
+    """What differs between the compared methods, and what they share (inflation, controller, map sizes).
+
+    Attributes:
+        inflation_radius: [m] Nav2 inflation for every costmap method (the paper's 0.8 m).
+        cost_scaling_factor: [1/m] Nav2's exponential decay.
+        map_size: [m] side of the robot-centred LiDAR ESDF and fused windows.
+        resolution: [m] costmap cell (the paper's 5 cm).
+        sample_fraction: Gaussian samples for "ours" (0 = means only); set per method by ``make_method``.
+        front_depth: [m] depth of the front region F (GSplat ESDF), [0.25, 10].
+        front_width: [m] its width (the paper's 8 m).
+        gsplat_iterations: optimisation iterations per GSplat update (fixed, so trials are deterministic;
+            one keyframe per iteration).
+        mppi_batch_size: MPPI rollouts per cycle.
+        segmentation: segmentation backend for "ours" ("color": weight-free; "clipseg" needs weights).
+        corruption: segmentation corruption (robustness table).
+    """
+
+    inflation_radius: float = 0.8
+    cost_scaling_factor: float = 3.0
+    map_size: float = 20.0
+    resolution: float = 0.05
+    sample_fraction: float = 1.0
+    front_depth: float = 4.0
+    front_width: float = 8.0
+    gsplat_iterations: int = 1
+    mppi_batch_size: int = 2000
+    segmentation: str = "color"
+    corruption: CorruptionConfig = field(default_factory=CorruptionConfig)
+
+    def __post_init__(self) -> None:
+        _check("inflation_radius", self.inflation_radius, 0.0, 5.0, "m")
+        _check("cost_scaling_factor", self.cost_scaling_factor, 0.0, 100.0, "1/m")
+        _check("map_size", self.map_size, 5.0, 200.0, "m")
+        _check("resolution", self.resolution, 0.01, 0.5, "m")
+        _check("sample_fraction", self.sample_fraction, 0.0, 1.0)
+        _check("front_depth", self.front_depth, 0.25, 10.0, "m")
+        _check("front_width", self.front_width, 1.0, 20.0, "m")
+        _check("gsplat_iterations", self.gsplat_iterations, 0, 50)
+        _check("mppi_batch_size", self.mppi_batch_size, 16, 100000)
+        if self.segmentation not in ("color", "clipseg"):
+            raise ValueError(f"segmentation must be one of ('color', 'clipseg'), got {self.segmentation!r}")
+
+
+@dataclass(frozen=True)
+class BenchConfig:
+    """One benchmark run: robot, timing, trial rules and the shared method settings."""
+
+    robot: str = "ghost"
+    timing: TimingConfig = field(default_factory=TimingConfig)
+    trial: TrialConfig = field(default_factory=TrialConfig)
+    method: MethodConfig = field(default_factory=MethodConfig)

@@ -51,13 +51,19 @@ def box_label_image(cam: CameraModel, T_cam_lidar: np.ndarray) -> np.ndarray:
     return lab
 
 
-def write_scene(folder: Path, inverted: bool = False, behind: bool = False, seed: int = 0) -> dict[str, Path]:
-    """Write points.npy, image.png, labels.png, costs.yaml, calib.yaml, config.yaml into ``folder``."""
+def write_scene(folder: Path, inverted: bool = False, behind: bool = False, seed: int = 0,
+                T_base_lidar: np.ndarray | None = None) -> dict[str, Path]:
+    """Write points.npy, image.png, labels.png, costs.yaml, calib.yaml, config.yaml into ``folder``.
+
+    The scene is built in the base frame (x forward, z up, the LiDAR 1 m up at the origin). With
+    ``T_base_lidar`` the points are stored in that LiDAR frame and the calibration says so."""
     folder.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(seed)
     pts = scene_points(rng)
     if behind:
         pts = pts * np.array([-1.0, 1.0, 1.0], np.float32)
+    T_bl = np.eye(4) if T_base_lidar is None else np.asarray(T_base_lidar, dtype=np.float64)
+    pts = apply(invert(T_bl), pts.astype(np.float64)).astype(np.float32)  # base -> LiDAR frame
     cam = camera()
     np.save(folder / "points.npy", pts)
     lab = box_label_image(cam, T_CAM_LIDAR)
@@ -65,8 +71,9 @@ def write_scene(folder: Path, inverted: bool = False, behind: bool = False, seed
     cv2.imwrite(str(folder / "image.png"), img[:, :, ::-1])
     cv2.imwrite(str(folder / "labels.png"), lab)
     (folder / "costs.yaml").write_text("1: 0.0  # ground\n2: 1.0  # box\n")
-    T = invert(T_CAM_LIDAR) if inverted else T_CAM_LIDAR
-    write_calib_yaml(folder / "calib.yaml", FrameCalib(cam, T, np.eye(4), LIDAR_HEIGHT))
+    T = T_CAM_LIDAR @ T_bl  # T_CAM_LIDAR is the camera relative to the scene's base frame
+    T = invert(T) if inverted else T
+    write_calib_yaml(folder / "calib.yaml", FrameCalib(cam, T, T_bl, LIDAR_HEIGHT if T_base_lidar is None else None))
     (folder / "config.yaml").write_text(
         "mapper: {backend: projected}\nlidar_esdf: {size_x: 20.0, size_y: 20.0}\nfusion: {window_size: 16.0}\n"
     )

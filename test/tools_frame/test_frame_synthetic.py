@@ -173,3 +173,25 @@ def test_config_from_the_nodes_params_files(tmp_path):
     (tmp_path / "params.yaml").write_text(yaml.safe_dump(doc))
     with pytest.raises(ValueError, match="unknown parameter 'size_q'"):
         load_pipeline_config(tmp_path / "params.yaml")
+
+
+def test_outputs_are_in_the_base_frame(tmp_path):
+    """An Ouster-style LiDAR (x backwards, mounted 0.4 m up and 0.2 m back): with T_base_lidar in the
+    calibration, the same scene gives the same grids and points in the base frame."""
+    from splatblox_ros.core.transforms import make_transform, rot_z
+
+    ref = write_scene(tmp_path / "ref")
+    T_base_lidar = make_transform(rot_z(np.pi), (-0.2, 0.0, 0.4))
+    ous = write_scene(tmp_path / "ous", T_base_lidar=T_base_lidar)
+    assert main(frame_args(ref, tmp_path / "o_ref", "--front-depth", "8")) == 0
+    assert main(frame_args(ous, tmp_path / "o_ous", "--front-depth", "8")) == 0
+    p_ref = np.load(tmp_path / "o_ref" / "point_costs.npy")
+    p_ous = np.load(tmp_path / "o_ous" / "point_costs.npy")
+    np.testing.assert_allclose(p_ous[:, :3], p_ref[:, :3], atol=1e-4)
+    np.testing.assert_array_equal(p_ous[:, 3:], p_ref[:, 3:])
+    box_xy = np.array([[BOX_LO[0] + 0.1, 0.0], [0.5 * (BOX_LO[0] + BOX_HI[0]), 0.3]])
+    for name in ("gsplat_esdf", "fused_esdf"):
+        g = _grid(tmp_path / "o_ous" / f"{name}.npz")
+        assert (g.sample(box_xy) <= 0).all(), name
+        assert (g.sample(np.array([[3.0, 0.0]])) > 0.5).all(), name
+    assert (_grid(tmp_path / "o_ous" / "lidar_esdf.npz").sample(np.array([[BOX_LO[0] + 0.02, 0.0]])) <= 0).all()

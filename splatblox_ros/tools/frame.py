@@ -571,7 +571,7 @@ def grids_image(result: FrameResult, cfg: PipelineConfig) -> np.ndarray:
 
 
 def _save_grid(path: Path, grid: Grid2D, key: str = "distance") -> None:
-    np.savez_compressed(path, **{key: grid.data}, origin=np.asarray(grid.origin, np.float64),
+    np.savez(path, **{key: grid.data}, origin=np.asarray(grid.origin, np.float64),
                         resolution=np.float64(grid.resolution), z=np.float64(grid.z), frame="base")
 
 

@@ -27,12 +27,12 @@ def tokenizer():
     return testing.byte_level_tokenizer()
 
 
-def _segmenter(tokenizer, prompt_set="default", min_score=0.3, seed=0):
+def _segmenter(tokenizer, prompt_set="default", min_score=0.3, seed=0, input_size=SIZE):
     cfg = SegmentationConfig(prompt_set=prompt_set, min_score=min_score)
     cop = np.array([cfg.classes.index(c) for c in cfg.prompts.classes])
     model = testing.random_model(testing.tiny_config(image_size=SIZE), seed=seed)
     seg = ClipSegSegmenter(
-        model, tokenizer, cfg.prompts, CostTable(cfg.classes), cop, min_score=min_score, input_size=SIZE
+        model, tokenizer, cfg.prompts, CostTable(cfg.classes), cop, min_score=min_score, input_size=input_size
     )
     return seg, cfg
 
@@ -73,9 +73,10 @@ def test_one_encoder_pass_for_fourteen_prompts(tokenizer):
     assert out.score.shape == (48, 80)
 
 
-def test_logits_equal_the_unmodified_model_batched_per_prompt(tokenizer):
+@pytest.mark.parametrize("input_size", [SIZE, 96])  # 96: the position embeddings get interpolated, as at 352 for rd64
+def test_logits_equal_the_unmodified_model_batched_per_prompt(tokenizer, input_size):
     """The one-pass path (cut encoder, expanded hidden states) equals HF's forward with the image repeated."""
-    seg, _ = _segmenter(tokenizer)
+    seg, _ = _segmenter(tokenizer, input_size=input_size)
     reference = testing.random_model(testing.tiny_config(image_size=SIZE), seed=0)  # same weights, not cut
     rgb = _image(40, 72)
     px = seg.preprocess(rgb)
@@ -88,6 +89,7 @@ def test_logits_equal_the_unmodified_model_batched_per_prompt(tokenizer):
         )
     assert len(seg._vision.encoder.layers) == 3 < len(reference.clip.vision_model.encoder.layers)
     torch.testing.assert_close(seg.text_embeddings, ref_text)
+    assert ref.shape == (14, input_size, input_size)
     torch.testing.assert_close(seg.logits(rgb), ref, rtol=1e-5, atol=1e-5)
 
 

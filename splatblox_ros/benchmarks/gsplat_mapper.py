@@ -91,3 +91,107 @@ def _update_projected():
     ground = FlatGround(0.0)
     return (lambda: m.update(scan, 10, T_odom_base, img, cam, T_odom_cam)), (
         lambda: cost_volume_esdf(pts, c, o, T_odom_base, ground, m.trav))
+
+
+# --------------------------------------------------------------------------------------------
+# Whole updates on the simulated S4 scene with a 100k-Gaussian map (the paper's budget).
+
+_S4_CACHE: dict = {}
+
+
+def _s4_frames(n_frames: int = 16):
+    """Simulated S4 frames at poses around the start: (points_odom, cost image, T_odom_base, T_odom_cam)."""
+    if "frames" in _S4_CACHE:
+        return _S4_CACHE["frames"], _S4_CACHE["camera"]
+    from splatblox_ros.core.robot import load_robot
+    from splatblox_ros.core.transforms import apply
+    from splatblox_ros.sim import CLASS_TABLE, SKY_ID
+    from splatblox_ros.sim.scenarios import make_scenario
+
+    robot = load_robot("ghost")
+    sc = make_scenario("S4", 0, robot)
+    w, cam = sc.world, robot.camera_model()
+    x0, y0, _ = sc.start
+    rng = np.random.default_rng(0)
+    frames = []
+    for k in range(n_frames):
+        w.place_robot(robot, x0 + 0.25 * k, y0 + rng.uniform(-1.0, 1.0), rng.uniform(-0.6, 0.6))
+        scan = w.lidar_scan(w.T_odom_lidar, k * 100_000_000)
+        pts = np.stack([scan["x"], scan["y"], scan["z"]], -1).reshape(-1, 3)
+        pts = apply(w.T_odom_lidar, pts[np.isfinite(pts).all(axis=1)]).astype(np.float32)
+        fr = w.render(cam, w.T_odom_camera, k * 100_000_000)
+        cost = CLASS_TABLE.cost[fr.class_id].astype(np.float32)
+        cost[fr.class_id == SKY_ID] = np.nan
+        frames.append((pts, cost, w.T_odom_base.copy(), w.T_odom_camera.copy()))
+    _S4_CACHE["frames"], _S4_CACHE["camera"] = frames, cam
+    return frames, cam
+
+
+def _s4_mapper():
+    """A TraversabilityMapper on the gsplat backend whose map holds 100k Gaussians (built once per process)."""
+    if "mapper" in _S4_CACHE:
+        return _S4_CACHE["mapper"]
+    from splatblox_ros.core.gsplat import GSplatConfig
+    from splatblox_ros.core.traversability.pipeline import MapperConfig, TraversabilityMapper
+    from splatblox_ros.core.traversability.volume import make_cost_volume
+
+    frames, cam = _s4_frames()
+    # The node's YAML settings, with a finer spawn voxel so a few frames fill the 100k budget.
+    gs = GSplatConfig(max_gaussians=N_GAUSSIANS, spawn_resolution=0.03, update_budget_s=0.2, max_iterations=10)
+    m = TraversabilityMapper(make_cost_volume("gsplat", gs), MapperConfig(backend="gsplat"))
+    k = 0
+    while m.volume.size < N_GAUSSIANS and k < 6 * len(frames):
+        pts, cost, T_base, T_cam = frames[k % len(frames)]
+        m.volume.integrate(pts + np.float32(0.013 * (k // len(frames))), k, cost, cam, T_cam)  # shift: new voxels
+        k += 1
+    _S4_CACHE["mapper"] = m
+    return m
+
+
+def _next_frame():
+    frames, cam = _s4_frames()
+    i = _S4_CACHE.get("i", 0)
+    _S4_CACHE["i"] = i + 1
+    return frames[i % len(frames)], cam
+
+
+@benchmark("gsplat_mapper.update_100k_gaussians",
+           reference="the grid + ESDF stage alone (cost_volume_esdf on the same sampled points)", target_ms=500.0,
+           repeats=5, warmup=1)
+def _update_100k():
+    from splatblox_ros.core.traversability import cost_volume_esdf
+
+    m = _s4_mapper()
+
+    def run():
+        (pts, cost, T_base, T_cam), cam = _next_frame()
+        up = m.update(pts, 0, T_base, cost, cam, T_cam)
+        _S4_CACHE.setdefault("timings", []).append(up.timings_ms)
+        return up
+
+    (pts, _, T_base, _), _ = _next_frame()
+    xyz, c, o = m.volume.sample_points(1.0)
+    ground = m.estimate_ground(pts, T_base)
+    return run, (lambda: cost_volume_esdf(xyz, c, o, T_base, ground, m.trav))
+
+
+@benchmark("gsplat_mapper.grid_esdf_100k_gaussians",
+           reference="scipy.ndimage.distance_transform_edt on the same front grid's lethal mask", target_ms=100.0,
+           repeats=10)
+def _grid_esdf_100k():
+    from scipy import ndimage
+
+    from splatblox_ros.core.traversability import cost_volume_esdf
+
+    m = _s4_mapper()
+    (pts, _, T_base, _), _ = _next_frame()
+    xyz, c, o = m.volume.sample_points(1.0)
+    ground = m.estimate_ground(pts, T_base)
+    lethal = np.nan_to_num(cost_volume_esdf(xyz, c, o, T_base, ground, m.trav).cost.data) >= m.trav.lethal_threshold
+    return (lambda: cost_volume_esdf(xyz, c, o, T_base, ground, m.trav)), (lambda: ndimage.distance_transform_edt(~lethal))
+
+
+def s4_stage_medians() -> dict[str, float]:
+    """Median per-stage times [ms] of the ``update_100k_gaussians`` runs so far (for the report)."""
+    rows = _S4_CACHE.get("timings", [])
+    return {k: float(np.median([r[k] for r in rows])) for k in rows[0]} if rows else {}

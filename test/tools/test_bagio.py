@@ -438,10 +438,10 @@ def test_damaged_compressed_chunk_is_detected_by_every_reader(tmp_path: Path, co
     assert [m.data for m in got] == [serialize(m) for _t, m, _s in items[: len(got)]]
     # the libraries fail too (the stream's own checksum), instead of returning altered bytes
     expected = [serialize(m) for _t, m, _s in items]
-    with pytest.raises(Exception), Reader(bad / "bad.mcap") as reader:  # noqa: B017, PT011
+    with pytest.raises(Exception, match=r"(?i)checksum|corrupt"), Reader(bad / "bad.mcap") as reader:
         for i, (_conn, _t, raw) in enumerate(reader.messages()):
             assert bytes(raw) == expected[i]
-    with pytest.raises(Exception), (bad / "bad.mcap").open("rb") as f:  # noqa: B017, PT011
+    with pytest.raises(Exception, match=r"(?i)checksum|corrupt"), (bad / "bad.mcap").open("rb") as f:
         for i, (_s, _c, message) in enumerate(make_reader(f).iter_messages()):
             assert message.data == expected[i]
 

@@ -8,6 +8,7 @@ lidar_esdf:
     tf_window_s: 10.0                  # [s] odometry history kept for pose lookups
     tf_tolerance_s: 0.06               # [s] how far past the newest odometry a lookup may reach
     pending_timeout_s: 0.5             # [s] a scan whose stamp has no pose yet waits this long, then is dropped
+    publish_size: 20.0                 # [m] side of the robot-centred window published (0: the whole map)
     inflation_radius: 0.8              # [m] Nav2 inflation radius of lidar_esdf/costmap (the paper: 0.8 m)
     cost_scaling_factor: 3.0           # [1/m] Nav2 exponential cost decay
     esdf.size_x: 40.0                  # [m] rolling window extent along x (odom)

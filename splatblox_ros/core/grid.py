@@ -83,5 +83,18 @@ class Grid2D:
         out[inside] = self.data[row[inside], col[inside]]
         return out
 
+    def crop(self, centre_xy, size_x: float, size_y: float) -> Grid2D:
+        """The part of the grid within a ``size_x`` x ``size_y`` m window centred on ``centre_xy``
+        (same lattice, clipped to the grid; a view-free copy)."""
+        half_c = int(round(size_x / self.resolution / 2))
+        half_r = int(round(size_y / self.resolution / 2))
+        row, col, _ = self.index_of(np.asarray([centre_xy[:2]], dtype=np.float64))
+        r0, r1 = max(0, int(row[0]) - half_r), min(self.rows, int(row[0]) + half_r)
+        c0, c1 = max(0, int(col[0]) - half_c), min(self.cols, int(col[0]) + half_c)
+        if r1 <= r0 or c1 <= c0:
+            raise ValueError(f"crop window at {tuple(centre_xy[:2])} lies outside the grid")
+        origin = (self.origin[0] + c0 * self.resolution, self.origin[1] + r0 * self.resolution)
+        return Grid2D(self.data[r0:r1, c0:c1].copy(), origin, self.resolution, self.z)
+
     def copy(self) -> Grid2D:
         return Grid2D(self.data.copy(), self.origin, self.resolution, self.z)

@@ -63,6 +63,9 @@ class LidarEsdfNode(Node):
         infl = float(self.declare_parameter("inflation_radius", 0.8).value)
         k = float(self.declare_parameter("cost_scaling_factor", 3.0).value)
         self._pending_timeout_s = float(self.declare_parameter("pending_timeout_s", 0.5).value)
+        self._publish_size = float(self.declare_parameter("publish_size", 20.0).value)
+        if not 0.0 <= self._publish_size <= 1000.0:
+            raise ParameterError(f"parameter 'publish_size' must be in [0, 1000] m (0: the whole map), got {self._publish_size}")
         if not 0.0 <= self._pending_timeout_s <= 10.0:
             raise ParameterError(f"parameter 'pending_timeout_s' must be in [0, 10] s, got {self._pending_timeout_s}")
         try:
@@ -173,6 +176,11 @@ class LidarEsdfNode(Node):
         t0 = time.perf_counter()
         esdf = self._mapper.esdf()
         self._diag.timing("esdf", (time.perf_counter() - t0) * 1e3)
+        if self._publish_size > 0:
+            # the map stays 360 deg and large; what goes on the wire is the robot-centred window that
+            # consumers (fusion, follower) use: a 40 m map is 10 MB per slice, the 20 m window 2.5 MB
+            centre = self._tf.lookup(self._tf.fixed_frame, self._tf.base_frame, stamp_ns)[:2, 3]
+            esdf = esdf.crop(centre, self._publish_size, self._publish_size)
         header = make_header(self._tf.fixed_frame, stamp_ns)
         if want_esdf:
             self._pub_esdf.publish(esdf_to_cloud(esdf, header))

@@ -100,3 +100,16 @@ def test_grid_indexing():
     row, col, inside = g.index_of(xy)
     assert inside.tolist() == [True, True, False] and (row[1], col[1]) == (0, 0)
     assert abs(vals[0] - (1.0 - 30.0)) < 0.06 * 11 and np.isnan(vals[2])
+
+
+def test_grid_crop_keeps_the_lattice_and_clips():
+    g = Grid2D.centred((0.0, 0.0), 40.0, 40.0, 0.05)
+    X, Y = g.cell_centres()
+    g.data[:] = X + 100 * Y
+    c = g.crop((3.0, -2.0), 20.0, 20.0)
+    assert c.shape == (400, 400)
+    np.testing.assert_allclose(c.sample(np.array([[3.0, -2.0]])), g.sample(np.array([[3.0, -2.0]])))
+    edge = g.crop((19.0, 0.0), 20.0, 20.0)  # clipped at the map border
+    assert edge.cols < 400 and edge.xs()[-1] == pytest.approx(g.xs()[-1])
+    with pytest.raises(ValueError, match="outside"):
+        g.crop((500.0, 0.0), 2.0, 2.0)

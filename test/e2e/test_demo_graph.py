@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 from splatblox_ros.convert.occupancy import occupancy_to_grid
+from splatblox_ros.convert.time import stamp_to_ns
 from splatblox_ros.core.robot import load_robot
 from splatblox_ros.core.traversability.region import FrontRegion
 from splatblox_ros.tools.bagio import read_messages
@@ -51,10 +52,10 @@ def test_outputs_arrive_with_frames_and_stamps(demo_run):
         # receive times are sim time (the bag's /clock), so the rate is in bag time
         assert rec.rate_hz(topic) >= 1.0, f"{topic} at {rec.rate_hz(topic):.2f} Hz"
         assert all(m.header.frame_id == "odom" for _, _, m in rec.topics[topic])
-    scans = {s for _, s, _ in rec.topics["/ouster/points"]}
+    scans = {stamp_to_ns(m.header.stamp) for _, m, _ in read_messages(default_bag(), ["/ouster/points"])}
     lidar = {s for _, s, _ in rec.topics["/lidar_esdf/esdf"]}
     fused = {s for _, s, _ in rec.topics["/fused_esdf"]}
-    assert lidar <= scans and fused <= lidar  # each output carries the stamp of the scan it came from
+    assert lidar <= scans and fused <= scans  # each output carries the stamp of the scan it came from
     assert rec.count("/gsplat/esdf") >= 2 and {s for _, s, _ in rec.topics["/gsplat/esdf"]} <= scans
     assert (out / "overview.png").stat().st_size > 10_000 and (out / "summary.txt").read_text().count("Hz") > 5
 

@@ -162,13 +162,18 @@ def cell_costs(rows: np.ndarray, cols: np.ndarray, cost: np.ndarray, weight: np.
     Returns:
         [rows, cols] float32.
     """
+    flat = np.asarray(rows, dtype=np.intp) * shape[1] + np.asarray(cols, dtype=np.intp)
+    return _cell_costs_flat(flat, np.asarray(weight) * np.asarray(cost), shape)
+
+
+def _cell_costs_flat(flat: np.ndarray, weighted_cost: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """Per-cell maximum of ``weighted_cost`` [M] at flat cell indices [M]; NaN for cells without points."""
     n = shape[0] * shape[1]
-    flat = rows * shape[1] + cols
-    peak = np.full(n, np.nan, dtype=np.float64)
+    peak = np.full(n, np.nan, dtype=np.float32)
     seen = np.bincount(flat, minlength=n) > 0
     peak[seen] = 0.0
-    np.maximum.at(peak, flat, weight * cost)
-    return peak.reshape(shape).astype(np.float32)
+    np.maximum.at(peak, flat, weighted_cost.astype(np.float32))
+    return peak.reshape(shape)
 
 
 def opacity_weight(opacity: np.ndarray, full_opacity: float) -> np.ndarray:
@@ -204,9 +209,9 @@ def cost_volume_esdf(xyz_odom: np.ndarray, cost: np.ndarray, opacity: np.ndarray
     Returns:
         :class:`TraversabilityGrids` on an axis-aligned odom grid covering F.
     """
-    xyz = np.asarray(xyz_odom).reshape(-1, 3)
-    cost = np.asarray(cost).reshape(-1)
-    opacity = np.asarray(opacity).reshape(-1)
+    xyz = np.asarray(xyz_odom, dtype=np.float32).reshape(-1, 3)
+    cost = np.asarray(cost, dtype=np.float32).reshape(-1)
+    opacity = np.asarray(opacity, dtype=np.float32).reshape(-1)
     if not (len(xyz) == len(cost) == len(opacity)):
         raise ValueError(f"xyz, cost and opacity must have the same length, got {len(xyz)}, {len(cost)}, {len(opacity)}")
     region = cfg.region
@@ -217,22 +222,24 @@ def cost_volume_esdf(xyz_odom: np.ndarray, cost: np.ndarray, opacity: np.ndarray
     if not np.isfinite(z_slice):  # no ground known under the robot: the slice at the base height
         z_slice = float(np.asarray(T_odom_base)[2, 3])
 
-    # Cheap box test on the raw columns first (NaN compares False), then the exact work on the few left.
-    half = 0.5 * cfg.resolution
-    x0, y0 = grid.origin[0] - half, grid.origin[1] - half
-    x1, y1 = x0 + grid.cols * cfg.resolution, y0 + grid.rows * cfg.resolution
-    x, y = xyz[:, 0], xyz[:, 1]
-    idx = np.flatnonzero((x >= x0) & (x < x1) & (y >= y0) & (y < y1) & (opacity >= cfg.min_opacity))
-    sub = xyz[idx].astype(np.float64)
-    row, col, inside = grid.index_of(sub[:, :2])
-    c_sub = cost[idx].astype(np.float64)
-    ok = inside & np.isfinite(c_sub) & np.isfinite(sub[:, 2])
-    h = sub[:, 2] - ground.height_at(sub[:, :2])
-    ok &= (h >= cfg.height_min) & (h <= cfg.height_max)  # NaN ground drops the point
-    row, col, c_sub = row[ok], col[ok], c_sub[ok]
-    w = opacity_weight(np.clip(opacity[idx][ok], 0.0, 1.0), cfg.full_opacity)
-    c_cell = cell_costs(row, col, np.clip(c_sub, 0.0, 1.0), w, grid.shape)
-    n_used = int(ok.sum())
+    # Bin in float32 with one combined mask and one compaction (the volume holds ~10^6 points).
+    res = cfg.resolution
+    x0, y0 = grid.origin[0] - 0.5 * res, grid.origin[1] - 0.5 * res
+    colf = (xyz[:, 0] - np.float32(x0)) * np.float32(1.0 / res)
+    rowf = (xyz[:, 1] - np.float32(y0)) * np.float32(1.0 / res)
+    keep = (colf >= 0) & (colf < grid.cols) & (rowf >= 0) & (rowf < grid.rows)  # NaN compares False
+    keep &= (opacity >= cfg.min_opacity) & np.isfinite(cost)
+    idx = np.flatnonzero(keep)
+    flat = rowf[idx].astype(np.intp) * grid.cols + colf[idx].astype(np.intp)
+    # Ground once per cell (at its centre), not per point: a few thousand lookups instead of ~10^6.
+    X, Y = grid.cell_centres()
+    ground_cells = ground.height_at(np.stack([X.ravel(), Y.ravel()], axis=1)).astype(np.float32)
+    h = xyz[idx, 2] - ground_cells[flat]
+    band = (h >= cfg.height_min) & (h <= cfg.height_max)  # NaN ground or z drops the point
+    flat, idx = flat[band], idx[band]
+    w = opacity_weight(np.clip(opacity[idx], 0.0, 1.0), cfg.full_opacity)
+    c_cell = _cell_costs_flat(flat, np.clip(cost[idx], 0.0, 1.0) * w, grid.shape)
+    n_used = len(idx)
     c_cell = fill_holes(c_cell, int(round(cfg.fill_holes / cfg.resolution)))
     lethal = c_cell >= cfg.lethal_threshold  # NaN compares False: unknown is never an obstacle
     d_geo = signed_distance_to_lethal(lethal, cfg.resolution, cfg.edt_backend)

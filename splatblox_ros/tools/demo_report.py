@@ -145,17 +145,19 @@ def write_report(rec: Recording, robot: RobotConfig, out: Path, rate: float = 1.
                   f"(blocked in fused but free in LiDAR: mean {a.mean():.2f} m^2)"]
     else:
         lines += ["", "no pair of fused and LiDAR costmaps with the same stamp was recorded"]
-    # the frame to draw: the last fused update that had a GSplat ESDF behind it
-    gs = rec.topics.get("/gsplat/esdf", [])
+    # the frame to draw: where the fusion changed the most (the largest front area freed), else the
+    # first fused update after the newest GSplat ESDF
     fused = rec.topics.get("/fused_esdf", [])
     if fused:
-        s_draw = fused[-1][1]
-        if gs:
-            s_gs = gs[-1][1]
-            after = [s for _, s, _ in fused if s >= s_gs]
-            s_draw = after[0] if after else s_draw
+        best = max(freed_front, key=lambda x: x[1], default=None)
+        if best is not None and best[1] > 0:
+            s_draw, why = best[0], "largest front area freed by the fusion"
+        else:
+            gs = rec.topics.get("/gsplat/esdf", [])
+            after = [s for _, s, _ in fused if gs and s >= gs[-1][1]]
+            s_draw, why = (after[0] if after else fused[-1][1]), "newest GSplat ESDF"
         _draw(rec, robot, region, s_draw, out, plt)
-        lines += ["", f"figures drawn at stamp {s_draw / 1e9:.2f} s: overview.png"]
+        lines += ["", f"figures drawn at stamp {s_draw / 1e9:.2f} s ({why}): overview.png"]
     text = "\n".join(lines) + "\n"
     (out / "summary.txt").write_text(text)
     return text

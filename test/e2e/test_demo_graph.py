@@ -15,6 +15,7 @@ import sys
 import numpy as np
 import pytest
 
+from splatblox_ros.convert.esdf import esdf_from_cloud
 from splatblox_ros.convert.occupancy import occupancy_to_grid
 from splatblox_ros.convert.time import stamp_to_ns
 from splatblox_ros.core.robot import load_robot
@@ -68,30 +69,33 @@ def test_pliable_crossing_is_traversable_only_in_the_fused_costmap(demo_run):
     region = FrontRegion()
     fused = rec.by_stamp("/fused_costmap")
     lidar = rec.by_stamp("/lidar_esdf/costmap")
-    gs_stamps = sorted(s for _, s, _ in rec.topics.get("/gsplat/esdf", []))
-    checked = []
+    gsplat = rec.topics.get("/gsplat/esdf", [])
+    assert gsplat, "no GSplat ESDF was published"
+    pliable_stats, rigid_stats = [], []
     for s in sorted(set(fused) & set(lidar)):
-        if not gs_stamps or s < gs_stamps[0]:
-            continue  # before the first GSplat ESDF the fusion is LiDAR-only by design
+        hit = rec.nearest("/gsplat/esdf", s, before=True)
+        if hit is None or s - hit[0] > 1.5e9:
+            continue  # no recent GSplat ESDF: the fusion is LiDAR-only there by design
         T = tf.lookup("odom", "base_link", s)
         fg, lg = occupancy_to_grid(fused[s]), occupancy_to_grid(lidar[s])
         X, Y = fg.cell_centres()
         xy = np.stack([X.ravel(), Y.ravel()], 1)
         gt = truth.sample(xy, fill=-1).reshape(fg.shape)
         lv = lg.sample(xy, fill=-1).reshape(fg.shape)
-        front = region.grid_mask(fg, T)
-        pliable = front & (gt == 50) & (fg.data >= 0) & (lv >= 0)
-        rigid = front & (gt == 100) & (fg.data >= 0) & (lv >= 0)
-        if pliable.sum() < 50 or rigid.sum() < 20:
-            continue
-        checked.append((
-            np.mean(lv[pliable] >= OCC_BLOCKED),  # LiDAR: the vegetation blocks
-            np.mean(fg.data[pliable] < OCC_BLOCKED),  # fused: it is traversable
-            np.mean(fg.data[rigid] >= OCC_BLOCKED),  # rigid: blocked in both
-            np.mean(lv[rigid] >= OCC_BLOCKED),
-        ))
-    assert checked, "no fused costmap with both pliable and rigid ground truth in the front region"
-    lidar_blocks, fused_frees, fused_rigid, lidar_rigid = np.array(checked).T
+        seen_by_camera = np.isfinite(esdf_from_cloud(hit[1]).sample(xy)).reshape(fg.shape)
+        front = region.grid_mask(fg, T) & (fg.data >= 0) & (lv >= 0)
+        pliable = front & (gt == 50) & seen_by_camera
+        rigid = front & (gt == 100)
+        if pliable.sum() >= 50:
+            pliable_stats.append((np.mean(lv[pliable] >= OCC_BLOCKED), np.mean(fg.data[pliable] < OCC_BLOCKED)))
+        if rigid.sum() >= 20:
+            rigid_stats.append((np.mean(fg.data[rigid] >= OCC_BLOCKED), np.mean(lv[rigid] >= OCC_BLOCKED)))
+    assert pliable_stats, "no fused costmap whose front region holds camera-observed pliable vegetation"
+    assert rigid_stats, "no fused costmap whose front region holds rigid objects"
+    lidar_blocks, fused_frees = np.array(pliable_stats).T
+    fused_rigid, lidar_rigid = np.array(rigid_stats).T
+    # where the camera has seen the pliable crossing, the LiDAR costmap blocks it and the fused one does not
     assert np.median(lidar_blocks) >= 0.6, f"LiDAR should block the vegetation: {lidar_blocks}"
     assert np.median(fused_frees) >= 0.6, f"fused should pass the vegetation: {fused_frees}"
+    # rigid objects stay blocked in both
     assert np.median(fused_rigid) >= 0.8 and np.median(lidar_rigid) >= 0.8, (fused_rigid, lidar_rigid)

@@ -60,6 +60,7 @@ class RecordOptions:
     queue_depth: history depth of each subscription [messages, >= 1]; deep, so bursts are not dropped.
     discovery_period_s: how often the graph is polled for new topics [s, > 0].
     storage: 'mcap' (default) or 'sqlite3'.
+    compression: MCAP chunk compression 'zstd' | 'lz4' | 'none'; None = the writer's default (zstd for MCAP).
     overwrite: replace an existing output bag.
     progress: print status lines (stderr).
     progress_interval_s: seconds between status lines when the stream is not a TTY [s, > 0].
@@ -72,6 +73,7 @@ class RecordOptions:
     queue_depth: int = 1000
     discovery_period_s: float = 0.2
     storage: str = "mcap"
+    compression: str | None = None
     overwrite: bool = False
     progress: bool = True
     progress_interval_s: float = 5.0
@@ -223,7 +225,7 @@ def record(
     opts = options or RecordOptions()
     stop = stop or threading.Event()
     stream = stream or sys.stderr
-    writer = BagWriter(out, storage=opts.storage, overwrite=opts.overwrite)
+    writer = BagWriter(out, storage=opts.storage, overwrite=opts.overwrite, compression=opts.compression)
     node = rclpy.create_node(NODE_NAME, context=context)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
@@ -347,6 +349,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--discovery-period", type=float, default=0.2, metavar="S", help="graph polling period (default 0.2 s)"
     )
     p.add_argument("--storage", choices=("mcap", "sqlite3"), default="mcap", help="storage format (default mcap)")
+    p.add_argument("--compression", choices=("zstd", "lz4", "none"), default=None,
+                   help="MCAP chunk compression (default zstd; sqlite3 bags are uncompressed)")
     p.add_argument("--overwrite", action="store_true", help="replace OUT if it exists")
     p.add_argument("--quiet", action="store_true", help="no status lines")
     p.add_argument(
@@ -371,6 +375,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             queue_depth=a.queue_depth,
             discovery_period_s=a.discovery_period,
             storage=a.storage,
+            compression=a.compression,
             overwrite=a.overwrite,
             progress=not a.quiet,
             progress_interval_s=a.progress_interval,

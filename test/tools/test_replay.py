@@ -253,3 +253,11 @@ def test_truncated_bag_plays_up_to_the_fault_then_exits_nonzero(sample_bag: Path
     recorded = {t: [m.data for m in read_bag(out, topics=[t])] for t in SAMPLE_TOPICS}
     for t in SAMPLE_TOPICS:
         assert recorded[t] == [m.data for m in readable if m.topic == t], t
+
+
+def test_record_compression_option_is_passed_to_the_writer(tmp_path):
+    from splatblox_ros.tools.record import RecordOptions, build_parser
+
+    a = build_parser().parse_args([str(tmp_path / "out"), "--topics", "/a", "--compression", "lz4"])
+    assert a.compression == "lz4"
+    assert RecordOptions(topics=("/a",), compression="none").compression == "none"

@@ -235,15 +235,19 @@ class GSplatMapperNode(Node):
         t0 = time.perf_counter()
         header = make_header(self._tf.fixed_frame, pair.scan_stamp_ns)
         self._pub_esdf.publish(esdf_to_cloud(up.grids.esdf, header))
-        if self._pub_cloud.get_subscription_count() > 0:
-            stride = max(1, -(-len(up.xyz) // self.io.cost_cloud_max_points))
-            self._pub_cloud.publish(xyz_to_cloud(up.xyz[::stride], header, cost=up.cost[::stride],
-                                                 opacity=up.opacity[::stride]))
-        if self._pub_render.get_subscription_count() > 0:
-            rendered = self._mapper.volume.render_cost(camera, T_odom_cam)
-            if rendered is not None:
-                self._pub_render.publish(array_to_image(np.ascontiguousarray(rendered, dtype=np.float32), "32FC1",
-                                                        pair.image.header))
+        try:  # the optional outputs: a failure there must not cost the ESDF or the node
+            if self._pub_cloud.get_subscription_count() > 0:
+                stride = max(1, -(-len(up.xyz) // self.io.cost_cloud_max_points))
+                self._pub_cloud.publish(xyz_to_cloud(up.xyz[::stride], header, cost=up.cost[::stride],
+                                                     opacity=up.opacity[::stride]))
+            if self._pub_render.get_subscription_count() > 0:
+                rendered = self._mapper.volume.render_cost(camera, T_odom_cam)
+                if rendered is not None:
+                    self._pub_render.publish(array_to_image(np.ascontiguousarray(rendered, dtype=np.float32), "32FC1",
+                                                            pair.image.header))
+        except (ConversionError, ValueError, RuntimeError) as exc:
+            self._diag.drop("optional_output_failed")
+            self._log.warn("optional_output_failed", f"cost cloud / rendered cost not published: {exc}")
         self._record(pair, up, 1e3 * (time.perf_counter() - t0))
 
     def _record(self, pair: Pair, up, publish_ms: float) -> None:

@@ -2,10 +2,12 @@
 
 CLIPSeg: the full default ``CLIPSegConfig`` (rd64 architecture, ~150 M parameters), randomly
 initialised (compute does not depend on the weights), at 352x352 on this machine's CPU threads.
-The reference is the ViT-B/16 vision encoder alone (all 12 layers) on one image: the floor any
-method that looks at the image at least once must pay. The paper's per-prompt batching runs that
-encoder once per prompt; the backend runs it once per frame (cut after the deepest layer the
-decoder reads) plus one batched decoder pass.
+The default config's vision encoder is a ViT-B/32; the published ``CIDAS/clipseg-rd64-refined``
+uses ViT-B/16 patches (4x the tokens) and a deeper upsampler, timed as ``*_refined``. The
+reference is the vision encoder alone (all 12 layers) on one image: the floor any method that
+looks at the image at least once must pay. The paper's per-prompt batching runs that encoder
+once per prompt; the backend runs it once per frame (cut after the deepest layer the decoder
+reads) plus one batched decoder pass.
 
 Colour backend: one 640x480 frame; reference: OpenCV's RGB -> HSV conversion of the same frame.
 """
@@ -29,8 +31,8 @@ def _frame(h: int, w: int) -> np.ndarray:
     return np.clip(127 + 90 * base + rng.normal(0, 12, (h, w, 3)), 0, 255).astype(np.uint8)
 
 
-@functools.lru_cache(maxsize=1)
-def _vision_reference():
+@functools.lru_cache(maxsize=2)
+def _vision_reference(refined: bool = False):
     """(run) the full 12-layer CLIPSeg vision encoder on one 352x352 image."""
     import torch
     from transformers.models.clipseg.modeling_clipseg import CLIPSegVisionModel
@@ -38,7 +40,7 @@ def _vision_reference():
     from splatblox_ros.core.segmentation import testing
 
     torch.manual_seed(1)
-    vision = CLIPSegVisionModel(testing.full_config().vision_config).eval()
+    vision = CLIPSegVisionModel(testing.full_config(refined).vision_config).eval()
     px = torch.randn(1, 3, _SIZE, _SIZE)
 
     def run():
@@ -48,46 +50,55 @@ def _vision_reference():
     return run
 
 
-def _segmenter(num_prompts: int):
+def _segmenter(num_prompts: int, refined: bool = False):
     from splatblox_ros.core.segmentation import CostTable, PromptSet, SegmentationConfig, testing
     from splatblox_ros.core.segmentation.clipseg import ClipSegSegmenter
 
     cfg = SegmentationConfig()
-    prompts = (
-        cfg.default
-        if num_prompts == 14
-        else PromptSet(cfg.default.prompts[:num_prompts], cfg.default.classes[:num_prompts])
-    )
+    d = cfg.default
+    prompts = d if num_prompts == len(d.prompts) else PromptSet(d.prompts[:num_prompts], d.classes[:num_prompts])
     cop = np.array([cfg.classes.index(c) for c in prompts.classes])
-    model = testing.random_model(testing.full_config())
+    model = testing.random_model(testing.full_config(refined))
     return ClipSegSegmenter(
         model, testing.byte_level_tokenizer(), prompts, CostTable(cfg.classes), cop, input_size=_SIZE
     )
 
 
+def _clipseg_case(num_prompts: int, refined: bool = False):
+    seg = _segmenter(num_prompts, refined)
+    rgb = _frame(_SIZE, _SIZE)
+    return (lambda: seg.segment(rgb)), _vision_reference(refined)
+
+
+_REF = "CLIPSeg vision encoder alone (12 layers), one 352x352 image, {}, random weights"
+
+
 @benchmark(
-    "segmentation.clipseg_1_prompt_352",
-    reference="CLIPSeg ViT-B/16 vision encoder alone (12 layers), one 352x352 image, default CLIPSegConfig, random weights",
-    repeats=7,
-    warmup=1,
+    "segmentation.clipseg_1_prompt_352", reference=_REF.format("default CLIPSegConfig (ViT-B/32)"), repeats=7, warmup=1
 )
 def _clipseg_one():
-    seg = _segmenter(1)
-    rgb = _frame(_SIZE, _SIZE)
-    return (lambda: seg.segment(rgb)), _vision_reference()
+    return _clipseg_case(1)
 
 
 @benchmark(
     "segmentation.clipseg_14_prompts_352",
-    reference="CLIPSeg ViT-B/16 vision encoder alone (12 layers), one 352x352 image, default CLIPSegConfig, random weights",
+    reference=_REF.format("default CLIPSegConfig (ViT-B/32)"),
     target_ms=600.0,
     repeats=7,
     warmup=1,
 )
 def _clipseg_fourteen():
-    seg = _segmenter(14)
-    rgb = _frame(_SIZE, _SIZE)
-    return (lambda: seg.segment(rgb)), _vision_reference()
+    return _clipseg_case(14)
+
+
+@benchmark(
+    "segmentation.clipseg_14_prompts_352_refined",
+    reference=_REF.format("rd64-refined architecture (ViT-B/16)"),
+    repeats=5,
+    warmup=1,
+)
+def _clipseg_fourteen_refined():
+    return _clipseg_case(14, refined=True)
 
 
 @benchmark(

@@ -93,6 +93,23 @@ def test_logits_equal_the_unmodified_model_batched_per_prompt(tokenizer, input_s
     torch.testing.assert_close(seg.logits(rgb), ref, rtol=1e-5, atol=1e-5)
 
 
+def test_logits_equal_hf_when_the_prompt_enters_a_deeper_decoder_layer(tokenizer):
+    """conditional_layer = 1: the decoder's first layer runs before FiLM, still prompt-independent."""
+    cfg = SegmentationConfig()
+    cop = np.array([cfg.classes.index(c) for c in cfg.prompts.classes])
+    conf = testing.tiny_config(image_size=SIZE, conditional_layer=1)
+    seg = ClipSegSegmenter(
+        testing.random_model(conf, seed=5), tokenizer, cfg.prompts, CostTable(cfg.classes), cop, input_size=SIZE
+    )
+    reference = testing.random_model(conf, seed=5)
+    rgb = _image(30, 50)
+    with torch.no_grad():
+        ref = reference(
+            pixel_values=seg.preprocess(rgb).expand(14, -1, -1, -1), conditional_embeddings=seg.text_embeddings
+        ).logits
+    torch.testing.assert_close(seg.logits(rgb), ref, rtol=1e-5, atol=1e-5)
+
+
 def test_classes_costs_and_upsampling_follow_the_logits(tokenizer):
     """Per pixel: arg-max prompt of the bilinearly upsampled logits -> its class -> its cost."""
     seg, cfg = _segmenter(tokenizer, min_score=0.0)

@@ -8,8 +8,11 @@ text embedding, so this backend
 1. computes the prompt text embeddings once, at start-up ([P, projection_dim]);
 2. runs ``model.clip.vision_model`` once per frame, with the encoder cut after the deepest
    extracted layer (later layers only feed the pooled CLIP output, which segmentation never
-   uses), and broadcasts the extracted hidden states to the P prompts (``expand``, no copy);
-3. runs ``model.decoder`` on the P prompts as one batch -> logits [P, S, S];
+   uses);
+3. runs ``model.decoder`` on the P prompts as one batch -> logits [P, S, S]. The extracted hidden
+   states go in once ([1, T, D]), not once per prompt: the decoder's linear reductions of them do
+   not depend on the prompt, and its FiLM conditioning broadcasts the P text embeddings
+   against them, so they are computed once instead of P times;
 4. upsamples the logits bilinearly to the input resolution, takes the arg-max prompt per pixel
    and marks pixels whose best probability is below ``min_score`` as unknown.
 
@@ -174,7 +177,9 @@ class ClipSegSegmenter:
         hidden = self._vision(pixel_values=pixel_values, output_hidden_states=True).hidden_states
         self.encoder_calls += 1
         p = self.text_embeddings.shape[0]
-        activations = [hidden[i].expand(p, -1, -1) for i in self._extract]
+        # [1, T, D] each, not expanded to P: the decoder's reduce() of them is the same for every
+        # prompt, and its FiLM step broadcasts the prompt embeddings [P, ...] against [1, T, ...].
+        activations = [hidden[i] for i in self._extract]
         return (
             self._decoder(activations, self.text_embeddings).logits.float().reshape(p, self.input_size, self.input_size)
         )

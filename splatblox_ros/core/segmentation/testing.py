@@ -29,8 +29,10 @@ def _text_ids() -> dict:
     return {"vocab_size": 2 + 2 * 256, "bos_token_id": 0, "eos_token_id": 1, "pad_token_id": 1}
 
 
-def tiny_config(image_size: int = 64, patch_size: int = 16):
-    """A few-layer ``CLIPSegConfig`` (hidden size 32) that builds and runs in tens of ms."""
+def tiny_config(image_size: int = 64, patch_size: int = 16, **overrides):
+    """A few-layer ``CLIPSegConfig`` (hidden size 32) that builds and runs in tens of ms.
+
+    ``overrides``: further ``CLIPSegConfig`` arguments (e.g. ``conditional_layer``)."""
     from transformers import CLIPSegConfig
 
     return CLIPSegConfig(
@@ -39,15 +41,21 @@ def tiny_config(image_size: int = 64, patch_size: int = 16):
         vision_config=dict(hidden_size=32, intermediate_size=64, num_hidden_layers=4, num_attention_heads=2,
                            image_size=image_size, patch_size=patch_size),
         projection_dim=16, reduce_dim=16, extract_layers=[0, 1, 2], decoder_num_attention_heads=2,
-        decoder_intermediate_size=32,
+        decoder_intermediate_size=32, **overrides,
     )  # fmt: skip
 
 
-def full_config():
-    """The default ``CLIPSegConfig`` (the rd64 architecture, ~150 M parameters) with our tokenizer's ids."""
+def full_config(refined: bool = False):
+    """The default ``CLIPSegConfig`` (rd64, ViT-B/32 vision encoder, ~150 M parameters) with our
+    tokenizer's ids; ``refined``: the published ``CIDAS/clipseg-rd64-refined`` architecture
+    instead (ViT-B/16 patches, i.e. 4x the tokens, and the complex transposed convolution)."""
     from transformers import CLIPSegConfig
 
-    cfg = CLIPSegConfig()
+    cfg = (
+        CLIPSegConfig(vision_config={"patch_size": 16}, use_complex_transposed_convolution=True)
+        if refined
+        else CLIPSegConfig()
+    )
     for k, v in _text_ids().items():
         setattr(cfg.text_config, k, v)
     return cfg

@@ -22,8 +22,11 @@ demo: setup
 lint: setup
 	$(BIN)/ruff check splatblox_ros test launch
 
+# Two passes: the bulk in parallel on both cores, then the tests that time a whole node graph
+# (marked `serial`) alone, so their rates and latencies are not measured against the other worker.
 test: lint
-	$(BIN)/python -m pytest -n 2 $(PYTEST_ARGS)
+	$(BIN)/python -m pytest -n 2 -m "not serial" $(PYTEST_ARGS)
+	$(BIN)/python -m pytest -m serial $(PYTEST_ARGS)
 
 bench: setup
 	$(BIN)/splatblox-bench --json bench_results.json

@@ -21,7 +21,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from rclpy.node import Node
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 
 from splatblox_ros.convert import ConversionError
@@ -44,12 +43,11 @@ from splatblox_ros.ros.diagnostics import OK, WARN, Diagnostics
 from splatblox_ros.ros.log import Throttled
 from splatblox_ros.ros.main import run_node
 from splatblox_ros.ros.params import ParameterError, declare_config
-from splatblox_ros.ros.qos import MAP_QOS, SENSOR_PUB_QOS, SENSOR_QOS
+from splatblox_ros.ros.qos import MAP_QOS, SENSOR_BUFFER_QOS, SENSOR_PUB_QOS, SENSOR_QOS
 from splatblox_ros.ros.tf import RosTfBuffer
 
 #: Scans are only stored on receipt, but an update blocks the executor for a few hundred ms: keep
 #: the scans that arrive meanwhile so the next cost image still finds its nearest one.
-SCAN_BUFFER_QOS = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.BEST_EFFORT)
 
 
 @dataclass(frozen=True)
@@ -124,7 +122,7 @@ class GSplatMapperNode(Node):
         self._pub_esdf = self.create_publisher(PointCloud2, "gsplat/esdf", MAP_QOS)
         self._pub_cloud = self.create_publisher(PointCloud2, "gsplat/cost_cloud", SENSOR_PUB_QOS)
         self._pub_render = self.create_publisher(Image, "gsplat/rendered_cost", SENSOR_PUB_QOS)
-        self._sub_points = self.create_subscription(PointCloud2, "ouster/points", self._on_points, SCAN_BUFFER_QOS)
+        self._sub_points = self.create_subscription(PointCloud2, "ouster/points", self._on_points, SENSOR_BUFFER_QOS)
         self._sub_cost = self.create_subscription(Image, "traversability/cost_image", self._on_cost, SENSOR_QOS)
         self._sub_info = self.create_subscription(CameraInfo, "camera/camera_info", self._on_info, SENSOR_QOS)
         self._timer = self.create_timer(self.io.poll_period_s, self._on_timer)

@@ -4,6 +4,9 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 #: Heavy sensor streams (clouds, images, cost images): best effort, newest only; never builds latency.
 SENSOR_QOS = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.BEST_EFFORT)
+#: Sensor streams a node must pair with another (the mapper pairs each cost image with the scan
+#: nearest in time): best effort, a short history so the partner is still there after a long update.
+SENSOR_BUFFER_QOS = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.BEST_EFFORT)
 #: Sensor publishers: reliable publishers match both reliable and best-effort subscribers.
 SENSOR_PUB_QOS = QoSProfile(depth=2, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE)
 #: Odometry (LIO-SAM publishes BEST_EFFORT): keep a burst so the tf buffer misses no samples.

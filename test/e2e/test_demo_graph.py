@@ -24,7 +24,7 @@ from splatblox_ros.tools.bagio import read_messages
 from splatblox_ros.tools.demo import default_bag
 from splatblox_ros.tools.demo_report import OCC_BLOCKED, Recording
 
-pytestmark = [pytest.mark.ros, pytest.mark.slow]
+pytestmark = [pytest.mark.ros, pytest.mark.slow, pytest.mark.serial]
 RATE = 0.5  # the bag at half speed: the graph shares two cores with the test runner
 
 

@@ -19,7 +19,7 @@ from splatblox_ros.tools.bagio import read_bag
 from splatblox_ros.tools.demo import default_bag
 from splatblox_ros.tools.replay import ReplayOptions, replay
 
-pytestmark = [pytest.mark.ros, pytest.mark.slow]
+pytestmark = [pytest.mark.ros, pytest.mark.slow, pytest.mark.serial]
 RATE = 0.5  # half speed: both nodes, the player and the test share two cores in one process
 
 

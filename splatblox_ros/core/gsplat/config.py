@@ -25,7 +25,8 @@ class GSplatConfig:
 
     # --- compute
     device: str = "cpu"  # torch device: "cpu", "cuda", "cuda:0", ...
-    num_threads: int = 0  # torch intra-op threads set at start-up; 0 leaves torch's default
+    num_threads: int = 1  # torch intra-op threads set at start-up (0: torch's default). 1 by default: the graph runs several
+    # processes on few cores, and two contending torch threads ran the splat stages 5-20x slower here
     seed: int = 0  # seed of the random keyframe choice and of point sampling
 
     # --- map capacity

@@ -16,15 +16,14 @@ from splatblox_ros.convert import ConversionError
 from splatblox_ros.convert.esdf import esdf_from_cloud, esdf_to_cloud
 from splatblox_ros.convert.occupancy import costmap_to_occupancy
 from splatblox_ros.convert.time import make_header, stamp_to_ns
-from splatblox_ros.core.costmap import InflationConfig, costs_from_distance
+from splatblox_ros.core.costmap import costs_from_distance
 from splatblox_ros.core.fusion import FusionConfig, fuse
 from splatblox_ros.core.grid import Grid2D
-from splatblox_ros.core.robot import load_robot
 from splatblox_ros.core.tf import ExtrapolationError, TransformError
 from splatblox_ros.ros.diagnostics import OK, WARN, Diagnostics
 from splatblox_ros.ros.log import Throttled
 from splatblox_ros.ros.main import run_node
-from splatblox_ros.ros.params import ParameterError, config_error, declare_config
+from splatblox_ros.ros.params import declare_config, declare_float, declare_inflation, declare_robot
 from splatblox_ros.ros.qos import MAP_QOS
 from splatblox_ros.ros.tf import RosTfBuffer
 
@@ -34,23 +33,12 @@ class EsdfFusionNode(Node):
 
     def __init__(self, **kwargs) -> None:
         super().__init__(self.NODE_NAME, **kwargs)
-        robot_name = self.declare_parameter("robot", "ghost").value
-        try:
-            self._robot = load_robot(robot_name)
-        except (FileNotFoundError, ValueError) as exc:
-            raise ParameterError(f"parameter 'robot': {exc}") from exc
+        self._robot = declare_robot(self)
         self._cfg = declare_config(self, FusionConfig, "fusion")
-        infl = float(self.declare_parameter("inflation_radius", 0.8).value)
-        k = float(self.declare_parameter("cost_scaling_factor", 3.0).value)
-        try:
-            self._inflation = InflationConfig(infl, self._robot.inscribed_radius, k)
-        except ValueError as exc:
-            raise config_error(exc) from exc
+        self._inflation = declare_inflation(self, self._robot)
         self._tf = RosTfBuffer(self, self._robot)
         self._tf.add_listener(self._retry)
-        self._pending_timeout_s = float(self.declare_parameter("pending_timeout_s", 0.5).value)
-        if not 0.0 <= self._pending_timeout_s <= 10.0:
-            raise ParameterError(f"parameter 'pending_timeout_s' must be in [0, 10] s, got {self._pending_timeout_s}")
+        self._pending_timeout_s = declare_float(self, "pending_timeout_s", 0.5, 0.0, 10.0, "s")
         self._pending: tuple[PointCloud2, float] | None = None  # newest LiDAR ESDF waiting for its pose
         self._expire_timer = self.create_timer(0.1, self._expire)
         self._log = Throttled(self.get_logger())

@@ -25,15 +25,14 @@ from splatblox_ros.convert.esdf import esdf_to_cloud
 from splatblox_ros.convert.occupancy import costmap_to_occupancy
 from splatblox_ros.convert.pointcloud import cloud_fields, cloud_to_array, xyz_from_cloud
 from splatblox_ros.convert.time import make_header, stamp_to_ns
-from splatblox_ros.core.costmap import InflationConfig, costs_from_distance
+from splatblox_ros.core.costmap import costs_from_distance
 from splatblox_ros.core.esdf import LidarEsdfConfig, LidarEsdfMapper, knot_times
 from splatblox_ros.core.grid import Grid2D
-from splatblox_ros.core.robot import load_robot
 from splatblox_ros.core.tf import ExtrapolationError, TransformError
 from splatblox_ros.ros.diagnostics import OK, WARN, Diagnostics
 from splatblox_ros.ros.log import Throttled
 from splatblox_ros.ros.main import run_node
-from splatblox_ros.ros.params import ParameterError, config_error, declare_config
+from splatblox_ros.ros.params import declare_config, declare_float, declare_inflation, declare_robot
 from splatblox_ros.ros.qos import MAP_QOS, SENSOR_QOS
 from splatblox_ros.ros.tf import RosTfBuffer
 
@@ -54,24 +53,11 @@ class LidarEsdfNode(Node):
 
     def __init__(self, **kwargs) -> None:
         super().__init__(self.NODE_NAME, **kwargs)
-        robot_name = self.declare_parameter("robot", "ghost").value
-        try:
-            self._robot = load_robot(robot_name)
-        except (FileNotFoundError, ValueError) as exc:
-            raise ParameterError(f"parameter 'robot': {exc}") from exc
+        self._robot = declare_robot(self)
         cfg = declare_config(self, LidarEsdfConfig, "esdf")
-        infl = float(self.declare_parameter("inflation_radius", 0.8).value)
-        k = float(self.declare_parameter("cost_scaling_factor", 3.0).value)
-        self._pending_timeout_s = float(self.declare_parameter("pending_timeout_s", 0.5).value)
-        self._publish_size = float(self.declare_parameter("publish_size", 20.0).value)
-        if not 0.0 <= self._publish_size <= 1000.0:
-            raise ParameterError(f"parameter 'publish_size' must be in [0, 1000] m (0: the whole map), got {self._publish_size}")
-        if not 0.0 <= self._pending_timeout_s <= 10.0:
-            raise ParameterError(f"parameter 'pending_timeout_s' must be in [0, 10] s, got {self._pending_timeout_s}")
-        try:
-            self._inflation = InflationConfig(infl, self._robot.inscribed_radius, k)
-        except ValueError as exc:
-            raise config_error(exc) from exc
+        self._inflation = declare_inflation(self, self._robot)
+        self._pending_timeout_s = declare_float(self, "pending_timeout_s", 0.5, 0.0, 10.0, "s")
+        self._publish_size = declare_float(self, "publish_size", 20.0, 0.0, 1000.0, "m (0: the whole map)")
         self._mapper = LidarEsdfMapper(cfg, robot_height=self._robot.height)
         self._tf = RosTfBuffer(self, self._robot)
         self._log = Throttled(self.get_logger())

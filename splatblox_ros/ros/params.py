@@ -80,3 +80,35 @@ def config_error(exc: Exception, prefix: str = "", fields: list[str] | None = No
         rest = text.split(" ", 1)[1] if " " in text else ""
         return ParameterError(f"parameter '{name}' {rest}".rstrip())
     return ParameterError(f"parameters '{prefix}.*': {text}" if prefix else f"parameter error: {text}")
+
+
+def declare_float(node: Node, name: str, default: float, lo: float, hi: float, unit: str = "") -> float:
+    """A float parameter that must lie in [lo, hi]; otherwise ParameterError naming it and the range."""
+    value = float(node.declare_parameter(name, float(default)).value)
+    if not lo <= value <= hi:
+        raise ParameterError(f"parameter '{name}' must be in [{lo}, {hi}]{' ' + unit if unit else ''}, got {value}")
+    return value
+
+
+def declare_robot(node: Node, default: str = "ghost"):
+    """The ``robot`` parameter (a preset name or YAML path) loaded as a RobotConfig."""
+    from splatblox_ros.core.robot import load_robot
+
+    name = node.declare_parameter("robot", default).value
+    try:
+        return load_robot(name)
+    except (FileNotFoundError, ValueError) as exc:
+        raise ParameterError(f"parameter 'robot': {exc}") from exc
+
+
+def declare_inflation(node: Node, robot):
+    """Nav2 inflation parameters ``inflation_radius`` [m] and ``cost_scaling_factor`` [1/m], with the
+    inscribed radius from the robot preset."""
+    from splatblox_ros.core.costmap import InflationConfig
+
+    infl = float(node.declare_parameter("inflation_radius", 0.8).value)
+    k = float(node.declare_parameter("cost_scaling_factor", 3.0).value)
+    try:
+        return InflationConfig(infl, robot.inscribed_radius, k)
+    except ValueError as exc:
+        raise config_error(exc) from exc

@@ -1,7 +1,7 @@
 """``splatblox-launch``: start the splatblox graph as separate processes (no ros2 launch needed).
 
     splatblox-launch [--robot ghost|jackal] [--bag PATH [--rate R] | --sim S3] [--nodes a,b,...]
-                     [--config-dir DIR] [--param node:name=value ...] [--rviz-extras] [--log-dir DIR]
+                     [--config-dir DIR] [--param node:name=value ...] [--log-dir DIR]
 
 Every node gets its YAML from ``config/<node>.yaml``, ``robot:=<preset>``, and ``use_sim_time:=true``
 when the clock comes from a bag or the simulator. Ctrl-C (SIGINT) or SIGTERM is forwarded to every
@@ -116,7 +116,6 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--follower", action="store_true", help="also start mppi_follower")
     ap.add_argument("--config-dir", type=Path, default=None, help="folder of <node>.yaml files (default: the package's)")
     ap.add_argument("--param", action="append", default=[], metavar="NODE:NAME=VALUE", help="extra parameter for one node")
-    ap.add_argument("--rviz-extras", action="store_true", help="enable RViz-only outputs (overlay, cost cloud)")
     ap.add_argument("--log-dir", type=Path, default=Path("log/splatblox"), help="one log file per child")
     ap.add_argument("--duration", type=float, default=None, help="stop after this many seconds (default: bag end / Ctrl-C)")
     return ap
@@ -139,8 +138,6 @@ def main(argv=None) -> int:
             return 2
         node, kv = p.split(":", 1)
         per_node.setdefault(node, []).append(kv.replace("=", ":=", 1))
-    if a.rviz_extras:
-        per_node.setdefault("segmentation", []).append("publish_overlay:=true")
     sim_time = bool(a.bag or a.sim)
     if a.bag:
         for node, params in bag_node_params(a.bag).items():

@@ -32,17 +32,22 @@ def _to_param(v):
     return v
 
 
-def declare_config(node: Node, cls, prefix: str = "", overrides: dict | None = None):
-    """Declare and read parameters for every field of the dataclass ``cls``; return an instance."""
+def declare_config(node: Node, cls, prefix: str = "", overrides: dict | None = None, defaults=None):
+    """Declare and read parameters for every field of the dataclass ``cls``; return an instance.
+
+    Defaults come from ``defaults`` (an instance) when given, else from the class; a nested
+    dataclass field takes its defaults from its own default instance (``default_factory``
+    included), so ``field(default_factory=lambda: Sub(gain=2.0))`` declares ``sub.gain: 2.0``.
+    """
     hints = typing.get_type_hints(cls)
     values = {}
     for f in dataclasses.fields(cls):
         if not f.init:
             continue
         name = f"{prefix}.{f.name}" if prefix else f.name
-        default = _default(f)
+        default = getattr(defaults, f.name) if defaults is not None else _default(f)
         if dataclasses.is_dataclass(default):
-            values[f.name] = declare_config(node, type(default), name, overrides)
+            values[f.name] = declare_config(node, type(default), name, overrides, defaults=default)
             continue
         if overrides and name in overrides:
             default = overrides[name]

@@ -29,6 +29,7 @@ class Outer:
     name: str = "x"
     sizes: tuple = (1.0, 2.0)
     inner: Inner = field(default_factory=Inner)
+    tuned: Inner = field(default_factory=lambda: Inner(gain=4.0))
 
     def __post_init__(self):
         if self.count < 1:
@@ -43,6 +44,7 @@ def test_declares_every_field_with_defaults_and_overrides(ros):
                                                                          Parameter("cfg.rate_hz", value=20.0)]))
     cfg = declare_config(node, Outer, "cfg")
     assert cfg == Outer(rate_hz=20.0, inner=Inner(2.5))
+    assert cfg.tuned.gain == 4.0 and node.get_parameter("cfg.tuned.gain").value == 4.0  # the factory's default
     assert node.get_parameter("cfg.sizes").value == [1.0, 2.0]
     assert isinstance(cfg.sizes, tuple)
 

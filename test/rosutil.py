@@ -21,13 +21,14 @@ class RosHarness:
         rclpy.init(context=self.context)
         self.executor = MultiThreadedExecutor(num_threads=4, context=self.context)
         self._nodes: list[Node] = []
+        self._stop = threading.Event()
         self._thread = threading.Thread(target=self._spin, daemon=True)
         self._thread.start()
         self.received: dict[str, list] = defaultdict(list)
         self._probe = self.add(Node("test_probe", context=self.context))
 
     def _spin(self) -> None:
-        while self.context.ok():
+        while self.context.ok() and not self._stop.is_set():
             try:
                 self.executor.spin_once(timeout_sec=0.05)
             except Exception:  # noqa: BLE001 - shutdown races end the loop; real errors surface in asserts
@@ -70,8 +71,11 @@ class RosHarness:
         return self.wait_for(lambda: pub.get_subscription_count() >= count, timeout)
 
     def close(self) -> None:
+        # stop spinning before destroying: a callback running on a destroyed node raises in the thread
+        self._stop.set()
+        self._thread.join(timeout=5.0)
         for n in self._nodes:
             self.executor.remove_node(n)
             n.destroy_node()
+        self.executor.shutdown(timeout_sec=2.0)
         rclpy.try_shutdown(context=self.context)
-        self._thread.join(timeout=5.0)

@@ -172,7 +172,12 @@ class MethodConfig:
         front_width: [m] its width (the paper's 8 m).
         gsplat_iterations: optimisation iterations per GSplat update (fixed, so trials are deterministic;
             one keyframe per iteration).
+        gsplat_d_max: [m] the cost-volume ESDF's d_max in ``d = (1 - c) d_max``: 3.2 m puts the
+            segmentation's high-resistance vegetation (cost 0.75) at 0.8 m, the edge of the inflation,
+            so it stays traversable (what the mapper's own d_max = 2 m does for its assumed cost 0.6).
         mppi_batch_size: MPPI rollouts per cycle.
+        plan_through_unknown: the guide planner may cross unknown cells (Nav2's allow_unknown).
+        mppi_unknown_cost: the MPPI cost critic's cost [0, 254] of an unknown cell (its default 200).
         segmentation: segmentation backend for "ours" ("color": weight-free; "clipseg" needs weights).
         corruption: segmentation corruption (robustness table).
     """
@@ -184,8 +189,11 @@ class MethodConfig:
     sample_fraction: float = 1.0
     front_depth: float = 4.0
     front_width: float = 8.0
-    gsplat_iterations: int = 1
+    gsplat_iterations: int = 0
+    gsplat_d_max: float = 3.2
     mppi_batch_size: int = 2000
+    plan_through_unknown: bool = True
+    mppi_unknown_cost: int = 200
     segmentation: str = "color"
     corruption: CorruptionConfig = field(default_factory=CorruptionConfig)
 
@@ -198,7 +206,9 @@ class MethodConfig:
         _check("front_depth", self.front_depth, 0.25, 10.0, "m")
         _check("front_width", self.front_width, 1.0, 20.0, "m")
         _check("gsplat_iterations", self.gsplat_iterations, 0, 50)
+        _check("gsplat_d_max", self.gsplat_d_max, 0.1, 1000.0, "m")
         _check("mppi_batch_size", self.mppi_batch_size, 16, 100000)
+        _check("mppi_unknown_cost", self.mppi_unknown_cost, 0, 254)
         if self.segmentation not in ("color", "clipseg"):
             raise ValueError(f"segmentation must be one of ('color', 'clipseg'), got {self.segmentation!r}")
 

@@ -15,7 +15,6 @@ their modelled rates (``navbench.stages``).
 
 from __future__ import annotations
 
-import math
 from dataclasses import replace
 
 import numpy as np
@@ -25,10 +24,10 @@ from splatblox_ros.core.dwa import DwaConfig, DwaPlanner, laserscan_from_points
 from splatblox_ros.core.esdf import LidarEsdfConfig, LidarEsdfMapper
 from splatblox_ros.core.fusion import FusionConfig, fuse
 from splatblox_ros.core.grid import Grid2D
-from splatblox_ros.core.mppi import FollowerState, Goal, MppiConfig, MppiController, RobotState
+from splatblox_ros.core.mppi import FollowerState, Goal, MppiConfig, MppiController, RobotState, replace_nested
 from splatblox_ros.core.robot import RobotConfig
 from splatblox_ros.core.transforms import apply, invert
-from splatblox_ros.navbench.config import METHODS, BenchConfig, MethodConfig
+from splatblox_ros.navbench.config import METHODS, BenchConfig
 from splatblox_ros.navbench.corruption import corrupt_classes
 from splatblox_ros.navbench.stages import Stage
 
@@ -134,7 +133,9 @@ class LidarEsdfMethod(Method):
         self.inflation = InflationConfig(m.inflation_radius, robot.inscribed_radius, m.cost_scaling_factor)
         self.esdf_mapper = LidarEsdfMapper(LidarEsdfConfig(size_x=m.map_size, size_y=m.map_size, resolution=m.resolution),
                                            robot_height=robot.height)
-        mppi = MppiConfig(robot=robot.name, batch_size=m.mppi_batch_size, controller_frequency=cfg.timing.control_rate_hz)
+        mppi = replace_nested(MppiConfig(robot=robot.name), batch_size=m.mppi_batch_size,
+                              controller_frequency=cfg.timing.control_rate_hz, planner__allow_unknown=m.plan_through_unknown,
+                              cost__unknown_cost=m.mppi_unknown_cost)
         self.ctrl = MppiController(mppi, robot)
         t = cfg.timing
         self.lidar_stage = Stage("lidar_esdf", self._integrate, t.lidar_esdf_latency_s, t.measured_latency)
@@ -164,12 +165,16 @@ class LidarEsdfMethod(Method):
             self.costmap = grid
             self.ctrl.set_costmap(grid, stamp)
         cmd, info = self.ctrl.compute(state, now_ns)
+        self.last_info = info
         if self.ctrl.state == FollowerState.FAILED and not self.failed_reason:
             self.failed_reason = f"MPPI follower failed: {info.reason}"
         return cmd
 
     def debug(self) -> dict:
-        return {"costmap": self.costmap, "plan": None if self.ctrl.plan is None else self.ctrl.plan.path}
+        info = getattr(self, "last_info", None)
+        return {"costmap": self.costmap, "plan": None if self.ctrl.plan is None else self.ctrl.plan.path,
+                "reason": "" if info is None else f"{info.state.value}: {info.reason}",
+                "optimal_path": None if info is None else info.optimal_path}
 
 
 class SplatbloxMethod(LidarEsdfMethod):
@@ -191,7 +196,8 @@ class SplatbloxMethod(LidarEsdfMethod):
         self.camera = robot.camera_model().scaled(t.camera_width, t.camera_height)
         gs = GSplatConfig(render_width=t.render_width, render_height=t.render_height, max_iterations=m.gsplat_iterations,
                           keyframes_per_iteration=1, update_budget_s=60.0, num_threads=0, seed=0)
-        trav = TraversabilityConfig(front_width=m.front_width, front_depth=m.front_depth, resolution=m.resolution)
+        trav = TraversabilityConfig(front_width=m.front_width, front_depth=m.front_depth, resolution=m.resolution,
+                                    d_max=m.gsplat_d_max)
         self.mapper = TraversabilityMapper(make_cost_volume("gsplat", gs), MapperConfig(sample_fraction=m.sample_fraction),
                                            trav, GroundConfig())
         self.segmenter = make_segmenter(SegmentationConfig(backend=m.segmentation))
@@ -264,4 +270,4 @@ def make_method(name: str, robot: RobotConfig, cfg: BenchConfig) -> Method:
     raise ValueError(f"method must be one of {METHODS} (or 'ours' for ablations), got {name!r}")
 
 
-__all__ = ["DwaMethod", "LidarEsdfMethod", "Method", "SplatbloxMethod", "make_method", "math"]
+__all__ = ["DwaMethod", "LidarEsdfMethod", "Method", "SplatbloxMethod", "make_method"]

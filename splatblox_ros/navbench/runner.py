@@ -54,8 +54,9 @@ def make_trial(scenario: str, seed: int, method: str, cfg: BenchConfig, robot: R
     return Trial(sc, make_method(method, robot, cfg), robot, cfg, variant)
 
 
-def run_trial(trial: Trial, keep_every: int = 5) -> TrialResult:
-    """Run one trial to its end; ``keep_every``: keep every n-th tick's pose in the trajectory."""
+def run_trial(trial: Trial, keep_every: int = 5, observer=None) -> TrialResult:
+    """Run one trial to its end; ``keep_every``: keep every n-th tick's pose in the trajectory;
+    ``observer(t_s, method, world)`` (optional) is called after every tick (figures, debugging)."""
     t_wall = time.perf_counter()
     sc, method, robot, cfg = trial.scenario, trial.method, trial.robot, trial.cfg
     world = sc.world
@@ -100,6 +101,8 @@ def run_trial(trial: Trial, keep_every: int = 5) -> TrialResult:
         prev_xy = xy
         if tick % keep_every == 0:
             poses.append(((now - START_NS) / NS, *xy))
+        if observer is not None:
+            observer((now - START_NS) / NS, method, world)
         if res.collided and tr.stop_on_collision:
             outcome, detail = "collision", f"hit {', '.join(res.classes)} at ({xy[0]:.2f}, {xy[1]:.2f})"
             break

@@ -1,0 +1,148 @@
+"""Tables of trials: which (scenario, method, variant, seed) combinations a benchmark run is made of.
+
+A :class:`Job` is one trial's recipe (plain data, so it can go to a worker process). The tables:
+
+- ``short``: S1-S4 x methods x ``trials`` seeds (the paper's Table I).
+- ``long``: L1-L2 x methods x ``long_trials`` seeds, waypoints every 25 m (Table II).
+- ``fraction``: S3, ours with sample fraction 0, 0.25, 0.5, 0.75, 1 (ablation).
+- ``depth``: S3, ours_all with front grid depth 1, 2, 3, 4 m (ablation).
+- ``robustness``: S1-S4, ours_all with the segmentation corrupted (flipped classes, blurred boundaries).
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, replace
+
+from splatblox_ros.navbench.config import LONG_RANGE, METHODS, SHORT_RANGE, BenchConfig, CorruptionConfig
+from splatblox_ros.navbench.metrics import TrialResult
+
+TABLES = ("short", "long", "fraction", "depth", "robustness")
+FRACTIONS = (0.0, 0.25, 0.5, 0.75, 1.0)
+DEPTHS = (1.0, 2.0, 3.0, 4.0)
+CORRUPTIONS = (CorruptionConfig(flip_fraction=0.1), CorruptionConfig(flip_fraction=0.3), CorruptionConfig(blur_px=4))
+
+
+@dataclass(frozen=True)
+class Job:
+    """One trial to run: ``table`` it belongs to, ``variant`` label within the table."""
+
+    table: str
+    scenario: str
+    method: str
+    seed: int
+    cfg: BenchConfig
+    variant: str = ""
+
+
+def jobs_for(table: str, cfg: BenchConfig, trials: int, scenarios: Iterable[str] | None = None,
+             methods: Iterable[str] | None = None, first_seed: int = 0) -> list[Job]:
+    """The jobs of one table (see the module docstring); ``scenarios`` / ``methods`` filter."""
+    if table not in TABLES:
+        raise ValueError(f"table must be one of {TABLES}, got {table!r}")
+    if trials < 1:
+        raise ValueError(f"trials must be >= 1, got {trials}")
+    seeds = range(first_seed, first_seed + trials)
+    methods = tuple(METHODS if methods is None else methods)
+    out: list[Job] = []
+    if table in ("short", "long"):
+        names = SHORT_RANGE if table == "short" else LONG_RANGE
+        names = tuple(s for s in names if scenarios is None or s in scenarios)
+        for sc in names:  # scenario-major, seed-middle: a partial run still covers every method
+            for seed in seeds:
+                out += [Job(table, sc, m, seed, cfg) for m in methods]
+    elif table == "fraction":
+        for f in FRACTIONS:
+            c = replace(cfg, method=replace(cfg.method, sample_fraction=f))
+            out += [Job(table, "S3", "ours", seed, c, f"sample fraction {f:g}") for seed in seeds]
+    elif table == "depth":
+        for d in DEPTHS:
+            c = replace(cfg, method=replace(cfg.method, front_depth=d))
+            out += [Job(table, "S3", "ours_all", seed, c, f"front depth {d:g} m") for seed in seeds]
+    else:
+        names = tuple(s for s in SHORT_RANGE if scenarios is None or s in scenarios)
+        for corr in CORRUPTIONS:
+            c = replace(cfg, method=replace(cfg.method, corruption=corr))
+            for sc in names:
+                out += [Job(table, sc, "ours_all", seed, c, corr.label()) for seed in seeds]
+    return out
+
+
+def run_job(job: Job) -> tuple[Job, TrialResult]:
+    """Run one job (in this process); torch uses one thread (the machine is shared)."""
+    import torch  # noqa: PLC0415 - only where a trial runs
+
+    torch.set_num_threads(1)
+    from splatblox_ros.navbench.runner import make_trial, run_trial  # noqa: PLC0415
+
+    trial = make_trial(job.scenario, job.seed, job.method, job.cfg, variant=job.variant)
+    try:
+        return job, run_trial(trial)
+    except Exception as exc:  # noqa: BLE001 - a crashed trial is reported as such, the run goes on
+        return job, TrialResult(job.scenario, job.seed, job.method, job.cfg.robot, "error", f"{type(exc).__name__}: {exc}",
+                                0.0, 0.0, 0.0, 0.0, variant=job.variant)
+
+
+def run_jobs(jobs: list[Job], jobs_in_parallel: int = 1,
+             on_result: Callable[[Job, TrialResult], None] | None = None) -> list[tuple[Job, TrialResult]]:
+    """Run every job (in order, or with a process pool of ``jobs_in_parallel``); ``on_result`` is
+    called as each finishes (the progress bar). Returns (job, result) pairs in job order."""
+    done: list[tuple[Job, TrialResult]] = []
+    if jobs_in_parallel <= 1:
+        for j in jobs:
+            pair = run_job(j)
+            done.append(pair)
+            if on_result:
+                on_result(*pair)
+        return done
+    import multiprocessing as mp  # noqa: PLC0415
+    from concurrent.futures import ProcessPoolExecutor, as_completed  # noqa: PLC0415
+
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    with ProcessPoolExecutor(jobs_in_parallel, mp_context=mp.get_context("spawn")) as pool:
+        futs = {pool.submit(run_job, j): i for i, j in enumerate(jobs)}
+        by_index = {}
+        for f in as_completed(futs):
+            pair = f.result()
+            by_index[futs[f]] = pair
+            if on_result:
+                on_result(*pair)
+    return [by_index[i] for i in range(len(jobs))]
+
+
+class Progress:
+    """A progress line: trials done / total, elapsed and remaining time, running SR per method."""
+
+    def __init__(self, total: int, stream, tty: bool | None = None) -> None:
+        self.total = total
+        self.stream = stream
+        self.tty = stream.isatty() if tty is None else tty
+        self.done = 0
+        self.ok: dict[str, list[int]] = {}
+        self.t0 = time.monotonic()
+
+    def line(self, job: Job, res: TrialResult) -> str:
+        self.done += 1
+        key = job.method if not job.variant else f"{job.method} ({job.variant})"
+        s = self.ok.setdefault(key, [0, 0])
+        s[0] += int(res.success)
+        s[1] += 1
+        el = time.monotonic() - self.t0
+        eta = el / self.done * (self.total - self.done)
+        width = 24
+        fill = int(round(width * self.done / max(self.total, 1)))
+        rates = "  ".join(f"{k} {100 * a / b:.0f}%" for k, (a, b) in self.ok.items())
+        return (f"[{'#' * fill}{'.' * (width - fill)}] {self.done}/{self.total} trials, {el / 60:.1f} min, "
+                f"~{eta / 60:.1f} min left | {job.table} {job.scenario} {key} seed {job.seed}: {res.outcome} | SR {rates}")
+
+    def __call__(self, job: Job, res: TrialResult) -> None:
+        text = self.line(job, res)
+        if self.tty:
+            self.stream.write("\r\x1b[2K" + text)
+            if self.done == self.total:
+                self.stream.write("\n")
+        else:
+            self.stream.write(text + "\n")
+        self.stream.flush()

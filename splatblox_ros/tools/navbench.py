@@ -1,0 +1,123 @@
+"""``splatblox-navbench``: the closed-loop navigation benchmark (issue #9), ROS-free, in simulated time.
+
+Examples::
+
+    splatblox-navbench                                  # Table I: S1-S4 x 4 methods x 10 trials
+    splatblox-navbench --tables short,long,fraction,depth,robustness --out navbench_out
+    splatblox-navbench --smoke                          # CI: 1 trial per short-range scenario, ordering check
+    splatblox-navbench --scenarios S3 --methods lidar_esdf,ours_all --trials 2 --robot jackal
+    splatblox-navbench --docs                           # also write docs/benchmark.md and docs/benchmark.json
+
+Writes ``<out>/report.md``, ``<out>/results.json`` and figures; exit code 1 when ``--check`` (on by
+default with ``--smoke``) finds ours_all worse than a baseline somewhere, 2 on a usage error.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import subprocess
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+from splatblox_ros.navbench.config import LONG_RANGE, METHODS, SHORT_RANGE, BenchConfig, TimingConfig, TrialConfig
+from splatblox_ros.navbench.suite import TABLES, Progress, jobs_for, run_jobs
+
+
+def _csv(text: str, allowed: tuple[str, ...], what: str) -> list[str]:
+    items = [t.strip() for t in text.split(",") if t.strip()]
+    bad = [t for t in items if t not in allowed]
+    if bad or not items:
+        raise argparse.ArgumentTypeError(f"{what} must be a comma-separated subset of {','.join(allowed)}, got {text!r}")
+    return items
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="splatblox-navbench", description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--tables", default="short", type=lambda s: _csv(s, TABLES, "--tables"),
+                   help=f"which tables ({','.join(TABLES)}); default short")
+    p.add_argument("--scenarios", type=lambda s: _csv(s, SHORT_RANGE + LONG_RANGE, "--scenarios"), default=None,
+                   help="restrict the scenarios (default: all of each table)")
+    p.add_argument("--methods", type=lambda s: _csv(s, METHODS, "--methods"), default=None,
+                   help=f"restrict the methods (default {','.join(METHODS)})")
+    p.add_argument("--trials", type=int, default=10, help="trials per cell, short range and ablations (default 10)")
+    p.add_argument("--long-trials", type=int, default=3, help="trials per cell, long range (default 3)")
+    p.add_argument("--ablation-trials", type=int, default=None, help="trials per ablation / robustness cell (default --trials)")
+    p.add_argument("--first-seed", type=int, default=0, help="seed of the first trial (default 0)")
+    p.add_argument("--robot", default="ghost", help="robot preset: ghost (default) or jackal")
+    p.add_argument("--jobs", type=int, default=1, help="worker processes (default 1; the machine is shared)")
+    p.add_argument("--measured-latency", action="store_true",
+                   help="stage latency = its wall time on this machine (not deterministic) instead of the fixed values")
+    p.add_argument("--gsplat-iterations", type=int, default=None, help="GSplat optimisation iterations per update")
+    p.add_argument("--smoke", action="store_true",
+                   help="CI smoke run: 1 trial per short-range scenario (dwa, lidar_esdf, ours_all), 45 s time limit, ordering check")
+    p.add_argument("--check", action="store_true", help="exit 1 if ours_all is worse than a baseline in SR (or FR at equal SR)")
+    p.add_argument("--out", type=Path, default=Path("navbench_out"), help="output folder (default ./navbench_out)")
+    p.add_argument("--docs", action="store_true", help="also write docs/benchmark.md, docs/benchmark.json and docs/benchmark/*.png")
+    p.add_argument("--no-figures", action="store_true", help="skip the figures")
+    p.add_argument("--quiet", action="store_true", help="no progress output")
+    return p
+
+
+def _commit() -> str:
+    try:
+        out = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, timeout=10, check=False)
+        dirty = subprocess.run(["git", "status", "--porcelain", "--", "splatblox_ros"], capture_output=True, text=True,
+                               timeout=10, check=False)
+        return out.stdout.strip() + (" (with uncommitted changes under splatblox_ros/)" if dirty.stdout.strip() else "")
+    except (OSError, subprocess.SubprocessError) as exc:
+        return f"unknown ({exc})"
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    for name in ("trials", "long_trials", "jobs"):
+        if getattr(args, name) < 1:
+            print(f"splatblox-navbench: --{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}", file=sys.stderr)
+            return 2
+    try:
+        from splatblox_ros.core.robot import load_robot  # noqa: PLC0415
+
+        load_robot(args.robot)
+        cfg = BenchConfig(robot=args.robot, timing=TimingConfig(measured_latency=args.measured_latency))
+        if args.gsplat_iterations is not None:
+            cfg = replace(cfg, method=replace(cfg.method, gsplat_iterations=args.gsplat_iterations))
+        if args.smoke:
+            cfg = replace(cfg, trial=TrialConfig(time_limit_s=45.0, time_per_metre=0.0))
+    except (FileNotFoundError, ValueError) as exc:
+        print(f"splatblox-navbench: {exc}", file=sys.stderr)
+        return 2
+    tables = ["short"] if args.smoke else args.tables
+    methods = ["dwa", "lidar_esdf", "ours_all"] if args.smoke and args.methods is None else args.methods
+    trials = 1 if args.smoke else args.trials
+    abl = trials if args.ablation_trials is None else args.ablation_trials
+    jobs = []
+    for t in tables:
+        n = args.long_trials if t == "long" else trials if t == "short" else abl
+        jobs += jobs_for(t, cfg, n, args.scenarios, methods, args.first_seed)
+    if not jobs:
+        print("splatblox-navbench: nothing to run for these --tables / --scenarios", file=sys.stderr)
+        return 2
+    command = "splatblox-navbench " + " ".join(sys.argv[1:] if argv is None else argv)
+    progress = None if args.quiet else Progress(len(jobs), sys.stderr)
+    t0 = time.monotonic()
+    pairs = run_jobs(jobs, args.jobs, progress)
+    wall = time.monotonic() - t0
+    from splatblox_ros.navbench.publish import write_outputs  # noqa: PLC0415 - matplotlib only here
+
+    meta = {
+        "command": command, "commit": _commit(), "date": _dt.datetime.now().isoformat(timespec="seconds"),
+        "robot": args.robot, "wall_s": round(wall, 1), "jobs": args.jobs, "config": cfg,
+    }
+    violations = write_outputs(args.out, pairs, meta, figures=not args.no_figures, docs=args.docs)
+    print(f"splatblox-navbench: {len(pairs)} trials in {wall / 60:.1f} min; report in {args.out / 'report.md'}", file=sys.stderr)
+    if violations:
+        print("ordering violations (ours_all worse than a baseline):\n  " + "\n  ".join(violations), file=sys.stderr)
+    return 1 if (args.check or args.smoke) and violations else 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

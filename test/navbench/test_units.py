@@ -1,0 +1,169 @@
+"""navbench units without a simulator: stage timing, freeze monitor, metrics, corruption, report marks, config."""
+
+from __future__ import annotations
+
+import io
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from splatblox_ros.navbench.config import BenchConfig, CorruptionConfig, MethodConfig, TimingConfig, TrialConfig
+from splatblox_ros.navbench.corruption import corrupt_classes
+from splatblox_ros.navbench.metrics import FreezeMonitor, TrialResult, summarise
+from splatblox_ros.navbench.report import _marks, ordering_violations, paper_table, summaries
+from splatblox_ros.navbench.stages import NS, Stage
+from splatblox_ros.navbench.suite import Job, Progress, jobs_for
+
+
+def _run_stage(latency_s: float, input_period_s: float, duration_s: float, tick_s: float = 0.05):
+    calls = []
+    st = Stage("x", lambda stamp, p: calls.append(stamp) or p, latency_s)
+    outs = []
+    t = 0
+    next_in = 0
+    while t <= duration_s * NS:
+        if t >= next_in:
+            st.submit(t, t, t)
+            next_in += int(input_period_s * NS)
+        outs += [(t, s, r) for s, r in st.poll(t)]
+        t += int(tick_s * NS)
+    return st, calls, outs
+
+
+def test_stage_runs_at_the_rate_its_latency_allows_and_keeps_the_newest_input():
+    st, calls, outs = _run_stage(latency_s=0.5, input_period_s=0.1, duration_s=10.0)
+    # a 0.5 s stage fed at 10 Hz runs ~2 times a second, not 10
+    assert 19 <= st.stats.runs <= 21
+    assert st.stats.dropped > 60
+    # each output appears no earlier than its input's stamp + latency
+    assert all(t_avail - stamp >= 0.5 * NS - 1 for t_avail, stamp, _ in outs)
+    # the input it starts on is the newest one: within one input period of the start time
+    starts = np.diff([stamp for _, stamp, _ in outs])
+    assert np.all(starts >= 0.5 * NS - 1) and np.all(starts <= 0.6 * NS + 1)
+
+
+def test_fast_stage_processes_every_input_with_its_latency():
+    st, calls, outs = _run_stage(latency_s=0.02, input_period_s=0.1, duration_s=3.0)
+    assert st.stats.dropped == 0
+    assert st.stats.runs == len(calls) == 31
+    lags = [t - s for t, s, _ in outs]
+    assert max(lags) <= 0.05 * NS  # the next tick after 20 ms
+
+
+def test_measured_stage_uses_wall_time():
+    import time
+
+    st = Stage("slow", lambda s, p: time.sleep(0.03), latency_s=5.0, measured=True)
+    st.submit(0, 0, None)
+    assert st.poll(0) == []
+    assert st.poll(int(0.02 * NS)) == []
+    assert len(st.poll(int(1.0 * NS))) == 1  # not the fixed 5 s
+    assert st.stats.wall_ms[0] >= 25
+
+
+def test_freeze_monitor_stuck_and_progress():
+    f = FreezeMonitor(10.0, 0.5)
+    t = 0
+    for _ in range(50):  # closing in 0.1 m every second: never frozen
+        assert not f.update(t, 20.0 - t / NS * 0.1 * 10)
+        t += NS
+    f = FreezeMonitor(10.0, 0.5)
+    frozen_at = None
+    for k in range(30):  # oscillating around 5 m from the goal
+        if f.update(k * NS, 5.0 + 0.3 * math.sin(k)) and frozen_at is None:
+            frozen_at = k
+    assert frozen_at == 11
+
+
+def _res(sc, m, outcome, t=20.0, length=15.0, variant=""):
+    return TrialResult(sc, 0, m, "ghost", outcome, "", t, length, 12.0, 1.0, variant=variant)
+
+
+def test_summary_metrics_follow_the_paper_definitions():
+    rs = [_res("S1", "ours_all", "reached", 20.0, 13.2), _res("S1", "ours_all", "reached", 30.0, 15.6),
+          _res("S1", "ours_all", "frozen"), _res("S1", "ours_all", "collision")]
+    s = summarise(rs)
+    assert s.sr == 50.0 and s.fr == 25.0 and s.collisions == 1
+    assert s.ntl == pytest.approx((13.2 / 12 + 15.6 / 12) / 2)
+    assert s.trg == pytest.approx(25.0)
+    none = summarise([_res("S2", "dwa", "frozen")])
+    assert none.sr == 0 and none.ntl is None and none.trg is None
+    assert set(s.record()) >= {"scenario", "method", "robot", "trials", "sr", "fr", "ntl", "trg"}
+
+
+def test_marks_and_table_best_second():
+    assert _marks([90.0, 50.0, 90.0, 10.0], True) == ["best", "second", "best", ""]
+    assert _marks([1.3, None, 1.1, 1.2], False) == ["", "", "best", "second"]
+    rs = [_res("S1", "dwa", "frozen"), _res("S1", "lidar_esdf", "reached", 25.0, 18.0), _res("S1", "ours_all", "reached", 20.0, 14.0)]
+    sums = summaries(rs)
+    md = paper_table(sums, ["S1"], ["dwa", "lidar_esdf", "ours_all"])
+    row = next(line for line in md.splitlines() if line.startswith("| Ours, all"))
+    assert "**100**" in row and "**1.17**" in row and "**20.0**" in row
+    assert ordering_violations(sums, ["S1"]) == []
+    worse = summaries([_res("S1", "dwa", "reached"), _res("S1", "ours_all", "frozen")])
+    assert len(ordering_violations(worse, ["S1"])) == 1
+
+
+def test_corruption_flips_the_requested_share_to_other_classes():
+    rng = np.random.default_rng(0)
+    cls = np.zeros((120, 160), np.uint8)
+    cls[:, 80:] = 4
+    cls[:10] = 255
+    out = corrupt_classes(cls, 5, CorruptionConfig(flip_fraction=0.3), rng)
+    changed = out != cls
+    known = cls != 255
+    assert 0.27 < changed[known].mean() < 0.33
+    assert out[known & changed].max() < 5  # a valid class
+    assert np.all(out[(cls == 0) & changed] != 0)
+
+
+def test_corruption_blur_touches_only_boundary_pixels():
+    rng = np.random.default_rng(1)
+    cls = np.zeros((60, 80), np.uint8)
+    cls[:, 40:] = 3
+    out = corrupt_classes(cls, 5, CorruptionConfig(blur_px=3), rng)
+    cols_changed = np.nonzero((out != cls).any(axis=0))[0]
+    assert cols_changed.size > 0 and cols_changed.min() >= 36 and cols_changed.max() <= 43
+    assert set(np.unique(out)) <= {0, 3}
+    assert CorruptionConfig().label() == "clean" and "flip 10%" in CorruptionConfig(flip_fraction=0.1).label()
+
+
+@pytest.mark.parametrize(("cls", "kw", "field"), [
+    (TimingConfig, {"lidar_rate_hz": 7.0}, "lidar_rate_hz"),
+    (TimingConfig, {"lidar_columns": 100}, "lidar_columns"),
+    (TrialConfig, {"freeze_time_s": 0.0}, "freeze_time_s"),
+    (MethodConfig, {"sample_fraction": 1.5}, "sample_fraction"),
+    (MethodConfig, {"front_depth": 0.1}, "front_depth"),
+    (MethodConfig, {"segmentation": "gan"}, "segmentation"),
+    (CorruptionConfig, {"flip_fraction": -0.1}, "flip_fraction"),
+])
+def test_config_errors_name_the_field(cls, kw, field):
+    with pytest.raises(ValueError, match=f"^{field} must"):
+        cls(**kw)
+
+
+def test_jobs_for_tables():
+    cfg = BenchConfig()
+    short = jobs_for("short", cfg, 10)
+    assert len(short) == 4 * 10 * 4 and {j.scenario for j in short} == {"S1", "S2", "S3", "S4"}
+    assert len(jobs_for("long", cfg, 3)) == 2 * 3 * 4
+    frac = jobs_for("fraction", cfg, 2)
+    assert sorted({j.cfg.method.sample_fraction for j in frac}) == [0.0, 0.25, 0.5, 0.75, 1.0]
+    depth = jobs_for("depth", cfg, 1)
+    assert sorted(j.cfg.method.front_depth for j in depth) == [1.0, 2.0, 3.0, 4.0]
+    rob = jobs_for("robustness", cfg, 1, scenarios=["S2"])
+    assert {j.method for j in rob} == {"ours_all"} and all(j.cfg.method.corruption.active for j in rob)
+    with pytest.raises(ValueError, match="table must be"):
+        jobs_for("nope", cfg, 1)
+
+
+def test_progress_line_counts_and_running_rates():
+    buf = io.StringIO()
+    p = Progress(3, buf, tty=False)
+    cfg = replace(BenchConfig())
+    p(Job("short", "S1", "dwa", 0, cfg), _res("S1", "dwa", "reached"))
+    p(Job("short", "S1", "dwa", 1, cfg), _res("S1", "dwa", "frozen"))
+    lines = buf.getvalue().splitlines()
+    assert len(lines) == 2 and "2/3 trials" in lines[1] and "dwa 50%" in lines[1]

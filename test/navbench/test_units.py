@@ -167,3 +167,14 @@ def test_progress_line_counts_and_running_rates():
     p(Job("short", "S1", "dwa", 1, cfg), _res("S1", "dwa", "frozen"))
     lines = buf.getvalue().splitlines()
     assert len(lines) == 2 and "2/3 trials" in lines[1] and "dwa 50%" in lines[1]
+
+
+def test_cli_rejects_bad_arguments(capsys):
+    from splatblox_ros.tools.navbench import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(["--methods", "gan_nav"])
+    assert exc.value.code == 2
+    assert main(["--trials", "0"]) == 2
+    assert main(["--robot", "no_such_robot"]) == 2
+    assert "robot" in capsys.readouterr().err

@@ -1,0 +1,55 @@
+"""Closed-loop trials in the simulator (slow): the runner's outcomes and the CI smoke ordering."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from splatblox_ros.navbench.config import BenchConfig, TrialConfig
+from splatblox_ros.navbench.runner import make_trial, run_trial
+
+pytestmark = pytest.mark.slow
+
+
+def test_lidar_only_baseline_cannot_cross_the_s3_hedge():
+    """S3's only route crosses low shrubs: geometry alone sees a wall and must not reach the goal
+    (the paper's S2/S3 mechanism), nor touch the rigid hedge."""
+    cfg = replace(BenchConfig(), trial=TrialConfig(time_limit_s=40.0, time_per_metre=0.0))
+    r = run_trial(make_trial("S3", 0, "lidar_esdf", cfg))
+    assert r.outcome in ("frozen", "timeout"), (r.outcome, r.detail)
+    xb = 6.0 + 0.4  # the hedge's centre line lies within 6 +- 0.4 m
+    assert r.trajectory[:, 1].max() < xb - 0.5  # never got through the hedge
+    assert r.stage_runs["lidar_esdf"] > 0.8 * r.time_s * cfg.timing.lidar_rate_hz  # a fast stage: every scan
+
+
+def test_dwa_reaches_a_goal_in_open_space_of_s4_detour_corridor():
+    """The runner ends a trial as reached: DWA drives the free strip beside S4's grass field."""
+    cfg = replace(BenchConfig(), trial=TrialConfig(time_limit_s=40.0, time_per_metre=0.0))
+    t = make_trial("S4", 0, "dwa", cfg)
+    # a mission along the open strip left of the start (no vegetation within 2 m of the line)
+    start = np.array(t.scenario.start[:2])
+    goal = start + np.array([2.5, 0.0])
+    t.scenario.goal = (float(goal[0]), float(goal[1]), 0.0)
+    t.scenario.waypoints = goal[None]
+    r = run_trial(t)
+    assert r.outcome == "reached", (r.outcome, r.detail)
+    tol = cfg.trial.goal_tolerance
+    assert 2.5 - tol - 0.05 <= r.path_length < 1.6 * 2.5 and r.time_s < 15.0  # it stops within the tolerance
+
+
+@pytest.mark.xfail(strict=True, reason="known: ours_all freezes in front of deep pliable vegetation (unknown / LiDAR-lethal "
+                   "cells in the front region, docs/navbench.md 'Known problems'), so a baseline beats it in S1; "
+                   "strict: this xfail must be removed once the ordering holds")
+def test_smoke_ordering_holds(tmp_path):
+    """The CI smoke run: 1 trial per short-range scenario for dwa, lidar_esdf, ours_all (45 s time
+    limit); ``splatblox-navbench --smoke`` exits 1 when ours_all is worse than a baseline anywhere."""
+    import json
+
+    from splatblox_ros.tools.navbench import main
+
+    rc = main(["--smoke", "--out", str(tmp_path), "--no-figures", "--quiet"])
+    doc = json.loads((tmp_path / "results.json").read_text())
+    assert len(doc["trials"]) == 12 and {r["method"] for r in doc["records"]} == {"dwa", "lidar_esdf", "ours_all"}
+    assert rc == 0, (tmp_path / "report.md").read_text()

@@ -155,23 +155,44 @@ def test_only_gaussians_seen_by_the_keyframes_are_updated(one_thread):
     assert torch.all(m.map.adam_step[-n:] == 0) and m.map.adam_step[:-n].max() == 2
 
 
-def test_optimise_respects_the_time_budget(monkeypatch, one_thread):
-    m, _ = _scene_mapper(max_iterations=100, keyframes_per_iteration=2, render_width=40, render_height=30)
+def test_optimise_fits_each_iteration_to_the_time_budget(monkeypatch, one_thread):
+    """On a fake clock where a render takes time in proportion to the (Gaussian, pixel) pairs it
+    enumerates, and a full view of the newest keyframe 1 s: with 0.2 s per call the mapper still
+    optimises every call, on windows of the views, and stays within the budget; with room for full
+    views it renders them; when not even the smallest window fits it runs nothing and says why."""
+    m, _ = _scene_mapper(max_iterations=100, keyframes_per_iteration=2, render_width=80, render_height=60)
     clock = [0.0]
     monkeypatch.setattr(mapper_module.time, "perf_counter", lambda: clock[0])
+    newest = m.keyframes[-1]
+    with torch.no_grad():
+        per_pair = 1.0 / m._render(newest.T_cam_odom, newest.intrinsics).n_candidates
     real_render = m._render
+    renders: list[int] = []
 
-    def slow_render(*args):  # every render "takes" 0.1 s on the fake clock
-        clock[0] += 0.1
-        return real_render(*args)
+    def slow_render(*args):
+        out = real_render(*args)
+        clock[0] += per_pair * out.n_candidates
+        renders.append(int(out.cost.numel()))
+        return out
 
     monkeypatch.setattr(m, "_render", slow_render)
-    stats = m.optimise(budget_s=1.0)
-    assert stats.iterations == 5 and stats.time_ms == pytest.approx(1000.0)
-    stats = m.optimise(budget_s=0.3)  # one 0.2 s iteration fits, a second does not
-    assert stats.iterations == 1 and stats.time_ms <= 300.0
-    assert m.optimise(budget_s=0.1).iterations == 0  # nothing fits: skip (and shrink the estimate)
-    assert m.optimise(budget_s=0.0).iterations == 0
+    full = 80 * 60
+    probe = m.optimise(budget_s=0.2)  # no rate measured yet: the first iteration is the smallest window
+    assert probe.iterations >= 1 and renders[0] == 21 * 16 and probe.time_ms <= 200.0 * 1.05
+    for _ in range(6):
+        stats = m.optimise(budget_s=0.2)
+        assert stats.iterations >= 1 and stats.stop == "budget" and stats.full_views == 0
+        assert 0 < stats.pixels < stats.iterations * 2 * full  # windows, not whole views
+        assert stats.time_ms <= 200.0 * 1.1, stats  # a full iteration (two views) would take over 1 s
+    renders.clear()
+    roomy = m.optimise(budget_s=30.0)  # about 15 iterations of two full views
+    assert roomy.iterations >= 10 and roomy.full_views > 0 and full in renders
+    assert roomy.time_ms <= 30_000.0 * 1.1, roomy
+    tiny = m.optimise(budget_s=1e-4)
+    assert tiny.iterations == 0 and tiny.stop == "budget" and tiny.next_ms > 0.1  # what the smallest iteration needs
+    assert m.optimise(budget_s=0.2).iterations >= 1  # the skipped call did not stop the optimisation
+    none = m.optimise(budget_s=0.0)
+    assert none.iterations == 0 and none.stop == "no_budget"
 
 
 def test_loss_ignores_invalid_pixels_and_ssim_of_identical_images_is_one():

@@ -9,6 +9,7 @@ import pytest
 import torch
 
 from splatblox_ros.core.gsplat import RasterSettings, rasterize, rasterize_reference
+from splatblox_ros.core.gsplat.rasterize import footprint_density
 
 F64 = torch.float64
 
@@ -159,6 +160,57 @@ def test_gaussians_behind_or_outside_the_camera_render_nothing():
     assert not out.visible.any()
     empty = rasterize(*(t[:0] for t in _random_scene(1, 0)), np.eye(4), (10.0, 10.0, 7.5, 5.5), settings)
     assert empty.cost.shape == (12, 16) and float(empty.cost.sum()) == 0.0
+
+
+@pytest.mark.parametrize("window", [(5, 7, 20, 13), (0, 0, 36, 4), (30, 20, 6, 7), (17, 11, 1, 1)])
+def test_a_window_renders_exactly_its_crop_of_the_full_view(window):
+    """Values, gradients and the visible set of a window equal the full rendering's crop (the optimiser
+    renders windows of keyframe views when a full view does not fit its time budget)."""
+    params = [p.requires_grad_(True) for p in _random_scene(120, 3)]
+    settings = RasterSettings(36, 27)
+    intr = (22.0, 21.0, 17.3, 13.1)
+    T = np.eye(4)
+    T[:3, 3] = [0.1, -0.2, 0.3]
+    u0, v0, w, h = window
+    full = rasterize(*params, T, intr, settings)
+    win = rasterize(*params, T, intr, settings, window=window)
+    assert win.cost.shape == (h, w)
+    for name in ("cost", "alpha", "depth"):
+        np.testing.assert_allclose(getattr(win, name).detach().numpy(),
+                                   getattr(full, name).detach().numpy()[v0 : v0 + h, u0 : u0 + w], rtol=1e-9, atol=1e-11)
+    crop = full.cost[v0 : v0 + h, u0 : u0 + w]
+    weights = torch.rand(h, w, generator=torch.Generator().manual_seed(0), dtype=F64)
+    g_full = torch.autograd.grad((crop * weights).sum(), params)
+    g_win = torch.autograd.grad((win.cost * weights).sum(), params)
+    for a, b in zip(g_full, g_win):
+        np.testing.assert_allclose(b.numpy(), a.numpy(), rtol=1e-8, atol=1e-11)
+    # Visible in the window = has a surviving pair there; a subset of the full view's.
+    assert bool((win.visible <= full.visible).all()) and win.n_pairs <= full.n_pairs
+    with pytest.raises(ValueError, match="window"):
+        rasterize(*params, T, intr, settings, window=(30, 0, 10, 5))
+
+
+def test_footprint_density_bounds_the_pairs_of_every_window():
+    """The per-pixel count of footprint boxes: exactly one Gaussian's box, and over any window at least
+    the pairs the rasterizer enumerates there (the optimiser's time prediction rests on it)."""
+    settings = RasterSettings(41, 31, min_alpha=0.0, sigma_cutoff=3.0, screen_dilation=0.0)
+    one = (torch.tensor([[0.0, 0.0, 4.0]], dtype=F64), _identity_quats(1), torch.full((1, 3), 0.2, dtype=F64),
+           torch.tensor([0.7], dtype=F64))
+    dens = footprint_density(*one, np.eye(4), (40.0, 40.0, 20.0, 15.0), settings).numpy()
+    # sigma = 40 * 0.2 / 4 = 2 px, footprint radius 3 sigma = 6 px around (20, 15): box [14, 26] x [9, 21].
+    expected = np.zeros((31, 41))
+    expected[9:22, 14:27] = 1.0
+    np.testing.assert_array_equal(dens, expected)
+    scene = _random_scene(150, 5)
+    settings = RasterSettings(36, 27)
+    intr = (22.0, 21.0, 17.3, 13.1)
+    dens = footprint_density(scene[0], scene[1], scene[2], scene[3], np.eye(4), intr, settings)
+    full = rasterize(*scene, np.eye(4), intr, settings)
+    # Boxes hold their ellipses: 4/pi of the area for axis-aligned ones, more for tilted elongated ones.
+    assert full.n_candidates <= float(dens.sum()) <= 2.0 * full.n_candidates
+    for u0, v0, w, h in [(0, 0, 36, 27), (3, 4, 10, 8), (20, 10, 16, 17), (35, 26, 1, 1)]:
+        win = rasterize(*scene, np.eye(4), intr, settings, window=(u0, v0, w, h))
+        assert win.n_candidates <= float(dens[v0 : v0 + h, u0 : u0 + w].sum())
 
 
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="no CUDA device on this machine")

@@ -28,8 +28,24 @@ from .gaussians import GaussianMap
 from .geometry import quat_to_rotmat
 from .keyframes import CostImageResampler, Keyframe, make_keyframe, moved_enough, render_intrinsics
 from .loss import cost_loss
-from .rasterize import RasterSettings, RenderOutput, rasterize
+from .rasterize import RasterSettings, RenderOutput, footprint_density, rasterize
 from .spawn import lookup, pca_gaussians, voxel_stats
+
+# Cost model of one optimisation iteration (see ``GaussianMapper.optimise``): t = s_proj * N * (projections)
+# + s_pair * pairs, with N the map size, one projection of the map per render and per footprint
+# pass, and pairs the (Gaussian, pixel) pairs the renders enumerate (predicted per window from the
+# footprint boxes). s_proj is timed on every footprint pass, s_pair on every iteration.
+MIN_WINDOW = 16  # [px] smallest side of an optimisation window (at least the 11 px SSIM window)
+RATE_RISE, RATE_FALL = 0.5, 0.2  # EMA weights of a slower / faster measured rate (quick to grow, slow to trust speed-ups)
+RATE_DECAY = 0.7  # a call in which not even the smallest iteration fits multiplies the pair rate by this
+PAIR_SHARE_MIN = 0.1  # the pairs are charged at least this share of an iteration's time (noise floor)
+
+
+def _ema(old: float | None, new: float) -> float:
+    """Asymmetric running estimate of a rate: follows slower measurements quickly, faster ones slowly."""
+    if old is None:
+        return new
+    return old + (RATE_RISE if new > old else RATE_FALL) * (new - old)
 
 
 @dataclass(frozen=True)
@@ -50,13 +66,24 @@ class IntegrateStats:
 
 @dataclass(frozen=True)
 class OptimiseStats:
-    """What one ``optimise`` call did."""
+    """What one ``optimise`` call did.
+
+    ``stop`` says why the loop ended: ``"max_iterations"``; ``"budget"`` (the next iteration, even
+    the smallest window, was predicted not to fit the time left); ``"no_budget"`` (budget <= 0);
+    ``"no_keyframes"``; ``"empty_map"``. With ``"budget"`` and no iteration run, ``next_ms`` is the
+    predicted time of the smallest iteration, i.e. what the budget would need.
+    """
 
     iterations: int
-    loss_first: float  # mean loss of the first iteration's keyframes (NaN if none ran)
-    loss_last: float  # mean loss of the last iteration's keyframes (NaN if none ran)
+    loss_first: float  # mean loss of the first iteration's keyframe windows (NaN if none ran)
+    loss_last: float  # mean loss of the last iteration's keyframe windows (NaN if none ran)
     n_updated: int  # distinct Gaussians that received an Adam step
     time_ms: float
+    predicted_ms: float = 0.0  # the cost model's prediction for the iterations that ran
+    pixels: int = 0  # pixels rendered over all iterations (a full view is render_width * render_height)
+    full_views: int = 0  # keyframe renders that covered the whole view (the others rendered a window)
+    stop: str = ""
+    next_ms: float = float("nan")
 
     def __int__(self) -> int:
         """``int(stats)`` is the number of iterations run."""
@@ -86,7 +113,8 @@ class GaussianMapper:
         self._rng = np.random.default_rng(self.cfg.seed)
         self._gen = torch.Generator(device=self.device)
         self._gen.manual_seed(self.cfg.seed)
-        self._iteration_s: float | None = None  # running estimate of one optimisation iteration
+        self._s_per_pair: float | None = None  # running estimate [s] per (Gaussian, pixel) pair of an iteration
+        self._s_per_proj: float | None = None  # running estimate [s] per Gaussian of one projection of the map
 
     def __len__(self) -> int:
         return len(self.map)
@@ -254,9 +282,56 @@ class GaussianMapper:
         gmap.keep(keep)
 
     # ================================================================== rendering and optimisation
-    def _render(self, T_cam_odom: Tensor, intrinsics) -> RenderOutput:
+    def _render(self, T_cam_odom: Tensor, intrinsics, window: tuple[int, int, int, int] | None = None) -> RenderOutput:
         g = self.map
-        return rasterize(g.means, g.quats, g.scales, g.opacities, g.costs, T_cam_odom, intrinsics, self.raster)
+        return rasterize(g.means, g.quats, g.scales, g.opacities, g.costs, T_cam_odom, intrinsics, self.raster, window)
+
+    def _work_table(self, kf: Keyframe) -> Tensor:
+        """[h + 1, w + 1] float64 summed-area table of the predicted pairs per pixel of a keyframe's view.
+
+        One projection of the map (no gradients); its time updates the projection rate.
+        """
+        g = self.map
+        t0 = time.perf_counter()
+        with torch.no_grad():
+            dens = footprint_density(g.means, g.quats, g.scales, g.opacities, kf.T_cam_odom, kf.intrinsics, self.raster)
+        sat = torch.zeros(dens.shape[0] + 1, dens.shape[1] + 1, dtype=torch.float64, device=dens.device)
+        sat[1:, 1:] = dens.cumsum(0).cumsum(1)
+        sat = sat.cpu()  # synchronises a GPU, so the time below is the pass's
+        self._s_per_proj = _ema(self._s_per_proj, (time.perf_counter() - t0) / max(len(g), 1))
+        return sat
+
+    def _window_sizes(self) -> list[tuple[int, int]]:
+        """Window sizes (w, h) [px] from the full view down, halving the area, the image's aspect ratio kept."""
+        W, H = self.cfg.render_width, self.cfg.render_height
+        smallest = min(MIN_WINDOW, W, H)
+        sizes = [(W, H)]
+        f = 1.0
+        while min(sizes[-1]) > smallest:
+            f /= np.sqrt(2.0)
+            k = max(1.0, smallest / min(W * f, H * f))  # the last one: smallest side exactly `smallest`
+            sizes.append((min(W, int(round(W * f * k))), min(H, int(round(H * f * k)))))
+        return sizes
+
+    def _choose_window(self, kf: Keyframe, sat: Tensor, allowance: float, smallest_only: bool = False,
+                       ) -> tuple[tuple[int, int, int, int] | None, float] | None:
+        """The largest window of ``kf`` whose predicted pairs fit ``allowance``: ``(window or None = full view, pairs)``.
+
+        Windows are centred on a random valid pixel of the keyframe (clamped into the image). None
+        when even the smallest window does not fit.
+        """
+        W, H = self.cfg.render_width, self.cfg.render_height
+        valid = torch.nonzero(kf.valid.reshape(-1)).squeeze(1)
+        c = int(valid[int(self._rng.integers(valid.numel()))]) if valid.numel() else (H // 2) * W + W // 2
+        cu, cv = c % W, c // W
+        sizes = self._window_sizes()
+        for w, h in sizes[-1:] if smallest_only else sizes:
+            u0 = int(np.clip(cu - w // 2, 0, W - w))
+            v0 = int(np.clip(cv - h // 2, 0, H - h))
+            pairs = float(sat[v0 + h, u0 + w] - sat[v0, u0 + w] - sat[v0 + h, u0] + sat[v0, u0])
+            if pairs <= allowance:
+                return (None if (w, h) == (W, H) else (u0, v0, w, h)), pairs
+        return None
 
     def render(self, camera: CameraModel, T_odom_cam: np.ndarray) -> RenderOutput:
         """Render the map (no gradients) at the render resolution from ``camera``'s pose ``T_odom_cam`` [4, 4]."""
@@ -288,59 +363,127 @@ class GaussianMapper:
         Each iteration renders the newest keyframe and ``keyframes_per_iteration - 1`` random older
         ones, back-propagates L1 + (1 - SSIM) over their valid pixels and takes one masked Adam step
         on the Gaussians visible in them (positions stay within ``max_mean_shift`` of their spawn
-        point, scales within [min_scale, max_scale], costs in [0, 1]). An iteration starts only if
-        the time used so far plus the running estimate of one iteration fits in the budget (the
-        very first iteration, with no estimate yet, runs whenever the budget is positive; a call
-        where not even one iteration fits halves the estimate, so a transient slowdown cannot
-        stall the optimisation for good); at most ``max_iterations`` run.
+        point, scales within [min_scale, max_scale], costs in [0, 1]); at most ``max_iterations`` run.
+
+        Time budget: an iteration's time is predicted as ``s_pair * pairs + s_proj * N *
+        projections``: the (Gaussian, pixel) pairs its renders enumerate (predicted from the
+        footprint boxes of each keyframe's view: a footprint pass, one projection of the map, per
+        keyframe and call) and one projection of the N Gaussians per render and per footprint pass;
+        ``s_proj`` is timed on the footprint passes, ``s_pair`` on the iterations (running
+        estimates that follow slower measurements quickly and faster ones slowly). The first
+        iteration a mapper runs, with no rate yet, is a probe: the newest keyframe's smallest
+        window. After it, each keyframe of an iteration renders the largest
+        window of its view (the full view, or a window of half, a quarter, ... of its area, centred
+        on a random valid pixel, down to ``MIN_WINDOW`` px) whose predicted time fits its share of
+        the budget left; a keyframe whose smallest window does not fit is left out, and the loop
+        stops when none fits. So the work of an iteration shrinks with the budget instead of an
+        iteration overrunning it. A call in which not even the smallest iteration fits runs nothing
+        (``stop == "budget"``, ``next_ms`` says what it would need) and multiplies the rate by
+        ``RATE_DECAY``, so that a transient slowdown cannot stop the optimisation for good.
         """
         cfg = self.cfg
         budget = cfg.update_budget_s if budget_s is None else float(budget_s)
         t0 = time.perf_counter()
-        losses: list[float] = []
-        updated = torch.zeros(len(self.map), dtype=torch.bool, device=self.device)
-        if not self.keyframes or len(self.map) == 0 or budget <= 0:
-            return OptimiseStats(0, float("nan"), float("nan"), 0, 0.0)
+        nan = float("nan")
+        if not self.keyframes:
+            return OptimiseStats(0, nan, nan, 0, 0.0, stop="no_keyframes")
+        if len(self.map) == 0:
+            return OptimiseStats(0, nan, nan, 0, 0.0, stop="empty_map")
+        if budget <= 0:
+            return OptimiseStats(0, nan, nan, 0, 0.0, stop="no_budget")
         lrs = {
             "means": cfg.lr_means, "log_scales": cfg.lr_log_scales, "quats": cfg.lr_quats,
             "opacity_logits": cfg.lr_opacity, "costs": cfg.lr_cost,
         }
+        losses: list[float] = []
+        updated = torch.zeros(len(self.map), dtype=torch.bool, device=self.device)
+        tables: dict[int, Tensor] = {}  # keyframe id -> summed-area table of predicted pairs (once per call)
+        n_map = len(self.map)
+        predicted_s, pixels, full_views = 0.0, 0, 0
+        stop, next_ms = "max_iterations", nan
+        full_px = cfg.render_width * cfg.render_height
         while len(losses) < cfg.max_iterations:
-            elapsed = time.perf_counter() - t0
-            if self._iteration_s is not None and elapsed + self._iteration_s > budget:
-                if not losses:
-                    # Nothing fits: shrink the estimate, so that one slow iteration (a busy CPU)
-                    # does not stop the optimisation for good.
-                    self._iteration_s *= 0.5
-                break
             ti = time.perf_counter()
             batch = [self.keyframes[-1]]
             older = len(self.keyframes) - 1
             k = min(cfg.keyframes_per_iteration - 1, older)
             if k > 0:
                 batch += [self.keyframes[i] for i in self._rng.choice(older, size=k, replace=False)]
+            plan: list[tuple[Keyframe, tuple[int, int, int, int] | None]] = []
+            pairs = 0.0
+            predicted = 0.0
+            if self._s_per_pair is None:
+                # Nothing timed yet: probe with the smallest iteration (the newest keyframe's
+                # smallest window) to measure the rates.
+                kf = batch[0]
+                tables[id(kf)] = self._work_table(kf)
+                window, pairs = self._choose_window(kf, tables[id(kf)], float("inf"), smallest_only=True)
+                plan.append((kf, window))
+            else:
+                # Plan the iteration: a window per keyframe that fits its share of the time left.
+                s_pair, s_render = self._s_per_pair, (self._s_per_proj or 0.0) * n_map
+                left = budget - (ti - t0)
+                for j, kf in enumerate(batch):
+                    if id(kf) not in tables:
+                        if predicted + 2.0 * s_render > left:  # its footprint pass and one render
+                            continue
+                        tables[id(kf)] = self._work_table(kf)
+                        predicted += s_render
+                    allowance = ((left - predicted) / (len(batch) - j) - s_render) / s_pair
+                    choice = self._choose_window(kf, tables[id(kf)], allowance)
+                    if choice is None:
+                        continue
+                    plan.append((kf, choice[0]))
+                    pairs += choice[1]
+                    predicted += s_render + s_pair * choice[1]
+            if not plan:
+                stop = "budget"
+                if not losses:
+                    sat = tables.get(id(batch[0]))
+                    smallest = self._window_sizes()[-1]
+                    min_pairs = 0.0 if sat is None else float(sat[-1, -1]) * smallest[0] * smallest[1] / full_px
+                    next_ms = 1e3 * ((1 + (sat is None)) * s_render + s_pair * min_pairs)
+                    self._s_per_pair *= RATE_DECAY
+                break
+            tr = time.perf_counter()  # the footprint passes are timed on their own
             self.map.zero_grad()
-            visible = torch.zeros(len(self.map), dtype=torch.bool, device=self.device)
+            visible = torch.zeros(n_map, dtype=torch.bool, device=self.device)
             total = 0.0
-            for kf in batch:  # a handful of keyframes per iteration
-                out = self._render(kf.T_cam_odom, kf.intrinsics)
-                loss, _, _ = cost_loss(out.cost, kf.target, kf.valid)
-                (loss / len(batch)).backward()
+            for kf, window in plan:  # a handful of keyframes per iteration
+                out = self._render(kf.T_cam_odom, kf.intrinsics, window)
+                if window is None:
+                    target, valid = kf.target, kf.valid
+                    full_views += 1
+                else:
+                    u0, v0, w, h = window
+                    target, valid = kf.target[v0 : v0 + h, u0 : u0 + w], kf.valid[v0 : v0 + h, u0 : u0 + w]
+                pixels += int(valid.numel())
+                loss, _, _ = cost_loss(out.cost, target, valid)
+                (loss / len(plan)).backward()
                 visible |= out.visible
-                total += float(loss.detach()) / len(batch)
+                total += float(loss.detach()) / len(plan)
             rows = torch.nonzero(visible).squeeze(1)
             self.map.adam_step_rows(rows, lrs, cfg.adam_beta1, cfg.adam_beta2, cfg.adam_eps)
             self._constrain(rows)
+            if self.device.type == "cuda":
+                torch.cuda.synchronize(self.device)
             updated |= visible
             losses.append(total)
-            dt = time.perf_counter() - ti
-            self._iteration_s = dt if self._iteration_s is None else 0.7 * self._iteration_s + 0.3 * dt
+            predicted_s += predicted
+            dt = time.perf_counter() - tr
+            rest = dt - len(plan) * (self._s_per_proj or 0.0) * n_map  # what the pairs took
+            self._s_per_pair = _ema(self._s_per_pair, max(rest, PAIR_SHARE_MIN * dt) / max(pairs, 1.0))
         return OptimiseStats(
             len(losses),
-            losses[0] if losses else float("nan"),
-            losses[-1] if losses else float("nan"),
+            losses[0] if losses else nan,
+            losses[-1] if losses else nan,
             int(updated.sum()),
             1e3 * (time.perf_counter() - t0),
+            predicted_ms=1e3 * predicted_s,
+            pixels=pixels,
+            full_views=full_views,
+            stop=stop,
+            next_ms=next_ms,
         )
 
     @torch.no_grad()

@@ -77,6 +77,8 @@ class RenderOutput:
         depth: [H, W] accumulated depth sum_i z_i alpha_i T_i [m] (camera z); ``depth / alpha`` is the mean.
         visible: [N] bool, Gaussians that contributed to at least one pixel.
         n_pairs: number of (Gaussian, pixel) pairs composited.
+        n_candidates: (Gaussian, pixel) pairs enumerated inside the footprints before the ``min_alpha``
+            skip and early termination (what the rasterizer's time scales with).
     """
 
     cost: Tensor
@@ -84,6 +86,7 @@ class RenderOutput:
     depth: Tensor
     visible: Tensor
     n_pairs: int
+    n_candidates: int = 0
 
 
 def _as_tensor(T, like: Tensor) -> Tensor:
@@ -105,26 +108,46 @@ def _segment_exclusive_cumsum(values: Tensor, pix: Tensor, n_pix: int) -> Tensor
     return cs - values - before[pix]
 
 
-def rasterize(
-    means: Tensor,  # [N, 3] world frame (m)
-    quats: Tensor,  # [N, 4] xyzw, any norm > 0
-    scales: Tensor,  # [N, 3] standard deviations (m), positive
-    opacities: Tensor,  # [N] in (0, 1)
-    costs: Tensor,  # [N] in [0, 1]
-    T_cam_world,  # [4, 4] tensor or array: world -> camera optical frame
-    intrinsics,  # (fx, fy, cx, cy) of the render camera [px]
-    settings: RasterSettings,
-) -> RenderOutput:
-    """Render cost, alpha and depth images [H, W] of the Gaussians (differentiable w.r.t. all inputs but the camera)."""
-    W, H = settings.width, settings.height
-    n_pix = W * H
-    dtype, dev = means.dtype, means.device
+@dataclass
+class _Projected:
+    """Gaussians projected into a (window of the) render image: the culled ones ``idx`` and their 2D footprints.
+
+    Pixel coordinates are the window's (its top-left pixel's centre at (0, 0)); ``width`` x ``height``
+    is the window's size. Means, covariances and conics carry gradients when the inputs do.
+    """
+
+    width: int
+    height: int
+    idx: Tensor  # [n] indices of the Gaussians that survive frustum culling
+    z: Tensor  # [n] camera depth [m]
+    mu_u: Tensor  # [n] projected mean [px]
+    mu_v: Tensor
+    cov_a: Tensor  # [n] 2D covariance (a b; b c) [px^2]
+    cov_b: Tensor
+    cov_c: Tensor
+    det: Tensor
+    op: Tensor  # [n] opacities
+    r2: Tensor  # [n] squared Mahalanobis radius of the footprint (no gradient)
+    box: tuple[Tensor, Tensor, Tensor, Tensor]  # (u0, u1, v0, v1) [n] footprint bounding box [px] (no gradient)
+    ok: Tensor  # [n] bool: footprint non-empty and overlapping the window
+
+
+def _project(means: Tensor, quats: Tensor, scales: Tensor, opacities: Tensor, T_cam_world, intrinsics,
+             settings: RasterSettings, window: tuple[int, int, int, int] | None) -> _Projected:
+    """Cull, project and bound the footprints of the Gaussians (see ``rasterize``)."""
+    W_full, H_full = settings.width, settings.height
+    wu0, wv0, W, H = (0, 0, W_full, H_full) if window is None else (int(v) for v in window)
+    if not (0 <= wu0 and 0 <= wv0 and W >= 1 and H >= 1 and wu0 + W <= W_full and wv0 + H <= H_full):
+        raise ValueError(f"window {window} must lie inside the {W_full}x{H_full} image")
     fx, fy, cx, cy = (float(v) for v in intrinsics)
     T = _as_tensor(T_cam_world, means)
     R, t = T[:3, :3], T[:3, 3]
     cutoff = settings.sigma_cutoff
-    lo_x, hi_x, lo_y, hi_y = _tangent_limits(intrinsics, W, H)
-    N = means.shape[0]
+    # The Jacobian clamp follows the whole image (so a window renders exactly its crop of it);
+    # culling and pixel coordinates follow the window (principal point shifted by its origin).
+    clo_x, chi_x, clo_y, chi_y = _tangent_limits(intrinsics, W_full, H_full)
+    cx, cy = cx - wu0, cy - wv0
+    lo_x, hi_x, lo_y, hi_y = _tangent_limits((fx, fy, cx, cy), W, H)
 
     p_all = means @ R.T + t  # [N, 3] camera frame
     with torch.no_grad():
@@ -143,15 +166,14 @@ def rasterize(
     p = p_all[idx]
     x, y, z = p.unbind(1)
     M = R @ (quat_to_rotmat(quats[idx]) * scales[idx][:, None, :])  # [n, 3, 3]: W R_i S_i
-    tx = z * (x / z).clamp(JACOBIAN_CLAMP * lo_x, JACOBIAN_CLAMP * hi_x)
-    ty = z * (y / z).clamp(JACOBIAN_CLAMP * lo_y, JACOBIAN_CLAMP * hi_y)
+    tx = z * (x / z).clamp(JACOBIAN_CLAMP * clo_x, JACOBIAN_CLAMP * chi_x)
+    ty = z * (y / z).clamp(JACOBIAN_CLAMP * clo_y, JACOBIAN_CLAMP * chi_y)
     A0 = (fx / z)[:, None] * M[:, 0, :] - (fx * tx / (z * z))[:, None] * M[:, 2, :]  # row 0 of J W R S
     A1 = (fy / z)[:, None] * M[:, 1, :] - (fy * ty / (z * z))[:, None] * M[:, 2, :]
     cov_a = (A0 * A0).sum(1) + settings.screen_dilation
     cov_b = (A0 * A1).sum(1)
     cov_c = (A1 * A1).sum(1) + settings.screen_dilation
     det = cov_a * cov_c - cov_b * cov_b
-    con_a, con_b, con_c = cov_c / det, -cov_b / det, cov_a / det
     mu_u = fx * x / z + cx
     mu_v = fy * y / z + cy
 
@@ -166,6 +188,61 @@ def rasterize(
         u0, u1 = torch.ceil(mu_u - ex), torch.floor(mu_u + ex)
         v0, v1 = torch.ceil(mu_v - ey), torch.floor(mu_v + ey)
         ok = (det > 0) & (u1 >= 0) & (u0 <= W - 1) & (u0 <= u1) & (v1 >= 0) & (v0 <= H - 1) & (v0 <= v1)
+    return _Projected(W, H, idx, z, mu_u, mu_v, cov_a, cov_b, cov_c, det, op, r2, (u0, u1, v0, v1), ok)
+
+
+def footprint_density(
+    means: Tensor, quats: Tensor, scales: Tensor, opacities: Tensor, T_cam_world, intrinsics, settings: RasterSettings,
+) -> Tensor:
+    """[H, W] float64: how many Gaussian footprint bounding boxes cover each pixel of the full image.
+
+    An upper bound on the (Gaussian, pixel) pairs that ``rasterize`` enumerates at each pixel (the
+    footprint ellipse lies inside its box), so a window's sum predicts its rendering work. Costs one
+    projection of the Gaussians (no compositing, no gradients).
+    """
+    with torch.no_grad():
+        pr = _project(means, quats, scales, opacities, T_cam_world, intrinsics, settings, None)
+        W, H = pr.width, pr.height
+        u0, u1, v0, v1 = (b[pr.ok] for b in pr.box)
+        u0, v0 = u0.clamp_min(0).long(), v0.clamp_min(0).long()
+        u1, v1 = u1.clamp_max(W - 1).long() + 1, v1.clamp_max(H - 1).long() + 1
+        # 2D difference array of the boxes, then two cumulative sums.
+        diff = torch.zeros((H + 1) * (W + 1), dtype=torch.float64, device=means.device)
+        ones = torch.ones(u0.numel(), dtype=torch.float64, device=means.device)
+        for vv, uu, sign in ((v0, u0, 1.0), (v0, u1, -1.0), (v1, u0, -1.0), (v1, u1, 1.0)):
+            diff.index_add_(0, vv * (W + 1) + uu, ones if sign > 0 else -ones)
+        return diff.reshape(H + 1, W + 1).cumsum(0).cumsum(1)[:H, :W]
+
+
+def rasterize(
+    means: Tensor,  # [N, 3] world frame (m)
+    quats: Tensor,  # [N, 4] xyzw, any norm > 0
+    scales: Tensor,  # [N, 3] standard deviations (m), positive
+    opacities: Tensor,  # [N] in (0, 1)
+    costs: Tensor,  # [N] in [0, 1]
+    T_cam_world,  # [4, 4] tensor or array: world -> camera optical frame
+    intrinsics,  # (fx, fy, cx, cy) of the render camera [px]
+    settings: RasterSettings,
+    window: tuple[int, int, int, int] | None = None,  # (u0, v0, w, h) [px]: render only this sub-image
+) -> RenderOutput:
+    """Render cost, alpha and depth images [H, W] of the Gaussians (differentiable w.r.t. all inputs but the camera).
+
+    With ``window = (u0, v0, w, h)`` only the pixels ``[v0, v0 + h) x [u0, u0 + w)`` of the
+    ``settings.width x settings.height`` image are rendered, as [h, w] images equal to that crop of
+    the full rendering (same projection and Jacobian clamp; only the Gaussians whose footprint
+    reaches the window are composited), at a cost that scales with the window's candidate pairs.
+    """
+    pr = _project(means, quats, scales, opacities, T_cam_world, intrinsics, settings, window)
+    W, H = pr.width, pr.height
+    n_pix = W * H
+    dtype, dev = means.dtype, means.device
+    N = means.shape[0]
+    idx, z, mu_u, mu_v, op, r2 = pr.idx, pr.z, pr.mu_u, pr.mu_v, pr.op, pr.r2
+    cov_a, cov_b, cov_c, det = pr.cov_a, pr.cov_b, pr.cov_c, pr.det
+    con_a, con_b, con_c = cov_c / det, -cov_b / det, cov_a / det
+    u0, u1, v0, v1 = pr.box
+    ok = pr.ok
+    with torch.no_grad():
         sel = torch.nonzero(ok).squeeze(1)
         sel = sel[torch.argsort(z[sel])]  # front to back
         v0s = v0[sel].clamp(0, H - 1)
@@ -229,7 +306,7 @@ def rasterize(
     visible = torch.zeros(N, dtype=torch.bool, device=dev)
     visible[idx[torch.unique(g)]] = True
     return RenderOutput(
-        cost_img.reshape(H, W), alpha_img.reshape(H, W), depth_img.reshape(H, W), visible, int(pix.numel())
+        cost_img.reshape(H, W), alpha_img.reshape(H, W), depth_img.reshape(H, W), visible, int(pix.numel()), n_cand
     )
 
 

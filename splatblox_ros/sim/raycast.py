@@ -10,7 +10,7 @@ over the three primitive types is the only one.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -31,6 +31,8 @@ class RayBundle:
         half_angle: [T] float64 [rad] largest angle between a tile's rays and its axis.
         shape: (rows, cols) of the sensor's ray grid.
         tile: (th, tw) tile size in rows and columns.
+        soa: [3, T, P] float32 the same directions as component planes (x, y, z), for the camera
+            path, whose per-ray arithmetic runs on contiguous component arrays.
     """
 
     dirs: np.ndarray
@@ -38,6 +40,10 @@ class RayBundle:
     half_angle: np.ndarray
     shape: tuple[int, int]
     tile: tuple[int, int]
+    soa: np.ndarray = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "soa", np.ascontiguousarray(np.moveaxis(self.dirs, -1, 0), np.float32))
 
     @classmethod
     def from_grid(cls, dirs_grid: np.ndarray, tile: tuple[int, int]) -> RayBundle:
@@ -75,6 +81,28 @@ class RayBundle:
 
 
 @dataclass
+class Surfaces:
+    """Nearest opaque surface of each ray (bundle order): what a camera sees.
+
+    Attributes:
+        t: [N] float32 [m] distance along the ray (inf: nothing within range).
+        obj: [N] int32 object index, -1 ground, -2 nothing.
+        class_id: [N] uint8 semantic class (0 = sky / nothing).
+        dirs: [3, N] float32 world-frame unit ray directions (component planes).
+        origin: [3] float32 world-frame ray origin.
+        ground_grad: [2, N] float32 ground slope (dz/dx, dz/dy) at the hit; only valid where
+            ``obj == -1``.
+    """
+
+    t: np.ndarray
+    obj: np.ndarray
+    class_id: np.ndarray
+    dirs: np.ndarray
+    origin: np.ndarray
+    ground_grad: np.ndarray
+
+
+@dataclass
 class Hits:
     """Nearest hit of each ray (bundle order).
 
@@ -105,11 +133,21 @@ class RayCaster:
         self.sph_c, self.sph_r, self.sph_obj = objects.bounding_spheres()
         self.obj_rate = hit_rate[objects.class_id].astype(np.float64) if len(objects) else np.zeros(0)
         self._params32 = objects.params.astype(np.float32)
+        self._vol = np.isfinite(self.obj_rate)  # [M] volumetric objects
+        self._cls_by_obj = np.concatenate([[0, 0], objects.class_id]).astype(np.uint8)  # class of obj + 2
+        # ground class raster padded by one cell of the default class: clipped indices land there
+        g = np.asarray(ground_map.class_id, np.uint8)
+        self._gmap = np.pad(g, 1, constant_values=np.uint8(ground_map.default_id))
 
-    def candidate_pairs(self, bundle: RayBundle, R: np.ndarray, origin: np.ndarray, max_range: float) -> tuple[np.ndarray, np.ndarray]:
-        """(tile index [K], object index [K]): tiles whose cone meets an object's bounding sphere."""
+    def candidate_pairs(self, bundle: RayBundle, R: np.ndarray, origin: np.ndarray, max_range: float,
+                        with_bounds: bool = False):
+        """(tile index [K], object index [K]): tiles whose cone meets an object's bounding sphere,
+        sorted by (tile, object). With ``with_bounds``, also ``near`` [K] float64 [m]: a lower
+        bound on the distance along any ray of the tile to the object (the nearest of the object's
+        bounding spheres that selected the tile; negative when the origin is inside one)."""
+        empty = (np.zeros(0, np.int64), np.zeros(0, np.int64)) + ((np.zeros(0),) if with_bounds else ())
         if self.sph_r.size == 0:
-            return np.zeros(0, np.int64), np.zeros(0, np.int64)
+            return empty
         c = self.sph_c - origin  # [S, 3]
         dist = np.linalg.norm(c, axis=1)
         near = dist - self.sph_r < max_range
@@ -123,7 +161,7 @@ class RayCaster:
         keep = near & (inside | (np.arccos(np.clip(cos_s, -1, 1)) <= sensor_half + ang_r))
         si = np.nonzero(keep)[0]
         if si.size == 0:
-            return np.zeros(0, np.int64), np.zeros(0, np.int64)
+            return empty
         axes_w = bundle.axis @ R.T  # [T, 3]
         cu = c[si] / np.maximum(dist[si], 1e-9)[:, None]
         ang = np.arccos(np.clip(axes_w @ cu.T, -1, 1))  # [T, s]
@@ -131,8 +169,14 @@ class RayCaster:
         ti, sj = np.nonzero(ok)
         obj = self.sph_obj[si[sj]]
         # several spheres of one object may select the same tile: dedupe (tile, object)
-        key = np.unique(ti.astype(np.int64) * (len(self.objects) + 1) + obj)
-        return key // (len(self.objects) + 1), key % (len(self.objects) + 1)
+        m1 = len(self.objects) + 1
+        if not with_bounds:
+            key = np.unique(ti.astype(np.int64) * m1 + obj)
+            return key // m1, key % m1
+        key, inv = np.unique(ti.astype(np.int64) * m1 + obj, return_inverse=True)
+        bound = np.full(key.size, np.inf)
+        np.minimum.at(bound, inv, (dist - self.sph_r)[si[sj]])
+        return key // m1, key % m1, bound
 
     def cast(self, bundle: RayBundle, T_world_sensor: np.ndarray, max_range: float, min_range: float = 0.0,
              rng: np.random.Generator | None = None, volume_rate_scale: float = 1.0, ground_iterations: int = 3) -> Hits:
@@ -200,6 +244,285 @@ class RayCaster:
         g = obj == -1
         cls[g] = self.ground_map.lookup(points[g, 0], points[g, 1])
         return Hits(t, obj, cls, points, dirs)
+
+    # ------------------------------------------------------------------ camera path
+    def cast_surfaces(self, bundle: RayBundle, T_world_sensor: np.ndarray, max_range: float, min_range: float = 0.05,
+                      ground_iterations: int = 2) -> Surfaces:
+        """Nearest opaque surfaces (camera) of all rays of ``bundle`` from ``T_world_sensor`` (4x4).
+
+        Every object is an opaque surface, except that a ray starting inside a volume sees it at its
+        exit or 0.3 m ahead, whichever is nearer (as :meth:`cast` without ``rng``). Work is bounded
+        per tile: each tile first intersects only the candidate whose bounding sphere is nearest,
+        then the ground for the rays that candidate leaves open; a further candidate is intersected
+        only if its bounding-sphere distance is below the tile's farthest surface so far (others
+        cannot be seen). The nearest hit of each ray is the smallest ``(distance, object index)``,
+        so the result does not depend on which candidates were pruned, or in what order.
+        """
+        R = np.asarray(T_world_sensor[:3, :3], np.float64)
+        origin = np.asarray(T_world_sensor[:3, 3], np.float64)
+        T, P, _ = bundle.dirs.shape
+        N = T * P
+        dirs = R.astype(np.float32) @ bundle.soa.reshape(3, N)  # [3, N] world
+        D = dirs.reshape(3, T, P)
+        o = origin.astype(np.float32)
+        best_t = np.full((T, P), np.inf, np.float32)
+        best_o = np.full((T, P), -2, np.int32)
+        ti, oi, near = self.candidate_pairs(bundle, R, origin, max_range, with_bounds=True)
+        later = np.zeros(0, np.int64)
+        if ti.size:
+            order = np.lexsort((oi, near, ti))  # per tile: nearest bounding sphere first
+            ti, oi, near = ti[order], oi[order], near[order]
+            first = np.ones(ti.size, bool)
+            first[1:] = ti[1:] != ti[:-1]
+            a = np.nonzero(first)[0]  # one pair per tile: tiles are unique, no reduction needed
+            tA = self._pair_hits(ti[a], oi[a], o, D, min_range, max_range)
+            best_t[ti[a]] = tA
+            best_o[ti[a]] = np.where(tA < np.inf, oi[a, None].astype(np.int32), np.int32(-2))
+            later = np.nonzero(~first)[0]
+        tg, grad = self._ground_hits(o, dirs, best_t.reshape(N), max_range, min_range, ground_iterations)
+        if later.size:
+            # the farthest thing each tile sees so far bounds what a further candidate could show
+            far = np.minimum(best_t, tg.reshape(T, P)).max(axis=1)  # [T]
+            later = later[near[later] - 1e-3 < far[ti[later]]]
+        if later.size:
+            tk, ok = ti[later], oi[later]
+            tB = self._pair_hits(tk, ok, o, D, min_range, max_range)  # [Kb, P]
+            rows = np.unique(tk)  # tiles touched (tk is sorted)
+            slot = np.searchsorted(rows, tk)
+            # (distance bits, object) keys: float32 bits of positive numbers order as integers
+            key = (best_t[rows].view(np.int32).astype(np.int64) << 32) | best_o[rows].view(np.uint32).astype(np.int64)
+            hit = np.nonzero(tB < np.inf)
+            kb = (tB[hit].view(np.int32).astype(np.int64) << 32) | ok[hit[0]]
+            np.minimum.at(key.reshape(-1), slot[hit[0]] * P + hit[1], kb)
+            t_new = (key >> 32).astype(np.int32).view(np.float32)
+            best_t[rows] = t_new
+            best_o[rows] = np.where(t_new < np.inf, (key & 0xFFFFFFFF).astype(np.int32), np.int32(-2))
+        t = best_t.reshape(N)
+        obj = best_o.reshape(N)
+        on_ground = tg < t
+        np.copyto(t, tg, where=on_ground)
+        np.copyto(obj, np.int32(-1), where=on_ground)
+        cls = np.take(self._cls_by_obj, obj + 2)  # [N] uint8: 0 for nothing, object classes
+        ground = np.flatnonzero(on_ground)
+        if ground.size:
+            tg_ = np.take(tg, ground)
+            gx = np.take(dirs[0], ground)
+            gx *= tg_
+            gx += o[0]
+            gy = np.take(dirs[1], ground)
+            gy *= tg_
+            gy += o[1]
+            cls[ground] = self._ground_class(gx, gy)
+        return Surfaces(t, obj, cls, dirs, o, grad)
+
+    def _pair_hits(self, tk: np.ndarray, ok: np.ndarray, o: np.ndarray, D: np.ndarray, min_range: float, max_range: float) -> np.ndarray:
+        """Opaque hit distances [K, P] float32 (inf: none) of the rays of tiles ``tk`` [K] with
+        objects ``ok`` [K]; ``D`` [3, T, P] world directions, ``o`` [3] origin."""
+        out = np.empty((tk.size, D.shape[2]), np.float32)
+        kinds = self.objects.kind[ok]
+        for kind in (CYLINDER, BOX, ELLIPSOID):
+            m = np.nonzero(kinds == kind)[0]
+            if m.size == 0:
+                continue
+            rows, objs = tk[m], ok[m]
+            t_in, t_out = _SOA[kind](self._params32[objs], o, D[0][rows], D[1][rows], D[2][rows])
+            t_hit = _opaque_hits(t_in, t_out, self._vol[objs], min_range, max_range)
+            if m.size == tk.size:
+                return t_hit
+            out[m] = t_hit
+        return out
+
+    def _ground_hits(self, o: np.ndarray, dirs: np.ndarray, occluded_at: np.ndarray, max_range: float, min_range: float,
+                     iterations: int) -> tuple[np.ndarray, np.ndarray]:
+        """Ground hits of rays from ``o`` [3] along ``dirs`` [3, N] (world): ``(t [N] float32, inf
+        where none, gradient [2, N] float32 valid where t is finite)``.
+
+        The surface lies within ``max_bump`` of its mean plane, so a descending ray meets it between
+        the parameters where it crosses the plane raised and lowered by that much: rays whose upper
+        crossing is beyond ``occluded_at`` [N] (an object is nearer) or the range are skipped. The
+        rest start at the mean plane and take ``iterations`` Newton steps on ``ray z - height``,
+        kept inside that bracket (the derivative is bounded away from zero, so a grazing ray over a
+        bump cannot jump far). The gradient for shading is the one at the last step's start point.
+        """
+        hf = self.ground
+        N = dirs.shape[1]
+        tg = np.full(N, np.inf, np.float32)
+        grad = np.empty((2, N), np.float32)
+        sx, sy = (float(v) for v in hf.slope)
+        ox, oy, oz = (float(v) for v in o)
+        dx, dy, dz = dirs
+        den = dz - np.float32(sx) * dx
+        den -= np.float32(sy) * dy  # d/dt (ray z - plane z)
+        g0 = oz - (hf.z0 + sx * ox + sy * oy)  # [m] height of the origin above the mean plane
+        bump = hf.max_bump()
+        with np.errstate(divide="ignore"):
+            inv = np.float32(-1.0) / den  # > 0 for descending rays
+        t_top = inv * np.float32(max(g0 - bump, 0.0))
+        live = den < np.float32(-1e-4)
+        live &= t_top < np.minimum(occluded_at, np.float32(max_range))
+        idx = np.nonzero(live)[0]
+        if idx.size == 0:
+            return tg, grad
+        dxl, dyl, dnl, invl = dx[idx], dy[idx], den[idx], inv[idx]
+        t_lo = t_top[idx]
+        t_hi = invl * np.float32(g0 + bump)
+        t = invl * np.float32(g0)  # the mean plane
+        waves = [(np.float32(a), np.float32(kx), np.float32(ky), np.float32(kx * ox + ky * oy + p))
+                 for a, (kx, ky), p in zip(hf.amplitudes, hf.wavevectors, hf.phases)]
+        rates = [kx * dxl + ky * dyl for _, kx, ky, _ in waves]  # [n] phase change per metre along each ray
+        cos_k = []
+        for _ in range(max(iterations, 1)):
+            f = np.float32(g0) + t * dnl  # ray height above the plane
+            fp = dnl.copy()
+            cos_k = []
+            for (a, _, _, ph0), r in zip(waves, rates):
+                ph = r * t
+                ph += ph0
+                c = np.cos(ph)
+                f -= a * np.sin(ph, out=ph)
+                fp -= (a * r) * c
+                cos_k.append(c)
+            np.minimum(fp, np.float32(0.5) * dnl, out=fp)
+            f /= fp
+            t -= f
+            np.clip(t, t_lo, t_hi, out=t)
+        gx = np.full(idx.size, np.float32(sx))
+        gy = np.full(idx.size, np.float32(sy))
+        for (a, kx, ky, _), c in zip(waves, cos_k):
+            gx += (a * kx) * c
+            gy += (a * ky) * c
+        ok = (t >= np.float32(min_range)) & (t <= np.float32(max_range))
+        tg[idx] = np.where(ok, t, np.float32(np.inf))
+        grad[0, idx] = gx
+        grad[1, idx] = gy
+        return tg, grad
+
+    def _ground_class(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Ground class ids (uint8) at world points (x, y) [K] (the default class outside the map)."""
+        gm = self.ground_map
+        rows, cols = self._gmap.shape
+        inv = np.float32(1.0 / gm.resolution)
+        c = np.floor((x - np.float32(gm.origin[0])) * inv + np.float32(1.5)).astype(np.int32)
+        r = np.floor((y - np.float32(gm.origin[1])) * inv + np.float32(1.5)).astype(np.int32)
+        np.clip(c, 0, cols - 1, out=c)
+        np.clip(r, 0, rows - 1, out=r)
+        r *= cols
+        r += c
+        return np.take(self._gmap.reshape(-1), r)
+
+
+def _opaque_hits(t_in: np.ndarray, t_out: np.ndarray, vol: np.ndarray, min_range: float, max_range: float) -> np.ndarray:
+    """Camera distance [K, P] float32 from entry/exit parameters (inf where nothing is seen).
+
+    A ray sees a surface at ``t_in`` if it lies in [min_range, max_range] and before ``t_out``.
+    A ray starting inside an object (``t_in < min_range < t_out``) sees it at ``min_range``, or,
+    inside a volume (``vol`` [K] bool), at its exit or 0.3 m ahead, whichever is nearer. NaN
+    parameters (rays that miss) give inf."""
+    lo = np.float32(min_range)
+    t_hit = np.maximum(t_in, lo)
+    inside = t_in < lo  # rare: the origin is inside the object (volumes: pushing through foliage)
+    if vol.any() and inside.any():
+        fix = inside & vol[:, None]
+        np.copyto(t_hit, np.minimum(t_out, np.float32(0.3) + lo), where=fix)
+    ok = t_out > t_hit
+    ok &= t_hit <= np.float32(max_range)
+    np.copyto(t_hit, np.float32(np.inf), where=~ok)
+    return t_hit
+
+
+def _cylinder_soa(p: np.ndarray, o: np.ndarray, dx: np.ndarray, dy: np.ndarray, dz: np.ndarray):
+    """Vertical capped cylinders ``p`` [K, 7] float32, one origin ``o`` [3], directions [K, P] per
+    component: ``(t_in, t_out)`` [K, P] (NaN or t_in >= t_out where a ray misses)."""
+    rx = (o[0] - p[:, 0])[:, None]
+    ry = (o[1] - p[:, 1])[:, None]
+    cc = rx * rx + ry * ry - (p[:, 4] * p[:, 4])[:, None]
+    a = dx * dx
+    a += dy * dy
+    b = dx * rx
+    b += dy * ry
+    disc = b * b
+    disc -= a * cc
+    with np.errstate(invalid="ignore", divide="ignore"):
+        q = np.sqrt(disc, out=disc)
+        ia = np.divide(1.0, a, out=a)
+        np.negative(b, out=b)
+        ts0 = (b - q) * ia
+        ts1 = np.add(b, q, out=b)
+        ts1 *= ia
+        iz = 1.0 / dz
+        tza = (p[:, 2:3] - o[2]) * iz
+        tzb = np.multiply(p[:, 3:4] - o[2], iz, out=iz)
+    t_in = np.maximum(ts0, np.minimum(tza, tzb), out=ts0)
+    t_out = np.minimum(ts1, np.maximum(tza, tzb, out=tza), out=ts1)
+    return t_in, t_out
+
+
+def _yaw_frame(p: np.ndarray, o: np.ndarray):
+    """Per-primitive yaw cosine/sine and the origin in its frame, each [K, 1] float32."""
+    c = np.cos(p[:, 6])[:, None]
+    s = np.sin(p[:, 6])[:, None]
+    rx = (o[0] - p[:, 0])[:, None]
+    ry = (o[1] - p[:, 1])[:, None]
+    rz = (o[2] - p[:, 2])[:, None]
+    return c, s, c * rx + s * ry, c * ry - s * rx, rz
+
+
+def _box_soa(p: np.ndarray, o: np.ndarray, dx: np.ndarray, dy: np.ndarray, dz: np.ndarray):
+    """Yaw-oriented boxes ``p`` [K, 7]: ``(t_in, t_out)`` [K, P], as :func:`_cylinder_soa`.
+    A ray parallel to a slab gets +-inf there from the IEEE division (inside: unbounded)."""
+    c, s, olx, oly, olz = _yaw_frame(p, o)
+    dlx = dx * c
+    dlx += dy * s
+    dly = dy * c
+    dly -= dx * s
+    lo = hi = None
+    with np.errstate(invalid="ignore", divide="ignore"):
+        for ol, dl, h in ((olx, dlx, p[:, 3:4]), (oly, dly, p[:, 4:5]), (olz, dz, p[:, 5:6])):
+            inv = 1.0 / dl
+            t1 = (-h - ol) * inv
+            t2 = np.multiply(h - ol, inv, out=inv)
+            near = np.minimum(t1, t2)
+            far = np.maximum(t1, t2, out=t1)
+            if lo is None:
+                lo, hi = near, far
+            else:
+                np.maximum(lo, near, out=lo)
+                np.minimum(hi, far, out=hi)
+    return lo, hi
+
+
+def _ellipsoid_soa(p: np.ndarray, o: np.ndarray, dx: np.ndarray, dy: np.ndarray, dz: np.ndarray):
+    """Yaw-oriented ellipsoids ``p`` [K, 7]: ``(t_in, t_out)`` [K, P], as :func:`_cylinder_soa`.
+    The ray is mapped into the unit-sphere frame of each ellipsoid (rotation and axis scaling)."""
+    c, s, olx, oly, olz = _yaw_frame(p, o)
+    ia, ib, ic = 1.0 / p[:, 3:4], 1.0 / p[:, 4:5], 1.0 / p[:, 5:6]
+    ox, oy, oz = olx * ia, oly * ib, olz * ic
+    cc = ox * ox + oy * oy + oz * oz - 1.0
+    ex = dx * (c * ia)
+    ex += dy * (s * ia)
+    ey = dy * (c * ib)
+    ey -= dx * (s * ib)
+    ez = dz * ic
+    b = ex * ox
+    b += ey * oy
+    b += ez * oz
+    a = np.multiply(ex, ex, out=ex)
+    a += np.multiply(ey, ey, out=ey)
+    a += np.multiply(ez, ez, out=ez)
+    disc = b * b
+    disc -= a * cc
+    with np.errstate(invalid="ignore"):
+        q = np.sqrt(disc, out=disc)
+    ia_ = np.divide(1.0, a, out=a)
+    np.negative(b, out=b)
+    t_in = b - q
+    t_in *= ia_
+    t_out = np.add(b, q, out=b)
+    t_out *= ia_
+    return t_in, t_out
+
+
+_SOA = {CYLINDER: _cylinder_soa, BOX: _box_soa, ELLIPSOID: _ellipsoid_soa}
 
 
 def _uniform_hash(a: np.ndarray, b: np.ndarray, salt: int) -> np.ndarray:

@@ -16,7 +16,7 @@ import numpy as np
 
 from splatblox_ros.core.camera import CameraModel
 from splatblox_ros.sim.classes import CLASS_TABLE, ClassTable
-from splatblox_ros.sim.objects import BOX, CYLINDER, ELLIPSOID, surface_normals
+from splatblox_ros.sim.objects import BOX, CYLINDER
 from splatblox_ros.sim.raycast import RayBundle, RayCaster
 
 
@@ -89,56 +89,144 @@ class CameraBundleCache:
 
 
 # ----------------------------------------------------------------------------- procedural noise
-def _hash(ix: np.ndarray, iy: np.ndarray, iz: np.ndarray, salt: int) -> np.ndarray:
-    """Deterministic pseudo-random values in [0, 1) from integer lattice coordinates."""
-    h = (ix.astype(np.uint32) * np.uint32(73856093)) ^ (iy.astype(np.uint32) * np.uint32(19349663)) ^ (
-        iz.astype(np.uint32) * np.uint32(83492791)
-    ) ^ np.uint32(salt * 2654435761 & 0xFFFFFFFF)
-    h ^= h >> np.uint32(13)
-    h *= np.uint32(0x5BD1E995)
+_TABLE_BITS = 16
+_TABLE_MASK = np.uint32((1 << _TABLE_BITS) - 1)
+
+
+def _mix(h: np.ndarray) -> np.ndarray:
+    """Integer hash (uint32, in place) used to fill the noise table."""
+    h ^= h >> np.uint32(16)
+    h *= np.uint32(0x7FEB352D)
     h ^= h >> np.uint32(15)
-    return (h & np.uint32(0xFFFF)).astype(np.float32) / np.float32(65536.0)
+    h *= np.uint32(0x846CA68B)
+    h ^= h >> np.uint32(16)
+    return h
 
 
-def _cells(p: np.ndarray, sx: float, sy: float, sz: float, salt: int) -> np.ndarray:
-    """Cell noise in [-1, 1): one random value per cell of size (1/sx, 1/sy, 1/sz)."""
-    return 2.0 * _hash(np.floor(p[:, 0] * sx), np.floor(p[:, 1] * sy), np.floor(p[:, 2] * sz), salt) - 1.0
+#: [65536] float32 noise table, uniform in [-1, 1): the value of lattice cells whose hashed
+#: coordinates land on an entry (pure integer arithmetic, so the same on every machine).
+_NOISE = (_mix(np.arange(1 << _TABLE_BITS, dtype=np.uint32)) >> np.uint32(8)).astype(np.float32) * np.float32(2.0 / (1 << 24)) - np.float32(1.0)
+_P1, _P2, _P3 = np.uint32(73856093), np.uint32(19349663), np.uint32(83492791)
 
 
-def texture(style: str, p: np.ndarray, scale: float) -> tuple[np.ndarray, np.ndarray]:
-    """Brightness modulation ``m`` [K] in about [-1, 1] and a green-yellow hue shift ``h`` [K] for
-    points ``p`` [K, 3] (world) of a surface with texture ``style``."""
+def _salt(salt: int) -> np.uint32:
+    return np.uint32((salt * 2654435761) & 0xFFFFFFFF)
+
+
+def _lattice(v: np.ndarray, scale: float, prime: np.uint32) -> np.ndarray:
+    """``floor(v * scale) * prime`` as wrapping uint32 (one lattice coordinate, hashed)."""
+    f = v * np.float32(scale)
+    np.floor(f, out=f)
+    h = f.astype(np.int32).view(np.uint32)
+    h *= prime
+    return h
+
+
+def _cells(x: np.ndarray, y: np.ndarray, z: np.ndarray | None, sx: float, sy: float, sz: float, salt: int) -> np.ndarray:
+    """Cell noise in [-1, 1): one random value per cell of size (1/sx, 1/sy, 1/sz) [m] at the
+    points (x, y, z) [K] (world); ``z`` None: 2D cells (ground surfaces). A table lookup at a hash
+    of the cell's integer coordinates."""
+    h = _lattice(x, sx, _P1)
+    h ^= _lattice(y, sy, _P2)
+    if z is not None:
+        h ^= _lattice(z, sz, _P3)
+    h ^= _salt(salt)
+    h ^= h >> np.uint32(16)
+    h &= _TABLE_MASK
+    return np.take(_NOISE, h)
+
+
+def texture(style: str, x: np.ndarray, y: np.ndarray, z: np.ndarray, scale: float) -> tuple[np.ndarray, np.ndarray | None]:
+    """Brightness modulation ``m`` [K] in about [-1.6, 1.3] and a green-yellow hue shift ``h`` [K]
+    (None: no shift) for world points (x, y, z) [K] float32 of a surface with texture ``style``.
+    Ground styles (speckle, gravel, lawn) are 2D: they vary over x, y only."""
     s = float(scale)
-    zero = np.zeros(len(p), np.float32)
     if style in ("smooth", "sky"):
-        return 0.3 * _cells(p, s, s, s, 1), zero
+        return 0.3 * _cells(x, y, z, s, s, s, 1), None
     if style == "bark":  # vertical furrows: fine around, coarse along z
-        return 0.6 * _cells(p, s * 2, s * 2, s / 6, 2) + 0.4 * _cells(p, s * 4, s * 4, s / 3, 3), zero
+        m = 0.6 * _cells(x, y, z, s * 2, s * 2, s / 6, 2)
+        m += 0.4 * _cells(x, y, z, s * 4, s * 4, s / 3, 3)
+        return m, None
     if style == "blotchy":  # leaf clusters with dark holes (dense bush, canopy)
-        a = _cells(p, s, s, s, 4)
-        b = _cells(p, s * 2.3, s * 2.3, s * 2.3, 5)
-        m = 0.6 * a + 0.4 * b
-        m = np.where(b < -0.55, -1.6, m)  # deep shadow gaps between clusters
-        return m, 0.3 * _cells(p, s / 3, s / 3, s / 3, 6)
+        b = _cells(x, y, z, s * 2.3, s * 2.3, s * 2.3, 5)
+        m = 0.6 * _cells(x, y, z, s, s, s, 4)
+        m += 0.4 * b
+        np.copyto(m, np.float32(-1.6), where=b < -0.55)  # deep shadow gaps between clusters
+        return m, 0.3 * _cells(x, y, z, s / 3, s / 3, s / 3, 6)
     if style == "mottled":
-        return 0.6 * _cells(p, s, s, s, 7) + 0.4 * _cells(p, s * 3, s * 3, s * 3, 8), zero
+        m = 0.6 * _cells(x, y, z, s, s, s, 7)
+        m += 0.4 * _cells(x, y, z, s * 3, s * 3, s * 3, 8)
+        return m, None
     if style == "planks":  # vertical boards along the fence
-        return 0.7 * _cells(p, s, s, 0.01, 9) + 0.3 * _cells(p, s * 8, s * 8, s / 4, 10), zero
+        m = 0.7 * _cells(x, y, z, s, s, 0.01, 9)
+        m += 0.3 * _cells(x, y, z, s * 8, s * 8, s / 4, 10)
+        return m, None
     if style == "streaks":  # tall grass: fine vertical blades
-        return 0.7 * _cells(p, s, s, s / 12, 11) + 0.3 * _cells(p, s / 4, s / 4, s / 8, 12), 0.5 * _cells(p, s / 6, s / 6, 1.0, 13)
+        m = 0.7 * _cells(x, y, z, s, s, s / 12, 11)
+        m += 0.3 * _cells(x, y, z, s / 4, s / 4, s / 8, 12)
+        return m, 0.5 * _cells(x, y, z, s / 6, s / 6, 1.0, 13)
     if style == "tangles":  # vines: diagonal strands
-        q = np.stack([p[:, 0] + p[:, 2], p[:, 1] - p[:, 2], p[:, 0] - p[:, 1]], 1)
-        return 0.7 * _cells(q, s, s, s / 6, 14) + 0.3 * _cells(p, s / 3, s / 3, s / 3, 15), 0.4 * _cells(p, s / 5, s / 5, s / 5, 16)
+        m = 0.7 * _cells(x + z, y - z, x - y, s, s, s / 6, 14)
+        m += 0.3 * _cells(x, y, z, s / 3, s / 3, s / 3, 15)
+        return m, 0.4 * _cells(x, y, z, s / 5, s / 5, s / 5, 16)
     if style == "leafy":  # low shrub: small leaves, soft
-        return 0.6 * _cells(p, s, s, s, 17) + 0.3 * _cells(p, s / 3, s / 3, s / 3, 18), 0.4 * _cells(p, s / 4, s / 4, s / 4, 19)
+        m = 0.6 * _cells(x, y, z, s, s, s, 17)
+        m += 0.3 * _cells(x, y, z, s / 3, s / 3, s / 3, 18)
+        return m, 0.4 * _cells(x, y, z, s / 4, s / 4, s / 4, 19)
     if style == "speckle":
-        return 0.7 * _cells(p, s, s, 1.0, 20) + 0.3 * _cells(p, s / 5, s / 5, 1.0, 21), zero
+        m = 0.7 * _cells(x, y, None, s, s, 0, 20)
+        m += 0.3 * _cells(x, y, None, s / 5, s / 5, 0, 21)
+        return m, None
     if style == "gravel":
-        a = _cells(p, s, s, 1.0, 22)
-        return np.where(a > 0.5, 1.3, 0.6 * a) + 0.3 * _cells(p, s / 4, s / 4, 1.0, 23), zero
+        a = _cells(x, y, None, s, s, 0, 22)
+        m = np.where(a > 0.5, np.float32(1.3), np.float32(0.6) * a)
+        m += 0.3 * _cells(x, y, None, s / 4, s / 4, 0, 23)
+        return m, None
     if style == "lawn":
-        return 0.6 * _cells(p, s, s, 1.0, 24) + 0.4 * _cells(p, s / 8, s / 8, 1.0, 25), 0.4 * _cells(p, s / 15, s / 15, 1.0, 26)
+        m = 0.6 * _cells(x, y, None, s, s, 0, 24)
+        m += 0.4 * _cells(x, y, None, s / 8, s / 8, 0, 25)
+        return m, 0.4 * _cells(x, y, None, s / 15, s / 15, 0, 26)
     raise ValueError(f"unknown texture style {style!r}")
+
+
+# ----------------------------------------------------------------------------- shading
+def _lambert(kind: int, prm: np.ndarray, x: np.ndarray, y: np.ndarray, z: np.ndarray, sun: np.ndarray) -> np.ndarray:
+    """``max(0, n . sun)`` [K] float32 for points (x, y, z) [K] on primitives ``prm`` [K, 7]
+    (float32 rows, one per point) of one type; ``sun`` [3] unit, world."""
+    sx, sy, sz = (np.float32(v) for v in sun)
+    rx = x - prm[:, 0]
+    ry = y - prm[:, 1]
+    if kind == CYLINDER:
+        rr = np.sqrt(rx * rx + ry * ry)
+        lam = (rx * sx + ry * sy) / np.maximum(rr, np.float32(1e-9))
+        top = z > np.float32(0.5) * (prm[:, 2] + prm[:, 3])
+        cap = (rr < prm[:, 4] * np.float32(0.98)) | (z > prm[:, 3] - np.float32(1e-3))
+        np.copyto(lam, np.where(top, sz, -sz), where=cap)
+        return np.maximum(lam, np.float32(0.0), out=lam)
+    c, s = np.cos(prm[:, 6]), np.sin(prm[:, 6])
+    rz = z - prm[:, 2]
+    lx = c * rx + s * ry
+    ly = c * ry - s * rx
+    if kind == BOX:
+        ax = np.abs(lx) / prm[:, 3]
+        ay = np.abs(ly) / prm[:, 4]
+        az = np.abs(rz) / prm[:, 5]
+        onx = (ax >= ay) & (ax >= az)
+        ony = ~onx & (ay >= az)
+        onz = ~onx & ~ony
+        nlx = np.where(onx, np.sign(lx), np.float32(0.0))
+        nly = np.where(ony, np.sign(ly), np.float32(0.0))
+        nz = np.where(onz, np.sign(rz), np.float32(0.0))
+    else:  # ellipsoid: gradient of the implicit function
+        nlx = lx / (prm[:, 3] * prm[:, 3])
+        nly = ly / (prm[:, 4] * prm[:, 4])
+        nz = rz / (prm[:, 5] * prm[:, 5])
+    nx = c * nlx - s * nly
+    ny = s * nlx + c * nly
+    norm = np.sqrt(nx * nx + ny * ny + nz * nz)
+    lam = nx * sx + ny * sy + nz * sz
+    lam /= np.maximum(norm, np.float32(1e-12))
+    return np.maximum(lam, np.float32(0.0), out=lam)
 
 
 # ----------------------------------------------------------------------------- renderer
@@ -156,6 +244,11 @@ class Renderer:
         zenith = np.array([0.38, 0.55, 0.85], np.float32)
         horizon = np.array([0.78, 0.84, 0.90], np.float32)
         self._sky_lut = horizon + (zenith - horizon) * up  # [256, 3] by elevation
+        self._sky255 = np.zeros((256, 4), np.float32)  # [256, 4] on the 0..255 scale (4th: padding)
+        self._sky255[:, :3] = self._sky_lut * np.float32(255.0)
+        # primitive types each object class is drawn on (objects of one class normally share one)
+        objs = caster.objects
+        self._class_kinds = {int(c): tuple(int(k) for k in np.unique(objs.kind[objs.class_id == c])) for c in np.unique(objs.class_id)}
         # classes lit softly (light scatters inside foliage)
         self._soft = classes.is_pliable.copy()
         for name in ("dense_bush", "tree_canopy"):
@@ -163,56 +256,107 @@ class Renderer:
 
     def render(self, camera: CameraModel, T_world_cam: np.ndarray, rng: np.random.Generator | None = None) -> Frame:
         """Render ``camera`` at pose ``T_world_cam`` (4x4, optical frame). ``rng`` drives the
-        sensor noise (None: no noise)."""
-        bundle = self._bundles.get(camera)
-        hits = self.caster.cast(bundle, T_world_cam, self.cfg.max_range, min_range=0.05, rng=None, ground_iterations=2)
-        N = hits.t.size
-        cls = hits.class_id
-        hit = np.isfinite(hits.t)
-        hi = np.nonzero(hit)[0]  # only pixels that see a surface are shaded and textured
-        pts, hcls, hobj = hits.points[hi], cls[hi], hits.obj[hi]
-        normals = np.empty((hi.size, 3), np.float32)
-        objs = self.caster.objects
-        kinds = np.where(hobj >= 0, objs.kind[np.maximum(hobj, 0)], -1)
-        for kind in (CYLINDER, BOX, ELLIPSOID):
-            m = np.nonzero(kinds == kind)[0]
-            if m.size:
-                normals[m] = surface_normals(kind, self.caster._params32[hobj[m]], pts[m])
-        g = np.nonzero(kinds == -1)[0]
-        if g.size:
-            normals[g] = self.caster.ground.normal(pts[g, 0], pts[g, 1])
-        # light: ambient + sun; vegetation volumes scatter light, so their shading is softer
-        sx, sy, sz = (float(v) for v in self._sun)
-        lam = np.clip(normals[:, 0] * sx + normals[:, 1] * sy + normals[:, 2] * sz, 0.0, 1.0)  # (matmul with a 3-vector is slow)
-        soft = self._soft[hcls]
-        amb = np.float32(self.cfg.ambient)
-        shade = np.where(soft, 0.75 + 0.35 * lam, amb + (1 - amb) * lam).astype(np.float32)
-        mod = np.zeros(hi.size, np.float32)
-        hue = np.zeros(hi.size, np.float32)
-        for cid in np.nonzero(np.bincount(hcls, minlength=256))[0]:  # per class present (a handful)
-            c = self.classes[int(cid)]
-            idx = np.nonzero(hcls == cid)[0]
-            m, h = texture(c.texture, pts[idx], c.texture_scale)
-            mod[idx] = c.texture_contrast * m
-            hue[idx] = 0.06 * h
-        col = self.classes.albedo[hcls] * (shade * (1.0 + mod))[:, None]
-        col[:, 0] += hue * col[:, 1]  # yellow shift: more red with the green
-        haze = (1.0 - np.exp(-hits.t[hi] / np.float32(self.cfg.haze_distance)))[:, None]
-        out = np.empty((N, 3), np.float32)
-        miss = np.nonzero(~hit)[0]
-        out[miss] = self._sky(hits.dirs[miss, 2])
-        out[hi] = col + (self._sky_lut[0] - col) * haze  # haze towards the horizon colour
-        if rng is not None and self.cfg.noise > 0:
-            # uniform noise with the configured standard deviation (much cheaper than Gaussian)
-            a = np.float32(self.cfg.noise * np.sqrt(3.0) * 2.0)
-            out += (rng.random(out.shape, dtype=np.float32) - np.float32(0.5)) * a
-        rgb = np.clip(out * 255.0 + 0.5, 0, 255).astype(np.uint8)
-        dz = bundle.dirs.reshape(-1, 3)[:, 2]
-        depth = np.full(N, np.nan, np.float32)
-        depth[hi] = hits.t[hi] * dz[hi]
-        return Frame(bundle.to_grid(rgb), bundle.to_grid(cls), bundle.to_grid(depth))
+        sensor noise (None: no noise).
 
-    def _sky(self, dir_z: np.ndarray) -> np.ndarray:
-        """Sky colour [N, 3] for ray elevations (world z of unit directions [N]): a lookup table."""
-        i = np.clip((dir_z * 255.0).astype(np.int32), 0, 255)
-        return self._sky_lut[i]
+        Pixels are shaded in groups of one class and one primitive type (a stable sort of the
+        pixels by that key), so each group's albedo, softness and texture are constants and its
+        rows are contiguous; the noise is drawn per pixel in pixel order, so it does not depend
+        on the grouping."""
+        cfg = self.cfg
+        bundle = self._bundles.get(camera)
+        srf = self.caster.cast_surfaces(bundle, T_world_cam, cfg.max_range, min_range=0.05, ground_iterations=2)
+        N = srf.t.size
+        t, obj, cls = srf.t, srf.obj, srf.class_id
+        # pixels grouped by class (a stable radix sort of uint8), then by primitive type within it
+        order = np.argsort(cls, kind="stable")
+        bounds = np.searchsorted(np.take(cls, order), np.arange(257))
+        kind_of = None
+        if rng is not None and cfg.noise > 0:
+            # uniform noise with the configured standard deviation, from bytes: u / 256 * width
+            width = np.float32(cfg.noise * np.sqrt(12.0) * 255.0)
+            noise = np.frombuffer(rng.bytes(4 * N), np.uint32)  # per pixel: R, G, B (and a spare byte)
+            n_scale, n_offset = width / np.float32(256.0), np.float32(0.5) - width * np.float32(0.5 - 1.0 / 512.0)
+        else:
+            noise, n_scale, n_offset = None, np.float32(0.0), np.float32(0.5)
+        rgbx = np.empty(N, np.uint32)  # packed R, G, B, pad bytes: one 4-byte store per pixel
+        haze_inv = np.float32(-1.0 / cfg.haze_distance)
+        amb = np.float32(cfg.ambient)
+        for cid in np.nonzero(np.diff(bounds))[0]:  # classes present (a handful)
+            idx_c = order[bounds[cid]:bounds[cid + 1]]
+            kinds = self._class_kinds.get(int(cid), (3,))  # 3: ground or sky
+            if len(kinds) == 1:
+                parts = [(kinds[0], idx_c)]
+            else:  # a class on several primitive types (not in the stock scenarios)
+                if kind_of is None:
+                    kind_of = np.concatenate([[3, 3], self.caster.objects.kind]).astype(np.int8)  # by obj + 2
+                k = np.take(kind_of, np.take(obj, idx_c) + 2)
+                parts = [(q, idx_c[k == q]) for q in kinds]
+            for kind, idx in parts:
+                out = np.empty((idx.size, 4), np.float32)
+                out[:, 3] = 0.0
+                if cid == 0:
+                    el = np.clip(np.take(srf.dirs[2], idx) * np.float32(255.0), 0, 255).astype(np.int32)
+                    np.take(self._sky255, el, axis=0, out=out)
+                else:
+                    self._shade(int(cid), kind, idx, srf, amb, haze_inv, out)
+                if noise is not None:
+                    n = np.take(noise, idx).view(np.uint8).reshape(-1, 4)
+                    out += n * n_scale
+                out += n_offset
+                np.clip(out, 0.0, 255.0, out=out)
+                rgbx[idx] = out.astype(np.uint8).view(np.uint32).reshape(-1)  # truncating v + 0.5: rounding
+        rgbx = bundle.to_grid(rgbx).view(np.uint8).reshape(*bundle.shape, 4)
+        rgb = np.empty((*bundle.shape, 3), np.uint8)
+        for ch in range(3):  # one channel at a time: much faster than a 3-of-4-bytes strided copy
+            rgb[..., ch] = rgbx[..., ch]
+        depth = t * bundle.soa[2].reshape(N)
+        depth[obj == -2] = np.nan
+        return Frame(rgb, bundle.to_grid(cls), bundle.to_grid(depth))
+
+    def _shade(self, cid: int, kind: int, idx: np.ndarray, srf, amb: np.float32, haze_inv: np.float32, out: np.ndarray) -> None:
+        """Colour of the pixels ``idx`` [K] that all see class ``cid`` on primitives of type
+        ``kind`` (3: ground), on the 0..255 scale, into ``out`` [K, >= 3] float32: albedo x shading
+        x texture, hazed."""
+        c = self.classes[cid]
+        t = np.take(srf.t, idx)
+        x = np.take(srf.dirs[0], idx)
+        x *= t
+        x += srf.origin[0]
+        y = np.take(srf.dirs[1], idx)
+        y *= t
+        y += srf.origin[1]
+        z = np.take(srf.dirs[2], idx)
+        z *= t
+        z += srf.origin[2]
+        if kind == 3:
+            gx, gy = np.take(srf.ground_grad[0], idx), np.take(srf.ground_grad[1], idx)
+            sx, sy, sz = (np.float32(v) for v in self._sun)
+            lam = sz - gx * sx - gy * sy
+            lam /= np.sqrt(gx * gx + gy * gy + np.float32(1.0))
+            np.maximum(lam, np.float32(0.0), out=lam)
+        else:
+            lam = _lambert(kind, np.take(self.caster._params32, np.take(srf.obj, idx), axis=0), x, y, z, self._sun)
+        # light: ambient + sun; vegetation volumes scatter light, so their shading is softer
+        if self._soft[cid]:
+            shade = np.float32(0.35) * lam + np.float32(0.75)
+        else:
+            shade = (np.float32(1.0) - amb) * lam + amb
+        m, h = texture(c.texture, x, y, z, c.texture_scale)
+        m *= np.float32(c.texture_contrast)
+        m += np.float32(1.0)
+        shade *= m
+        # haze towards the horizon colour: col * (1 - hz) + horizon * hz, hz = 1 - exp(-t / d)
+        keep = np.exp(t * haze_inv)  # 1 - hz
+        shade *= keep
+        shade *= np.float32(255.0)
+        hz = np.float32(1.0) - keep
+        alb = self.classes.albedo[cid]
+        h255 = self._sky255[0]
+        for ch in range(3):
+            col = shade * alb[ch]
+            if ch == 0 and h is not None:  # yellow shift: more red with the green
+                h *= np.float32(0.06) * alb[1]
+                h *= shade
+                col += h
+            col += h255[ch] * hz
+            out[:, ch] = col

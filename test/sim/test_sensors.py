@@ -172,6 +172,17 @@ def test_depth_matches_geometry_of_a_wall():
     assert np.allclose(invert(T)[:3, :3] @ np.array([1.0, 0, 0]), [0, 0, 1], atol=1e-9)
 
 
+def _all_pairs(c):
+    """A ``candidate_pairs`` that keeps every (tile, object) pair, with the trivial bound 0 m."""
+
+    def all_pairs(bundle, R, origin, max_range, with_bounds=False):
+        T, M = bundle.dirs.shape[0], len(c.objects)
+        out = (np.repeat(np.arange(T), M), np.tile(np.arange(M), T))
+        return out + (np.zeros(T * M),) if with_bounds else out
+
+    return all_pairs
+
+
 def test_culling_is_exact_against_brute_force(monkeypatch):
     """Tile/sphere culling only skips pairs that cannot hit: the scan and the frame equal those of
     a caster that intersects every ray with every object (stochastic volume hits included)."""
@@ -182,13 +193,41 @@ def test_culling_is_exact_against_brute_force(monkeypatch):
     scan = w.lidar_scan_labeled(w.T_odom_lidar, 42)
     frame = w.render(cam, w.T_odom_camera, 42)
     c = w.caster
-
-    def all_pairs(bundle, R, origin, max_range):
-        T, M = bundle.dirs.shape[0], len(c.objects)
-        return np.repeat(np.arange(T), M), np.tile(np.arange(M), T)
-
-    monkeypatch.setattr(c, "candidate_pairs", all_pairs)
+    monkeypatch.setattr(c, "candidate_pairs", _all_pairs(c))
     brute = w.lidar_scan_labeled(w.T_odom_lidar, 42)
     assert brute.points.tobytes() == scan.points.tobytes() and np.array_equal(brute.obj, scan.obj)
     bf = w.render(cam, w.T_odom_camera, 42)
     assert np.array_equal(bf.class_id, frame.class_id) and np.array_equal(bf.rgb, frame.rgb)
+
+
+@pytest.mark.parametrize("inside", [False, True])
+def test_camera_pruning_is_exact_at_full_resolution(monkeypatch, inside):
+    """The camera intersects a tile's further candidates only when their bounding spheres are
+    nearer than what the tile already sees: the full 640 x 480 frame equals the brute-force one,
+    also with the camera inside a shrub (the bag pushes through them), and the pruning did skip
+    work (fewer pairs intersected than the culling kept)."""
+    robot = load_robot("ghost")
+    sc = make_scenario("S3", 0, robot)
+    w = sc.world
+    if inside:
+        shrubs = np.nonzero(w.objects.class_id == C.id("low_shrub"))[0]
+        big = shrubs[np.argmax(np.prod(w.objects.params[shrubs, 3:6], axis=1))]  # one in the opening
+        x, y = w.objects.params[big, :2]
+        w.place_robot(robot, float(x), float(y), 0.0)
+    cam = robot.camera_model()
+    T = w.T_odom_camera
+    c = w.caster
+    calls = []
+    pair_hits = c._pair_hits
+    monkeypatch.setattr(c, "_pair_hits", lambda tk, *a: calls.append(tk.size) or pair_hits(tk, *a))
+    frame = w.render(cam, T, 7)
+    pruned = sum(calls)
+    kept = c.candidate_pairs(w.renderer._bundles.get(cam), T[:3, :3], T[:3, 3], w.renderer.cfg.max_range)[0].size
+    assert 0 < pruned < kept
+    if inside:  # the shrub fills the view at 0.3 m or its exit, nearer than anything else
+        seen = frame.class_id == C.id("low_shrub")
+        assert seen.mean() > 0.5 and np.nanmax(frame.depth[seen]) < 0.36
+    monkeypatch.setattr(c, "candidate_pairs", _all_pairs(c))
+    bf = w.render(cam, T, 7)
+    assert np.array_equal(bf.class_id, frame.class_id) and np.array_equal(bf.depth, frame.depth, equal_nan=True)
+    assert np.array_equal(bf.rgb, frame.rgb)

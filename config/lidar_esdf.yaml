@@ -41,3 +41,5 @@ lidar_esdf:
     esdf.ground.fill_radius: 4.0       # [m] ground is interpolated this far from cells where it was seen
     esdf.ground.ridge: 0.1             # [1] plane-fit regulariser (fraction of a cell's spread)
     esdf.ground.column_size: 0.1       # [m] vertical columns for wall rejection
+    esdf.ground.support_radius: 1.0    # [m] neighbourhood whose slope-consistent low returns support a cell's ground
+    esdf.ground.min_support: 5         # [1] returns a cell's lowest band needs to sit below a supported neighbour (multipath rejection); 1 = off

@@ -113,9 +113,6 @@ def _lethal_fractions(kitti_run):
 
 def test_labelled_objects_are_lethal_in_the_lidar_esdf(kitti_run):
     bad = {name: frac for name, frac in _lethal_fractions(kitti_run).items() if frac < 0.9}
-    if bad and kitti_run[0] == "000000":  # a known defect of the LiDAR ESDF core's ground, reported to its owner
-        pytest.xfail(f"{bad}: ~800 below-ground returns (multipath, down to -5.2 m) drag the LiDAR ESDF core's "
-                     "slope-cone ground to -2.85 m at x = 10 m (true -1.59 m): the pedestrian is taken for overhang")
     assert not bad, f"{kitti_run[0]}: objects with under 90% of their in-band points in lethal cells: {bad}"
 
 

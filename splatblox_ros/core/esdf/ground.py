@@ -1,18 +1,32 @@
 """Robust local ground height from one LiDAR scan, for uneven and sloped terrain.
 
 A flat ground plane fails on hills, ditches and banks, so the ground is a height field on a
-coarse lattice (``GroundConfig.cell_size``, 0.5 m by default), estimated in three vectorised
+coarse lattice (``GroundConfig.cell_size``, 0.5 m by default), estimated in four vectorised
 stages:
 
 1. **Low quantile per cell.** The ``low_quantile`` height of the points in each coarse cell (a
-   low quantile, not the minimum, so single points below the surface from multipath do not drag
-   the ground down).
-2. **Slope cone.** Ground cannot rise faster than ``max_slope_deg`` between cells:
+   low quantile, not the minimum, so single points below the surface do not drag the ground
+   down).
+2. **Below-ground outlier rejection.** Multipath returns (a beam reflected off shiny tiles, wet
+   asphalt or glass comes back late and is placed far below the surface, metres down on a real
+   HDL-64 scan) can be the lowest returns of a cell, and stage 3 takes the lowest cells as
+   ground. A cell's low band (its returns within ``ground_tolerance`` of its low quantile) is a
+   ground observation only when it has *support*: the low-band returns of the cells within
+   ``support_radius`` whose low quantiles are consistent with it under the slope limit
+   (``|dz| <= tan(max_slope) * d + ground_tolerance``), its own included, must number at least
+   ``min_support``. A low band without that support that lies below the slope cone of a
+   supported neighbour (``z < z_n - tan(max_slope) * d - ground_tolerance``) is an outlier: its
+   returns are set aside and the cell's next returns are tried (a few rounds), or the cell has no
+   ground value. Isolated low cells with no supported neighbour keep their value, so sparse far
+   ground is not lost; a cluster of at least ``min_support`` consistent returns (the mirror image
+   of a wall) is not caught.
+3. **Slope cone.** Ground cannot rise faster than ``max_slope_deg`` between cells:
    ``g(c) = min_n (z_low(n) + tan(max_slope) * |c - n|)``, computed with iterated grey erosion
    under a 3x3 cone. A cell whose low quantile sits above that bound by more than
    ``ground_tolerance`` saw no ground (a car roof, the upper part of a wall, a canopy) and is
-   marked unsupported; its ground comes from its neighbours instead.
-3. **Plane refit.** Points within a band around the stage-2 surface are ground inliers; a
+   marked unsupported; its ground comes from its neighbours instead. (The cone is why stage 2
+   matters: one cell 3 m too low pulls the bound down for 5 m around it.)
+4. **Plane refit.** Points within a band around the stage-3 surface are ground inliers; a
    least-squares plane per cell (ridge-regularised so one scan line across a cell still gives a
    stable estimate) gives the height at the cell centre. Done twice with a tightening band.
    This removes the low bias that a quantile has on a slope.
@@ -64,6 +78,12 @@ class GroundConfig:
         column_size: [m] side of the vertical columns used to reject walls: a point more than
             ``ground_tolerance`` above the lowest point of its column is never a ground inlier
             (the foot of a wall or trunk is, the rest of it is not).
+        support_radius: [m] neighbourhood of a cell for the below-ground outlier test (cell
+            centres within this distance).
+        min_support: [1] returns a cell's low band (its returns within ``ground_tolerance`` of
+            its low quantile) needs to stand when it lies more than ``ground_tolerance`` below
+            the lower quartile of its neighbours' low bands (those within ``support_radius``);
+            a weaker low band is a below-ground outlier. 1 disables the rejection.
     """
 
     cell_size: float = 0.5
@@ -74,6 +94,8 @@ class GroundConfig:
     fill_radius: float = 4.0
     ridge: float = 0.1
     column_size: float = 0.1
+    support_radius: float = 1.0
+    min_support: int = 5
 
     def __post_init__(self) -> None:
         _check("cell_size", self.cell_size, 0.0, 10.0, lo_open=True)
@@ -84,6 +106,8 @@ class GroundConfig:
         _check("fill_radius", self.fill_radius, 0.0, 1000.0)
         _check("ridge", self.ridge, 0.0, 100.0)
         _check("column_size", self.column_size, 0.0, 10.0, lo_open=True)
+        _check("support_radius", self.support_radius, 0.0, 20.0)
+        _check("min_support", self.min_support, 1, 100000)
 
     @property
     def max_slope(self) -> float:
@@ -103,6 +127,8 @@ class GroundEstimate:
         n_ground: [rows, cols] int32 number of ground inlier points per cell this scan.
         origin: (x, y) of cell (0, 0)'s centre [m].
         cell_size: lattice spacing [m].
+        n_outliers: [rows, cols] int32 returns per cell set aside as below-ground outliers
+            this scan (None when not computed).
     """
 
     height: np.ndarray
@@ -110,6 +136,7 @@ class GroundEstimate:
     n_ground: np.ndarray
     origin: tuple[float, float]
     cell_size: float
+    n_outliers: np.ndarray | None = None
 
     def grid(self) -> Grid2D:
         """The coarse height field as a ``Grid2D``."""
@@ -171,18 +198,159 @@ def _cell_index(xy: np.ndarray, origin: tuple[float, float], cell: float, shape:
     return row * shape[1] + col, inside
 
 
-def _low_quantile(flat: np.ndarray, z: np.ndarray, ncell: int, q: float, min_points: int) -> np.ndarray:
-    """Per-cell q-quantile of z [ncell] float32 (NaN for cells with fewer than min_points)."""
-    out = np.full(ncell, np.nan, dtype=np.float32)
+def _window_offsets(radius_cells: float) -> list[tuple[int, int, float]]:
+    """(d_row, d_col, distance in cells) of the lattice offsets within ``radius_cells``, (0, 0) excluded."""
+    r = int(math.floor(radius_cells + 1e-9))
+    return [
+        (dr, dc, math.hypot(dr, dc))
+        for dr in range(-r, r + 1)
+        for dc in range(-r, r + 1)
+        if 0 < math.hypot(dr, dc) <= radius_cells + 1e-9
+    ]
+
+
+_NEIGHBOUR_QUANTILE = 0.25  # a low band is judged against the lower quartile of its neighbours' low bands
+_MIN_NEIGHBOURS = 3  # neighbours with a value needed to judge a cell at all
+_MAX_STRIP_ROUNDS = 4  # low bands set aside per cell at most (stacked outliers: -5 m, then -4 m, then ground)
+
+
+def _neighbour_low(
+    z_low: np.ndarray, weight: np.ndarray, radius_cells: float, tol: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Which cells lie more than ``tol`` below the weighted lower quartile ``Q`` of their
+    neighbours' low bands within ``radius_cells``, and that quartile there.
+
+    Each neighbour (the cell itself excluded) counts with its weight (its low band's returns,
+    capped at ``min_support`` by the caller), so a few outlier cells with one or two returns each
+    do not outvote the ground around them, and a dense car roof does not outvote it either. The
+    lower quartile, not the median, so a ground cell beside a car or a wall (up to three quarters
+    of its neighbourhood higher) is not judged by the car; on planar ground of any slope it lies
+    below the cell's own value (the neighbours are symmetric about it). ``z < Q - tol`` holds
+    exactly when the neighbours at or below ``z + tol`` weigh less than a quarter of all, so the
+    test needs no sort; ``Q`` itself is sorted out for the cells below it only.
+
+    Args:
+        z_low: [rows, cols] float64 low quantile per cell [m], NaN where none.
+        weight: [rows, cols] float64 weight per cell (0 where none).
+
+    Returns:
+        (judged [rows, cols] bool: at least ``_MIN_NEIGHBOURS`` neighbours have a value;
+        q [rows, cols] float64: ``Q`` where the cell is judged and below it, NaN elsewhere).
+    """
+    rows, cols = z_low.shape
+    offs = _window_offsets(radius_cells)
+    q = np.full(z_low.shape, np.nan)
+    if not offs:
+        return np.zeros(z_low.shape, dtype=bool), q
+    r = max(max(abs(dr), abs(dc)) for dr, dc, _ in offs)
+    valid = np.isfinite(z_low) & (weight > 0)
+    zp = np.pad(np.where(valid, z_low, np.inf), r, constant_values=np.inf)
+    wp = np.pad(np.where(valid, weight, 0.0), r, constant_values=0.0)
+    w_low = np.zeros(z_low.shape)
+    w_all = np.zeros(z_low.shape)
+    k = np.zeros(z_low.shape, dtype=np.int32)
+    with np.errstate(invalid="ignore"):
+        for dr, dc, _ in offs:  # a loop over the window's offsets, not over cells
+            zn = zp[r + dr : r + dr + rows, r + dc : r + dc + cols]
+            wn = wp[r + dr : r + dr + rows, r + dc : r + dc + cols]
+            w_all += wn
+            w_low += np.where(zn <= z_low + tol, wn, 0.0)
+            k += wn > 0
+        judged = np.isfinite(z_low) & (k >= _MIN_NEIGHBOURS)
+        below = judged & (w_low < _NEIGHBOUR_QUANTILE * w_all)
+    ri, ci = np.nonzero(below)
+    if len(ri):
+        z_n = np.stack([zp[ri + r + dr, ci + r + dc] for dr, dc, _ in offs], axis=-1)  # [M, K]
+        w_n = np.stack([wp[ri + r + dr, ci + r + dc] for dr, dc, _ in offs], axis=-1)
+        order = np.argsort(z_n, axis=-1)  # empty neighbours (inf, weight 0) last
+        cum = np.cumsum(np.take_along_axis(w_n, order, axis=-1), axis=-1)
+        idx = np.argmax(cum >= _NEIGHBOUR_QUANTILE * cum[:, -1:], axis=-1)
+        q[ri, ci] = np.take_along_axis(np.take_along_axis(z_n, order, axis=-1), idx[:, None], axis=-1)[:, 0]
+    return judged, q
+
+
+def _supported_low(
+    flat: np.ndarray, z: np.ndarray, shape: tuple[int, int], cfg: GroundConfig
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per-cell low quantile of z with below-ground outliers set aside (stages 1 and 2).
+
+    Points are sorted by (cell, height) once. A cell's low band (its returns within
+    ``ground_tolerance`` of its low quantile) is an outlier when it holds fewer than
+    ``min_support`` returns, or fewer than the cell's own returns at its neighbours' ground
+    level (within ``ground_tolerance`` below to ``ground_tolerance + tan(max_slope) *
+    cell_size`` above it), and lies more than ``ground_tolerance`` below the lower quartile of
+    its neighbours' low-band returns within ``support_radius`` (``_neighbour_low``), or, for a cell with
+    too few neighbours to judge, below the local plane (``fill_ground``) through the judged cells
+    that passed within ``fill_radius``. Such a cell drops
+    the band and takes the quantile of its remaining returns, for up to ``_MAX_STRIP_ROUNDS``
+    rounds, all cells at once; a cell still an outlier after them has no value. Rejecting a few
+    real low returns costs little (they stay below the ground, classified as ground), keeping an
+    outlier costs much (through the slope cone it lowers the ground for metres around it, and
+    the ground there then reads as obstacle, people as overhang).
+
+    Args:
+        flat: [N] int64 flat cell index; z: [N] float32 heights [m]; shape: (rows, cols).
+
+    Returns:
+        (z_low [rows, cols] float32, NaN for cells with fewer than ``min_points`` returns or
+        without a ground value; n_outliers [rows, cols] int32 returns set aside per cell).
+    """
+    ncell = shape[0] * shape[1]
+    n_out = np.zeros(ncell, dtype=np.int32)
     if len(flat) == 0:
-        return out
+        return np.full(shape, np.nan, dtype=np.float32), n_out.reshape(shape)
     order = np.lexsort((z, flat))
-    fs, zs = flat[order], z[order]
-    cells, start, count = np.unique(fs, return_index=True, return_counts=True)
-    pick = start + np.floor(q * (count - 1)).astype(np.int64)
-    ok = count >= min_points
-    out[cells[ok]] = zs[pick[ok]]
-    return out
+    fs, zs = flat[order], z[order].astype(np.float64)
+    first = np.flatnonzero(np.r_[True, fs[1:] != fs[:-1]])
+    cells = fs[first]
+    count = np.diff(np.r_[first, len(fs)])
+    # one sorted key over (cell, height): the low band's end is one searchsorted per cell
+    z0 = float(zs.min())
+    span = float(zs.max()) - z0 + cfg.ground_tolerance + 1.0
+    key = fs.astype(np.float64) * span + (zs - z0)
+    step = cfg.max_slope * cfg.cell_size  # height change across one cell on the steepest ground
+    off = np.zeros(len(cells), dtype=np.int64)  # returns set aside at the bottom of each cell
+    far = None
+    for rnd in range(_MAX_STRIP_ROUNDS + 1):  # a few rounds over all cells at once
+        left = count - off
+        ok = left >= cfg.min_points
+        pick = first + off + np.floor(cfg.low_quantile * np.maximum(left - 1, 0)).astype(np.int64)
+        zl = np.where(ok, zs[np.minimum(pick, len(zs) - 1)], np.nan)
+        z_low = np.full(ncell, np.nan)
+        z_low[cells] = zl
+        if cfg.min_support <= 1:
+            break
+        hi = np.searchsorted(key, cells * span + (np.nan_to_num(zl) - z0) + cfg.ground_tolerance, side="right")
+        band = np.where(ok, hi - (first + off), 0)
+        band_grid = np.zeros(ncell)
+        band_grid[cells] = np.minimum(band, cfg.min_support)  # votes: a weak cell counts less, a dense one no more
+        judged, ref = _neighbour_low(
+            z_low.reshape(shape), band_grid.reshape(shape), cfg.support_radius / cfg.cell_size, cfg.ground_tolerance
+        )
+        judged, ref = judged.reshape(-1)[cells], ref.reshape(-1)[cells]
+        below = np.isfinite(ref)  # more than ground_tolerance below the neighbours' lower quartile
+        # the cell's own returns at its neighbours' ground level speak against its low band
+        r_c = np.nan_to_num(ref) - z0
+        at_ref = np.searchsorted(key, cells * span + r_c + cfg.ground_tolerance + step, side="right")
+        at_ref -= np.searchsorted(key, cells * span + r_c - cfg.ground_tolerance, side="left")
+        weak = ok & ((band < cfg.min_support) | (below & (band < at_ref)))
+        bad = weak & below
+        if far is None:
+            # cells with too few neighbours to judge (between far scan rings) are judged against a
+            # local plane through the judged cells around them that passed, out to fill_radius
+            passed = np.zeros(ncell, dtype=bool)
+            passed[cells] = ok & judged & ~bad
+            far = fill_ground(z_low.reshape(shape), passed.reshape(shape), cfg.fill_radius / cfg.cell_size).reshape(-1)
+        with np.errstate(invalid="ignore"):
+            bad |= weak & ~judged & (zl < far[cells] - cfg.ground_tolerance)
+        if not bad.any():
+            break
+        if rnd == _MAX_STRIP_ROUNDS:
+            z_low[cells[bad]] = np.nan  # still an outlier: no ground value in this cell
+            break
+        off = off + np.where(bad, band, 0)
+    n_out[cells] = off
+    return z_low.astype(np.float32).reshape(shape), n_out.reshape(shape)
 
 
 def slope_cone(z: np.ndarray, step: float, max_iter: int | None = None) -> np.ndarray:
@@ -307,8 +475,6 @@ def estimate_ground_coarse(
     Returns:
         ``GroundEstimate`` on the lattice.
     """
-    rows, cols = shape
-    ncell = rows * cols
     c = cfg.cell_size
     pts = np.asarray(points, dtype=np.float32).reshape(-1, 3)
     flat, inside = _cell_index(pts[:, :2], origin, c, shape)
@@ -316,8 +482,9 @@ def estimate_ground_coarse(
     z = pts[:, 2]
     step = cfg.max_slope * c
 
-    # Stage 1: low quantile per cell; stage 2: slope cone (prior cells take part as bounds).
-    z_low = _low_quantile(flat, z, ncell, cfg.low_quantile, cfg.min_points).reshape(shape)
+    # Stages 1-2: low quantile per cell, below-ground outliers set aside.
+    z_low, n_outliers = _supported_low(flat, z, shape, cfg)
+    # Stage 3: slope cone (prior cells take part as bounds).
     cone_in = z_low if prior is None else np.where(np.isfinite(z_low), z_low, prior)
     if prior is not None:
         cone_in = np.fmin(cone_in, np.where(np.isfinite(prior), prior + cfg.ground_tolerance, np.nan))
@@ -325,7 +492,7 @@ def estimate_ground_coarse(
     seen = np.isfinite(z_low) & (z_low <= bound + cfg.ground_tolerance)
     g0 = np.where(seen, np.fmin(z_low, bound), np.nan).astype(np.float32)
 
-    # Stage 3: inlier band around the surface, plane refit, twice with a tightening band.
+    # Stage 4: inlier band around the surface, plane refit, twice with a tightening band.
     vertical_ok = (z - _column_min(pts, cfg.column_size)) <= cfg.ground_tolerance
     est = g0
     n_ground = np.zeros(shape, dtype=np.int32)
@@ -334,7 +501,7 @@ def estimate_ground_coarse(
         dz = z - g_pts
         inl = vertical_ok & np.isfinite(dz) & (dz >= -cfg.ground_tolerance - step * 0.5) & (dz <= above)
         h, n_ground = _plane_fit(flat[inl], pts[inl, :2], z[inl], shape, origin, cfg)
-        # keep only cells whose own stage-2 value was a ground observation
+        # keep only cells whose own stage-3 value was a ground observation
         est = np.where(np.isfinite(g0), np.where(np.isfinite(h), h, g0), np.nan).astype(np.float32)
 
     supported = np.isfinite(est)
@@ -343,7 +510,9 @@ def estimate_ground_coarse(
         est = np.where(use_prior, prior, est).astype(np.float32)
         supported = supported | use_prior
     height = fill_ground(est, supported, cfg.fill_radius / c)
-    return GroundEstimate(height.astype(np.float32), supported, n_ground, (float(origin[0]), float(origin[1])), c)
+    return GroundEstimate(
+        height.astype(np.float32), supported, n_ground, (float(origin[0]), float(origin[1])), c, n_outliers
+    )
 
 
 def _fill_nearest(values: np.ndarray, valid: np.ndarray, radius_cells: float) -> np.ndarray:

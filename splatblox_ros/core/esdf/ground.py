@@ -5,21 +5,23 @@ coarse lattice (``GroundConfig.cell_size``, 0.5 m by default), estimated in four
 stages:
 
 1. **Low quantile per cell.** The ``low_quantile`` height of the points in each coarse cell (a
-   low quantile, not the minimum, so single points below the surface do not drag the ground
-   down).
+   low quantile, not the minimum, so in a dense cell single points below the surface do not
+   drag the ground down; in a sparse one the lowest return is the quantile: stage 2).
 2. **Below-ground outlier rejection.** Multipath returns (a beam reflected off shiny tiles, wet
-   asphalt or glass comes back late and is placed far below the surface, metres down on a real
-   HDL-64 scan) can be the lowest returns of a cell, and stage 3 takes the lowest cells as
-   ground. A cell's low band (its returns within ``ground_tolerance`` of its low quantile) is a
-   ground observation only when it has *support*: the low-band returns of the cells within
-   ``support_radius`` whose low quantiles are consistent with it under the slope limit
-   (``|dz| <= tan(max_slope) * d + ground_tolerance``), its own included, must number at least
-   ``min_support``. A low band without that support that lies below the slope cone of a
-   supported neighbour (``z < z_n - tan(max_slope) * d - ground_tolerance``) is an outlier: its
-   returns are set aside and the cell's next returns are tried (a few rounds), or the cell has no
-   ground value. Isolated low cells with no supported neighbour keep their value, so sparse far
-   ground is not lost; a cluster of at least ``min_support`` consistent returns (the mirror image
-   of a wall) is not caught.
+   asphalt or glass comes back late and is placed along the beam beyond the surface, metres
+   below it on a real HDL-64 scan) can be the lowest returns of a cell, and stage 3 takes the
+   lowest cells as ground. A cell's low band (its returns within ``ground_tolerance`` of its
+   low quantile) is judged against its neighbours within ``support_radius``: when it lies more
+   than ``ground_tolerance`` below the lower quartile of their low bands (each neighbour weighted
+   by its low band's returns, capped at ``min_support``, so neither a few outlier cells nor a
+   dense car roof outvote the rest) and is weak (fewer than ``min_support`` returns, or fewer
+   than the cell's own returns at the neighbours' level), it is an outlier: its returns are set
+   aside and the cell's next returns are judged, for a few rounds. Cells with too few
+   neighbours to judge (between far scan rings) are judged against a local plane through the
+   judged cells around them. A dense, coherent outlier (the mirror image of a wall in a wet
+   floor) is not caught; a real low spot seen by only a few returns below a well-observed
+   surround is taken for one (its returns then stay below the ground: classified as ground, the
+   cheaper error).
 3. **Slope cone.** Ground cannot rise faster than ``max_slope_deg`` between cells:
    ``g(c) = min_n (z_low(n) + tan(max_slope) * |c - n|)``, computed with iterated grey erosion
    under a 3x3 cone. A cell whose low quantile sits above that bound by more than
@@ -83,7 +85,8 @@ class GroundConfig:
         min_support: [1] returns a cell's low band (its returns within ``ground_tolerance`` of
             its low quantile) needs to stand when it lies more than ``ground_tolerance`` below
             the lower quartile of its neighbours' low bands (those within ``support_radius``);
-            a weaker low band is a below-ground outlier. 1 disables the rejection.
+            a weaker low band, or one with fewer returns than the cell holds at its neighbours'
+            level, is a below-ground outlier. 1 disables the rejection.
     """
 
     cell_size: float = 0.5
@@ -275,18 +278,18 @@ def _supported_low(
     """Per-cell low quantile of z with below-ground outliers set aside (stages 1 and 2).
 
     Points are sorted by (cell, height) once. A cell's low band (its returns within
-    ``ground_tolerance`` of its low quantile) is an outlier when it holds fewer than
-    ``min_support`` returns, or fewer than the cell's own returns at its neighbours' ground
-    level (within ``ground_tolerance`` below to ``ground_tolerance + tan(max_slope) *
-    cell_size`` above it), and lies more than ``ground_tolerance`` below the lower quartile of
-    its neighbours' low-band returns within ``support_radius`` (``_neighbour_low``), or, for a cell with
-    too few neighbours to judge, below the local plane (``fill_ground``) through the judged cells
-    that passed within ``fill_radius``. Such a cell drops
-    the band and takes the quantile of its remaining returns, for up to ``_MAX_STRIP_ROUNDS``
-    rounds, all cells at once; a cell still an outlier after them has no value. Rejecting a few
-    real low returns costs little (they stay below the ground, classified as ground), keeping an
-    outlier costs much (through the slope cone it lowers the ground for metres around it, and
-    the ground there then reads as obstacle, people as overhang).
+    ``ground_tolerance`` of its low quantile) is an outlier when it lies more than
+    ``ground_tolerance`` below the weighted lower quartile of its neighbours' low bands within
+    ``support_radius`` (``_neighbour_low``) and is weak: fewer than ``min_support`` returns, or
+    fewer than the cell's own returns at that quartile's level (from ``ground_tolerance`` below
+    to ``ground_tolerance + tan(max_slope) * cell_size`` above it). A weak cell with too few
+    neighbours to judge is an outlier when it lies more than ``ground_tolerance`` below the
+    local plane (``fill_ground``, out to ``fill_radius``) through the judged cells that passed.
+    An outlier cell drops the band and takes the quantile of its remaining returns, for up to
+    ``_MAX_STRIP_ROUNDS`` rounds, all cells at once; a cell still an outlier after them has no
+    value. Rejecting a few real low returns costs little (they stay below the ground, classified
+    as ground); keeping an outlier costs much (through the slope cone it lowers the ground for
+    metres around it, and the ground there then reads as obstacle, people as overhang).
 
     Args:
         flat: [N] int64 flat cell index; z: [N] float32 heights [m]; shape: (rows, cols).
@@ -306,9 +309,9 @@ def _supported_low(
     count = np.diff(np.r_[first, len(fs)])
     # one sorted key over (cell, height): the low band's end is one searchsorted per cell
     z0 = float(zs.min())
-    span = float(zs.max()) - z0 + cfg.ground_tolerance + 1.0
-    key = fs.astype(np.float64) * span + (zs - z0)
     step = cfg.max_slope * cfg.cell_size  # height change across one cell on the steepest ground
+    span = float(zs.max()) - z0 + cfg.ground_tolerance + step + 1.0  # no query reaches the next cell's keys
+    key = fs.astype(np.float64) * span + (zs - z0)
     off = np.zeros(len(cells), dtype=np.int64)  # returns set aside at the bottom of each cell
     far = None
     for rnd in range(_MAX_STRIP_ROUNDS + 1):  # a few rounds over all cells at once

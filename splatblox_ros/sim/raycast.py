@@ -262,7 +262,11 @@ class RayCaster:
         origin = np.asarray(T_world_sensor[:3, 3], np.float64)
         T, P, _ = bundle.dirs.shape
         N = T * P
-        dirs = R.astype(np.float32) @ bundle.soa.reshape(3, N)  # [3, N] world
+        # world directions and their rate of climb over the mean ground plane, in one product
+        sx, sy = (float(v) for v in self.ground.slope)
+        M = np.vstack([R, np.array([-sx, -sy, 1.0]) @ R]).astype(np.float32)
+        dirs4 = M @ bundle.soa.reshape(3, N)  # [4, N]
+        dirs, den = dirs4[:3], dirs4[3]
         D = dirs.reshape(3, T, P)
         o = origin.astype(np.float32)
         best_t = np.full((T, P), np.inf, np.float32)
@@ -279,7 +283,7 @@ class RayCaster:
             best_t[ti[a]] = tA
             best_o[ti[a]] = np.where(tA < np.inf, oi[a, None].astype(np.int32), np.int32(-2))
             later = np.nonzero(~first)[0]
-        tg, grad = self._ground_hits(o, dirs, best_t.reshape(N), max_range, min_range, ground_iterations)
+        tg, grad = self._ground_hits(o, dirs, den, best_t.reshape(N), max_range, min_range, ground_iterations)
         if later.size:
             # the farthest thing each tile sees so far bounds what a further candidate could show
             far = np.minimum(best_t, tg.reshape(T, P)).max(axis=1)  # [T]
@@ -332,10 +336,11 @@ class RayCaster:
             out[m] = t_hit
         return out
 
-    def _ground_hits(self, o: np.ndarray, dirs: np.ndarray, occluded_at: np.ndarray, max_range: float, min_range: float,
-                     iterations: int) -> tuple[np.ndarray, np.ndarray]:
+    def _ground_hits(self, o: np.ndarray, dirs: np.ndarray, den: np.ndarray, occluded_at: np.ndarray, max_range: float,
+                     min_range: float, iterations: int) -> tuple[np.ndarray, np.ndarray]:
         """Ground hits of rays from ``o`` [3] along ``dirs`` [3, N] (world): ``(t [N] float32, inf
-        where none, gradient [2, N] float32 valid where t is finite)``.
+        where none, gradient [2, N] float32 valid where t is finite)``. ``den`` [N]: the rate of
+        change of the rays' height above the mean ground plane, ``dirs . (-slope_x, -slope_y, 1)``.
 
         The surface lies within ``max_bump`` of its mean plane, so a descending ray meets it between
         the parameters where it crosses the plane raised and lowered by that much: rays whose upper
@@ -350,51 +355,68 @@ class RayCaster:
         grad = np.empty((2, N), np.float32)
         sx, sy = (float(v) for v in hf.slope)
         ox, oy, oz = (float(v) for v in o)
-        dx, dy, dz = dirs
-        den = dz - np.float32(sx) * dx
-        den -= np.float32(sy) * dy  # d/dt (ray z - plane z)
+        dx, dy = dirs[0], dirs[1]
         g0 = oz - (hf.z0 + sx * ox + sy * oy)  # [m] height of the origin above the mean plane
         bump = hf.max_bump()
-        with np.errstate(divide="ignore"):
-            inv = np.float32(-1.0) / den  # > 0 for descending rays
-        t_top = inv * np.float32(max(g0 - bump, 0.0))
-        live = den < np.float32(-1e-4)
-        live &= t_top < np.minimum(occluded_at, np.float32(max_range))
-        idx = np.nonzero(live)[0]
+        top = max(g0 - bump, 0.0)  # [m] height above the top of the bumps
+        # a descending ray (den < 0) reaches the top of the bumps at t_top = top / -den: keep those
+        # with t_top < min(occluded_at, max_range), i.e. min(...) * den < -top (no division over N)
+        q = np.minimum(occluded_at, np.float32(max_range))
+        q *= den
+        live = q < np.float32(-top)
+        live &= den < np.float32(-1e-4)
+        idx = np.flatnonzero(live)
         if idx.size == 0:
             return tg, grad
-        dxl, dyl, dnl, invl = dx[idx], dy[idx], den[idx], inv[idx]
-        t_lo = t_top[idx]
+        dxl, dyl, dnl = np.take(dx, idx), np.take(dy, idx), np.take(den, idx)
+        invl = np.float32(-1.0) / dnl
+        t_lo = invl * np.float32(top)
         t_hi = invl * np.float32(g0 + bump)
         t = invl * np.float32(g0)  # the mean plane
         waves = [(np.float32(a), np.float32(kx), np.float32(ky), np.float32(kx * ox + ky * oy + p))
                  for a, (kx, ky), p in zip(hf.amplitudes, hf.wavevectors, hf.phases)]
-        rates = [kx * dxl + ky * dyl for _, kx, ky, _ in waves]  # [n] phase change per metre along each ray
-        cos_k = []
+        rates, arates = [], []  # per wave: phase change per metre along each ray, and amplitude x that
+        for a, kx, ky, _ in waves:
+            r = dxl * kx
+            r += dyl * ky
+            rates.append(r)
+            arates.append(r * a)
+        cos_k = [np.empty_like(t) for _ in waves]
+        ph = np.empty_like(t)
+        tmp = np.empty_like(t)
+        f = np.empty_like(t)
+        fp = np.empty_like(t)
         for _ in range(max(iterations, 1)):
-            f = np.float32(g0) + t * dnl  # ray height above the plane
-            fp = dnl.copy()
-            cos_k = []
-            for (a, _, _, ph0), r in zip(waves, rates):
-                ph = r * t
+            np.multiply(t, dnl, out=f)
+            f += np.float32(g0)  # ray height above the plane
+            fp[:] = dnl
+            for (a, _, _, ph0), r, ar, c in zip(waves, rates, arates, cos_k):
+                np.multiply(r, t, out=ph)
                 ph += ph0
-                c = np.cos(ph)
-                f -= a * np.sin(ph, out=ph)
-                fp -= (a * r) * c
-                cos_k.append(c)
-            np.minimum(fp, np.float32(0.5) * dnl, out=fp)
+                np.cos(ph, out=c)
+                np.sin(ph, out=ph)
+                ph *= a
+                f -= ph
+                np.multiply(ar, c, out=tmp)
+                fp -= tmp
+            np.multiply(dnl, np.float32(0.5), out=tmp)
+            np.minimum(fp, tmp, out=fp)
             f /= fp
             t -= f
             np.clip(t, t_lo, t_hi, out=t)
         gx = np.full(idx.size, np.float32(sx))
         gy = np.full(idx.size, np.float32(sy))
         for (a, kx, ky, _), c in zip(waves, cos_k):
-            gx += (a * kx) * c
-            gy += (a * ky) * c
-        ok = (t >= np.float32(min_range)) & (t <= np.float32(max_range))
-        tg[idx] = np.where(ok, t, np.float32(np.inf))
-        grad[0, idx] = gx
-        grad[1, idx] = gy
+            np.multiply(c, a * kx, out=tmp)
+            gx += tmp
+            np.multiply(c, a * ky, out=tmp)
+            gy += tmp
+        bad = t < np.float32(min_range)
+        bad |= t > np.float32(max_range)
+        np.copyto(t, np.float32(np.inf), where=bad)
+        tg[idx] = t
+        grad[0][idx] = gx
+        grad[1][idx] = gy
         return tg, grad
 
     def _ground_class(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:

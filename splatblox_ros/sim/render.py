@@ -106,6 +106,8 @@ def _mix(h: np.ndarray) -> np.ndarray:
 #: [65536] float32 noise table, uniform in [-1, 1): the value of lattice cells whose hashed
 #: coordinates land on an entry (pure integer arithmetic, so the same on every machine).
 _NOISE = (_mix(np.arange(1 << _TABLE_BITS, dtype=np.uint32)) >> np.uint32(8)).astype(np.float32) * np.float32(2.0 / (1 << 24)) - np.float32(1.0)
+#: smallest camera noise table, in pixels (a power of two above 640 x 480; 8 MB)
+_NOISE_PIXELS = 1 << 19
 _P1, _P2, _P3 = np.uint32(73856093), np.uint32(19349663), np.uint32(83492791)
 
 
@@ -240,6 +242,7 @@ class Renderer:
         self.classes = classes
         self._bundles = CameraBundleCache()
         self._sun = cfg.sun()
+        self._noise: np.ndarray | None = None
         up = np.sqrt(np.linspace(0.0, 1.0, 256, dtype=np.float32))[:, None]
         zenith = np.array([0.38, 0.55, 0.85], np.float32)
         horizon = np.array([0.78, 0.84, 0.90], np.float32)
@@ -271,13 +274,10 @@ class Renderer:
         order = np.argsort(cls, kind="stable")
         bounds = np.searchsorted(np.take(cls, order), np.arange(257))
         kind_of = None
-        if rng is not None and cfg.noise > 0:
-            # uniform noise with the configured standard deviation, from bytes: u / 256 * width
-            width = np.float32(cfg.noise * np.sqrt(12.0) * 255.0)
-            noise = np.frombuffer(rng.bytes(4 * N), np.uint32)  # per pixel: R, G, B (and a spare byte)
-            n_scale, n_offset = width / np.float32(256.0), np.float32(0.5) - width * np.float32(0.5 - 1.0 / 512.0)
-        else:
-            noise, n_scale, n_offset = None, np.float32(0.0), np.float32(0.5)
+        # sensor noise: a window of the renderer's noise table at a random offset (the table holds
+        # iid uniform values, so each frame gets fresh iid noise per pixel and channel)
+        table = self._noise_table(N) if rng is not None and cfg.noise > 0 else None
+        off = int(rng.integers(0, table.shape[0])) if table is not None else None
         rgbx = np.empty(N, np.uint32)  # packed R, G, B, pad bytes: one 4-byte store per pixel
         haze_inv = np.float32(-1.0 / cfg.haze_distance)
         amb = np.float32(cfg.ambient)
@@ -292,17 +292,17 @@ class Renderer:
                 k = np.take(kind_of, np.take(obj, idx_c) + 2)
                 parts = [(q, idx_c[k == q]) for q in kinds]
             for kind, idx in parts:
-                out = np.empty((idx.size, 4), np.float32)
-                out[:, 3] = 0.0
-                if cid == 0:
+                if off is None:
+                    out = np.full((idx.size, 4), 0.5, np.float32)  # + 0.5: truncation below rounds
+                else:
+                    nidx = idx + off
+                    nidx &= table.shape[0] - 1
+                    out = np.take(table, nidx, axis=0)  # [K, 4]: noise + 0.5, pad 0
+                if cid == 0:  # sky: gradient by elevation
                     el = np.clip(np.take(srf.dirs[2], idx) * np.float32(255.0), 0, 255).astype(np.int32)
-                    np.take(self._sky255, el, axis=0, out=out)
+                    out += np.take(self._sky255, el, axis=0)
                 else:
                     self._shade(int(cid), kind, idx, srf, amb, haze_inv, out)
-                if noise is not None:
-                    n = np.take(noise, idx).view(np.uint8).reshape(-1, 4)
-                    out += n * n_scale
-                out += n_offset
                 np.clip(out, 0.0, 255.0, out=out)
                 rgbx[idx] = out.astype(np.uint8).view(np.uint32).reshape(-1)  # truncating v + 0.5: rounding
         rgbx = bundle.to_grid(rgbx).view(np.uint8).reshape(*bundle.shape, 4)
@@ -313,10 +313,25 @@ class Renderer:
         depth[obj == -2] = np.nan
         return Frame(rgb, bundle.to_grid(cls), bundle.to_grid(depth))
 
+    def _noise_table(self, n_pixels: int) -> np.ndarray:
+        """[S, 4] float32 with S a power of two >= ``n_pixels`` (at least 2^19): uniform noise with
+        the configured standard deviation on the 0..255 scale plus 0.5 (for rounding) in the three
+        colour columns, 0 in the fourth. Built once from an integer hash (the same on every
+        machine)."""
+        if self._noise is None or self._noise.shape[0] < n_pixels:
+            size = max(_NOISE_PIXELS, 1 << int(np.ceil(np.log2(max(n_pixels, 1)))))
+            width = self.cfg.noise * np.sqrt(12.0) * 255.0
+            u = _mix(np.arange(size * 4, dtype=np.uint32) ^ np.uint32(0x2545F491)) >> np.uint32(8)
+            v = (u.astype(np.float64) + 0.5) * (width / (1 << 24)) + (0.5 - 0.5 * width)
+            v = v.reshape(size, 4).astype(np.float32)
+            v[:, 3] = 0.0
+            self._noise = v
+        return self._noise
+
     def _shade(self, cid: int, kind: int, idx: np.ndarray, srf, amb: np.float32, haze_inv: np.float32, out: np.ndarray) -> None:
         """Colour of the pixels ``idx`` [K] that all see class ``cid`` on primitives of type
-        ``kind`` (3: ground), on the 0..255 scale, into ``out`` [K, >= 3] float32: albedo x shading
-        x texture, hazed."""
+        ``kind`` (3: ground), on the 0..255 scale, added to ``out`` [K, >= 3] float32 (which holds
+        the noise): albedo x shading x texture, hazed."""
         c = self.classes[cid]
         t = np.take(srf.t, idx)
         x = np.take(srf.dirs[0], idx)
@@ -359,4 +374,4 @@ class Renderer:
                 h *= shade
                 col += h
             col += h255[ch] * hz
-            out[:, ch] = col
+            out[:, ch] += col

@@ -231,3 +231,23 @@ def test_camera_pruning_is_exact_at_full_resolution(monkeypatch, inside):
     bf = w.render(cam, T, 7)
     assert np.array_equal(bf.class_id, frame.class_id) and np.array_equal(bf.depth, frame.depth, equal_nan=True)
     assert np.array_equal(bf.rgb, frame.rgb)
+
+
+def test_camera_noise_has_the_configured_spread_and_changes_per_stamp():
+    """Sensor noise: zero-mean, uniform with the configured standard deviation (0.012 of full
+    scale: about 3 levels), fresh per stamp, and the same for the same stamp."""
+    robot = load_robot("ghost")
+    sc = make_scenario("S3", 0, robot)
+    w = sc.world
+    cam = robot.camera_model()
+    T = w.T_odom_camera
+    clean = w.renderer.render(cam, T, rng=None).rgb.astype(float)
+    a = w.render(cam, T, 11).rgb.astype(float)
+    b = w.render(cam, T, 12).rgb.astype(float)
+    inner = (clean > 12) & (clean < 243)  # away from clipping
+    na, nb = (a - clean)[inner], (b - clean)[inner]
+    sigma = w.renderer.cfg.noise * 255.0
+    assert abs(na.mean()) < 0.1 and abs(na.std() - sigma) < 0.1 * sigma
+    assert np.abs(na).max() <= sigma * np.sqrt(3.0) + 1.0  # uniform: bounded by half the width
+    assert abs(np.corrcoef(na, nb)[0, 1]) < 0.05  # another stamp, other noise
+    assert np.array_equal(w.render(cam, T, 11).rgb, a.astype(np.uint8))

@@ -18,8 +18,6 @@ from splatblox_ros.core.esdf.ground import coarse_lattice_for, estimate_ground_c
 from splatblox_ros.core.grid import Grid2D
 from test.esdf.scene import Scene, os1_scan, pose
 
-COLUMNS = 1024  # os1_scan's layout: index = beam * COLUMNS + column
-
 
 def _multipath(points: np.ndarray, hit_ground: np.ndarray, rng: np.random.Generator, n_single: int,
                n_triples: int, stretch: tuple[float, float] = (1.4, 2.6)) -> np.ndarray:
@@ -44,8 +42,8 @@ def _ground_hits(scene: Scene, pts: np.ndarray, T: np.ndarray, r_lo: float, r_hi
         return np.isfinite(w).all(axis=1) & (np.abs(w[:, 2] - scene.ground_z(w[:, 0], w[:, 1])) < 0.05) & (r > r_lo) & (r < r_hi)
 
 
-def _coarse_error(scene: Scene, pts_world: np.ndarray, cfg: GroundConfig, radius: float) -> np.ndarray:
-    """|ground - truth| [m] at the coarse cell centres within ``radius`` of the origin."""
+def _coarse_error(scene: Scene, pts_world: np.ndarray, cfg: GroundConfig, radius: float):
+    """(|ground - truth| [m] at the coarse cell centres within ``radius`` of the origin, the estimate)."""
     spec = Grid2D.centred((0.0, 0.0), 2 * radius + 4.0, 2 * radius + 4.0, cfg.cell_size)
     origin, shape = coarse_lattice_for(spec, cfg.cell_size)
     est = estimate_ground_coarse(pts_world, origin, shape, cfg)
@@ -112,6 +110,7 @@ def test_multipath_returns_on_rolling_terrain_with_a_terrace_and_sparse_far_grou
     # the terrace edge: the upper side within (0.8 m - tolerance) / tan(30 deg) of the drop is
     # taken for the top of an obstacle by the slope cone (by design, with or without outliers)
     edge = (X > 2.5) & (X < 4.6)
+
     def error(cloud, cfg):
         g = estimate_ground(cloud.astype(np.float32), spec, cfg)
         return np.abs(g.data - truth(X, Y)), g
@@ -130,9 +129,10 @@ def test_multipath_returns_on_rolling_terrain_with_a_terrace_and_sparse_far_grou
 
 
 def test_pedestrian_near_multipath_returns_is_an_obstacle() -> None:
-    """The KITTI 000000 configuration: a pedestrian 9 m ahead, a cluster of three returns 2.6 m
-    below the ground 3.4 m beside it and one 3.4 m below behind it. Without the rejection, the
-    ground under the pedestrian is pulled down so far that they read as overhang."""
+    """The KITTI 000000 configuration (its outlier returns, copied): a pedestrian 9 m ahead, a
+    cluster of three returns 2.6 m below the ground 4.9 m to the side and one 3.4 m below, 3.4 m
+    behind. Without the rejection, the ground under the pedestrian is pulled down so far that
+    they read as overhang."""
     scene = Scene(cylinders=[(8.7, -1.8, 0.25, 1.8)])
     T = pose(0.0, 0.0, 1.73)
     pts = os1_scan(scene, T, noise=0.01, rng=np.random.default_rng(0))

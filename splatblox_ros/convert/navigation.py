@@ -12,7 +12,7 @@ from std_msgs.msg import Header
 from visualization_msgs.msg import Marker, MarkerArray
 
 from splatblox_ros.convert import ConversionError
-from splatblox_ros.convert.geometry import pose_from_transform, transform_from_pose
+from splatblox_ros.convert.geometry import pose_from_transform, transform_from_pose, twist_from_odometry
 from splatblox_ros.convert.time import stamp_to_ns
 from splatblox_ros.core.transforms import pose2d
 
@@ -67,10 +67,18 @@ def twist_msg(cmd, header: Header | None = None) -> Twist | TwistStamped:
     return ts
 
 
+def cmd_from_twist(msg: Twist | TwistStamped) -> tuple[float, float, float]:
+    """(vx, vy, wz) of a Twist or TwistStamped (the inverse of :func:`twist_msg`); non-finite raises."""
+    t = msg.twist if isinstance(msg, TwistStamped) else msg
+    cmd = (float(t.linear.x), float(t.linear.y), float(t.angular.z))
+    if not all(np.isfinite(cmd)):
+        raise ConversionError(f"cmd_vel has non-finite components {cmd}")
+    return cmd
+
+
 def twist_from_odometry_msg(msg: Odometry) -> np.ndarray:
-    """(vx, vy, wz) body velocity of an Odometry (its child frame)."""
-    lin, ang = msg.twist.twist.linear, msg.twist.twist.angular
-    v = np.array([lin.x, lin.y, ang.z], np.float64)
+    """(vx, vy, wz) body velocity of an Odometry (its child frame); non-finite raises."""
+    v = twist_from_odometry(msg)[[0, 1, 5]]
     if not np.isfinite(v).all():
         raise ConversionError(f"odometry.twist is not finite ({v.tolist()})")
     return v

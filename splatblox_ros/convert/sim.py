@@ -19,8 +19,6 @@ import json
 
 import cv2
 import numpy as np
-from geometry_msgs.msg import Twist, TwistStamped
-from nav_msgs.msg import Path
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CompressedImage
 from std_msgs.msg import Header, String
@@ -29,6 +27,7 @@ from splatblox_ros.convert import ConversionError
 from splatblox_ros.convert.camera_info import info_from_camera
 from splatblox_ros.convert.geometry import odometry_from_transform, pose_stamped
 from splatblox_ros.convert.image import array_to_image, rgb_to_compressed
+from splatblox_ros.convert.navigation import path_msg
 from splatblox_ros.convert.occupancy import occupancy_values_to_msg
 from splatblox_ros.convert.pointcloud import array_to_cloud
 from splatblox_ros.convert.time import make_header, ns_to_stamp
@@ -51,15 +50,6 @@ TOPICS = {
 }
 
 
-def cmd_from_twist(msg: Twist | TwistStamped) -> tuple[float, float, float]:
-    """(vx, vy, wz) of a Twist or TwistStamped; non-finite values raise ConversionError."""
-    t = msg.twist if isinstance(msg, TwistStamped) else msg
-    cmd = (float(t.linear.x), float(t.linear.y), float(t.angular.z))
-    if not all(np.isfinite(cmd)):
-        raise ConversionError(f"cmd_vel has non-finite components {cmd}")
-    return cmd
-
-
 def clock_msg(stamp_ns: int) -> Clock:
     return Clock(clock=ns_to_stamp(stamp_ns))
 
@@ -79,16 +69,6 @@ def mono_to_png(arr: np.ndarray, header: Header) -> CompressedImage:
 def traversability_msg(grid: Grid2D, header: Header):
     """OccupancyGrid of a ground-truth traversability grid (codes 0/1/2 -> 0/50/100)."""
     return occupancy_values_to_msg(grid, np.array([0, 50, 100], np.int8)[np.minimum(grid.data, 2)], header)
-
-
-def path_msg(xy: np.ndarray, header: Header) -> Path:
-    """nav_msgs/Path through points [K, 2] (headings along the path)."""
-    msg = Path()
-    msg.header = header
-    d = np.diff(xy, axis=0, append=xy[-1:] + (xy[-1:] - xy[-2:-1] if len(xy) > 1 else np.array([[1.0, 0.0]])))
-    for (x, y), (dx, dy) in zip(xy, d):
-        msg.poses.append(pose_stamped(pose2d(float(x), float(y), float(np.arctan2(dy, dx))), header))
-    return msg
 
 
 class SimMessages:

@@ -30,7 +30,8 @@ from sensor_msgs.msg import CameraInfo, CompressedImage, Image, PointCloud2
 from std_msgs.msg import String
 
 from splatblox_ros.convert import ConversionError
-from splatblox_ros.convert.sim import TOPICS, SimMessages, clock_msg, cmd_from_twist
+from splatblox_ros.convert.navigation import cmd_from_twist
+from splatblox_ros.convert.sim import TOPICS, SimMessages, clock_msg
 from splatblox_ros.ros.diagnostics import OK, WARN, Diagnostics
 from splatblox_ros.ros.log import Throttled
 from splatblox_ros.ros.main import run_node

@@ -37,6 +37,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
+from splatblox_ros.core.esdf.distance import signed_distance
 from splatblox_ros.core.grid import Grid2D
 from splatblox_ros.core.traversability.ground import GroundModel
 from splatblox_ros.core.traversability.region import FrontRegion
@@ -146,6 +147,11 @@ def signed_distance_to_lethal(lethal: np.ndarray, resolution: float, backend: st
     """
     if not lethal.any():
         return np.full(lethal.shape, np.inf, dtype=np.float32)
+    if backend == "edt":
+        # the LiDAR ESDF's exact signed EDT (inside: minus the distance to the nearest free cell),
+        # shifted by one cell inside so that an obstacle's boundary cell reads 0
+        d = signed_distance(lethal, resolution)
+        return np.where(lethal, d + np.float32(resolution), d).astype(np.float32)
     outside = euclidean_distance(~lethal, resolution, backend)
     inside = euclidean_distance(lethal, resolution, backend)
     return np.where(lethal, resolution - inside, outside).astype(np.float32)

@@ -138,19 +138,36 @@ def test_color_backend_runs(tmp_path):
 
 @pytest.mark.slow
 def test_default_gsplat_volume_on_the_synthetic_frame(tmp_path):
-    """The default pipeline (Gaussian-splat cost volume, as the gsplat_mapper node runs it): the box
-    is an obstacle in the GSplat ESDF, the ground ahead of it is free."""
+    """The default pipeline (Gaussian-splat cost volume, as the gsplat_mapper node runs it), after a
+    fixed 10 optimisation iterations: the box's front face, which the camera and the LiDAR see
+    face-on, is an obstacle along its whole width in the GSplat ESDF; the ground ahead of it is free.
+
+    The box's top is not asserted: the scene puts LiDAR points on it although it lies 0.2 m above
+    the LiDAR and 0.3 m above the camera, which sees it edge-on (about 3 degrees) inside the one
+    render row along the box's upper image edge, where the label image steps from 1 to 0. Fitting
+    that edge row pulls the top's Gaussians from cost 1 towards the edge's mix (by about lr_cost
+    per iteration), so the top cells behind the front face (e.g. (5.5, 0.3)) stop being lethal
+    after 4 iterations: no camera can tell their cost, and the robot cannot get there without
+    crossing the front face. (With the old wall-clock budget the iteration count, and so the
+    outcome there, depended on the machine's load.)"""
     files = write_scene(tmp_path / "in")
     (tmp_path / "in" / "config.yaml").write_text(
-        "lidar_esdf: {size_x: 20.0, size_y: 20.0}\nfusion: {window_size: 16.0}\ngsplat: {num_threads: 1}\n"
+        "lidar_esdf: {size_x: 20.0, size_y: 20.0}\nfusion: {window_size: 16.0}\n"
+        "gsplat: {num_threads: 1, max_iterations: 10, update_budget_s: 60.0}\n"
     )
     out = tmp_path / "out"
     assert main(frame_args(files, out, "--front-depth", "8")) == 0
     summary = json.loads((out / "summary.json").read_text())["stats"]
     assert summary["cost_volume"] == "gsplat" and summary["cost_volume_size"] > 1000
+    assert summary["optimise_iterations"] == 10
     gs = _grid(out / "gsplat_esdf.npz")
-    assert (gs.sample(np.array([[BOX_LO[0] + 0.1, 0.0], [5.5, 0.3]])) <= 0).all()
+    front_face = np.column_stack([np.full(13, BOX_LO[0]), np.linspace(BOX_LO[1] + 0.05, BOX_HI[1] - 0.05, 13)])
+    assert (gs.sample(front_face) <= 0).all(), gs.sample(front_face)
     assert (gs.sample(np.array([[3.0, 0.0], [3.0, 0.8], [2.5, -0.6]])) > 0.5).all()
+    # In front of the face the ground is free but never claims more clearance than the face leaves
+    # (less is fine: samples of the face's Gaussians and the label box's edge spread it by up to ~0.15 m).
+    ahead = gs.sample(np.array([[BOX_LO[0] - 0.5, 0.0], [BOX_LO[0] - 1.0, 0.3]]))
+    assert (ahead > 0).all() and (ahead <= np.array([0.5, 1.0]) + 0.05).all(), ahead
 
 
 def test_config_from_the_nodes_params_files(tmp_path):

@@ -177,8 +177,8 @@ def test_optimise_fits_each_iteration_to_the_time_budget(monkeypatch, one_thread
 
     monkeypatch.setattr(m, "_render", slow_render)
     full = 80 * 60
-    probe = m.optimise(budget_s=0.2)  # no rate measured yet: the first iteration is the smallest window
-    assert probe.iterations >= 1 and renders[0] == 21 * 16 and probe.time_ms <= 200.0 * 1.05
+    probe = m.optimise(budget_s=0.2)  # no rate measured yet: the first iteration probes a small window
+    assert probe.iterations >= 1 and renders[0] < full and probe.time_ms <= 200.0 * 1.1, probe
     for _ in range(6):
         stats = m.optimise(budget_s=0.2)
         assert stats.iterations >= 1 and stats.stop == "budget" and stats.full_views == 0
@@ -188,11 +188,23 @@ def test_optimise_fits_each_iteration_to_the_time_budget(monkeypatch, one_thread
     roomy = m.optimise(budget_s=30.0)  # about 15 iterations of two full views
     assert roomy.iterations >= 10 and roomy.full_views > 0 and full in renders
     assert roomy.time_ms <= 30_000.0 * 1.1, roomy
-    tiny = m.optimise(budget_s=1e-4)
+    tiny = m.optimise(budget_s=1e-6)  # less than one pair takes
     assert tiny.iterations == 0 and tiny.stop == "budget" and tiny.next_ms > 0.1  # what the smallest iteration needs
     assert m.optimise(budget_s=0.2).iterations >= 1  # the skipped call did not stop the optimisation
     none = m.optimise(budget_s=0.0)
     assert none.iterations == 0 and none.stop == "no_budget"
+
+
+def test_optimise_says_when_no_gaussian_is_in_view(one_thread):
+    rng = np.random.default_rng(3)
+    m = GaussianMapper(GSplatConfig(render_width=64, render_height=48))
+    pts, img, cam, T_oc = _ground_frame(0.0, rng, n=4000)
+    m.integrate(pts, 0, img, cam, T_oc)
+    assert m.optimise(budget_s=10.0).iterations >= 1
+    with torch.no_grad():
+        m.map.means += torch.tensor([0.0, 0.0, 500.0])  # the whole map far above the camera
+    stats = m.optimise(budget_s=10.0)
+    assert stats.iterations == 0 and stats.stop == "nothing_in_view"
 
 
 def test_loss_ignores_invalid_pixels_and_ssim_of_identical_images_is_one():

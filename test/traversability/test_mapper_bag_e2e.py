@@ -1,17 +1,22 @@
 """The gsplat_mapper with the segmentation node over real DDS on the bundled simulator bag.
 
 Bag in (camera, LiDAR, camera info, odometry), segmentation's cost images in between, and
-``/gsplat/esdf`` out: at a steady rate, each stamped with one of the bag's scan stamps, in ``odom``.
+``/gsplat/esdf`` out: at a steady rate, each stamped with one of the bag's scan stamps, in ``odom``,
+with the splat optimisation on and within its per-update time budget.
 """
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import pytest
+import yaml
 from sensor_msgs.msg import Image, PointCloud2
 
 from splatblox_ros.convert.esdf import esdf_from_cloud
 from splatblox_ros.convert.time import stamp_to_ns
+from splatblox_ros.core.robot import config_dir
 from splatblox_ros.nodes.gsplat_mapper import GSplatMapperNode
 from splatblox_ros.nodes.segmentation import SegmentationNode
 from splatblox_ros.ros.qos import MAP_QOS, SENSOR_QOS
@@ -33,9 +38,22 @@ def test_bag_in_gsplat_esdf_out_at_a_steady_rate(ros):
             scan_stamps.add(stamp_to_ns(deserialize_message(raw, PointCloud2).header.stamp))
     # Simulated time from the player's /clock, so stamps and the latency diagnostic share one clock.
     ros.make(SegmentationNode, {"compressed": True, "backend": "color", "use_sim_time": True})
-    # Optimisation off: its time is the splat core's (issue #5, benchmarked there), and on a shared
-    # 2-core machine one iteration can take seconds; this test is about the node's data flow and rate.
-    mapper = ros.make(GSplatMapperNode, {"gsplat.max_iterations": 0, "use_sim_time": True})
+    # Optimisation on, with the shipped YAML's budget: the splat core sizes each iteration to the
+    # time left (a full view of this map can take seconds on the shared 2-core machine).
+    budget_s = float(yaml.safe_load((config_dir() / "gsplat_mapper.yaml").read_text())
+                     ["gsplat_mapper"]["ros__parameters"]["gsplat.update_budget_s"])
+    mapper = ros.make(GSplatMapperNode, {"gsplat.update_budget_s": budget_s, "use_sim_time": True})
+    opt_calls: list = []  # (OptimiseStats, wall s) per update
+    splats = mapper._mapper.volume.mapper
+    optimise = splats.optimise
+
+    def timed_optimise(budget=None):
+        t0 = time.perf_counter()
+        out = optimise(budget)
+        opt_calls.append((out, time.perf_counter() - t0))
+        return out
+
+    splats.optimise = timed_optimise
     esdf = ros.subscribe(PointCloud2, "/gsplat/esdf", MAP_QOS)
     costs = ros.subscribe(Image, "/traversability/cost_image", SENSOR_QOS)
     stats = replay(bag, ReplayOptions(rate=RATE, clock_hz=100.0, wait_subscribers_s=10.0, delay_s=0.5,
@@ -60,6 +78,15 @@ def test_bag_in_gsplat_esdf_out_at_a_steady_rate(ros):
     assert gaps_s.max() <= max(1.0, cost_gaps_s.max() + 0.5), (
         f"gaps between ESDFs [s]: {np.round(gaps_s, 2)}, between cost images: {np.round(cost_gaps_s, 2)}; drops {drops}; "
         f"first totals [ms] {stage_ms['total'][:5]}, spawn {stage_ms['spawn'][:5]}")
+    # The optimisation ran in (nearly) every update and kept to its budget: the median call within
+    # it plus scheduling noise (other processes share the two cores); it never stalls the node.
+    runs = opt_calls[2:]
+    opt_ms = np.array([1e3 * dt for _, dt in runs])
+    ran = np.array([st.iterations > 0 for st, _ in runs])
+    print(f"\noptimise per update [ms] (budget {1e3 * budget_s:.0f}): median {np.median(opt_ms):.0f}, max {opt_ms.max():.0f}; "
+          f"iterations {[st.iterations for st, _ in runs]}")
+    assert ran.mean() >= 0.8, [(st.iterations, st.stop, round(st.next_ms), round(1e3 * dt)) for st, dt in runs]
+    assert np.median(opt_ms) <= 1e3 * budget_s * 1.25, np.round(opt_ms)
     g = esdf_from_cloud(esdf[-1][1])
     assert np.isfinite(g.data).sum() > 500 and (g.data[np.isfinite(g.data)] > 0).any()
     summary = mapper._diag.summary()

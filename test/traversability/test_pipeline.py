@@ -103,3 +103,19 @@ def test_points_behind_a_nearer_surface_are_occluded():
     z = rng.uniform(2.0, 5.0, 5000)
     ground = np.stack([x, np.full(5000, 0.4), z], 1)  # 0.4 m below the optical axis
     assert occluded_in_view(ground, cam).mean() < 0.05
+
+
+def test_gsplat_update_reports_why_the_optimisation_stopped(setup):
+    """The gsplat backend's optimisation stop reason reaches the update (the node's diagnostics)."""
+    from splatblox_ros.core.gsplat import GSplatConfig
+
+    cam, T_odom_base, T_odom_cam, frame, img = setup
+    m = TraversabilityMapper(make_cost_volume("gsplat", GSplatConfig(max_iterations=2, update_budget_s=60.0)),
+                             MapperConfig(backend="gsplat"))
+    up = m.update(frame.points_odom, 1_000, T_odom_base, img, cam, T_odom_cam)
+    assert up.iterations == 2 and up.optimise_stop == "max_iterations"
+    none = TraversabilityMapper(make_cost_volume("gsplat", GSplatConfig(update_budget_s=0.0)), MapperConfig(backend="gsplat"))
+    up = none.update(frame.points_odom, 1_000, T_odom_base, img, cam, T_odom_cam)
+    assert up.iterations == 0 and up.optimise_stop == "no_budget"
+    projected = TraversabilityMapper(make_cost_volume("projected"), MapperConfig(backend="projected"))
+    assert projected.update(frame.points_odom, 1_000, T_odom_base, img, cam, T_odom_cam).optimise_stop == ""

@@ -31,21 +31,68 @@ from .loss import cost_loss
 from .rasterize import RasterSettings, RenderOutput, footprint_density, rasterize
 from .spawn import lookup, pca_gaussians, voxel_stats
 
-# Cost model of one optimisation iteration (see ``GaussianMapper.optimise``): t = s_proj * N * (projections)
-# + s_pair * pairs, with N the map size, one projection of the map per render and per footprint
-# pass, and pairs the (Gaussian, pixel) pairs the renders enumerate (predicted per window from the
-# footprint boxes). s_proj is timed on every footprint pass, s_pair on every iteration.
 MIN_WINDOW = 16  # [px] smallest side of an optimisation window (at least the 11 px SSIM window)
-RATE_RISE, RATE_FALL = 0.5, 0.2  # EMA weights of a slower / faster measured rate (quick to grow, slow to trust speed-ups)
-RATE_DECAY = 0.7  # a call in which not even the smallest iteration fits multiplies the pair rate by this
-PAIR_SHARE_MIN = 0.1  # the pairs are charged at least this share of an iteration's time (noise floor)
+RATE_RISE, RATE_FALL = 0.5, 0.2  # update weights of a slower / faster measurement (quick to grow, slow to trust speed-ups)
+RATE_DECAY = 0.7  # a call in which not even the smallest iteration fits scales the cost model by this
+PAIRS_GROWTH = 2.0  # a render may enumerate at most this times the most pairs of any render timed so far
 
 
-def _ema(old: float | None, new: float) -> float:
-    """Asymmetric running estimate of a rate: follows slower measurements quickly, faster ones slowly."""
-    if old is None:
-        return new
-    return old + (RATE_RISE if new > old else RATE_FALL) * (new - old)
+class IterationCost:
+    """Running model of the time of optimisation work, in seconds (see ``GaussianMapper.optimise``).
+
+    ``t = s_proj * N`` for a footprint pass (one projection of the N Gaussians, timed directly on
+    every pass) and ``t = renders * kappa * s_proj * N + s_pair * pairs`` for an iteration, where
+    ``pairs`` are the (Gaussian, pixel) pairs its renders enumerate and ``kappa`` the fixed cost of
+    a render (projection, loss, backward, Adam) in projections. After each iteration, ``kappa`` and
+    ``s_pair`` are scaled towards the measured time, each by its share of the prediction (in log
+    space: a component that predicted little of the time hardly moves, and no rate can reach 0);
+    slower measurements are followed quickly, faster ones slowly. The model is trusted only near
+    the work it was timed on: a render may plan at most ``PAIRS_GROWTH`` times the most pairs of
+    any render timed so far (``max_pairs``), since the time per pair varies with what a view holds.
+    """
+
+    def __init__(self) -> None:
+        self.s_proj: float | None = None  # [s per Gaussian] one projection of the map
+        self.kappa = 1.0  # [projections] fixed cost of one render
+        self.s_pair: float | None = None  # [s per pair]; None until the first iteration is timed
+        self.max_pairs = 0.0  # most pairs one timed render enumerated (predicted)
+
+    def pass_s(self, n_map: int) -> float:
+        """Predicted time [s] of a footprint pass over ``n_map`` Gaussians."""
+        return (self.s_proj or 0.0) * n_map
+
+    def render_s(self, n_map: int) -> float:
+        """Predicted fixed time [s] of one render (and its share of loss, backward and Adam)."""
+        return self.kappa * self.pass_s(n_map)
+
+    def pass_timed(self, dt: float, n_map: int) -> None:
+        r = dt / max(n_map, 1)
+        self.s_proj = r if self.s_proj is None else self.s_proj + (RATE_RISE if r > self.s_proj else RATE_FALL) * (r - self.s_proj)
+
+    def iteration_timed(self, dt: float, renders: int, pairs: float, n_map: int, max_render_pairs: float) -> None:
+        self.max_pairs = max(self.max_pairs, max_render_pairs)
+        fixed = renders * self.render_s(n_map)
+        if self.s_pair is None:  # the probe: the pairs take what the fixed part leaves, at least half
+            if dt > 0.0:  # (else the next iteration probes again)
+                self.s_pair = max(dt - fixed, 0.5 * dt) / max(pairs, 1.0)
+            return
+        paired = self.s_pair * pairs
+        total = fixed + paired
+        if total <= 0.0 or dt <= 0.0:
+            return
+        ratio = dt / total
+        a = RATE_RISE if ratio > 1.0 else RATE_FALL
+        if fixed > 0.0:
+            self.kappa *= ratio ** (a * fixed / total)
+        self.s_pair *= ratio ** (a * paired / total)
+
+    def decay(self) -> None:
+        """Scale every rate by ``RATE_DECAY`` (a call in which nothing fitted)."""
+        self.kappa *= RATE_DECAY
+        if self.s_pair is not None:
+            self.s_pair *= RATE_DECAY
+        if self.s_proj is not None:
+            self.s_proj *= RATE_DECAY
 
 
 @dataclass(frozen=True)
@@ -70,7 +117,8 @@ class OptimiseStats:
 
     ``stop`` says why the loop ended: ``"max_iterations"``; ``"budget"`` (the next iteration, even
     the smallest window, was predicted not to fit the time left); ``"no_budget"`` (budget <= 0);
-    ``"no_keyframes"``; ``"empty_map"``. With ``"budget"`` and no iteration run, ``next_ms`` is the
+    ``"no_keyframes"``; ``"empty_map"``; ``"nothing_in_view"`` (no Gaussian covers a valid
+    pixel of the keyframes drawn). With ``"budget"`` and no iteration run, ``next_ms`` is the
     predicted time of the smallest iteration, i.e. what the budget would need.
     """
 
@@ -113,8 +161,7 @@ class GaussianMapper:
         self._rng = np.random.default_rng(self.cfg.seed)
         self._gen = torch.Generator(device=self.device)
         self._gen.manual_seed(self.cfg.seed)
-        self._s_per_pair: float | None = None  # running estimate [s] per (Gaussian, pixel) pair of an iteration
-        self._s_per_proj: float | None = None  # running estimate [s] per Gaussian of one projection of the map
+        self.cost_model = IterationCost()  # time of optimisation work, learnt as it runs
 
     def __len__(self) -> int:
         return len(self.map)
@@ -286,10 +333,13 @@ class GaussianMapper:
         g = self.map
         return rasterize(g.means, g.quats, g.scales, g.opacities, g.costs, T_cam_odom, intrinsics, self.raster, window)
 
-    def _work_table(self, kf: Keyframe) -> Tensor:
-        """[h + 1, w + 1] float64 summed-area table of the predicted pairs per pixel of a keyframe's view.
+    def _work_table(self, kf: Keyframe) -> tuple[Tensor, Tensor]:
+        """The predicted work of a keyframe's view: ``(sat, centres)``.
 
-        One projection of the map (no gradients); its time updates the projection rate.
+        ``sat`` [h + 1, w + 1] float64: summed-area table of the predicted pairs per pixel;
+        ``centres`` [K] int64: flat indices of the pixels with a valid target that some Gaussian
+        covers (where a window can have something to fit). One projection of the map (no
+        gradients); its time updates the projection rate.
         """
         g = self.map
         t0 = time.perf_counter()
@@ -297,9 +347,10 @@ class GaussianMapper:
             dens = footprint_density(g.means, g.quats, g.scales, g.opacities, kf.T_cam_odom, kf.intrinsics, self.raster)
         sat = torch.zeros(dens.shape[0] + 1, dens.shape[1] + 1, dtype=torch.float64, device=dens.device)
         sat[1:, 1:] = dens.cumsum(0).cumsum(1)
+        centres = torch.nonzero((kf.valid & (dens > 0)).reshape(-1)).squeeze(1).cpu()
         sat = sat.cpu()  # synchronises a GPU, so the time below is the pass's
-        self._s_per_proj = _ema(self._s_per_proj, (time.perf_counter() - t0) / max(len(g), 1))
-        return sat
+        self.cost_model.pass_timed(time.perf_counter() - t0, len(g))
+        return sat, centres
 
     def _window_sizes(self) -> list[tuple[int, int]]:
         """Window sizes (w, h) [px] from the full view down, halving the area, the image's aspect ratio kept."""
@@ -313,16 +364,18 @@ class GaussianMapper:
             sizes.append((min(W, int(round(W * f * k))), min(H, int(round(H * f * k)))))
         return sizes
 
-    def _choose_window(self, kf: Keyframe, sat: Tensor, allowance: float, smallest_only: bool = False,
+    def _choose_window(self, table: tuple[Tensor, Tensor], allowance: float, smallest_only: bool = False,
                        ) -> tuple[tuple[int, int, int, int] | None, float] | None:
-        """The largest window of ``kf`` whose predicted pairs fit ``allowance``: ``(window or None = full view, pairs)``.
+        """The largest window whose predicted pairs fit ``allowance``: ``(window or None = full view, pairs)``.
 
-        Windows are centred on a random valid pixel of the keyframe (clamped into the image). None
-        when even the smallest window does not fit.
+        Windows are centred on a random pixel of ``table``'s centres (valid and covered), clamped
+        into the image. None when even the smallest window does not fit, or the view has no centre.
         """
         W, H = self.cfg.render_width, self.cfg.render_height
-        valid = torch.nonzero(kf.valid.reshape(-1)).squeeze(1)
-        c = int(valid[int(self._rng.integers(valid.numel()))]) if valid.numel() else (H // 2) * W + W // 2
+        sat, centres = table
+        if centres.numel() == 0:
+            return None
+        c = int(centres[int(self._rng.integers(centres.numel()))])
         cu, cv = c % W, c // W
         sizes = self._window_sizes()
         for w, h in sizes[-1:] if smallest_only else sizes:
@@ -357,6 +410,37 @@ class GaussianMapper:
             loss, l1, ssim = cost_loss(out.cost, tgt, valid)
         return {"loss": float(loss), "l1": float(l1), "ssim": float(ssim), "mae": float(l1), "n_valid": int(valid.sum())}
 
+    def _plan(self, batch: list[Keyframe], tables: dict[int, tuple[Tensor, Tensor]], left: float, n_map: int,
+              ) -> tuple[list[tuple[Keyframe, tuple[int, int, int, int] | None, float]], float, float]:
+        """Windows for the keyframes of ``batch`` that fit ``left`` seconds: ``(plan, pairs, predicted s)``.
+
+        ``plan`` holds ``(keyframe, window or None for the full view, predicted pairs)``.
+
+        Each keyframe in turn gets an equal share of the time not yet planned (its footprint pass,
+        when ``tables`` lacks it, and one render of the map are charged first); keyframes whose
+        smallest window does not fit their share are left out.
+        """
+        cm = self.cost_model
+        s_pair, s_pass, s_render = cm.s_pair, cm.pass_s(n_map), cm.render_s(n_map)
+        plan: list[tuple[Keyframe, tuple[int, int, int, int] | None, float]] = []
+        pairs = predicted = 0.0
+        for j, kf in enumerate(batch):
+            if id(kf) not in tables:
+                if predicted + s_pass + s_render > left:  # its footprint pass and one render
+                    continue
+                tables[id(kf)] = self._work_table(kf)
+                predicted += s_pass
+            share = (left - predicted) / (len(batch) - j) - s_render
+            allowance = share / s_pair if s_pair > 0.0 else (float("inf") if share >= 0.0 else -1.0)
+            allowance = min(allowance, PAIRS_GROWTH * max(cm.max_pairs, float(n_map)))
+            choice = self._choose_window(tables[id(kf)], allowance)
+            if choice is None:
+                continue
+            plan.append((kf, choice[0], choice[1]))
+            pairs += choice[1]
+            predicted += s_render + s_pair * choice[1]
+        return plan, pairs, predicted
+
     def optimise(self, budget_s: float | None = None) -> OptimiseStats:
         """Optimise the map on keyframes for at most ``budget_s`` seconds (default ``cfg.update_budget_s``).
 
@@ -365,21 +449,23 @@ class GaussianMapper:
         on the Gaussians visible in them (positions stay within ``max_mean_shift`` of their spawn
         point, scales within [min_scale, max_scale], costs in [0, 1]); at most ``max_iterations`` run.
 
-        Time budget: an iteration's time is predicted as ``s_pair * pairs + s_proj * N *
-        projections``: the (Gaussian, pixel) pairs its renders enumerate (predicted from the
-        footprint boxes of each keyframe's view: a footprint pass, one projection of the map, per
-        keyframe and call) and one projection of the N Gaussians per render and per footprint pass;
-        ``s_proj`` is timed on the footprint passes, ``s_pair`` on the iterations (running
-        estimates that follow slower measurements quickly and faster ones slowly). The first
-        iteration a mapper runs, with no rate yet, is a probe: the newest keyframe's smallest
-        window. After it, each keyframe of an iteration renders the largest
-        window of its view (the full view, or a window of half, a quarter, ... of its area, centred
-        on a random valid pixel, down to ``MIN_WINDOW`` px) whose predicted time fits its share of
-        the budget left; a keyframe whose smallest window does not fit is left out, and the loop
-        stops when none fits. So the work of an iteration shrinks with the budget instead of an
-        iteration overrunning it. A call in which not even the smallest iteration fits runs nothing
-        (``stop == "budget"``, ``next_ms`` says what it would need) and multiplies the rate by
-        ``RATE_DECAY``, so that a transient slowdown cannot stop the optimisation for good.
+        Time budget: the time of each piece of work is predicted by ``cost_model``
+        (``IterationCost``) from the (Gaussian, pixel) pairs a render enumerates, predicted from
+        the footprint boxes of each keyframe's view (a footprint pass, one projection of the map,
+        per keyframe and call), and a fixed cost per render that grows with the map size. The first
+        iteration a mapper runs, with no pair rate yet, is a probe: the newest keyframe's largest
+        window with at most one projection's worth of pairs. After it, each keyframe of an
+        iteration renders the largest window of its view (the full view, or a window of half, a
+        quarter, ... of its area, centred on a random valid pixel, down to ``MIN_WINDOW`` px) whose
+        predicted time fits its share of the budget left and whose pairs are at most
+        ``PAIRS_GROWTH`` times the most any timed render had (the model is not extrapolated far); a
+        keyframe whose smallest window does not fit is left out (when none fits, the newest
+        keyframe alone gets all the time left), and the loop stops when nothing fits. So the work
+        of an iteration shrinks with the budget instead of an iteration overrunning it. A call in
+        which not even the smallest iteration fits runs nothing (``stop == "budget"``, ``next_ms``
+        says what it would need) and scales the cost model by ``RATE_DECAY``, so that a transient
+        slowdown cannot stop the optimisation for good.
+        Losses are means over the rendered windows' valid pixels.
         """
         cfg = self.cfg
         budget = cfg.update_budget_s if budget_s is None else float(budget_s)
@@ -397,7 +483,7 @@ class GaussianMapper:
         }
         losses: list[float] = []
         updated = torch.zeros(len(self.map), dtype=torch.bool, device=self.device)
-        tables: dict[int, Tensor] = {}  # keyframe id -> summed-area table of predicted pairs (once per call)
+        tables: dict[int, tuple[Tensor, Tensor]] = {}  # keyframe id -> its work table (once per call)
         n_map = len(self.map)
         predicted_s, pixels, full_views = 0.0, 0, 0
         stop, next_ms = "max_iterations", nan
@@ -409,47 +495,45 @@ class GaussianMapper:
             k = min(cfg.keyframes_per_iteration - 1, older)
             if k > 0:
                 batch += [self.keyframes[i] for i in self._rng.choice(older, size=k, replace=False)]
-            plan: list[tuple[Keyframe, tuple[int, int, int, int] | None]] = []
+            plan: list[tuple[Keyframe, tuple[int, int, int, int] | None, float]] = []
             pairs = 0.0
             predicted = 0.0
-            if self._s_per_pair is None:
-                # Nothing timed yet: probe with the smallest iteration (the newest keyframe's
-                # smallest window) to measure the rates.
+            if self.cost_model.s_pair is None:
+                # Nothing timed yet: a probe to measure the rates, the newest keyframe's largest
+                # window with at most one projection's worth of pairs (or its smallest).
                 kf = batch[0]
                 tables[id(kf)] = self._work_table(kf)
-                window, pairs = self._choose_window(kf, tables[id(kf)], float("inf"), smallest_only=True)
-                plan.append((kf, window))
+                choice = self._choose_window(tables[id(kf)], float(max(n_map, 1)))
+                choice = choice or self._choose_window(tables[id(kf)], float("inf"), smallest_only=True)
+                if choice is None:
+                    stop = "nothing_in_view"  # no Gaussian covers a valid pixel of the newest keyframe
+                    break
+                plan.append((kf, choice[0], choice[1]))
+                pairs = choice[1]
             else:
-                # Plan the iteration: a window per keyframe that fits its share of the time left.
-                s_pair, s_render = self._s_per_pair, (self._s_per_proj or 0.0) * n_map
-                left = budget - (ti - t0)
-                for j, kf in enumerate(batch):
-                    if id(kf) not in tables:
-                        if predicted + 2.0 * s_render > left:  # its footprint pass and one render
-                            continue
-                        tables[id(kf)] = self._work_table(kf)
-                        predicted += s_render
-                    allowance = ((left - predicted) / (len(batch) - j) - s_render) / s_pair
-                    choice = self._choose_window(kf, tables[id(kf)], allowance)
-                    if choice is None:
-                        continue
-                    plan.append((kf, choice[0]))
-                    pairs += choice[1]
-                    predicted += s_render + s_pair * choice[1]
+                # Plan the iteration: a window per keyframe that fits its share of the time left;
+                # if none fits, the newest keyframe alone with all of it.
+                plan, pairs, predicted = self._plan(batch, tables, budget - (ti - t0), n_map)
+                if not plan and len(batch) > 1:
+                    plan, pairs, predicted = self._plan(batch[:1], tables, budget - (time.perf_counter() - t0), n_map)
             if not plan:
+                seen = [tables[id(kf)] for kf in batch if id(kf) in tables]
+                if seen and len(seen) == len(batch) and all(t[1].numel() == 0 for t in seen):
+                    stop = "nothing_in_view"  # no Gaussian covers a valid pixel of these keyframes
+                    break
                 stop = "budget"
-                if not losses:
-                    sat = tables.get(id(batch[0]))
+                cm = self.cost_model
+                if not losses and cm.s_pair is not None:
                     smallest = self._window_sizes()[-1]
-                    min_pairs = 0.0 if sat is None else float(sat[-1, -1]) * smallest[0] * smallest[1] / full_px
-                    next_ms = 1e3 * ((1 + (sat is None)) * s_render + s_pair * min_pairs)
-                    self._s_per_pair *= RATE_DECAY
+                    min_pairs = float(seen[0][0][-1, -1]) * smallest[0] * smallest[1] / full_px if seen else 0.0
+                    next_ms = 1e3 * ((not seen) * cm.pass_s(n_map) + cm.render_s(n_map) + cm.s_pair * min_pairs)
+                    cm.decay()
                 break
             tr = time.perf_counter()  # the footprint passes are timed on their own
             self.map.zero_grad()
             visible = torch.zeros(n_map, dtype=torch.bool, device=self.device)
             total = 0.0
-            for kf, window in plan:  # a handful of keyframes per iteration
+            for kf, window, _ in plan:  # a handful of keyframes per iteration
                 out = self._render(kf.T_cam_odom, kf.intrinsics, window)
                 if window is None:
                     target, valid = kf.target, kf.valid
@@ -470,9 +554,7 @@ class GaussianMapper:
             updated |= visible
             losses.append(total)
             predicted_s += predicted
-            dt = time.perf_counter() - tr
-            rest = dt - len(plan) * (self._s_per_proj or 0.0) * n_map  # what the pairs took
-            self._s_per_pair = _ema(self._s_per_pair, max(rest, PAIR_SHARE_MIN * dt) / max(pairs, 1.0))
+            self.cost_model.iteration_timed(time.perf_counter() - tr, len(plan), pairs, n_map, max(p for *_, p in plan))
         return OptimiseStats(
             len(losses),
             losses[0] if losses else nan,

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from splatblox_ros.core.camera import CameraModel
-from splatblox_ros.core.gsplat import GaussianMapper, GSplatConfig
+from splatblox_ros.core.gsplat import GaussianMapper, GSplatConfig, OptimiseStats
 
 
 def _numpy(x) -> np.ndarray:
@@ -21,6 +21,7 @@ class GSplatVolume:
     def __init__(self, cfg: GSplatConfig | None = None) -> None:
         self.cfg = cfg or GSplatConfig()
         self.mapper = GaussianMapper(self.cfg)
+        self.last_optimise: OptimiseStats | None = None  # what the latest optimise() did (stop reason, windows)
 
     @property
     def size(self) -> int:
@@ -31,7 +32,8 @@ class GSplatVolume:
         self.mapper.integrate(np.asarray(points_odom, dtype=np.float32), int(stamp_ns), cost_image, camera, T_odom_cam)
 
     def optimise(self, budget_s: float | None = None) -> int:
-        return int(self.mapper.optimise(budget_s))  # OptimiseStats: int() is the iterations run
+        self.last_optimise = self.mapper.optimise(budget_s)
+        return int(self.last_optimise)  # OptimiseStats: int() is the iterations run
 
     def sample_points(self, sample_fraction: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         xyz, cost, opacity = self.mapper.sample_points(sample_fraction)

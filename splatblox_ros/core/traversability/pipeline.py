@@ -69,6 +69,8 @@ class MapperUpdate:
         timings_ms: per stage: spawn, optimise, to_points, ground, grid_esdf, total [ms].
         iterations: optimisation iterations run.
         size: active primitives after the update.
+        optimise_stop: why the optimisation stopped (the gsplat backend's ``OptimiseStats.stop``:
+            "max_iterations", "budget", "no_budget", ...; "" for backends without one).
     """
 
     grids: TraversabilityGrids
@@ -78,6 +80,7 @@ class MapperUpdate:
     timings_ms: dict[str, float] = field(default_factory=dict)
     iterations: int = 0
     size: int = 0
+    optimise_stop: str = ""
 
 
 class TraversabilityMapper:
@@ -146,7 +149,9 @@ class TraversabilityMapper:
         t5 = time.perf_counter()
         timings["grid_esdf"] = 1e3 * (t5 - t4)
         timings["total"] = 1e3 * (t5 - t0)
-        return MapperUpdate(grids, xyz, cost, opacity, timings, int(iterations or 0), int(self.volume.size))
+        last = getattr(self.volume, "last_optimise", None)
+        return MapperUpdate(grids, xyz, cost, opacity, timings, int(iterations or 0), int(self.volume.size),
+                            getattr(last, "stop", ""))
 
 
 __all__ = ["FlatGround", "GroundConfig", "MapperConfig", "MapperUpdate", "TraversabilityMapper"]

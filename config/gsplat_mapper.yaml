@@ -31,6 +31,7 @@ gsplat_mapper:
     # Cost volume -> front-region ESDF (core/traversability/cost_esdf.py)
     traversability.front_width: 8.0      # [m] front region F width (the paper's 8 m; the fusion uses the same)
     traversability.front_depth: 4.0      # [m] front region F depth ahead of base_link (2 m is the paper's minimum)
+    traversability.front_rear: 0.0       # [m] F behind base_link (0: the paper's region; > 0 covers the footprint)
     traversability.resolution: 0.05      # [m] grid cell (the paper's 5 cm)
     traversability.height_min: -0.15     # [m] lowest counted point above the local ground (< 0 keeps the ground itself)
     traversability.height_max: 1.5       # [m] highest counted point above the local ground (tree canopy above is ignored)

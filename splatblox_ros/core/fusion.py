@@ -32,7 +32,8 @@ class FusionConfig:
     """Attributes:
     window_size: side of the square robot-centred output window [m], (1, 200].
     resolution: output cell size [m], (0.01, 1].
-    front_width, front_depth: the front region F in the robot frame [m] (same as the mapper's).
+    front_width, front_depth, front_rear: the front region F in the robot frame [m] (same as the
+        mapper's; ``front_rear`` > 0 extends F behind base_link over the robot's footprint).
     max_gsplat_age: a GSplat ESDF older than this (relative to the LiDAR ESDF it is fused with)
         is ignored and the LiDAR ESDF used everywhere [s], (0, 60].
     """
@@ -41,17 +42,18 @@ class FusionConfig:
     resolution: float = 0.05
     front_width: float = 8.0
     front_depth: float = 4.0
+    front_rear: float = 0.0
     max_gsplat_age: float = 1.5
 
     def __post_init__(self) -> None:
         _check("window_size", self.window_size, 1.0, 200.0, "m")
         _check("resolution", self.resolution, 0.01, 1.0, "m")
         _check("max_gsplat_age", self.max_gsplat_age, 0.0, 60.0, "s")
-        FrontRegion(self.front_width, self.front_depth)  # validates width and depth
+        FrontRegion(self.front_width, self.front_depth, self.front_rear)  # validates width, depth and rear
 
     @property
     def region(self) -> FrontRegion:
-        return FrontRegion(self.front_width, self.front_depth)
+        return FrontRegion(self.front_width, self.front_depth, self.front_rear)
 
 
 @dataclass

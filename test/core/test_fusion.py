@@ -97,3 +97,17 @@ def test_config_validation_names_fields():
         FusionConfig(window_size=0.0)
     with pytest.raises(ValueError, match="depth"):
         FusionConfig(front_depth=-1.0)
+
+
+def test_a_rear_extension_keeps_the_gsplat_decision_under_the_footprint():
+    T = pose2d(0.0, 0.0, 0.0)
+    grass_under_robot = (-0.3, 0.0, 0.4)  # LiDAR: the grass the robot stands in is an obstacle
+    lidar = _lidar_with([grass_under_robot])
+    paper = FusionConfig()
+    extended = FusionConfig(front_rear=0.6)
+    for cfg, free in ((paper, False), (extended, True)):
+        gs = _gsplat_front(T, [], cfg)
+        res = fuse(lidar, 0, gs, 0, T, cfg)
+        assert (float(res.esdf.sample(np.array([[-0.3, 0.0]]))[0]) > 0) == free
+    with pytest.raises(ValueError, match="rear"):
+        FusionConfig(front_rear=-1.0)

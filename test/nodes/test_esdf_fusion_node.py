@@ -71,13 +71,13 @@ def test_bad_messages_are_dropped_and_the_node_keeps_running(ros):
     bad.data = bytes(32)
     pub_lidar.publish(bad)  # malformed
     pub_lidar.publish(esdf_to_cloud(_disc_esdf((1, 1), 0.2), make_header("odom", 1_000_000_000)))  # no pose yet
-    assert ros.wait_for(lambda: sum(node._diag.drops.values()) >= 2, timeout=10.0)
+    assert ros.wait_for(lambda: sum(node._diag.drops.values()) >= 2, timeout=10.0), dict(node._diag.drops)
     for k in range(3):
         pub_odom.publish(odometry_from_transform(pose2d(0, 0, 0), make_header("odom", 1_000_000_000 + k * 100_000_000), "base_link"))
     ros.wait_for(lambda: len(node._tf.buffer) >= 3, timeout=5.0)
     pub_lidar.publish(esdf_to_cloud(_disc_esdf((1, 1), 0.2), make_header("odom", 1_100_000_000)))
-    assert ros.wait_for(lambda: fused, timeout=10.0)
-    assert set(node._diag.drops) == {"ConversionError", "ExtrapolationError"}
+    assert ros.wait_for(lambda: fused, timeout=10.0), dict(node._diag.drops)
+    assert set(node._diag.drops) == {"ConversionError", "ExtrapolationError"}, dict(node._diag.drops)
 
 
 def test_bad_parameter_fails_at_start_up_naming_it(ros):

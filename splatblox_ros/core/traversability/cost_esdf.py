@@ -60,6 +60,8 @@ class TraversabilityConfig:
     Attributes:
         front_width: width of the front region F [m], (0, 100]; the paper's 8 m.
         front_depth: depth of F ahead of the robot [m], (0, 100]; 2 m is the paper's minimum.
+        front_rear: extent of F behind base_link [m], [0, 10]; 0 is the paper's region, a positive value
+            keeps the GSplat decision under the robot's own footprint (the map remembers those cells).
         resolution: grid cell size [m], [0.01, 1]; the paper's 5 cm.
         height_min: lowest counted point above the local ground [m], [-2, 2] (below 0: keep the ground).
         height_max: highest counted point above the local ground [m], [height_min, 10].
@@ -74,6 +76,7 @@ class TraversabilityConfig:
 
     front_width: float = 8.0
     front_depth: float = 4.0
+    front_rear: float = 0.0
     resolution: float = 0.05
     height_min: float = -0.15
     height_max: float = 1.5
@@ -87,6 +90,8 @@ class TraversabilityConfig:
     def __post_init__(self) -> None:
         _check("front_width", self.front_width, 1e-3, 100.0, "m")
         _check("front_depth", self.front_depth, 1e-3, 100.0, "m")
+        if not (np.isfinite(self.front_rear) and 0.0 <= self.front_rear <= 10.0):
+            raise ValueError(f"front_rear must be in [0, 10] m, got {self.front_rear}")
         _check("resolution", self.resolution, 0.01, 1.0, "m")
         _check("height_min", self.height_min, -2.0, 2.0, "m")
         _check("height_max", self.height_max, self.height_min, 10.0, "m")
@@ -100,7 +105,7 @@ class TraversabilityConfig:
 
     @property
     def region(self) -> FrontRegion:
-        return FrontRegion(width=self.front_width, depth=self.front_depth)
+        return FrontRegion(width=self.front_width, depth=self.front_depth, rear=self.front_rear)
 
 
 @dataclass

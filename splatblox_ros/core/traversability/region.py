@@ -1,7 +1,9 @@
 """The robot's front region F: the rectangle where the camera-derived ESDF is trusted.
 
 F is fixed in the robot frame (``base_link``, x forward, y left) and so rotates with the robot's
-heading in ``odom``: ``x in [0, depth]`` ahead of the base origin, ``y in [-width / 2, width / 2]``.
+heading in ``odom``: ``x in [-rear, depth]`` (``rear`` = 0 is the paper's region, starting at the
+base origin; a positive ``rear`` also covers the robot's own footprint, which the persistent
+Gaussian map still describes after the cells left the camera's view), ``y in [-width / 2, width / 2]``.
 Only the planar part of the pose counts (its position and yaw); roll and pitch are ignored, as the
 region lives on the ground plane. The GSplat mapper builds its grid over F and the ESDF fusion
 node uses the same object to decide where the GSplat ESDF takes priority.
@@ -27,21 +29,25 @@ def _planar(T_odom_base: np.ndarray) -> tuple[float, float, float]:
 
 @dataclass(frozen=True)
 class FrontRegion:
-    """Rectangle in the robot frame: ``x in [0, depth]``, ``y in [-width/2, width/2]``.
+    """Rectangle in the robot frame: ``x in [-rear, depth]``, ``y in [-width/2, width/2]``.
 
     Attributes:
         width: lateral extent [m], (0, 100]; the paper's 8 m.
         depth: extent ahead of the base origin [m], (0, 100]; the paper found 2 m the minimum.
+        rear: extent behind the base origin [m], [0, 10]; 0 is the paper's region.
     """
 
     width: float = 8.0
     depth: float = 4.0
+    rear: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("width", "depth"):
             v = getattr(self, name)
             if not (np.isfinite(v) and 0.0 < v <= 100.0):
                 raise ValueError(f"{name} must be in (0, 100] m, got {v}")
+        if not (np.isfinite(self.rear) and 0.0 <= self.rear <= 10.0):
+            raise ValueError(f"rear must be in [0, 10] m, got {self.rear}")
 
     def to_base(self, xy_odom: np.ndarray, T_odom_base: np.ndarray) -> np.ndarray:
         """Planar robot-frame coordinates of odom points.
@@ -70,13 +76,13 @@ class FrontRegion:
         """
         b = self.to_base(xy_odom, T_odom_base)
         half = 0.5 * self.width
-        return (b[..., 0] >= 0.0) & (b[..., 0] <= self.depth) & (np.abs(b[..., 1]) <= half)
+        return (b[..., 0] >= -self.rear) & (b[..., 0] <= self.depth) & (np.abs(b[..., 1]) <= half)
 
     def corners(self, T_odom_base: np.ndarray) -> np.ndarray:
         """[4, 2] float64 corners of F in odom, counter-clockwise from the rear right."""
         x0, y0, yaw = _planar(T_odom_base)
         h = 0.5 * self.width
-        local = np.array([[0.0, -h], [self.depth, -h], [self.depth, h], [0.0, h]])
+        local = np.array([[-self.rear, -h], [self.depth, -h], [self.depth, h], [-self.rear, h]])
         c, s = np.cos(yaw), np.sin(yaw)
         R = np.array([[c, -s], [s, c]])
         return local @ R.T + np.array([x0, y0])

@@ -259,6 +259,7 @@ class GSplatMapperNode(Node):
         self._diag.set("gaussians_active", up.size)
         self._diag.set("cost_points", len(up.xyz))
         self._diag.set("optimise_iterations", up.iterations)
+        self._diag.set("optimise_stop", up.optimise_stop)
         self._diag.set("updates", self._updates)
         self._diag.set("pair_dt_ms", f"{pair.dt_ns * 1e-6:.1f}")
         self._diag.status(OK, "ok")

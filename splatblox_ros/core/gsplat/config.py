@@ -61,7 +61,7 @@ class GSplatConfig:
     max_keyframes: int = 16  # [count] keyframe store size; the oldest is dropped
     keyframes_per_iteration: int = 2  # [count] newest keyframe plus (this - 1) random older ones per iteration
     max_iterations: int = 10  # [count] optimisation iterations per update at most
-    update_budget_s: float = 0.5  # [s] default time budget of one optimise() call
+    update_budget_s: float = 0.2  # [s] default time budget of one optimise() call (the node's YAML default too)
     lr_means: float = 1e-3  # [m] Adam step on positions (small: LiDAR fixes the geometry)
     lr_log_scales: float = 5e-3  # Adam step on log standard deviations
     lr_quats: float = 1e-3  # Adam step on (unnormalised) quaternions

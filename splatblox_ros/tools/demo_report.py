@@ -188,7 +188,8 @@ def _draw(rec: Recording, robot: RobotConfig, region: FrontRegion, stamp: int, o
         fig, ax = plt.subplots(figsize=(6, 6))
         _panel(ax, title, kind, data, T, robot, region)
         fig.tight_layout()
-        fig.savefig(out / (title.split(" ")[0].lower() + ("_" + title.split(" ")[1].lower() if " " in title else "") + ".png"), dpi=90)
+        slug = "".join(c if c.isalnum() else "_" for c in title.lower()).strip("_").replace("___", "_")
+        fig.savefig(out / f"{slug}.png", dpi=90)
         plt.close(fig)
 
 
@@ -202,7 +203,8 @@ def _panel(ax, title, kind, data, T, robot: RobotConfig, region: FrontRegion) ->
         rgb, cost = data
         ax.imshow(rgb)
         if cost is not None and cost.shape[:2] == rgb.shape[:2]:
-            ax.imshow(np.ma.masked_invalid(cost), cmap="RdYlGn_r", vmin=0, vmax=1, alpha=0.45)
+            im = ax.imshow(np.ma.masked_invalid(cost), cmap="RdYlGn_r", vmin=0, vmax=1, alpha=0.55)
+            ax.figure.colorbar(im, ax=ax, fraction=0.046, label="traversability cost (NaN: clear)")
         ax.set_axis_off()
         return
     g: Grid2D = data

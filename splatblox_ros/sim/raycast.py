@@ -6,6 +6,12 @@ tiles against the objects' bounding spheres ([tiles, spheres] work), and only su
 (tile, object) pairs are intersected ray by ray. The nearest hit per ray is a ``minimum.at``
 over integer keys that pack (distance, object). No Python loop runs over rays or pixels; the loop
 over the three primitive types is the only one.
+
+The camera has its own path (:meth:`RayCaster.cast_surfaces`): every surface is opaque, so each
+tile first intersects only its candidate with the nearest bounding sphere, then the ground for the
+rays still open, and a further candidate only where its bounding sphere is nearer than the farthest
+surface the tile already sees. Directions are component planes ([3, N] float32) and the primitive
+tests are written for them, without per-ray temporaries beyond the few they need.
 """
 
 from __future__ import annotations

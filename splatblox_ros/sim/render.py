@@ -5,6 +5,11 @@ Textures are evaluated at the 3D hit point (world frame), so they stay put on su
 camera moves. Dense bushes get dark blue-green blotches, grass light yellow-green fine vertical
 streaks, trunks brown bark, rocks grey mottling: a colour threshold alone does not separate rigid
 from pliable vegetation, but shade, hue and texture together do.
+
+Cost per frame is what the simulator's real-time budget is about (10 Hz camera on one core): cell
+noise is a table lookup at a hash of the cell's integer coordinates, pixels are shaded in groups of
+one class (its albedo, softness and texture are constants there), and the sensor noise is a window
+of a fixed table of iid uniform values at a random offset per frame.
 """
 
 from __future__ import annotations
@@ -108,6 +113,7 @@ def _mix(h: np.ndarray) -> np.ndarray:
 _NOISE = (_mix(np.arange(1 << _TABLE_BITS, dtype=np.uint32)) >> np.uint32(8)).astype(np.float32) * np.float32(2.0 / (1 << 24)) - np.float32(1.0)
 #: smallest camera noise table, in pixels (a power of two above 640 x 480; 8 MB)
 _NOISE_PIXELS = 1 << 19
+_NOISE_TABLES: dict[tuple[float, int], np.ndarray] = {}  # by (noise, size), see Renderer._noise_table
 _P1, _P2, _P3 = np.uint32(73856093), np.uint32(19349663), np.uint32(83492791)
 
 
@@ -242,7 +248,6 @@ class Renderer:
         self.classes = classes
         self._bundles = CameraBundleCache()
         self._sun = cfg.sun()
-        self._noise: np.ndarray | None = None
         up = np.sqrt(np.linspace(0.0, 1.0, 256, dtype=np.float32))[:, None]
         zenith = np.array([0.38, 0.55, 0.85], np.float32)
         horizon = np.array([0.78, 0.84, 0.90], np.float32)
@@ -316,17 +321,19 @@ class Renderer:
     def _noise_table(self, n_pixels: int) -> np.ndarray:
         """[S, 4] float32 with S a power of two >= ``n_pixels`` (at least 2^19): uniform noise with
         the configured standard deviation on the 0..255 scale plus 0.5 (for rounding) in the three
-        colour columns, 0 in the fourth. Built once from an integer hash (the same on every
-        machine)."""
-        if self._noise is None or self._noise.shape[0] < n_pixels:
-            size = max(_NOISE_PIXELS, 1 << int(np.ceil(np.log2(max(n_pixels, 1)))))
+        colour columns, 0 in the fourth. Built once per (noise, size) from an integer hash (the
+        same on every machine) and shared by all renderers."""
+        size = max(_NOISE_PIXELS, 1 << int(np.ceil(np.log2(max(n_pixels, 1)))))
+        key = (float(self.cfg.noise), size)
+        if key not in _NOISE_TABLES:
             width = self.cfg.noise * np.sqrt(12.0) * 255.0
             u = _mix(np.arange(size * 4, dtype=np.uint32) ^ np.uint32(0x2545F491)) >> np.uint32(8)
             v = (u.astype(np.float64) + 0.5) * (width / (1 << 24)) + (0.5 - 0.5 * width)
             v = v.reshape(size, 4).astype(np.float32)
             v[:, 3] = 0.0
-            self._noise = v
-        return self._noise
+            v.flags.writeable = False
+            _NOISE_TABLES[key] = v
+        return _NOISE_TABLES[key]
 
     def _shade(self, cid: int, kind: int, idx: np.ndarray, srf, amb: np.float32, haze_inv: np.float32, out: np.ndarray) -> None:
         """Colour of the pixels ``idx`` [K] that all see class ``cid`` on primitives of type

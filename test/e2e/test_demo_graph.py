@@ -71,12 +71,18 @@ def test_pliable_crossing_is_traversable_only_in_the_fused_costmap(demo_run):
     lidar = rec.by_stamp("/lidar_esdf/costmap")
     gsplat = rec.topics.get("/gsplat/esdf", [])
     assert gsplat, "no GSplat ESDF was published"
-    pliable_stats, rigid_stats = [], []
+    pliable_stats, rigid_stats, inside = [], [], []
     for s in sorted(set(fused) & set(lidar)):
         hit = rec.nearest("/gsplat/esdf", s, before=True)
         if hit is None or s - hit[0] > 1.5e9:
             continue  # no recent GSplat ESDF: the fusion is LiDAR-only there by design
         T = tf.lookup("odom", "base_link", s)
+        footprint = np.vstack([robot.footprint_polygon(), [[0.0, 0.0]]]) @ T[:2, :2].T + T[:2, 3]
+        if (truth.sample(footprint, fill=-1) == 50).any():
+            # the robot is inside the vegetation: the simulated camera then sees a wall of leaves a
+            # few decimetres ahead (docs/sim.md), so the front region is judged on the approach only
+            inside.append(s)
+            continue
         fg, lg = occupancy_to_grid(fused[s]), occupancy_to_grid(lidar[s])
         X, Y = fg.cell_centres()
         xy = np.stack([X.ravel(), Y.ravel()], 1)

@@ -170,6 +170,14 @@ class MethodConfig:
         sample_fraction: Gaussian samples for "ours" (0 = means only); set per method by ``make_method``.
         front_depth: [m] depth of the front region F (GSplat ESDF), [0.25, 10].
         front_width: [m] its width (the paper's 8 m).
+        front_rear: [m] F behind base_link, in the mapper and the fusion alike, [0, 5]: half the robot's
+            length plus a margin keeps the GSplat decision under the footprint (the LiDAR sees the
+            foliage the robot is pushing through as lethal).
+        gsplat_fill_unknown: [m] cells of F the camera never saw (vegetation interiors) within this of
+            an observed cell take its cost (``TraversabilityConfig.fill_unknown``), [0, 5].
+        cost_opening_px: [px] grey-scale opening of the cost image before painting
+            (``MapperConfig.cost_opening_px``; removes the colour segmenter's isolated obstacle
+            pixels on gravel), [0, 15].
         gsplat_iterations: optimisation iterations per GSplat update (fixed, so trials are deterministic;
             one keyframe per iteration).
         gsplat_d_max: [m] the cost-volume ESDF's d_max in ``d = (1 - c) d_max``: 3.2 m puts the
@@ -189,6 +197,9 @@ class MethodConfig:
     sample_fraction: float = 1.0
     front_depth: float = 4.0
     front_width: float = 8.0
+    front_rear: float = 0.6
+    gsplat_fill_unknown: float = 1.0
+    cost_opening_px: int = 3
     gsplat_iterations: int = 0
     gsplat_d_max: float = 3.2
     mppi_batch_size: int = 2000
@@ -205,6 +216,9 @@ class MethodConfig:
         _check("sample_fraction", self.sample_fraction, 0.0, 1.0)
         _check("front_depth", self.front_depth, 0.25, 10.0, "m")
         _check("front_width", self.front_width, 1.0, 20.0, "m")
+        _check("front_rear", self.front_rear, 0.0, 5.0, "m")
+        _check("gsplat_fill_unknown", self.gsplat_fill_unknown, 0.0, 5.0, "m")
+        _check("cost_opening_px", self.cost_opening_px, 0, 15, "px")
         _check("gsplat_iterations", self.gsplat_iterations, 0, 50)
         _check("gsplat_d_max", self.gsplat_d_max, 0.1, 1000.0, "m")
         _check("mppi_batch_size", self.mppi_batch_size, 16, 100000)

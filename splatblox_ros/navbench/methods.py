@@ -196,13 +196,14 @@ class SplatbloxMethod(LidarEsdfMethod):
         self.camera = robot.camera_model().scaled(t.camera_width, t.camera_height)
         gs = GSplatConfig(render_width=t.render_width, render_height=t.render_height, max_iterations=m.gsplat_iterations,
                           keyframes_per_iteration=1, update_budget_s=60.0, num_threads=0, seed=0)
-        trav = TraversabilityConfig(front_width=m.front_width, front_depth=m.front_depth, resolution=m.resolution,
-                                    d_max=m.gsplat_d_max)
-        self.mapper = TraversabilityMapper(make_cost_volume("gsplat", gs), MapperConfig(sample_fraction=m.sample_fraction),
+        trav = TraversabilityConfig(front_width=m.front_width, front_depth=m.front_depth, front_rear=m.front_rear,
+                                    resolution=m.resolution, d_max=m.gsplat_d_max, fill_unknown=m.gsplat_fill_unknown)
+        self.mapper = TraversabilityMapper(make_cost_volume("gsplat", gs), MapperConfig(sample_fraction=m.sample_fraction,
+                                           cost_opening_px=m.cost_opening_px),
                                            trav, GroundConfig())
         self.segmenter = make_segmenter(SegmentationConfig(backend=m.segmentation))
         self.fusion_cfg = FusionConfig(window_size=m.map_size, resolution=m.resolution, front_width=m.front_width,
-                                       front_depth=m.front_depth)
+                                       front_depth=m.front_depth, front_rear=m.front_rear)
         self.gsplat_stage = Stage("gsplat", self._map, t.gsplat_latency_s, t.measured_latency)
         self.fusion_stage = Stage("fusion", self._fuse, t.fusion_latency_s, t.measured_latency)
         self.stages = [self.lidar_stage, self.gsplat_stage, self.fusion_stage]

@@ -14,7 +14,15 @@ Gaussian's traversability cost ``c in [0, 1]`` and opacity ``o in [0, 1]``, in `
    cost, a fainter one in proportion, so a faint floater cannot make a cell lethal while a solid
    obstacle always does (``full_opacity = 1`` gives the plain ``max_i(o_i c_i)``). Cells with no
    points are unknown (NaN), never free; optionally, unknown cells within ``fill_holes`` of
-   observed ones take their neighbours' highest cost (conservative).
+   observed ones take their neighbours' highest cost (conservative), and then the cells of F still
+   unknown within ``fill_unknown`` of an observed cell take the cost of the nearest observed cell.
+   The second fill is what gives the interior of vegetation a cost: the camera sees only the face of
+   a shrub or hedge (the occlusion pre-filter drops the scan points behind it), so without it the
+   interior is unknown and the fusion falls back to the LiDAR ESDF, which is lethal in foliage. The
+   nearest cell of a pliable face is pliable, of a rigid object's face lethal, so the fill keeps the
+   face's class (a rigid object hidden *behind* a pliable face within the radius is not seen: the
+   camera cannot see it either; the paper paints every projected LiDAR point with its pixel's cost,
+   which gives the same result).
 4. Distance: ``d_gs = min((1 - c) * d_max, d_geo)`` where ``d_geo`` is the signed Euclidean
    distance to the cells whose cost reaches ``lethal_threshold``: for a non-lethal cell, the exact
    centre-to-centre distance to the nearest lethal cell (it equals
@@ -71,6 +79,9 @@ class TraversabilityConfig:
         d_max: distance given to a zero-cost cell by (1 - c) * d_max [m], (0, 1000].
         lethal_threshold: a cell whose cost reaches this is an obstacle [1], (0, 1].
         fill_holes: unknown cells within this distance of observed ones take their highest cost [m], [0, 1].
+        fill_unknown: cells still unknown within this distance of an observed cell take the nearest
+            observed cell's cost [m], [0, 5] (0: off); about the depth of vegetation the camera cannot
+            see into.
         edt_backend: "edt" (the `edt` package) or "scipy".
     """
 
@@ -85,6 +96,7 @@ class TraversabilityConfig:
     d_max: float = 2.0
     lethal_threshold: float = 0.9
     fill_holes: float = 0.05
+    fill_unknown: float = 0.0
     edt_backend: str = "edt"
 
     def __post_init__(self) -> None:
@@ -100,6 +112,7 @@ class TraversabilityConfig:
         _check("d_max", self.d_max, 1e-3, 1000.0, "m")
         _check("lethal_threshold", self.lethal_threshold, 1e-6, 1.0)
         _check("fill_holes", self.fill_holes, 0.0, 1.0, "m")
+        _check("fill_unknown", self.fill_unknown, 0.0, 5.0, "m")
         if self.edt_backend not in ("edt", "scipy"):
             raise ValueError(f"edt_backend must be one of ['edt', 'scipy'], got {self.edt_backend!r}")
 
@@ -206,6 +219,26 @@ def fill_holes(cost: np.ndarray, radius_cells: int) -> np.ndarray:
     return out
 
 
+def fill_nearest(cost: np.ndarray, radius: float, resolution: float) -> np.ndarray:
+    """Unknown (NaN) cells within ``radius`` [m] of an observed cell take the nearest observed cell's cost.
+
+    Args:
+        cost: [rows, cols] float32 cell costs, NaN unknown.
+        radius: [m] largest centre-to-centre distance to the observed cell copied.
+        resolution: [m] cell size.
+    Returns:
+        [rows, cols] float32 (a copy where anything was filled).
+    """
+    unknown = np.isnan(cost)
+    if radius <= 0 or not unknown.any() or unknown.all():
+        return cost
+    dist, (ri, ci) = ndimage.distance_transform_edt(unknown, return_indices=True)
+    take = unknown & (dist * resolution <= radius + 1e-6)
+    out = cost.copy()
+    out[take] = cost[ri[take], ci[take]]
+    return out
+
+
 def cost_volume_esdf(xyz_odom: np.ndarray, cost: np.ndarray, opacity: np.ndarray, T_odom_base: np.ndarray,
                      ground: GroundModel, cfg: TraversabilityConfig) -> TraversabilityGrids:
     """The traversability ESDF of the front region from cost-volume points.
@@ -252,6 +285,8 @@ def cost_volume_esdf(xyz_odom: np.ndarray, cost: np.ndarray, opacity: np.ndarray
     c_cell = _cell_costs_flat(flat, np.clip(cost[idx], 0.0, 1.0) * w, grid.shape)
     n_used = len(idx)
     c_cell = fill_holes(c_cell, int(round(cfg.fill_holes / cfg.resolution)))
+    if cfg.fill_unknown > 0:  # into F only (the bounding grid's corners outside F keep their own evidence)
+        c_cell = np.where(in_region, fill_nearest(c_cell, cfg.fill_unknown, cfg.resolution), c_cell)
     lethal = c_cell >= cfg.lethal_threshold  # NaN compares False: unknown is never an obstacle
     d_geo = signed_distance_to_lethal(lethal, cfg.resolution, cfg.edt_backend)
     with np.errstate(invalid="ignore"):

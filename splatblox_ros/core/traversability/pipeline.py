@@ -10,6 +10,7 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy import ndimage
 
 from splatblox_ros.core.camera import CameraModel
 from splatblox_ros.core.esdf.ground import GroundConfig, estimate_ground
@@ -36,6 +37,10 @@ class MapperConfig:
             the image, see ``volume.occluded_in_view``) before they are painted with a cost.
         occlusion_cell_deg: coarse image cell of the occlusion test [deg], [0.05, 20].
         occlusion_margin: depth tolerance of the occlusion test [m], [0, 10]; at least 50 % of the depth.
+        cost_opening_px: grey-scale opening of the cost image with a square of this many pixels before
+            it is painted on the scan [px], [0, 15] (0 or 1: off): removes high-cost specks smaller
+            than the square (a weight-free segmenter's isolated "obstacle" pixels on gravel, which the
+            cell maximum would turn into lethal cells) and keeps larger objects' costs and outlines.
     """
 
     backend: str = "gsplat"
@@ -45,6 +50,7 @@ class MapperConfig:
     occlusion_check: bool = True
     occlusion_cell_deg: float = 1.5
     occlusion_margin: float = 0.5
+    cost_opening_px: int = 0
 
     def __post_init__(self) -> None:
         if self.backend not in BACKENDS:
@@ -57,6 +63,8 @@ class MapperConfig:
             raise ValueError(f"occlusion_cell_deg must be in [0.05, 20] deg, got {self.occlusion_cell_deg}")
         if not (np.isfinite(self.occlusion_margin) and 0.0 <= self.occlusion_margin <= 10.0):
             raise ValueError(f"occlusion_margin must be in [0, 10] m, got {self.occlusion_margin}")
+        if not (isinstance(self.cost_opening_px, (int, np.integer)) and 0 <= self.cost_opening_px <= 15):
+            raise ValueError(f"cost_opening_px must be an integer in [0, 15] px, got {self.cost_opening_px!r}")
 
 
 @dataclass
@@ -81,6 +89,27 @@ class MapperUpdate:
     iterations: int = 0
     size: int = 0
     optimise_stop: str = ""
+
+
+def open_cost_image(cost_image: np.ndarray, size_px: int) -> np.ndarray:
+    """Grey-scale opening (erosion, then dilation) of a cost image with a ``size_px`` square.
+
+    High-cost features narrower than the square take their surroundings' cost; everything else is
+    unchanged (an opening never raises a value). Unknown pixels (NaN) count as cost 2 inside the
+    filter, so an object's outline next to the sky keeps its cost, and stay NaN.
+
+    Args:
+        cost_image: [H, W] float32 cost in [0, 1], NaN unknown.
+        size_px: square side [px]; <= 1 returns the image unchanged.
+    Returns:
+        [H, W] float32.
+    """
+    if size_px <= 1:
+        return cost_image
+    img = np.asarray(cost_image, dtype=np.float32)
+    unknown = np.isnan(img)
+    opened = ndimage.grey_opening(np.where(unknown, np.float32(2.0), img), size=(size_px, size_px), mode="nearest")
+    return np.where(unknown, np.float32(np.nan), np.minimum(opened, img)).astype(np.float32)
 
 
 class TraversabilityMapper:
@@ -127,6 +156,7 @@ class TraversabilityMapper:
         t0 = time.perf_counter()
         timings: dict[str, float] = {}
         points_paint = np.asarray(points_odom, dtype=np.float32).reshape(-1, 3)
+        cost_image = open_cost_image(cost_image, self.cfg.cost_opening_px)
         if self.cfg.occlusion_check:
             hidden = occluded_in_view(apply(invert(T_odom_cam), points_paint), camera, self.cfg.occlusion_cell_deg,
                                       self.cfg.occlusion_margin)

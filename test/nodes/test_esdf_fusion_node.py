@@ -70,6 +70,8 @@ def test_bad_messages_are_dropped_and_the_node_keeps_running(ros):
     bad = esdf_to_cloud(_disc_esdf((1, 1), 0.2), make_header("odom", 1_000_000_000))
     bad.data = bytes(32)
     pub_lidar.publish(bad)  # malformed
+    # keep-last-1 maps: wait until it was taken before sending the next, or it may be replaced unread
+    assert ros.wait_for(lambda: node._diag.drops.get("ConversionError", 0) >= 1, timeout=10.0), dict(node._diag.drops)
     pub_lidar.publish(esdf_to_cloud(_disc_esdf((1, 1), 0.2), make_header("odom", 1_000_000_000)))  # no pose yet
     assert ros.wait_for(lambda: sum(node._diag.drops.values()) >= 2, timeout=10.0), dict(node._diag.drops)
     for k in range(3):

@@ -72,15 +72,22 @@ class GaussianMap:
         self._sorted_keys = None
         self._require_grad()
 
-    def keep(self, index: Tensor) -> None:
-        """Keep only the rows ``index`` [K] int64 (in that order), dropping every other Gaussian."""
+    @torch.no_grad()
+    def replace(self, slots: Tensor, **rows: Tensor) -> None:
+        """Overwrite the rows ``slots`` [M] int64 with M new Gaussians (same names as :meth:`append`).
+
+        Evict-and-spawn in place: no compaction of the other rows, whose Adam moments stay; the
+        moments of the new rows start at zero.
+        """
+        rows = dict(rows)
+        rows["adam_step"] = torch.zeros(slots.numel(), dtype=torch.int64, device=self.device)
         for k in PARAMS + BOOK:
-            setattr(self, k, getattr(self, k).detach()[index])
+            t = getattr(self, k)
+            t[slots] = rows[k].to(t.dtype).to(self.device)
         for k in PARAMS:
-            self.exp_avg[k] = self.exp_avg[k][index]
-            self.exp_avg_sq[k] = self.exp_avg_sq[k][index]
+            self.exp_avg[k][slots] = 0.0
+            self.exp_avg_sq[k][slots] = 0.0
         self._sorted_keys = None
-        self._require_grad()
 
     def sorted_keys(self) -> tuple[Tensor, Tensor]:
         """``(keys ascending [N], row of each key [N])`` of the spatial hash (cached until rows change)."""

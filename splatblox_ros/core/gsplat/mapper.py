@@ -272,8 +272,7 @@ class GaussianMapper:
             new = new[torch.argsort(dist)[: cfg.max_gaussians]]
         n_new = int(new.numel())
         n_evict = max(0, len(gmap) + n_new - cfg.max_gaussians)
-        if n_evict:
-            self._evict(n_evict, T_cam_odom, intr)
+        slots = self._evict(n_evict, T_cam_odom, intr) if n_evict else None  # [n_evict] rows to reuse, <= n_new
         if n_new:
             nb_count, nb_cov = vs.neighbourhood(new)
             scales, quats = pca_gaussians(nb_cov, nb_count, cfg.min_scale, cfg.max_scale, cfg.pca_min_points, cfg.isotropic_scale)
@@ -282,7 +281,7 @@ class GaussianMapper:
             opacity = cfg.initial_opacity * ((1.0 - w) + w * cost)
             means = vs.centroid[new].float()
             stamp = torch.full((n_new,), stamp_ns, dtype=torch.int64, device=dev)
-            gmap.append(
+            spawned = dict(
                 means=means,
                 log_scales=scales.float().log(),
                 quats=quats.float(),
@@ -294,6 +293,11 @@ class GaussianMapper:
                 last_seen_ns=stamp.clone(),
                 obs_count=m[new],
             )
+            k = 0 if slots is None else int(slots.numel())
+            if k:  # the evicted rows take the first new Gaussians in place (no compaction of 100k rows)
+                gmap.replace(slots, **{name: v[:k] for name, v in spawned.items()})
+            if n_new > k:
+                gmap.append(**{name: v[k:] for name, v in spawned.items()})
         return n_new, int(rows.numel()), n_evict
 
     def in_view(self, T_cam_odom: np.ndarray, intrinsics) -> Tensor:
@@ -314,8 +318,9 @@ class GaussianMapper:
             & (v >= -0.5 - mh) & (v <= cfg.render_height - 0.5 + mh)
         )
 
-    def _evict(self, n_evict: int, T_cam_odom: np.ndarray, intrinsics) -> None:
-        """Drop ``n_evict`` Gaussians: out of view (farthest from the camera first), then the least recently seen."""
+    def _evict(self, n_evict: int, T_cam_odom: np.ndarray, intrinsics) -> Tensor:
+        """The ``n_evict`` rows to evict [n_evict] int64: out of view (farthest from the camera first), then
+        the least recently seen. The caller overwrites them with new Gaussians."""
         gmap = self.map
         view = self.in_view(T_cam_odom, intrinsics)
         centre = torch.from_numpy(invert(T_cam_odom)[:3, 3].astype(np.float32)).to(self.device)
@@ -325,8 +330,7 @@ class GaussianMapper:
         out_idx = out_idx[torch.argsort(dist[out_idx], descending=True)]
         in_idx = in_idx[torch.argsort(gmap.last_seen_ns[in_idx], stable=True)]
         order = torch.cat([out_idx, in_idx])
-        keep, _ = torch.sort(order[n_evict:])
-        gmap.keep(keep)
+        return order[:n_evict]
 
     # ================================================================== rendering and optimisation
     def _render(self, T_cam_odom: Tensor, intrinsics, window: tuple[int, int, int, int] | None = None) -> RenderOutput:

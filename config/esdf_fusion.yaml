@@ -8,7 +8,7 @@ esdf_fusion:
     fusion.resolution: 0.05            # [m] output cell size
     fusion.front_width: 8.0            # [m] front region F width (same as the mapper's)
     fusion.front_depth: 4.0            # [m] front region F depth ahead of base_link
-    fusion.front_rear: 0.0             # [m] F behind base_link (same as the mapper's; 0: the paper's region)
+    fusion.front_rear: 1.0             # [m] F behind base_link (same as the mapper's; 0: the paper's region; 1 m covers the footprint)
     fusion.max_gsplat_age: 1.5         # [s] older GSplat ESDFs are ignored (LiDAR fallback, in /diagnostics)
     pending_timeout_s: 0.5             # [s] how long a LiDAR ESDF newer than the odometry waits for its pose
     inflation_radius: 0.8              # [m] Nav2 inflation radius (the paper: 0.8 m for every method)

@@ -27,21 +27,22 @@ gsplat_mapper:
     mapper.occlusion_check: true         # scan points hidden from the camera behind other scan points get no cost
     mapper.occlusion_cell_deg: 1.5       # [deg] coarse image cell of the occlusion test (about the LiDAR beam spacing)
     mapper.occlusion_margin: 0.5         # [m] depth tolerance of the occlusion test (at least 50 % of the depth)
-    mapper.cost_opening_px: 0            # [px] grey-scale opening of the cost image before painting (0/1: off; removes high-cost specks smaller than it)
+    mapper.cost_opening_px: 3            # [px] grey-scale opening of the cost image before painting (0/1: off; removes high-cost specks smaller than it)
 
     # Cost volume -> front-region ESDF (core/traversability/cost_esdf.py)
     traversability.front_width: 8.0      # [m] front region F width (the paper's 8 m; the fusion uses the same)
     traversability.front_depth: 4.0      # [m] front region F depth ahead of base_link (2 m is the paper's minimum)
-    traversability.front_rear: 0.0       # [m] F behind base_link (0: the paper's region; > 0 covers the footprint)
+    traversability.front_rear: 1.0       # [m] F behind base_link (0: the paper's region; 1 m covers the footprint + inscribed radius; = fusion.front_rear)
     traversability.resolution: 0.05      # [m] grid cell (the paper's 5 cm)
     traversability.height_min: -0.15     # [m] lowest counted point above the local ground (< 0 keeps the ground itself)
     traversability.height_max: 1.5       # [m] highest counted point above the local ground (tree canopy above is ignored)
     traversability.min_opacity: 0.05     # [0, 1] fainter points are ignored
     traversability.full_opacity: 0.5     # [0, 1] points at least this opaque count at full cost, fainter ones weighted o / full_opacity
-    traversability.d_max: 2.0            # [m] distance of a zero-cost cell in (1 - c) * d_max (cost 0.6 -> 0.8 m, the inflation edge)
+    traversability.d_max: 3.2            # [m] distance of a zero-cost cell in (1 - c) * d_max (cost 0.75 high-resistance vegetation -> 0.8 m, the inflation edge)
     traversability.lethal_threshold: 0.9 # [0, 1] a cell whose cost reaches this is an obstacle (distance <= 0)
     traversability.fill_holes: 0.05      # [m] unknown cells this close to observed ones take their highest cost
-    traversability.fill_unknown: 0.0     # [m] cells of F still unknown this close to an observed cell take the nearest one's cost (0: off)
+    traversability.fill_unknown: 1.0     # [m] cells of F still unknown this close to an observed non-lethal cell take the nearest one's cost (0: off)
+    traversability.lethal_min_size: 0.15 # [m] lethal specks narrower than this take the nearest non-lethal cost (0: off)
     traversability.edt_backend: edt      # edt (the `edt` package) | scipy
 
     # Local ground: the LiDAR ESDF core's estimator (core/esdf/ground.py), same settings as lidar_esdf

@@ -33,7 +33,9 @@ class FusionConfig:
     window_size: side of the square robot-centred output window [m], (1, 200].
     resolution: output cell size [m], (0.01, 1].
     front_width, front_depth, front_rear: the front region F in the robot frame [m] (same as the
-        mapper's; ``front_rear`` > 0 extends F behind base_link over the robot's footprint).
+        mapper's; ``front_rear`` > 0 extends F behind base_link over the robot's footprint: the
+        default 1 m covers the Ghost's footprint plus its inscribed radius, so LiDAR obstacles of the
+        foliage the robot is pushing through stay out of its footprint check).
     max_gsplat_age: a GSplat ESDF older than this (relative to the LiDAR ESDF it is fused with)
         is ignored and the LiDAR ESDF used everywhere [s], (0, 60].
     """
@@ -42,7 +44,7 @@ class FusionConfig:
     resolution: float = 0.05
     front_width: float = 8.0
     front_depth: float = 4.0
-    front_rear: float = 0.0
+    front_rear: float = 1.0
     max_gsplat_age: float = 1.5
 
     def __post_init__(self) -> None:

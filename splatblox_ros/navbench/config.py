@@ -175,6 +175,8 @@ class MethodConfig:
             foliage the robot is pushing through as lethal).
         gsplat_fill_unknown: [m] cells of F the camera never saw (vegetation interiors) within this of
             an observed cell take its cost (``TraversabilityConfig.fill_unknown``), [0, 5].
+        gsplat_lethal_min_size: [m] lethal specks of the GSplat grid narrower than this are dropped
+            (``TraversabilityConfig.lethal_min_size``), [0, 1].
         cost_opening_px: [px] grey-scale opening of the cost image before painting
             (``MapperConfig.cost_opening_px``; removes the colour segmenter's isolated obstacle
             pixels on gravel), [0, 15].
@@ -197,8 +199,9 @@ class MethodConfig:
     sample_fraction: float = 1.0
     front_depth: float = 4.0
     front_width: float = 8.0
-    front_rear: float = 0.6
+    front_rear: float = 1.0
     gsplat_fill_unknown: float = 1.0
+    gsplat_lethal_min_size: float = 0.15
     cost_opening_px: int = 3
     gsplat_iterations: int = 0
     gsplat_d_max: float = 3.2
@@ -218,6 +221,7 @@ class MethodConfig:
         _check("front_width", self.front_width, 1.0, 20.0, "m")
         _check("front_rear", self.front_rear, 0.0, 5.0, "m")
         _check("gsplat_fill_unknown", self.gsplat_fill_unknown, 0.0, 5.0, "m")
+        _check("gsplat_lethal_min_size", self.gsplat_lethal_min_size, 0.0, 1.0, "m")
         _check("cost_opening_px", self.cost_opening_px, 0, 15, "px")
         _check("gsplat_iterations", self.gsplat_iterations, 0, 50)
         _check("gsplat_d_max", self.gsplat_d_max, 0.1, 1000.0, "m")

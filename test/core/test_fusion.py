@@ -54,7 +54,7 @@ def test_grass_in_front_is_cleared_and_tree_behind_is_kept():
 
 
 def test_distance_sees_obstacles_across_the_front_edge():
-    cfg = FusionConfig()
+    cfg = FusionConfig(front_rear=0.0)  # the paper's region: F starts at base_link
     T = pose2d(0.0, 0.0, 0.0)
     behind = (-0.5, 0.0, 0.2)  # just behind F (x < 0): LiDAR only
     lidar = _lidar_with([behind])
@@ -103,7 +103,7 @@ def test_a_rear_extension_keeps_the_gsplat_decision_under_the_footprint():
     T = pose2d(0.0, 0.0, 0.0)
     grass_under_robot = (-0.3, 0.0, 0.4)  # LiDAR: the grass the robot stands in is an obstacle
     lidar = _lidar_with([grass_under_robot])
-    paper = FusionConfig()
+    paper = FusionConfig(front_rear=0.0)
     extended = FusionConfig(front_rear=0.6)
     for cfg, free in ((paper, False), (extended, True)):
         gs = _gsplat_front(T, [], cfg)

@@ -53,7 +53,7 @@ def scene():
 
 def test_trunk_is_lethal_grass_is_not_and_distances_follow_geometry(scene):
     xyz, cost, opacity = scene
-    cfg = TraversabilityConfig(front_width=8.0, front_depth=4.0)
+    cfg = TraversabilityConfig(front_width=8.0, front_depth=4.0, front_rear=0.0)  # the paper's region
     out = cost_volume_esdf(xyz, cost, opacity, np.eye(4), FlatGround(0.0), cfg)
     g = out.esdf
 
@@ -159,8 +159,8 @@ def test_cells_without_points_are_unknown_and_holes_fill_conservatively():
     pin = (xyz[:, 0] >= 3.0) & (xyz[:, 0] < 3.05) & (xyz[:, 1] >= -2.0) & (xyz[:, 1] < -1.95)
     keep = ~(gap | pin)
     xyz, cost, opac = xyz[keep], cost[keep], opac[keep]
-    no_fill = cost_volume_esdf(xyz, cost, opac, np.eye(4), FlatGround(0.0), TraversabilityConfig(fill_holes=0.0))
-    fill = cost_volume_esdf(xyz, cost, opac, np.eye(4), FlatGround(0.0), TraversabilityConfig(fill_holes=0.05))
+    no_fill = cost_volume_esdf(xyz, cost, opac, np.eye(4), FlatGround(0.0), TraversabilityConfig(fill_holes=0.0, fill_unknown=0.0))
+    fill = cost_volume_esdf(xyz, cost, opac, np.eye(4), FlatGround(0.0), TraversabilityConfig(fill_holes=0.05, fill_unknown=0.0))
     q_gap, q_pin = np.array([[1.5, 0.5]]), np.array([[3.025, -1.975]])
     assert np.isnan(no_fill.esdf.sample(q_gap)[0]) and np.isnan(no_fill.cost.sample(q_gap)[0])
     assert np.isnan(fill.esdf.sample(q_gap)[0])  # a 1 m gap is not a hole
@@ -187,7 +187,8 @@ def test_sloped_ground_is_not_an_obstacle_with_estimated_ground():
     lethal_area = np.nansum(out.cost.data >= 0.9) * RES * RES
     assert lethal_area < 0.2  # only the post (0.07 m^2 + a ring of cells), no slope cells
     # With a flat ground at 0 the band is wrong on the slope: the upper slope leaves it and cells go unknown.
-    flat = cost_volume_esdf(xyz, cost, opac, T, FlatGround(0.0), TraversabilityConfig(height_min=-0.1, height_max=1.0))
+    flat = cost_volume_esdf(xyz, cost, opac, T, FlatGround(0.0), TraversabilityConfig(height_min=-0.1, height_max=1.0,
+                                                                                     fill_unknown=0.0))
     assert np.isnan(flat.esdf.sample(np.array([[3.9, 2.0]]))[0]) and np.isfinite(d).sum() > np.isfinite(flat.esdf.data).sum()
 
 
@@ -203,3 +204,66 @@ def test_bad_lengths_and_config_values_are_rejected():
 def test_empty_input_gives_an_all_unknown_grid():
     out = cost_volume_esdf(np.zeros((0, 3)), np.zeros(0), np.zeros(0), np.eye(4), FlatGround(), TraversabilityConfig())
     assert out.esdf.data.size > 0 and np.isnan(out.esdf.data).all() and out.points_used == 0
+
+
+def test_fill_unknown_gives_an_unseen_interior_its_faces_pliable_cost_but_never_spreads_lethal():
+    rng = np.random.default_rng(7)
+    ground = ground_points(rng, (0, 4), (-4, 4), 150_000)
+    # A pliable shrub (cost 0.75) whose interior has no points (the camera saw only its face), and a
+    # rigid post whose shadow behind it (+x) has no points either.
+    shrub = cylinder_points(rng, 2.0, 1.5, 0.6, 0.8, 30_000, cost=0.75)
+    post = cylinder_points(rng, 2.0, -1.5, 0.25, 1.0, 20_000, cost=1.0)
+    xyz, cost, opac = stack(ground, shrub, post)
+    interior = np.hypot(xyz[:, 0] - 2.0, xyz[:, 1] - 1.5) < 0.45
+    shadow = (xyz[:, 0] > 2.1) & (xyz[:, 0] < 3.0) & (np.abs(xyz[:, 1] + 1.5) < 0.3)
+    keep = ~(interior | shadow)
+    xyz, cost, opac = xyz[keep], cost[keep], opac[keep]
+    base = cost_volume_esdf(xyz, cost, opac, np.eye(4), FlatGround(0.0), TraversabilityConfig(fill_unknown=0.0))
+    filled = cost_volume_esdf(xyz, cost, opac, np.eye(4), FlatGround(0.0), TraversabilityConfig(fill_unknown=1.0))
+    q_in, q_shadow = np.array([[2.0, 1.5]]), np.array([[2.7, -1.5]])
+    assert np.isnan(base.cost.sample(q_in)[0]) and np.isnan(base.esdf.sample(q_in)[0])
+    assert filled.cost.sample(q_in)[0] == pytest.approx(0.75)
+    assert 0 < filled.esdf.sample(q_in)[0] <= 0.25 * TraversabilityConfig().d_max + 1e-6
+    # The post's shadow takes a non-lethal neighbour's cost; the post itself stays lethal.
+    assert np.isnan(base.cost.sample(q_shadow)[0])
+    assert filled.cost.sample(q_shadow)[0] < 0.9
+    assert filled.esdf.sample(np.array([[2.0, -1.5]]))[0] <= 0.0
+    # Known cells are untouched, and nothing beyond the radius is filled.
+    known = np.isfinite(base.cost.data)
+    np.testing.assert_array_equal(filled.cost.data[known], base.cost.data[known])
+    assert np.isnan(filled.cost.data[~filled.in_region]).all()
+
+
+def test_fill_nearest_copies_the_nearest_source_within_the_radius_only():
+    from splatblox_ros.core.traversability.cost_esdf import fill_nearest
+
+    c = np.full((1, 12), np.nan, np.float32)
+    c[0, 0], c[0, 11] = 0.5, 1.0
+    out = fill_nearest(c, radius=0.2, resolution=0.05, below=0.9)  # 4 cells from the 0.5 cell
+    np.testing.assert_array_equal(out[0, 1:5], np.full(4, 0.5, np.float32))
+    assert np.isnan(out[0, 5:11]).all() and out[0, 11] == 1.0
+    both = fill_nearest(c, radius=0.2, resolution=0.05)  # without the threshold the lethal cell spreads too
+    np.testing.assert_array_equal(both[0, 7:11], np.full(4, 1.0, np.float32))
+    assert fill_nearest(c, 0.0, 0.05) is c
+    with pytest.raises(ValueError, match="fill_unknown"):
+        TraversabilityConfig(fill_unknown=-1.0)
+
+
+def test_lethal_specks_narrower_than_the_size_are_dropped_and_objects_kept():
+    rng = np.random.default_rng(8)
+    ground = ground_points(rng, (0, 4), (-4, 4), 150_000)
+    grass = ground_points(rng, (1.0, 3.0), (0.5, 2.5), 60_000, cost=0.75)
+    speck = cylinder_points(rng, 2.0, 1.5, 0.04, 0.5, 500, cost=1.0)  # ~2 cells wide inside the grass
+    trunk = cylinder_points(rng, 2.0, -1.5, 0.25, 1.0, 20_000, cost=1.0)
+    xyz, cost, opac = stack(ground, grass, speck, trunk)
+    base = cost_volume_esdf(xyz, cost, opac, np.eye(4), FlatGround(0.0), TraversabilityConfig(lethal_min_size=0.0))
+    clean = cost_volume_esdf(xyz, cost, opac, np.eye(4), FlatGround(0.0), TraversabilityConfig(lethal_min_size=0.15))
+    q_speck, q_trunk = np.array([[2.0, 1.5]]), np.array([[2.0, -1.5]])
+    assert base.cost.sample(q_speck)[0] >= 0.9 and base.esdf.sample(q_speck)[0] <= 0.0
+    assert clean.cost.sample(q_speck)[0] == pytest.approx(0.75)
+    assert clean.esdf.sample(q_speck)[0] > 0.0
+    assert clean.cost.sample(q_trunk)[0] >= 0.9 and clean.esdf.sample(q_trunk)[0] <= 0.0
+    trunk_cells = lambda g: np.nansum((g.cost.data >= 0.9) & (np.hypot(*(np.stack(g.cost.cell_centres()) - np.array([2.0, -1.5])[:, None, None])) < 0.5))
+    assert trunk_cells(clean) >= 0.8 * trunk_cells(base)  # the trunk keeps (almost) all its cells
+    with pytest.raises(ValueError, match="lethal_min_size"):
+        TraversabilityConfig(lethal_min_size=2.0)

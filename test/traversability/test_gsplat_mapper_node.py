@@ -17,6 +17,7 @@ from splatblox_ros.convert.pointcloud import cloud_to_array, xyz_to_cloud
 from splatblox_ros.convert.time import make_header, stamp_to_ns
 from splatblox_ros.core.robot import load_robot
 from splatblox_ros.core.transforms import apply, invert, pose2d
+from splatblox_ros.core.traversability import TraversabilityConfig
 from splatblox_ros.nodes.gsplat_mapper import GSplatMapperNode
 from splatblox_ros.ros.params import ParameterError
 from splatblox_ros.ros.qos import MAP_QOS, ODOMETRY_QOS, SENSOR_PUB_QOS, SENSOR_QOS
@@ -99,7 +100,7 @@ def test_esdf_out_with_the_scan_stamp_and_the_scene_geometry(ros):
         np.testing.assert_allclose(d, r_out - pr, atol=0.1)
     qx, qy, _ = GRASS
     d_grass = g.sample(np.array([[qx, qy]]))[0]
-    assert 0.0 < d_grass <= 0.5 * 2.0 + 1e-6  # tall grass: not lethal, capped at (1 - 0.5) * d_max
+    assert 0.0 < d_grass <= 0.5 * TraversabilityConfig().d_max + 1e-6  # tall grass: not lethal, capped at (1 - 0.5) * d_max
     assert np.isnan(g.sample(np.array([[-0.5, 0.0]]))[0])  # behind the robot: outside F
     # Optional outputs, since they were subscribed to.
     assert ros.wait_for(lambda: cloud and rendered, timeout=5.0)

@@ -34,7 +34,7 @@ def test_update_produces_the_scene_esdf_and_stage_timings(setup):
     px, py, pr = PILLAR
     assert g.sample(np.array([[px - pr + 0.02, py]]))[0] <= 0
     assert g.sample(np.array([[px - 0.8, py]]))[0] == pytest.approx(0.6, abs=0.1)
-    assert 0 < g.sample(np.array([GRASS[:2]]))[0] <= 1.0 + 1e-6
+    assert 0 < g.sample(np.array([GRASS[:2]]))[0] <= 0.5 * m.trav.d_max + 1e-6  # grass cost 0.5: (1 - c) d_max
     assert g.z == pytest.approx(0.0, abs=0.05)  # slice at the ground under the robot
 
 
@@ -119,3 +119,22 @@ def test_gsplat_update_reports_why_the_optimisation_stopped(setup):
     assert up.iterations == 0 and up.optimise_stop == "no_budget"
     projected = TraversabilityMapper(make_cost_volume("projected"), MapperConfig(backend="projected"))
     assert projected.update(frame.points_odom, 1_000, T_odom_base, img, cam, T_odom_cam).optimise_stop == ""
+
+
+def test_cost_opening_removes_specks_and_keeps_objects_and_unknown():
+    from splatblox_ros.core.traversability.pipeline import open_cost_image
+
+    img = np.full((40, 60), 0.5, np.float32)
+    img[10, 10] = 1.0  # one-pixel speck
+    img[20:22, 30] = 1.0  # a 2 x 1 speck
+    img[5:25, 40:50] = 1.0  # an object
+    img[0:5, :] = np.nan  # sky above the object's top edge
+    img[5:8, 5:8] = 0.75  # a pliable patch 3 px wide
+    out = open_cost_image(img, 3)
+    assert out[10, 10] == 0.5 and (out[20:22, 30] == 0.5).all()
+    np.testing.assert_array_equal(out[5:25, 40:50], img[5:25, 40:50])  # incl. the edge next to the sky
+    np.testing.assert_array_equal(out[5:8, 5:8], img[5:8, 5:8])
+    assert np.isnan(out[0:5]).all() and (out[5:] <= img[5:]).all()
+    assert open_cost_image(img, 1) is img
+    with pytest.raises(ValueError, match="cost_opening_px"):
+        MapperConfig(cost_opening_px=-1)

@@ -15,14 +15,16 @@ Gaussian's traversability cost ``c in [0, 1]`` and opacity ``o in [0, 1]``, in `
    obstacle always does (``full_opacity = 1`` gives the plain ``max_i(o_i c_i)``). Cells with no
    points are unknown (NaN), never free; optionally, unknown cells within ``fill_holes`` of
    observed ones take their neighbours' highest cost (conservative), and then the cells of F still
-   unknown within ``fill_unknown`` of an observed cell take the cost of the nearest observed cell.
+   unknown within ``fill_unknown`` of an observed non-lethal cell take the cost of the nearest one.
    The second fill is what gives the interior of vegetation a cost: the camera sees only the face of
    a shrub or hedge (the occlusion pre-filter drops the scan points behind it), so without it the
-   interior is unknown and the fusion falls back to the LiDAR ESDF, which is lethal in foliage. The
-   nearest cell of a pliable face is pliable, of a rigid object's face lethal, so the fill keeps the
-   face's class (a rigid object hidden *behind* a pliable face within the radius is not seen: the
-   camera cannot see it either; the paper paints every projected LiDAR point with its pixel's cost,
-   which gives the same result).
+   interior is unknown and the fusion falls back to the LiDAR ESDF, which is lethal in foliage. Only
+   non-lethal cells are copied: a rigid object's seen face stays lethal (and the EDT keeps the
+   distance to it), but it does not spread into the unseen cells behind it, which would close the
+   gaps next to trees; unknown cells enclosed by a closed lethal outline (a trunk's hollow inside)
+   are lethal. A rigid object hidden *behind* a pliable face within the radius is not seen:
+   the camera cannot see it either (the paper paints every projected LiDAR point with its pixel's
+   cost, which gives the same result).
 4. Distance: ``d_gs = min((1 - c) * d_max, d_geo)`` where ``d_geo`` is the signed Euclidean
    distance to the cells whose cost reaches ``lethal_threshold``: for a non-lethal cell, the exact
    centre-to-centre distance to the nearest lethal cell (it equals
@@ -32,8 +34,13 @@ Gaussian's traversability cost ``c in [0, 1]`` and opacity ``o in [0, 1]``, in `
    ``(1 - c) * d_max`` alone (``d_max`` 100 m there) would give a traversable cell a huge distance
    right next to a tree; the ``min`` keeps its true clearance, and intermediate costs shrink it.
 
-Defaults: ``d_max = 2.0 m`` (a cost 0.6 "high-resistance vegetation" cell gets 0.8 m, the edge of
-the 0.8 m inflation, so it stays traversable; cost 0.8 gets 0.4 m), ``lethal_threshold = 0.9``
+Defaults: ``d_max = 3.2 m`` (the segmentation's "high-resistance vegetation" class, cost 0.75, gets
+0.8 m, the edge of the 0.8 m inflation, so it stays traversable; "poor foothold" 0.5 gets 1.6 m; with
+2 m all vegetation sat at 0.5 m and the follower avoided the whole front region), ``front_rear = 1 m``
+(half the Ghost's 0.85 m length + its 0.27 m inscribed radius + a margin: the GSplat decision covers
+the footprint, so the LiDAR's view of the foliage being pushed through, lethal, stays behind it),
+``fill_unknown = 1 m`` (about the depth of a shrub or hedge the camera cannot see into),
+``lethal_min_size = 0.15 m`` (3 cells; the thinnest rigid object expected is a 0.3 m trunk), ``lethal_threshold = 0.9``
 (obstacles are segmented at cost 1; the optimisation blurs them a little). Lethal obstacles just
 outside the grid are not seen, so distances near the grid border are upper bounds.
 """
@@ -69,7 +76,8 @@ class TraversabilityConfig:
         front_width: width of the front region F [m], (0, 100]; the paper's 8 m.
         front_depth: depth of F ahead of the robot [m], (0, 100]; 2 m is the paper's minimum.
         front_rear: extent of F behind base_link [m], [0, 10]; 0 is the paper's region, a positive value
-            keeps the GSplat decision under the robot's own footprint (the map remembers those cells).
+            keeps the GSplat decision under the robot's own footprint (the map remembers those cells);
+            the fusion's ``front_rear`` must match.
         resolution: grid cell size [m], [0.01, 1]; the paper's 5 cm.
         height_min: lowest counted point above the local ground [m], [-2, 2] (below 0: keep the ground).
         height_max: highest counted point above the local ground [m], [height_min, 10].
@@ -79,24 +87,30 @@ class TraversabilityConfig:
         d_max: distance given to a zero-cost cell by (1 - c) * d_max [m], (0, 1000].
         lethal_threshold: a cell whose cost reaches this is an obstacle [1], (0, 1].
         fill_holes: unknown cells within this distance of observed ones take their highest cost [m], [0, 1].
-        fill_unknown: cells still unknown within this distance of an observed cell take the nearest
-            observed cell's cost [m], [0, 5] (0: off); about the depth of vegetation the camera cannot
-            see into.
+        fill_unknown: cells of F still unknown within this distance of an observed non-lethal cell take
+            the nearest one's cost [m], [0, 5] (0: off); about the depth of vegetation the camera
+            cannot see into.
+        lethal_min_size: lethal specks no larger than this are dropped [m], [0, 1] (0: off): a
+            connected group of lethal cells whose extent is at most this in both x and y (rounded to
+            cells) takes the nearest non-lethal cell's cost. A rigid object's seen surface is longer
+            than that (even a thin shell of it); a few lethal cells inside vegetation (mixed pixels at
+            the silhouette of an object behind it) are not, and they would close a passage.
         edt_backend: "edt" (the `edt` package) or "scipy".
     """
 
     front_width: float = 8.0
     front_depth: float = 4.0
-    front_rear: float = 0.0
+    front_rear: float = 1.0
     resolution: float = 0.05
     height_min: float = -0.15
     height_max: float = 1.5
     min_opacity: float = 0.05
     full_opacity: float = 0.5
-    d_max: float = 2.0
+    d_max: float = 3.2
     lethal_threshold: float = 0.9
     fill_holes: float = 0.05
     fill_unknown: float = 0.0
+    lethal_min_size: float = 0.15
     edt_backend: str = "edt"
 
     def __post_init__(self) -> None:
@@ -113,6 +127,7 @@ class TraversabilityConfig:
         _check("lethal_threshold", self.lethal_threshold, 1e-6, 1.0)
         _check("fill_holes", self.fill_holes, 0.0, 1.0, "m")
         _check("fill_unknown", self.fill_unknown, 0.0, 5.0, "m")
+        _check("lethal_min_size", self.lethal_min_size, 0.0, 1.0, "m")
         if self.edt_backend not in ("edt", "scipy"):
             raise ValueError(f"edt_backend must be one of ['edt', 'scipy'], got {self.edt_backend!r}")
 
@@ -219,24 +234,71 @@ def fill_holes(cost: np.ndarray, radius_cells: int) -> np.ndarray:
     return out
 
 
-def fill_nearest(cost: np.ndarray, radius: float, resolution: float) -> np.ndarray:
-    """Unknown (NaN) cells within ``radius`` [m] of an observed cell take the nearest observed cell's cost.
+def fill_nearest(cost: np.ndarray, radius: float, resolution: float, below: float = np.inf) -> np.ndarray:
+    """Unknown (NaN) cells within ``radius`` [m] of an observed cell whose cost is below ``below`` take
+    the nearest such cell's cost.
 
     Args:
         cost: [rows, cols] float32 cell costs, NaN unknown.
         radius: [m] largest centre-to-centre distance to the observed cell copied.
         resolution: [m] cell size.
+        below: only cells with a cost below this are copied (the lethal threshold keeps a rigid
+            object's face from spreading into the unseen cells behind it: its own cells stay
+            lethal, and the distance to them is kept by the EDT).
     Returns:
         [rows, cols] float32 (a copy where anything was filled).
     """
     unknown = np.isnan(cost)
-    if radius <= 0 or not unknown.any() or unknown.all():
+    with np.errstate(invalid="ignore"):
+        source = ~unknown & (cost < below)
+    if radius <= 0 or not unknown.any() or not source.any():
         return cost
-    dist, (ri, ci) = ndimage.distance_transform_edt(unknown, return_indices=True)
+    dist, (ri, ci) = ndimage.distance_transform_edt(~source, return_indices=True)
     take = unknown & (dist * resolution <= radius + 1e-6)
     out = cost.copy()
     out[take] = cost[ri[take], ci[take]]
     return out
+
+
+def drop_lethal_specks(cost: np.ndarray, threshold: float, size_cells: int) -> np.ndarray:
+    """Lethal specks (8-connected groups of cells with cost >= ``threshold`` whose bounding box spans at
+    most ``size_cells`` cells each way) take the nearest non-lethal observed cell's cost.
+
+    A rigid object's seen surface is a thin shell, but a long one, so it is kept; a speck is small in
+    both directions.
+
+    Args:
+        cost: [rows, cols] float32, NaN unknown.
+        threshold: lethal cost.
+        size_cells: largest speck extent [cells]; < 1 returns ``cost``.
+    Returns:
+        [rows, cols] float32.
+    """
+    if size_cells < 1:
+        return cost
+    with np.errstate(invalid="ignore"):
+        lethal = cost >= threshold
+    if not lethal.any():
+        return cost
+    labels, n = ndimage.label(lethal, structure=np.ones((3, 3), bool))
+    rr, cc = np.nonzero(labels)
+    lab = labels[rr, cc]
+    span_r = np.zeros(n + 1, np.int64)
+    span_c = np.zeros(n + 1, np.int64)
+    lo_r = np.full(n + 1, np.iinfo(np.int64).max)
+    lo_c = lo_r.copy()
+    np.minimum.at(lo_r, lab, rr)
+    np.minimum.at(lo_c, lab, cc)
+    np.maximum.at(span_r, lab, rr)
+    np.maximum.at(span_c, lab, cc)
+    small = np.zeros(n + 1, bool)
+    small[1:] = ((span_r - lo_r)[1:] < size_cells) & ((span_c - lo_c)[1:] < size_cells)
+    speck = small[labels] & lethal
+    if not speck.any():
+        return cost
+    holed = np.where(speck, np.float32(np.nan), cost).astype(np.float32)
+    filled = fill_nearest(holed, np.inf, 1.0, threshold)
+    return np.where(speck & np.isfinite(filled), filled, cost).astype(np.float32)
 
 
 def cost_volume_esdf(xyz_odom: np.ndarray, cost: np.ndarray, opacity: np.ndarray, T_odom_base: np.ndarray,
@@ -286,7 +348,12 @@ def cost_volume_esdf(xyz_odom: np.ndarray, cost: np.ndarray, opacity: np.ndarray
     n_used = len(idx)
     c_cell = fill_holes(c_cell, int(round(cfg.fill_holes / cfg.resolution)))
     if cfg.fill_unknown > 0:  # into F only (the bounding grid's corners outside F keep their own evidence)
-        c_cell = np.where(in_region, fill_nearest(c_cell, cfg.fill_unknown, cfg.resolution), c_cell)
+        with np.errstate(invalid="ignore"):
+            ring = c_cell >= cfg.lethal_threshold
+        enclosed = ndimage.binary_fill_holes(ring) & np.isnan(c_cell)  # inside a closed rigid outline: rigid
+        c_cell = np.where(enclosed, np.float32(1.0), c_cell).astype(np.float32)
+        c_cell = np.where(in_region, fill_nearest(c_cell, cfg.fill_unknown, cfg.resolution, cfg.lethal_threshold), c_cell)
+    c_cell = drop_lethal_specks(c_cell, cfg.lethal_threshold, int(round(cfg.lethal_min_size / cfg.resolution)))
     lethal = c_cell >= cfg.lethal_threshold  # NaN compares False: unknown is never an obstacle
     d_geo = signed_distance_to_lethal(lethal, cfg.resolution, cfg.edt_backend)
     with np.errstate(invalid="ignore"):

@@ -50,7 +50,7 @@ class MapperConfig:
     occlusion_check: bool = True
     occlusion_cell_deg: float = 1.5
     occlusion_margin: float = 0.5
-    cost_opening_px: int = 0
+    cost_opening_px: int = 3
 
     def __post_init__(self) -> None:
         if self.backend not in BACKENDS:

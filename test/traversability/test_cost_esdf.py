@@ -263,7 +263,11 @@ def test_lethal_specks_narrower_than_the_size_are_dropped_and_objects_kept():
     assert clean.cost.sample(q_speck)[0] == pytest.approx(0.75)
     assert clean.esdf.sample(q_speck)[0] > 0.0
     assert clean.cost.sample(q_trunk)[0] >= 0.9 and clean.esdf.sample(q_trunk)[0] <= 0.0
-    trunk_cells = lambda g: np.nansum((g.cost.data >= 0.9) & (np.hypot(*(np.stack(g.cost.cell_centres()) - np.array([2.0, -1.5])[:, None, None])) < 0.5))
+
+    def trunk_cells(g):
+        X, Y = g.cost.cell_centres()
+        return int(((g.cost.data >= 0.9) & (np.hypot(X - 2.0, Y + 1.5) < 0.5)).sum())
+
     assert trunk_cells(clean) >= 0.8 * trunk_cells(base)  # the trunk keeps (almost) all its cells
     with pytest.raises(ValueError, match="lethal_min_size"):
         TraversabilityConfig(lethal_min_size=2.0)

@@ -41,8 +41,8 @@ gsplat_mapper:
     traversability.d_max: 3.2            # [m] distance of a zero-cost cell in (1 - c) * d_max (cost 0.75 high-resistance vegetation -> 0.8 m, the inflation edge)
     traversability.lethal_threshold: 0.9 # [0, 1] a cell whose cost reaches this is an obstacle (distance <= 0)
     traversability.fill_holes: 0.05      # [m] unknown cells this close to observed ones take their highest cost
-    traversability.fill_unknown: 1.0     # [m] cells of F still unknown this close to an observed non-lethal cell take the nearest one's cost (0: off)
-    traversability.lethal_min_size: 0.15 # [m] lethal specks narrower than this take the nearest non-lethal cost (0: off)
+    traversability.fill_unknown: 0.0     # [m] cells of F still unknown this close to an observed non-lethal cell take the nearest one's cost (0: off)
+    traversability.lethal_min_size: 0.0  # [m] lethal specks narrower than this take the nearest non-lethal cost (0: off; thin shells of the projected backend would go too)
     traversability.edt_backend: edt      # edt (the `edt` package) | scipy
 
     # Local ground: the LiDAR ESDF core's estimator (core/esdf/ground.py), same settings as lidar_esdf

@@ -21,8 +21,7 @@ Gaussian's traversability cost ``c in [0, 1]`` and opacity ``o in [0, 1]``, in `
    interior is unknown and the fusion falls back to the LiDAR ESDF, which is lethal in foliage. Only
    non-lethal cells are copied: a rigid object's seen face stays lethal (and the EDT keeps the
    distance to it), but it does not spread into the unseen cells behind it, which would close the
-   gaps next to trees; unknown cells enclosed by a closed lethal outline (a trunk's hollow inside)
-   are lethal. A rigid object hidden *behind* a pliable face within the radius is not seen:
+   gaps next to trees. A rigid object hidden *behind* a pliable face within the radius is not seen:
    the camera cannot see it either (the paper paints every projected LiDAR point with its pixel's
    cost, which gives the same result).
 4. Distance: ``d_gs = min((1 - c) * d_max, d_geo)`` where ``d_geo`` is the signed Euclidean
@@ -39,8 +38,8 @@ Defaults: ``d_max = 3.2 m`` (the segmentation's "high-resistance vegetation" cla
 2 m all vegetation sat at 0.5 m and the follower avoided the whole front region), ``front_rear = 1 m``
 (half the Ghost's 0.85 m length + its 0.27 m inscribed radius + a margin: the GSplat decision covers
 the footprint, so the LiDAR's view of the foliage being pushed through, lethal, stays behind it),
-``fill_unknown = 1 m`` (about the depth of a shrub or hedge the camera cannot see into),
-``lethal_min_size = 0.15 m`` (3 cells; the thinnest rigid object expected is a 0.3 m trunk), ``lethal_threshold = 0.9``
+``fill_unknown`` and ``lethal_min_size`` off (see their attributes; the navigation benchmark turns
+them on), ``lethal_threshold = 0.9``
 (obstacles are segmented at cost 1; the optimisation blurs them a little). Lethal obstacles just
 outside the grid are not seen, so distances near the grid border are upper bounds.
 """
@@ -90,11 +89,13 @@ class TraversabilityConfig:
         fill_unknown: cells of F still unknown within this distance of an observed non-lethal cell take
             the nearest one's cost [m], [0, 5] (0: off); about the depth of vegetation the camera
             cannot see into.
-        lethal_min_size: lethal specks no larger than this are dropped [m], [0, 1] (0: off): a
-            connected group of lethal cells whose extent is at most this in both x and y (rounded to
-            cells) takes the nearest non-lethal cell's cost. A rigid object's seen surface is longer
-            than that (even a thin shell of it); a few lethal cells inside vegetation (mixed pixels at
-            the silhouette of an object behind it) are not, and they would close a passage.
+        lethal_min_size: lethal specks narrower than this are dropped [m], [0, 1] (0: off): lethal
+            cells outside every square of lethal cells of this side (a binary opening, rounded to
+            cells) take the nearest non-lethal cell's cost. A few lethal cells inside vegetation
+            (mixed pixels at the silhouette of an object behind it) would close a passage; but a thin
+            seen shell of a rigid object (the projected backend: one point layer) is dropped too, so
+            it is off by default and used only with the GSplat volume (whose Gaussians give
+            surfaces a thickness).
         edt_backend: "edt" (the `edt` package) or "scipy".
     """
 
@@ -110,7 +111,7 @@ class TraversabilityConfig:
     lethal_threshold: float = 0.9
     fill_holes: float = 0.05
     fill_unknown: float = 0.0
-    lethal_min_size: float = 0.15
+    lethal_min_size: float = 0.0
     edt_backend: str = "edt"
 
     def __post_init__(self) -> None:
@@ -261,39 +262,23 @@ def fill_nearest(cost: np.ndarray, radius: float, resolution: float, below: floa
 
 
 def drop_lethal_specks(cost: np.ndarray, threshold: float, size_cells: int) -> np.ndarray:
-    """Lethal specks (8-connected groups of cells with cost >= ``threshold`` whose bounding box spans at
-    most ``size_cells`` cells each way) take the nearest non-lethal observed cell's cost.
-
-    A rigid object's seen surface is a thin shell, but a long one, so it is kept; a speck is small in
-    both directions.
+    """Lethal cells (cost >= ``threshold``) outside every ``size_cells`` square of lethal cells take the
+    nearest non-lethal observed cell's cost (a binary opening of the lethal mask).
 
     Args:
         cost: [rows, cols] float32, NaN unknown.
         threshold: lethal cost.
-        size_cells: largest speck extent [cells]; < 1 returns ``cost``.
+        size_cells: square side [cells]; <= 1 returns ``cost``.
     Returns:
         [rows, cols] float32.
     """
-    if size_cells < 1:
+    if size_cells <= 1:
         return cost
     with np.errstate(invalid="ignore"):
         lethal = cost >= threshold
     if not lethal.any():
         return cost
-    labels, n = ndimage.label(lethal, structure=np.ones((3, 3), bool))
-    rr, cc = np.nonzero(labels)
-    lab = labels[rr, cc]
-    span_r = np.zeros(n + 1, np.int64)
-    span_c = np.zeros(n + 1, np.int64)
-    lo_r = np.full(n + 1, np.iinfo(np.int64).max)
-    lo_c = lo_r.copy()
-    np.minimum.at(lo_r, lab, rr)
-    np.minimum.at(lo_c, lab, cc)
-    np.maximum.at(span_r, lab, rr)
-    np.maximum.at(span_c, lab, cc)
-    small = np.zeros(n + 1, bool)
-    small[1:] = ((span_r - lo_r)[1:] < size_cells) & ((span_c - lo_c)[1:] < size_cells)
-    speck = small[labels] & lethal
+    speck = lethal & ~ndimage.binary_opening(lethal, structure=np.ones((size_cells, size_cells), bool))
     if not speck.any():
         return cost
     holed = np.where(speck, np.float32(np.nan), cost).astype(np.float32)
@@ -348,10 +333,6 @@ def cost_volume_esdf(xyz_odom: np.ndarray, cost: np.ndarray, opacity: np.ndarray
     n_used = len(idx)
     c_cell = fill_holes(c_cell, int(round(cfg.fill_holes / cfg.resolution)))
     if cfg.fill_unknown > 0:  # into F only (the bounding grid's corners outside F keep their own evidence)
-        with np.errstate(invalid="ignore"):
-            ring = c_cell >= cfg.lethal_threshold
-        enclosed = ndimage.binary_fill_holes(ring) & np.isnan(c_cell)  # inside a closed rigid outline: rigid
-        c_cell = np.where(enclosed, np.float32(1.0), c_cell).astype(np.float32)
         c_cell = np.where(in_region, fill_nearest(c_cell, cfg.fill_unknown, cfg.resolution, cfg.lethal_threshold), c_cell)
     c_cell = drop_lethal_specks(c_cell, cfg.lethal_threshold, int(round(cfg.lethal_min_size / cfg.resolution)))
     lethal = c_cell >= cfg.lethal_threshold  # NaN compares False: unknown is never an obstacle

@@ -2,10 +2,14 @@
 
 from __future__ import annotations
 
+import signal
 import sys
+import threading
+from contextlib import contextmanager
 
 import rclpy
 from rclpy.executors import ExternalShutdownException
+from rclpy.signals import SignalHandlerOptions
 
 from splatblox_ros.ros.params import ParameterError
 
@@ -33,3 +37,18 @@ def run_node(node_cls, args=None, **kwargs) -> int:
             node.destroy_node()
         rclpy.try_shutdown()
     return 0
+
+
+@contextmanager
+def signal_stop(program: str, ros_args: list[str]):
+    """rclpy initialised for a command-line tool whose Ctrl-C / SIGTERM set the yielded Event
+    (so the tool can stop cleanly, e.g. flush a bag) instead of raising; restored on exit."""
+    stop = threading.Event()
+    rclpy.init(args=[program, *ros_args], signal_handler_options=SignalHandlerOptions.NO)
+    previous = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield stop
+    finally:
+        for s, h in previous.items():
+            signal.signal(s, h)
+        rclpy.try_shutdown()

@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import signal
 import sys
 import threading
 import time
@@ -37,8 +36,8 @@ import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.signals import SignalHandlerOptions
 
+from splatblox_ros.ros.main import signal_stop
 from splatblox_ros.tools.bagio import BagError, BagWriter, message_class, qos_from_rclpy
 from splatblox_ros.tools.replay import Progress, split_ros_args
 
@@ -382,18 +381,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         )
     except ValueError as exc:
         parser.error(str(exc))
-    stop = threading.Event()
-    rclpy.init(args=["splatblox-record", *ros_args], signal_handler_options=SignalHandlerOptions.NO)
-    previous = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
-        stats = record(a.out, opts, stop=stop)
+        with signal_stop("splatblox-record", ros_args) as stop:
+            stats = record(a.out, opts, stop=stop)
     except BagError as exc:
         print(f"splatblox-record: {exc}", file=sys.stderr)
         return 2
-    finally:
-        for s, h in previous.items():
-            signal.signal(s, h)
-        rclpy.try_shutdown()
     if stats.missing:
         print(f"splatblox-record: warning: never saw {', '.join(stats.missing)}", file=sys.stderr)
     return 0

@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import signal
 import sys
 import threading
 import time
@@ -32,9 +31,9 @@ from typing import Any, TextIO
 import rclpy
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.signals import SignalHandlerOptions
 from rosbags.interfaces import Qos, QosDurability, QosReliability
 
+from splatblox_ros.ros.main import signal_stop
 from splatblox_ros.ros.qos import CLOCK_QOS
 from splatblox_ros.tools.bagio import BagError, BagInfo, bag_info, message_class, read_bag
 
@@ -465,18 +464,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(format_info(info))
         return 1 if info.broken is not None else 0
 
-    stop = threading.Event()
-    rclpy.init(args=["splatblox-replay", *ros_args], signal_handler_options=SignalHandlerOptions.NO)
-    previous = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
-        stats = replay(a.bag, opts, stop=stop)
+        with signal_stop("splatblox-replay", ros_args) as stop:
+            stats = replay(a.bag, opts, stop=stop)
     except BagError as exc:
         print(f"splatblox-replay: {exc}", file=sys.stderr)
         return 2
-    finally:
-        for s, h in previous.items():
-            signal.signal(s, h)
-        rclpy.try_shutdown()
     if stats.unacked:
         print(
             f"splatblox-replay: warning: not acknowledged by all subscribers: {', '.join(stats.unacked)}",

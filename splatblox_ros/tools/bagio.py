@@ -174,6 +174,14 @@ class BagInfo:
 # message types
 
 
+def absolute_topic(topic: str) -> str:
+    """``topic`` with a leading slash (bags store absolute names); empty names raise ValueError."""
+    topic = topic.strip()
+    if not topic:
+        raise ValueError("topic names must not be empty")
+    return topic if topic.startswith("/") else "/" + topic
+
+
 def type_name_of(msg: Any) -> str:
     """The ROS type name of an rclpy message object or class, e.g. 'sensor_msgs/msg/PointCloud2'."""
     cls = msg if isinstance(msg, type) else type(msg)

@@ -38,7 +38,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from splatblox_ros.ros.main import signal_stop
-from splatblox_ros.tools.bagio import BagError, BagWriter, message_class, qos_from_rclpy
+from splatblox_ros.tools.bagio import BagError, BagWriter, absolute_topic, message_class, qos_from_rclpy
 from splatblox_ros.tools.replay import Progress, split_ros_args
 
 __all__ = ["RecordOptions", "RecordStats", "Recording", "main", "record", "subscription_qos"]
@@ -81,7 +81,7 @@ class RecordOptions:
         if self.topics is not None:
             if not self.topics:
                 raise ValueError("topics must name at least one topic (or be None for all)")
-            object.__setattr__(self, "topics", tuple(_absolute(t) for t in self.topics))
+            object.__setattr__(self, "topics", tuple(absolute_topic(t) for t in self.topics))
         if self.duration_s is not None and not (math.isfinite(self.duration_s) and self.duration_s > 0):
             raise ValueError(f"duration_s must be > 0 s (or None), got {self.duration_s}")
         if self.max_messages is not None and self.max_messages < 1:
@@ -108,13 +108,6 @@ class RecordStats:
     @property
     def total(self) -> int:
         return sum(self.received.values())
-
-
-def _absolute(topic: str) -> str:
-    topic = topic.strip()
-    if not topic:
-        raise ValueError("topic names must not be empty")
-    return topic if topic.startswith("/") else "/" + topic
 
 
 def subscription_qos(offered: Sequence[QoSProfile], depth: int) -> QoSProfile:

@@ -35,7 +35,7 @@ from rosbags.interfaces import Qos, QosDurability, QosReliability
 
 from splatblox_ros.ros.main import signal_stop
 from splatblox_ros.ros.qos import CLOCK_QOS
-from splatblox_ros.tools.bagio import BagError, BagInfo, bag_info, message_class, read_bag
+from splatblox_ros.tools.bagio import BagError, BagInfo, absolute_topic, bag_info, message_class, read_bag
 
 __all__ = ["Progress", "ReplayOptions", "ReplayStats", "adapt_qos", "main", "parse_remap", "replay"]
 
@@ -93,8 +93,8 @@ class ReplayOptions:
         if not (math.isfinite(self.progress_interval_s) and self.progress_interval_s > 0):
             raise ValueError(f"progress_interval_s must be > 0 s, got {self.progress_interval_s}")
         if self.topics is not None:
-            object.__setattr__(self, "topics", tuple(_absolute(t) for t in self.topics))
-        object.__setattr__(self, "remaps", {_absolute(a): _absolute(b) for a, b in self.remaps.items()})
+            object.__setattr__(self, "topics", tuple(absolute_topic(t) for t in self.topics))
+        object.__setattr__(self, "remaps", {absolute_topic(a): absolute_topic(b) for a, b in self.remaps.items()})
 
 
 @dataclass
@@ -112,19 +112,12 @@ class ReplayStats:
         return sum(self.published.values())
 
 
-def _absolute(topic: str) -> str:
-    topic = topic.strip()
-    if not topic:
-        raise ValueError("topic names must not be empty")
-    return topic if topic.startswith("/") else "/" + topic
-
-
 def parse_remap(text: str) -> tuple[str, str]:
     """'/a:=/b' -> ('/a', '/b')."""
     src, sep, dst = text.partition(":=")
     if not sep or not src.strip() or not dst.strip():
         raise ValueError(f"remap {text!r} is not of the form /from:=/to")
-    return _absolute(src), _absolute(dst)
+    return absolute_topic(src), absolute_topic(dst)
 
 
 def adapt_qos(offered: Sequence[Qos], min_depth: int) -> QoSProfile:

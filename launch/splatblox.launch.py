@@ -9,7 +9,7 @@ import os
 
 from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument, ExecuteProcess, OpaqueFunction
+from launch.actions import DeclareLaunchArgument, ExecuteProcess, OpaqueFunction, SetEnvironmentVariable
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
@@ -32,9 +32,18 @@ def _nodes(context):
     return actions
 
 
+def _dds_profile():
+    """The large-data Fast DDS profile (docs/dds.md) for every process, unless one is chosen already."""
+    if any(os.environ.get(v) for v in ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")):
+        return []
+    xml = os.path.join(get_package_share_directory("splatblox_ros"), "config", "fastdds_large_data.xml")
+    return [SetEnvironmentVariable(v, xml) for v in ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")]
+
+
 def generate_launch_description():
     return LaunchDescription(
-        [
+        _dds_profile()
+        + [
             DeclareLaunchArgument("robot", default_value="ghost", description="robot preset: ghost | jackal"),
             DeclareLaunchArgument("bag", default_value="", description="rosbag2 bag to replay (empty: live sensors)"),
             DeclareLaunchArgument("rate", default_value="1.0", description="bag replay rate"),

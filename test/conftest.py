@@ -8,6 +8,8 @@ from pathlib import Path
 
 import pytest
 
+from splatblox_ros.ros.dds import dds_env
+
 REPO = Path(__file__).resolve().parents[1]
 SHARED_DATA = Path(os.environ.get("SPLATBLOX_SHARED_DATA", REPO.parent / "shared" / "data"))
 
@@ -22,6 +24,9 @@ os.environ.setdefault("SPLATBLOX_TEST_DOMAIN_BASE", str(random.SystemRandom().ra
 _worker = os.environ.get("PYTEST_XDIST_WORKER", "gw0")
 _index = int(_worker[2:]) if _worker.startswith("gw") and _worker[2:].isdigit() else 0
 os.environ["ROS_DOMAIN_ID"] = str((int(os.environ["SPLATBLOX_TEST_DOMAIN_BASE"]) + _index - 1) % 230 + 1)
+# The large-data Fast DDS profile, as splatblox-launch gives its children (ros/dds.py): without it
+# best-effort LiDAR clouds between processes are mostly lost.
+os.environ.update(dds_env())
 
 
 def shared_data(*parts: str) -> Path:

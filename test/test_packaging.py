@@ -33,7 +33,7 @@ def test_colcon_build_installs_executables_config_and_launch(tmp_path):
         assert (inst / "lib" / "splatblox_ros" / n).is_file(), n
     share = inst / "share" / "splatblox_ros"
     assert (share / "package.xml").is_file() and (share / "launch" / "splatblox.launch.py").is_file()
-    assert (share / "config" / "robots" / "ghost.yaml").is_file()
+    assert (share / "config" / "robots" / "ghost.yaml").is_file() and (share / "config" / "fastdds_large_data.xml").is_file()
     assert (inst / "share" / "ament_index" / "resource_index" / "packages" / "splatblox_ros").is_file()
     # the installed package finds its config through the ament index, not the source tree
     site = next((inst / "lib").glob("python3*/site-packages"))

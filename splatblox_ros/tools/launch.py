@@ -20,6 +20,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from splatblox_ros.core.robot import config_dir
+from splatblox_ros.ros.dds import dds_env
 
 #: The graph, in start order. The follower is optional (it needs a goal to do anything).
 GRAPH = ["segmentation", "lidar_esdf", "gsplat_mapper", "esdf_fusion", "mppi_follower"]
@@ -76,9 +77,10 @@ class Graph:
         log_dir.mkdir(parents=True, exist_ok=True)
 
     def start(self, name: str, cmd: list[str], env: dict | None = None) -> Child:
+        """Start ``cmd`` (environment ``env`` or this one, plus the large-data DDS profile: ros/dds.py)."""
         c = Child(name, cmd, self.log_dir / f"{name}.log")
         f = open(c.log_path, "w")  # noqa: SIM115 - the child owns it for its lifetime
-        c.proc = subprocess.Popen(cmd, stdout=f, stderr=subprocess.STDOUT, env=env, start_new_session=True)
+        c.proc = subprocess.Popen(cmd, stdout=f, stderr=subprocess.STDOUT, env=dds_env(env), start_new_session=True)
         f.close()
         self.children.append(c)
         return c

@@ -117,7 +117,9 @@ class GSplatMapperNode(Node):
         self._waiting_since = 0.0
         self._last_image_wall: float | None = None
         self._start_wall = time.monotonic()
+        self._free_since = self._start_wall  # end of the last update (see _waited_s)
         self._updates = 0
+        self._optimised = 0  # updates in which the splat optimisation ran at least one iteration
 
         self._pub_esdf = self.create_publisher(PointCloud2, "gsplat/esdf", MAP_QOS)
         self._pub_cloud = self.create_publisher(PointCloud2, "gsplat/cost_cloud", SENSOR_PUB_QOS)
@@ -166,9 +168,17 @@ class GSplatMapperNode(Node):
             self._diag.drop("superseded_while_busy")
         self._ready, self._ready_since = pair, time.monotonic()
 
+    def _waited_s(self, since: float, now: float) -> float:
+        """How long something has waited while this node was free to take its inputs.
+
+        During an update no subscription callback runs (one executor thread), so a scan or pose that
+        arrived meanwhile is still queued: waiting time counts from the end of the last update.
+        """
+        return now - max(since, self._free_since)
+
     def _on_timer(self) -> None:
         now = time.monotonic()
-        if self._sync.waiting and now - self._waiting_since > self.io.flush_after_s:
+        if self._sync.waiting and self._waited_s(self._waiting_since, now) > self.io.flush_after_s:
             self._offer(self._sync.flush())
         self._check_camera(now)
         if self._ready is None:
@@ -178,7 +188,7 @@ class GSplatMapperNode(Node):
             self._process(pair)
             self._ready = None
         except _Drop as drop:
-            if drop.reason == "waiting_for_pose" and now - self._ready_since <= self.io.pose_wait_s:
+            if drop.reason == "waiting_for_pose" and self._waited_s(self._ready_since, now) <= self.io.pose_wait_s:
                 return  # odometry for the stamp has not arrived yet: retry on the next tick
             self._ready = None
             reason = "pose_gap" if drop.reason == "waiting_for_pose" else drop.reason
@@ -230,6 +240,8 @@ class GSplatMapperNode(Node):
             up = self._mapper.update(points_odom, pair.scan_stamp_ns, T_odom_base, cost, camera, T_odom_cam)
         except (ValueError, RuntimeError) as exc:  # torch raises RuntimeError on bad shapes/devices
             raise _Drop("update_failed", str(exc)) from exc
+        finally:
+            self._free_since = time.monotonic()
         t0 = time.perf_counter()
         header = make_header(self._tf.fixed_frame, pair.scan_stamp_ns)
         self._pub_esdf.publish(esdf_to_cloud(up.grids.esdf, header))
@@ -250,6 +262,7 @@ class GSplatMapperNode(Node):
 
     def _record(self, pair: Pair, up, publish_ms: float) -> None:
         self._updates += 1
+        self._optimised += up.iterations > 0
         self._diag.tick("update")
         for stage, ms in up.timings_ms.items():
             self._diag.timing(stage, ms)
@@ -261,6 +274,7 @@ class GSplatMapperNode(Node):
         self._diag.set("optimise_iterations", up.iterations)
         self._diag.set("optimise_stop", up.optimise_stop)
         self._diag.set("updates", self._updates)
+        self._diag.set("updates_optimised", self._optimised)
         self._diag.set("pair_dt_ms", f"{pair.dt_ns * 1e-6:.1f}")
         self._diag.status(OK, "ok")
 

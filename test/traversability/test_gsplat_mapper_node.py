@@ -7,6 +7,7 @@ import time
 import numpy as np
 import pytest
 from nav_msgs.msg import Odometry
+from rclpy.parameter import Parameter
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 
 from splatblox_ros.convert.camera_info import info_from_camera
@@ -163,3 +164,31 @@ def test_no_camera_is_reported_in_diagnostics(ros):
 def test_bad_parameters_fail_at_start_up_naming_the_parameter(ros, name, value):
     with pytest.raises(ParameterError, match=name.split(".")[-1]):
         ros.make(GSplatMapperNode, {**PARAMS, name: value})
+
+
+def test_an_image_waiting_for_its_scan_is_not_flushed_while_an_update_held_the_node(ros):
+    # Built but not spun: the test plays the executor, calling the callbacks in the order a single
+    # thread would after a long update (timer first, then the scan that arrived during the update).
+    node = GSplatMapperNode(context=ros.context, parameter_overrides=[Parameter(k, value=v) for k, v in PARAMS.items()])
+    try:
+        s0 = time.time_ns()
+        scan = lambda t: xyz_to_cloud(np.zeros((1, 3), np.float32), make_header("os_sensor", t))  # noqa: E731
+        image = make_header("camera_optical_frame", s0 + 100 * MS)
+        node._on_points(scan(s0))
+        node._on_cost(array_to_image(np.zeros((4, 4), np.float32), "32FC1", image))
+        assert node._sync.waiting  # the scan at the image's stamp is still to come
+        flush_s = node.io.flush_after_s
+        node._waiting_since = time.monotonic() - 2 * flush_s  # waited longer than flush_after_s ...
+        node._free_since = time.monotonic()  # ... but an update held the node until now
+        node._on_timer()
+        assert node._sync.waiting and not node._diag.drops, dict(node._diag.drops)
+        node._on_points(scan(s0 + 100 * MS))  # the scan queued during the update: an exact pair
+        assert not node._sync.waiting and node._ready is not None and node._ready.dt_ns == 0
+        # A node that was free all along decides after flush_after_s with the scans it has.
+        node._ready = None
+        node._on_cost(array_to_image(np.zeros((4, 4), np.float32), "32FC1", make_header("camera_optical_frame", s0 + 250 * MS)))
+        node._waiting_since = node._free_since = time.monotonic() - 2 * flush_s
+        node._on_timer()
+        assert not node._sync.waiting and node._diag.drops["no_scan_within_tolerance"] == 1
+    finally:
+        node.destroy_node()

@@ -68,3 +68,4 @@ gsplat_mapper:
     gsplat.max_iterations: 10            # [count] optimisation iterations per update at most
     gsplat.update_budget_s: 0.2          # [s] time budget of the optimisation per update
     gsplat.samples_per_gaussian: 8       # [count] points drawn per Gaussian at mapper.sample_fraction 1
+    gsplat.max_cost_shift: 0.1           # [0, 1] optimised costs stay within this of the cost the LiDAR points measured (1: unbounded; docs/gsplat.md)

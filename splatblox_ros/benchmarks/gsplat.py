@@ -55,8 +55,9 @@ def _filled_mapper(device: str = "cpu", **overrides):
         log_scales=torch.log(torch.tensor([[0.06, 0.06, 0.01]]).repeat(n, 1)),
         quats=torch.tensor([[0.0, 0.0, 0.0, 1.0]]).repeat(n, 1) + 0.05 * torch.randn(n, 4, generator=g),
         opacity_logits=torch.full((n,), 0.5),
-        costs=torch.rand(n, generator=g),
+        costs=(costs := torch.rand(n, generator=g)),
         anchors=means_t.clone(),
+        cost_anchors=costs.clone(),
         voxel_keys=torch.arange(n, dtype=torch.int64) - 10 * n,  # keys no scan voxel uses
         created_ns=torch.zeros(n, dtype=torch.int64),
         last_seen_ns=torch.zeros(n, dtype=torch.int64),

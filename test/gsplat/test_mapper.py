@@ -91,7 +91,7 @@ def test_sample_points_statistics_and_means_only():
     m.map.append(
         means=torch.tensor([[1.0, 2.0, 3.0], [-1.0, 0.0, 0.5]]), log_scales=torch.log(torch.cat([s, s * 0.5])),
         quats=torch.cat([q, q]), opacity_logits=torch.tensor([0.0, 1.0]), costs=torch.tensor([0.25, 0.75]),
-        anchors=torch.zeros(2, 3), voxel_keys=torch.tensor([1, 2]), created_ns=torch.zeros(2, dtype=torch.int64),
+        anchors=torch.zeros(2, 3), cost_anchors=torch.tensor([0.25, 0.75]), voxel_keys=torch.tensor([1, 2]), created_ns=torch.zeros(2, dtype=torch.int64),
         last_seen_ns=torch.zeros(2, dtype=torch.int64), obs_count=torch.ones(2, dtype=torch.int64),
     )
     xyz, cost, opac = m.sample_points(1.0)
@@ -142,6 +142,7 @@ def test_only_gaussians_seen_by_the_keyframes_are_updated(one_thread):
     m.map.append(
         means=far, log_scales=torch.full((n, 3), -3.0), quats=torch.tensor([[0, 0, 0, 1.0]]).repeat(n, 1),
         opacity_logits=torch.zeros(n), costs=torch.full((n,), 0.5), anchors=far.clone(),
+        cost_anchors=torch.full((n,), 0.5),
         voxel_keys=-torch.arange(1, n + 1), created_ns=torch.zeros(n, dtype=torch.int64),
         last_seen_ns=torch.zeros(n, dtype=torch.int64), obs_count=torch.ones(n, dtype=torch.int64),
     )
@@ -241,3 +242,19 @@ def test_optimisation_reduces_held_out_loss_and_matches_segmentation(one_thread)
     assert after["loss"] <= 0.7 * before["loss"], (before, after)
     assert after["mae"] < 0.1
     assert before["n_valid"] > 0.5 * m.cfg.render_width * m.cfg.render_height
+
+
+def test_optimised_costs_stay_within_max_cost_shift_of_the_measured_cost(one_thread):
+    """Blending may ask a Gaussian for another class's cost; the optimisation refines costs only
+    within ``max_cost_shift`` of what the Gaussian's LiDAR points measured in the cost images."""
+    m, _ = _scene_mapper(max_iterations=20, max_cost_shift=0.1)
+    measured = m.map.cost_anchors.clone()
+    assert torch.equal(measured, m.map.costs.detach())  # spawned and re-observed: cost = measurement
+    free, _ = _scene_mapper(max_iterations=20, max_cost_shift=1.0)
+    m.optimise(budget_s=600.0)
+    free.optimise(budget_s=600.0)
+    shift = (m.map.costs.detach() - m.map.cost_anchors).abs()
+    assert float(shift.max()) <= 0.1 + 1e-6 and float(shift.max()) > 0.05  # refined, within the band
+    assert float((free.map.costs.detach() - free.map.cost_anchors).abs().max()) > 0.1  # the band is what held it
+    with pytest.raises(ValueError, match="max_cost_shift"):
+        GSplatConfig(max_cost_shift=1.5)

@@ -68,6 +68,11 @@ class GSplatConfig:
     lr_opacity: float = 5e-2  # Adam step on opacity logits
     lr_cost: float = 2.5e-2  # Adam step on costs
     max_mean_shift: float = 0.1  # [m] a Gaussian's mean stays within this distance (per axis) of where it spawned
+    # a Gaussian's optimised cost stays within this of the cost its LiDAR points measured (1: free).
+    # Blending moves costs across class boundaries (a grass Gaussian whose footprint covers a tree
+    # behind it is asked for the tree's cost): 0.1 keeps the 0.75 vegetation class below the 0.9
+    # lethal threshold and obstacles (1.0) above it, while the optimisation still refines within.
+    max_cost_shift: float = 0.1
     adam_beta1: float = 0.9  # Adam first-moment decay
     adam_beta2: float = 0.999  # Adam second-moment decay
     adam_eps: float = 1e-15  # Adam denominator epsilon
@@ -108,6 +113,7 @@ class GSplatConfig:
         for name in ("lr_means", "lr_log_scales", "lr_quats", "lr_opacity", "lr_cost"):
             _check_range(name, getattr(self, name), 0.0, 10.0)
         _check_range("max_mean_shift", self.max_mean_shift, 0.0, 10.0)
+        _check_range("max_cost_shift", self.max_cost_shift, 0.0, 1.0)
         _check_range("adam_beta1", self.adam_beta1, 0.0, 1.0, hi_open=True)
         _check_range("adam_beta2", self.adam_beta2, 0.0, 1.0, hi_open=True)
         _check_range("adam_eps", self.adam_eps, 0.0, 1.0, lo_open=True)

@@ -10,9 +10,11 @@ from torch import Tensor
 #   quats [N, 4] xyzw, unnormalised; opacity_logits [N] (opacity = sigmoid); costs [N] in [0, 1].
 PARAMS = ("means", "log_scales", "quats", "opacity_logits", "costs")
 # Bookkeeping (no gradients):
-#   anchors [N, 3] spawn position (m); voxel_keys [N] int64 spawn voxel; created_ns, last_seen_ns [N]
-#   int64; obs_count [N] int64 LiDAR points that observed the Gaussian; adam_step [N] int64.
-BOOK = ("anchors", "voxel_keys", "created_ns", "last_seen_ns", "obs_count", "adam_step")
+#   anchors [N, 3] spawn position (m); cost_anchors [N] running mean of the costs its LiDAR points
+#   took from the cost images (the measurement the optimised cost stays near); voxel_keys [N] int64
+#   spawn voxel; created_ns, last_seen_ns [N] int64; obs_count [N] int64 LiDAR points that observed
+#   the Gaussian; adam_step [N] int64.
+BOOK = ("anchors", "cost_anchors", "voxel_keys", "created_ns", "last_seen_ns", "obs_count", "adam_step")
 
 
 class GaussianMap:
@@ -28,6 +30,7 @@ class GaussianMap:
         self.opacity_logits = torch.zeros(0, **f)
         self.costs = torch.zeros(0, **f)
         self.anchors = torch.zeros(0, 3, **f)
+        self.cost_anchors = torch.zeros(0, **f)
         self.voxel_keys = torch.zeros(0, **i)
         self.created_ns = torch.zeros(0, **i)
         self.last_seen_ns = torch.zeros(0, **i)

@@ -41,18 +41,26 @@ def ssim_map(img: Tensor, ref: Tensor) -> Tensor:
     return num / den
 
 
-def cost_loss(rendered: Tensor, target: Tensor, valid: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+def cost_loss(rendered: Tensor, target: Tensor, valid: Tensor, alpha: Tensor | None = None) -> tuple[Tensor, Tensor, Tensor]:
     """L1 + (1 - SSIM) over valid pixels.
 
     Args:
-        rendered: [H, W] rendered cost image.
+        rendered: [H, W] rendered cost image (``sum_i c_i alpha_i T_i``).
         target: [H, W] segmentation cost image (values at invalid pixels are ignored).
         valid: [H, W] bool, pixels with a known cost.
+        alpha: [H, W] accumulated alpha of the rendering, or None. When given, the share of each
+            pixel the map leaves uncovered (``1 - alpha``) shows the target itself: a partly covered
+            pixel is judged by the cost of what covers it. Without it, a pixel of cost 0.7 that
+            sparse Gaussians cover to alpha 0.6 asks them for cost 1.17, and the optimisation turns
+            thin vegetation lethal (measured on the bundled S3 bag: 70 % of the grass cells within
+            0.1 m of a lethal cell after 60 updates, against 4 % unoptimised).
 
     Returns ``(loss, l1, ssim)`` scalars. Invalid target pixels are filled with the (detached)
     rendering, so they carry no error into the SSIM windows of their valid neighbours; both
     terms average over valid pixels only.
     """
+    if alpha is not None:
+        rendered = rendered + (1.0 - alpha) * torch.where(valid, target, torch.zeros_like(target))
     n = valid.sum().clamp_min(1)
     filled = torch.where(valid, target, rendered.detach())
     l1 = ((rendered - filled).abs() * valid).sum() / n

@@ -255,13 +255,17 @@ class GaussianMapper:
         keys_sorted, rows_sorted = gmap.sorted_keys()
         pos, found = lookup(keys_sorted, vs.keys[cand])
 
-        # Re-observed voxels: running mean of the cost (the past weighs at most cost_count_cap).
+        # Re-observed voxels: running mean of the cost (the past weighs at most cost_count_cap), of
+        # the optimised cost and of the measured one it stays near.
         old = cand[found]
         rows = rows_sorted[pos[found]]
         if rows.numel():
             n_past = gmap.obs_count[rows].clamp_max(cfg.cost_count_cap).double()
-            mean = (gmap.costs[rows].double() * n_past + c_sum[old]) / (n_past + m[old].double())
-            gmap.costs[rows] = mean.float().clamp(0.0, 1.0)
+            n_all = n_past + m[old].double()
+            for name in ("costs", "cost_anchors"):
+                mean = (getattr(gmap, name)[rows].double() * n_past + c_sum[old]) / n_all
+                getattr(gmap, name)[rows] = mean.float().clamp(0.0, 1.0)
+            self._clamp_costs(rows)
             gmap.obs_count[rows] += m[old]
             gmap.last_seen_ns[rows] = stamp_ns
 
@@ -288,6 +292,7 @@ class GaussianMapper:
                 opacity_logits=torch.logit(opacity),
                 costs=cost,
                 anchors=means.clone(),
+                cost_anchors=cost.clone(),
                 voxel_keys=vs.keys[new],
                 created_ns=stamp,
                 last_seen_ns=stamp.clone(),
@@ -402,17 +407,23 @@ class GaussianMapper:
         return self.render(camera, T_odom_cam).cost.float().cpu().numpy()
 
     def view_loss(self, cost_image: np.ndarray, camera: CameraModel, T_odom_cam: np.ndarray) -> dict[str, float]:
-        """Objective on an arbitrary view (e.g. a held-out keyframe): ``{loss, l1, ssim, mae, n_valid}``.
+        """The optimisation's objective on an arbitrary view (e.g. a held-out keyframe).
 
-        ``mae`` is the mean absolute error between the rendered and the given cost over valid pixels.
+        Returns ``{loss, l1, ssim, mae, n_valid, n_covered}``: ``loss``, ``l1`` and ``ssim`` as the
+        optimisation computes them (uncovered shares of pixels show the target, see ``cost_loss``);
+        ``mae`` the mean absolute error between the map's cost where it covers a pixel (rendered
+        cost / alpha) and the given cost, over the ``n_covered`` valid pixels of alpha >= 0.5.
         """
         target = self._resampler(np.asarray(cost_image, dtype=np.float32), camera)
         valid = torch.from_numpy(np.isfinite(target)).to(self.device)
         tgt = torch.from_numpy(np.nan_to_num(target, nan=0.0)).to(self.device)
         out = self.render(camera, T_odom_cam)
         with torch.no_grad():
-            loss, l1, ssim = cost_loss(out.cost, tgt, valid)
-        return {"loss": float(loss), "l1": float(l1), "ssim": float(ssim), "mae": float(l1), "n_valid": int(valid.sum())}
+            loss, l1, ssim = cost_loss(out.cost, tgt, valid, out.alpha)
+            covered = valid & (out.alpha >= 0.5)
+            mae = ((out.cost / out.alpha.clamp_min(1e-6) - tgt).abs() * covered).sum() / covered.sum().clamp_min(1)
+        return {"loss": float(loss), "l1": float(l1), "ssim": float(ssim), "mae": float(mae), "n_valid": int(valid.sum()),
+                "n_covered": int(covered.sum())}
 
     def _plan(self, batch: list[Keyframe], tables: dict[int, tuple[Tensor, Tensor]], left: float, n_map: int,
               ) -> tuple[list[tuple[Keyframe, tuple[int, int, int, int] | None, float]], float, float]:
@@ -546,7 +557,7 @@ class GaussianMapper:
                     u0, v0, w, h = window
                     target, valid = kf.target[v0 : v0 + h, u0 : u0 + w], kf.valid[v0 : v0 + h, u0 : u0 + w]
                 pixels += int(valid.numel())
-                loss, _, _ = cost_loss(out.cost, target, valid)
+                loss, _, _ = cost_loss(out.cost, target, valid, out.alpha)
                 (loss / len(plan)).backward()
                 visible |= out.visible
                 total += float(loss.detach()) / len(plan)
@@ -577,12 +588,19 @@ class GaussianMapper:
         cfg, g = self.cfg, self.map
         if rows.numel() == 0:
             return
-        g.costs[rows] = g.costs[rows].clamp(0.0, 1.0)
+        self._clamp_costs(rows)
         g.log_scales[rows] = g.log_scales[rows].clamp(float(np.log(cfg.min_scale)), float(np.log(cfg.max_scale)))
         a = g.anchors[rows]
         g.means[rows] = torch.maximum(torch.minimum(g.means[rows], a + cfg.max_mean_shift), a - cfg.max_mean_shift)
         q = g.quats[rows]
         g.quats[rows] = q / q.norm(dim=1, keepdim=True).clamp_min(1e-12)
+
+    @torch.no_grad()
+    def _clamp_costs(self, rows: Tensor) -> None:
+        """Costs within ``max_cost_shift`` of the measured cost, and in [0, 1]."""
+        g, d = self.map, self.cfg.max_cost_shift
+        a = g.cost_anchors[rows]
+        g.costs[rows] = torch.maximum(torch.minimum(g.costs[rows], (a + d).clamp_max(1.0)), (a - d).clamp_min(0.0))
 
     # ================================================================== Gaussians to points
     @torch.no_grad()

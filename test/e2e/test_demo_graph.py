@@ -61,10 +61,6 @@ def test_outputs_arrive_with_frames_and_stamps(demo_run):
     assert (out / "overview.png").stat().st_size > 10_000 and (out / "summary.txt").read_text().count("Hz") > 5
 
 
-@pytest.mark.xfail(strict=False, reason=(
-    "intermittent at the end of 2026-12-13 (passes in most runs): some runs record no fused costmap with "
-    ">= 50 camera-observed pliable cells in the front region on the approach, i.e. the GSplat ESDF lags; "
-    "open in issue #7 until the mapper's rate on the bundled bag is steady"))
 def test_pliable_crossing_is_traversable_only_in_the_fused_costmap(demo_run):
     _, rec, _ = demo_run
     robot = load_robot("ghost")

@@ -43,7 +43,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="restrict the scenarios (default: all of each table)")
     p.add_argument("--methods", type=lambda s: _csv(s, METHODS, "--methods"), default=None,
                    help=f"restrict the methods (default {','.join(METHODS)})")
-    p.add_argument("--trials", type=int, default=10, help="trials per cell, short range and ablations (default 10)")
+    p.add_argument("--trials", type=int, default=None, help="trials per cell, short range and ablations (default 10; 1 with --ros)")
     p.add_argument("--long-trials", type=int, default=3, help="trials per cell, long range (default 3)")
     p.add_argument("--ablation-trials", type=int, default=None, help="trials per ablation / robustness cell (default --trials)")
     p.add_argument("--first-seed", type=int, default=0, help="seed of the first trial (default 0)")
@@ -54,6 +54,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--gsplat-iterations", type=int, default=None, help="GSplat optimisation iterations per update")
     p.add_argument("--smoke", action="store_true",
                    help="CI smoke run: 1 trial per short-range scenario (dwa, lidar_esdf, ours_all), 45 s time limit, ordering check")
+    p.add_argument("--ros", action="store_true",
+                   help="run the node graph against the sim node over DDS (real time) for --scenarios x --methods x --trials "
+                        "(defaults S1-S4, lidar_esdf,ours_all, 1 trial) and the same trials in process; writes "
+                        "<out>/ros_report.md and <out>/ros_results.json")
     p.add_argument("--check", action="store_true", help="exit 1 if ours_all is worse than a baseline in SR (or FR at equal SR)")
     p.add_argument("--out", type=Path, default=Path("navbench_out"), help="output folder (default ./navbench_out)")
     p.add_argument("--docs", action="store_true", help="also write docs/benchmark.md, docs/benchmark.json and docs/benchmark/*.png")
@@ -74,6 +78,8 @@ def _commit() -> str:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    if args.trials is None:
+        args.trials = 1 if args.ros else 10
     for name in ("trials", "long_trials", "jobs"):
         if getattr(args, name) < 1:
             print(f"splatblox-navbench: --{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}", file=sys.stderr)
@@ -90,6 +96,8 @@ def main(argv: list[str] | None = None) -> int:
     except (FileNotFoundError, ValueError) as exc:
         print(f"splatblox-navbench: {exc}", file=sys.stderr)
         return 2
+    if args.ros:
+        return _ros(args, cfg, argv)
     tables = ["short"] if args.smoke else args.tables
     methods = ["dwa", "lidar_esdf", "ours_all"] if args.smoke and args.methods is None else args.methods
     trials = 1 if args.smoke else args.trials
@@ -117,6 +125,48 @@ def main(argv: list[str] | None = None) -> int:
     if violations:
         print("ordering violations (ours_all worse than a baseline):\n  " + "\n  ".join(violations), file=sys.stderr)
     return 1 if (args.check or args.smoke) and violations else 0
+
+
+def _ros(args, cfg: BenchConfig, argv) -> int:
+    """``--ros``: each trial through the node graph and in process; a comparison table."""
+    import json  # noqa: PLC0415
+
+    from splatblox_ros.navbench.ros_mode import ROS_METHODS, comparison_markdown, records_json, run_ros_trial  # noqa: PLC0415
+    from splatblox_ros.navbench.suite import Job, run_job  # noqa: PLC0415
+
+    methods = args.methods or ["lidar_esdf", "ours_all"]
+    bad = [m for m in methods if m not in ROS_METHODS]
+    if bad:
+        print(f"splatblox-navbench: --ros runs {','.join(ROS_METHODS)} (DWA has no node), got {','.join(bad)}", file=sys.stderr)
+        return 2
+    scenarios = args.scenarios or list(SHORT_RANGE)
+    trials = args.trials
+    args.out.mkdir(parents=True, exist_ok=True)
+    pairs, t0 = [], time.monotonic()
+    for sc in scenarios:
+        for seed in range(args.first_seed, args.first_seed + trials):
+            for m in methods:
+                _, local = run_job(Job("ros", sc, m, seed, cfg))
+                try:
+                    ros = run_ros_trial(sc, seed, m, cfg, args.out / "logs" / f"{sc}_{seed}_{m}")
+                except RuntimeError as exc:
+                    print(f"splatblox-navbench --ros: {sc} seed {seed} {m}: {exc}", file=sys.stderr)
+                    return 1
+                pairs.append((local, ros))
+                if not args.quiet:
+                    print(f"[ros] {sc} seed {seed} {m}: in process {local.outcome} ({local.time_s:.1f} s), "
+                          f"ROS {ros.outcome} ({ros.time_s:.1f} s sim, {ros.wall_s:.0f} s wall) {ros.detail}", file=sys.stderr, flush=True)
+    command = "splatblox-navbench " + " ".join(sys.argv[1:] if argv is None else argv)
+    head = (f"# Node graph over DDS vs in process (`--ros`)\n\n- command: `{command}`\n- commit: `{_commit()}`\n"
+            f"- date: {_dt.datetime.now().isoformat(timespec='seconds')}\n- robot: {args.robot}; "
+            f"{len(pairs)} trial pairs in {(time.monotonic() - t0) / 60:.1f} min wall\n\n"
+            "The ROS trials run every node as its own process with the shipped YAML plus the benchmark's method "
+            "settings, against the sim node (wall clock, camera at the preset's resolution), judged from the sim's "
+            "ground-truth odometry, clock and collision count by the same rules as the in-process trials.\n\n")
+    (args.out / "ros_report.md").write_text(head + comparison_markdown(pairs))
+    (args.out / "ros_results.json").write_text(json.dumps({"command": command, "records": records_json(pairs)}, indent=1))
+    print(f"splatblox-navbench --ros: report in {args.out / 'ros_report.md'}", file=sys.stderr)
+    return 0
 
 
 if __name__ == "__main__":

@@ -1,0 +1,256 @@
+"""``splatblox-navbench --ros``: trials with the real node graph against the ``sim`` node over DDS.
+
+The in-process benchmark (``runner.py``) runs the nodes' cores in simulated time; this mode runs
+the nodes themselves, as separate processes (``splatblox-launch``'s :class:`~splatblox_ros.tools.launch.Graph`,
+the shipped YAML files, ``use_sim_time``), against the ``sim`` node on the wall clock, and judges
+each trial by the same rules (``TrialConfig``) from what the sim publishes: the true pose
+(``/sim/ground_truth/odometry``), its collision count (its ``/diagnostics``) and its clock. It shows
+that the two agree; it is slower (real time or slower) and not deterministic (scheduling).
+
+Methods: ``lidar_esdf`` (LiDAR ESDF -> its costmap -> follower) and ``ours_means`` / ``ours_all``
+(segmentation, LiDAR ESDF, GSplat mapper, fusion -> ``/fused_costmap`` -> follower). DWA has no node
+(it is a benchmark baseline, ``core/dwa.py``), so it has no ROS trial.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from splatblox_ros.navbench.config import BenchConfig
+from splatblox_ros.navbench.metrics import FreezeMonitor, TrialResult
+
+ROS_METHODS = ("lidar_esdf", "ours_means", "ours_all")
+NS = 1_000_000_000
+
+
+@dataclass(frozen=True)
+class GraphNode:
+    """One process of a method's graph: node name, ``name:=value`` parameters, ``from:=to`` remaps."""
+
+    node: str
+    params: tuple[str, ...] = ()
+    remaps: tuple[str, ...] = ()
+
+
+def graph_for(method: str, cfg: BenchConfig) -> list[GraphNode]:
+    """The processes of ``method``'s graph, with the benchmark's method settings as parameters
+    (so the nodes run what the in-process method runs: front region, d_max, fills, inflation)."""
+    if method not in ROS_METHODS:
+        raise ValueError(f"--ros runs one of {ROS_METHODS}, got {method!r} (DWA has no node)")
+    m = cfg.method
+    front = (f"front_width:={m.front_width}", f"front_depth:={m.front_depth}", f"front_rear:={m.front_rear}")
+    follower = GraphNode("mppi_follower", (f"batch_size:={m.mppi_batch_size}", f"cost.unknown_cost:={m.mppi_unknown_cost}",
+                                           f"planner.allow_unknown:={str(m.plan_through_unknown).lower()}"),
+                         ("fused_costmap:=/lidar_esdf/costmap",) if method == "lidar_esdf" else ())
+    lidar = GraphNode("lidar_esdf", (f"inflation_radius:={m.inflation_radius}",))
+    if method == "lidar_esdf":
+        return [lidar, follower]
+    fraction = 0.0 if method == "ours_means" else 1.0
+    mapper = GraphNode("gsplat_mapper", (
+        f"mapper.sample_fraction:={fraction}", f"mapper.cost_opening_px:={m.cost_opening_px}",
+        f"gsplat.max_iterations:={m.gsplat_iterations}", f"traversability.d_max:={m.gsplat_d_max}",
+        f"traversability.fill_unknown:={m.gsplat_fill_unknown}", f"traversability.lethal_min_size:={m.gsplat_lethal_min_size}",
+        *(f"traversability.{f}" for f in front)))
+    fusion = GraphNode("esdf_fusion", (f"inflation_radius:={m.inflation_radius}", *(f"fusion.{f}" for f in front)))
+    return [GraphNode("segmentation", (f"backend:={m.segmentation}",)), lidar, mapper, fusion, follower]
+
+
+def _command(g: GraphNode, robot: str) -> list[str]:
+    from splatblox_ros.core.robot import config_dir  # noqa: PLC0415
+    from splatblox_ros.tools.launch import node_command  # noqa: PLC0415
+
+    cmd = node_command(g.node, robot, config_dir(), g.node != "sim", list(g.params))
+    for r in g.remaps:
+        cmd += ["-r", r]
+    return cmd
+
+
+class _Monitor:
+    """What the judge sees over DDS: true poses (sim time), the sim's collision count."""
+
+    def __init__(self, context) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray  # noqa: PLC0415
+        from nav_msgs.msg import Odometry  # noqa: PLC0415
+        from nav_msgs.msg import Path as PathMsg  # noqa: PLC0415
+        from rclpy.executors import SingleThreadedExecutor  # noqa: PLC0415
+        from rclpy.node import Node  # noqa: PLC0415
+
+        from splatblox_ros.ros.qos import GOAL_QOS, MAP_QOS, ODOMETRY_QOS  # noqa: PLC0415
+
+        self.lock = threading.Lock()
+        self.poses: list[tuple[int, float, float]] = []  # (stamp ns, x, y)
+        self.collisions = 0
+        self.follower_state = ""
+        self.node = Node("navbench_ros_judge", context=context)
+        self.node.create_subscription(Odometry, "/sim/ground_truth/odometry", self._on_odom, ODOMETRY_QOS)
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, MAP_QOS)
+        self.waypoints = self.node.create_publisher(PathMsg, "/waypoints", GOAL_QOS)
+        self.executor = SingleThreadedExecutor(context=context)
+        self.executor.add_node(self.node)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        while not self._stop.is_set():
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def _on_odom(self, msg) -> None:
+        from splatblox_ros.convert.time import stamp_to_ns  # noqa: PLC0415
+
+        p = msg.pose.pose.position
+        with self.lock:
+            self.poses.append((stamp_to_ns(msg.header.stamp), float(p.x), float(p.y)))
+
+    def _on_diag(self, msg) -> None:
+        for st in msg.status:
+            values = {kv.key: kv.value for kv in st.values}
+            if st.name == "splatblox/sim" and "collisions" in values:
+                with self.lock:
+                    self.collisions = max(self.collisions, int(values["collisions"]))
+            elif st.name == "splatblox/mppi_follower":
+                self.follower_state = st.message
+
+    def send_waypoints(self, waypoints: np.ndarray, stamp_ns: int) -> None:
+        """The scenario's waypoints to the follower (the sim's latched copy reaches only subscribers
+        matched before it was published; the follower subscribes volatile, like RViz's goal tool)."""
+        from splatblox_ros.convert.navigation import path_msg  # noqa: PLC0415
+        from splatblox_ros.convert.time import make_header  # noqa: PLC0415
+
+        self.waypoints.publish(path_msg(np.asarray(waypoints, np.float64)[:, :2], make_header("odom", stamp_ns)))
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=2.0)
+        self.executor.remove_node(self.node)
+        self.node.destroy_node()
+
+
+def run_ros_trial(scenario: str, seed: int, method: str, cfg: BenchConfig, log_dir: Path,
+                  start_timeout_s: float = 90.0) -> TrialResult:
+    """One trial of ``method``'s node graph against the sim node; judged like ``runner.run_trial``.
+
+    Raises RuntimeError naming the process and its log tail when a node dies.
+    """
+    import rclpy  # noqa: PLC0415
+
+    from splatblox_ros.core.robot import load_robot  # noqa: PLC0415
+    from splatblox_ros.sim.scenarios import make_scenario  # noqa: PLC0415
+    from splatblox_ros.tools.launch import Graph  # noqa: PLC0415
+
+    t_wall = time.perf_counter()
+    robot = load_robot(cfg.robot)
+    sc = make_scenario(scenario, seed, robot)  # the sim node builds the same scene from (name, seed, robot)
+    tm, tr = cfg.timing, cfg.trial
+    goal, start = np.asarray(sc.goal[:2], float), np.asarray(sc.start[:2], float)
+    straight = float(np.hypot(*(goal - start)))
+    limit_ns = int(tr.time_limit(straight) * NS)
+    graph = Graph(log_dir)
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    judge = _Monitor(context)
+    outcome, detail, t_end_ns = "timeout", f"time limit {limit_ns / NS:.0f} s", 0
+    try:
+        nodes = graph_for(method, cfg)
+        for g in nodes:
+            graph.start(g.node, _command(g, robot.name))
+        # the sim's clock starts with it: start it once every node is up (torch imports take seconds)
+        wall_deadline = time.monotonic() + start_timeout_s
+        while not {g.node for g in nodes} <= set(judge.node.get_node_names()):
+            if graph.dead() or time.monotonic() > wall_deadline:
+                missing = sorted({g.node for g in nodes} - set(judge.node.get_node_names()))
+                raise RuntimeError(f"nodes {missing} not up within {start_timeout_s:.0f} s; "
+                                   + "; ".join(graph.report(c) for c in graph.dead()))
+            time.sleep(0.2)
+        time.sleep(2.0)  # node names appear at construction; let subscriptions match
+        sim = GraphNode("sim", (f"scenario:={scenario}", f"seed:={seed}", f"lidar_columns:={tm.lidar_columns}",
+                                f"lidar_rate_hz:={tm.lidar_rate_hz}", f"camera_rate_hz:={tm.camera_rate_hz}"))
+        graph.start("sim", _command(sim, robot.name))
+        freeze = FreezeMonitor(tr.freeze_time_s, tr.freeze_progress)
+        t0_ns, length, seen, prev = None, 0.0, 0, start
+        wall_deadline = time.monotonic() + start_timeout_s
+        while True:
+            time.sleep(0.05)
+            dead = graph.dead()
+            if dead:
+                raise RuntimeError("; ".join(graph.report(c) for c in dead))
+            with judge.lock:
+                new, collisions = judge.poses[seen:], judge.collisions
+                seen = len(judge.poses)
+            if t0_ns is None and not new:
+                if time.monotonic() > wall_deadline:
+                    raise RuntimeError(f"no ground-truth odometry from the sim node within {start_timeout_s:.0f} s")
+                continue
+            if t0_ns is None:  # the sim runs and the follower has odometry: the mission starts
+                judge.send_waypoints(sc.waypoints, new[0][0])
+            for stamp, x, y in new:
+                t0_ns = stamp if t0_ns is None else t0_ns
+                xy = np.array([x, y])
+                length += float(np.hypot(*(xy - prev)))
+                prev, t_end_ns = xy, stamp - t0_ns
+            # a wall-clock guard against a sim that stops advancing (its clock, not ours, is the limit)
+            wall_deadline = time.monotonic() + start_timeout_s if new else wall_deadline
+            d_goal = float(np.hypot(*(goal - prev)))
+            if collisions > 0:
+                outcome, detail = "collision", f"the sim counted a rigid contact near ({prev[0]:.2f}, {prev[1]:.2f})"
+                break
+            if d_goal < tr.goal_tolerance:
+                outcome, detail = "reached", ""
+                break
+            if judge.follower_state.startswith("failed"):
+                outcome, detail = "frozen", f"follower: {judge.follower_state}"
+                break
+            if new and freeze.update(t0_ns + t_end_ns, d_goal):
+                outcome, detail = "frozen", f"no progress for {tr.freeze_time_s:.0f} s at ({prev[0]:.2f}, {prev[1]:.2f})"
+                break
+            if t_end_ns > limit_ns:
+                break
+            if time.monotonic() > wall_deadline:
+                outcome, detail = "error", f"the sim's clock stopped for {start_timeout_s:.0f} s"
+                break
+        with judge.lock:
+            traj = np.array([((s - t0_ns) / NS, x, y) for s, x, y in judge.poses[::5]]) if judge.poses else np.zeros((0, 3))
+    finally:
+        graph.stop()
+        judge.close()
+        rclpy.try_shutdown(context=context)
+    return TrialResult(scenario, seed, method, robot.name, outcome, detail, t_end_ns / NS, length, straight,
+                       time.perf_counter() - t_wall, traj, {}, {}, "ros")
+
+
+def comparison_markdown(pairs: list[tuple[TrialResult, TrialResult]]) -> str:
+    """A table of (in-process, ROS) results of the same trials, and how often the outcomes agree."""
+    lines = ["| scenario | seed | method | in-process outcome | ROS outcome | in-process TRG (s) | ROS TRG (s) | "
+             "in-process NTL | ROS NTL | ROS wall (s) |", "|---|---:|---|---|---|---:|---:|---:|---:|---:|"]
+
+    def trg(r: TrialResult) -> str:
+        return f"{r.time_s:.1f}" if r.outcome == "reached" else "-"
+
+    def ntl(r: TrialResult) -> str:
+        return f"{r.path_length / r.straight_line:.2f}" if r.outcome == "reached" and r.straight_line > 0 else "-"
+
+    for a, b in pairs:
+        lines.append(f"| {a.scenario} | {a.seed} | {a.method} | {a.outcome} | {b.outcome} | {trg(a)} | {trg(b)} | "
+                     f"{ntl(a)} | {ntl(b)} | {b.wall_s:.0f} |")
+    agree = sum(a.outcome == b.outcome for a, b in pairs)
+    both = [(a, b) for a, b in pairs if a.outcome == b.outcome == "reached"]
+    dt = [abs(a.time_s - b.time_s) for a, b in both]
+    lines += ["", f"Outcomes agree in {agree} of {len(pairs)} trials"
+              + (f"; where both reached the goal, TRG differs by {np.mean(dt):.1f} s on average (max {max(dt):.1f} s)." if dt else ".")]
+    return "\n".join(lines) + "\n"
+
+
+def records_json(pairs: list[tuple[TrialResult, TrialResult]]) -> list[dict]:
+    out = []
+    for a, b in pairs:
+        for mode, r in (("in_process", a), ("ros", b)):
+            out.append({"mode": mode, "scenario": r.scenario, "seed": r.seed, "method": r.method, "robot": r.robot,
+                        "outcome": r.outcome, "detail": r.detail, "time_s": round(r.time_s, 2),
+                        "path_length": round(r.path_length, 2), "wall_s": round(r.wall_s, 1)})
+    return out
+

@@ -135,7 +135,9 @@ def run_ros_trial(scenario: str, seed: int, method: str, cfg: BenchConfig, log_d
                   start_timeout_s: float = 90.0) -> TrialResult:
     """One trial of ``method``'s node graph against the sim node; judged like ``runner.run_trial``.
 
-    Raises RuntimeError naming the process and its log tail when a node dies.
+    ``start_timeout_s``: wall seconds allowed for the nodes to come up, and for the sim's clock to
+    advance at all. Raises RuntimeError naming the process and its log tail when a node dies, or
+    when the nodes or the sim's clock do not come within that time.
     """
     import rclpy  # noqa: PLC0415
 
@@ -173,7 +175,7 @@ def run_ros_trial(scenario: str, seed: int, method: str, cfg: BenchConfig, log_d
         graph.start("sim", _command(sim, robot.name))
         freeze = FreezeMonitor(tr.freeze_time_s, tr.freeze_progress)
         t0_ns, length, seen, prev = None, 0.0, 0, start
-        wall_deadline = time.monotonic() + start_timeout_s
+        last_pose_wall = time.monotonic()
         while True:
             time.sleep(0.05)
             dead = graph.dead()
@@ -182,19 +184,18 @@ def run_ros_trial(scenario: str, seed: int, method: str, cfg: BenchConfig, log_d
             with judge.lock:
                 new, collisions = judge.poses[seen:], judge.collisions
                 seen = len(judge.poses)
-            if t0_ns is None and not new:
-                if time.monotonic() > wall_deadline:
-                    raise RuntimeError(f"no ground-truth odometry from the sim node within {start_timeout_s:.0f} s")
+            if not new:  # the sim's clock is the trial's clock: one that stalls is an error, not a result
+                if time.monotonic() - last_pose_wall > start_timeout_s:
+                    raise RuntimeError(f"no ground-truth odometry from the sim node for {start_timeout_s:.0f} s")
                 continue
+            last_pose_wall = time.monotonic()
             if t0_ns is None:  # the sim runs and the follower has odometry: the mission starts
                 judge.send_waypoints(sc.waypoints, new[0][0])
+                t0_ns = new[0][0]
             for stamp, x, y in new:
-                t0_ns = stamp if t0_ns is None else t0_ns
                 xy = np.array([x, y])
                 length += float(np.hypot(*(xy - prev)))
                 prev, t_end_ns = xy, stamp - t0_ns
-            # a wall-clock guard against a sim that stops advancing (its clock, not ours, is the limit)
-            wall_deadline = time.monotonic() + start_timeout_s if new else wall_deadline
             d_goal = float(np.hypot(*(goal - prev)))
             if collisions > 0:
                 outcome, detail = "collision", f"the sim counted a rigid contact near ({prev[0]:.2f}, {prev[1]:.2f})"
@@ -205,13 +206,10 @@ def run_ros_trial(scenario: str, seed: int, method: str, cfg: BenchConfig, log_d
             if judge.follower_state.startswith("failed"):
                 outcome, detail = "frozen", f"follower: {judge.follower_state}"
                 break
-            if new and freeze.update(t0_ns + t_end_ns, d_goal):
+            if freeze.update(t0_ns + t_end_ns, d_goal):
                 outcome, detail = "frozen", f"no progress for {tr.freeze_time_s:.0f} s at ({prev[0]:.2f}, {prev[1]:.2f})"
                 break
             if t_end_ns > limit_ns:
-                break
-            if time.monotonic() > wall_deadline:
-                outcome, detail = "error", f"the sim's clock stopped for {start_timeout_s:.0f} s"
                 break
         with judge.lock:
             traj = np.array([((s - t0_ns) / NS, x, y) for s, x, y in judge.poses[::5]]) if judge.poses else np.zeros((0, 3))

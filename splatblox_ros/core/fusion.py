@@ -17,14 +17,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from splatblox_ros.core.checks import check_range
 from splatblox_ros.core.esdf.distance import signed_distance
 from splatblox_ros.core.grid import Grid2D
 from splatblox_ros.core.traversability.region import FrontRegion
-
-
-def _check(name: str, value: float, lo: float, hi: float, unit: str) -> None:
-    if not (np.isfinite(value) and lo < value <= hi):
-        raise ValueError(f"{name} must be in ({lo}, {hi}] {unit}, got {value}")
 
 
 @dataclass(frozen=True)
@@ -48,9 +44,9 @@ class FusionConfig:
     max_gsplat_age: float = 1.5
 
     def __post_init__(self) -> None:
-        _check("window_size", self.window_size, 1.0, 200.0, "m")
-        _check("resolution", self.resolution, 0.01, 1.0, "m")
-        _check("max_gsplat_age", self.max_gsplat_age, 0.0, 60.0, "s")
+        check_range("window_size", self.window_size, 1.0, 200.0, lo_open=True, unit="m")
+        check_range("resolution", self.resolution, 0.01, 1.0, lo_open=True, unit="m")
+        check_range("max_gsplat_age", self.max_gsplat_age, 0.0, 60.0, lo_open=True, unit="s")
         FrontRegion(self.front_width, self.front_depth, self.front_rear)  # validates width, depth and rear
 
     @property

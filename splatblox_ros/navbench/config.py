@@ -8,19 +8,15 @@ what produced it.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
+
+from splatblox_ros.core.checks import check_range
 
 METHODS = ("dwa", "lidar_esdf", "ours_means", "ours_all")
 SHORT_RANGE = ("S1", "S2", "S3", "S4")
 LONG_RANGE = ("L1", "L2")
 
 
-def _check(name: str, value: float, lo: float, hi: float, unit: str = "", lo_open: bool = False) -> None:
-    ok = isinstance(value, (int, float)) and not math.isnan(value) and (value > lo if lo_open else value >= lo) and value <= hi
-    if not ok:
-        left = "(" if lo_open else "["
-        raise ValueError(f"{name} must be in {left}{lo}, {hi}]{' ' + unit if unit else ''}, got {value!r}")
 
 
 @dataclass(frozen=True)
@@ -63,21 +59,21 @@ class TimingConfig:
     measured_latency: bool = False
 
     def __post_init__(self) -> None:
-        _check("control_rate_hz", self.control_rate_hz, 1.0, 200.0, "Hz")
+        check_range("control_rate_hz", self.control_rate_hz, 1.0, 200.0, unit="Hz")
         for name in ("lidar_rate_hz", "camera_rate_hz"):
             r = getattr(self, name)
-            _check(name, r, 0.0, self.control_rate_hz, "Hz", lo_open=True)
+            check_range(name, r, 0.0, self.control_rate_hz, lo_open=True, unit="Hz")
             ticks = self.control_rate_hz / r
             if abs(ticks - round(ticks)) > 1e-6:
                 raise ValueError(f"{name} must divide control_rate_hz={self.control_rate_hz} Hz, got {r}")
         if self.lidar_columns not in (512, 1024, 2048):
             raise ValueError(f"lidar_columns must be 512, 1024 or 2048, got {self.lidar_columns}")
-        _check("camera_width", self.camera_width, 16, 1920, "px")
-        _check("camera_height", self.camera_height, 12, 1440, "px")
-        _check("render_width", self.render_width, 16, 1920, "px")
-        _check("render_height", self.render_height, 12, 1440, "px")
+        check_range("camera_width", self.camera_width, 16, 1920, unit="px")
+        check_range("camera_height", self.camera_height, 12, 1440, unit="px")
+        check_range("render_width", self.render_width, 16, 1920, unit="px")
+        check_range("render_height", self.render_height, 12, 1440, unit="px")
         for name in ("lidar_esdf_latency_s", "gsplat_latency_s", "fusion_latency_s", "dwa_latency_s"):
-            _check(name, getattr(self, name), 0.0, 10.0, "s")
+            check_range(name, getattr(self, name), 0.0, 10.0, unit="s")
 
     @property
     def ticks_per_lidar(self) -> int:
@@ -114,12 +110,12 @@ class TrialConfig:
     stop_on_collision: bool = True
 
     def __post_init__(self) -> None:
-        _check("goal_tolerance", self.goal_tolerance, 0.05, 5.0, "m")
-        _check("waypoint_tolerance", self.waypoint_tolerance, 0.05, 10.0, "m")
-        _check("freeze_time_s", self.freeze_time_s, 0.5, 600.0, "s")
-        _check("freeze_progress", self.freeze_progress, 0.01, 10.0, "m")
-        _check("time_limit_s", self.time_limit_s, 1.0, 10000.0, "s")
-        _check("time_per_metre", self.time_per_metre, 0.0, 100.0, "s/m")
+        check_range("goal_tolerance", self.goal_tolerance, 0.05, 5.0, unit="m")
+        check_range("waypoint_tolerance", self.waypoint_tolerance, 0.05, 10.0, unit="m")
+        check_range("freeze_time_s", self.freeze_time_s, 0.5, 600.0, unit="s")
+        check_range("freeze_progress", self.freeze_progress, 0.01, 10.0, unit="m")
+        check_range("time_limit_s", self.time_limit_s, 1.0, 10000.0, unit="s")
+        check_range("time_per_metre", self.time_per_metre, 0.0, 100.0, unit="s/m")
 
     def time_limit(self, straight_line_m: float) -> float:
         """[s] simulated time allowed for a mission of ``straight_line_m`` metres."""
@@ -142,8 +138,8 @@ class CorruptionConfig:
     seed: int = 0
 
     def __post_init__(self) -> None:
-        _check("flip_fraction", self.flip_fraction, 0.0, 1.0)
-        _check("blur_px", self.blur_px, 0, 50, "px")
+        check_range("flip_fraction", self.flip_fraction, 0.0, 1.0)
+        check_range("blur_px", self.blur_px, 0, 50, unit="px")
 
     @property
     def active(self) -> bool:
@@ -212,21 +208,21 @@ class MethodConfig:
     corruption: CorruptionConfig = field(default_factory=CorruptionConfig)
 
     def __post_init__(self) -> None:
-        _check("inflation_radius", self.inflation_radius, 0.0, 5.0, "m")
-        _check("cost_scaling_factor", self.cost_scaling_factor, 0.0, 100.0, "1/m")
-        _check("map_size", self.map_size, 5.0, 200.0, "m")
-        _check("resolution", self.resolution, 0.01, 0.5, "m")
-        _check("sample_fraction", self.sample_fraction, 0.0, 1.0)
-        _check("front_depth", self.front_depth, 0.25, 10.0, "m")
-        _check("front_width", self.front_width, 1.0, 20.0, "m")
-        _check("front_rear", self.front_rear, 0.0, 5.0, "m")
-        _check("gsplat_fill_unknown", self.gsplat_fill_unknown, 0.0, 5.0, "m")
-        _check("gsplat_lethal_min_size", self.gsplat_lethal_min_size, 0.0, 1.0, "m")
-        _check("cost_opening_px", self.cost_opening_px, 0, 15, "px")
-        _check("gsplat_iterations", self.gsplat_iterations, 0, 50)
-        _check("gsplat_d_max", self.gsplat_d_max, 0.1, 1000.0, "m")
-        _check("mppi_batch_size", self.mppi_batch_size, 16, 100000)
-        _check("mppi_unknown_cost", self.mppi_unknown_cost, 0, 254)
+        check_range("inflation_radius", self.inflation_radius, 0.0, 5.0, unit="m")
+        check_range("cost_scaling_factor", self.cost_scaling_factor, 0.0, 100.0, unit="1/m")
+        check_range("map_size", self.map_size, 5.0, 200.0, unit="m")
+        check_range("resolution", self.resolution, 0.01, 0.5, unit="m")
+        check_range("sample_fraction", self.sample_fraction, 0.0, 1.0)
+        check_range("front_depth", self.front_depth, 0.25, 10.0, unit="m")
+        check_range("front_width", self.front_width, 1.0, 20.0, unit="m")
+        check_range("front_rear", self.front_rear, 0.0, 5.0, unit="m")
+        check_range("gsplat_fill_unknown", self.gsplat_fill_unknown, 0.0, 5.0, unit="m")
+        check_range("gsplat_lethal_min_size", self.gsplat_lethal_min_size, 0.0, 1.0, unit="m")
+        check_range("cost_opening_px", self.cost_opening_px, 0, 15, unit="px")
+        check_range("gsplat_iterations", self.gsplat_iterations, 0, 50)
+        check_range("gsplat_d_max", self.gsplat_d_max, 0.1, 1000.0, unit="m")
+        check_range("mppi_batch_size", self.mppi_batch_size, 16, 100000)
+        check_range("mppi_unknown_cost", self.mppi_unknown_cost, 0, 254)
         if self.segmentation not in ("color", "clipseg"):
             raise ValueError(f"segmentation must be one of ('color', 'clipseg'), got {self.segmentation!r}")
 

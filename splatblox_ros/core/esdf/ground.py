@@ -49,16 +49,12 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
+from splatblox_ros.core.checks import check_range
 from splatblox_ros.core.grid import Grid2D
 
 _BIG = np.float32(1e6)  # stands in for "no value" inside min-filters
 
 
-def _check(name: str, value: float, lo: float, hi: float, lo_open: bool = False) -> None:
-    ok = (value > lo if lo_open else value >= lo) and value <= hi and math.isfinite(value)
-    if not ok:
-        bracket = "(" if lo_open else "["
-        raise ValueError(f"{name} must be in {bracket}{lo}, {hi}], got {value}")
 
 
 @dataclass(frozen=True)
@@ -101,16 +97,16 @@ class GroundConfig:
     min_support: int = 5
 
     def __post_init__(self) -> None:
-        _check("cell_size", self.cell_size, 0.0, 10.0, lo_open=True)
-        _check("max_slope_deg", self.max_slope_deg, 0.0, 80.0, lo_open=True)
-        _check("low_quantile", self.low_quantile, 0.0, 0.5)
-        _check("min_points", self.min_points, 1, 1000)
-        _check("ground_tolerance", self.ground_tolerance, 0.0, 2.0, lo_open=True)
-        _check("fill_radius", self.fill_radius, 0.0, 1000.0)
-        _check("ridge", self.ridge, 0.0, 100.0)
-        _check("column_size", self.column_size, 0.0, 10.0, lo_open=True)
-        _check("support_radius", self.support_radius, 0.0, 20.0)
-        _check("min_support", self.min_support, 1, 100000)
+        check_range("cell_size", self.cell_size, 0.0, 10.0, lo_open=True)
+        check_range("max_slope_deg", self.max_slope_deg, 0.0, 80.0, lo_open=True)
+        check_range("low_quantile", self.low_quantile, 0.0, 0.5)
+        check_range("min_points", self.min_points, 1, 1000)
+        check_range("ground_tolerance", self.ground_tolerance, 0.0, 2.0, lo_open=True)
+        check_range("fill_radius", self.fill_radius, 0.0, 1000.0)
+        check_range("ridge", self.ridge, 0.0, 100.0)
+        check_range("column_size", self.column_size, 0.0, 10.0, lo_open=True)
+        check_range("support_radius", self.support_radius, 0.0, 20.0)
+        check_range("min_support", self.min_support, 1, 100000)
 
     @property
     def max_slope(self) -> float:

@@ -35,12 +35,12 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from splatblox_ros.core.checks import check_range
 from splatblox_ros.core.esdf.deskew import deskew
 from splatblox_ros.core.esdf.distance import signed_distance
 from splatblox_ros.core.esdf.ground import (
     GroundConfig,
     GroundEstimate,
-    _check,
     _fill_nearest,
     bilinear,
     estimate_ground_coarse,
@@ -105,31 +105,31 @@ class LidarEsdfConfig:
     ground: GroundConfig = field(default_factory=GroundConfig)
 
     def __post_init__(self) -> None:
-        _check("resolution", self.resolution, 0.0, 5.0, lo_open=True)
-        _check("size_x", self.size_x, self.resolution, 2000.0)
-        _check("size_y", self.size_y, self.resolution, 2000.0)
-        _check("recenter_distance", self.recenter_distance, 0.0, min(self.size_x, self.size_y) / 4.0)
-        _check("min_range", self.min_range, 0.0, 100.0)
-        _check("max_range", self.max_range, self.min_range, 10000.0, lo_open=True)
-        _check("min_obstacle_height", self.min_obstacle_height, 0.0, 10.0)
+        check_range("resolution", self.resolution, 0.0, 5.0, lo_open=True)
+        check_range("size_x", self.size_x, self.resolution, 2000.0)
+        check_range("size_y", self.size_y, self.resolution, 2000.0)
+        check_range("recenter_distance", self.recenter_distance, 0.0, min(self.size_x, self.size_y) / 4.0)
+        check_range("min_range", self.min_range, 0.0, 100.0)
+        check_range("max_range", self.max_range, self.min_range, 10000.0, lo_open=True)
+        check_range("min_obstacle_height", self.min_obstacle_height, 0.0, 10.0)
         if self.max_obstacle_height != 0.0:
-            _check("max_obstacle_height", self.max_obstacle_height, self.min_obstacle_height, 100.0, lo_open=True)
-        _check("height_margin", self.height_margin, 0.0, 10.0)
-        _check("azimuth_bins", self.azimuth_bins, 8, 32767)
-        _check("clear_erode_bins", self.clear_erode_bins, 0, 16)
-        _check("clear_block_points", self.clear_block_points, 1, 1000)
-        _check("clear_margin", self.clear_margin, 0.0, 10.0)
-        _check("clear_max_range", self.clear_max_range, 0.0, 10000.0)
-        _check("log_odds_hit", self.log_odds_hit, 0.0, 20.0, lo_open=True)
-        _check("log_odds_miss", self.log_odds_miss, -20.0, 0.0)
+            check_range("max_obstacle_height", self.max_obstacle_height, self.min_obstacle_height, 100.0, lo_open=True)
+        check_range("height_margin", self.height_margin, 0.0, 10.0)
+        check_range("azimuth_bins", self.azimuth_bins, 8, 32767)
+        check_range("clear_erode_bins", self.clear_erode_bins, 0, 16)
+        check_range("clear_block_points", self.clear_block_points, 1, 1000)
+        check_range("clear_margin", self.clear_margin, 0.0, 10.0)
+        check_range("clear_max_range", self.clear_max_range, 0.0, 10000.0)
+        check_range("log_odds_hit", self.log_odds_hit, 0.0, 20.0, lo_open=True)
+        check_range("log_odds_miss", self.log_odds_miss, -20.0, 0.0)
         if self.log_odds_miss >= 0:
             raise ValueError(f"log_odds_miss must be in [-20.0, 0.0), got {self.log_odds_miss}")
-        _check("log_odds_max", self.log_odds_max, 0.0, 100.0, lo_open=True)
-        _check("log_odds_min", self.log_odds_min, -100.0, 0.0)
-        _check("occupied_threshold", self.occupied_threshold, self.log_odds_min, self.log_odds_max)
-        _check("ground_weight_max", self.ground_weight_max, 1.0, 1e6)
-        _check("edt_threads", self.edt_threads, 1, 64)
-        _check("deskew_knots", self.deskew_knots, 2, 64)
+        check_range("log_odds_max", self.log_odds_max, 0.0, 100.0, lo_open=True)
+        check_range("log_odds_min", self.log_odds_min, -100.0, 0.0)
+        check_range("occupied_threshold", self.occupied_threshold, self.log_odds_min, self.log_odds_max)
+        check_range("ground_weight_max", self.ground_weight_max, 1.0, 1e6)
+        check_range("edt_threads", self.edt_threads, 1, 64)
+        check_range("deskew_knots", self.deskew_knots, 2, 64)
         k = self.ground.cell_size / self.resolution
         if abs(k - round(k)) > 1e-6 or round(k) < 1:
             raise ValueError(

@@ -2,18 +2,9 @@
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
-
-def _check_range(name: str, value: float, lo: float, hi: float, lo_open: bool = False, hi_open: bool = False) -> None:
-    """Raise ``ValueError`` naming ``name`` unless ``value`` lies in the range (bounds open or closed)."""
-    ok = not (isinstance(value, float) and math.isnan(value))
-    ok = ok and (value > lo if lo_open else value >= lo) and (value < hi if hi_open else value <= hi)
-    if not ok:
-        left = "(" if lo_open else "["
-        right = ")" if hi_open else "]"
-        raise ValueError(f"{name} must be in {left}{lo}, {hi}{right}, got {value!r}")
+from splatblox_ros.core.checks import check_range
 
 
 @dataclass(frozen=True)
@@ -83,38 +74,38 @@ class GSplatConfig:
     def __post_init__(self) -> None:
         if not isinstance(self.device, str) or not (self.device == "cpu" or self.device.startswith("cuda")):
             raise ValueError(f"device must be 'cpu' or 'cuda[:N]', got {self.device!r}")
-        _check_range("num_threads", self.num_threads, 0, 256)
-        _check_range("max_gaussians", self.max_gaussians, 1, 100_000_000)
-        _check_range("view_margin", self.view_margin, 0.0, 10.0)
-        _check_range("view_max_depth", self.view_max_depth, 0.0, 1e6, lo_open=True)
-        _check_range("spawn_resolution", self.spawn_resolution, 0.001, 10.0)
-        _check_range("min_scale", self.min_scale, 0.0, 10.0, lo_open=True)
-        _check_range("max_scale", self.max_scale, self.min_scale, 100.0)
-        _check_range("pca_min_points", self.pca_min_points, 3, 10_000)
-        _check_range("isotropic_scale", self.isotropic_scale, self.min_scale, self.max_scale)
-        _check_range("initial_opacity", self.initial_opacity, 0.0, 1.0, lo_open=True, hi_open=True)
-        _check_range("opacity_cost_weight", self.opacity_cost_weight, 0.0, 1.0)
-        _check_range("cost_count_cap", self.cost_count_cap, 1, 1_000_000)
-        _check_range("render_width", self.render_width, 4, 8192)
-        _check_range("render_height", self.render_height, 4, 8192)
-        _check_range("near_plane", self.near_plane, 0.0, 100.0, lo_open=True)
-        _check_range("far_plane", self.far_plane, self.near_plane, 1e6, lo_open=True)
-        _check_range("sigma_cutoff", self.sigma_cutoff, 1.0, 10.0)
-        _check_range("screen_dilation", self.screen_dilation, 0.0, 100.0)
-        _check_range("min_alpha", self.min_alpha, 0.0, 0.5)
-        _check_range("max_alpha", self.max_alpha, 0.5, 1.0, hi_open=True)
-        _check_range("min_transmittance", self.min_transmittance, 0.0, 0.5)
-        _check_range("keyframe_translation", self.keyframe_translation, 0.0, 1e3)
-        _check_range("keyframe_rotation_deg", self.keyframe_rotation_deg, 0.0, 180.0)
-        _check_range("max_keyframes", self.max_keyframes, 1, 10_000)
-        _check_range("keyframes_per_iteration", self.keyframes_per_iteration, 1, self.max_keyframes)
-        _check_range("max_iterations", self.max_iterations, 0, 100_000)
-        _check_range("update_budget_s", self.update_budget_s, 0.0, 3600.0)
+        check_range("num_threads", self.num_threads, 0, 256)
+        check_range("max_gaussians", self.max_gaussians, 1, 100_000_000)
+        check_range("view_margin", self.view_margin, 0.0, 10.0)
+        check_range("view_max_depth", self.view_max_depth, 0.0, 1e6, lo_open=True)
+        check_range("spawn_resolution", self.spawn_resolution, 0.001, 10.0)
+        check_range("min_scale", self.min_scale, 0.0, 10.0, lo_open=True)
+        check_range("max_scale", self.max_scale, self.min_scale, 100.0)
+        check_range("pca_min_points", self.pca_min_points, 3, 10_000)
+        check_range("isotropic_scale", self.isotropic_scale, self.min_scale, self.max_scale)
+        check_range("initial_opacity", self.initial_opacity, 0.0, 1.0, lo_open=True, hi_open=True)
+        check_range("opacity_cost_weight", self.opacity_cost_weight, 0.0, 1.0)
+        check_range("cost_count_cap", self.cost_count_cap, 1, 1_000_000)
+        check_range("render_width", self.render_width, 4, 8192)
+        check_range("render_height", self.render_height, 4, 8192)
+        check_range("near_plane", self.near_plane, 0.0, 100.0, lo_open=True)
+        check_range("far_plane", self.far_plane, self.near_plane, 1e6, lo_open=True)
+        check_range("sigma_cutoff", self.sigma_cutoff, 1.0, 10.0)
+        check_range("screen_dilation", self.screen_dilation, 0.0, 100.0)
+        check_range("min_alpha", self.min_alpha, 0.0, 0.5)
+        check_range("max_alpha", self.max_alpha, 0.5, 1.0, hi_open=True)
+        check_range("min_transmittance", self.min_transmittance, 0.0, 0.5)
+        check_range("keyframe_translation", self.keyframe_translation, 0.0, 1e3)
+        check_range("keyframe_rotation_deg", self.keyframe_rotation_deg, 0.0, 180.0)
+        check_range("max_keyframes", self.max_keyframes, 1, 10_000)
+        check_range("keyframes_per_iteration", self.keyframes_per_iteration, 1, self.max_keyframes)
+        check_range("max_iterations", self.max_iterations, 0, 100_000)
+        check_range("update_budget_s", self.update_budget_s, 0.0, 3600.0)
         for name in ("lr_means", "lr_log_scales", "lr_quats", "lr_opacity", "lr_cost"):
-            _check_range(name, getattr(self, name), 0.0, 10.0)
-        _check_range("max_mean_shift", self.max_mean_shift, 0.0, 10.0)
-        _check_range("max_cost_shift", self.max_cost_shift, 0.0, 1.0)
-        _check_range("adam_beta1", self.adam_beta1, 0.0, 1.0, hi_open=True)
-        _check_range("adam_beta2", self.adam_beta2, 0.0, 1.0, hi_open=True)
-        _check_range("adam_eps", self.adam_eps, 0.0, 1.0, lo_open=True)
-        _check_range("samples_per_gaussian", self.samples_per_gaussian, 1, 10_000)
+            check_range(name, getattr(self, name), 0.0, 10.0)
+        check_range("max_mean_shift", self.max_mean_shift, 0.0, 10.0)
+        check_range("max_cost_shift", self.max_cost_shift, 0.0, 1.0)
+        check_range("adam_beta1", self.adam_beta1, 0.0, 1.0, hi_open=True)
+        check_range("adam_beta2", self.adam_beta2, 0.0, 1.0, hi_open=True)
+        check_range("adam_eps", self.adam_eps, 0.0, 1.0, lo_open=True)
+        check_range("samples_per_gaussian", self.samples_per_gaussian, 1, 10_000)

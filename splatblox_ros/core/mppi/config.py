@@ -12,6 +12,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, fields, is_dataclass
 
+from splatblox_ros.core.checks import check_range
+
 #: Critic names in the order Nav2's example configuration lists them.
 ALL_CRITICS = (
     "constraint",
@@ -24,16 +26,6 @@ ALL_CRITICS = (
     "prefer_forward",
     "twirling",
 )
-
-
-def check_range(name: str, value: float, lo: float | None = None, hi: float | None = None, *, lo_open: bool = False) -> None:
-    """Raise ``ValueError('<name> must be in ...')`` when ``value`` lies outside [lo, hi] (or (lo, hi])."""
-    bad = (lo is not None and (value <= lo if lo_open else value < lo)) or (hi is not None and value > hi)
-    if bad:
-        left = "(" if lo_open else "["
-        lo_s = "-inf" if lo is None else f"{lo:g}"
-        hi_s = "inf" if hi is None else f"{hi:g}"
-        raise ValueError(f"{name} must be in {left}{lo_s}, {hi_s}], got {value!r}")
 
 
 def _check_weights(cfg) -> None:

@@ -12,8 +12,9 @@ Class ids on the wire are indices into :attr:`CostClassConfig.names`; 255 is unk
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
+
+from splatblox_ros.core.checks import check_range
 
 #: Class id of "no prompt / rule fits" in class images.
 UNKNOWN_CLASS = 255
@@ -25,9 +26,6 @@ PROMPT_SETS = ("default", "fast")
 DEVICES = ("cpu", "cuda")
 
 
-def _finite_in(name: str, value: float, lo: float, hi: float) -> None:
-    if not (isinstance(value, (int, float)) and math.isfinite(value) and lo <= value <= hi):
-        raise ValueError(f"{name} must be in [{lo}, {hi}], got {value!r}")
 
 
 def _strings(name: str, values: tuple, allow_empty: bool = False) -> None:
@@ -63,7 +61,7 @@ class CostClassConfig:
         if len(self.costs) != len(self.names):
             raise ValueError(f"costs must have one value per class ({len(self.names)}), got {len(self.costs)}")
         for c in self.costs:
-            _finite_in("costs", c, 0.0, 1.0)
+            check_range("costs", c, 0.0, 1.0)
 
     def index(self, name: str) -> int:
         """Class id of ``name`` (``UNKNOWN_CLASS`` for ``unknown``); ValueError if it is not a class."""
@@ -236,7 +234,7 @@ class ColorConfig:
             if len(values) != n:
                 raise ValueError(f"{name} must have one value per rule ({n}), got {len(values)}")
             for v in values:
-                _finite_in(name, v, lo, hi)
+                check_range(name, v, lo, hi)
         for lo_name in ("sat", "val", "exg", "texture"):
             lo, hi = getattr(self, f"{lo_name}_min"), getattr(self, f"{lo_name}_max")
             for i, (a, b) in enumerate(zip(lo, hi)):

@@ -51,6 +51,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
+from splatblox_ros.core.checks import check_range
 from splatblox_ros.core.esdf.distance import signed_distance
 from splatblox_ros.core.grid import Grid2D
 from splatblox_ros.core.traversability.ground import GroundModel
@@ -62,9 +63,6 @@ except ImportError:  # pragma: no cover - exercised only where the wheel is miss
     _edt = None
 
 
-def _check(name: str, value: float, lo: float, hi: float, unit: str = "") -> None:
-    if not (np.isfinite(value) and lo <= value <= hi):
-        raise ValueError(f"{name} must be in [{lo}, {hi}]{' ' + unit if unit else ''}, got {value}")
 
 
 @dataclass(frozen=True)
@@ -115,20 +113,20 @@ class TraversabilityConfig:
     edt_backend: str = "edt"
 
     def __post_init__(self) -> None:
-        _check("front_width", self.front_width, 1e-3, 100.0, "m")
-        _check("front_depth", self.front_depth, 1e-3, 100.0, "m")
+        check_range("front_width", self.front_width, 1e-3, 100.0, unit="m")
+        check_range("front_depth", self.front_depth, 1e-3, 100.0, unit="m")
         if not (np.isfinite(self.front_rear) and 0.0 <= self.front_rear <= 10.0):
             raise ValueError(f"front_rear must be in [0, 10] m, got {self.front_rear}")
-        _check("resolution", self.resolution, 0.01, 1.0, "m")
-        _check("height_min", self.height_min, -2.0, 2.0, "m")
-        _check("height_max", self.height_max, self.height_min, 10.0, "m")
-        _check("min_opacity", self.min_opacity, 0.0, 1.0)
-        _check("full_opacity", self.full_opacity, 1e-6, 1.0)
-        _check("d_max", self.d_max, 1e-3, 1000.0, "m")
-        _check("lethal_threshold", self.lethal_threshold, 1e-6, 1.0)
-        _check("fill_holes", self.fill_holes, 0.0, 1.0, "m")
-        _check("fill_unknown", self.fill_unknown, 0.0, 5.0, "m")
-        _check("lethal_min_size", self.lethal_min_size, 0.0, 1.0, "m")
+        check_range("resolution", self.resolution, 0.01, 1.0, unit="m")
+        check_range("height_min", self.height_min, -2.0, 2.0, unit="m")
+        check_range("height_max", self.height_max, self.height_min, 10.0, unit="m")
+        check_range("min_opacity", self.min_opacity, 0.0, 1.0)
+        check_range("full_opacity", self.full_opacity, 1e-6, 1.0)
+        check_range("d_max", self.d_max, 1e-3, 1000.0, unit="m")
+        check_range("lethal_threshold", self.lethal_threshold, 1e-6, 1.0)
+        check_range("fill_holes", self.fill_holes, 0.0, 1.0, unit="m")
+        check_range("fill_unknown", self.fill_unknown, 0.0, 5.0, unit="m")
+        check_range("lethal_min_size", self.lethal_min_size, 0.0, 1.0, unit="m")
         if self.edt_backend not in ("edt", "scipy"):
             raise ValueError(f"edt_backend must be one of ['edt', 'scipy'], got {self.edt_backend!r}")
 

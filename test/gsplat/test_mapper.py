@@ -223,14 +223,6 @@ def test_loss_ignores_invalid_pixels_and_ssim_of_identical_images_is_one():
     assert float(cost_loss(target, target, valid)[0]) == pytest.approx(0.0, abs=1e-6)
 
 
-@pytest.fixture
-def one_thread():
-    """Run on one torch thread: on a shared 2-core machine OpenMP spin-waits make 2 threads many times slower."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
-
 
 def test_optimisation_reduces_held_out_loss_and_matches_segmentation(one_thread):
     """On the synthetic scene: held-out keyframe loss falls >= 30 % from the spawned state; rendered MAE < 0.1."""

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-import torch
 
 from splatblox_ros.core.gsplat import GaussianMapper, GSplatConfig
 from splatblox_ros.core.gsplat.keyframes import CostImageResampler
@@ -52,14 +51,6 @@ def _drive_frames():
     held_out = frame(1.5, 0.2, 0.05, STAMP0_NS + 77 * 100_000_000)
     return frames, held_out
 
-
-@pytest.fixture
-def one_thread():
-    """One torch thread: on a shared 2-core machine OpenMP spin-waits make 2 threads many times slower."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
 
 
 @pytest.mark.slow

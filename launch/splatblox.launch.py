@@ -33,11 +33,11 @@ def _nodes(context):
 
 
 def _dds_profile():
-    """The large-data Fast DDS profile (docs/dds.md) for every process, unless one is chosen already."""
-    if any(os.environ.get(v) for v in ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")):
-        return []
-    xml = os.path.join(get_package_share_directory("splatblox_ros"), "config", "fastdds_large_data.xml")
-    return [SetEnvironmentVariable(v, xml) for v in ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")]
+    """The large-data Fast DDS profile (docs/dds.md) for every process, by the rule of ``ros/dds.py``."""
+    from splatblox_ros.ros.dds import PROFILE_VARS, dds_env
+
+    env = dds_env()
+    return [SetEnvironmentVariable(v, env[v]) for v in PROFILE_VARS if env.get(v) != os.environ.get(v)]
 
 
 def generate_launch_description():

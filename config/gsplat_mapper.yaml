@@ -43,6 +43,8 @@ gsplat_mapper:
     traversability.fill_holes: 0.05      # [m] unknown cells this close to observed ones take their highest cost
     traversability.fill_unknown: 0.0     # [m] cells of F still unknown this close to an observed non-lethal cell take the nearest one's cost (0: off)
     traversability.lethal_min_size: 0.0  # [m] lethal specks narrower than this take the nearest non-lethal cost (0: off; thin shells of the projected backend would go too)
+    traversability.lethal_min_height: 0.0 # [m] lethal points this low above the ground count only within lethal_support_radius of a higher lethal point (0: off)
+    traversability.lethal_support_radius: 0.3 # [m] see lethal_min_height
     traversability.edt_backend: edt      # edt (the `edt` package) | scipy
 
     # Local ground: the LiDAR ESDF core's estimator (core/esdf/ground.py), same settings as lidar_esdf

@@ -72,6 +72,7 @@ mppi_follower:
     planner.replan_rate_hz: 2.0        # [Hz] guide path replanning rate
     planner.downsample: 2              # plan on a grid this many times coarser (2: 10 cm on a 5 cm costmap)
     planner.cost_penalty: 3.0          # edge cost = length * (1 + cost_penalty * cost / 252)
+    planner.near_collision_penalty: 10.0 # added to that factor where every footprint orientation is near collision (0: centre cost only)
     planner.allow_unknown: true        # the guide path may cross unknown cells
     planner.unknown_cost: 150          # [cost 0..252] of an unknown cell for the planner
     planner.any_angle: true            # straighten the grid path by line of sight (Theta*-like)

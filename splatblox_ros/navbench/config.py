@@ -173,6 +173,9 @@ class MethodConfig:
             an observed cell take its cost (``TraversabilityConfig.fill_unknown``), [0, 5].
         gsplat_lethal_min_size: [m] lethal specks of the GSplat grid narrower than this are dropped
             (``TraversabilityConfig.lethal_min_size``), [0, 1].
+        gsplat_lethal_min_height: [m] lethal points at most this high above the ground count only next
+            to a higher lethal point (``TraversabilityConfig.lethal_min_height``; the colour segmenter
+            calls dark stones on gravel and shadows on mulch obstacle), [0, 1].
         cost_opening_px: [px] grey-scale opening of the cost image before painting
             (``MapperConfig.cost_opening_px``; removes the colour segmenter's isolated obstacle
             pixels on gravel), [0, 15].
@@ -198,6 +201,7 @@ class MethodConfig:
     front_rear: float = 1.0
     gsplat_fill_unknown: float = 1.0
     gsplat_lethal_min_size: float = 0.15
+    gsplat_lethal_min_height: float = 0.1
     cost_opening_px: int = 3
     gsplat_iterations: int = 0
     gsplat_d_max: float = 3.2
@@ -218,6 +222,7 @@ class MethodConfig:
         check_range("front_rear", self.front_rear, 0.0, 5.0, unit="m")
         check_range("gsplat_fill_unknown", self.gsplat_fill_unknown, 0.0, 5.0, unit="m")
         check_range("gsplat_lethal_min_size", self.gsplat_lethal_min_size, 0.0, 1.0, unit="m")
+        check_range("gsplat_lethal_min_height", self.gsplat_lethal_min_height, 0.0, 1.0, unit="m")
         check_range("cost_opening_px", self.cost_opening_px, 0, 15, unit="px")
         check_range("gsplat_iterations", self.gsplat_iterations, 0, 50)
         check_range("gsplat_d_max", self.gsplat_d_max, 0.1, 1000.0, unit="m")

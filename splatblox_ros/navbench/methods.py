@@ -198,7 +198,7 @@ class SplatbloxMethod(LidarEsdfMethod):
                           keyframes_per_iteration=1, update_budget_s=60.0, num_threads=0, seed=0)
         trav = TraversabilityConfig(front_width=m.front_width, front_depth=m.front_depth, front_rear=m.front_rear,
                                     resolution=m.resolution, d_max=m.gsplat_d_max, fill_unknown=m.gsplat_fill_unknown,
-                                    lethal_min_size=m.gsplat_lethal_min_size)
+                                    lethal_min_size=m.gsplat_lethal_min_size, lethal_min_height=m.gsplat_lethal_min_height)
         self.mapper = TraversabilityMapper(make_cost_volume("gsplat", gs), MapperConfig(sample_fraction=m.sample_fraction,
                                            cost_opening_px=m.cost_opening_px),
                                            trav, GroundConfig())

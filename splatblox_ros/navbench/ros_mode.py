@@ -55,6 +55,7 @@ def graph_for(method: str, cfg: BenchConfig) -> list[GraphNode]:
         f"mapper.sample_fraction:={fraction}", f"mapper.cost_opening_px:={m.cost_opening_px}",
         f"gsplat.max_iterations:={m.gsplat_iterations}", f"traversability.d_max:={m.gsplat_d_max}",
         f"traversability.fill_unknown:={m.gsplat_fill_unknown}", f"traversability.lethal_min_size:={m.gsplat_lethal_min_size}",
+        f"traversability.lethal_min_height:={m.gsplat_lethal_min_height}",
         *(f"traversability.{f}" for f in front)))
     fusion = GraphNode("esdf_fusion", (f"inflation_radius:={m.inflation_radius}", *(f"fusion.{f}" for f in front)))
     return [GraphNode("segmentation", (f"backend:={m.segmentation}",)), lidar, mapper, fusion, follower]

@@ -181,6 +181,47 @@ def test_robot_inside_an_inscribed_band_can_plan_out():
     assert r.reaches_goal
 
 
+def _wall_with_gap(gap: float) -> Grid2D:
+    """A 0.4 m thick wall across y in [-3, 3] at x = 0 with a centred gap; the ends are open."""
+    g = Grid2D.centred((0.0, 0.0), 10.0, 10.0, 0.05, fill=0, dtype=np.uint8)
+    X, Y = g.cell_centres()
+    lethal = (np.abs(X) <= 0.2) & (np.abs(Y) <= 3.0) & (np.abs(Y) >= gap / 2)
+    return scenes.costmap_from_lethal(lethal, g, GHOST.inscribed_radius)
+
+
+@pytest.mark.parametrize("penalty", [0.0, 10.0])
+def test_plan_avoids_a_gap_too_tight_for_the_footprint_in_every_orientation(penalty):
+    # 0.8 m: the Ghost's centre passes (0.4 m > its 0.27 m inscribed radius), but its 0.54 m wide
+    # footprint touches inscribed costs in every orientation, which the cost critic charges as near
+    # collision: the plan must go round the wall unless the penalty is off.
+    from splatblox_ros.core.mppi import MppiController  # noqa: PLC0415
+
+    g = _wall_with_gap(0.8)
+    ctrl = MppiController(replace_nested(MppiConfig(robot="ghost"), planner__near_collision_penalty=penalty), GHOST)
+    ctrl.set_costmap(g, 0)
+    r = ctrl.planner.plan((-2.0, 0.2), (2.0, 0.0))
+    assert r.reaches_goal
+    dense = resample_path(r.path, 0.02)
+    crossing = np.abs(dense[np.abs(dense[:, 0]) < 0.25, 1])
+    assert (crossing.min() > 3.0) if penalty else (crossing.max() < 0.4)
+
+
+def test_plan_keeps_a_gap_the_footprint_fits_through():
+    from splatblox_ros.core.mppi import MppiController  # noqa: PLC0415
+
+    ctrl = MppiController(MppiConfig(robot="ghost"), GHOST)
+    ctrl.set_costmap(_wall_with_gap(1.4), 0)  # 0.43 m each side of the 0.54 m wide body when aligned
+    r = ctrl.planner.plan((-2.0, 0.2), (2.0, 0.0))
+    dense = resample_path(r.path, 0.02)
+    assert r.reaches_goal and np.abs(dense[np.abs(dense[:, 0]) < 0.25, 1]).max() < 0.4
+
+
+def test_near_collision_mask_must_match_the_costmap():
+    pl = GuidePlanner(PlannerConfig())
+    with pytest.raises(ValueError, match="near_collision"):
+        pl.set_costmap(scenes.empty(), np.zeros((3, 3), bool))
+
+
 def test_pointer_doubling_chain_equals_walking_the_tree():
     rng = np.random.default_rng(0)
     n = 500

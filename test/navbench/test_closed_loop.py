@@ -39,10 +39,6 @@ def test_dwa_reaches_a_goal_in_open_space_of_s4_detour_corridor():
     assert 2.5 - tol - 0.05 <= r.path_length < 1.6 * 2.5 and r.time_s < 15.0  # it stops within the tolerance
 
 
-@pytest.mark.xfail(strict=True, reason="known: in S2 seed 0 ours_all freezes before two rocks on the gravel (mapped too "
-                   "large, the gap between them closes) while DWA hits a rock there: SR 0 vs 0 but FR 100 vs 0, so "
-                   "the ordering fails on S2 (docs/navbench.md 'Known problems'); strict: this xfail must be removed "
-                   "once the ordering holds")
 def test_smoke_ordering_holds(tmp_path):
     """The CI smoke run: 1 trial per short-range scenario for dwa, lidar_esdf, ours_all (45 s time
     limit); ``splatblox-navbench --smoke`` exits 1 when ours_all is worse than a baseline anywhere."""

@@ -271,3 +271,29 @@ def test_lethal_specks_narrower_than_the_size_are_dropped_and_objects_kept():
     assert trunk_cells(clean) >= 0.8 * trunk_cells(base)  # the trunk keeps (almost) all its cells
     with pytest.raises(ValueError, match="lethal_min_size"):
         TraversabilityConfig(lethal_min_size=2.0)
+
+
+def test_low_lethal_patches_need_a_raised_obstacle_next_to_them():
+    rng = np.random.default_rng(9)
+    ground = ground_points(rng, (0, 4), (-4, 4), 150_000, cost=0.5)
+    patch = cylinder_points(rng, 2.0, 1.5, 0.15, 0.03, 3_000, cost=1.0, z0=-0.01)  # dark stones: flat, "obstacle"
+    rock_top = cylinder_points(rng, 2.0, -1.5, 0.25, 0.3, 20_000, cost=1.0, z0=0.1)
+    rock_base = cylinder_points(rng, 2.0, -1.5, 0.35, 0.1, 10_000, cost=1.0)  # its widest part is low
+    xyz, cost, opac = stack(ground, patch, rock_top, rock_base)
+    off = cost_volume_esdf(xyz, cost, opac, np.eye(4), FlatGround(0.0), TraversabilityConfig())
+    on = cost_volume_esdf(xyz, cost, opac, np.eye(4), FlatGround(0.0), TraversabilityConfig(lethal_min_height=0.1))
+    q_patch, q_base = np.array([[2.0, 1.5]]), np.array([[2.0, -1.5 + 0.32]])  # the base ring, beyond the top
+    assert off.cost.sample(q_patch)[0] >= 0.9  # off (the default): the patch is an obstacle
+    assert on.cost.sample(q_patch)[0] == pytest.approx(0.5)  # on: the ground's cost under it
+    assert on.esdf.sample(q_patch)[0] > 0.5
+    assert on.cost.sample(q_base)[0] >= 0.9 and on.esdf.sample(q_base)[0] <= 0.0  # kept: raised part beside it
+
+    def rock_cells(g):
+        X, Y = g.cost.cell_centres()
+        return int(((g.cost.data >= 0.9) & (np.hypot(X - 2.0, Y + 1.5) < 0.5)).sum())
+
+    assert rock_cells(on) == rock_cells(off)
+    with pytest.raises(ValueError, match="lethal_min_height"):
+        TraversabilityConfig(lethal_min_height=-0.1)
+    with pytest.raises(ValueError, match="lethal_support_radius"):
+        TraversabilityConfig(lethal_support_radius=3.0)

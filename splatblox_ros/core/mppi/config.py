@@ -217,6 +217,9 @@ class PlannerConfig:
         downsample: plan on a grid ``downsample`` times coarser than the costmap (max-pooled
             costs, so lethal cells survive); 1 plans at full resolution.
         cost_penalty: [-] an edge costs ``length * (1 + cost_penalty * cost / 252)``.
+        near_collision_penalty: [-] added to that factor in cells where every footprint orientation
+            touches the cost critic's ``near_collision_cost`` (the critic charges ``critical_cost``
+            there); 0 plans on the centre cost alone. Needs ``cost.consider_footprint``.
         allow_unknown: whether the path may cross unknown (255) cells.
         unknown_cost: cost [0, 252] of an unknown cell when ``allow_unknown``.
         any_angle: straighten the grid path by line of sight (Theta*-like, cost-aware).
@@ -228,6 +231,7 @@ class PlannerConfig:
     replan_rate_hz: float = 2.0
     downsample: int = 2
     cost_penalty: float = 3.0
+    near_collision_penalty: float = 10.0
     allow_unknown: bool = True
     unknown_cost: int = 150
     any_angle: bool = True
@@ -238,6 +242,7 @@ class PlannerConfig:
         check_range("replan_rate_hz", self.replan_rate_hz, 0.0, 100.0, lo_open=True)
         check_range("downsample", self.downsample, 1, 16)
         check_range("cost_penalty", self.cost_penalty, 0.0)
+        check_range("near_collision_penalty", self.near_collision_penalty, 0.0, 1000.0)
         check_range("unknown_cost", self.unknown_cost, 0, 252)
         check_range("smoothing_window", self.smoothing_window, 0.0, 10.0)
         check_range("start_escape_radius", self.start_escape_radius, 0.0, 5.0)

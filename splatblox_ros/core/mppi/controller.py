@@ -150,13 +150,22 @@ class MppiController:
             raise ValueError(f"costmap must be a 2D grid of uint8 Nav2 costs, got {costmap.data.dtype} {costmap.data.shape}")
         self._costmap_grid = costmap
         self._view_stale = True  # the lookups are rebuilt lazily, once per control cycle at most
-        self.planner.set_costmap(costmap)
+        self.planner.set_costmap(costmap, self._near_collision())
         self.costmap_stamp_ns = int(stamp_ns)
 
     def refresh_costmap(self, stamp_ns: int) -> None:
         """The current costmap is still valid at ``stamp_ns`` (a static map in simulation)."""
         if self._costmap_grid is not None:
             self.costmap_stamp_ns = int(stamp_ns)
+
+    def _near_collision(self) -> np.ndarray | None:
+        """[rows, cols] bool: cells where every footprint orientation touches the cost critic's
+        near-collision cost (None without footprint checks or a planner penalty for them)."""
+        c = self.cfg.cost
+        if not (c.consider_footprint and self.cfg.planner.near_collision_penalty > 0):
+            return None
+        view = self.costmap  # built now instead of at the next cycle: the same work
+        return view.footprint_max.min(axis=0)[1:-1, 1:-1] >= c.near_collision_cost
 
     @property
     def costmap(self) -> CostmapView | None:

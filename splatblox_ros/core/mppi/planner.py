@@ -1,9 +1,12 @@
 """Cost-aware global guide path on the costmap.
 
 Dijkstra (A* with a zero heuristic) from the robot over an 8-connected grid, run by scipy's
-compiled ``csgraph.dijkstra``; an edge costs ``length * (1 + cost_penalty * cost / 252)`` with the
-cost the mean of its two cells; inscribed and lethal cells (and unknown ones unless allowed) are
-not entered. One search from the robot gives the cost to every cell, so a goal beyond the map or
+compiled ``csgraph.dijkstra``; an edge costs ``length * w`` with ``w`` the mean of its two cells'
+weights ``1 + cost_penalty * cost / 252 + near_collision_penalty * near``, where ``near`` marks the
+cells at which every orientation of the robot's footprint touches a near-collision cost (what the
+MPPI cost critic charges ``critical_cost`` for; a centre-cost planner would send a long robot into
+gaps it cannot pass without that penalty); inscribed and lethal cells (and unknown ones unless
+allowed) are not entered. One search from the robot gives the cost to every cell, so a goal beyond the map or
 unreachable is handled by ending at the reachable cell that minimises ``distance_to_goal +
 0.5 * cost_to_come`` (for a goal beyond the map border: a border cell toward it). The path is read
 from the predecessor tree by pointer doubling (vectorised), then straightened as Theta* would:
@@ -72,16 +75,23 @@ class GuidePlanner:
         self._shape = None
         self._graph = None
 
-    def set_costmap(self, costmap: Grid2D) -> None:
-        """Costmap: Grid2D of uint8 Nav2 costs."""
+    def set_costmap(self, costmap: Grid2D, near_collision: np.ndarray | None = None) -> None:
+        """Costmap: Grid2D of uint8 Nav2 costs; ``near_collision``: optional [rows, cols] bool, the
+        cells where every footprint orientation touches a near-collision cost (see the module)."""
         cfg = self.cfg
         c = costmap.data
         if c.dtype != np.uint8:
             raise ValueError(f"costmap must hold uint8 Nav2 costs, got {c.dtype}")
+        if near_collision is not None and np.shape(near_collision) != c.shape:
+            raise ValueError(f"near_collision must have the costmap's shape {c.shape}, got {np.shape(near_collision)}")
         unk = np.uint8(cfg.unknown_cost if cfg.allow_unknown else LETHAL)
         eff = np.where(c == UNKNOWN, unk, c).astype(np.uint8)
         f = cfg.downsample
         coarse = max_pool(eff, f, int(unk))
+        self._weight = 1.0 + np.float32(cfg.cost_penalty / 252.0) * coarse.ravel().astype(np.float32)
+        if near_collision is not None and cfg.near_collision_penalty > 0:
+            near = max_pool(np.asarray(near_collision, np.uint8), f, 0).ravel()
+            self._weight += np.float32(cfg.near_collision_penalty) * near
         res = costmap.resolution * f
         origin = (costmap.origin[0] + 0.5 * (f - 1) * costmap.resolution, costmap.origin[1] + 0.5 * (f - 1) * costmap.resolution)
         self.grid = Grid2D(coarse, origin, res)
@@ -103,14 +113,12 @@ class GuidePlanner:
         """CSR graph over passable cells (cost < inscribed); edge weights as the module says."""
         g = self.grid
         n = g.rows * g.cols
-        cost = g.data.ravel().astype(np.float32)
-        self._passable = cost < INSCRIBED
+        self._passable = g.data.ravel() < INSCRIBED
         valid = self._inside & self._passable[self._nbr] & self._passable[:, None]  # [N, 8]
         flat = np.flatnonzero(valid)
         src, k = np.divmod(flat, 8)
         dst = self._nbr.ravel()[flat]
-        scale = np.float32(0.5 * self.cfg.cost_penalty / 252.0)
-        w = self._step[k] * np.float32(g.resolution) * (1.0 + scale * (cost[src] + cost[dst]))
+        w = self._step[k] * np.float32(0.5 * g.resolution) * (self._weight[src] + self._weight[dst])
         indptr = np.concatenate([[0], np.cumsum(valid.sum(axis=1))]).astype(np.int64)
         self._graph = csr_matrix((w.astype(np.float64), dst, indptr), shape=(n, n))
 
@@ -203,9 +211,8 @@ class GuidePlanner:
         sampling of every candidate segment."""
         g = self.grid
         cols = g.cols
-        cost = g.data.ravel().astype(np.float32)
+        passable, weight = self._passable, self._weight
         rr, cc = np.divmod(cells, cols)
-        scale = 0.5 * self.cfg.cost_penalty / 252.0
         out = [0]
         i, n = 0, len(cells)
         n_s = 2 * lookahead + 2  # samples per segment: >= 2 per cell of the longest candidate
@@ -215,10 +222,9 @@ class GuidePlanner:
             sr = rr[i] + (rr[j, None] - rr[i]) * u[None]  # [J, S] sample rows (cells)
             sc = cc[i] + (cc[j, None] - cc[i]) * u[None]
             flat = np.rint(sr).astype(np.int64) * cols + np.rint(sc).astype(np.int64)
-            c = cost[flat]
-            free = (c < INSCRIBED).all(axis=1)
+            free = passable[flat].all(axis=1)
             seg_len = np.hypot(rr[j] - rr[i], cc[j] - cc[i]) * g.resolution  # [J]
-            seg_cost = seg_len * (1.0 + 2.0 * scale * c.mean(axis=1))
+            seg_cost = seg_len * weight[flat].mean(axis=1)
             ok = free & (seg_cost <= (dist[cells[j]] - dist[cells[i]]) * (1.0 + 1e-6) + 1e-9)
             ok[0] = True  # the next grid cell is always reachable
             i = int(j[np.flatnonzero(ok)[-1]])

@@ -8,7 +8,9 @@ Gaussian's traversability cost ``c in [0, 1]`` and opacity ``o in [0, 1]``, in `
    NaN in the output.
 2. Height band: a point counts if its height above the local ground lies in
    ``[height_min, height_max]`` (the ground itself included, canopy above the robot excluded), and
-   its opacity reaches ``min_opacity``.
+   its opacity reaches ``min_opacity``. Optionally (``lethal_min_height``) a lethal point near the
+   ground is dropped unless a raised lethal point lies beside it (a lethal-coloured patch of ground
+   is not an obstacle; an obstacle's base is).
 3. Cell cost: the opacity-weighted maximum ``max_i(w_i c_i)`` over the cell's points, with weight
    ``w_i = min(1, o_i / full_opacity)``: a point at least ``full_opacity`` opaque counts at its full
    cost, a fainter one in proportion, so a faint floater cannot make a cell lethal while a solid
@@ -94,6 +96,15 @@ class TraversabilityConfig:
             seen shell of a rigid object (the projected backend: one point layer) is dropped too, so
             it is off by default and used only with the GSplat volume (whose Gaussians give
             surfaces a thickness).
+        lethal_min_height: lethal points at most this high above the local ground count only next to
+            a raised obstacle [m], [0, 1] (0: off): such a point is dropped unless a lethal point higher
+            than this lies within ``lethal_support_radius`` of its cell. A rigid obstacle stands up
+            from the ground; a lethal-coloured patch of the ground itself (dark stones on gravel, a
+            shadow on mulch, which a colour segmenter calls obstacle) does not. The base of a real
+            obstacle keeps its cost because its raised part is next to it. Off by default: where the
+            semantics are trusted to flag ground hazards (water, a hole), keep it off.
+        lethal_support_radius: how far from a raised lethal point a low lethal point still counts [m],
+            [0, 2]; about the widest part of an obstacle below ``lethal_min_height``.
         edt_backend: "edt" (the `edt` package) or "scipy".
     """
 
@@ -110,6 +121,8 @@ class TraversabilityConfig:
     fill_holes: float = 0.05
     fill_unknown: float = 0.0
     lethal_min_size: float = 0.0
+    lethal_min_height: float = 0.0
+    lethal_support_radius: float = 0.3
     edt_backend: str = "edt"
 
     def __post_init__(self) -> None:
@@ -127,6 +140,8 @@ class TraversabilityConfig:
         check_range("fill_holes", self.fill_holes, 0.0, 1.0, unit="m")
         check_range("fill_unknown", self.fill_unknown, 0.0, 5.0, unit="m")
         check_range("lethal_min_size", self.lethal_min_size, 0.0, 1.0, unit="m")
+        check_range("lethal_min_height", self.lethal_min_height, 0.0, 1.0, unit="m")
+        check_range("lethal_support_radius", self.lethal_support_radius, 0.0, 2.0, unit="m")
         if self.edt_backend not in ("edt", "scipy"):
             raise ValueError(f"edt_backend must be one of ['edt', 'scipy'], got {self.edt_backend!r}")
 
@@ -284,6 +299,35 @@ def drop_lethal_specks(cost: np.ndarray, threshold: float, size_cells: int) -> n
     return np.where(speck & np.isfinite(filled), filled, cost).astype(np.float32)
 
 
+def supported_lethal(flat: np.ndarray, height: np.ndarray, weighted_cost: np.ndarray, shape: tuple[int, int],
+                     threshold: float, min_height: float, radius_cells: int) -> np.ndarray:
+    """[M] bool: points to keep under the rule of ``TraversabilityConfig.lethal_min_height``.
+
+    A point is dropped when its weighted cost is lethal, it lies at most ``min_height`` above the
+    ground, and no lethal point higher than ``min_height`` falls in a cell within ``radius_cells``
+    (Euclidean, centre to centre) of its own.
+
+    Args:
+        flat: [M] flat cell indices into a grid of ``shape``.
+        height: [M] height above the local ground [m].
+        weighted_cost: [M] opacity-weighted costs.
+    """
+    lethal = weighted_cost >= threshold
+    low = lethal & (height <= min_height)
+    if not low.any():
+        return np.ones(len(flat), bool)
+    raised = np.zeros(shape[0] * shape[1], bool)
+    raised[flat[lethal & ~low]] = True
+    raised = raised.reshape(shape)
+    if not raised.any():
+        return ~low
+    if radius_cells > 0:
+        near = ndimage.distance_transform_edt(~raised) <= radius_cells + 1e-6
+    else:
+        near = raised
+    return ~low | near.ravel()[flat]
+
+
 def cost_volume_esdf(xyz_odom: np.ndarray, cost: np.ndarray, opacity: np.ndarray, T_odom_base: np.ndarray,
                      ground: GroundModel, cfg: TraversabilityConfig) -> TraversabilityGrids:
     """The traversability ESDF of the front region from cost-volume points.
@@ -327,7 +371,12 @@ def cost_volume_esdf(xyz_odom: np.ndarray, cost: np.ndarray, opacity: np.ndarray
     band = (h >= cfg.height_min) & (h <= cfg.height_max)  # NaN ground or z drops the point
     flat, idx = flat[band], idx[band]
     w = opacity_weight(np.clip(opacity[idx], 0.0, 1.0), cfg.full_opacity)
-    c_cell = _cell_costs_flat(flat, np.clip(cost[idx], 0.0, 1.0) * w, grid.shape)
+    wc = np.clip(cost[idx], 0.0, 1.0) * w
+    if cfg.lethal_min_height > 0:
+        ok = supported_lethal(flat, h[band], wc, grid.shape, cfg.lethal_threshold, cfg.lethal_min_height,
+                              int(round(cfg.lethal_support_radius / res)))
+        flat, idx, wc = flat[ok], idx[ok], wc[ok]
+    c_cell = _cell_costs_flat(flat, wc, grid.shape)
     n_used = len(idx)
     c_cell = fill_holes(c_cell, int(round(cfg.fill_holes / cfg.resolution)))
     if cfg.fill_unknown > 0:  # into F only (the bounding grid's corners outside F keep their own evidence)

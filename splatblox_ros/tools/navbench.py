@@ -111,13 +111,14 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     command = "splatblox-navbench " + " ".join(sys.argv[1:] if argv is None else argv)
     progress = None if args.quiet else Progress(len(jobs), sys.stderr)
+    commit = _commit()  # what runs: taken before the trials (the tree may change while they run)
     t0 = time.monotonic()
     pairs = run_jobs(jobs, args.jobs, progress)
     wall = time.monotonic() - t0
     from splatblox_ros.navbench.publish import write_outputs  # noqa: PLC0415 - matplotlib only here
 
     meta = {
-        "command": command, "commit": _commit(), "date": _dt.datetime.now().isoformat(timespec="seconds"),
+        "command": command, "commit": commit, "date": _dt.datetime.now().isoformat(timespec="seconds"),
         "robot": args.robot, "wall_s": round(wall, 1), "jobs": args.jobs, "config": cfg,
     }
     violations = write_outputs(args.out, pairs, meta, figures=not args.no_figures, docs=args.docs)
@@ -142,7 +143,7 @@ def _ros(args, cfg: BenchConfig, argv) -> int:
     scenarios = args.scenarios or list(SHORT_RANGE)
     trials = args.trials
     args.out.mkdir(parents=True, exist_ok=True)
-    pairs, t0 = [], time.monotonic()
+    pairs, t0, commit = [], time.monotonic(), _commit()
     for sc in scenarios:
         for seed in range(args.first_seed, args.first_seed + trials):
             for m in methods:
@@ -157,7 +158,7 @@ def _ros(args, cfg: BenchConfig, argv) -> int:
                     print(f"[ros] {sc} seed {seed} {m}: in process {local.outcome} ({local.time_s:.1f} s), "
                           f"ROS {ros.outcome} ({ros.time_s:.1f} s sim, {ros.wall_s:.0f} s wall) {ros.detail}", file=sys.stderr, flush=True)
     command = "splatblox-navbench " + " ".join(sys.argv[1:] if argv is None else argv)
-    head = (f"# Node graph over DDS vs in process (`--ros`)\n\n- command: `{command}`\n- commit: `{_commit()}`\n"
+    head = (f"# Node graph over DDS vs in process (`--ros`)\n\n- command: `{command}`\n- commit: `{commit}`\n"
             f"- date: {_dt.datetime.now().isoformat(timespec='seconds')}\n- robot: {args.robot}; "
             f"{len(pairs)} trial pairs in {(time.monotonic() - t0) / 60:.1f} min wall\n\n"
             "The ROS trials run every node as its own process with the shipped YAML plus the benchmark's method "

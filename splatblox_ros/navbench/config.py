@@ -17,8 +17,6 @@ SHORT_RANGE = ("S1", "S2", "S3", "S4")
 LONG_RANGE = ("L1", "L2")
 
 
-
-
 @dataclass(frozen=True)
 class TimingConfig:
     """How often each part of the pipeline runs in simulated time, and how long its output takes.

@@ -228,10 +228,10 @@ def comparison_markdown(pairs: list[tuple[TrialResult, TrialResult]]) -> str:
              "in-process NTL | ROS NTL | ROS wall (s) |", "|---|---:|---|---|---|---:|---:|---:|---:|---:|"]
 
     def trg(r: TrialResult) -> str:
-        return f"{r.time_s:.1f}" if r.outcome == "reached" else "-"
+        return f"{r.time_s:.1f}" if r.success else "-"
 
     def ntl(r: TrialResult) -> str:
-        return f"{r.path_length / r.straight_line:.2f}" if r.outcome == "reached" and r.straight_line > 0 else "-"
+        return f"{r.ntl:.2f}" if r.success and r.straight_line > 0 else "-"
 
     for a, b in pairs:
         lines.append(f"| {a.scenario} | {a.seed} | {a.method} | {a.outcome} | {b.outcome} | {trg(a)} | {trg(b)} | "

@@ -76,6 +76,11 @@ def _commit() -> str:
         return f"unknown ({exc})"
 
 
+def _command_line(argv: list[str] | None) -> str:
+    """The command as the reports quote it."""
+    return "splatblox-navbench " + " ".join(sys.argv[1:] if argv is None else argv)
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if args.trials is None:
@@ -109,7 +114,7 @@ def main(argv: list[str] | None = None) -> int:
     if not jobs:
         print("splatblox-navbench: nothing to run for these --tables / --scenarios", file=sys.stderr)
         return 2
-    command = "splatblox-navbench " + " ".join(sys.argv[1:] if argv is None else argv)
+    command = _command_line(argv)
     progress = None if args.quiet else Progress(len(jobs), sys.stderr)
     commit = _commit()  # what runs: taken before the trials (the tree may change while they run)
     t0 = time.monotonic()
@@ -157,7 +162,7 @@ def _ros(args, cfg: BenchConfig, argv) -> int:
                 if not args.quiet:
                     print(f"[ros] {sc} seed {seed} {m}: in process {local.outcome} ({local.time_s:.1f} s), "
                           f"ROS {ros.outcome} ({ros.time_s:.1f} s sim, {ros.wall_s:.0f} s wall) {ros.detail}", file=sys.stderr, flush=True)
-    command = "splatblox-navbench " + " ".join(sys.argv[1:] if argv is None else argv)
+    command = _command_line(argv)
     head = (f"# Node graph over DDS vs in process (`--ros`)\n\n- command: `{command}`\n- commit: `{commit}`\n"
             f"- date: {_dt.datetime.now().isoformat(timespec='seconds')}\n- robot: {args.robot}; "
             f"{len(pairs)} trial pairs in {(time.monotonic() - t0) / 60:.1f} min wall\n\n"

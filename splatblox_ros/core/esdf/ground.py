@@ -55,8 +55,6 @@ from splatblox_ros.core.grid import Grid2D
 _BIG = np.float32(1e6)  # stands in for "no value" inside min-filters
 
 
-
-
 @dataclass(frozen=True)
 class GroundConfig:
     """Ground estimation parameters.

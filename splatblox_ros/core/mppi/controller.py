@@ -149,7 +149,7 @@ class MppiController:
         if costmap.data.dtype != np.uint8 or costmap.data.ndim != 2:
             raise ValueError(f"costmap must be a 2D grid of uint8 Nav2 costs, got {costmap.data.dtype} {costmap.data.shape}")
         self._costmap_grid = costmap
-        self._view_stale = True  # the lookups are rebuilt lazily, once per control cycle at most
+        self._view_stale = True  # the lookups are rebuilt lazily (now, when the planner needs them)
         self.planner.set_costmap(costmap, self._near_collision())
         self.costmap_stamp_ns = int(stamp_ns)
 
@@ -164,8 +164,7 @@ class MppiController:
         c = self.cfg.cost
         if not (c.consider_footprint and self.cfg.planner.near_collision_penalty > 0):
             return None
-        view = self.costmap  # built now instead of at the next cycle: the same work
-        return view.footprint_max.min(axis=0)[1:-1, 1:-1] >= c.near_collision_cost
+        return self.costmap.lowest_footprint_cost() >= c.near_collision_cost  # the view the cycle uses
 
     @property
     def costmap(self) -> CostmapView | None:

@@ -102,6 +102,13 @@ class CostmapView:
         d = np.linalg.norm(poly[:, None, :] - neg[None, :, :], axis=2)
         return bool(np.all(d.min(axis=1) < 1e-9))
 
+    def lowest_footprint_cost(self) -> np.ndarray:
+        """[rows, cols] uint8: per cell, the lowest over the yaw bins of the maximum cost under the
+        footprint (what the robot touches there in its best orientation). Needs yaw bins."""
+        if self._fp_flat is None:
+            raise ValueError("lowest_footprint_cost needs footprint yaw bins (yaw_bins > 0)")
+        return self.footprint_max.min(axis=0)[1:-1, 1:-1]
+
     def flat_index(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """Flat indices into the padded maps for points (x, y) [any shape, m]; off-map points land
         on the unknown ring."""

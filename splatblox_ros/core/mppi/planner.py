@@ -9,8 +9,8 @@ gaps it cannot pass without that penalty); inscribed and lethal cells (and unkno
 allowed) are not entered. One search from the robot gives the cost to every cell, so a goal
 beyond the map or unreachable is handled by ending at the reachable cell that minimises
 ``distance_to_goal + 0.5 * cost_to_come`` (for a goal beyond the map border: a border cell toward
-it). The path is read
-from the predecessor tree by pointer doubling (vectorised), then straightened as Theta* would:
+it). The path is read from the predecessor tree by pointer doubling (vectorised), then
+straightened as Theta* would:
 from each vertex, jump to the furthest later path cell in line of sight whose straight segment
 costs no more than the grid path it replaces (all candidates checked at once), which removes the
 8-connected grid's zig-zag (up to 8 % extra length) without cutting through costlier cells.

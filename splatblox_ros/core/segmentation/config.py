@@ -26,8 +26,6 @@ PROMPT_SETS = ("default", "fast")
 DEVICES = ("cpu", "cuda")
 
 
-
-
 def _strings(name: str, values: tuple, allow_empty: bool = False) -> None:
     if not isinstance(values, tuple) or not all(isinstance(v, str) for v in values):
         raise ValueError(f"{name} must be a list of strings, got {values!r}")

@@ -65,8 +65,6 @@ except ImportError:  # pragma: no cover - exercised only where the wheel is miss
     _edt = None
 
 
-
-
 @dataclass(frozen=True)
 class TraversabilityConfig:
     """Settings of the cost-volume ESDF.
@@ -128,8 +126,7 @@ class TraversabilityConfig:
     def __post_init__(self) -> None:
         check_range("front_width", self.front_width, 1e-3, 100.0, unit="m")
         check_range("front_depth", self.front_depth, 1e-3, 100.0, unit="m")
-        if not (np.isfinite(self.front_rear) and 0.0 <= self.front_rear <= 10.0):
-            raise ValueError(f"front_rear must be in [0, 10] m, got {self.front_rear}")
+        check_range("front_rear", self.front_rear, 0.0, 10.0, unit="m")
         check_range("resolution", self.resolution, 0.01, 1.0, unit="m")
         check_range("height_min", self.height_min, -2.0, 2.0, unit="m")
         check_range("height_max", self.height_max, self.height_min, 10.0, unit="m")

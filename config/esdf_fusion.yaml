@@ -10,6 +10,7 @@ esdf_fusion:
     fusion.front_depth: 4.0            # [m] front region F depth ahead of base_link
     fusion.front_rear: 1.0             # [m] F behind base_link (same as the mapper's; 0: the paper's region; 1 m covers the footprint)
     fusion.max_gsplat_age: 1.5         # [s] older GSplat ESDFs are ignored (LiDAR fallback, in /diagnostics)
+    fusion.max_gsplat_lead: 0.5        # [s] a GSplat ESDF this much newer than the LiDAR ESDF is from before a clock jump: ignored too
     pending_timeout_s: 0.5             # [s] how long a LiDAR ESDF newer than the odometry waits for its pose
     inflation_radius: 0.8              # [m] Nav2 inflation radius (the paper: 0.8 m for every method)
     cost_scaling_factor: 3.0           # [1/m] Nav2 exponential decay

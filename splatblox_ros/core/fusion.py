@@ -34,6 +34,9 @@ class FusionConfig:
         foliage the robot is pushing through stay out of its footprint check).
     max_gsplat_age: a GSplat ESDF older than this (relative to the LiDAR ESDF it is fused with)
         is ignored and the LiDAR ESDF used everywhere [s], (0, 60].
+    max_gsplat_lead: a GSplat ESDF stamped more than this *after* the LiDAR ESDF is ignored too [s],
+        [0, 60]: both are stamped with their scan, so a GSplat ESDF from the future is one from
+        before a clock jump (a looped bag, a restarted simulator), never a newer map.
     """
 
     window_size: float = 20.0
@@ -42,11 +45,13 @@ class FusionConfig:
     front_depth: float = 4.0
     front_rear: float = 1.0
     max_gsplat_age: float = 1.5
+    max_gsplat_lead: float = 0.5
 
     def __post_init__(self) -> None:
         check_range("window_size", self.window_size, 1.0, 200.0, lo_open=True, unit="m")
         check_range("resolution", self.resolution, 0.01, 1.0, lo_open=True, unit="m")
         check_range("max_gsplat_age", self.max_gsplat_age, 0.0, 60.0, lo_open=True, unit="s")
+        check_range("max_gsplat_lead", self.max_gsplat_lead, 0.0, 60.0, unit="s")
         FrontRegion(self.front_width, self.front_depth, self.front_rear)  # validates width, depth and rear
 
     @property
@@ -85,6 +90,23 @@ def resample(src: Grid2D, dst: Grid2D) -> np.ndarray:
     return src.sample(np.stack([X.ravel(), Y.ravel()], axis=1)).reshape(dst.shape).astype(np.float32)
 
 
+def gsplat_stale_reason(lidar_stamp_ns: int, have_gsplat: bool, gsplat_stamp_ns: int | None, cfg: FusionConfig) -> str:
+    """Why a GSplat ESDF stamped ``gsplat_stamp_ns`` must not be fused with the LiDAR ESDF at
+    ``lidar_stamp_ns`` ("" when it may): missing, older than ``max_gsplat_age`` or newer by more than
+    ``max_gsplat_lead`` (from before a clock jump)."""
+    if not have_gsplat:
+        return "no GSplat ESDF received"
+    if gsplat_stamp_ns is None:
+        return ""
+    age_ns = lidar_stamp_ns - gsplat_stamp_ns
+    if age_ns > cfg.max_gsplat_age * 1e9:
+        return f"GSplat ESDF is {age_ns / 1e9:.2f} s old (max_gsplat_age {cfg.max_gsplat_age} s)"
+    if -age_ns > cfg.max_gsplat_lead * 1e9:
+        return (f"GSplat ESDF is {-age_ns / 1e9:.2f} s newer than the LiDAR ESDF (max_gsplat_lead "
+                f"{cfg.max_gsplat_lead} s): from before a clock jump, stale")
+    return ""
+
+
 def fuse(
     lidar: Grid2D,
     lidar_stamp_ns: int,
@@ -97,11 +119,7 @@ def fuse(
     out = Grid2D.centred(T_odom_base[:2, 3], cfg.window_size, cfg.window_size, cfg.resolution, z=lidar.z)
     d_lidar = resample(lidar, out)
     front = cfg.region.grid_mask(out, T_odom_base)
-    reason = ""
-    if gsplat is None:
-        reason = "no GSplat ESDF received"
-    elif gsplat_stamp_ns is not None and (lidar_stamp_ns - gsplat_stamp_ns) > cfg.max_gsplat_age * 1e9:
-        reason = f"GSplat ESDF is {(lidar_stamp_ns - gsplat_stamp_ns) / 1e9:.2f} s old (max_gsplat_age {cfg.max_gsplat_age} s)"
+    reason = gsplat_stale_reason(lidar_stamp_ns, gsplat is not None, gsplat_stamp_ns, cfg)
     if reason:
         d_gs = np.full(out.shape, np.nan, np.float32)
     else:

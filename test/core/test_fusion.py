@@ -111,3 +111,22 @@ def test_a_rear_extension_keeps_the_gsplat_decision_under_the_footprint():
         assert (float(res.esdf.sample(np.array([[-0.3, 0.0]]))[0]) > 0) == free
     with pytest.raises(ValueError, match="rear"):
         FusionConfig(front_rear=-1.0)
+
+
+def test_a_gsplat_esdf_from_the_future_is_stale():
+    # issue #20: after a bag loop (clock back) the GSplat ESDF of the previous loop has a negative age;
+    # it was fused as fresh for over 60 s. Beyond max_gsplat_lead it is stale; a small lead is not.
+    cfg = FusionConfig(max_gsplat_age=1.5, max_gsplat_lead=0.5)
+    T = pose2d(0.0, 0.0, 0.0)
+    lidar = _lidar_with([(2.0, 0.0, 0.5)])  # LiDAR: grass ahead is an obstacle
+    gs = _gsplat_front(T, [], cfg)  # GSplat: all free in front
+    s = lambda res: float(res.esdf.sample(np.array([[2.0, 0.0]]))[0])  # noqa: E731
+    future = fuse(lidar, 5_000_000_000, gs, 8_100_000_000, T, cfg)  # 3.1 s "from the future"
+    assert not future.gsplat_used and "newer than the LiDAR ESDF" in future.reason and "clock jump" in future.reason
+    assert s(future) <= 0  # LiDAR decides: the old loop's free grass is not reused
+    lead = fuse(lidar, 5_000_000_000, gs, 5_300_000_000, T, cfg)  # 0.3 s lead: within tolerance
+    assert lead.gsplat_used and lead.reason == "" and s(lead) > 0
+    edge = fuse(lidar, 5_000_000_000, gs, 5_600_000_000, T, cfg)
+    assert not edge.gsplat_used
+    with pytest.raises(ValueError, match="max_gsplat_lead"):
+        FusionConfig(max_gsplat_lead=-0.1)

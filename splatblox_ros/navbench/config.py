@@ -89,9 +89,14 @@ class TrialConfig:
     Attributes:
         goal_tolerance: [m] the robot's centre this close to the final goal = reached.
         waypoint_tolerance: [m] an intermediate waypoint counts as visited this close.
-        freeze_time_s: [s] stuck or oscillating this long = frozen (the paper's 10 s): the best
-            distance to the final goal has not shrunk by ``freeze_progress`` for this long.
-        freeze_progress: [m] see above.
+        freeze_time_s: [s] stuck or oscillating this long = frozen (the paper's 10 s), judged on the
+            robot's own motion, not on the distance to the goal (``metrics.FreezeMonitor``; a detour is
+            not a freeze).
+        stuck_radius: [m] stuck = every position of the window within this of its first one (standing,
+            creeping slower than stuck_radius / freeze_time_s, turning in place), [0.05, 5].
+        oscillation_ratio: oscillating = the path travelled in the window is at least this times the
+            diameter of the region it stayed in (3: 1.5 round trips; a dead end and back is about 2),
+            (1, 100].
         time_limit_s: [s] a trial ends unreached after ``time_limit_s`` + ``time_per_metre`` *
             straight-line distance (a timeout that is not a freeze is a failure, not a freeze).
         time_per_metre: [s/m] see above.
@@ -102,7 +107,8 @@ class TrialConfig:
     goal_tolerance: float = 0.5
     waypoint_tolerance: float = 1.0
     freeze_time_s: float = 10.0
-    freeze_progress: float = 0.5
+    stuck_radius: float = 0.5
+    oscillation_ratio: float = 3.0
     time_limit_s: float = 30.0
     time_per_metre: float = 4.0
     stop_on_collision: bool = True
@@ -111,7 +117,8 @@ class TrialConfig:
         check_range("goal_tolerance", self.goal_tolerance, 0.05, 5.0, unit="m")
         check_range("waypoint_tolerance", self.waypoint_tolerance, 0.05, 10.0, unit="m")
         check_range("freeze_time_s", self.freeze_time_s, 0.5, 600.0, unit="s")
-        check_range("freeze_progress", self.freeze_progress, 0.01, 10.0, unit="m")
+        check_range("stuck_radius", self.stuck_radius, 0.05, 5.0, unit="m")
+        check_range("oscillation_ratio", self.oscillation_ratio, 1.0, 100.0, lo_open=True)
         check_range("time_limit_s", self.time_limit_s, 1.0, 10000.0, unit="s")
         check_range("time_per_metre", self.time_per_metre, 0.0, 100.0, unit="s/m")
 

@@ -1,8 +1,9 @@
 """Trial outcomes and the paper's metrics.
 
 - **SR** (success rate, %): the robot reached the goal without touching a rigid object.
-- **FR** (freezing rate, %): the robot got stuck or oscillated for more than 10 s (no progress
-  toward the goal for ``freeze_time_s``; method-independent, judged from the true trajectory).
+- **FR** (freezing rate, %): the robot got stuck or oscillated for more than 10 s
+  (:class:`FreezeMonitor`, judged from the true trajectory, the same for every method), or the
+  follower itself declared the mission failed. A detour is not a freeze.
 - **NTL** (normalised trajectory length): path length over the straight-line start-goal distance,
   successful trials only.
 - **TRG** (time to reach the goal, s): successful trials only.
@@ -11,6 +12,7 @@
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
@@ -19,20 +21,71 @@ OUTCOMES = ("reached", "collision", "frozen", "timeout", "error")
 
 
 class FreezeMonitor:
-    """Frozen when the best distance to the goal has not shrunk by ``progress`` metres for
-    ``window_s`` seconds (stuck in place, or oscillating without getting closer)."""
+    """Frozen = stuck or oscillating for ``window_s`` (the paper's 10 s), judged on the true trajectory.
 
-    def __init__(self, window_s: float, progress: float) -> None:
+    Only the robot's own motion counts, not the distance to the goal, so a detour that leads away
+    from the goal is not a freeze:
+
+    - **stuck**: every position of the last ``window_s`` lies within ``stuck_radius`` of the
+      window's first position (standing still, creeping, or turning in place back and forth: the
+      reason says which, from the heading travelled);
+    - **oscillating**: the path travelled in the window is at least ``oscillation_ratio`` times the
+      diameter of the region it stayed in (back and forth, or circling, without net travel along
+      its own path: 1.5 round trips or more at the default 3). A straight or curved detour has a
+      ratio near 1; driving into a dead end and back out, about 2.
+
+    ``update`` returns the reason ("" while not frozen). Positions are kept every ``sample_period_s``
+    (the path length uses every update).
+    """
+
+    def __init__(self, window_s: float, stuck_radius: float, oscillation_ratio: float,
+                 sample_period_s: float = 0.1) -> None:
+        if window_s <= 0 or stuck_radius <= 0 or oscillation_ratio <= 1 or sample_period_s <= 0:
+            raise ValueError("FreezeMonitor needs window_s > 0, stuck_radius > 0, oscillation_ratio > 1, "
+                             f"sample_period_s > 0; got {window_s}, {stuck_radius}, {oscillation_ratio}, {sample_period_s}")
         self.window_ns = int(round(window_s * 1e9))
-        self.progress = progress
-        self._best = math.inf
-        self._t_best: int | None = None
+        self.stuck_radius = stuck_radius
+        self.ratio = oscillation_ratio
+        self.sample_ns = int(round(sample_period_s * 1e9))
+        self._samples: deque[tuple[int, float, float, float, float]] = deque()  # (t, x, y, path s, heading travel)
+        self._last: tuple[int, float, float, float | None] | None = None
+        self._s = 0.0
+        self._turn = 0.0
 
-    def update(self, now_ns: int, dist_to_goal: float) -> bool:
-        if self._t_best is None or dist_to_goal <= self._best - self.progress:
-            self._best, self._t_best = dist_to_goal, now_ns
-            return False
-        return now_ns - self._t_best > self.window_ns
+    def update(self, now_ns: int, x: float, y: float, yaw: float | None = None) -> str:
+        """Add the true pose at ``now_ns``; the freeze reason, or "" while the robot is not frozen."""
+        if self._last is not None:
+            _, lx, ly, lyaw = self._last
+            self._s += math.hypot(x - lx, y - ly)
+            if yaw is not None and lyaw is not None:
+                self._turn += abs(math.remainder(yaw - lyaw, math.tau))
+        self._last = (now_ns, x, y, yaw)
+        if not self._samples or now_ns - self._samples[-1][0] >= self.sample_ns:
+            self._samples.append((now_ns, x, y, self._s, self._turn))
+        # keep exactly one sample at or before the window's start
+        while len(self._samples) >= 2 and self._samples[1][0] <= now_ns - self.window_ns:
+            self._samples.popleft()
+        t0, x0, y0, s0, turn0 = self._samples[0]
+        if now_ns - t0 < self.window_ns:
+            return ""
+        pts = np.array([(sx, sy) for _, sx, sy, _, _ in self._samples] + [(x, y)])
+        r_first = float(np.max(np.hypot(pts[:, 0] - x0, pts[:, 1] - y0)))
+        secs = (now_ns - t0) / 1e9
+        if r_first <= self.stuck_radius:
+            turned = self._turn - turn0
+            if turned > math.pi / 2:
+                return (f"turning in place: {turned:.1f} rad of heading change within {self.stuck_radius:g} m of "
+                        f"({x0:.2f}, {y0:.2f}) for {secs:.0f} s")
+            return f"stuck: within {self.stuck_radius:g} m of ({x0:.2f}, {y0:.2f}) for {secs:.0f} s"
+        path = self._s - s0
+        if path < self.ratio * r_first:  # the diameter is at least r_first: the ratio cannot be reached
+            return ""
+        d = pts[:, None, :] - pts[None, :, :]
+        diameter = float(np.sqrt(np.max(np.einsum("ijk,ijk->ij", d, d))))
+        if path >= self.ratio * diameter:
+            return (f"oscillating: {path:.1f} m of travel within a region {diameter:.2f} m across near "
+                    f"({x0:.2f}, {y0:.2f}) for {secs:.0f} s")
+        return ""
 
 
 @dataclass

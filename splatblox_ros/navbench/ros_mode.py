@@ -14,6 +14,7 @@ Methods: ``lidar_esdf`` (LiDAR ESDF -> its costmap -> follower) and ``ours_means
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 from dataclasses import dataclass
@@ -84,7 +85,7 @@ class _Monitor:
         from splatblox_ros.ros.qos import GOAL_QOS, MAP_QOS, ODOMETRY_QOS  # noqa: PLC0415
 
         self.lock = threading.Lock()
-        self.poses: list[tuple[int, float, float]] = []  # (stamp ns, x, y)
+        self.poses: list[tuple[int, float, float, float]] = []  # (stamp ns, x, y, yaw)
         self.collisions = 0
         self.follower_state = ""
         self.node = Node("navbench_ros_judge", context=context)
@@ -104,9 +105,10 @@ class _Monitor:
     def _on_odom(self, msg) -> None:
         from splatblox_ros.convert.time import stamp_to_ns  # noqa: PLC0415
 
-        p = msg.pose.pose.position
+        p, q = msg.pose.pose.position, msg.pose.pose.orientation
+        yaw = math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
         with self.lock:
-            self.poses.append((stamp_to_ns(msg.header.stamp), float(p.x), float(p.y)))
+            self.poses.append((stamp_to_ns(msg.header.stamp), float(p.x), float(p.y), yaw))
 
     def _on_diag(self, msg) -> None:
         for st in msg.status:
@@ -174,7 +176,7 @@ def run_ros_trial(scenario: str, seed: int, method: str, cfg: BenchConfig, log_d
         sim = GraphNode("sim", (f"scenario:={scenario}", f"seed:={seed}", f"lidar_columns:={tm.lidar_columns}",
                                 f"lidar_rate_hz:={tm.lidar_rate_hz}", f"camera_rate_hz:={tm.camera_rate_hz}"))
         graph.start("sim", _command(sim, robot.name))
-        freeze = FreezeMonitor(tr.freeze_time_s, tr.freeze_progress)
+        freeze = FreezeMonitor(tr.freeze_time_s, tr.stuck_radius, tr.oscillation_ratio)
         t0_ns, length, seen, prev = None, 0.0, 0, start
         last_pose_wall = time.monotonic()
         while True:
@@ -193,10 +195,12 @@ def run_ros_trial(scenario: str, seed: int, method: str, cfg: BenchConfig, log_d
             if t0_ns is None:  # the sim runs and the follower has odometry: the mission starts
                 judge.send_waypoints(sc.waypoints, new[0][0])
                 t0_ns = new[0][0]
-            for stamp, x, y in new:
+            why = ""
+            for stamp, x, y, yaw in new:
                 xy = np.array([x, y])
                 length += float(np.hypot(*(xy - prev)))
                 prev, t_end_ns = xy, stamp - t0_ns
+                why = why or freeze.update(stamp, x, y, yaw)
             d_goal = float(np.hypot(*(goal - prev)))
             if collisions > 0:
                 outcome, detail = "collision", f"the sim counted a rigid contact near ({prev[0]:.2f}, {prev[1]:.2f})"
@@ -207,13 +211,13 @@ def run_ros_trial(scenario: str, seed: int, method: str, cfg: BenchConfig, log_d
             if judge.follower_state.startswith("failed"):
                 outcome, detail = "frozen", f"follower: {judge.follower_state}"
                 break
-            if freeze.update(t0_ns + t_end_ns, d_goal):
-                outcome, detail = "frozen", f"no progress for {tr.freeze_time_s:.0f} s at ({prev[0]:.2f}, {prev[1]:.2f})"
+            if why:
+                outcome, detail = "frozen", why
                 break
             if t_end_ns > limit_ns:
                 break
         with judge.lock:
-            traj = np.array([((s - t0_ns) / NS, x, y) for s, x, y in judge.poses[::5]]) if judge.poses else np.zeros((0, 3))
+            traj = np.array([((s - t0_ns) / NS, x, y) for s, x, y, _ in judge.poses[::5]]) if judge.poses else np.zeros((0, 3))
     finally:
         graph.stop()
         judge.close()

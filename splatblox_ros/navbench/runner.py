@@ -68,7 +68,7 @@ def run_trial(trial: Trial, keep_every: int = 5, observer=None) -> TrialResult:
     start = np.asarray(sc.start[:2], np.float64)
     straight = float(np.hypot(*(goal - start)))
     limit_ns = int(tr.time_limit(straight) * NS)
-    freeze = FreezeMonitor(tr.freeze_time_s, tr.freeze_progress)
+    freeze = FreezeMonitor(tr.freeze_time_s, tr.stuck_radius, tr.oscillation_ratio)
     now = START_NS
     method.start(sc.waypoints, now)
     poses = [(0.0, *start)]
@@ -113,8 +113,9 @@ def run_trial(trial: Trial, keep_every: int = 5, observer=None) -> TrialResult:
         if method.failed_reason:
             outcome, detail = "frozen", method.failed_reason
             break
-        if freeze.update(now, d_goal):
-            outcome, detail = "frozen", f"no progress for {tr.freeze_time_s:.0f} s at ({xy[0]:.2f}, {xy[1]:.2f})"
+        why = freeze.update(now, float(xy[0]), float(xy[1]), float(world.state.yaw))
+        if why:
+            outcome, detail = "frozen", why
             break
     xy = np.array([world.state.x, world.state.y])
     if tuple(poses[-1][1:]) != tuple(xy):

@@ -63,18 +63,67 @@ def test_measured_stage_uses_wall_time():
     assert st.stats.wall_ms[0] >= 25
 
 
-def test_freeze_monitor_stuck_and_progress():
-    f = FreezeMonitor(10.0, 0.5)
-    t = 0
-    for _ in range(50):  # closing in 0.1 m every second: never frozen
-        assert not f.update(t, 20.0 - t / NS * 0.1 * 10)
-        t += NS
-    f = FreezeMonitor(10.0, 0.5)
-    frozen_at = None
-    for k in range(30):  # oscillating around 5 m from the goal
-        if f.update(k * NS, 5.0 + 0.3 * math.sin(k)) and frozen_at is None:
-            frozen_at = k
-    assert frozen_at == 11
+def _first_freeze(traj, window_s=10.0, stuck_radius=0.5, ratio=3.0, rate_hz=20.0):
+    """Feed a synthetic true trajectory ``traj(t) -> (x, y, yaw)`` at ``rate_hz`` for 40 s; the
+    (time, reason) of the first freeze, or (None, "")."""
+    f = FreezeMonitor(window_s, stuck_radius, ratio)
+    for k in range(int(40 * rate_hz) + 1):
+        t = k / rate_hz
+        why = f.update(int(round(t * NS)), *traj(t))
+        if why:
+            return t, why
+    return None, ""
+
+
+def test_freeze_monitor_a_detour_away_from_the_goal_is_not_a_freeze():
+    # goal at (+20, 0): drive 12 s away from it (-x), 10 s sideways, then toward it, at 0.8 m/s
+    def detour(t):
+        if t < 12:
+            return -0.8 * t, 0.0, math.pi
+        if t < 22:
+            return -9.6, 0.8 * (t - 12), math.pi / 2
+        return -9.6 + 0.8 * (t - 22), 8.0, 0.0
+
+    assert _first_freeze(detour) == (None, "")
+    # into a dead end (4 m) and back out past the start: about twice the region's diameter, not a freeze
+    dead_end = lambda t: (0.8 * t if t < 5 else 8.0 - 0.8 * t, 0.0, 0.0)  # noqa: E731
+    assert _first_freeze(dead_end) == (None, "")
+    # slow but steady progress (0.1 m/s through dense grass): 1 m per window, not stuck
+    assert _first_freeze(lambda t: (0.1 * t, 0.0, 0.0)) == (None, "")
+
+
+def test_freeze_monitor_stuck_is_frozen_after_the_window_not_before():
+    rng = np.random.default_rng(0)
+    t, why = _first_freeze(lambda t: (3.0 + 0.05 * rng.standard_normal(), -1.0 + 0.05 * rng.standard_normal(), 0.2))
+    assert t is not None and 10.0 <= t <= 10.2 and why.startswith("stuck"), (t, why)
+    # creeping 0.4 m in 10 s (slower than the 0.5 m stuck radius per window): still stuck
+    t, why = _first_freeze(lambda t: (0.04 * t, 0.0, 0.0))
+    assert t is not None and why.startswith("stuck")
+    # driving 8 s then stopping: frozen 10 s after it stopped, not 10 s after the start
+    t, why = _first_freeze(lambda t: (min(t, 8.0), 0.0, 0.0))
+    assert t is not None and 17.5 <= t <= 18.3 and why.startswith("stuck"), (t, why)
+
+
+@pytest.mark.parametrize("span", [1.0, 3.0])
+def test_freeze_monitor_oscillation_between_two_points_is_frozen(span):
+    # back and forth between two points `span` m apart at 0.5 / 1 m/s (triangle wave)
+    v = 0.5 if span == 1.0 else 1.0
+    period = 2 * span / v
+
+    def osc(t):
+        ph = (t % period) / period
+        x = span * (2 * ph if ph < 0.5 else 2 - 2 * ph)
+        return x, 2.0, 0.0 if ph < 0.5 else math.pi
+
+    t, why = _first_freeze(osc)
+    assert t is not None and 10.0 <= t <= 10.2 and why.startswith("oscillating"), (t, why)
+
+
+def test_freeze_monitor_turning_in_place_back_and_forth_is_frozen():
+    t, why = _first_freeze(lambda t: (1.0, 1.0, 1.2 * math.sin(0.8 * t)))
+    assert t is not None and 10.0 <= t <= 10.2 and why.startswith("turning in place"), (t, why)
+    with pytest.raises(ValueError, match="oscillation_ratio"):
+        FreezeMonitor(10.0, 0.5, 1.0)
 
 
 def _res(sc, m, outcome, t=20.0, length=15.0, variant=""):
@@ -134,6 +183,7 @@ def test_corruption_blur_touches_only_boundary_pixels():
     (TimingConfig, {"lidar_rate_hz": 7.0}, "lidar_rate_hz"),
     (TimingConfig, {"lidar_columns": 100}, "lidar_columns"),
     (TrialConfig, {"freeze_time_s": 0.0}, "freeze_time_s"),
+    (TrialConfig, {"oscillation_ratio": 1.0}, "oscillation_ratio"),
     (MethodConfig, {"sample_fraction": 1.5}, "sample_fraction"),
     (MethodConfig, {"front_depth": 0.1}, "front_depth"),
     (MethodConfig, {"segmentation": "gan"}, "segmentation"),

@@ -8,6 +8,7 @@ gsplat_mapper:
     odometry_pose_frame: base            # base | lidar: whose pose the odometry reports
     tf_window_s: 10.0                    # [s] odometry history kept for per-stamp poses
     tf_tolerance_s: 0.06                 # [s] how far a pose lookup may reach past the newest odometry
+    odometry_timeout_s: 1.0              # [s] no odometry for this long (wall time): "odometry lost" in /diagnostics
     cost_cloud_max_points: 200000        # [count] most points per gsplat/cost_cloud message (strided)
     camera_timeout_s: 2.0                # [s] no cost image for this long -> /diagnostics warns
     pose_wait_s: 0.5                     # [s] a pair waits this long for odometry at its stamps, then drops
@@ -43,8 +44,8 @@ gsplat_mapper:
     traversability.fill_holes: 0.05      # [m] unknown cells this close to observed ones take their highest cost
     traversability.fill_unknown: 0.0     # [m] cells of F still unknown this close to an observed non-lethal cell take the nearest one's cost (0: off)
     traversability.lethal_min_size: 0.0  # [m] lethal specks narrower than this take the nearest non-lethal cost (0: off; thin shells of the projected backend would go too)
-    traversability.lethal_min_height: 0.0 # [m] lethal points this low above the ground count only within lethal_support_radius of a higher lethal point (0: off)
-    traversability.lethal_support_radius: 0.3 # [m] see lethal_min_height
+    traversability.lethal_min_height: 0.1 # [m] lethal points this low above the ground count only within lethal_support_radius of a higher lethal point: ground-level "obstacle" pixels alone never make a lethal cell (0: off)
+    traversability.lethal_support_radius: 0.3 # [m] how far from a higher lethal point a low one still counts (an obstacle's base)
     traversability.edt_backend: edt      # edt (the `edt` package) | scipy
 
     # Local ground: the LiDAR ESDF core's estimator (core/esdf/ground.py), same settings as lidar_esdf

@@ -280,10 +280,10 @@ def test_low_lethal_patches_need_a_raised_obstacle_next_to_them():
     rock_top = cylinder_points(rng, 2.0, -1.5, 0.25, 0.3, 20_000, cost=1.0, z0=0.1)
     rock_base = cylinder_points(rng, 2.0, -1.5, 0.35, 0.1, 10_000, cost=1.0)  # its widest part is low
     xyz, cost, opac = stack(ground, patch, rock_top, rock_base)
-    off = cost_volume_esdf(xyz, cost, opac, np.eye(4), FlatGround(0.0), TraversabilityConfig())
+    off = cost_volume_esdf(xyz, cost, opac, np.eye(4), FlatGround(0.0), TraversabilityConfig(lethal_min_height=0.0))
     on = cost_volume_esdf(xyz, cost, opac, np.eye(4), FlatGround(0.0), TraversabilityConfig(lethal_min_height=0.1))
     q_patch, q_base = np.array([[2.0, 1.5]]), np.array([[2.0, -1.5 + 0.32]])  # the base ring, beyond the top
-    assert off.cost.sample(q_patch)[0] >= 0.9  # off (the default): the patch is an obstacle
+    assert off.cost.sample(q_patch)[0] >= 0.9  # off: the patch is an obstacle
     assert on.cost.sample(q_patch)[0] == pytest.approx(0.5)  # on: the ground's cost under it
     assert on.esdf.sample(q_patch)[0] > 0.5
     assert on.cost.sample(q_base)[0] >= 0.9 and on.esdf.sample(q_base)[0] <= 0.0  # kept: raised part beside it
@@ -297,3 +297,42 @@ def test_low_lethal_patches_need_a_raised_obstacle_next_to_them():
         TraversabilityConfig(lethal_min_height=-0.1)
     with pytest.raises(ValueError, match="lethal_support_radius"):
         TraversabilityConfig(lethal_support_radius=3.0)
+
+
+def box_points(rng, lo, hi, n, cost=1.0, opacity=0.95):
+    """[n] points uniformly in the axis-aligned box ``lo``..``hi`` (a solid: its surface and inside)."""
+    xyz = rng.uniform(lo, hi, (n, 3))
+    return xyz, np.full(n, cost), np.full(n, opacity)
+
+
+def log_points(rng, x, y_range, radius, n, cost=1.0):
+    """A log lying across the path: the upper half of a cylinder along y, axis ``radius`` above the ground."""
+    a = rng.uniform(0.0, np.pi, n)
+    r = radius * np.sqrt(rng.uniform(0, 1, n))
+    return (np.stack([x + r * np.cos(a), rng.uniform(*y_range, n), radius + r * np.sin(a)], 1), np.full(n, cost),
+            np.full(n, 0.95))
+
+
+def test_shipped_default_low_rigid_objects_stay_lethal_a_flat_obstacle_patch_does_not():
+    # issue #19: the shipped rule (lethal_min_height 0.1 m, support 0.3 m). A kerb 0.15 m high and a
+    # log 0.24 m thick stand up from the ground: lethal along their whole length. A flat patch the
+    # segmenter calls "obstacle" (dark asphalt, a shadow) is not, and takes the ground's cost.
+    cfg = TraversabilityConfig()
+    assert cfg.lethal_min_height == pytest.approx(0.1) and cfg.lethal_support_radius == pytest.approx(0.3)
+    rng = np.random.default_rng(19)
+    ground = ground_points(rng, (0, 4), (-4, 4), 150_000, cost=0.25)
+    kerb = box_points(rng, (1.0, -3.5, -0.01), (1.15, -1.0, 0.15), 6_000)
+    log = log_points(rng, 3.0, (-3.5, -1.0), 0.12, 8_000)
+    patch = box_points(rng, (1.5, 0.5, -0.02), (3.0, 3.0, 0.03), 20_000)  # 1.5 x 2.5 m, flat
+    xyz, cost, opac = stack(ground, kerb, log, patch)
+    g = cost_volume_esdf(xyz, cost, opac, np.eye(4), FlatGround(0.0), cfg)
+    ys = np.arange(-3.4, -1.05, 0.05)
+    for name, x in (("kerb", 1.075), ("log", 3.0)):
+        q = np.column_stack([np.full(len(ys), x), ys])
+        assert (g.esdf.sample(q) <= 0.0).all(), f"{name}: not lethal along its length"
+    X, Y = g.cost.cell_centres()
+    inside = (X > 1.55) & (X < 2.95) & (Y > 0.55) & (Y < 2.95)
+    assert np.allclose(g.cost.data[inside], 0.25)  # the ground's cost, never lethal
+    assert (g.esdf.data[inside] > 0.5).all()
+    off = cost_volume_esdf(xyz, cost, opac, np.eye(4), FlatGround(0.0), TraversabilityConfig(lethal_min_height=0.0))
+    assert (off.esdf.data[inside] <= 0.0).all()  # without the rule the patch is an obstacle

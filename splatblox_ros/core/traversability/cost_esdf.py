@@ -8,8 +8,8 @@ Gaussian's traversability cost ``c in [0, 1]`` and opacity ``o in [0, 1]``, in `
    NaN in the output.
 2. Height band: a point counts if its height above the local ground lies in
    ``[height_min, height_max]`` (the ground itself included, canopy above the robot excluded), and
-   its opacity reaches ``min_opacity``. Optionally (``lethal_min_height``) a lethal point near the
-   ground is dropped unless a raised lethal point lies beside it (a lethal-coloured patch of ground
+   its opacity reaches ``min_opacity``. A lethal point near the ground (``lethal_min_height``, on by
+   default) is dropped unless a raised lethal point lies beside it (a lethal-coloured patch of ground
    is not an obstacle; an obstacle's base is).
 3. Cell cost: the opacity-weighted maximum ``max_i(w_i c_i)`` over the cell's points, with weight
    ``w_i = min(1, o_i / full_opacity)``: a point at least ``full_opacity`` opaque counts at its full
@@ -41,7 +41,8 @@ Defaults: ``d_max = 3.2 m`` (the segmentation's "high-resistance vegetation" cla
 (half the Ghost's 0.85 m length + its 0.27 m inscribed radius + a margin: the GSplat decision covers
 the footprint, so the LiDAR's view of the foliage being pushed through, lethal, stays behind it),
 ``fill_unknown`` and ``lethal_min_size`` off (see their attributes; the navigation benchmark turns
-them on), ``lethal_threshold = 0.9``
+them on), ``lethal_min_height = 0.1 m`` with ``lethal_support_radius = 0.3 m`` (on everywhere: ground-level
+"obstacle" pixels alone never make a lethal cell), ``lethal_threshold = 0.9``
 (obstacles are segmented at cost 1; the optimisation blurs them a little). Lethal obstacles just
 outside the grid are not seen, so distances near the grid border are upper bounds.
 """
@@ -98,9 +99,12 @@ class TraversabilityConfig:
             a raised obstacle [m], [0, 1] (0: off): such a point is dropped unless a lethal point higher
             than this lies within ``lethal_support_radius`` of its cell. A rigid obstacle stands up
             from the ground; a lethal-coloured patch of the ground itself (dark stones on gravel, a
-            shadow on mulch, which a colour segmenter calls obstacle) does not. The base of a real
-            obstacle keeps its cost because its raised part is next to it. Off by default: where the
-            semantics are trusted to flag ground hazards (water, a hole), keep it off.
+            shadow on mulch, dark asphalt, which a colour segmenter calls obstacle) does not. The base
+            of a real obstacle keeps its cost because its raised part is next to it, and a kerb or a
+            log higher than this is raised itself. On by default (0.1 m): semantics may block what
+            stands up from the ground, never the ground alone. The price: a ground hazard that only
+            the semantics know of (water, a hole, a flat board) is not lethal; set 0 only where the
+            segmenter is trusted to flag those.
         lethal_support_radius: how far from a raised lethal point a low lethal point still counts [m],
             [0, 2]; about the widest part of an obstacle below ``lethal_min_height``.
         edt_backend: "edt" (the `edt` package) or "scipy".
@@ -119,7 +123,7 @@ class TraversabilityConfig:
     fill_holes: float = 0.05
     fill_unknown: float = 0.0
     lethal_min_size: float = 0.0
-    lethal_min_height: float = 0.0
+    lethal_min_height: float = 0.1
     lethal_support_radius: float = 0.3
     edt_backend: str = "edt"
 

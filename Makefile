@@ -28,8 +28,10 @@ test: lint
 	$(BIN)/python -m pytest -n 2 -m "not serial" $(PYTEST_ARGS)
 	$(BIN)/python -m pytest -m serial $(PYTEST_ARGS)
 
+# Benchmarks whose data are absent (frame.*: the KITTI frames in ../shared/data) are listed as skipped;
+# `make bench BENCH_ARGS="--data DIR"` points them at KITTI object data elsewhere.
 bench: setup
-	$(BIN)/splatblox-bench --json bench_results.json
+	$(BIN)/splatblox-bench --json bench_results.json $(BENCH_ARGS)
 
 clean:
 	rm -rf $(VENV) build install log *.egg-info

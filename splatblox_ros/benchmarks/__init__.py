@@ -5,8 +5,25 @@ survives the drift of absolute times on shared machines. Modules in this package
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
+
+#: Where benchmarks on real data find it: ``splatblox-bench --data DIR`` sets this variable (the
+#: tests' fixtures read the same one); unset, ``../shared/data`` next to the repository.
+DATA_ENV = "SPLATBLOX_SHARED_DATA"
+
+
+class Skipped(Exception):
+    """Raised by a benchmark's set-up when it cannot run on this machine (its data are absent): the
+    harness lists it as skipped with this reason, and a skipped benchmark does not fail the run."""
+
+
+def data_root() -> Path:
+    """The real-data folder: ``$SPLATBLOX_SHARED_DATA`` or ``../shared/data`` next to the repository."""
+    env = os.environ.get(DATA_ENV)
+    return Path(env) if env else Path(__file__).resolve().parents[2].parent / "shared" / "data"
 
 
 @dataclass(frozen=True)

@@ -11,12 +11,13 @@ Reference: reading the three input files and projecting the scan into the image,
 projection floor every configuration pays. Run ``python -m splatblox_ros.benchmarks.frame`` for
 the wall time of every stage (one cold run, then the median of warm runs).
 
-The data come from ``$SPLATBLOX_SHARED_DATA`` or ``../shared/data`` next to the repository.
+The data come from ``splatblox-bench --data DIR`` (a folder holding ``kitti_object/``, or a KITTI
+object folder itself: ``velodyne/``, ``image_2/``, ``calib/``, ``label_2/``), ``$SPLATBLOX_SHARED_DATA``
+or ``../shared/data`` next to the repository; where they are absent both benchmarks are skipped.
 """
 
 from __future__ import annotations
 
-import os
 import statistics
 import sys
 import tempfile
@@ -24,17 +25,21 @@ from pathlib import Path
 
 import numpy as np
 
-from splatblox_ros.benchmarks import benchmark
+from splatblox_ros.benchmarks import Skipped, benchmark, data_root
 
 FRAME = "000001"
 
 
 def _data_root() -> Path:
-    env = os.environ.get("SPLATBLOX_SHARED_DATA")
-    root = Path(env) if env else Path(__file__).resolve().parents[2].parent / "shared" / "data"
-    kitti = root / "kitti_object"
-    if not kitti.is_dir():
-        raise FileNotFoundError(f"KITTI object frames not found at {kitti} (set SPLATBLOX_SHARED_DATA)")
+    """The KITTI object folder holding frame ``FRAME``; raises ``Skipped`` naming what is missing."""
+    root = data_root()
+    kitti = root / "kitti_object" if (root / "kitti_object").is_dir() else root
+    need = [kitti / "velodyne" / f"{FRAME}.bin", kitti / "image_2" / f"{FRAME}.png", kitti / "calib" / f"{FRAME}.txt",
+            kitti / "label_2" / f"{FRAME}.txt"]
+    missing = [p for p in need if not p.is_file()]
+    if missing:
+        raise Skipped(f"KITTI object frame {FRAME} not found ({missing[0]} is missing; "
+                      "point splatblox-bench --data DIR at KITTI object data)")
     return kitti
 
 

@@ -1,7 +1,10 @@
-"""``splatblox-bench [NAME ...] [--json FILE] [--list] [--repeats N]``: run registered benchmarks.
+"""``splatblox-bench [NAME ...] [--json FILE] [--list] [--repeats N] [--data DIR]``: run registered benchmarks.
 
 Each benchmark's ``run`` and ``reference`` callables are timed alternately (so both see the same
-machine load) and reported as medians; ``ratio`` = median_ms / reference_ms.
+machine load) and reported as medians; ``ratio`` = median_ms / reference_ms. A benchmark whose data
+are absent (``benchmarks.Skipped``, e.g. the KITTI frames of ``frame.*``) is listed as skipped with
+the reason, in the table and the JSON (``{"name", "skipped"}``). Exit code 0 when every benchmark
+that could run ran, 1 when one failed (or its module did not import), 2 for an unknown name.
 """
 
 from __future__ import annotations
@@ -66,14 +69,22 @@ def run_one(b, repeats: int | None = None) -> dict:
 
 
 def main(argv=None) -> int:
-    from splatblox_ros.benchmarks import load_all
+    from splatblox_ros.benchmarks import DATA_ENV, Skipped, load_all
 
     ap = argparse.ArgumentParser(prog="splatblox-bench", description=__doc__.split("\n\n")[0])
     ap.add_argument("names", nargs="*", help="benchmarks (or area prefixes) to run; all by default")
     ap.add_argument("--json", help="write the records to this file")
     ap.add_argument("--list", action="store_true", help="list the benchmarks and exit")
     ap.add_argument("--repeats", type=int, default=None, help="override each benchmark's repeat count")
+    ap.add_argument("--data", metavar="DIR", default=None,
+                    help=f"real data (a folder with kitti_object/, or KITTI object data itself); default ${DATA_ENV} "
+                    "or ../shared/data; benchmarks whose data are absent are skipped")
     a = ap.parse_args(argv)
+    if a.data is not None:
+        if not os.path.isdir(a.data):
+            print(f"--data {a.data}: not a folder", file=sys.stderr)
+            return 2
+        os.environ[DATA_ENV] = os.path.abspath(a.data)
     # benchmark names are "<module>.<case>": import only the modules that were asked for
     reg, import_errors = load_all(sorted({n.split(".", 1)[0] for n in a.names}) if a.names else None)
     if a.list:
@@ -92,6 +103,10 @@ def main(argv=None) -> int:
     for n in names:
         try:
             r = run_one(reg[n], a.repeats)
+        except Skipped as why:
+            print(f"{n:40s} skipped: {why}", flush=True)
+            records.append({"name": n, "skipped": str(why), "reference": reg[n].reference})
+            continue
         except Exception as exc:  # noqa: BLE001 - one failing benchmark must not hide the others
             print(f"{n:40s} FAILED: {type(exc).__name__}: {exc}", file=sys.stderr)
             records.append({"name": n, "error": f"{type(exc).__name__}: {exc}"})
@@ -99,10 +114,12 @@ def main(argv=None) -> int:
         records.append(r)
         tgt = "-" if r["target_ms"] is None else f"{r['target_ms']:g}{'' if r['meets_target'] else '!'}"
         print(f"{n:40s} {r['median_ms']:10.2f} {r['reference_ms']:9.3f} {r['ratio']:8.2f} {tgt:>8s}  {r['reference']}", flush=True)
+    failed, skipped = sum("error" in r for r in records), sum("skipped" in r for r in records)
+    print(f"{len(records) - failed - skipped} ran, {skipped} skipped, {failed} failed", flush=True)
     if a.json:
         with open(a.json, "w") as f:
             json.dump(records, f, indent=2)
-    return 1 if any("error" in r for r in records) else 0
+    return 1 if failed else 0
 
 
 if __name__ == "__main__":

@@ -67,3 +67,32 @@ def test_bench_harness_writes_records(tmp_path):
         [sys.executable, "-m", "splatblox_ros.tools.bench", "no_such_bench"], capture_output=True, text=True, cwd=REPO
     )
     assert bad.returncode == 2 and "unknown benchmark" in bad.stderr
+
+
+def test_benchmarks_without_their_data_are_skipped_with_the_reason_and_do_not_fail(tmp_path):
+    """A fresh clone has no ../shared/data: ``make bench`` must list the frame benchmarks as skipped and exit 0."""
+    empty = tmp_path / "no_data"
+    empty.mkdir()
+    out = tmp_path / "b.json"
+    p = subprocess.run([sys.executable, "-m", "splatblox_ros.tools.bench", "frame", "--data", str(empty), "--json", str(out)],
+                       capture_output=True, text=True, timeout=120, cwd=REPO)
+    assert p.returncode == 0, p.stdout + p.stderr
+    recs = {r["name"]: r for r in json.loads(out.read_text())}
+    assert set(recs) == {"frame.kitti_gsplat", "frame.kitti_projected"}
+    for name, r in recs.items():
+        assert "median_ms" not in r and "error" not in r
+        assert str(empty / "velodyne" / "000001.bin") in r["skipped"], r
+        assert f"{name}" in p.stdout and "skipped: KITTI object frame 000001 not found" in p.stdout
+    assert "0 ran, 2 skipped, 0 failed" in p.stdout
+    bad = subprocess.run([sys.executable, "-m", "splatblox_ros.tools.bench", "frame", "--data", str(empty / "nope")],
+                         capture_output=True, text=True, timeout=60, cwd=REPO)
+    assert bad.returncode == 2 and "not a folder" in bad.stderr
+
+
+def test_the_data_option_accepts_the_data_root_or_a_kitti_object_folder(kitti_object, monkeypatch):
+    from splatblox_ros.benchmarks import DATA_ENV
+    from splatblox_ros.benchmarks.frame import _data_root
+
+    for given in (kitti_object.parent, kitti_object):
+        monkeypatch.setenv(DATA_ENV, str(given))
+        assert _data_root() == kitti_object

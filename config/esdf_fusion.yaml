@@ -4,6 +4,7 @@ esdf_fusion:
     robot: ghost                       # robot preset (config/robots/<name>.yaml): inscribed radius, frames
     odometry_topic: /lio_sam/mapping/odometry
     odometry_pose_frame: base          # base | lidar: whose pose the odometry reports
+    odometry_timeout_s: 1.0            # [s] no odometry for this long (wall time): "odometry lost" in /diagnostics
     fusion.window_size: 20.0           # [m] side of the robot-centred output window
     fusion.resolution: 0.05            # [m] output cell size
     fusion.front_width: 8.0            # [m] front region F width (same as the mapper's)

@@ -9,6 +9,7 @@ gsplat_mapper:
     tf_window_s: 10.0                    # [s] odometry history kept for per-stamp poses
     tf_tolerance_s: 0.06                 # [s] how far a pose lookup may reach past the newest odometry
     odometry_timeout_s: 1.0              # [s] no odometry for this long (wall time): "odometry lost" in /diagnostics
+    odometry_timeout_s: 1.0              # [s] no odometry for this long (wall time): "odometry lost" in /diagnostics
     cost_cloud_max_points: 200000        # [count] most points per gsplat/cost_cloud message (strided)
     camera_timeout_s: 2.0                # [s] no cost image for this long -> /diagnostics warns
     pose_wait_s: 0.5                     # [s] a pair waits this long for odometry at its stamps, then drops

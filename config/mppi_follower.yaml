@@ -4,11 +4,12 @@
 # Velocity and acceleration limits come from the robot preset (config/robots/<robot>.yaml).
 mppi_follower:
   ros__parameters:
-    robot: jackal                      # robot preset: footprint, limits, motion model, frames
+    robot: ghost                       # robot preset (the same in every node's YAML): footprint, limits, motion model, frames
     odometry_topic: /lio_sam/mapping/odometry   # pose (tf buffer) and twist (velocity) of the robot
     odometry_pose_frame: base          # base | lidar: whose pose the odometry reports
     tf_window_s: 10.0                  # [s] odometry history kept
     tf_tolerance_s: 0.06               # [s] how far past the newest odometry a lookup may reach
+    odometry_timeout_s: 1.0            # [s] no odometry for this long (wall time): "odometry lost" in /diagnostics
     motion_model: ""                   # "" = the preset's; diff_drive | omni
     controller_frequency: 20.0         # [Hz] control rate (cmd_vel)
     time_steps: 56                     # [steps] rollout length (horizon = time_steps * model_dt)

@@ -5,12 +5,20 @@ The tree has one fixed frame (``odom``), one moving frame whose pose the odometr
 static frames attached anywhere below it. ``lookup(target, source, stamp_ns)`` returns
 ``T_target_source`` at that time, interpolating the odometry (linear position, SLERP rotation)
 between the bracketing samples. Times are integer nanoseconds.
+
+Time going backwards (``add_odometry``): one sample older than the newest is dropped and counted
+(``drops["out_of_order"]``: a late or corrupt message must not wipe the history four consumers
+rely on). A *run* of ``jump_samples`` consecutive samples, each newer than the one before, that
+all lie more than ``jump_min_ns`` behind the newest is a new timeline (a looped bag, a restarted
+simulator, a clock reset): the history is cleared, the run becomes the buffer, ``resets`` counts
+it and ``add_odometry`` returns ``RESET``. A pose that is not finite or not a rigid transform is
+dropped and counted (``drops["bad_pose"]``).
 """
 
 from __future__ import annotations
 
 import bisect
-from collections import deque
+from collections import Counter, deque
 
 import numpy as np
 
@@ -29,6 +37,20 @@ class ExtrapolationError(TransformError):
     """A stamp outside the buffered odometry window (never guessed)."""
 
 
+#: What :meth:`OdometryTfBuffer.add_odometry` did with a sample.
+ADDED, DROPPED, RESET = "added", "dropped", "reset"
+
+
+def is_rigid(T: np.ndarray, tol: float = 1e-3) -> bool:
+    """True for a finite 4x4 rigid transform (orthonormal rotation with det +1, last row 0 0 0 1)."""
+    T = np.asarray(T, dtype=np.float64)
+    if T.shape != (4, 4) or not np.isfinite(T).all():
+        return False
+    R = T[:3, :3]
+    return bool(np.abs(R.T @ R - np.eye(3)).max() < tol and abs(np.linalg.det(R) - 1.0) < tol
+                and np.abs(T[3] - (0.0, 0.0, 0.0, 1.0)).max() < tol)
+
+
 class OdometryTfBuffer:
     """Odometry poses over a time window plus a static tree.
 
@@ -38,6 +60,10 @@ class OdometryTfBuffer:
         window_ns: how much odometry history to keep [ns].
         tolerance_ns: how far past the newest (or before the oldest) sample a lookup may reach
             and still get the nearest sample's pose [ns]; beyond it, ``ExtrapolationError``.
+        jump_samples: consecutive backward samples that make a new timeline (>= 1; 1: the first
+            sample far enough back resets).
+        jump_min_ns: how far behind the newest sample such a run must lie [ns] (a reordered burst
+            of a few late samples is not a clock jump).
     """
 
     def __init__(
@@ -46,9 +72,17 @@ class OdometryTfBuffer:
         odom_child_frame: str = "base_link",
         window_ns: int = 10_000_000_000,
         tolerance_ns: int = 50_000_000,
+        jump_samples: int = 3,
+        jump_min_ns: int = 1_000_000_000,
     ) -> None:
         if window_ns <= 0 or tolerance_ns < 0:
             raise ValueError("window_ns must be > 0 and tolerance_ns >= 0")
+        if jump_samples < 1 or jump_min_ns < 0:
+            raise ValueError("jump_samples must be >= 1 and jump_min_ns >= 0")
+        self.jump_samples = int(jump_samples)
+        self.jump_min_ns = int(jump_min_ns)
+        self._behind: list[tuple[int, np.ndarray]] = []  # a run of backward samples: a new timeline?
+        self.drops: Counter[str] = Counter()
         self.fixed_frame = fixed_frame
         self.odom_child_frame = odom_child_frame
         self.window_ns = int(window_ns)
@@ -76,28 +110,51 @@ class OdometryTfBuffer:
         """Make ``alias`` name the same frame as ``frame`` (``os_sensor`` for ``lidar_link``)."""
         self._aliases[alias] = frame
 
-    def add_odometry(self, stamp_ns: int, T_fixed_child: np.ndarray) -> bool:
-        """Add one odometry sample. Returns False when it jumped back in time and reset the buffer."""
+    def add_odometry(self, stamp_ns: int, T_fixed_child: np.ndarray) -> str:
+        """Add one odometry sample; returns ``ADDED``, ``DROPPED`` (bad pose, or out of order) or
+        ``RESET`` (it completed a run of backward samples: a new timeline; see the module docstring)."""
         stamp_ns = int(stamp_ns)
-        reset = False
+        T = np.asarray(T_fixed_child, dtype=np.float64)
+        if not is_rigid(T):
+            self.drops["bad_pose"] += 1
+            return DROPPED
         if self._stamps and stamp_ns < self._stamps[-1]:
-            self.clear()
-            self.resets += 1
-            reset = True
+            return self._behind_sample(stamp_ns, T)
+        self._behind.clear()  # the old timeline goes on: what lay behind it was late, not a jump
         if self._stamps and stamp_ns == self._stamps[-1]:
-            self._poses[-1] = np.asarray(T_fixed_child, dtype=np.float64)
+            self._poses[-1] = T
         else:
             self._stamps.append(stamp_ns)
-            self._poses.append(np.asarray(T_fixed_child, dtype=np.float64))
+            self._poses.append(T)
         while self._stamps and self._stamps[0] < stamp_ns - self.window_ns:
             self._stamps.popleft()
             self._poses.popleft()
-        return not reset
+        return ADDED
+
+    def _behind_sample(self, stamp_ns: int, T: np.ndarray) -> str:
+        far = stamp_ns < self._stamps[-1] - self.jump_min_ns
+        if not far or (self._behind and stamp_ns <= self._behind[-1][0]):
+            self._behind.clear()
+        if far:
+            self._behind.append((stamp_ns, T))
+        if len(self._behind) < self.jump_samples:
+            self.drops["out_of_order"] += 1
+            return DROPPED
+        run, self._behind = self._behind, []
+        self.clear()
+        self.resets += 1
+        for t, pose in run:
+            self._stamps.append(t)
+            self._poses.append(pose)
+        # the samples held back while the run was unconfirmed were counted as dropped: they are in now
+        self.drops["out_of_order"] -= len(run) - 1
+        return RESET
 
     def clear(self) -> None:
         """Forget all odometry (static frames stay)."""
         self._stamps.clear()
         self._poses.clear()
+        self._behind.clear()
 
     # ---------------------------------------------------------------- queries
     @property

@@ -1,7 +1,9 @@
 """Node ``esdf_fusion``: GSplat ESDF in the front region + LiDAR ESDF elsewhere -> ``/fused_esdf``
 (ESDF slice PointCloud2, the public output) and ``/fused_costmap`` (Nav2-convention OccupancyGrid).
 
-Runs once per LiDAR ESDF (its rate), with the robot pose at that ESDF's stamp.
+Runs once per LiDAR ESDF (its rate), with the robot pose at that ESDF's stamp. When time goes
+backwards (a looped bag: ``ros.tf``) the GSplat ESDF and a waiting LiDAR ESDF of the old timeline
+are forgotten; a GSplat ESDF from the future is stale anyway (``fusion.max_gsplat_lead``).
 """
 
 from __future__ import annotations
@@ -9,6 +11,7 @@ from __future__ import annotations
 import time
 
 from nav_msgs.msg import OccupancyGrid
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import PointCloud2
 
@@ -38,11 +41,14 @@ class EsdfFusionNode(Node):
         self._inflation = declare_inflation(self, self._robot)
         self._tf = RosTfBuffer(self, self._robot)
         self._tf.add_listener(self._retry)
+        self._tf.add_reset_listener(self._on_time_reset)
         self._pending_timeout_s = declare_float(self, "pending_timeout_s", 0.5, 0.0, 10.0, "s")
         self._pending: tuple[PointCloud2, float] | None = None  # newest LiDAR ESDF waiting for its pose
-        self._expire_timer = self.create_timer(0.1, self._expire)
+        # wall clock: a frozen /clock must not keep a waiting ESDF (timeouts are wall time too)
+        self._expire_timer = self.create_timer(0.1, self._expire, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._log = Throttled(self.get_logger())
         self._diag = Diagnostics(self, self.NODE_NAME)
+        self._diag.add_source(self._tf.diagnostics)
         self._gsplat: Grid2D | None = None
         self._gsplat_stamp: int | None = None
         self._pub_esdf = self.create_publisher(PointCloud2, "fused_esdf", MAP_QOS)
@@ -63,6 +69,10 @@ class EsdfFusionNode(Node):
             return
         self._gsplat_stamp = stamp_to_ns(msg.header.stamp)
         self._diag.tick("gsplat_esdf")
+
+    def _on_time_reset(self) -> None:
+        self._gsplat = self._gsplat_stamp = None
+        self._pending = None
 
     def _on_lidar(self, msg: PointCloud2) -> None:
         self._diag.tick("lidar_esdf")

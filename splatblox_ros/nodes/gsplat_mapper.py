@@ -20,6 +20,7 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 
@@ -105,10 +106,12 @@ class GSplatMapperNode(Node):
         except (FileNotFoundError, KeyError, ValueError) as exc:
             raise ParameterError(f"parameter 'robot': {exc}") from exc
         self._tf = RosTfBuffer(self, robot)
+        self._tf.add_reset_listener(self._on_time_reset)
         self._mapper = TraversabilityMapper(make_cost_volume(mapper_cfg.backend, gsplat_cfg, projected_cfg),
                                             mapper_cfg, trav_cfg, ground_cfg)
         self._log = Throttled(self.get_logger())
         self._diag = Diagnostics(self, self.NODE_NAME)
+        self._diag.add_source(self._tf.diagnostics)
         self._sync: NearestScanSync[Image, PointCloud2] = NearestScanSync(sync_cfg, on_drop=self._on_sync_drop)
         self._camera: CameraModel | None = None
         self._camera_key: tuple | None = None
@@ -127,7 +130,8 @@ class GSplatMapperNode(Node):
         self._sub_points = self.create_subscription(PointCloud2, "ouster/points", self._on_points, SENSOR_BUFFER_QOS)
         self._sub_cost = self.create_subscription(Image, "traversability/cost_image", self._on_cost, SENSOR_QOS)
         self._sub_info = self.create_subscription(CameraInfo, "camera/camera_info", self._on_info, SENSOR_QOS)
-        self._timer = self.create_timer(self.io.poll_period_s, self._on_timer)
+        # wall clock: the waits it checks are wall time, and a frozen /clock must not stop processing
+        self._timer = self.create_timer(self.io.poll_period_s, self._on_timer, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._diag.set("backend", mapper_cfg.backend)
         self._diag.status(WARN, "waiting for cost images")
         self.get_logger().info(
@@ -154,6 +158,11 @@ class GSplatMapperNode(Node):
         self._offer(self._sync.add_image(stamp_to_ns(msg.header.stamp), msg))
         if self._sync.waiting:
             self._waiting_since = time.monotonic()
+
+    def _on_time_reset(self) -> None:
+        """Time went backwards (``ros.tf``): the scans, the waiting image and the ready pair are of the old timeline."""
+        self._sync.reset()
+        self._ready = None
 
     def _on_sync_drop(self, reason: str, stamp_ns: int) -> None:
         self._diag.drop(reason)

@@ -6,7 +6,8 @@ sensor pose at the scan stamp (and across the scan when it carries a per-point `
 publish. Every scan is integrated; the ESDF and the costmap are computed only while someone
 subscribes. Bad input never stops the node: clouds without x/y/z or without one finite point are
 dropped (throttled warning); a scan whose stamp has no pose yet waits up to
-``pending_timeout_s`` and is retried; a scan older than the last one resets the map (logged).
+``pending_timeout_s`` and is retried; a scan older than the last one resets the map (logged), and
+so does time going backwards (``ros.tf``: a looped bag), which also drops the scans waiting.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from nav_msgs.msg import OccupancyGrid
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import PointCloud2
 
@@ -60,14 +62,17 @@ class LidarEsdfNode(Node):
         self._publish_size = declare_float(self, "publish_size", 20.0, 0.0, 1000.0, "m (0: the whole map)")
         self._mapper = LidarEsdfMapper(cfg, robot_height=self._robot.height)
         self._tf = RosTfBuffer(self, self._robot)
+        self._tf.add_reset_listener(self._on_time_reset)
         self._log = Throttled(self.get_logger())
         self._diag = Diagnostics(self, self.NODE_NAME)
+        self._diag.add_source(self._tf.diagnostics)
         self._pending: deque[_Scan] = deque(maxlen=4)
         self._last_integrated_at = float("-inf")  # arrival time of the last integrated scan
         self._pub_esdf = self.create_publisher(PointCloud2, "lidar_esdf/esdf", MAP_QOS)
         self._pub_costmap = self.create_publisher(OccupancyGrid, "lidar_esdf/costmap", MAP_QOS)
         self._sub_points = self.create_subscription(PointCloud2, "ouster/points", self._on_points, SENSOR_QOS)
-        self._timer = self.create_timer(0.02, self._on_retry)
+        # wall clock: the pose timeout is wall time, and a frozen /clock must not stop the retries
+        self._timer = self.create_timer(0.02, self._on_retry, clock=Clock(clock_type=ClockType.STEADY_TIME))
         c = self._mapper.cfg
         self.get_logger().info(
             f"LiDAR ESDF {c.size_x} x {c.size_y} m at {c.resolution} m, obstacle band "
@@ -96,6 +101,12 @@ class LidarEsdfNode(Node):
         scan = _Scan(xyz, times, stamp, msg.header.frame_id or self._tf.lidar_frame, time.monotonic())
         if not self._try_integrate(scan):
             self._pending.append(scan)
+
+    def _on_time_reset(self) -> None:
+        """Time went backwards: scans waiting for a pose and the map belong to the old timeline."""
+        self._pending.clear()
+        self._mapper.reset()
+        self._last_integrated_at = float("-inf")
 
     def _on_retry(self) -> None:
         while self._pending:

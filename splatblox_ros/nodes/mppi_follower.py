@@ -64,6 +64,7 @@ class MppiFollowerNode(Node):
         self._tf = RosTfBuffer(self, robot)
         self._log = Throttled(self.get_logger())
         self._diag = Diagnostics(self, self.NODE_NAME)
+        self._diag.add_source(self._tf.diagnostics)
         self._frame = self._tf.fixed_frame
         self._twist = np.zeros(3)
         self._n_events = 0
@@ -186,7 +187,9 @@ class MppiFollowerNode(Node):
         self._diag.tick("cmd_vel")
         self._diag.status(_LEVEL[state_name] if "stale" not in reason else WARN, f"{state_name.value}: {reason}")
         for ev in self._ctrl.events[self._n_events :]:  # new events since the last cycle
-            if ev.kind in ("freeze", "failed", "safety_stop"):  # rclpy: one severity per call site
+            if ev.kind == "safety_stop":  # its reason carries the age, so it changes every cycle: throttled per cause
+                self._log.warn(f"safety_stop:{ev.detail.split(' (')[0]}", f"{ev.kind}: {ev.detail}")
+            elif ev.kind in ("freeze", "failed"):  # rclpy: one severity per call site
                 self.get_logger().warning(f"{ev.kind}: {ev.detail}")
             else:
                 self.get_logger().info(f"{ev.kind}: {ev.detail}")

@@ -1,14 +1,27 @@
-"""``/diagnostics`` for a node: input rates, per-stage processing times, drops, free-form values."""
+"""``/diagnostics`` for a node: input rates, per-stage processing times, drops, free-form values.
+
+The publish timer runs on the steady (wall) clock, also under ``use_sim_time``: a frozen or
+stopped ``/clock`` is exactly when the drop counters and "input lost" messages must still go out.
+Sources (:meth:`Diagnostics.add_source`, e.g. the odometry buffer's) add values and, when they see
+a problem, raise the level to WARN with their message in front of the node's own.
+"""
 
 from __future__ import annotations
 
 import time
 from collections import defaultdict, deque
+from collections.abc import Callable
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
 OK, WARN, ERROR, STALE = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR, DiagnosticStatus.STALE
+
+
+def _rank(level) -> int:
+    """A DiagnosticStatus level (a one-byte ``bytes`` in rclpy) as an int, for ordering."""
+    return level[0] if isinstance(level, bytes) else int(level)
 
 
 class Diagnostics:
@@ -23,7 +36,13 @@ class Diagnostics:
         self.drops: dict[str, int] = defaultdict(int)
         self._values: dict[str, str] = {}
         self._level, self._message = OK, "ok"
-        self._timer = node.create_timer(period_s, self.publish)
+        self._sources: list[Callable[[], tuple[dict[str, str], str]]] = []
+        self._timer = node.create_timer(period_s, self.publish, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def add_source(self, fn: Callable[[], tuple[dict[str, str], str]]) -> None:
+        """``fn() -> (values, problem)`` is merged into every status; a non-empty ``problem`` makes
+        it at least WARN and leads its message."""
+        self._sources.append(fn)
 
     def tick(self, key: str) -> None:
         """Count one event of ``key`` (e.g. a received message) for a rate estimate."""
@@ -60,11 +79,26 @@ class Diagnostics:
         out.update(self._values)
         return out
 
+    def current(self) -> tuple[int, str, dict[str, str]]:
+        """The level, message and values that the next status will carry."""
+        level, message, values = self._level, self._message, self.summary()
+        problems = []
+        for fn in self._sources:
+            extra, problem = fn()
+            values.update(extra)
+            if problem:
+                problems.append(problem)
+        if problems:
+            level = max(level, WARN, key=_rank)
+            message = "; ".join([*problems, message])
+        return level, message, values
+
     def publish(self) -> None:
+        level, message, values = self.current()
         msg = DiagnosticArray()
         msg.header.stamp = self._node.get_clock().now().to_msg()
-        st = DiagnosticStatus(level=self._level, name=f"splatblox/{self._name}", message=self._message,
+        st = DiagnosticStatus(level=level, name=f"splatblox/{self._name}", message=message,
                               hardware_id=self._node.get_fully_qualified_name())
-        st.values = [KeyValue(key=k, value=v) for k, v in self.summary().items()]
+        st.values = [KeyValue(key=k, value=v) for k, v in values.items()]
         msg.status = [st]
         self._pub.publish(msg)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from splatblox_ros.core.tf import ExtrapolationError, FrameLookupError, OdometryTfBuffer
+from splatblox_ros.core.tf import ADDED, DROPPED, RESET, ExtrapolationError, FrameLookupError, OdometryTfBuffer
 from splatblox_ros.core.transforms import apply, invert, make_transform, pose2d, rot_to_quat, yaw_of
 
 R, V = 5.0, 1.0
@@ -81,14 +81,47 @@ def test_extrapolation_and_unknown_frames_raise():
 
 
 def test_window_drops_old_samples_and_backward_jump_resets():
-    buf = OdometryTfBuffer(window_ns=1_000_000_000)
+    buf = OdometryTfBuffer(window_ns=1_000_000_000, jump_samples=3, jump_min_ns=1_000_000_000)
     for k in range(30):
         buf.add_odometry(k * 100_000_000, circle(k * 0.1))
     assert buf.oldest_stamp_ns == 1_900_000_000 and len(buf) == 11
-    assert buf.add_odometry(500_000_000, circle(0.5)) is False  # a looping bag
-    assert len(buf) == 1 and buf.resets == 1
+    # a looping bag: the run of samples from the start again is a new timeline once 3 agree
+    assert buf.add_odometry(0, circle(0.0)) == DROPPED
+    assert buf.add_odometry(100_000_000, circle(0.1)) == DROPPED
+    assert len(buf) == 11 and buf.resets == 0  # not yet: the old history still answers meanwhile
+    assert buf.add_odometry(200_000_000, circle(0.2)) == RESET
+    assert len(buf) == 3 and buf.resets == 1 and buf.drops["out_of_order"] == 0  # the run is kept, nothing lost
+    np.testing.assert_allclose(buf.lookup("odom", "base_link", 150_000_000)[:3, 3], circle(0.15)[:3, 3], atol=1e-3)
     with pytest.raises(ExtrapolationError):
         buf.lookup("odom", "base_link", 2_900_000_000)
+    assert buf.add_odometry(300_000_000, circle(0.3)) == ADDED
+
+
+def test_a_single_out_of_order_sample_is_dropped_and_counted_not_a_reset():
+    # issue #20: one sample 100 s in the past cleared every consumer's buffer
+    buf = _buffer()
+    n = len(buf)
+    assert buf.add_odometry(-100_000_000_000, circle(0.0)) == DROPPED
+    assert buf.add_odometry(10_100_000_000, circle(10.1)) == ADDED  # the old timeline goes on
+    assert len(buf) == n + 1 and buf.resets == 0 and buf.drops["out_of_order"] == 1
+    np.testing.assert_allclose(buf.lookup("odom", "base_link", 5_000_000_000), circle(5.0), atol=1e-3)
+    # a late (reordered) burst just behind the newest is never a jump, however long
+    for k in range(5):
+        assert buf.add_odometry(9_950_000_000 + k * 10_000_000, circle(9.95)) == DROPPED
+    assert buf.resets == 0 and buf.drops["out_of_order"] == 6
+    # backward samples that go backwards among themselves are no timeline either
+    for t in (3.0, 2.0, 1.0, 0.5):
+        buf.add_odometry(int(t * 1e9), circle(t))
+    assert buf.resets == 0 and buf.latest_stamp_ns == 10_100_000_000
+
+
+@pytest.mark.parametrize("bad", [np.full((4, 4), np.nan), np.diag([2.0, 1.0, 1.0, 1.0]), np.diag([1.0, 1.0, -1.0, 1.0]),
+                                 np.eye(3)])
+def test_a_bad_pose_is_dropped_and_counted(bad):
+    buf = _buffer()
+    n = len(buf)
+    assert buf.add_odometry(10_100_000_000, bad) == DROPPED
+    assert len(buf) == n and buf.drops["bad_pose"] == 1 and buf.resets == 0
 
 
 def test_quaternion_helpers_round_trip():

@@ -135,12 +135,13 @@ def test_time_going_backwards_resets_the_map(ros) -> None:
     rig.odometry(t1 + 120 * MS)
     rig.scan.publish(rig.os1_cloud(t1))
     assert ros.wait_for(lambda: t1 in rig.stamps(rig.esdf), 10.0)
-    t2 = T0  # a bag loop: 10 s earlier
-    rig.odometry(t2 - 10 * MS)
-    rig.odometry(t2 + 120 * MS)
+    t2 = T0  # a bag loop: 10 s earlier; odometry goes on at its rate, so the new timeline shows
+    for dt in (-10, 50, 120):
+        rig.odometry(t2 + dt * MS)
     rig.scan.publish(rig.os1_cloud(t2))
     assert ros.wait_for(lambda: t2 in rig.stamps(rig.esdf), 10.0)
     assert rig.node._mapper.last_stamp_ns == t2
+    assert rig.node._tf.resets >= 1
 
 
 def test_no_subscriber_no_esdf(ros) -> None:

@@ -9,7 +9,7 @@ import yaml
 from splatblox_ros.core.mppi import MppiConfig
 from splatblox_ros.core.robot import config_dir
 
-NODE_ONLY = {"odometry_topic", "odometry_pose_frame", "tf_window_s", "tf_tolerance_s"}
+NODE_ONLY = {"odometry_topic", "odometry_pose_frame", "tf_window_s", "tf_tolerance_s", "odometry_timeout_s"}
 
 
 def _flat(cfg, prefix=""):
@@ -29,4 +29,6 @@ def test_yaml_mirrors_config_defaults():
     expected = _flat(MppiConfig())
     assert set(params) - NODE_ONLY == set(expected)
     for k, v in expected.items():
+        if k == "robot":  # the graph's preset, the same in every node's YAML (test/ros/test_yaml_presets.py)
+            continue
         assert params[k] == v, k

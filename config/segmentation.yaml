@@ -5,7 +5,7 @@
 segmentation:
   ros__parameters:
     # --- node ---
-    compressed: false                # subscribe to sensor_msgs/CompressedImage on camera/image_raw/compressed instead of Image on camera/image_raw
+    image_transport: auto            # auto (subscribe to camera/image_raw and camera/image_raw/compressed, use the first that delivers) | raw (Image only) | compressed (CompressedImage only)
     overlay_alpha: 0.5               # [-] weight of the class colour in traversability/overlay (computed only while subscribed), in [0, 1]
 
     # --- core ---

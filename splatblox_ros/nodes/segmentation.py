@@ -1,15 +1,17 @@
 """Node ``segmentation``: camera image -> per-pixel traversability cost and class images.
 
-Subscribes (keep-latest sensor QoS: always the newest frame, never a backlog):
-    ``camera/image_raw`` (sensor_msgs/Image), or ``camera/image_raw/compressed``
-    (sensor_msgs/CompressedImage) when ``compressed`` is true.
+Subscribes (keep-latest sensor QoS: always the newest frame, never a backlog), by ``image_transport``:
+    ``auto`` (default): both ``camera/image_raw`` (sensor_msgs/Image) and ``camera/image_raw/compressed``
+    (sensor_msgs/CompressedImage); the first one that delivers a frame is used from then on (logged,
+    and ``input`` in /diagnostics), the other subscription is dropped;
+    ``raw``: only ``camera/image_raw``; ``compressed``: only ``camera/image_raw/compressed``.
 Publishes, with the input's header (stamp and frame) and size:
     ``traversability/cost_image`` (Image 32FC1): cost in [0, 1], NaN where no prompt / rule fits;
     ``traversability/class_image`` (Image mono8): class id (index into ``classes.names``), 255 unknown;
     ``traversability/overlay`` (Image rgb8): class colours over the camera image, computed only
     while someone subscribes (RViz).
 Parameters mirror :class:`splatblox_ros.core.segmentation.SegmentationConfig` one to one (see
-``config/segmentation.yaml``), plus ``compressed`` and ``overlay_alpha``.
+``config/segmentation.yaml``), plus ``image_transport`` and ``overlay_alpha``.
 """
 
 from __future__ import annotations
@@ -29,6 +31,11 @@ from splatblox_ros.ros.main import run_node
 from splatblox_ros.ros.params import ParameterError, declare_config
 from splatblox_ros.ros.qos import SENSOR_PUB_QOS, SENSOR_QOS
 
+#: image_transport -> the topics it subscribes to, their message type and decoder
+TRANSPORTS = {"raw": ("camera/image_raw", Image, rgb_from_image),
+              "compressed": ("camera/image_raw/compressed", CompressedImage, compressed_to_rgb)}
+TRANSPORT_CHOICES = ("auto", *TRANSPORTS)
+
 
 def drop_cause(exc: Exception) -> str:
     """A stable key for a kind of bad input: the error text with its numbers blanked out."""
@@ -40,7 +47,9 @@ class SegmentationNode(Node):
 
     def __init__(self, **kwargs) -> None:
         super().__init__(self.NODE_NAME, **kwargs)
-        self._compressed = bool(self.declare_parameter("compressed", False).value)
+        transport = str(self.declare_parameter("image_transport", "auto").value)
+        if transport not in TRANSPORT_CHOICES:
+            raise ParameterError(f"parameter 'image_transport' must be one of {TRANSPORT_CHOICES}, got {transport!r}")
         self._alpha = float(self.declare_parameter("overlay_alpha", 0.5).value)
         if not 0.0 <= self._alpha <= 1.0:
             raise ParameterError(f"parameter 'overlay_alpha' must be in [0, 1], got {self._alpha}")
@@ -53,29 +62,39 @@ class SegmentationNode(Node):
         self._pub_cost = self.create_publisher(Image, "traversability/cost_image", SENSOR_PUB_QOS)
         self._pub_class = self.create_publisher(Image, "traversability/class_image", SENSOR_PUB_QOS)
         self._pub_overlay = self.create_publisher(Image, "traversability/overlay", SENSOR_PUB_QOS)
-        if self._compressed:
-            self._decode = compressed_to_rgb
-            topic, msg_type = "camera/image_raw/compressed", CompressedImage
-        else:
-            self._decode = rgb_from_image
-            topic, msg_type = "camera/image_raw", Image
-        self._sub_image = self.create_subscription(msg_type, topic, self._on_image, SENSOR_QOS)
+        self._using: str | None = None  # the transport in use: chosen, or the first to deliver (auto)
+        self._subs = {}
+        for name, (topic, msg_type, decode) in TRANSPORTS.items():
+            if transport in ("auto", name):
+                self._subs[name] = self.create_subscription(
+                    msg_type, topic, lambda msg, n=name, d=decode: self._on_image(msg, n, d), SENSOR_QOS)
+        topics = " or ".join(self.resolve_topic_name(TRANSPORTS[n][0]) for n in self._subs)
+        self._diag.set("input", "waiting for " + topics)
         what = (
             f"{len(self._cfg.prompts.prompts)} prompts ({self._cfg.prompt_set} set)"
             if self._cfg.backend == "clipseg"
             else f"{len(self._cfg.color.rule_names)} colour rules (degraded mode, no CLIPSeg weights)"
         )
-        line = f"segmenting {self.resolve_topic_name(topic)} with {self._cfg.backend}: {what}"
+        line = f"segmenting {topics} ({transport}) with {self._cfg.backend}: {what}"
         if self._cfg.backend == "color":
             self.get_logger().warning(line + "; for CLIPSeg set backend:=clipseg and clipseg.model_path")
         else:
             self.get_logger().info(line)
 
-    def _on_image(self, msg: Image | CompressedImage) -> None:
+    def _on_image(self, msg: Image | CompressedImage, transport: str, decode) -> None:
+        if self._using is None:  # the first frame decides (image_transport auto): keep its topic, drop the other
+            self._using = transport
+            for name in [n for n in self._subs if n != transport]:
+                self.destroy_subscription(self._subs.pop(name))
+            topic = self.resolve_topic_name(TRANSPORTS[transport][0])
+            self._diag.set("input", f"{topic} ({type(msg).__name__})")
+            self.get_logger().info(f"using {topic} ({type(msg).__name__}): its first frame arrived")
+        elif transport != self._using:  # a frame already queued on the dropped subscription
+            return
         t0 = time.perf_counter()
         self._diag.tick("image")
         try:
-            rgb = self._decode(msg)
+            rgb = decode(msg)
             result = self._segmenter.segment(rgb)
         except (ConversionError, ValueError, RuntimeError) as exc:  # bad frame, or the model failed on it
             cause = drop_cause(exc)

@@ -85,16 +85,36 @@ def test_overlay_only_while_subscribed(ros):
     assert not np.array_equal(arr[-1], _scene()[-1])  # classified ground is tinted
 
 
-def test_compressed_input(ros):
-    ros.make(SegmentationNode, {"backend": "color", "compressed": True})
+def test_compressed_input_is_found_without_a_parameter(ros):
+    """By default (image_transport auto) the node listens on both camera topics; a camera or bag
+    that publishes only CompressedImage is segmented, and the node drops the raw subscription."""
+    node = ros.make(SegmentationNode, {"backend": "color"})
     cls = ros.subscribe(Image, CLASS, SENSOR_QOS)
+    raw = _wait_pub(ros, "/camera/image_raw")
     pub = _wait_pub(ros, "/camera/image_raw/compressed", CompressedImage)
+    assert node._using is None and "waiting for /camera/image_raw or /camera/image_raw/compressed" in str(node._diag.summary())
     msg = rgb_to_compressed(_scene(), make_header("cam", 42), fmt="png")
     assert ros.wait_for(lambda: (pub.publish(msg), bool(cls))[1], timeout=10.0, period=0.2)
     k = cls[-1][1]
     assert stamp_to_ns(k.header.stamp) == 42
     expected = make_segmenter(SegmentationConfig(backend="color")).segment(_scene()).class_image
     np.testing.assert_array_equal(image_to_array(k), expected)
+    assert node._using == "compressed" and "/camera/image_raw/compressed (CompressedImage)" in str(node._diag.summary())
+    assert ros.wait_for(lambda: raw.get_subscription_count() == 0, timeout=10.0), "the raw subscription stays"
+    n = len(cls)  # a raw frame published now reaches no one
+    raw.publish(array_to_image(_scene(), "rgb8", make_header("cam", 43)))
+    ros.wait_for(lambda: False, timeout=0.5)
+    assert len(cls) == n
+
+
+@pytest.mark.parametrize("transport, other", [("raw", "/camera/image_raw/compressed"), ("compressed", "/camera/image_raw")])
+def test_a_chosen_transport_subscribes_to_its_topic_only(ros, transport, other):
+    node = ros.make(SegmentationNode, {"backend": "color", "image_transport": transport})
+    mine = "/camera/image_raw" if transport == "raw" else "/camera/image_raw/compressed"
+    assert ros.wait_for(lambda: ros.probe.count_subscribers(mine) == 1, timeout=10.0)
+    assert ros.probe.count_subscribers(other) == 0 and list(node._subs) == [transport]
+    with pytest.raises(ParameterError, match="image_transport"):
+        ros.make(SegmentationNode, {"backend": "color", "image_transport": "theora"})
 
 
 def test_bad_input_is_logged_once_per_cause_dropped_and_the_node_keeps_serving(ros):

@@ -1,12 +1,15 @@
 """``splatblox-launch``: start the splatblox graph as separate processes (no ros2 launch needed).
 
-    splatblox-launch [--robot ghost|jackal] [--bag PATH [--rate R] | --sim S3] [--nodes a,b,...]
-                     [--config-dir DIR] [--param node:name=value ...] [--log-dir DIR]
+    splatblox-launch [--robot ghost|jackal] [--bag PATH [--rate R] | --sim S3 [--seed N]] [--nodes a,b,...]
+                     [--follower [--goal X Y]] [--config-dir DIR] [--param node:name=value ...] [--log-dir DIR]
 
 Every node gets its YAML from ``config/<node>.yaml``, ``robot:=<preset>``, and ``use_sim_time:=true``
 when the clock comes from a bag or the simulator. Ctrl-C (SIGINT) or SIGTERM is forwarded to every
 child, which then gets a grace period before it is killed. A child that dies on its own is reported
 with its exit code and the last lines of its log, and the whole graph is shut down (exit code 1).
+With ``--sim`` and the follower the launcher runs a judged mission to the scenario's goal (or
+``--goal X Y``), with progress lines, the outcome as exit code and ``mission.png`` in the log folder
+(``splatblox_ros/tools/mission.py``).
 """
 
 from __future__ import annotations
@@ -63,7 +66,7 @@ def bag_node_params(bag: str | Path) -> dict[str, list[str]]:
     topics = set(bag_info(bag).topics)
     out: dict[str, list[str]] = {}
     if "/camera/image_raw/compressed" in topics and "/camera/image_raw" not in topics:
-        out["segmentation"] = ["compressed:=true"]
+        out["segmentation"] = ["image_transport:=compressed"]
     return out
 
 
@@ -112,6 +115,9 @@ def build_parser() -> argparse.ArgumentParser:
     src = ap.add_mutually_exclusive_group()
     src.add_argument("--bag", help="replay this rosbag2 bag (MCAP or db3) with /clock")
     src.add_argument("--sim", metavar="SCENARIO", help="run the sim node on this scenario (S1..S4, L1, L2)")
+    ap.add_argument("--seed", type=int, default=0, help="scenario seed of --sim")
+    ap.add_argument("--goal", type=float, nargs=2, metavar=("X", "Y"), default=None,
+                    help="with --sim: drive to this goal [m, odom] instead of the scenario's (implies --follower)")
     ap.add_argument("--rate", type=float, default=1.0, help="bag replay rate")
     ap.add_argument("--loop", action="store_true", help="loop the bag")
     ap.add_argument("--nodes", default=",".join(DEFAULT_NODES), help=f"comma list from {GRAPH}")
@@ -126,6 +132,11 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     a = build_parser().parse_args(argv)
     nodes = [n.strip() for n in a.nodes.split(",") if n.strip()]
+    if a.goal is not None and not a.sim:
+        print("--goal needs --sim (the mission is judged from the simulator's ground truth); "
+              "on a robot, publish a PoseStamped on /goal_pose", file=sys.stderr)
+        return 2
+    a.follower = a.follower or a.goal is not None
     if a.follower and "mppi_follower" not in nodes:
         nodes.append("mppi_follower")
     bad = [n for n in nodes if n not in GRAPH]
@@ -145,6 +156,14 @@ def main(argv=None) -> int:
         for node, params in bag_node_params(a.bag).items():
             per_node.setdefault(node, []).extend(params)
     graph = Graph(a.log_dir)
+    sim_cmd = node_command("sim", a.robot, cfg_dir, False, [f"scenario:={a.sim}", f"seed:={a.seed}", *per_node.get("sim", [])])
+    mission = None
+    if a.sim and "mppi_follower" in nodes:  # a judged closed-loop mission
+        from splatblox_ros.tools.mission import Mission, sim_seed  # noqa: PLC0415
+
+        mission = Mission(a.sim, sim_seed(per_node.get("sim", []), a.seed), a.robot, nodes, graph.log_dir, a.goal)
+    elif a.sim:
+        print("[splatblox-launch] no follower: the sim runs but nothing drives (add --follower for a mission)", flush=True)
     stop = {"now": False}
 
     def on_signal(signum, _frame):
@@ -162,13 +181,16 @@ def main(argv=None) -> int:
         if a.loop:
             cmd.append("--loop")
         source = graph.start("replay", cmd)
-    elif a.sim:
-        source = graph.start("sim", node_command("sim", a.robot, cfg_dir, False, [f"scenario:={a.sim}", *per_node.get("sim", [])]))
+    elif a.sim and mission is None:
+        source = graph.start("sim", sim_cmd)
     t_end = None if a.duration is None else time.monotonic() + a.duration
     rc = 0
     try:
         while not stop["now"]:
             time.sleep(0.2)
+            if mission is not None and source is None and mission.sim_may_start():  # the sim's clock starts last
+                source = graph.start("sim", sim_cmd)
+                mission.sim_started()
             dead = graph.dead()
             if source is not None and source in dead and source.proc.returncode == 0 and a.bag:
                 print("[splatblox-launch] bag finished", flush=True)
@@ -179,10 +201,22 @@ def main(argv=None) -> int:
                     print(graph.report(c), file=sys.stderr, flush=True)
                 rc = 1
                 break
+            if mission is not None and (rc := mission.poll()) is not None:
+                break
+            rc = 0
             if t_end is not None and time.monotonic() > t_end:
                 break
+    except RuntimeError as exc:  # the mission's nodes did not come up
+        print(f"[splatblox-launch] {exc}", file=sys.stderr, flush=True)
+        rc = 1
     finally:
         graph.stop()
+        if mission is not None:
+            if mission.outcome is None:
+                why = "interrupted" if stop["now"] else "error" if rc else "timeout"
+                rc = mission.finish(why, {"interrupted": "stopped by a signal", "error": "the graph failed",
+                                          "timeout": f"--duration {a.duration} s (wall) ended the mission"}[why])
+            mission.close()
     return rc
 
 

@@ -133,7 +133,9 @@ def _scene_mapper(**overrides) -> tuple[GaussianMapper, tuple]:
 
 
 def test_only_gaussians_seen_by_the_keyframes_are_updated(one_thread):
-    m, _ = _scene_mapper(max_iterations=2, keyframes_per_iteration=1, render_width=80, render_height=60)
+    # coverage_target 0.99: supported pixels fall short of it, so the opacities move too (only the
+    # coverage term moves them)
+    m, _ = _scene_mapper(max_iterations=2, keyframes_per_iteration=1, render_width=80, render_height=60, coverage_target=0.99)
     # Gaussians no keyframe can see: far behind the cameras.
     n = 50
     far = torch.zeros(n, 3)
@@ -225,15 +227,87 @@ def test_loss_ignores_invalid_pixels_and_ssim_of_identical_images_is_one():
 
 
 def test_optimisation_reduces_held_out_loss_and_matches_segmentation(one_thread):
-    """On the synthetic scene: held-out keyframe loss falls >= 30 % from the spawned state; rendered MAE < 0.1."""
+    """On the synthetic scene: held-out keyframe loss falls >= 30 % from the spawned state; rendered MAE < 0.1;
+    and what the optimiser could trade for it does not fall: the held-out view's covered pixels
+    (alpha >= 0.5, at most 1 % fewer), the mean alpha of its LiDAR-supported pixels (at most 0.01
+    lower) and the opacity of every lethal Gaussian (at most 1 % lower)."""
     m, held_out = _scene_mapper(max_iterations=50)
-    before = m.view_loss(held_out[2], held_out[3], held_out[4])
+    lethal = m.map.cost_anchors >= 0.9
+    opacity = m.map.opacities.detach().clone()
+    before = m.view_loss(held_out[2], held_out[3], held_out[4], held_out[0])
     stats = m.optimise(budget_s=600.0)
     assert stats.iterations == 50 and stats.loss_last < stats.loss_first
-    after = m.view_loss(held_out[2], held_out[3], held_out[4])
+    after = m.view_loss(held_out[2], held_out[3], held_out[4], held_out[0])
     assert after["loss"] <= 0.7 * before["loss"], (before, after)
     assert after["mae"] < 0.1
     assert before["n_valid"] > 0.5 * m.cfg.render_width * m.cfg.render_height
+    assert before["n_support"] > 1000  # the scan hits the view (the coverage figures mean something)
+    assert after["n_covered"] >= 0.99 * before["n_covered"], (before, after)
+    assert after["support_alpha"] >= before["support_alpha"] - 0.01, (before, after)
+    assert lethal.sum() > 100 and float((m.map.opacities.detach()[lethal] / opacity[lethal]).min()) >= 0.99
+
+
+def _old_cost_loss(rendered, target, valid, alpha):
+    """The loss before issue #16 (the uncovered share 1 - alpha shows the target): its minimiser is a faded map."""
+    rendered = rendered + (1.0 - alpha) * torch.where(valid, target, torch.zeros_like(target))
+    n = valid.sum().clamp_min(1)
+    filled = torch.where(valid, target, rendered.detach())
+    l1 = ((rendered - filled).abs() * valid).sum() / n
+    return l1 + 1.0 - (ssim_map(rendered, filled) * valid).sum() / n
+
+
+def _disagreeing_mapper():
+    """The synthetic scene's mapper (80 x 60) whose keyframes' targets are then replaced by costs it
+    cannot fit within ``max_cost_shift``: 1 - target plus seeded noise (sd 0.1), clipped to [0, 1]."""
+    m, _ = _scene_mapper(max_iterations=15, render_width=80, render_height=60)
+    rng = np.random.default_rng(16)
+    for kf in m.keyframes:
+        noise = torch.from_numpy(rng.normal(0.0, 0.1, kf.target.shape).astype(np.float32))
+        kf.target = torch.where(kf.valid, (1.0 - kf.target + noise).clamp(0.0, 1.0), torch.zeros_like(kf.target))
+    return m
+
+
+def test_fading_the_map_lowers_the_old_loss_but_not_the_new_one(one_thread):
+    """The trivial minimiser: on the synthetic scene's newest keyframe, every opacity scaled by 0.1
+    and by 1e-4 (all but gone). The old loss (uncovered shares show the target) falls, to 0 for the
+    gone map; the shipped one (alpha-normalised cost + LiDAR coverage) rises, to at least
+    coverage_weight * coverage_target for the gone map."""
+    m, _ = _scene_mapper(render_width=80, render_height=60)
+    kf = m.keyframes[-1]
+    opacity = m.map.opacities.detach().clone()
+    old, new = [], []
+    with torch.no_grad():
+        for f in (1.0, 0.1, 1e-4):
+            m.map.opacity_logits.copy_(torch.logit(f * opacity))
+            out = m._render(kf.T_cam_odom, kf.intrinsics)
+            old.append(float(_old_cost_loss(out.cost, kf.target, kf.valid, out.alpha)))
+            new.append(float(m._loss(out, kf.target, kf.valid, kf.support)[0]))
+    assert old[1] < 0.5 * old[0] and old[2] < 1e-3, old  # the old loss's way out
+    assert new[1] > 2.0 * new[0] and new[2] >= 0.99 * m.cfg.coverage_weight * m.cfg.coverage_target > 5 * new[0], new
+
+
+def test_optimisation_does_not_fade_the_map_when_the_camera_disagrees(one_thread):
+    """Targets the costs cannot follow (see ``_disagreeing_mapper``): 15 iterations keep the coverage
+    of every keyframe's LiDAR-supported pixels (mean alpha at most 0.01 lower, pixels of alpha >= 0.5
+    at most 1 % fewer) and every lethal Gaussian's opacity (at most 1 % lower). With the loss before
+    issue #16 (and opacity in it, no coverage term) the same run fails: support alpha 0.984 -> 0.970
+    on the first keyframe, lethal opacities down to 0.88x (5 % of them below 0.9x)."""
+    m = _disagreeing_mapper()
+    lethal = m.map.cost_anchors >= 0.9
+    opacity = m.map.opacities.detach().clone()
+
+    def coverage():
+        with torch.no_grad():
+            outs = [m._render(kf.T_cam_odom, kf.intrinsics).alpha[kf.support] for kf in m.keyframes]
+        return [float(a.mean()) for a in outs], [int((a >= 0.5).sum()) for a in outs]
+
+    alpha0, n0 = coverage()
+    assert m.optimise(budget_s=600.0).iterations == 15
+    alpha1, n1 = coverage()
+    for a0, a1, c0, c1 in zip(alpha0, alpha1, n0, n1):
+        assert a1 >= a0 - 0.01 and c1 >= 0.99 * c0, (alpha0, alpha1, n0, n1)
+    ratio = m.map.opacities.detach()[lethal] / opacity[lethal]
+    assert lethal.sum() > 100 and float(ratio.min()) >= 0.99, float(ratio.min())
 
 
 def test_optimised_costs_stay_within_max_cost_shift_of_the_measured_cost(one_thread):

@@ -64,6 +64,11 @@ class GSplatConfig:
     # behind it is asked for the tree's cost): 0.1 keeps the 0.75 vegetation class below the 0.9
     # lethal threshold and obstacles (1.0) above it, while the optimisation still refines within.
     max_cost_shift: float = 0.1
+    # Coverage: every pixel a keyframe's LiDAR points hit (on a known cost) should be covered to at
+    # least coverage_target; the shortfall, weighted by coverage_weight, is added to the cost loss
+    # (which compares the alpha-normalised cost and so cannot be lowered by fading; docs/gsplat.md).
+    coverage_target: float = 0.9  # [accumulated alpha, (0, 1)] coverage asked of LiDAR-supported pixels
+    coverage_weight: float = 1.0  # [0, 100] weight of the coverage shortfall in the loss (0: off)
     adam_beta1: float = 0.9  # Adam first-moment decay
     adam_beta2: float = 0.999  # Adam second-moment decay
     adam_eps: float = 1e-15  # Adam denominator epsilon
@@ -105,6 +110,8 @@ class GSplatConfig:
             check_range(name, getattr(self, name), 0.0, 10.0)
         check_range("max_mean_shift", self.max_mean_shift, 0.0, 10.0)
         check_range("max_cost_shift", self.max_cost_shift, 0.0, 1.0)
+        check_range("coverage_target", self.coverage_target, 0.0, 1.0, lo_open=True, hi_open=True)
+        check_range("coverage_weight", self.coverage_weight, 0.0, 100.0)
         check_range("adam_beta1", self.adam_beta1, 0.0, 1.0, hi_open=True)
         check_range("adam_beta2", self.adam_beta2, 0.0, 1.0, hi_open=True)
         check_range("adam_eps", self.adam_eps, 0.0, 1.0, lo_open=True)

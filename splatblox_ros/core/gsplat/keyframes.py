@@ -82,6 +82,8 @@ class Keyframe:
     Attributes:
         target: [h, w] float32 cost at the render resolution (0 where invalid).
         valid: [h, w] bool, pixels with a known cost.
+        support: [h, w] bool, pixels a LiDAR point of the keyframe's scan (on a pixel with a known
+            cost) projects to: the map must cover them (``loss.coverage_loss``).
         T_cam_odom: [4, 4] odom -> camera optical frame.
         T_odom_cam: [4, 4] camera pose in odom (float64 numpy, for keyframe selection).
         intrinsics: (fx, fy, cx, cy) of the render pinhole [px].
@@ -90,6 +92,7 @@ class Keyframe:
 
     target: Tensor
     valid: Tensor
+    support: Tensor
     T_cam_odom: Tensor
     T_odom_cam: np.ndarray
     intrinsics: tuple[float, float, float, float]
@@ -97,15 +100,21 @@ class Keyframe:
 
 
 def make_keyframe(
-    cost_render: np.ndarray, T_odom_cam: np.ndarray, intrinsics, stamp_ns: int, device: torch.device
+    cost_render: np.ndarray, T_odom_cam: np.ndarray, intrinsics, stamp_ns: int, device: torch.device,
+    support: np.ndarray | None = None,
 ) -> Keyframe:
-    """A keyframe from a render-resolution cost image [h, w] (NaN unknown) and the camera pose."""
+    """A keyframe from a render-resolution cost image [h, w] (NaN unknown), the camera pose and the
+    LiDAR support mask [h, w] bool (None: no pixel supported)."""
     valid = np.isfinite(cost_render)
+    support = np.zeros_like(valid) if support is None else np.asarray(support, dtype=bool)
+    if support.shape != valid.shape:
+        raise ValueError(f"support shape {support.shape} does not match the cost image {valid.shape}")
     target = np.where(valid, np.clip(cost_render, 0.0, 1.0), 0.0).astype(np.float32)
     T_cam_odom = np.linalg.inv(np.asarray(T_odom_cam, dtype=np.float64))
     return Keyframe(
         torch.from_numpy(target).to(device),
         torch.from_numpy(valid).to(device),
+        torch.from_numpy(support.copy()).to(device),
         torch.from_numpy(T_cam_odom.astype(np.float32)).to(device),
         np.asarray(T_odom_cam, dtype=np.float64).copy(),
         tuple(float(v) for v in intrinsics),
@@ -119,3 +128,17 @@ def moved_enough(T_a: np.ndarray, T_b: np.ndarray, translation: float, rotation_
     R = T_a[:3, :3].T @ T_b[:3, :3]
     angle = float(np.degrees(np.arccos(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0))))
     return dt > translation or angle > rotation_deg
+
+
+def lidar_support(points_cam: np.ndarray, intrinsics, width: int, height: int, near: float) -> np.ndarray:
+    """[height, width] bool: render pixels (undistorted pinhole ``intrinsics``) hit by a point of
+    ``points_cam`` [N, 3] (camera optical frame) at least ``near`` in front of the camera."""
+    fx, fy, cx, cy = intrinsics
+    p = np.asarray(points_cam, dtype=np.float64).reshape(-1, 3)
+    p = p[p[:, 2] > near]
+    u = np.rint(fx * p[:, 0] / p[:, 2] + cx)
+    v = np.rint(fy * p[:, 1] / p[:, 2] + cy)
+    ok = (u >= 0) & (u < width) & (v >= 0) & (v < height)
+    out = np.zeros((height, width), dtype=bool)
+    out[v[ok].astype(np.int64), u[ok].astype(np.int64)] = True
+    return out

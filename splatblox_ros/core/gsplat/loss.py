@@ -1,4 +1,4 @@
-"""The paper's objective L = L1(I, I_gt) + (1 - SSIM(I, I_gt)) over pixels with a valid cost."""
+"""The optimisation objective: the paper's L1 + (1 - SSIM) on the alpha-normalised cost, plus LiDAR coverage (docs/gsplat.md)."""
 
 from __future__ import annotations
 
@@ -9,6 +9,7 @@ SSIM_WINDOW = 11  # [px] Gaussian window of SSIM (Wang et al. 2004, as in 3DGS)
 SSIM_SIGMA = 1.5  # [px]
 SSIM_C1 = 0.01**2  # data range 1 (costs in [0, 1])
 SSIM_C2 = 0.03**2
+MIN_COVER = 0.05  # accumulated alpha below this: the pixel counts as uncovered in the cost comparison
 
 
 def _blur_matrix(n: int, dtype: torch.dtype, device: torch.device) -> Tensor:
@@ -42,27 +43,40 @@ def ssim_map(img: Tensor, ref: Tensor) -> Tensor:
 
 
 def cost_loss(rendered: Tensor, target: Tensor, valid: Tensor, alpha: Tensor | None = None) -> tuple[Tensor, Tensor, Tensor]:
-    """L1 + (1 - SSIM) over valid pixels.
+    """L1 + (1 - SSIM) between the map's cost where it covers a pixel and the target, over valid pixels.
 
     Args:
         rendered: [H, W] rendered cost image (``sum_i c_i alpha_i T_i``).
         target: [H, W] segmentation cost image (values at invalid pixels are ignored).
         valid: [H, W] bool, pixels with a known cost.
-        alpha: [H, W] accumulated alpha of the rendering, or None. When given, the share of each
-            pixel the map leaves uncovered (``1 - alpha``) shows the target itself: a partly covered
-            pixel is judged by the cost of what covers it. Without it, a pixel of cost 0.7 that
-            sparse Gaussians cover to alpha 0.6 asks them for cost 1.17, and the optimisation turns
-            thin vegetation lethal (measured on the bundled S3 bag: 70 % of the grass cells within
-            0.1 m of a lethal cell after 60 updates, against 4 % unoptimised).
+        alpha: [H, W] accumulated alpha of the rendering, or None (then ``rendered`` is compared as
+            it is). When given, ``rendered / alpha`` (the weighted mean cost of the Gaussians that
+            cover the pixel) is compared at the valid pixels of alpha >= ``MIN_COVER``; the other
+            valid pixels show the target (no error, no gradient). The normalised cost does not
+            change when every opacity is scaled alike, so fading the map cannot lower this loss;
+            coverage is supervised separately (``coverage_loss``).
 
     Returns ``(loss, l1, ssim)`` scalars. Invalid target pixels are filled with the (detached)
-    rendering, so they carry no error into the SSIM windows of their valid neighbours; both
-    terms average over valid pixels only.
+    comparison image, so they carry no error into the SSIM windows of their valid neighbours; both
+    terms average over valid pixels only (their count does not depend on the map).
     """
     if alpha is not None:
-        rendered = rendered + (1.0 - alpha) * torch.where(valid, target, torch.zeros_like(target))
+        covered = valid & (alpha.detach() >= MIN_COVER)
+        rendered = torch.where(covered, rendered / alpha.clamp_min(MIN_COVER), target)
     n = valid.sum().clamp_min(1)
     filled = torch.where(valid, target, rendered.detach())
     l1 = ((rendered - filled).abs() * valid).sum() / n
     ssim = (ssim_map(rendered, filled) * valid).sum() / n
     return l1 + (1.0 - ssim), l1, ssim
+
+
+def coverage_loss(alpha: Tensor, support: Tensor, target: float) -> Tensor:
+    """Mean shortfall ``max(0, target - alpha)`` over the pixels ``support`` [H, W] bool (0 when none).
+
+    ``support`` are the pixels the keyframe's LiDAR scan hit (on a surface with a known cost): the
+    map must cover them. Only a shortfall costs, so the term never asks for more than ``target``.
+    """
+    n = support.sum()
+    if int(n) == 0:
+        return alpha.sum() * 0.0
+    return ((target - alpha).clamp_min(0.0) * support).sum() / n

@@ -26,8 +26,8 @@ from splatblox_ros.core.transforms import apply, invert
 from .config import GSplatConfig
 from .gaussians import GaussianMap
 from .geometry import quat_to_rotmat
-from .keyframes import CostImageResampler, Keyframe, make_keyframe, moved_enough, render_intrinsics
-from .loss import cost_loss
+from .keyframes import CostImageResampler, Keyframe, lidar_support, make_keyframe, moved_enough, render_intrinsics
+from .loss import cost_loss, coverage_loss
 from .rasterize import RasterSettings, RenderOutput, footprint_density, rasterize
 from .spawn import lookup, pca_gaussians, voxel_stats
 
@@ -95,6 +95,16 @@ class IterationCost:
             self.s_proj *= RATE_DECAY
 
 
+def _point_costs(pts: np.ndarray, image: np.ndarray, camera: CameraModel, T_cam_odom: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(values [N], in_image [N] bool)``: the nearest pixel of ``image`` [H, W] under each point [N, 3]
+    (odom) seen by ``camera`` (with its distortion); values of points outside the image are meaningless."""
+    uv, in_image = camera.project(apply(T_cam_odom, pts))
+    uv = np.where(in_image[:, None], uv, 0.0)
+    ui = np.clip(np.rint(uv[:, 0]), 0, camera.width - 1).astype(np.int64)
+    vi = np.clip(np.rint(uv[:, 1]), 0, camera.height - 1).astype(np.int64)
+    return image[vi, ui], in_image
+
+
 @dataclass(frozen=True)
 class IntegrateStats:
     """What one ``integrate`` call did (counts, and its wall time in ms)."""
@@ -144,7 +154,7 @@ class GaussianMapper:
     The map holds at most ``cfg.max_gaussians`` Gaussians (mean, scale, rotation, opacity, cost in
     [0, 1]) in the odom frame. ``integrate`` spawns Gaussians from a scan and updates the ones it
     re-observes, and keeps a bounded set of keyframes; ``optimise`` runs the paper's L1 + (1 - SSIM)
-    objective on keyframes within a time budget; ``sample_points`` turns the map into points.
+    objective (on the alpha-normalised cost, plus LiDAR coverage) on keyframes within a time budget; ``sample_points`` turns the map into points.
     """
 
     def __init__(self, cfg: GSplatConfig | None = None) -> None:
@@ -204,11 +214,7 @@ class GaussianMapper:
         T_cam_odom = invert(T_odom_cam)
         intr = render_intrinsics(camera, cfg.render_width, cfg.render_height)
 
-        uv, in_image = camera.project(apply(T_cam_odom, pts))
-        uv = np.where(in_image[:, None], uv, 0.0)
-        ui = np.clip(np.rint(uv[:, 0]), 0, camera.width - 1).astype(np.int64)
-        vi = np.clip(np.rint(uv[:, 1]), 0, camera.height - 1).astype(np.int64)
-        point_cost = cost_image[vi, ui]
+        point_cost, in_image = _point_costs(pts, cost_image, camera, T_cam_odom)
         with_cost = in_image & np.isfinite(point_cost)
 
         n_spawned = n_updated = n_evicted = 0
@@ -221,7 +227,8 @@ class GaussianMapper:
             not self.keyframes
             or moved_enough(self.keyframes[-1].T_odom_cam, T_odom_cam, cfg.keyframe_translation, cfg.keyframe_rotation_deg)
         ):
-            self.keyframes.append(make_keyframe(cost_render, T_odom_cam, intr, int(stamp_ns), self.device))
+            support = lidar_support(apply(T_cam_odom, pts[with_cost]), intr, cfg.render_width, cfg.render_height, cfg.near_plane)
+            self.keyframes.append(make_keyframe(cost_render, T_odom_cam, intr, int(stamp_ns), self.device, support))
             if len(self.keyframes) > cfg.max_keyframes:
                 self.keyframes.pop(0)
             keyframe_added = True
@@ -340,7 +347,8 @@ class GaussianMapper:
     # ================================================================== rendering and optimisation
     def _render(self, T_cam_odom: Tensor, intrinsics, window: tuple[int, int, int, int] | None = None) -> RenderOutput:
         g = self.map
-        return rasterize(g.means, g.quats, g.scales, g.opacities, g.costs, T_cam_odom, intrinsics, self.raster, window)
+        return rasterize(g.means, g.quats, g.scales, g.opacities, g.costs, T_cam_odom, intrinsics, self.raster, window,
+                         opacity_in_cost=False)  # opacities move by the coverage term only (docs/gsplat.md)
 
     def _work_table(self, kf: Keyframe) -> tuple[Tensor, Tensor]:
         """The predicted work of a keyframe's view: ``(sat, centres)``.
@@ -406,24 +414,46 @@ class GaussianMapper:
         """[h, w] float32 rendered cost image (render resolution, undistorted pinhole) of the view ``T_odom_cam``."""
         return self.render(camera, T_odom_cam).cost.float().cpu().numpy()
 
-    def view_loss(self, cost_image: np.ndarray, camera: CameraModel, T_odom_cam: np.ndarray) -> dict[str, float]:
+    def view_loss(self, cost_image: np.ndarray, camera: CameraModel, T_odom_cam: np.ndarray,
+                  points_odom: np.ndarray | None = None) -> dict[str, float]:
         """The optimisation's objective on an arbitrary view (e.g. a held-out keyframe).
 
-        Returns ``{loss, l1, ssim, mae, n_valid, n_covered}``: ``loss``, ``l1`` and ``ssim`` as the
-        optimisation computes them (uncovered shares of pixels show the target, see ``cost_loss``);
-        ``mae`` the mean absolute error between the map's cost where it covers a pixel (rendered
-        cost / alpha) and the given cost, over the ``n_covered`` valid pixels of alpha >= 0.5.
+        Returns ``{loss, l1, ssim, coverage_loss, mae, n_valid, n_covered, n_support,
+        support_alpha}``: ``loss`` (cost loss plus ``coverage_weight`` times ``coverage_loss``),
+        ``l1`` and ``ssim`` as the optimisation computes them (see ``cost_loss``); ``mae`` the mean
+        absolute error between the map's cost where it covers a pixel (rendered cost / alpha) and
+        the given cost, over the ``n_covered`` valid pixels of alpha >= 0.5. With ``points_odom``
+        (the view's LiDAR scan, [N, 3] odom), ``n_support`` pixels it hits on a known cost and their
+        mean accumulated alpha ``support_alpha`` (else 0 and NaN, and no coverage term).
         """
         target = self._resampler(np.asarray(cost_image, dtype=np.float32), camera)
+        intr = render_intrinsics(camera, self.cfg.render_width, self.cfg.render_height)
+        support = np.zeros(target.shape, dtype=bool)
+        if points_odom is not None:
+            pts = np.asarray(points_odom, dtype=np.float64).reshape(-1, 3)
+            T_cam_odom = invert(np.asarray(T_odom_cam, dtype=np.float64))
+            point_cost, inside = _point_costs(pts, np.asarray(cost_image, dtype=np.float32), camera, T_cam_odom)
+            known = inside & np.isfinite(point_cost)
+            support = lidar_support(apply(T_cam_odom, pts[known]), intr, self.cfg.render_width, self.cfg.render_height,
+                                    self.cfg.near_plane)
         valid = torch.from_numpy(np.isfinite(target)).to(self.device)
+        sup = torch.from_numpy(support).to(self.device)
         tgt = torch.from_numpy(np.nan_to_num(target, nan=0.0)).to(self.device)
         out = self.render(camera, T_odom_cam)
         with torch.no_grad():
-            loss, l1, ssim = cost_loss(out.cost, tgt, valid, out.alpha)
+            loss, l1, ssim, cov = self._loss(out, tgt, valid, sup)
             covered = valid & (out.alpha >= 0.5)
             mae = ((out.cost / out.alpha.clamp_min(1e-6) - tgt).abs() * covered).sum() / covered.sum().clamp_min(1)
-        return {"loss": float(loss), "l1": float(l1), "ssim": float(ssim), "mae": float(mae), "n_valid": int(valid.sum()),
-                "n_covered": int(covered.sum())}
+            n_sup = int(sup.sum())
+            sup_alpha = float(out.alpha[sup].mean()) if n_sup else float("nan")
+        return {"loss": float(loss), "l1": float(l1), "ssim": float(ssim), "coverage_loss": float(cov), "mae": float(mae),
+                "n_valid": int(valid.sum()), "n_covered": int(covered.sum()), "n_support": n_sup, "support_alpha": sup_alpha}
+
+    def _loss(self, out: RenderOutput, target: Tensor, valid: Tensor, support: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+        """``(loss, l1, ssim, coverage)`` of a rendering: cost loss + ``coverage_weight`` * coverage shortfall."""
+        loss, l1, ssim = cost_loss(out.cost, target, valid, out.cost_alpha)
+        cov = coverage_loss(out.alpha, support, self.cfg.coverage_target)
+        return loss + self.cfg.coverage_weight * cov, l1, ssim, cov
 
     def _plan(self, batch: list[Keyframe], tables: dict[int, tuple[Tensor, Tensor]], left: float, n_map: int,
               ) -> tuple[list[tuple[Keyframe, tuple[int, int, int, int] | None, float]], float, float]:
@@ -460,7 +490,8 @@ class GaussianMapper:
         """Optimise the map on keyframes for at most ``budget_s`` seconds (default ``cfg.update_budget_s``).
 
         Each iteration renders the newest keyframe and ``keyframes_per_iteration - 1`` random older
-        ones, back-propagates L1 + (1 - SSIM) over their valid pixels and takes one masked Adam step
+        ones, back-propagates L1 + (1 - SSIM) of the alpha-normalised cost over their valid pixels plus
+        the coverage shortfall of their LiDAR-supported pixels (``_loss``) and takes one masked Adam step
         on the Gaussians visible in them (positions stay within ``max_mean_shift`` of their spawn
         point, scales within [min_scale, max_scale], costs in [0, 1]); at most ``max_iterations`` run.
 
@@ -551,13 +582,13 @@ class GaussianMapper:
             for kf, window, _ in plan:  # a handful of keyframes per iteration
                 out = self._render(kf.T_cam_odom, kf.intrinsics, window)
                 if window is None:
-                    target, valid = kf.target, kf.valid
+                    target, valid, support = kf.target, kf.valid, kf.support
                     full_views += 1
                 else:
                     u0, v0, w, h = window
-                    target, valid = kf.target[v0 : v0 + h, u0 : u0 + w], kf.valid[v0 : v0 + h, u0 : u0 + w]
+                    target, valid, support = (im[v0 : v0 + h, u0 : u0 + w] for im in (kf.target, kf.valid, kf.support))
                 pixels += int(valid.numel())
-                loss, _, _ = cost_loss(out.cost, target, valid, out.alpha)
+                loss, _, _, _ = self._loss(out, target, valid, support)
                 (loss / len(plan)).backward()
                 visible |= out.visible
                 total += float(loss.detach()) / len(plan)

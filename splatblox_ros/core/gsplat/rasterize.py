@@ -87,6 +87,8 @@ class RenderOutput:
     visible: Tensor
     n_pairs: int
     n_candidates: int = 0
+    cost_alpha: Tensor | None = None  # [H, W] the accumulated alpha of the weights ``cost`` used (same values as
+    # ``alpha``); with ``opacity_in_cost=False`` neither it nor ``cost`` carries a gradient to the opacities
 
 
 def _as_tensor(T, like: Tensor) -> Tensor:
@@ -224,8 +226,13 @@ def rasterize(
     intrinsics,  # (fx, fy, cx, cy) of the render camera [px]
     settings: RasterSettings,
     window: tuple[int, int, int, int] | None = None,  # (u0, v0, w, h) [px]: render only this sub-image
+    opacity_in_cost: bool = True,
 ) -> RenderOutput:
     """Render cost, alpha and depth images [H, W] of the Gaussians (differentiable w.r.t. all inputs but the camera).
+
+    With ``opacity_in_cost=False`` the cost image (and ``cost_alpha``, the alpha of its weights) is
+    composited with the opacities detached: a loss on it moves costs and geometry but no opacity;
+    ``alpha`` and ``depth`` keep the opacities' gradients (the values are the same either way).
 
     With ``window = (u0, v0, w, h)`` only the pixels ``[v0, v0 + h) x [u0, u0 + w)`` of the
     ``settings.width x settings.height`` image are rendered, as [h, w] images equal to that crop of
@@ -296,17 +303,24 @@ def rasterize(
         dx = (pix % W).to(dtype) - tab[:, 0]
         dy = (pix // W).to(dtype) - tab[:, 1]
         power = -0.5 * (tab[:, 2] * dx * dx + tab[:, 4] * dy * dy) - tab[:, 3] * dx * dy
-        alpha = (tab[:, 5] * torch.exp(power)).clamp_max(settings.max_alpha)
+        gauss = torch.exp(power)
+        alpha = (tab[:, 5] * gauss).clamp_max(settings.max_alpha)
         log_t = _segment_exclusive_cumsum(torch.log1p(-alpha.double()), pix, n_pix)
     weight = alpha * torch.exp(log_t).to(dtype)
+    weight_c = weight
+    if needs_grad and not opacity_in_cost:
+        alpha_c = (tab[:, 5].detach() * gauss).clamp_max(settings.max_alpha)
+        weight_c = alpha_c * torch.exp(_segment_exclusive_cumsum(torch.log1p(-alpha_c.double()), pix, n_pix)).to(dtype)
     zero = torch.zeros(n_pix, dtype=dtype, device=dev)
-    cost_img = zero.index_add(0, pix, weight * costs[idx][g])
+    cost_img = zero.index_add(0, pix, weight_c * costs[idx][g])
     alpha_img = zero.index_add(0, pix, weight)
+    cost_alpha = alpha_img if weight_c is weight else zero.index_add(0, pix, weight_c)
     depth_img = zero.index_add(0, pix, weight * z[g])
     visible = torch.zeros(N, dtype=torch.bool, device=dev)
     visible[idx[torch.unique(g)]] = True
     return RenderOutput(
-        cost_img.reshape(H, W), alpha_img.reshape(H, W), depth_img.reshape(H, W), visible, int(pix.numel()), n_cand
+        cost_img.reshape(H, W), alpha_img.reshape(H, W), depth_img.reshape(H, W), visible, int(pix.numel()), n_cand,
+        cost_alpha.reshape(H, W),
     )
 
 

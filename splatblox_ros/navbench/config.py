@@ -1,4 +1,10 @@
-"""Configuration of the closed-loop navigation benchmark (issue #9): one frozen dataclass per concern.
+"""Configuration of the closed-loop navigation benchmark (issues #9, #18): one frozen dataclass per concern.
+
+The methods run the **shipped configuration**: the mapper, fusion, follower, LiDAR ESDF and
+segmentation settings are read from the nodes' params files (config/*.yaml, ``navbench.shipped``),
+not set here. What is here is what a scenario dictates (robot preset, sensor rates and
+resolutions, odometry error), how a trial is judged, and the ablation knobs (sample fraction, front
+depth, optimisation off, segmentation corruption), each off / at the shipped value by default.
 
 Units: metres, seconds, hertz. Every field is validated in ``__post_init__`` (a ``ValueError``
 naming the field and its allowed range). The defaults are what ``splatblox-navbench`` runs and
@@ -11,10 +17,19 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from splatblox_ros.core.checks import check_range
+from splatblox_ros.sim.odometry import OdometryConfig
 
 METHODS = ("dwa", "lidar_esdf", "ours_means", "ours_all")
 SHORT_RANGE = ("S1", "S2", "S3", "S4")
 LONG_RANGE = ("L1", "L2")
+#: scenarios outside the paper's tables: T1, thin rigid structures (stakes, a wire fence) among grass
+EXTRA_SCENARIOS = ("T1",)
+
+#: Seeds, fixed in advance (docs/navbench.md "Seeds"). Settings are tuned on the development range
+#: only; tables, ablations and robustness report the test range, which nobody tunes on.
+DEV_SEEDS = tuple(range(0, 10))
+TEST_SEEDS = tuple(range(1000, 1020))  # 20 trials per short-range / ablation cell
+TEST_SEEDS_LONG = tuple(range(1000, 1005))  # 5 trials per long-range cell
 
 
 @dataclass(frozen=True)
@@ -32,9 +47,11 @@ class TimingConfig:
         control_rate_hz: [Hz] physics and controller rate (the MPPI follower's 20 Hz).
         lidar_rate_hz: [Hz] LiDAR scans and odometry.
         camera_rate_hz: [Hz] camera frames.
-        lidar_columns: OS1 columns per scan (512 or 1024; both are real OS1-32 modes).
-        camera_width, camera_height: [px] rendered camera resolution (segmented at this size).
-        render_width, render_height: [px] GSplat keyframe / optimisation render size.
+        lidar_columns: OS1 columns per scan (512, 1024 or 2048: real OS1-32 modes); 0 = the robot
+            preset's (1024 for both presets). Fewer only behind ``--reduced-sensors`` (reported).
+        camera_width, camera_height: [px] rendered camera resolution (segmented at this size); 0 = the
+            robot preset's (640 x 480). Smaller only behind ``--reduced-sensors`` (reported). The GSplat
+            keyframe render size is the shipped ``gsplat.render_width/height``.
         lidar_esdf_latency_s: [s] LiDAR ESDF update (integrate + EDT + costmap).
         gsplat_latency_s: [s] segmentation + GSplat mapper update; 1 / 2.09 Hz = the paper's rate.
         fusion_latency_s: [s] ESDF fusion + costmap.
@@ -45,11 +62,9 @@ class TimingConfig:
     control_rate_hz: float = 20.0
     lidar_rate_hz: float = 10.0
     camera_rate_hz: float = 10.0
-    lidar_columns: int = 512
-    camera_width: int = 160
-    camera_height: int = 120
-    render_width: int = 80
-    render_height: int = 60
+    lidar_columns: int = 0
+    camera_width: int = 0
+    camera_height: int = 0
     lidar_esdf_latency_s: float = 0.05
     gsplat_latency_s: float = 0.48
     fusion_latency_s: float = 0.02
@@ -64,14 +79,21 @@ class TimingConfig:
             ticks = self.control_rate_hz / r
             if abs(ticks - round(ticks)) > 1e-6:
                 raise ValueError(f"{name} must divide control_rate_hz={self.control_rate_hz} Hz, got {r}")
-        if self.lidar_columns not in (512, 1024, 2048):
-            raise ValueError(f"lidar_columns must be 512, 1024 or 2048, got {self.lidar_columns}")
-        check_range("camera_width", self.camera_width, 16, 1920, unit="px")
-        check_range("camera_height", self.camera_height, 12, 1440, unit="px")
-        check_range("render_width", self.render_width, 16, 1920, unit="px")
-        check_range("render_height", self.render_height, 12, 1440, unit="px")
+        if self.lidar_columns not in (0, 512, 1024, 2048):
+            raise ValueError(f"lidar_columns must be 0 (the preset's), 512, 1024 or 2048, got {self.lidar_columns}")
+        if (self.camera_width == 0) != (self.camera_height == 0):
+            raise ValueError(f"camera_width and camera_height must both be 0 (the preset's) or both set, got "
+                             f"{self.camera_width} x {self.camera_height}")
+        if self.camera_width:
+            check_range("camera_width", self.camera_width, 16, 1920, unit="px")
+            check_range("camera_height", self.camera_height, 12, 1440, unit="px")
         for name in ("lidar_esdf_latency_s", "gsplat_latency_s", "fusion_latency_s", "dwa_latency_s"):
             check_range(name, getattr(self, name), 0.0, 10.0, unit="s")
+
+    @property
+    def reduced_sensors(self) -> bool:
+        """True when a sensor runs below the robot preset's resolution (reports say so)."""
+        return self.lidar_columns != 0 or self.camera_width != 0
 
     @property
     def ticks_per_lidar(self) -> int:
@@ -159,89 +181,60 @@ class CorruptionConfig:
         return ", ".join(parts) or "clean"
 
 
+GSPLAT_BUDGETS = ("iterations", "shipped")
+
+
 @dataclass(frozen=True)
 class MethodConfig:
-    """What differs between the compared methods, and what they share (inflation, controller, map sizes).
+    """What the benchmark varies on top of the shipped configuration (``navbench.shipped``).
 
     Attributes:
-        inflation_radius: [m] Nav2 inflation for every costmap method (the paper's 0.8 m).
-        cost_scaling_factor: [1/m] Nav2's exponential decay.
-        map_size: [m] side of the robot-centred LiDAR ESDF and fused windows.
-        resolution: [m] costmap cell (the paper's 5 cm).
-        sample_fraction: Gaussian samples for "ours" (0 = means only); set per method by ``make_method``.
-        front_depth: [m] depth of the front region F (GSplat ESDF), [0.25, 10].
-        front_width: [m] its width (the paper's 8 m).
-        front_rear: [m] F behind base_link, in the mapper and the fusion alike, [0, 5]: half the robot's
-            length plus a margin keeps the GSplat decision under the footprint (the LiDAR sees the
-            foliage the robot is pushing through as lethal).
-        gsplat_fill_unknown: [m] cells of F the camera never saw (vegetation interiors) within this of
-            an observed cell take its cost (``TraversabilityConfig.fill_unknown``), [0, 5].
-        gsplat_lethal_min_size: [m] lethal specks of the GSplat grid narrower than this are dropped
-            (``TraversabilityConfig.lethal_min_size``), [0, 1].
-        gsplat_lethal_min_height: [m] lethal points at most this high above the ground count only next
-            to a higher lethal point (``TraversabilityConfig.lethal_min_height``; the colour segmenter
-            calls dark stones on gravel and shadows on mulch obstacle), [0, 1].
-        cost_opening_px: [px] grey-scale opening of the cost image before painting
-            (``MapperConfig.cost_opening_px``; removes the colour segmenter's isolated obstacle
-            pixels on gravel), [0, 15].
-        gsplat_iterations: optimisation iterations per GSplat update (fixed, so trials are deterministic;
-            one keyframe per iteration).
-        gsplat_d_max: [m] the cost-volume ESDF's d_max in ``d = (1 - c) d_max``: 3.2 m puts the
-            segmentation's high-resistance vegetation (cost 0.75) at 0.8 m, the edge of the inflation,
-            so it stays traversable (what the mapper's own d_max = 2 m does for its assumed cost 0.6).
-        mppi_batch_size: MPPI rollouts per cycle.
-        plan_through_unknown: the guide planner may cross unknown cells (Nav2's allow_unknown).
-        mppi_unknown_cost: the MPPI cost critic's cost [0, 254] of an unknown cell (its default 200).
-        segmentation: segmentation backend for "ours" ("color": weight-free; "clipseg" needs weights).
+        sample_fraction: Gaussian samples for "ours" (0 = means only); set per method by ``make_method``
+            (ours_means 0, ours_all the shipped ``mapper.sample_fraction``); the fraction ablation sets it.
+        front_depth: [m] depth of the front region F in the mapper and the fusion alike; 0 = the shipped
+            ``traversability.front_depth`` (= ``fusion.front_depth``); the depth ablation sets it, [0.25, 10].
+        optimisation: the GSplat keyframe optimisation at the shipped settings (``gsplat.max_iterations``,
+            ``keyframes_per_iteration``); False = the "optimisation off" ablation (0 iterations).
+        gsplat_budget: how the shipped wall-clock budget ``gsplat.update_budget_s`` applies:
+            "iterations" (default): every update runs the shipped ``max_iterations``, so a trial is
+            deterministic and does not depend on this CPU's load (the modelled latency stays the
+            paper's 2.09 Hz); "shipped": the wall-clock budget as the node applies it on this machine.
+        config_dir: folder of the nodes' params files ("" = the package's config/).
         corruption: segmentation corruption (robustness table).
     """
 
-    inflation_radius: float = 0.8
-    cost_scaling_factor: float = 3.0
-    map_size: float = 20.0
-    resolution: float = 0.05
     sample_fraction: float = 1.0
-    front_depth: float = 4.0
-    front_width: float = 8.0
-    front_rear: float = 1.0
-    gsplat_fill_unknown: float = 1.0
-    gsplat_lethal_min_size: float = 0.15
-    gsplat_lethal_min_height: float = 0.1
-    cost_opening_px: int = 3
-    gsplat_iterations: int = 0
-    gsplat_d_max: float = 3.2
-    mppi_batch_size: int = 2000
-    plan_through_unknown: bool = True
-    mppi_unknown_cost: int = 200
-    segmentation: str = "color"
+    front_depth: float = 0.0
+    optimisation: bool = True
+    gsplat_budget: str = "iterations"
+    config_dir: str = ""
     corruption: CorruptionConfig = field(default_factory=CorruptionConfig)
 
     def __post_init__(self) -> None:
-        check_range("inflation_radius", self.inflation_radius, 0.0, 5.0, unit="m")
-        check_range("cost_scaling_factor", self.cost_scaling_factor, 0.0, 100.0, unit="1/m")
-        check_range("map_size", self.map_size, 5.0, 200.0, unit="m")
-        check_range("resolution", self.resolution, 0.01, 0.5, unit="m")
         check_range("sample_fraction", self.sample_fraction, 0.0, 1.0)
-        check_range("front_depth", self.front_depth, 0.25, 10.0, unit="m")
-        check_range("front_width", self.front_width, 1.0, 20.0, unit="m")
-        check_range("front_rear", self.front_rear, 0.0, 5.0, unit="m")
-        check_range("gsplat_fill_unknown", self.gsplat_fill_unknown, 0.0, 5.0, unit="m")
-        check_range("gsplat_lethal_min_size", self.gsplat_lethal_min_size, 0.0, 1.0, unit="m")
-        check_range("gsplat_lethal_min_height", self.gsplat_lethal_min_height, 0.0, 1.0, unit="m")
-        check_range("cost_opening_px", self.cost_opening_px, 0, 15, unit="px")
-        check_range("gsplat_iterations", self.gsplat_iterations, 0, 50)
-        check_range("gsplat_d_max", self.gsplat_d_max, 0.1, 1000.0, unit="m")
-        check_range("mppi_batch_size", self.mppi_batch_size, 16, 100000)
-        check_range("mppi_unknown_cost", self.mppi_unknown_cost, 0, 254)
-        if self.segmentation not in ("color", "clipseg"):
-            raise ValueError(f"segmentation must be one of ('color', 'clipseg'), got {self.segmentation!r}")
+        if self.front_depth != 0:
+            check_range("front_depth", self.front_depth, 0.25, 10.0, unit="m")
+        if self.gsplat_budget not in GSPLAT_BUDGETS:
+            raise ValueError(f"gsplat_budget must be one of {GSPLAT_BUDGETS}, got {self.gsplat_budget!r}")
+
+
+#: the benchmark's odometry error (LIO-SAM-like, docs/navbench.md "Odometry"): of the order of
+#: 0.5-1 % of the distance travelled, mostly a per-trial scale and heading bias, plus a random walk
+#: and per-pose noise. ``--exact-odometry`` turns it off.
+BENCH_ODOMETRY = OdometryConfig(drift_xy=0.003, drift_yaw=0.0005, noise_xy=0.01, noise_yaw=0.002,
+                                scale_std=0.005, yaw_bias_std=0.0002)
 
 
 @dataclass(frozen=True)
 class BenchConfig:
-    """One benchmark run: robot, timing, trial rules and the shared method settings."""
+    """One benchmark run: robot, timing, trial rules, odometry error and the ablation knobs.
+
+    Attributes:
+        odometry: the odometry error model in the loop (``sim.odometry``; ``BENCH_ODOMETRY`` by default).
+    """
 
     robot: str = "ghost"
     timing: TimingConfig = field(default_factory=TimingConfig)
     trial: TrialConfig = field(default_factory=TrialConfig)
     method: MethodConfig = field(default_factory=MethodConfig)
+    odometry: OdometryConfig = field(default_factory=lambda: BENCH_ODOMETRY)

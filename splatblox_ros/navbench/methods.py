@@ -2,11 +2,15 @@
 
 - ``dwa``: the dynamic window approach (``core.dwa``) on a laser scan made from the LiDAR's
   obstacle band (points 0.15-1.0 m above the ground, in base_link; base_link sits on the ground).
-- ``lidar_esdf``: the LiDAR ESDF core's map -> Nav2 costmap (0.8 m inflation) -> MPPI follower
-  (the paper's "Nvblox with LiDAR"; what the ``lidar_esdf`` + ``mppi_follower`` nodes do).
-- ``ours_means`` / ``ours_all``: colour segmentation -> GSplat cost volume -> front-region ESDF,
-  fused with the same LiDAR ESDF (``core.fusion``) -> the same costmap and MPPI follower, with
-  Gaussian sample fraction 0 (means only) or 1 (all points).
+- ``lidar_esdf``: the LiDAR ESDF core's map (cropped to the published window) -> Nav2 costmap ->
+  MPPI follower (the paper's "Nvblox with LiDAR"; what the ``lidar_esdf`` + ``mppi_follower`` nodes do).
+- ``ours_means`` / ``ours_all``: segmentation -> GSplat cost volume -> front-region ESDF, fused with
+  the same LiDAR ESDF (``core.fusion``) -> the same costmap and MPPI follower, with Gaussian sample
+  fraction 0 (means only) or the shipped one (all points).
+
+Every setting of the LiDAR ESDF, segmentation, mapper, fusion, inflation and follower is the
+shipped one, read from config/*.yaml (``navbench.shipped``); the benchmark adds only the robot
+preset, the sensor rates and resolutions, and the ablation knobs of ``MethodConfig``.
 
 Every method sees the world only through the sensors (scans, camera frames) and odometry; the
 runner (``navbench.runner``) owns the world, the clock and the metrics. Mapping stages run at
@@ -19,16 +23,17 @@ from dataclasses import replace
 
 import numpy as np
 
-from splatblox_ros.core.costmap import InflationConfig, costs_from_distance
+from splatblox_ros.core.costmap import costs_from_distance
 from splatblox_ros.core.dwa import DwaConfig, DwaPlanner, laserscan_from_points
-from splatblox_ros.core.esdf import LidarEsdfConfig, LidarEsdfMapper
-from splatblox_ros.core.fusion import FusionConfig, fuse
+from splatblox_ros.core.esdf import LidarEsdfMapper
+from splatblox_ros.core.fusion import fuse
 from splatblox_ros.core.grid import Grid2D
-from splatblox_ros.core.mppi import FollowerState, Goal, MppiConfig, MppiController, RobotState, replace_nested
+from splatblox_ros.core.mppi import FollowerState, Goal, MppiController, RobotState
 from splatblox_ros.core.robot import RobotConfig
 from splatblox_ros.core.transforms import apply, invert
 from splatblox_ros.navbench.config import METHODS, BenchConfig
 from splatblox_ros.navbench.corruption import corrupt_classes
+from splatblox_ros.navbench.shipped import ShippedConfig, load_shipped
 from splatblox_ros.navbench.stages import Stage
 
 NS = 1_000_000_000
@@ -129,13 +134,12 @@ class LidarEsdfMethod(Method):
 
     def __init__(self, robot: RobotConfig, cfg: BenchConfig) -> None:
         super().__init__(robot, cfg)
-        m = cfg.method
-        self.inflation = InflationConfig(m.inflation_radius, robot.inscribed_radius, m.cost_scaling_factor)
-        self.esdf_mapper = LidarEsdfMapper(LidarEsdfConfig(size_x=m.map_size, size_y=m.map_size, resolution=m.resolution),
-                                           robot_height=robot.height)
-        mppi = replace_nested(MppiConfig(robot=robot.name), batch_size=m.mppi_batch_size,
-                              controller_frequency=cfg.timing.control_rate_hz, planner__allow_unknown=m.plan_through_unknown,
-                              cost__unknown_cost=m.mppi_unknown_cost)
+        self.shipped: ShippedConfig = load_shipped(cfg.method.config_dir)
+        sh = self.shipped
+        self.inflation = sh.inflation("lidar_esdf", robot.inscribed_radius)
+        self.esdf_mapper = LidarEsdfMapper(sh.lidar_esdf, robot_height=robot.height)
+        # the scenario's robot and control rate; every other follower setting as shipped
+        mppi = replace(sh.mppi, robot=robot.name, controller_frequency=cfg.timing.control_rate_hz)
         self.ctrl = MppiController(mppi, robot)
         t = cfg.timing
         self.lidar_stage = Stage("lidar_esdf", self._integrate, t.lidar_esdf_latency_s, t.measured_latency)
@@ -152,6 +156,9 @@ class LidarEsdfMethod(Method):
         points_lidar, T_odom_lidar, T_odom_base = payload
         self.esdf_mapper.integrate(points_lidar, T_odom_lidar, stamp_ns)
         esdf = self.esdf_mapper.esdf()
+        size = self.shipped.lidar_publish_size
+        if size > 0:  # what the node publishes: the robot-centred window
+            esdf = esdf.crop(T_odom_base[:2, 3], size, size)
         return self._on_lidar_esdf(stamp_ns, esdf, T_odom_base)
 
     def _on_lidar_esdf(self, stamp_ns: int, esdf: Grid2D, T_odom_base: np.ndarray):
@@ -185,26 +192,27 @@ class SplatbloxMethod(LidarEsdfMethod):
 
     def __init__(self, robot: RobotConfig, cfg: BenchConfig) -> None:
         super().__init__(robot, cfg)
-        from splatblox_ros.core.esdf.ground import GroundConfig  # noqa: PLC0415
-        from splatblox_ros.core.gsplat import GSplatConfig  # noqa: PLC0415 - torch only for these methods
-        from splatblox_ros.core.segmentation import SegmentationConfig, make_segmenter  # noqa: PLC0415
-        from splatblox_ros.core.traversability import TraversabilityConfig  # noqa: PLC0415
-        from splatblox_ros.core.traversability.pipeline import MapperConfig, TraversabilityMapper  # noqa: PLC0415
+        from splatblox_ros.core.segmentation import make_segmenter  # noqa: PLC0415
+        from splatblox_ros.core.traversability.pipeline import TraversabilityMapper  # noqa: PLC0415
         from splatblox_ros.core.traversability.volume import make_cost_volume  # noqa: PLC0415
 
-        m, t = cfg.method, cfg.timing
-        self.camera = robot.camera_model().scaled(t.camera_width, t.camera_height)
-        gs = GSplatConfig(render_width=t.render_width, render_height=t.render_height, max_iterations=m.gsplat_iterations,
-                          keyframes_per_iteration=1, update_budget_s=60.0, num_threads=0, seed=0)
-        trav = TraversabilityConfig(front_width=m.front_width, front_depth=m.front_depth, front_rear=m.front_rear,
-                                    resolution=m.resolution, d_max=m.gsplat_d_max, fill_unknown=m.gsplat_fill_unknown,
-                                    lethal_min_size=m.gsplat_lethal_min_size, lethal_min_height=m.gsplat_lethal_min_height)
-        self.mapper = TraversabilityMapper(make_cost_volume("gsplat", gs), MapperConfig(sample_fraction=m.sample_fraction,
-                                           cost_opening_px=m.cost_opening_px),
-                                           trav, GroundConfig())
-        self.segmenter = make_segmenter(SegmentationConfig(backend=m.segmentation))
-        self.fusion_cfg = FusionConfig(window_size=m.map_size, resolution=m.resolution, front_width=m.front_width,
-                                       front_depth=m.front_depth, front_rear=m.front_rear)
+        m, t, sh = cfg.method, cfg.timing, self.shipped
+        cam = robot.camera_model()
+        self.camera = cam.scaled(t.camera_width, t.camera_height) if t.camera_width else cam
+        gs = sh.gsplat
+        if not m.optimisation:
+            gs = replace(gs, max_iterations=0)
+        if m.gsplat_budget == "iterations":  # every update runs max_iterations (deterministic)
+            gs = replace(gs, update_budget_s=3600.0)
+        trav, fusion = sh.traversability, sh.fusion
+        if m.front_depth:
+            trav, fusion = replace(trav, front_depth=m.front_depth), replace(fusion, front_depth=m.front_depth)
+        self.gsplat_cfg = gs
+        self.mapper = TraversabilityMapper(make_cost_volume(sh.mapper.backend, gs),
+                                           replace(sh.mapper, sample_fraction=m.sample_fraction), trav, sh.ground)
+        self.segmenter = make_segmenter(sh.segmentation)
+        self.fusion_cfg = fusion
+        self.inflation = sh.inflation("esdf_fusion", robot.inscribed_radius)
         self.gsplat_stage = Stage("gsplat", self._map, t.gsplat_latency_s, t.measured_latency)
         self.fusion_stage = Stage("fusion", self._fuse, t.fusion_latency_s, t.measured_latency)
         self.stages = [self.lidar_stage, self.gsplat_stage, self.fusion_stage]
@@ -257,15 +265,17 @@ class SplatbloxMethod(LidarEsdfMethod):
 
 
 def make_method(name: str, robot: RobotConfig, cfg: BenchConfig) -> Method:
-    """One of ``METHODS``; ``ours_means`` / ``ours_all`` override ``cfg.method.sample_fraction`` to 0 / 1
-    unless the caller asks for an ablation value via ``ours`` (the fraction as given)."""
+    """One of ``METHODS``; ``ours_means`` / ``ours_all`` set ``cfg.method.sample_fraction`` to 0 / the
+    shipped ``mapper.sample_fraction``, unless the caller asks for an ablation value via ``ours``
+    (the fraction as given)."""
     if name == "dwa":
         return DwaMethod(robot, cfg)
     if name == "lidar_esdf":
         return LidarEsdfMethod(robot, cfg)
     if name in ("ours_means", "ours_all", "ours"):
         if name != "ours":
-            cfg = replace(cfg, method=replace(cfg.method, sample_fraction=0.0 if name == "ours_means" else 1.0))
+            shipped = load_shipped(cfg.method.config_dir).mapper.sample_fraction
+            cfg = replace(cfg, method=replace(cfg.method, sample_fraction=0.0 if name == "ours_means" else shipped))
         m = SplatbloxMethod(robot, cfg)
         m.name = name
         return m

@@ -4,8 +4,11 @@
 - **FR** (freezing rate, %): the robot got stuck or oscillated for more than 10 s
   (:class:`FreezeMonitor`, judged from the true trajectory, the same for every method), or the
   follower itself declared the mission failed. A detour is not a freeze.
-- **NTL** (normalised trajectory length): path length over the straight-line start-goal distance,
-  successful trials only.
+- **NTL** (normalised trajectory length), as the paper: path length over the straight-line
+  start-goal distance, for a path that reaches the goal (the tables: successful trials only). A
+  per-trial record of a trial that did not reach the goal counts the rest of the way as the straight
+  line from where it ended to the goal (``TrialResult.ntl``: a lower bound of what it would have
+  needed), so every record has one.
 - **TRG** (time to reach the goal, s): successful trials only.
 """
 
@@ -99,6 +102,8 @@ class TrialResult:
         straight_line: [m] start-goal distance; wall_s: [s] wall time of the trial.
         trajectory: [T, 3] (t [s], x, y) subsampled true poses (for figures; not in the JSON records).
         stage_ms: median wall time per pipeline stage [ms]; stage_runs: updates per stage.
+        final_distance: [m] true distance from the end pose to the goal.
+        odom_error: [m] odometry position error at the end (estimate minus truth).
     """
 
     scenario: str
@@ -115,6 +120,8 @@ class TrialResult:
     stage_ms: dict = field(default_factory=dict)
     stage_runs: dict = field(default_factory=dict)
     variant: str = ""
+    final_distance: float = math.nan
+    odom_error: float = math.nan
 
     @property
     def success(self) -> bool:
@@ -126,12 +133,27 @@ class TrialResult:
 
     @property
     def ntl(self) -> float:
-        return self.path_length / self.straight_line if self.straight_line > 0 else math.nan
+        """Path length / straight-line distance; a trial that did not reach the goal adds the straight
+        line from its end to the goal (the paper's NTL is that of successful trials only)."""
+        if not self.straight_line > 0:
+            return math.nan
+        rest = 0.0 if self.success or not math.isfinite(self.final_distance) else self.final_distance
+        return (self.path_length + rest) / self.straight_line
+
+    @property
+    def collisions(self) -> int:
+        """Rigid contacts (a trial ends at the first)."""
+        return int(self.outcome == "collision")
+
+    @property
+    def freeze_reason(self) -> str:
+        return self.detail if self.frozen else ""
 
     def record(self) -> dict:
+        """The per-trial JSON record: what ran, the outcome and why, the metrics."""
         d = asdict(self)
         d.pop("trajectory")
-        d["ntl"] = self.ntl
+        d.update(ntl=self.ntl, collisions=self.collisions, freeze_reason=self.freeze_reason, success=self.success)
         return d
 
 

@@ -22,22 +22,76 @@ from splatblox_ros.navbench.report import (
     write_json,
 )
 
+SEGMENTATION_NOTE = """\
+**Read this first: what the segmentation is.** "Ours" segments the camera with the shipped weight-free
+`color` backend (CLIPSeg weights are not available here). Its rules were tuned on the simulator's
+own palette (`config/segmentation.yaml`, `sim/classes.py`: in the simulator the hue carries the class),
+so on clean frames it is close to an oracle segmentation. The clean rows therefore show what the
+mapping and planning do with a near-perfect segmentation; **the corrupted-segmentation rows (robustness
+table) are the ones to read for a real camera.**
+"""
+
 MODEL_NOTES = """\
 How the simulation models the real system (docs/navbench.md has the details):
 
-- Closed loop in simulated time: physics and the controllers at {control} Hz, LiDAR (OS1-32, {cols} columns)
-  and odometry at {lidar} Hz, camera at {camera} Hz rendered at {cw}x{ch} px (segmented at that size; GSplat
-  keyframes rendered at {rw}x{rh} px). Odometry is exact (the LIO-SAM stand-in has no drift here).
-- Every mapping stage runs at the rate it achieves, not every tick: it takes the newest input when free and
-  its output appears after its latency ({latency}). LiDAR ESDF {l_esdf:.0f} ms and fusion {l_fus:.0f} ms are
-  medians measured on this CPU; the segmentation + GSplat chain uses {l_gs:.0f} ms = 1 / 2.09 Hz, the paper's
-  whole-system rate (slower than this CPU's measured GSplat update, so it is not flattering).
-- "Ours" segments with the weight-free colour backend (CLIPSeg weights are not available here), GSplat with
-  {iters} optimisation iteration(s) per update, d_max = {dmax} m; front region {fw:.0f} m x {fd:.0f} m.
-- Same MPPI follower (Nav2-style, batch {batch}) and the same {infl} m inflation for the LiDAR-only baseline
-  and both "ours" variants; DWA is the classic laser-scan baseline (core/dwa.py).
+- **One configuration**: every method runs the shipped node settings, read from {files}
+  (`navbench/shipped.py`); the benchmark adds only what the scenario dictates: the robot preset
+  ({robot}: footprint, limits, camera and LiDAR extrinsics) and the sensor rates.
+- Sensors: LiDAR (OS1-32) {cols} columns at {lidar} Hz, camera {cw} x {ch} px at {camera} Hz{reduced};
+  GSplat keyframes rendered at the shipped {rw} x {rh} px.
+- Odometry (LIO-SAM stand-in, the same error for every method): {odom}. The goal is reached as the
+  odometry places the robot; collisions and freezes are judged on the true pose.
+- GSplat keyframe optimisation: {opt}.
+- Closed loop in simulated time: physics and the controllers at {control} Hz. Every mapping stage runs at
+  the rate it achieves: it takes the newest input when free and its output appears after its latency
+  ({latency}): LiDAR ESDF {l_esdf:.0f} ms, fusion {l_fus:.0f} ms, segmentation + GSplat {l_gs:.0f} ms =
+  1 / 2.09 Hz (the paper's whole-system rate).
+- Same MPPI follower (shipped `mppi_follower.yaml`, batch {batch}) and the same {infl} m inflation for the
+  LiDAR-only baseline and both "ours" variants; DWA is the classic laser-scan baseline (core/dwa.py).
+- Seeds: {seeds}.
 - {na}
 """
+
+
+def model_notes(cfg, seeds: list[int]) -> str:
+    """The "how it is modelled" paragraph for a run with ``cfg`` over ``seeds``."""
+    from splatblox_ros.core.robot import load_robot  # noqa: PLC0415
+    from splatblox_ros.navbench.config import DEV_SEEDS, TEST_SEEDS, TEST_SEEDS_LONG  # noqa: PLC0415
+    from splatblox_ros.navbench.shipped import load_shipped  # noqa: PLC0415
+
+    t, m, od = cfg.timing, cfg.method, cfg.odometry
+    sh = load_shipped(m.config_dir)
+    robot = load_robot(cfg.robot)
+    cam = robot.camera_model()
+    cols = t.lidar_columns or int(robot.lidar.get("columns", 1024))
+    cw, ch = (t.camera_width, t.camera_height) if t.camera_width else (cam.width, cam.height)
+    reduced = (" - **reduced** below the preset's (`--reduced-sensors`)" if t.reduced_sensors else " (the robot preset's)")
+    if od.exact:
+        odom = "exact (`--exact-odometry`)"
+    else:
+        odom = (f"per-run scale error std {100 * od.scale_std:.1f} %, heading bias std {od.yaw_bias_std * 1e3:.2f} mrad/m, "
+                f"random walk {od.drift_xy:g} m/sqrt(m) and {od.drift_yaw:g} rad/sqrt(m), per-pose noise {od.noise_xy:g} m "
+                f"and {od.noise_yaw:g} rad (about 0.5 % of the distance after 20 m, 1 % after 100 m)")
+    gs = sh.gsplat
+    if m.gsplat_budget == "iterations":
+        opt = (f"on, the shipped {gs.max_iterations} iterations x {gs.keyframes_per_iteration} keyframes per update, "
+               f"every update (the shipped wall-clock budget of {gs.update_budget_s:g} s is not applied, so trials are "
+               "deterministic; `--gsplat-budget shipped` applies it)")
+    else:
+        opt = (f"on, at most {gs.max_iterations} iterations x {gs.keyframes_per_iteration} keyframes within the shipped "
+               f"wall-clock budget of {gs.update_budget_s:g} s on this machine (not deterministic)")
+    ids = sorted(set(seeds))
+    in_test = set(ids) <= set(TEST_SEEDS) | set(TEST_SEEDS_LONG)
+    in_dev = set(ids) <= set(DEV_SEEDS)
+    seed_text = (f"{ids[0]}-{ids[-1]}" if ids == list(range(ids[0], ids[-1] + 1)) else ", ".join(map(str, ids))) if ids else "none"
+    seed_text += (" (the held-out test range, fixed in advance in docs/navbench.md)" if in_test else
+                  " (the **development** range the settings were tuned on)" if in_dev else " (chosen on the command line)")
+    return MODEL_NOTES.format(
+        files=", ".join(f"`config/{Path(f).name}`" for f in sh.files), robot=cfg.robot, cols=cols, lidar=t.lidar_rate_hz,
+        cw=cw, ch=ch, camera=t.camera_rate_hz, reduced=reduced, rw=gs.render_width, rh=gs.render_height, odom=odom, opt=opt,
+        control=t.control_rate_hz, latency="measured wall time" if t.measured_latency else "fixed",
+        l_esdf=1e3 * t.lidar_esdf_latency_s, l_fus=1e3 * t.fusion_latency_s, l_gs=1e3 * t.gsplat_latency_s,
+        batch=sh.mppi.batch_size, infl=sh.fusion_inflation[0], seeds=seed_text, na=NOT_AVAILABLE)
 
 
 def _cfg_dict(cfg) -> dict:
@@ -71,18 +125,13 @@ def write_outputs(out: Path, pairs, meta: dict, figures: bool = True, docs: bool
     for job, r in pairs:
         by_table.setdefault(job.table, []).append(r)
     sums = {t: summaries(rs) for t, rs in by_table.items()}
-    cfg = meta["config"]
-    t, m = cfg.timing, cfg.method
-    notes = MODEL_NOTES.format(
-        control=t.control_rate_hz, cols=t.lidar_columns, lidar=t.lidar_rate_hz, camera=t.camera_rate_hz, cw=t.camera_width,
-        ch=t.camera_height, rw=t.render_width, rh=t.render_height,
-        latency="measured wall time" if t.measured_latency else "fixed", l_esdf=1e3 * t.lidar_esdf_latency_s,
-        l_fus=1e3 * t.fusion_latency_s, l_gs=1e3 * t.gsplat_latency_s, iters=m.gsplat_iterations, dmax=m.gsplat_d_max,
-        fw=m.front_width, fd=m.front_depth, batch=m.mppi_batch_size, infl=m.inflation_radius, na=NOT_AVAILABLE)
-    md = ["# Closed-loop navigation benchmark (issue #9)", "",
-          f"- command: `{meta['command']}`", f"- commit: `{meta['commit']}`", f"- date: {meta['date']}",
+    notes = model_notes(meta["config"], [r.seed for r in results])
+    md = ["# Closed-loop navigation benchmark (issues #9, #18)", "",
+          f"Regenerate everything on this page (tables, figures, docs/benchmark.json) with:\n\n    {meta['command']}\n",
+          f"- commit: `{meta['commit']}`", f"- date: {meta['date']}",
           f"- robot: {meta['robot']}; {len(results)} trials in {meta['wall_s'] / 60:.1f} min wall with {meta['jobs']} "
-          "worker process(es) on a 2-core machine shared with other jobs (wall times are noisy)", "", notes]
+          "worker process(es) on a 2-core machine shared with other jobs (wall times are noisy)", "",
+          SEGMENTATION_NOTE, notes]
     violations: list[str] = []
     fig_dir = out / "figures"
     if "short" in sums:
@@ -96,8 +145,14 @@ def write_outputs(out: Path, pairs, meta: dict, figures: bool = True, docs: bool
         violations += ordering_violations(sums["long"], list(LONG_RANGE))
     md += ["## Acceptance ordering", "", "ours_all at least as good as both baselines (SR, then FR) in every scenario: " +
            ("holds." if not violations else "**violated**:\n\n" + "\n".join(f"- {v}" for v in violations)), ""]
-    if "fraction" in sums or "depth" in sums:
-        md += ["## Ablations on S3", ""]
+    if "thin" in sums:
+        md += ["## T1: thin rigid structures among grass (stakes, a wire fence with a gap)", "",
+               "Thin trunks and stakes (3-6 cm) and the wires of a fence fall between the LiDAR's rings at range; "
+               "the camera sees them. The sample-fraction ablation runs here with `--tables fraction --scenarios T1`.", "",
+               paper_table(sums["thin"], ["T1"], [x for x in METHODS if any(s.method == x for s in sums["thin"])]), ""]
+        violations += ordering_violations(sums["thin"], ["T1"])
+    if "fraction" in sums or "depth" in sums or "optimisation" in sums:
+        md += ["## Ablations", ""]
         if "fraction" in sums:
             md += [variant_table(sums["fraction"], "sample fraction"), ""]
         if "depth" in sums:
@@ -106,6 +161,10 @@ def write_outputs(out: Path, pairs, meta: dict, figures: bool = True, docs: bool
             fig_dir.mkdir(exist_ok=True)
             ablation_figure(fig_dir / "ablations.png", sums["fraction"], sums["depth"])
             md += ["![ablations](figures/ablations.png)", ""]
+        if "optimisation" in sums:
+            clean = [s for s in sums.get("short", []) if s.method == "ours_all"]
+            md += ["GSplat keyframe optimisation off (the shipped method optimises; rows without a variant are "
+                   "Table I's ours_all):", "", variant_table(clean + sums["optimisation"], "optimisation"), ""]
     if "robustness" in sums:
         clean = [s for s in sums.get("short", []) if s.method == "ours_all"]
         md += ["## Segmentation robustness (ours_all, corrupted segmentation)", "",
@@ -131,12 +190,14 @@ def write_outputs(out: Path, pairs, meta: dict, figures: bool = True, docs: bool
     (out / "report.md").write_text(text)
     meta_json = {k: (v if k != "config" else _cfg_dict(v)) for k, v in meta.items()}
     write_json(out / "results.json", sums, meta_json, results)
-    if docs:
+    if docs:  # docs/benchmark.md (Ghost) or docs/benchmark_<robot>.md, figures in docs/benchmark[/<robot>]/
         root = Path(__file__).resolve().parents[2] / "docs"
-        (root / "benchmark").mkdir(parents=True, exist_ok=True)
-        (root / "benchmark.md").write_text(text.replace("](figures/", "](benchmark/"))
-        shutil.copy(out / "results.json", root / "benchmark.json")
+        robot = meta["robot"]
+        stem, figs = ("benchmark", "benchmark") if robot == "ghost" else (f"benchmark_{robot}", f"benchmark/{robot}")
+        (root / figs).mkdir(parents=True, exist_ok=True)
+        (root / f"{stem}.md").write_text(text.replace("](figures/", f"]({figs}/"))
+        shutil.copy(out / "results.json", root / f"{stem}.json")
         if fig_dir.exists():
             for f in fig_dir.glob("*.png"):
-                shutil.copy(f, root / "benchmark" / f.name)
+                shutil.copy(f, root / figs / f.name)
     return violations

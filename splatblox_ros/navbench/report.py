@@ -3,7 +3,9 @@
 Tables I/II: one row per method, per scenario the columns SR (%) up, NTL down, FR (%) down,
 TRG (s) down; in each column the best value is **bold** and the second best <u>underlined</u>
 (ties share the mark; NTL/TRG only over methods with a success). JSON: ``records`` as
-``{scenario, method, robot, trials, sr, fr, ntl, trg}`` (sr, fr in percent) plus run metadata.
+``{scenario, method, robot, trials, sr, fr, ntl, trg}`` (sr, fr in percent), ``trials``: one record
+per trial (``TrialResult.record``: scenario, method, seed, outcome, freeze reason, path length,
+time, collisions, NTL, ...), plus run metadata.
 """
 
 from __future__ import annotations
@@ -96,8 +98,13 @@ def outcome_list(results: list[TrialResult]) -> str:
     bad = [r for r in results if not r.success]
     if not bad:
         return "Every trial reached its goal."
+    def where(r: TrialResult) -> str:
+        if r.outcome == "error" or not math.isfinite(r.final_distance):
+            return ""
+        return f" ({r.path_length:.1f} m driven in {r.time_s:.0f} s, ended {r.final_distance:.1f} m from the goal)"
+
     return "\n".join(f"- {r.scenario} {r.method}{' (' + r.variant + ')' if r.variant else ''} seed {r.seed}: {r.outcome}"
-                     f"{' - ' + r.detail if r.detail else ''}" for r in bad)
+                     f"{' - ' + r.detail if r.detail else ''}{where(r)}" for r in bad)
 
 
 def ordering_violations(sums: list[Summary], scenarios: list[str], ours: str = "ours_all",

@@ -14,6 +14,7 @@ Methods: ``lidar_esdf`` (LiDAR ESDF -> its costmap -> follower) and ``ours_means
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import threading
 import time
@@ -39,27 +40,34 @@ class GraphNode:
 
 
 def graph_for(method: str, cfg: BenchConfig) -> list[GraphNode]:
-    """The processes of ``method``'s graph, with the benchmark's method settings as parameters
-    (so the nodes run what the in-process method runs: front region, d_max, fills, inflation)."""
+    """The processes of ``method``'s graph. Every node runs its shipped params file; the only
+    parameters added are the method's own (``ours_means``: sample fraction 0) and the ablation
+    knobs of ``cfg.method`` that are set (front depth, optimisation off), as the in-process trials."""
     if method not in ROS_METHODS:
         raise ValueError(f"--ros runs one of {ROS_METHODS}, got {method!r} (DWA has no node)")
     m = cfg.method
-    front = (f"front_width:={m.front_width}", f"front_depth:={m.front_depth}", f"front_rear:={m.front_rear}")
-    follower = GraphNode("mppi_follower", (f"batch_size:={m.mppi_batch_size}", f"cost.unknown_cost:={m.mppi_unknown_cost}",
-                                           f"planner.allow_unknown:={str(m.plan_through_unknown).lower()}"),
-                         ("fused_costmap:=/lidar_esdf/costmap",) if method == "lidar_esdf" else ())
-    lidar = GraphNode("lidar_esdf", (f"inflation_radius:={m.inflation_radius}",))
+    follower = GraphNode("mppi_follower", (), ("fused_costmap:=/lidar_esdf/costmap",) if method == "lidar_esdf" else ())
+    lidar = GraphNode("lidar_esdf")
     if method == "lidar_esdf":
         return [lidar, follower]
-    fraction = 0.0 if method == "ours_means" else 1.0
-    mapper = GraphNode("gsplat_mapper", (
-        f"mapper.sample_fraction:={fraction}", f"mapper.cost_opening_px:={m.cost_opening_px}",
-        f"gsplat.max_iterations:={m.gsplat_iterations}", f"traversability.d_max:={m.gsplat_d_max}",
-        f"traversability.fill_unknown:={m.gsplat_fill_unknown}", f"traversability.lethal_min_size:={m.gsplat_lethal_min_size}",
-        f"traversability.lethal_min_height:={m.gsplat_lethal_min_height}",
-        *(f"traversability.{f}" for f in front)))
-    fusion = GraphNode("esdf_fusion", (f"inflation_radius:={m.inflation_radius}", *(f"fusion.{f}" for f in front)))
-    return [GraphNode("segmentation", (f"backend:={m.segmentation}",)), lidar, mapper, fusion, follower]
+    mapper = ["mapper.sample_fraction:=0.0"] if method == "ours_means" else []
+    fusion = []
+    if m.front_depth:
+        mapper.append(f"traversability.front_depth:={m.front_depth}")
+        fusion.append(f"fusion.front_depth:={m.front_depth}")
+    if not m.optimisation:
+        mapper.append("gsplat.max_iterations:=0")
+    return [GraphNode("segmentation"), lidar, GraphNode("gsplat_mapper", tuple(mapper)), GraphNode("esdf_fusion", tuple(fusion)),
+            follower]
+
+
+def sim_params(scenario: str, seed: int, cfg: BenchConfig) -> tuple[str, ...]:
+    """The sim node's parameters for a trial: scenario, seed, sensor rates and columns, odometry error."""
+    tm, od = cfg.timing, cfg.odometry
+    cols = (f"lidar_columns:={tm.lidar_columns}",) if tm.lidar_columns else ()
+    return (f"scenario:={scenario}", f"seed:={seed}", *cols, f"lidar_rate_hz:={tm.lidar_rate_hz}",
+            f"camera_rate_hz:={tm.camera_rate_hz}",
+            *(f"odometry.{f.name}:={float(getattr(od, f.name))}" for f in dataclasses.fields(od)))
 
 
 def _command(g: GraphNode, robot: str) -> list[str]:
@@ -90,6 +98,8 @@ class _Monitor:
         self.follower_state = ""
         self.node = Node("navbench_ros_judge", context=context)
         self.node.create_subscription(Odometry, "/sim/ground_truth/odometry", self._on_odom, ODOMETRY_QOS)
+        self.estimate: tuple[float, float] | None = None  # newest odometry (what the robot believes)
+        self.node.create_subscription(Odometry, "/lio_sam/mapping/odometry", self._on_estimate, ODOMETRY_QOS)
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, MAP_QOS)
         self.waypoints = self.node.create_publisher(PathMsg, "/waypoints", GOAL_QOS)
         self.executor = SingleThreadedExecutor(context=context)
@@ -109,6 +119,11 @@ class _Monitor:
         yaw = math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
         with self.lock:
             self.poses.append((stamp_to_ns(msg.header.stamp), float(p.x), float(p.y), yaw))
+
+    def _on_estimate(self, msg) -> None:
+        p = msg.pose.pose.position
+        with self.lock:
+            self.estimate = (float(p.x), float(p.y))
 
     def _on_diag(self, msg) -> None:
         for st in msg.status:
@@ -151,7 +166,7 @@ def run_ros_trial(scenario: str, seed: int, method: str, cfg: BenchConfig, log_d
     t_wall = time.perf_counter()
     robot = load_robot(cfg.robot)
     sc = make_scenario(scenario, seed, robot)  # the sim node builds the same scene from (name, seed, robot)
-    tm, tr = cfg.timing, cfg.trial
+    tr = cfg.trial
     goal, start = np.asarray(sc.goal[:2], float), np.asarray(sc.start[:2], float)
     straight = float(np.hypot(*(goal - start)))
     limit_ns = int(tr.time_limit(straight) * NS)
@@ -173,8 +188,7 @@ def run_ros_trial(scenario: str, seed: int, method: str, cfg: BenchConfig, log_d
                                    + "; ".join(graph.report(c) for c in graph.dead()))
             time.sleep(0.2)
         time.sleep(2.0)  # node names appear at construction; let subscriptions match
-        sim = GraphNode("sim", (f"scenario:={scenario}", f"seed:={seed}", f"lidar_columns:={tm.lidar_columns}",
-                                f"lidar_rate_hz:={tm.lidar_rate_hz}", f"camera_rate_hz:={tm.camera_rate_hz}"))
+        sim = GraphNode("sim", sim_params(scenario, seed, cfg))
         graph.start("sim", _command(sim, robot.name))
         freeze = FreezeMonitor(tr.freeze_time_s, tr.stuck_radius, tr.oscillation_ratio)
         t0_ns, length, seen, prev = None, 0.0, 0, start
@@ -185,7 +199,7 @@ def run_ros_trial(scenario: str, seed: int, method: str, cfg: BenchConfig, log_d
             if dead:
                 raise RuntimeError("; ".join(graph.report(c) for c in dead))
             with judge.lock:
-                new, collisions = judge.poses[seen:], judge.collisions
+                new, collisions, est = judge.poses[seen:], judge.collisions, judge.estimate
                 seen = len(judge.poses)
             if not new:  # the sim's clock is the trial's clock: one that stalls is an error, not a result
                 if time.monotonic() - last_pose_wall > start_timeout_s:
@@ -201,7 +215,8 @@ def run_ros_trial(scenario: str, seed: int, method: str, cfg: BenchConfig, log_d
                 length += float(np.hypot(*(xy - prev)))
                 prev, t_end_ns = xy, stamp - t0_ns
                 why = why or freeze.update(stamp, x, y, yaw)
-            d_goal = float(np.hypot(*(goal - prev)))
+            # the goal is reached as the odometry places the robot (as in process; the truth judges the rest)
+            d_goal = float(np.hypot(*(goal - (prev if est is None else np.asarray(est)))))
             if collisions > 0:
                 outcome, detail = "collision", f"the sim counted a rigid contact near ({prev[0]:.2f}, {prev[1]:.2f})"
                 break
@@ -223,7 +238,8 @@ def run_ros_trial(scenario: str, seed: int, method: str, cfg: BenchConfig, log_d
         judge.close()
         rclpy.try_shutdown(context=context)
     return TrialResult(scenario, seed, method, robot.name, outcome, detail, t_end_ns / NS, length, straight,
-                       time.perf_counter() - t_wall, traj, {}, {}, "ros")
+                       time.perf_counter() - t_wall, traj, {}, {}, "ros", final_distance=float(np.hypot(*(goal - prev))),
+                       odom_error=math.nan if est is None else float(np.hypot(*(np.asarray(est) - prev))))
 
 
 def comparison_markdown(pairs: list[tuple[TrialResult, TrialResult]]) -> str:

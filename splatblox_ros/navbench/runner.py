@@ -5,6 +5,13 @@ LiDAR scans (with odometry) and camera frames fall due at their rates. Camera fr
 lazily, only when a method's stage actually starts on them (frames dropped by a busy mapper cost
 nothing). The trial ends when the robot reaches the final goal, touches a rigid object, freezes
 (``FreezeMonitor``), the method gives up, or time runs out.
+
+Odometry carries the benchmark's LIO-SAM-like error (``BenchConfig.odometry``): the method sees
+only the estimate, the world and the judge use the truth. The goal is given in ``odom`` (which
+coincides with the world at the start), so the robot reaches it as its odometry places it: a trial
+is "reached" when the odometry pose is within ``goal_tolerance`` of the goal (on a real robot the
+goal is where LIO-SAM says it is); collisions and freezes are judged on the true pose, and the
+record keeps the true final distance to the goal and the odometry error at the end.
 """
 
 from __future__ import annotations
@@ -16,7 +23,7 @@ import numpy as np
 
 from splatblox_ros.core.mppi import RobotState
 from splatblox_ros.core.robot import RobotConfig, load_robot
-from splatblox_ros.core.transforms import yaw_of
+from splatblox_ros.core.transforms import invert, yaw_of
 from splatblox_ros.navbench.config import BenchConfig
 from splatblox_ros.navbench.methods import Method, make_method
 from splatblox_ros.navbench.metrics import FreezeMonitor, TrialResult
@@ -49,7 +56,8 @@ class Trial:
 def make_trial(scenario: str, seed: int, method: str, cfg: BenchConfig, robot: RobotConfig | None = None,
                variant: str = "") -> Trial:
     robot = load_robot(cfg.robot) if robot is None else robot
-    lidar = LidarConfig.from_robot(robot.lidar, columns=cfg.timing.lidar_columns, rate_hz=cfg.timing.lidar_rate_hz)
+    cols = {"columns": cfg.timing.lidar_columns} if cfg.timing.lidar_columns else {}  # 0: the preset's
+    lidar = LidarConfig.from_robot(robot.lidar, rate_hz=cfg.timing.lidar_rate_hz, **cols)
     sc = make_scenario(scenario, seed, robot, lidar=lidar)
     return Trial(sc, make_method(method, robot, cfg), robot, cfg, variant)
 
@@ -61,7 +69,7 @@ def run_trial(trial: Trial, keep_every: int = 5, observer=None) -> TrialResult:
     sc, method, robot, cfg = trial.scenario, trial.method, trial.robot, trial.cfg
     world = sc.world
     tm, tr = cfg.timing, cfg.trial
-    odom = OdometryModel(seed=sc.seed)  # exact by default (LIO-SAM stand-in)
+    odom = OdometryModel(cfg.odometry, seed=sc.seed)  # the LIO-SAM stand-in, same error for every method
     dt = 1.0 / tm.control_rate_hz
     dt_ns = int(round(dt * NS))
     goal = np.asarray(sc.goal[:2], np.float64)
@@ -76,12 +84,14 @@ def run_trial(trial: Trial, keep_every: int = 5, observer=None) -> TrialResult:
     length = 0.0
     outcome, detail = "timeout", f"time limit {limit_ns / NS:.0f} s"
     T_est = None
+    T_err = np.eye(4)
     tick = 0
     while now - START_NS <= limit_ns:
         s = world.state
         if tick % tm.ticks_per_lidar == 0:
             T_true = world.T_odom_base
             T_est = odom.update(T_true)
+            T_err = T_est @ invert(T_true)  # the odometry error now, applied to the true pose until the next scan
             T_odom_lidar = T_est @ robot.T_base_lidar
             scan = world.lidar_scan(T_true @ robot.T_base_lidar, now)
             method.on_lidar(now, scan_points(scan), T_odom_lidar, T_est)
@@ -106,8 +116,8 @@ def run_trial(trial: Trial, keep_every: int = 5, observer=None) -> TrialResult:
         if res.collided and tr.stop_on_collision:
             outcome, detail = "collision", f"hit {', '.join(res.classes)} at ({xy[0]:.2f}, {xy[1]:.2f})"
             break
-        d_goal = float(np.hypot(*(goal - xy)))
-        if d_goal < tr.goal_tolerance:
+        est_xy = (T_err @ world.T_odom_base)[:2, 3]  # where the odometry places the robot now
+        if float(np.hypot(*(goal - est_xy))) < tr.goal_tolerance:
             outcome, detail = "reached", ""
             break
         if method.failed_reason:
@@ -122,6 +132,8 @@ def run_trial(trial: Trial, keep_every: int = 5, observer=None) -> TrialResult:
         poses.append(((now - START_NS) / NS, *xy))
     stage_ms = {st.name: float(np.median(st.stats.wall_ms)) for st in method.stages if st.stats.wall_ms}
     stage_runs = {st.name: st.stats.runs for st in method.stages}
+    est_end = (T_err @ world.T_odom_base)[:2, 3]
     return TrialResult(sc.name, sc.seed, method.name, robot.name, outcome, detail, (now - START_NS) / NS, length,
                        straight, time.perf_counter() - t_wall, np.asarray(poses, np.float64), stage_ms, stage_runs,
-                       trial.variant)
+                       trial.variant, final_distance=float(np.hypot(*(goal - xy))),
+                       odom_error=float(np.hypot(*(est_end - xy))))

@@ -1,25 +1,38 @@
 """Tables of trials: which (scenario, method, variant, seed) combinations a benchmark run is made of.
 
-A :class:`Job` is one trial's recipe (plain data, so it can go to a worker process). The tables:
+A :class:`Job` is one trial's recipe (plain data, so it can go to a worker process). The tables
+(seeds: the test range of ``config.TEST_SEEDS`` / ``TEST_SEEDS_LONG`` unless told otherwise):
 
-- ``short``: S1-S4 x methods x ``trials`` seeds (the paper's Table I).
-- ``long``: L1-L2 x methods x ``long_trials`` seeds, waypoints every 25 m (Table II).
-- ``fraction``: S3, ours with sample fraction 0, 0.25, 0.5, 0.75, 1 (ablation).
+- ``short``: S1-S4 x methods x seeds (the paper's Table I).
+- ``long``: L1-L2 x methods x seeds, waypoints every 25 m (Table II).
+- ``fraction``: S3 (or ``scenarios``, e.g. T1's thin structures), ours with sample fraction 0, 0.25,
+  0.5, 0.75, 1 (ablation).
 - ``depth``: S3, ours_all with front grid depth 1, 2, 3, 4 m (ablation).
+- ``optimisation``: S1-S4, ours_all with the GSplat optimisation off (ablation: the shipped method
+  optimises).
 - ``robustness``: S1-S4, ours_all with the segmentation corrupted (flipped classes, blurred boundaries).
+- ``thin``: T1 (thin rigid stakes and a wire fence with a gap among grass) x methods.
 """
 
 from __future__ import annotations
 
 import os
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, replace
 
-from splatblox_ros.navbench.config import LONG_RANGE, METHODS, SHORT_RANGE, BenchConfig, CorruptionConfig
+from splatblox_ros.navbench.config import (
+    EXTRA_SCENARIOS,
+    LONG_RANGE,
+    METHODS,
+    SHORT_RANGE,
+    BenchConfig,
+    CorruptionConfig,
+)
 from splatblox_ros.navbench.metrics import TrialResult
 
-TABLES = ("short", "long", "fraction", "depth", "robustness")
+TABLES = ("short", "long", "fraction", "depth", "optimisation", "robustness", "thin")
+ABLATION_TABLES = ("fraction", "depth", "optimisation", "robustness")
 FRACTIONS = (0.0, 0.25, 0.5, 0.75, 1.0)
 DEPTHS = (1.0, 2.0, 3.0, 4.0)
 CORRUPTIONS = (CorruptionConfig(flip_fraction=0.1), CorruptionConfig(flip_fraction=0.3), CorruptionConfig(blur_px=4))
@@ -37,35 +50,42 @@ class Job:
     variant: str = ""
 
 
-def jobs_for(table: str, cfg: BenchConfig, trials: int, scenarios: Iterable[str] | None = None,
-             methods: Iterable[str] | None = None, first_seed: int = 0) -> list[Job]:
-    """The jobs of one table (see the module docstring); ``scenarios`` / ``methods`` filter."""
+def jobs_for(table: str, cfg: BenchConfig, seeds: Sequence[int], scenarios: Iterable[str] | None = None,
+             methods: Iterable[str] | None = None) -> list[Job]:
+    """The jobs of one table (see the module docstring) over ``seeds``; ``scenarios`` / ``methods`` filter
+    (for ``fraction`` / ``depth``, ``scenarios`` replaces S3)."""
     if table not in TABLES:
         raise ValueError(f"table must be one of {TABLES}, got {table!r}")
-    if trials < 1:
-        raise ValueError(f"trials must be >= 1, got {trials}")
-    seeds = range(first_seed, first_seed + trials)
+    seeds = tuple(int(s) for s in seeds)
+    if not seeds:
+        raise ValueError("seeds must not be empty")
     methods = tuple(METHODS if methods is None else methods)
     out: list[Job] = []
-    if table in ("short", "long"):
-        names = SHORT_RANGE if table == "short" else LONG_RANGE
-        names = tuple(s for s in names if scenarios is None or s in scenarios)
+
+    def pick(names: tuple[str, ...]) -> tuple[str, ...]:
+        return tuple(s for s in names if scenarios is None or s in scenarios)
+
+    if table in ("short", "long", "thin"):
+        names = pick({"short": SHORT_RANGE, "long": LONG_RANGE, "thin": EXTRA_SCENARIOS}[table])
         for sc in names:  # scenario-major, seed-middle: a partial run still covers every method
             for seed in seeds:
                 out += [Job(table, sc, m, seed, cfg) for m in methods]
-    elif table == "fraction":
-        for f in FRACTIONS:
-            c = replace(cfg, method=replace(cfg.method, sample_fraction=f))
-            out += [Job(table, "S3", "ours", seed, c, f"sample fraction {f:g}") for seed in seeds]
-    elif table == "depth":
-        for d in DEPTHS:
-            c = replace(cfg, method=replace(cfg.method, front_depth=d))
-            out += [Job(table, "S3", "ours_all", seed, c, f"front depth {d:g} m") for seed in seeds]
+    elif table in ("fraction", "depth"):
+        names = ("S3",) if scenarios is None else tuple(scenarios)
+        values = FRACTIONS if table == "fraction" else DEPTHS
+        for v in values:
+            if table == "fraction":
+                c, method, label = replace(cfg, method=replace(cfg.method, sample_fraction=v)), "ours", f"sample fraction {v:g}"
+            else:
+                c, method, label = replace(cfg, method=replace(cfg.method, front_depth=v)), "ours_all", f"front depth {v:g} m"
+            out += [Job(table, sc, method, seed, c, label) for sc in names for seed in seeds]
+    elif table == "optimisation":
+        c = replace(cfg, method=replace(cfg.method, optimisation=False))
+        out += [Job(table, sc, "ours_all", seed, c, "optimisation off") for sc in pick(SHORT_RANGE) for seed in seeds]
     else:
-        names = tuple(s for s in SHORT_RANGE if scenarios is None or s in scenarios)
         for corr in CORRUPTIONS:
             c = replace(cfg, method=replace(cfg.method, corruption=corr))
-            for sc in names:
+            for sc in pick(SHORT_RANGE):
                 out += [Job(table, sc, "ours_all", seed, c, corr.label()) for seed in seeds]
     return out
 

@@ -1,12 +1,15 @@
 """``splatblox-navbench``: the closed-loop navigation benchmark (issue #9), ROS-free, in simulated time.
 
+Every method runs the shipped configuration (config/*.yaml, ``navbench.shipped``) with the robot
+preset's sensors and the benchmark's LIO-SAM-like odometry error; trials use the held-out test
+seeds (``config.TEST_SEEDS``) unless ``--seeds`` says otherwise.
+
 Examples::
 
-    splatblox-navbench                                  # Table I: S1-S4 x 4 methods x 10 trials
-    splatblox-navbench --tables short,long,fraction,depth,robustness --out navbench_out
+    splatblox-navbench                                  # Table I: S1-S4 x 4 methods x 20 test seeds
+    splatblox-navbench --tables short,long,fraction,depth,optimisation,robustness,thin --jobs 2 --docs
     splatblox-navbench --smoke                          # CI: 1 trial per short-range scenario, ordering check
-    splatblox-navbench --scenarios S3 --methods lidar_esdf,ours_all --trials 2 --robot jackal
-    splatblox-navbench --docs                           # also write docs/benchmark.md and docs/benchmark.json
+    splatblox-navbench --scenarios S3 --methods lidar_esdf,ours_all --seeds dev --trials 2 --robot jackal
 
 Writes ``<out>/report.md``, ``<out>/results.json`` and figures; exit code 1 when ``--check`` (on by
 default with ``--smoke``) finds ours_all worse than a baseline somewhere, 2 on a usage error.
@@ -22,8 +25,26 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-from splatblox_ros.navbench.config import LONG_RANGE, METHODS, SHORT_RANGE, BenchConfig, TimingConfig, TrialConfig
+from splatblox_ros.navbench.config import (
+    DEV_SEEDS,
+    EXTRA_SCENARIOS,
+    GSPLAT_BUDGETS,
+    LONG_RANGE,
+    METHODS,
+    SHORT_RANGE,
+    TEST_SEEDS,
+    TEST_SEEDS_LONG,
+    BenchConfig,
+    TimingConfig,
+    TrialConfig,
+)
 from splatblox_ros.navbench.suite import TABLES, Progress, jobs_for, run_jobs
+from splatblox_ros.sim.odometry import OdometryConfig
+
+#: --reduced-sensors: OS1 512 columns, camera 160 x 120 (below the presets' 1024 / 640 x 480)
+REDUCED_SENSORS = {"lidar_columns": 512, "camera_width": 160, "camera_height": 120}
+#: --smoke: what CI runs (reduced sensors and a short time limit keep it under 10 min on 2 cores)
+SMOKE_SEEDS = (1000,)
 
 
 def _csv(text: str, allowed: tuple[str, ...], what: str) -> list[str]:
@@ -34,26 +55,56 @@ def _csv(text: str, allowed: tuple[str, ...], what: str) -> list[str]:
     return items
 
 
+def parse_seeds(text: str) -> tuple[int, ...] | None:
+    """``test`` (None: each table's test range), ``dev``, ``A-B`` (inclusive) or ``A,B,C``."""
+    text = text.strip()
+    if text == "test":
+        return None
+    if text == "dev":
+        return DEV_SEEDS
+    try:
+        if "-" in text and "," not in text:
+            a, b = (int(x) for x in text.split("-", 1))
+            seeds = tuple(range(a, b + 1))
+        else:
+            seeds = tuple(int(x) for x in text.split(",") if x.strip())
+    except ValueError:
+        seeds = ()
+    if not seeds or min(seeds) < 0:
+        raise argparse.ArgumentTypeError(f"--seeds must be test, dev, A-B or A,B,C (seeds >= 0), got {text!r}")
+    return seeds
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="splatblox-navbench", description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--tables", default="short", type=lambda s: _csv(s, TABLES, "--tables"),
                    help=f"which tables ({','.join(TABLES)}); default short")
-    p.add_argument("--scenarios", type=lambda s: _csv(s, SHORT_RANGE + LONG_RANGE, "--scenarios"), default=None,
-                   help="restrict the scenarios (default: all of each table)")
+    p.add_argument("--scenarios", type=lambda s: _csv(s, SHORT_RANGE + LONG_RANGE + EXTRA_SCENARIOS, "--scenarios"),
+                   default=None, help="restrict the scenarios (default: all of each table; for fraction/depth: S3)")
     p.add_argument("--methods", type=lambda s: _csv(s, METHODS, "--methods"), default=None,
                    help=f"restrict the methods (default {','.join(METHODS)})")
-    p.add_argument("--trials", type=int, default=None, help="trials per cell, short range and ablations (default 10; 1 with --ros)")
-    p.add_argument("--long-trials", type=int, default=3, help="trials per cell, long range (default 3)")
-    p.add_argument("--ablation-trials", type=int, default=None, help="trials per ablation / robustness cell (default --trials)")
-    p.add_argument("--first-seed", type=int, default=0, help="seed of the first trial (default 0)")
+    p.add_argument("--seeds", type=parse_seeds, default=None,
+                   help=f"test (default: seeds {TEST_SEEDS[0]}-{TEST_SEEDS[-1]}, long range {TEST_SEEDS_LONG[0]}-"
+                        f"{TEST_SEEDS_LONG[-1]}), dev ({DEV_SEEDS[0]}-{DEV_SEEDS[-1]}, for tuning), A-B or A,B,C")
+    p.add_argument("--trials", type=int, default=None,
+                   help="use only the first N seeds per cell, short range and ablations (default: all; 1 with --ros)")
+    p.add_argument("--long-trials", type=int, default=None, help="the first N seeds per long-range cell (default: all)")
+    p.add_argument("--ablation-trials", type=int, default=None, help="the first N seeds per ablation / robustness cell "
+                   "(default --trials)")
     p.add_argument("--robot", default="ghost", help="robot preset: ghost (default) or jackal")
     p.add_argument("--jobs", type=int, default=1, help="worker processes (default 1; the machine is shared)")
     p.add_argument("--measured-latency", action="store_true",
                    help="stage latency = its wall time on this machine (not deterministic) instead of the fixed values")
-    p.add_argument("--gsplat-iterations", type=int, default=None, help="GSplat optimisation iterations per update")
+    p.add_argument("--reduced-sensors", action="store_true",
+                   help="OS1 512 columns and a 160 x 120 camera instead of the robot preset's 1024 / 640 x 480 (reported)")
+    p.add_argument("--exact-odometry", action="store_true", help="no odometry error (default: the LIO-SAM-like model)")
+    p.add_argument("--gsplat-budget", choices=GSPLAT_BUDGETS, default="iterations",
+                   help="iterations (default): each GSplat update runs the shipped max_iterations (deterministic); "
+                        "shipped: the shipped wall-clock update_budget_s on this machine")
     p.add_argument("--smoke", action="store_true",
-                   help="CI smoke run: 1 trial per short-range scenario (dwa, lidar_esdf, ours_all), 45 s time limit, ordering check")
+                   help="CI smoke run: 1 test seed per short-range scenario (dwa, lidar_esdf, ours_all), shipped "
+                        "configuration, reduced sensors, 45 s time limit, ordering check")
     p.add_argument("--ros", action="store_true",
                    help="run the node graph against the sim node over DDS (real time) for --scenarios x --methods x --trials "
                         "(defaults S1-S4, lidar_esdf,ours_all, 1 trial) and the same trials in process; writes "
@@ -81,21 +132,31 @@ def _command_line(argv: list[str] | None) -> str:
     return "splatblox-navbench " + " ".join(sys.argv[1:] if argv is None else argv)
 
 
+def _first(seeds: tuple[int, ...], n: int | None) -> tuple[int, ...]:
+    return seeds if n is None else seeds[:n]
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    if args.trials is None:
-        args.trials = 1 if args.ros else 10
-    for name in ("trials", "long_trials", "jobs"):
-        if getattr(args, name) < 1:
-            print(f"splatblox-navbench: --{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}", file=sys.stderr)
+    if args.trials is None and args.ros:
+        args.trials = 1
+    for name in ("trials", "long_trials", "ablation_trials", "jobs"):
+        v = getattr(args, name)
+        if v is not None and v < 1:
+            print(f"splatblox-navbench: --{name.replace('_', '-')} must be >= 1, got {v}", file=sys.stderr)
             return 2
     try:
         from splatblox_ros.core.robot import load_robot  # noqa: PLC0415
+        from splatblox_ros.navbench.config import MethodConfig  # noqa: PLC0415
+        from splatblox_ros.navbench.shipped import load_shipped  # noqa: PLC0415
 
         load_robot(args.robot)
-        cfg = BenchConfig(robot=args.robot, timing=TimingConfig(measured_latency=args.measured_latency))
-        if args.gsplat_iterations is not None:
-            cfg = replace(cfg, method=replace(cfg.method, gsplat_iterations=args.gsplat_iterations))
+        load_shipped()  # a broken params file fails here, naming it
+        sensors = REDUCED_SENSORS if (args.reduced_sensors or args.smoke) else {}
+        cfg = BenchConfig(robot=args.robot, timing=TimingConfig(measured_latency=args.measured_latency, **sensors),
+                          method=MethodConfig(gsplat_budget=args.gsplat_budget))
+        if args.exact_odometry:
+            cfg = replace(cfg, odometry=OdometryConfig())
         if args.smoke:
             cfg = replace(cfg, trial=TrialConfig(time_limit_s=45.0, time_per_metre=0.0))
     except (FileNotFoundError, ValueError) as exc:
@@ -105,12 +166,14 @@ def main(argv: list[str] | None = None) -> int:
         return _ros(args, cfg, argv)
     tables = ["short"] if args.smoke else args.tables
     methods = ["dwa", "lidar_esdf", "ours_all"] if args.smoke and args.methods is None else args.methods
-    trials = 1 if args.smoke else args.trials
-    abl = trials if args.ablation_trials is None else args.ablation_trials
+    short = SMOKE_SEEDS if args.smoke else _first(TEST_SEEDS if args.seeds is None else args.seeds, args.trials)
+    long = _first(TEST_SEEDS_LONG if args.seeds is None else args.seeds, args.long_trials)
+    abl = _first(TEST_SEEDS if args.seeds is None else args.seeds,
+                 args.ablation_trials if args.ablation_trials is not None else args.trials)
     jobs = []
     for t in tables:
-        n = args.long_trials if t == "long" else trials if t == "short" else abl
-        jobs += jobs_for(t, cfg, n, args.scenarios, methods, args.first_seed)
+        seeds = long if t == "long" else short if t in ("short", "thin") else abl
+        jobs += jobs_for(t, cfg, seeds, args.scenarios, methods)
     if not jobs:
         print("splatblox-navbench: nothing to run for these --tables / --scenarios", file=sys.stderr)
         return 2
@@ -146,11 +209,11 @@ def _ros(args, cfg: BenchConfig, argv) -> int:
         print(f"splatblox-navbench: --ros runs {','.join(ROS_METHODS)} (DWA has no node), got {','.join(bad)}", file=sys.stderr)
         return 2
     scenarios = args.scenarios or list(SHORT_RANGE)
-    trials = args.trials
+    seeds = _first(TEST_SEEDS if args.seeds is None else args.seeds, args.trials)
     args.out.mkdir(parents=True, exist_ok=True)
     pairs, t0, commit = [], time.monotonic(), _commit()
     for sc in scenarios:
-        for seed in range(args.first_seed, args.first_seed + trials):
+        for seed in seeds:
             for m in methods:
                 _, local = run_job(Job("ros", sc, m, seed, cfg))
                 try:
@@ -166,9 +229,10 @@ def _ros(args, cfg: BenchConfig, argv) -> int:
     head = (f"# Node graph over DDS vs in process (`--ros`)\n\n- command: `{command}`\n- commit: `{commit}`\n"
             f"- date: {_dt.datetime.now().isoformat(timespec='seconds')}\n- robot: {args.robot}; "
             f"{len(pairs)} trial pairs in {(time.monotonic() - t0) / 60:.1f} min wall\n\n"
-            "The ROS trials run every node as its own process with the shipped YAML plus the benchmark's method "
-            "settings, against the sim node (wall clock, camera at the preset's resolution), judged from the sim's "
-            "ground-truth odometry, clock and collision count by the same rules as the in-process trials.\n\n")
+            "The ROS trials run every node as its own process with the shipped YAML (plus only the method's own "
+            "parameter: ours_means' sample fraction 0), against the sim node (wall clock, camera at the preset's "
+            "resolution, the same odometry error), judged from the sim's ground-truth odometry, clock and collision "
+            "count by the same rules as the in-process trials.\n\n")
     (args.out / "ros_report.md").write_text(head + comparison_markdown(pairs))
     (args.out / "ros_results.json").write_text(json.dumps({"command": command, "records": records_json(pairs)}, indent=1))
     print(f"splatblox-navbench --ros: report in {args.out / 'ros_report.md'}", file=sys.stderr)

@@ -8,22 +8,29 @@ in-process trial of the same seed does; the judge reads only what the sim publis
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 
 import pytest
 
 from splatblox_ros.navbench.config import BenchConfig
-from splatblox_ros.navbench.ros_mode import graph_for
+from splatblox_ros.navbench.ros_mode import graph_for, sim_params
 from splatblox_ros.tools.navbench import main
 
 
-def test_each_method_maps_to_its_node_graph_with_the_benchmark_settings():
+def test_each_method_maps_to_its_node_graph_with_the_shipped_settings():
     cfg = BenchConfig()
     assert [g.node for g in graph_for("lidar_esdf", cfg)] == ["lidar_esdf", "mppi_follower"]
     ours = {g.node: g for g in graph_for("ours_means", cfg)}
     assert list(ours) == ["segmentation", "lidar_esdf", "gsplat_mapper", "esdf_fusion", "mppi_follower"]
-    assert "mapper.sample_fraction:=0.0" in ours["gsplat_mapper"].params
-    assert f"traversability.fill_unknown:={cfg.method.gsplat_fill_unknown}" in ours["gsplat_mapper"].params
-    assert "fusion.front_depth:=4.0" in ours["esdf_fusion"].params and not ours["mppi_follower"].remaps
+    # the shipped YAML only: the method's own sample fraction, nothing else
+    assert ours["gsplat_mapper"].params == ("mapper.sample_fraction:=0.0",)
+    assert all(not g.params for g in graph_for("ours_all", cfg))
+    assert not ours["mppi_follower"].remaps
+    abl = {g.node: g for g in graph_for("ours_all", replace(cfg, method=replace(cfg.method, front_depth=2.0, optimisation=False)))}
+    assert set(abl["gsplat_mapper"].params) == {"traversability.front_depth:=2.0", "gsplat.max_iterations:=0"}
+    assert abl["esdf_fusion"].params == ("fusion.front_depth:=2.0",)
+    sim = sim_params("S2", 1003, cfg)
+    assert "seed:=1003" in sim and f"odometry.scale_std:={cfg.odometry.scale_std}" in sim
     assert graph_for("lidar_esdf", cfg)[-1].remaps == ("fused_costmap:=/lidar_esdf/costmap",)
     with pytest.raises(ValueError, match="DWA has no node"):
         graph_for("dwa", cfg)
@@ -34,7 +41,7 @@ def test_each_method_maps_to_its_node_graph_with_the_benchmark_settings():
 @pytest.mark.slow
 @pytest.mark.serial
 def test_the_node_graph_reaches_the_s1_goal_like_the_in_process_trial(tmp_path):
-    rc = main(["--ros", "--scenarios", "S1", "--methods", "ours_all", "--out", str(tmp_path), "--quiet"])
+    rc = main(["--ros", "--scenarios", "S1", "--methods", "ours_all", "--seeds", "0", "--out", str(tmp_path), "--quiet"])
     assert rc == 0
     records = json.loads((tmp_path / "ros_results.json").read_text())["records"]
     local, ros = (next(r for r in records if r["mode"] == m) for m in ("in_process", "ros"))

@@ -182,11 +182,12 @@ def test_corruption_blur_touches_only_boundary_pixels():
 @pytest.mark.parametrize(("cls", "kw", "field"), [
     (TimingConfig, {"lidar_rate_hz": 7.0}, "lidar_rate_hz"),
     (TimingConfig, {"lidar_columns": 100}, "lidar_columns"),
+    (TimingConfig, {"camera_width": 8, "camera_height": 6}, "camera_width"),
+    (MethodConfig, {"gsplat_budget": "fast"}, "gsplat_budget"),
     (TrialConfig, {"freeze_time_s": 0.0}, "freeze_time_s"),
     (TrialConfig, {"oscillation_ratio": 1.0}, "oscillation_ratio"),
     (MethodConfig, {"sample_fraction": 1.5}, "sample_fraction"),
     (MethodConfig, {"front_depth": 0.1}, "front_depth"),
-    (MethodConfig, {"segmentation": "gan"}, "segmentation"),
     (CorruptionConfig, {"flip_fraction": -0.1}, "flip_fraction"),
 ])
 def test_config_errors_name_the_field(cls, kw, field):
@@ -196,17 +197,52 @@ def test_config_errors_name_the_field(cls, kw, field):
 
 def test_jobs_for_tables():
     cfg = BenchConfig()
-    short = jobs_for("short", cfg, 10)
+    seeds = range(1000, 1010)
+    short = jobs_for("short", cfg, seeds)
     assert len(short) == 4 * 10 * 4 and {j.scenario for j in short} == {"S1", "S2", "S3", "S4"}
-    assert len(jobs_for("long", cfg, 3)) == 2 * 3 * 4
-    frac = jobs_for("fraction", cfg, 2)
-    assert sorted({j.cfg.method.sample_fraction for j in frac}) == [0.0, 0.25, 0.5, 0.75, 1.0]
-    depth = jobs_for("depth", cfg, 1)
+    assert {j.seed for j in short} == set(seeds)
+    assert len(jobs_for("long", cfg, [1000, 1001, 1002])) == 2 * 3 * 4
+    frac = jobs_for("fraction", cfg, [1, 2])
+    assert sorted({j.cfg.method.sample_fraction for j in frac}) == [0.0, 0.25, 0.5, 0.75, 1.0] and {j.scenario for j in frac} == {"S3"}
+    assert {j.scenario for j in jobs_for("fraction", cfg, [1], scenarios=["T1"])} == {"T1"}
+    depth = jobs_for("depth", cfg, [1])
     assert sorted(j.cfg.method.front_depth for j in depth) == [1.0, 2.0, 3.0, 4.0]
-    rob = jobs_for("robustness", cfg, 1, scenarios=["S2"])
+    opt = jobs_for("optimisation", cfg, [1])
+    assert len(opt) == 4 and not any(j.cfg.method.optimisation for j in opt) and cfg.method.optimisation
+    rob = jobs_for("robustness", cfg, [1], scenarios=["S2"])
     assert {j.method for j in rob} == {"ours_all"} and all(j.cfg.method.corruption.active for j in rob)
+    assert {j.scenario for j in jobs_for("thin", cfg, [1], methods=["lidar_esdf"])} == {"T1"}
     with pytest.raises(ValueError, match="table must be"):
-        jobs_for("nope", cfg, 1)
+        jobs_for("nope", cfg, [1])
+
+
+def test_seed_ranges_are_disjoint_and_the_cli_defaults_to_the_test_range():
+    from splatblox_ros.navbench.config import DEV_SEEDS, TEST_SEEDS, TEST_SEEDS_LONG
+    from splatblox_ros.tools.navbench import parse_seeds
+
+    assert not set(DEV_SEEDS) & (set(TEST_SEEDS) | set(TEST_SEEDS_LONG))
+    assert len(TEST_SEEDS) >= 20 and len(TEST_SEEDS_LONG) >= 5 and len(TEST_SEEDS) > len(DEV_SEEDS)
+    assert parse_seeds("test") is None and parse_seeds("dev") == DEV_SEEDS
+    assert parse_seeds("3-5") == (3, 4, 5) and parse_seeds("7,2") == (7, 2)
+    import argparse
+
+    with pytest.raises(argparse.ArgumentTypeError):
+        parse_seeds("a-b")
+
+
+def test_trial_record_has_the_per_trial_fields_and_ntl_counts_the_rest_of_the_way():
+    ok = TrialResult("S1", 1003, "dwa", "ghost", "reached", "", 20.0, 15.0, 12.0, 1.0, final_distance=0.3)
+    stuck = TrialResult("S1", 1004, "dwa", "ghost", "frozen", "stuck: within 0.5 m of (1.00, 2.00) for 10 s", 30.0, 6.0, 12.0,
+                        1.0, final_distance=8.0)
+    hit = TrialResult("S1", 1005, "dwa", "ghost", "collision", "hit tree", 9.0, 4.0, 12.0, 1.0, final_distance=8.5)
+    assert ok.ntl == pytest.approx(15.0 / 12.0)  # the paper's: path / straight line
+    assert stuck.ntl == pytest.approx((6.0 + 8.0) / 12.0)  # the rest of the way as a straight line
+    rec = stuck.record()
+    for key in ("scenario", "seed", "method", "outcome", "path_length", "time_s", "collisions", "freeze_reason", "ntl"):
+        assert key in rec, key
+    assert rec["freeze_reason"].startswith("stuck") and rec["collisions"] == 0 and not rec["success"]
+    assert hit.record()["collisions"] == 1 and hit.record()["freeze_reason"] == ""
+    assert summarise([ok, stuck, hit]).ntl == pytest.approx(15.0 / 12.0)  # the table: successful trials only
 
 
 def test_progress_line_counts_and_running_rates():

@@ -8,6 +8,12 @@ publisher was reliable, transient-local only if every one was, history depth at 
 ``use_sim_time``. A damaged bag is played up to the fault, then the error (file, byte offset,
 message index) is printed and the exit code is 1.
 
+A recorder that is already running when the replay starts (``splatblox-record`` or ``ros2 bag
+record``, found by its node name within ``RECORDER_DISCOVERY_S``) is waited for by default (the CLI's
+``--wait-recorder``, 10 s): playing starts once its subscriptions to the replayed topics have
+matched and stopped growing, so the recording misses none of the first messages. Without a recorder
+it starts at once; ``--wait-subscribers`` waits for every topic to have some subscriber instead.
+
 In-process use (tests, demo)::
 
     rclpy.init()
@@ -40,6 +46,10 @@ from splatblox_ros.tools.bagio import BagError, BagInfo, absolute_topic, bag_inf
 __all__ = ["Progress", "ReplayOptions", "ReplayStats", "adapt_qos", "main", "parse_remap", "replay"]
 
 NODE_NAME = "splatblox_replay"
+#: Node names of the recorders that replay waits for (splatblox-record, rosbag2's recorder).
+RECORDER_NODES = ("splatblox_record", "rosbag2_recorder")
+#: [s] how long replay looks for a running recorder before playing (discovery on a LAN takes < 0.5 s).
+RECORDER_DISCOVERY_S = 1.0
 
 
 @dataclass(frozen=True)
@@ -55,6 +65,8 @@ class ReplayOptions:
     clock_hz: publish /clock at this wall-clock rate [Hz, >= 0]; 0 = no /clock.
     qos_depth: minimum history depth of every publisher [messages, >= 1].
     wait_subscribers_s: before playing, wait up to this long until every publisher (/clock included) has a subscriber [s, >= 0].
+    wait_recorder_s: if a recorder is running (``RECORDER_NODES``), wait up to this long until its
+        subscriptions to the replayed topics have matched [s, >= 0]; 0 = do not look for one.
     delay_s: sleep this long after creating publishers, before playing (discovery) [s, >= 0].
     ack_timeout_s: at the end, wait up to this long until reliable subscribers acknowledged everything [s, >= 0].
     progress: print a progress line (stderr) with per-topic rates.
@@ -70,6 +82,7 @@ class ReplayOptions:
     clock_hz: float = 0.0
     qos_depth: int = 100
     wait_subscribers_s: float = 0.0
+    wait_recorder_s: float = 0.0
     delay_s: float = 0.0
     ack_timeout_s: float = 5.0
     progress: bool = True
@@ -86,7 +99,7 @@ class ReplayOptions:
             raise ValueError(f"clock_hz must be in [0, 10000] Hz (0 = no /clock), got {self.clock_hz}")
         if not 1 <= self.qos_depth <= 100000:
             raise ValueError(f"qos_depth must be in [1, 100000] messages, got {self.qos_depth}")
-        for name in ("wait_subscribers_s", "delay_s", "ack_timeout_s"):
+        for name in ("wait_subscribers_s", "wait_recorder_s", "delay_s", "ack_timeout_s"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise ValueError(f"{name} must be >= 0 s, got {v}")
@@ -224,6 +237,40 @@ def _wait_subscribers(pubs: dict[str, Any], timeout_s: float, stop: threading.Ev
     return missing
 
 
+def _wait_recorder(node: Node, pubs: dict[str, Any], timeout_s: float, stop: threading.Event,
+                   discover_s: float = RECORDER_DISCOVERY_S, settle_s: float = 0.5) -> tuple[str, list[str]] | None:
+    """Wait for a running recorder: ``(its node name, the replayed topics it subscribes to)`` once
+    those have matched and not grown for ``settle_s`` (or ``timeout_s`` passed); None without one."""
+    found = None
+    t_end = time.monotonic() + discover_s
+    while found is None and not stop.is_set():
+        found = next(((n, ns) for n, ns in node.get_node_names_and_namespaces() if n in RECORDER_NODES), None)
+        if found is None:
+            if time.monotonic() >= t_end:
+                return None
+            stop.wait(0.05)
+    if found is None:
+        return None
+    by_name = {p.topic_name: t for t, p in pubs.items()}
+    deadline = time.monotonic() + timeout_s
+    ours: list[str] = []
+    t_change = time.monotonic()
+    while not stop.is_set():
+        try:
+            subs = {name for name, _ in node.get_subscriber_names_and_types_by_node(*found)}
+        except Exception:  # noqa: BLE001 - the recorder left the graph meanwhile (rclpy raises NodeNameNonExistentError)
+            subs = set()
+        now_ours = sorted(by_name[t] for t in subs if t in by_name)
+        now = time.monotonic()
+        if now_ours != ours:
+            ours, t_change = now_ours, now
+        matched = all(pubs[t].get_subscription_count() > 0 for t in ours)
+        if (ours and matched and now - t_change >= settle_s) or now >= deadline:
+            break
+        stop.wait(0.05)
+    return found[0], ours
+
+
 def replay(
     bag: Path | str,
     options: ReplayOptions | None = None,
@@ -268,6 +315,12 @@ def replay(
         if opts.clock_hz > 0:
             clock_cls = message_class("rosgraph_msgs/msg/Clock")
             clock_pub = node.create_publisher(clock_cls, "/clock", CLOCK_QOS)
+        if opts.wait_recorder_s > 0:
+            t_wait = time.monotonic()
+            rec = _wait_recorder(node, pubs, opts.wait_recorder_s, stop)
+            if rec is not None:
+                stream.write(f"[replay] recorder '{rec[0]}' subscribed to {len(rec[1])} of {len(pubs)} topics; "
+                             f"playing after {time.monotonic() - t_wait:.1f} s\n")
         if opts.wait_subscribers_s > 0:
             waited = dict(pubs) if clock_pub is None else {**pubs, "/clock": clock_pub}
             missing = _wait_subscribers(waited, opts.wait_subscribers_s, stop)
@@ -390,6 +443,11 @@ def build_parser() -> argparse.ArgumentParser:
         "--wait-subscribers", type=float, default=0.0, metavar="S",
         help="wait up to S seconds until every topic has a subscriber before playing",
     )  # fmt: skip
+    p.add_argument(
+        "--wait-recorder", type=float, default=10.0, metavar="S",
+        help="if a recorder (splatblox-record, ros2 bag record) is running, wait up to S seconds until it has "
+        "subscribed to the replayed topics (default 10; 0 = do not look for one)",
+    )  # fmt: skip
     p.add_argument("--delay", type=float, default=0.0, metavar="S", help="sleep S seconds before playing")
     p.add_argument("--info", action="store_true", help="print the bag's topics, types, counts and QoS, then exit")
     p.add_argument("--quiet", action="store_true", help="no progress line")
@@ -442,6 +500,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             clock_hz=a.clock,
             qos_depth=a.qos_depth,
             wait_subscribers_s=a.wait_subscribers,
+            wait_recorder_s=a.wait_recorder,
             delay_s=a.delay,
             progress=not a.quiet,
             progress_interval_s=a.progress_interval,

@@ -2,7 +2,9 @@
 
 The same graph as ``splatblox-launch`` for a real Jazzy install: one process per node, parameters
 from the package's ``config/<node>.yaml``, ``robot`` for every node, ``use_sim_time`` when a bag
-is replayed (the bag's /clock drives time).
+is replayed (the bag's /clock drives time). Every node is respawned when it dies, as
+``splatblox-launch`` does (``respawn``: after ``RESPAWN_DELAY_S``, at most ``RESPAWN_MAX`` times),
+so a dead GSplat side leaves fusion on LiDAR alone instead of stopping the graph; the bag replay is not.
 """
 
 import os
@@ -14,6 +16,8 @@ from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
 NODES = ["segmentation", "lidar_esdf", "gsplat_mapper", "esdf_fusion"]
+RESPAWN_DELAY_S = 0.5  # [s] splatblox-launch's first back-off (--respawn-delay)
+RESPAWN_MAX = 5  # restarts per node (splatblox-launch: --respawn-max within a minute)
 
 
 def _nodes(context):
@@ -25,7 +29,8 @@ def _nodes(context):
     names = NODES + (["mppi_follower"] if LaunchConfiguration("follower").perform(context).lower() == "true" else [])
     for name in names:
         params = [os.path.join(share, "config", f"{name}.yaml"), {"robot": robot, "use_sim_time": sim_time}]
-        actions.append(Node(package="splatblox_ros", executable=name, name=name, output="screen", parameters=params))
+        actions.append(Node(package="splatblox_ros", executable=name, name=name, output="screen", parameters=params,
+                            respawn=True, respawn_delay=RESPAWN_DELAY_S, respawn_max_retries=RESPAWN_MAX))
     if bag:
         rate = LaunchConfiguration("rate").perform(context)
         actions.append(ExecuteProcess(cmd=["splatblox-replay", bag, "--rate", rate, "--clock"], output="screen"))

@@ -11,20 +11,21 @@ import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.signals import SignalHandlerOptions
 
-from splatblox_ros.ros.params import ParameterError
+from splatblox_ros.ros.params import ParameterError, check_unknown_parameters
 
 
 def run_node(node_cls, args=None, **kwargs) -> int:
     """Init rclpy, build ``node_cls(**kwargs)``, spin until Ctrl-C or shutdown; returns the exit code.
 
-    A start-up error (bad parameter, missing model folder, bad robot preset) is printed plainly
-    and gives exit code 2 instead of a traceback.
+    A start-up error (bad parameter, unknown parameter, missing model folder, bad robot preset) is
+    printed plainly and gives exit code 2 instead of a traceback.
     """
     rclpy.init(args=args)
     node = None
     try:
         try:
             node = node_cls(**kwargs)
+            check_unknown_parameters(node)
         except (ParameterError, FileNotFoundError, ValueError) as exc:
             name = getattr(node_cls, "NODE_NAME", node_cls.__name__)
             print(f"[{name}] start-up failed: {exc}", file=sys.stderr)

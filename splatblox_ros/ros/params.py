@@ -117,3 +117,32 @@ def declare_inflation(node: Node, robot):
         return InflationConfig(infl, robot.inscribed_radius, k)
     except ValueError as exc:
         raise config_error(exc) from exc
+
+
+#: Parameters a launch gives every node of the graph (``splatblox-launch`` and the launch file pass
+#: ``robot`` to each, a ``/**`` params file its graph-wide keys): a node that does not use one is
+#: told by name in a warning rather than failing. ``qos_overrides.*`` are Jazzy's standard QoS
+#: override parameters, read only by publishers and subscriptions that opt in.
+GRAPH_WIDE = ("robot",)
+TOLERATED_PREFIXES = ("qos_overrides.",)
+
+
+def unknown_parameters(node: Node) -> tuple[list[str], list[str]]:
+    """(rejected, tolerated): parameters given to ``node`` (command line, params file, overrides)
+    that it never declared. rclpy ignores them silently, so ``-p inflation_radius:=-1.0`` on a node
+    without that parameter would start normally."""
+    given = set(getattr(node, "_parameter_overrides", {}) or {})
+    unknown = sorted(n for n in given if not node.has_parameter(n))
+    tolerated = [n for n in unknown if n in GRAPH_WIDE or n.startswith(TOLERATED_PREFIXES)]
+    return [n for n in unknown if n not in tolerated], tolerated
+
+
+def check_unknown_parameters(node: Node) -> None:
+    """Raise ParameterError naming every unknown parameter; warn by name for the tolerated ones."""
+    rejected, tolerated = unknown_parameters(node)
+    if tolerated:
+        node.get_logger().warning(f"ignoring parameter(s) this node does not use: {', '.join(tolerated)}")
+    if rejected:
+        raise ParameterError(f"unknown parameter(s) {', '.join(repr(n) for n in rejected)} for node "
+                             f"'{node.get_name()}' (misspelt, or meant for another node?)")
+

@@ -5,8 +5,14 @@
 
 Every node gets its YAML from ``config/<node>.yaml``, ``robot:=<preset>``, and ``use_sim_time:=true``
 when the clock comes from a bag or the simulator. Ctrl-C (SIGINT) or SIGTERM is forwarded to every
-child, which then gets a grace period before it is killed. A child that dies on its own is reported
-with its exit code and the last lines of its log, and the whole graph is shut down (exit code 1).
+child, which then gets a grace period before it is killed.
+
+Supervision, in the spirit of ros2 launch's ``respawn``: a node that dies on its own is reported
+with its exit code and the last lines of its log and restarted after a back-off (``--respawn-delay``,
+doubled after each death that came within ``STABLE_S`` of its start, up to ``MAX_DELAY_S``) while
+the rest of the graph keeps running; more than ``--respawn-max`` restarts of one node within
+``WINDOW_S`` (a crash loop), a dead bag replay or simulator, or ``--no-respawn`` shut the whole graph
+down instead (exit code 1). A restarted node appends to its log (a ``--- restart N ---`` line).
 With ``--sim`` and the follower the launcher runs a judged mission to the scenario's goal (or
 ``--goal X Y``), with progress lines, the outcome as exit code and ``mission.png`` in the log folder
 (``splatblox_ros/tools/mission.py``).
@@ -19,7 +25,7 @@ import signal
 import subprocess
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from splatblox_ros.core.robot import config_dir
@@ -30,12 +36,33 @@ GRAPH = ["segmentation", "lidar_esdf", "gsplat_mapper", "esdf_fusion", "mppi_fol
 DEFAULT_NODES = ["segmentation", "lidar_esdf", "gsplat_mapper", "esdf_fusion"]
 
 
+@dataclass(frozen=True)
+class RespawnPolicy:
+    """How :class:`Graph` restarts a dead node (delays [s])."""
+
+    delay_s: float = 0.5  # first back-off
+    max_restarts: int = 5  # restarts of one node within WINDOW_S before the graph gives up
+    WINDOW_S = 60.0
+    STABLE_S = 10.0  # a node that ran this long before dying starts over at delay_s
+    MAX_DELAY_S = 8.0
+
+    def __post_init__(self) -> None:
+        if not (0.0 <= self.delay_s <= 60.0) or self.max_restarts < 0:
+            raise ValueError(f"respawn delay must be in [0, 60] s and max restarts >= 0, got {self.delay_s}, {self.max_restarts}")
+
+
 @dataclass
 class Child:
     name: str
     cmd: list[str]
     log_path: Path
     proc: subprocess.Popen | None = None
+    env: dict | None = None
+    respawn: bool = False  # restarted by Graph.supervise when it dies (nodes; not the bag or the simulator)
+    started_at: float = 0.0  # time.monotonic() of the last start
+    restarts: list = field(default_factory=list)  # time.monotonic() of each restart
+    delay_s: float = 0.0  # the current back-off
+    restart_at: float | None = None  # a restart is due at this time.monotonic()
 
     def last_lines(self, n: int = 15) -> str:
         try:
@@ -73,26 +100,67 @@ def bag_node_params(bag: str | Path) -> dict[str, list[str]]:
 class Graph:
     """A set of child processes started together and stopped together."""
 
-    def __init__(self, log_dir: Path, grace_s: float = 8.0) -> None:
+    def __init__(self, log_dir: Path, grace_s: float = 8.0, respawn: RespawnPolicy | None = None) -> None:
         self.children: list[Child] = []
         self.log_dir = log_dir
         self.grace_s = grace_s
+        self.policy = respawn  # None: a dead child stops the graph
         log_dir.mkdir(parents=True, exist_ok=True)
 
-    def start(self, name: str, cmd: list[str], env: dict | None = None) -> Child:
-        """Start ``cmd`` (environment ``env`` or this one, plus the large-data DDS profile: ros/dds.py)."""
-        c = Child(name, cmd, self.log_dir / f"{name}.log")
-        f = open(c.log_path, "w")  # noqa: SIM115 - the child owns it for its lifetime
-        c.proc = subprocess.Popen(cmd, stdout=f, stderr=subprocess.STDOUT, env=dds_env(env), start_new_session=True)
-        f.close()
+    def start(self, name: str, cmd: list[str], env: dict | None = None, respawn: bool = False) -> Child:
+        """Start ``cmd`` (environment ``env`` or this one, plus the large-data DDS profile: ros/dds.py);
+        ``respawn``: :meth:`supervise` restarts it when it dies (if the graph has a policy)."""
+        c = Child(name, cmd, self.log_dir / f"{name}.log", env=env, respawn=respawn)
+        self._spawn(c, "w")
         self.children.append(c)
         return c
 
+    def _spawn(self, c: Child, mode: str) -> None:
+        f = open(c.log_path, mode)  # noqa: SIM115 - the child owns it for its lifetime
+        if mode == "a":
+            f.write(f"--- restart {len(c.restarts)} by splatblox-launch ---\n")
+            f.flush()
+        c.proc = subprocess.Popen(c.cmd, stdout=f, stderr=subprocess.STDOUT, env=dds_env(c.env), start_new_session=True)
+        f.close()
+        c.started_at = time.monotonic()
+
     def dead(self) -> list[Child]:
-        return [c for c in self.children if c.proc is not None and c.proc.poll() is not None]
+        """Children that exited and are not waiting for a restart."""
+        return [c for c in self.children if c.proc is not None and c.proc.poll() is not None and c.restart_at is None]
+
+    def supervise(self, dead: list[Child], now: float | None = None) -> list[Child]:
+        """Schedule a restart for each dead child that may be respawned (reported with its exit code
+        and log tail), start the restarts that are due, and return the children that must stop the
+        graph (not respawnable, or over the restart limit)."""
+        now = time.monotonic() if now is None else now
+        give_up = []
+        for c in dead:
+            if self.policy is None or not c.respawn:
+                give_up.append(c)
+                continue
+            recent = [t for t in c.restarts if now - t < self.policy.WINDOW_S]
+            if len(recent) >= self.policy.max_restarts:
+                print(f"[splatblox-launch] '{c.name}' died {len(recent) + 1} times within {self.policy.WINDOW_S:.0f} s "
+                      f"(--respawn-max {self.policy.max_restarts}): giving up", file=sys.stderr, flush=True)
+                give_up.append(c)
+                continue
+            quick = now - c.started_at < self.policy.STABLE_S
+            c.delay_s = min(self.policy.MAX_DELAY_S, 2 * c.delay_s) if quick and c.delay_s > 0 else self.policy.delay_s
+            c.restart_at = now + c.delay_s
+            print(f"{self.report(c)}\n[splatblox-launch] restarting '{c.name}' in {c.delay_s:.1f} s "
+                  f"(restart {len(recent) + 1} of at most {self.policy.max_restarts} in {self.policy.WINDOW_S:.0f} s)",
+                  file=sys.stderr, flush=True)
+        for c in self.children:
+            if c.restart_at is not None and now >= c.restart_at:
+                c.restart_at = None
+                c.restarts.append(now)
+                self._spawn(c, "a")
+                print(f"[splatblox-launch] restarted '{c.name}' (pid {c.proc.pid})", flush=True)
+        return give_up
 
     def stop(self) -> None:
         for c in self.children:
+            c.restart_at = None
             if c.proc and c.proc.poll() is None:
                 c.proc.send_signal(signal.SIGINT)
         end = time.monotonic() + self.grace_s
@@ -126,6 +194,11 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--param", action="append", default=[], metavar="NODE:NAME=VALUE", help="extra parameter for one node")
     ap.add_argument("--log-dir", type=Path, default=Path("log/splatblox"), help="one log file per child")
     ap.add_argument("--duration", type=float, default=None, help="stop after this many seconds (default: bag end / Ctrl-C)")
+    ap.add_argument("--no-respawn", action="store_true", help="a node that dies stops the whole graph (default: restart it)")
+    ap.add_argument("--respawn-delay", type=float, default=RespawnPolicy.delay_s, metavar="S",
+                    help="first back-off before a dead node is restarted [s] (doubled while it keeps dying quickly)")
+    ap.add_argument("--respawn-max", type=int, default=RespawnPolicy.max_restarts, metavar="N",
+                    help=f"restarts of one node within {RespawnPolicy.WINDOW_S:.0f} s before the graph gives up")
     return ap
 
 
@@ -155,7 +228,12 @@ def main(argv=None) -> int:
     if a.bag:
         for node, params in bag_node_params(a.bag).items():
             per_node.setdefault(node, []).extend(params)
-    graph = Graph(a.log_dir)
+    try:
+        policy = None if a.no_respawn else RespawnPolicy(a.respawn_delay, a.respawn_max)
+    except ValueError as exc:
+        print(f"--respawn-delay / --respawn-max: {exc}", file=sys.stderr)
+        return 2
+    graph = Graph(a.log_dir, respawn=policy)
     sim_cmd = node_command("sim", a.robot, cfg_dir, False, [f"scenario:={a.sim}", f"seed:={a.seed}", *per_node.get("sim", [])])
     mission = None
     if a.sim and "mppi_follower" in nodes:  # a judged closed-loop mission
@@ -172,7 +250,7 @@ def main(argv=None) -> int:
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
     for n in nodes:
-        graph.start(n, node_command(n, a.robot, cfg_dir, sim_time, per_node.get(n, [])))
+        graph.start(n, node_command(n, a.robot, cfg_dir, sim_time, per_node.get(n, [])), respawn=True)
         print(f"[splatblox-launch] started {n} (log: {graph.log_dir / (n + '.log')})", flush=True)
     source = None
     if a.bag:
@@ -195,7 +273,7 @@ def main(argv=None) -> int:
             if source is not None and source in dead and source.proc.returncode == 0 and a.bag:
                 print("[splatblox-launch] bag finished", flush=True)
                 break
-            failed = [c for c in dead if c is not source or c.proc.returncode != 0]
+            failed = graph.supervise([c for c in dead if c is not source or c.proc.returncode != 0])
             if failed:
                 for c in failed:
                     print(graph.report(c), file=sys.stderr, flush=True)

@@ -1,0 +1,152 @@
+"""``splatblox-launch`` supervision over real DDS on the bundled bag (issue #20's acceptance): kill -9
+of any one node leaves the rest running, /fused_esdf keeps coming (LiDAR-only while the GSplat
+side is down) or comes back with the node, and the node is back (its /diagnostics again) within 5 s.
+
+The launcher's own part is checked strictly: the killed process is replaced within its back-off
+plus 1 s. The node's start-up (imports: torch for gsplat_mapper) is CPU-bound, so "back within 5 s"
+holds for an unloaded machine: the bound is scaled by the load average per core when that exceeds
+1 (measured and recorded next to the figures; a node that never comes back fails either way).
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray
+from sensor_msgs.msg import PointCloud2
+
+from splatblox_ros.ros.qos import MAP_QOS
+from splatblox_ros.tools.demo import default_bag
+from splatblox_ros.tools.launch import Graph, RespawnPolicy
+from test.ros.reliability_log import record
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow, pytest.mark.serial]
+RATE = 0.5  # the graph shares two cores with the test runner
+BACK_S = 5.0
+DELAY_S = 0.5
+
+
+def _back_bound() -> tuple[float, float]:
+    """(the 'back within' bound [s], the load average per core it was scaled by)."""
+    load = os.getloadavg()[0] / (os.cpu_count() or 1)
+    return BACK_S * max(1.0, load), load
+
+
+def _children(pid: int) -> dict[str, int]:
+    """node name -> pid of the launcher's children (from /proc, only processes it started)."""
+    out = {}
+    try:
+        kids = Path(f"/proc/{pid}/task/{pid}/children").read_text().split()
+    except OSError:
+        return out
+    for k in kids:
+        try:
+            cmd = Path(f"/proc/{k}/cmdline").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        for part in cmd:
+            if part.startswith(b"splatblox_ros.nodes."):
+                out[part.decode().rsplit(".", 1)[1]] = int(k)
+    return out
+
+
+def _statuses(box, name, after):
+    return [(t, st) for t, m in list(box) if t > after for st in m.status if st.name == f"splatblox/{name}"]
+
+
+def _kill_and_watch(ros, launcher_pid: int, fused, diag, name: str) -> tuple:
+    """kill -9 one node; (name, respawn s, back s, bound s, longest /fused_esdf gap s, first /fused_esdf s, fallback said)."""
+    pids = _children(launcher_pid)
+    assert set(pids) >= {"gsplat_mapper", "segmentation", "lidar_esdf", "esdf_fusion"}, pids
+    t_kill = time.monotonic()
+    os.kill(pids[name], signal.SIGKILL)
+    respawned = ros.wait_for(lambda: _children(launcher_pid).get(name) not in (None, pids[name]), 10.0, period=0.01)
+    t_respawn = time.monotonic() - t_kill if respawned else float("inf")
+    back = ros.wait_for(lambda: _statuses(diag, name, t_kill + 0.2), 60.0)
+    t_back = _statuses(diag, name, t_kill + 0.2)[0][0] - t_kill if back else float("inf")
+    ros.wait_for(lambda: False, timeout=3.0)  # the graph settles with the restarted node
+    times = [t for t, _ in list(fused) if t > t_kill - 0.5]
+    gap = max((b - a for a, b in zip(times, times[1:])), default=float("inf"))
+    first_after = next((t - t_kill for t in times if t > t_kill), float("inf"))
+    fallback = any("LiDAR fallback" in st.message for _, st in _statuses(diag, "esdf_fusion", t_kill))
+    bound, load = _back_bound()
+    gsplat_side = name in ("gsplat_mapper", "segmentation")
+    ok = t_respawn < DELAY_S + 1.0 and t_back < bound and (gap < 2.0 if gsplat_side else first_after < t_back + 5.0)
+    record(f"kill -9 {name} under splatblox-launch (bag at rate {RATE})",
+           "restarted after its back-off; back within 5 s (unloaded machine); /fused_esdf "
+           + ("never stops (LiDAR-only meanwhile)" if gsplat_side else "back with the node"),
+           f"process restarted after {t_respawn:.2f} s, node back (/diagnostics) after {t_back:.1f} s at load "
+           f"{load:.1f} per core; longest /fused_esdf gap {gap:.1f} s"
+           + (f"; LiDAR fallback said: {'yes' if fallback else 'no'}" if gsplat_side else ""), ok)
+    return name, t_respawn, t_back, bound, gap, first_after, fallback
+
+
+def test_supervise_backs_off_and_gives_up_on_a_crash_loop(tmp_path):
+    g = Graph(tmp_path, respawn=RespawnPolicy(delay_s=0.1, max_restarts=3))
+    c = g.start("crasher", [sys.executable, "-c", "print('boom'); raise SystemExit(3)"], respawn=True)
+    other = g.start("fixed", [sys.executable, "-c", "raise SystemExit(4)"])  # respawn=False: stops the graph
+    c.proc.wait(10)
+    other.proc.wait(10)
+    assert g.supervise(g.dead()) == [other]  # the node waits for its restart; the other one gives up
+    delays = [c.delay_s]
+    gave_up = []
+    end = time.monotonic() + 20
+    while not gave_up and time.monotonic() < end:
+        time.sleep(0.05)
+        dead = [d for d in g.dead() if d is c]
+        if dead:
+            gave_up = g.supervise(dead)
+            delays.append(c.delay_s)
+        else:
+            g.supervise([])
+    assert gave_up == [c] and len(c.restarts) == 3
+    assert delays[:3] == pytest.approx([0.1, 0.2, 0.4])  # doubled while it keeps dying at once
+    log = c.log_path.read_text()
+    assert log.count("boom") == 4 and "--- restart 3 by splatblox-launch ---" in log  # appended, not overwritten
+    g.stop()
+
+
+def test_no_respawn_stops_the_graph(tmp_path):
+    g = Graph(tmp_path, respawn=None)
+    c = g.start("crasher", [sys.executable, "-c", "raise SystemExit(3)"], respawn=True)
+    c.proc.wait(10)
+    assert g.supervise(g.dead()) == [c] and c.restart_at is None
+
+
+def test_killing_any_node_under_splatblox_launch(ros, tmp_path):
+    env = dict(os.environ)
+    env.pop("SPLATBLOX_CLIPSEG_MODEL", None)  # the colour backend, as CI has no weights
+    launcher = subprocess.Popen(
+        [sys.executable, "-m", "splatblox_ros.tools.launch", "--bag", str(default_bag()), "--loop", "--rate", str(RATE),
+         "--log-dir", str(tmp_path / "logs"), "--respawn-delay", str(DELAY_S)],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env, start_new_session=True)
+    fused = ros.subscribe(PointCloud2, "/fused_esdf", MAP_QOS, raw=True)
+    diag = ros.subscribe(DiagnosticArray, "/diagnostics", 50)
+    try:
+        ok = ros.wait_for(lambda: any("fusing GSplat" in st.message for _, st in _statuses(diag, "esdf_fusion", 0)), 120.0)
+        assert ok, "the graph never fused a GSplat ESDF"
+        results = [_kill_and_watch(ros, launcher.pid, fused, diag, name)
+                   for name in ("gsplat_mapper", "segmentation", "lidar_esdf", "esdf_fusion")]
+        assert launcher.poll() is None, "the launcher stopped"
+        for name, t_respawn, t_back, bound, gap, first_after, _ in results:
+            assert t_respawn < DELAY_S + 1.0, f"{name} restarted after {t_respawn:.2f} s: {results}"
+            assert t_back < bound, f"{name} back after {t_back:.1f} s (bound {bound:.1f} s): {results}"
+            if name in ("gsplat_mapper", "segmentation"):
+                assert gap < 2.0, f"/fused_esdf stopped for {gap:.1f} s while {name} restarted: {results}"
+            else:
+                assert first_after < t_back + 5.0, f"/fused_esdf not back after {name} restarted: {results}"
+    finally:
+        launcher.send_signal(signal.SIGINT)
+        try:
+            out, _ = launcher.communicate(timeout=30)
+        except subprocess.TimeoutExpired:
+            os.killpg(launcher.pid, signal.SIGKILL)
+            out, _ = launcher.communicate()
+    assert out.count("restarted '") == 4, out[-3000:]
+    assert "exited with code -9" in out

@@ -5,9 +5,9 @@ node is up, starts the sim node (whose clock starts with it), sends the scenario
 goal; on L1/L2 every 25 m) or ``--goal X Y`` to the follower on ``/waypoints``, prints a progress
 line every few seconds (simulated time, true position, distance to the goal, speed, the follower's
 state) and ends with the outcome, judged from what the sim publishes (its ground-truth odometry,
-clock and collision count) by the benchmark's rules: ``navbench.config.TrialConfig`` (goal
-tolerance, time limit) and ``navbench.metrics.FreezeMonitor`` (the freeze rule), in the order
-``splatblox-navbench --ros`` applies them. It writes ``mission.png`` (the true trajectory over the
+clock and collision count) by the benchmark's rules (``navbench.judge.TrialJudge``:
+``TrialConfig``'s goal tolerance and time limit, ``metrics.FreezeMonitor``'s freeze rule, in the
+order ``splatblox-navbench --ros`` applies them). It writes ``mission.png`` (the true trajectory over the
 ground-truth map) and ``mission.json`` (the trial record) into the launcher's log folder.
 
 Exit codes (:data:`EXIT_CODES`): 0 reached, 3 collision, 4 frozen, 5 timeout; 1 a node died or the
@@ -25,73 +25,12 @@ from pathlib import Path
 import numpy as np
 
 from splatblox_ros.navbench.config import TrialConfig
-from splatblox_ros.navbench.metrics import FreezeMonitor, TrialResult
+from splatblox_ros.navbench.judge import TrialJudge
+from splatblox_ros.navbench.metrics import TrialResult
 
 NS = 1_000_000_000
 EXIT_CODES = {"reached": 0, "error": 1, "collision": 3, "frozen": 4, "timeout": 5, "interrupted": 130}
 PREFIX = "[splatblox-launch]"
-
-
-class MissionJudge:
-    """The benchmark's rules applied to a stream of true poses (ROS-free).
-
-    ``update`` takes the newest poses (sim time [ns], x, y, yaw), the sim's collision count and the follower's
-    state line; it returns ``(outcome, detail)`` once the mission has ended, else None. Order, as in
-    ``splatblox-navbench --ros``: collision, reached (within ``goal_tolerance``), the follower gave
-    up (frozen), stuck or oscillating (``FreezeMonitor``: frozen), over the time limit (timeout).
-    """
-
-    def __init__(self, start_xy, goal_xy, trial: TrialConfig) -> None:
-        self.trial = trial
-        self.goal = np.asarray(goal_xy, np.float64)[:2]
-        self.start = np.asarray(start_xy, np.float64)[:2]
-        self.straight = float(np.hypot(*(self.goal - self.start)))
-        self.limit_ns = int(trial.time_limit(self.straight) * NS)
-        self.freeze = FreezeMonitor(trial.freeze_time_s, trial.stuck_radius, trial.oscillation_ratio)
-        self.t0_ns: int | None = None
-        self.t_ns = 0  # [ns] since the first pose
-        self.length = 0.0
-        self.prev = self.start.copy()
-        self.trajectory: list[tuple[float, float, float]] = []  # (t [s], x, y)
-
-    @property
-    def d_goal(self) -> float:
-        return float(np.hypot(*(self.goal - self.prev)))
-
-    def update(self, poses, collisions: int, follower_state: str) -> tuple[str, str] | None:
-        if not poses:
-            return None
-        why = ""
-        for stamp, x, y, yaw in poses:
-            if self.t0_ns is None:
-                self.t0_ns = stamp
-            xy = np.array([x, y], np.float64)
-            self.length += float(np.hypot(*(xy - self.prev)))
-            self.prev, self.t_ns = xy, stamp - self.t0_ns
-            self.trajectory.append((self.t_ns / NS, x, y))
-            why = why or self.freeze.update(stamp, x, y, yaw)
-        px, py = self.prev
-        if collisions > 0:
-            return "collision", f"the sim counted a rigid contact near ({px:.2f}, {py:.2f})"
-        if self.d_goal < self.trial.goal_tolerance:
-            return "reached", ""
-        if follower_state.startswith("failed"):
-            return "frozen", f"follower: {follower_state}"
-        if why:
-            return "frozen", why
-        if self.t_ns > self.limit_ns:
-            return "timeout", f"time limit {self.limit_ns / NS:.0f} s"
-        return None
-
-    def speed(self, window_s: float = 1.0) -> float:
-        """[m/s] mean speed over the last ``window_s`` of simulated time (0 before two poses)."""
-        if len(self.trajectory) < 2:
-            return 0.0
-        tr = np.asarray(self.trajectory[-200:])
-        recent = tr[tr[:, 0] >= tr[-1, 0] - window_s]
-        if len(recent) < 2 or recent[-1, 0] <= recent[0, 0]:
-            return 0.0
-        return float(np.hypot(*np.diff(recent[:, 1:], axis=0).T).sum() / (recent[-1, 0] - recent[0, 0]))
 
 
 def sim_seed(sim_params: list[str], default: int = 0) -> int:
@@ -127,7 +66,7 @@ class Mission:
         self.nodes = list(nodes)
         self.log_dir = Path(log_dir)
         self.trial = trial or TrialConfig()
-        self.judge = MissionJudge(sc.start[:2], sc.goal[:2], self.trial)
+        self.judge = TrialJudge(sc.start[:2], sc.goal[:2], self.trial)
         self.progress_s = progress_s
         self.start_timeout_s = start_timeout_s
         from rclpy.signals import SignalHandlerOptions  # noqa: PLC0415

@@ -26,6 +26,28 @@ def test_seed_option_and_bad_arguments():
 
 
 @pytest.mark.ros
+def test_a_goal_of_your_own_and_an_interrupted_mission_still_leave_the_figure_and_record(tmp_path, capsys):
+    from splatblox_ros.tools.mission import Mission
+
+    m = Mission("S1", 2, "ghost", ["mppi_follower"], tmp_path, goal=(3.0, 1.5))
+    try:
+        assert m.scenario.goal == (3.0, 1.5, 0.0) and m.scenario.waypoints.tolist() == [[3.0, 1.5]]
+        start = np.asarray(m.scenario.start[:2])
+        assert m.judge.straight == pytest.approx(float(np.hypot(*(np.array([3.0, 1.5]) - start))))
+        assert not m.sim_may_start()  # no follower node in this test's graph
+        assert m.poll() is None  # the sim has not started: nothing to judge yet
+        assert m.finish("interrupted", "stopped by a signal") == EXIT_CODES["interrupted"] == 130
+        assert m.finish("reached") == 130  # ends once
+    finally:
+        m.close()
+    rec = json.loads((tmp_path / "mission.json").read_text())
+    assert rec["outcome"] == "interrupted" and rec["goal"] == [3.0, 1.5] and rec["seed"] == 2
+    assert (tmp_path / "mission.png").read_bytes()[:4] == b"\x89PNG"
+    out = capsys.readouterr().out
+    assert "goal (3.0, 1.5)" in out and "mission INTERRUPTED" in out and "exit code 130" in out
+
+
+@pytest.mark.ros
 @pytest.mark.slow
 @pytest.mark.serial
 def test_the_readme_closed_loop_command_reaches_the_s1_goal(tmp_path):

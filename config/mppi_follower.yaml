@@ -79,6 +79,13 @@ mppi_follower:
     planner.any_angle: true            # straighten the grid path by line of sight (Theta*-like)
     planner.smoothing_window: 0.0      # [m] moving-average window on the path (0 = none)
     planner.start_escape_radius: 0.3   # [m] free cells this close let a robot in an inscribed band plan out
+    planner.switch_ratio: 0.8          # hysteresis: a new route to the same goal replaces the current one only when it costs < this x the current one (or that one is blocked); 1.0 = always replace
+    global_costmap.enabled: true       # plan the guide path on a rolling global costmap fed with every fused_costmap (false: on the latest costmap only)
+    global_costmap.size: 120.0         # [m] side of the square global costmap (a 100 m mission with margins)
+    global_costmap.resolution: 0.1     # [m] its cells (local cells are max-pooled into them)
+    global_costmap.coarse_resolution: 0.5  # [m] far-route search grid beyond the local window (a whole multiple of resolution)
+    global_costmap.recentre_margin: 5.0    # [m] the local window (and the final goal, where both fit) stay this far inside the border
+    global_costmap.publish_rate_hz: 1.0    # [Hz] mppi/global_costmap rate while subscribed
     freeze.freeze_time_s: 10.0         # [s] no progress this long = frozen (the paper's 10 s)
     freeze.min_progress: 0.5           # [m] the remaining distance must shrink this much per freeze_time_s
     freeze.stuck_radius: 0.3           # [m] frozen within this radius = "stuck", else "oscillating"

@@ -22,7 +22,7 @@ from splatblox_ros.convert.navigation import (
     twist_from_odometry_msg,
     twist_msg,
 )
-from splatblox_ros.convert.occupancy import occupancy_to_grid
+from splatblox_ros.convert.occupancy import costmap_to_occupancy, occupancy_to_grid
 from splatblox_ros.convert.time import make_header, stamp_to_ns
 from splatblox_ros.core.costmap import costs_from_occupancy
 from splatblox_ros.core.grid import Grid2D
@@ -68,11 +68,15 @@ class MppiFollowerNode(Node):
         self._frame = self._tf.fixed_frame
         self._twist = np.zeros(3)
         self._n_events = 0
+        self._unchecked: list[Goal] = []  # goals no costmap covered yet: checked when one does
         cmd_type = TwistStamped if self._cfg.use_twist_stamped else Twist
         self._pub_cmd = self.create_publisher(cmd_type, "cmd_vel", COMMAND_QOS)
         self._pub_plan = self.create_publisher(Path, "mppi/plan", MAP_QOS)
         self._pub_optimal = self.create_publisher(Path, "mppi/optimal_path", MAP_QOS)
         self._pub_rollouts = self.create_publisher(MarkerArray, "mppi/rollouts", MAP_QOS)
+        self._pub_global = self.create_publisher(OccupancyGrid, "mppi/global_costmap", MAP_QOS)
+        if self._cfg.global_costmap.enabled:
+            self._global_timer = self.create_timer(1.0 / self._cfg.global_costmap.publish_rate_hz, self._on_global_timer)
         self._sub_costmap = self.create_subscription(OccupancyGrid, "fused_costmap", self._on_costmap, MAP_QOS)
         self._sub_goal = self.create_subscription(PoseStamped, "goal_pose", self._on_goal, GOAL_SUB_QOS)
         self._sub_waypoints = self.create_subscription(Path, "waypoints", self._on_waypoints, GOAL_SUB_QOS)
@@ -99,6 +103,33 @@ class MppiFollowerNode(Node):
             return
         grid = Grid2D(costs_from_occupancy(occ.data), occ.origin, occ.resolution, occ.z)
         self._ctrl.set_costmap(grid, stamp_to_ns(msg.header.stamp))
+        self._check_late_goals(grid)
+
+    def _check_late_goals(self, grid: Grid2D) -> None:
+        """A goal given before a costmap covered it (none yet, or beyond the window) is checked as
+        soon as one does: one inside a rigid obstacle ends the mission, said like a rejection."""
+        if not self._unchecked:
+            return
+        inside = grid.index_of(np.array([[g.x, g.y] for g in self._unchecked]))[2]
+        ready = [g for g, ok in zip(self._unchecked, inside) if ok]
+        self._unchecked = [g for g, ok in zip(self._unchecked, inside) if not ok]
+        for g in ready:
+            try:
+                self._ctrl.check_goal(g)
+            except GoalRejected as exc:
+                self._unchecked = []
+                self._diag.drop("goal_rejected")
+                self.get_logger().error(f"goal rejected (now that the costmap covers it), mission cancelled: {exc}")
+                self._ctrl.cancel(self._now())
+                return
+
+    def _uncovered(self, goals: list[Goal]) -> list[Goal]:
+        """The goals the current costmap does not cover (so set_goal could not check them)."""
+        view = self._ctrl.costmap
+        if view is None:
+            return list(goals)
+        inside = view.grid.index_of(np.array([[g.x, g.y] for g in goals]))[2]
+        return [g for g, ok in zip(goals, inside) if not ok]
 
     def _on_odometry(self, msg: Odometry) -> None:
         try:
@@ -120,6 +151,7 @@ class MppiFollowerNode(Node):
             frame, _, T = goal_from_pose_stamped(msg)
             goal = self._to_fixed(frame, T)
             self._ctrl.set_goal(goal, self._now())
+            self._unchecked = self._uncovered([goal])
         except (ConversionError, TransformError, GoalRejected) as exc:
             self.get_logger().error(f"goal rejected: {exc}")
             self._diag.drop("goal_rejected")
@@ -133,6 +165,7 @@ class MppiFollowerNode(Node):
             # intermediate waypoints are positions only; the last one keeps its heading
             goals = [Goal(g.x, g.y) for g in goals[:-1]] + goals[-1:]
             self._ctrl.set_waypoints(goals, self._now())
+            self._unchecked = self._uncovered(goals)
         except (ConversionError, TransformError, GoalRejected) as exc:
             self.get_logger().error(f"waypoints rejected: {exc}")
             self._diag.drop("waypoints_rejected")
@@ -198,6 +231,12 @@ class MppiFollowerNode(Node):
     def _publish_cmd(self, cmd: np.ndarray, now: int) -> None:
         header = make_header(self._tf.base_frame, now) if self._cfg.use_twist_stamped else None
         self._pub_cmd.publish(twist_msg(cmd, header))
+
+    def _on_global_timer(self) -> None:
+        """The global costmap, only while someone listens (it is large: 1200 x 1200 cells by default)."""
+        grid = self._ctrl.global_costmap
+        if grid is not None and self._pub_global.get_subscription_count():
+            self._pub_global.publish(costmap_to_occupancy(grid, make_header(self._frame, self._now())))
 
     def _publish_visuals(self, info, now: int) -> None:
         header = make_header(self._frame, now)

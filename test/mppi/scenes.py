@@ -60,3 +60,48 @@ def footprint_cells(grid: Grid2D, polygon: np.ndarray, pose) -> np.ndarray:
 def touches_lethal(grid: Grid2D, polygon: np.ndarray, poses: np.ndarray) -> np.ndarray:
     """[N] bool: a footprint cell is lethal at each pose."""
     return np.array([bool((footprint_cells(grid, polygon, p) == LETHAL).any()) for p in poses])
+
+
+# ------------------------------------------------------------------------------ simulator scenes
+
+
+def box_world(boxes, bounds, robot, start):
+    """A flat simulator world (``splatblox_ros.sim.World``) of rigid boxes ``[(class, (cx, cy),
+    (hx, hy)), ...]`` [m] 1.5 m tall, a fence round ``bounds`` = (xmin, xmax, ymin, ymax) [m], the
+    robot placed at ``start`` = (x, y, yaw)."""
+    from splatblox_ros.sim import CLASS_TABLE, GroundMap, Heightfield, ObjectsBuilder, World  # noqa: PLC0415
+
+    b = ObjectsBuilder()
+    xmin, xmax, ymin, ymax = bounds
+    cx, cy, hx, hy, t = 0.5 * (xmin + xmax), 0.5 * (ymin + ymax), 0.5 * (xmax - xmin), 0.5 * (ymax - ymin), 0.06
+    fence = [((cx, ymin), (hx + t, t)), ((cx, ymax), (hx + t, t)), ((xmin, cy), (t, hy + t)), ((xmax, cy), (t, hy + t))]
+    for name, (x, y), (ex, ey) in [("fence", c, h) for c, h in fence] + list(boxes):
+        b.box(CLASS_TABLE.id(name), (x, y, 0.75), (ex, ey, 0.75), 0.0, name)
+    world = World(b.build(), Heightfield(), GroundMap.filled(bounds, 0.5, CLASS_TABLE.id("pavement")), bounds)
+    world.place_robot(robot, *start)
+    return world
+
+
+def world_costmap(world, robot, resolution=0.05) -> Grid2D:
+    """Nav2 costs of the world's rigid objects (0.8 m inflation): what perfect perception gives."""
+    from splatblox_ros.sim import RIGID  # noqa: PLC0415
+
+    trav = world.traversability_grid(resolution)
+    return costmap_from_lethal(trav.data == RIGID, trav, robot.inscribed_radius)
+
+
+def observed_window(world_costs: Grid2D, xy, size=20.0, bins=1440) -> Grid2D:
+    """A geometric sensor: the ``size`` m window of ``world_costs`` centred on ``xy`` with every
+    cell hidden behind a lethal cell (seen from ``xy``, in ``bins`` polar bins) or off the world
+    unknown (255), as a LiDAR ESDF leaves unobserved space."""
+    out = Grid2D.centred(xy, size, size, world_costs.resolution, fill=255, dtype=np.uint8)
+    X, Y = out.cell_centres()
+    out.data[:] = world_costs.sample(np.stack([X.ravel(), Y.ravel()], 1), fill=255).reshape(out.shape)
+    dx, dy = X - xy[0], Y - xy[1]
+    rng = np.hypot(dx, dy)
+    b = ((np.arctan2(dy, dx) + np.pi) * (bins / (2 * np.pi))).astype(np.int64) % bins
+    lethal = out.data == LETHAL
+    first = np.full(bins, np.inf)
+    np.minimum.at(first, b[lethal], rng[lethal])  # range of the first lethal cell per bearing
+    out.data[rng > first[b] + 2.0 * out.resolution] = 255
+    return out

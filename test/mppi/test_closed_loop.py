@@ -139,8 +139,11 @@ def test_no_goal_is_idle_with_zero_command():
 
 
 @pytest.mark.slow
-def test_goal_beyond_a_robot_centred_costmap_is_reached_through_a_moving_window():
-    """The paper's long missions: a 10 m local costmap that follows the robot, goal 24 m away."""
+@pytest.mark.parametrize("global_costmap", [False, True], ids=["local_only", "global_costmap"])
+def test_goal_beyond_a_robot_centred_costmap_is_reached_through_a_moving_window(global_costmap):
+    """The paper's long missions: a 10 m local costmap that follows the robot, goal 24 m away.
+    Without the global costmap the plan ends at the window's border toward the goal; with it the
+    plan reaches the goal (through unknown space)."""
     from splatblox_ros.core.grid import Grid2D
 
     world = Grid2D.centred((12.0, 0.0), 40.0, 12.0, 0.05, fill=0, dtype=np.uint8)
@@ -149,7 +152,7 @@ def test_goal_beyond_a_robot_centred_costmap_is_reached_through_a_moving_window(
     for cx, cy in ((6.0, 0.2), (12.0, -0.5), (18.0, 0.6)):  # obstacles on the straight line
         lethal |= np.hypot(X - cx, Y - cy) < 0.5
     world = scenes.costmap_from_lethal(lethal, world, JACKAL.inscribed_radius)
-    c = MppiController(CFG, JACKAL)
+    c = MppiController(replace_nested(CFG, global_costmap__enabled=global_costmap), JACKAL)
     state = RobotState(0.0, 0.0, 0.0)
     goal = Goal(24.0, 0.0)
     now, dt, plans_short = 0, 0.05, 0
@@ -170,4 +173,7 @@ def test_goal_beyond_a_robot_centred_costmap_is_reached_through_a_moving_window(
         if info.state != FollowerState.FOLLOWING:
             break
     assert c.state == FollowerState.REACHED, [(e.kind, e.detail) for e in c.events]
-    assert plans_short > 100  # most of the way the goal lay beyond the local costmap
+    if global_costmap:
+        assert plans_short == 0  # the global costmap holds the goal: every plan reaches it
+    else:
+        assert plans_short > 100  # most of the way the goal lay beyond the local costmap

@@ -199,7 +199,7 @@ def test_plan_avoids_a_gap_too_tight_for_the_footprint_in_every_orientation(pena
     g = _wall_with_gap(0.8)
     ctrl = MppiController(replace_nested(MppiConfig(robot="ghost"), planner__near_collision_penalty=penalty), GHOST)
     ctrl.set_costmap(g, 0)
-    r = ctrl.planner.plan((-2.0, 0.2), (2.0, 0.0))
+    r = ctrl.plan_route((-2.0, 0.2), (2.0, 0.0))
     assert r.reaches_goal
     dense = resample_path(r.path, 0.02)
     crossing = np.abs(dense[np.abs(dense[:, 0]) < 0.25, 1])
@@ -211,7 +211,7 @@ def test_plan_keeps_a_gap_the_footprint_fits_through():
 
     ctrl = MppiController(MppiConfig(robot="ghost"), GHOST)
     ctrl.set_costmap(_wall_with_gap(1.4), 0)  # 0.43 m each side of the 0.54 m wide body when aligned
-    r = ctrl.planner.plan((-2.0, 0.2), (2.0, 0.0))
+    r = ctrl.plan_route((-2.0, 0.2), (2.0, 0.0))
     dense = resample_path(r.path, 0.02)
     assert r.reaches_goal and np.abs(dense[np.abs(dense[:, 0]) < 0.25, 1]).max() < 0.4
 

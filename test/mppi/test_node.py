@@ -111,3 +111,36 @@ def test_waypoints_path_and_twist_stamped(ros):
     assert np.isnan(goals[0].yaw) and goals[-1].yaw == 0.0  # positions only, except the last
     assert ros.wait_for(lambda: len(cmds) >= 3, timeout=5.0)
     assert cmds[-1][1].header.frame_id == "base_link"
+
+
+def test_global_costmap_is_published_only_while_subscribed(ros):
+    node = ros.make(MppiFollowerNode, PARAMS | {"global_costmap.publish_rate_hz": 5.0, "global_costmap.size": 40.0})
+    sent = []
+    publish = node._pub_global.publish
+    node._pub_global.publish = lambda msg: (sent.append(msg), publish(msg))  # counts what the node sends
+    pub_odom = ros.publisher(Odometry, "/lio_sam/mapping/odometry", ODOMETRY_QOS)
+    pub_map = ros.publisher(OccupancyGrid, "/fused_costmap", MAP_QOS)
+    assert ros.wait_for_subscribers(pub_odom) and ros.wait_for_subscribers(pub_map)
+    clock = ros.probe.get_clock()
+    grid = Grid2D.centred((0.0, 0.0), 10.0, 10.0, 0.05, fill=0, dtype=np.uint8)
+    grid.data[:, 150:160] = 254  # a wall at x = 2.5..3.0
+    grid.data[:20] = 255  # an unobserved strip at the bottom
+    now = clock.now().nanoseconds
+    pub_odom.publish(odometry_from_transform(pose2d(0.0, 0.0, 0.0), make_header("odom", now), "base_link"))
+    pub_map.publish(costmap_to_occupancy(grid, make_header("odom", now)))
+    assert ros.wait_for(lambda: node._ctrl.global_costmap is not None, timeout=5.0)
+    ros.wait_for(lambda: False, timeout=0.6)  # three publishing periods without a subscriber
+    assert not sent
+    maps = ros.subscribe(OccupancyGrid, "/mppi/global_costmap", MAP_QOS)
+    assert ros.wait_for(lambda: maps, timeout=5.0), "no /mppi/global_costmap while subscribed"
+    msg = maps[-1][1]
+    assert msg.header.frame_id == "odom" and msg.info.resolution == pytest.approx(0.1)
+    assert (msg.info.width, msg.info.height) == (400, 400)
+    values = np.frombuffer(bytes(msg.data), np.int8).reshape(400, 400)
+    ox, oy = msg.info.origin.position.x, msg.info.origin.position.y
+
+    def at(x, y):
+        return int(values[int((y - oy) / 0.1), int((x - ox) / 0.1)])
+
+    assert at(2.75, 0.0) == 100 and at(0.0, 0.0) == 0  # the wall lethal (Nav2 value 100), free cleared
+    assert at(0.0, -4.8) == -1 and at(15.0, 15.0) == -1  # unobserved and never seen: unknown

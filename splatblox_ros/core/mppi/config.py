@@ -226,6 +226,11 @@ class PlannerConfig:
         smoothing_window: [m] moving-average window applied to the path (0 = none).
         start_escape_radius: [m] non-lethal cells this close to the robot are passable, so a robot
             inside an inscribed band can still plan out of it.
+        switch_ratio: [-] guide-path hysteresis: a newly planned route to the same goal replaces
+            the current one only when its cost (re-costed on the latest map, as the planner's edge
+            costs) is below ``switch_ratio`` times the current route's remaining cost, or when the
+            current route is blocked (crosses an inscribed, lethal or forbidden unknown cell). 1.0
+            takes every new plan (no hysteresis). Applies to plans that reach the goal.
     """
 
     replan_rate_hz: float = 2.0
@@ -237,6 +242,7 @@ class PlannerConfig:
     any_angle: bool = True
     smoothing_window: float = 0.0
     start_escape_radius: float = 0.3
+    switch_ratio: float = 0.8
 
     def __post_init__(self) -> None:
         check_range("replan_rate_hz", self.replan_rate_hz, 0.0, 100.0, lo_open=True)
@@ -246,6 +252,53 @@ class PlannerConfig:
         check_range("unknown_cost", self.unknown_cost, 0, 252)
         check_range("smoothing_window", self.smoothing_window, 0.0, 10.0)
         check_range("start_escape_radius", self.start_escape_radius, 0.0, 5.0)
+        check_range("switch_ratio", self.switch_ratio, 0.0, 1.0, lo_open=True)
+
+
+@dataclass(frozen=True)
+class GlobalCostmapConfig:
+    """The rolling global costmap the guide path is planned on (Nav2's global costmap).
+
+    Each incoming local costmap is written where it observed the world (known cells overwrite,
+    unknown cells leave the map as it was); the map moves (by whole cells, keeping the overlap)
+    when the robot's window or the mission's final goal would leave it. The guide planner searches
+    the local costmap's extent of it at ``resolution`` and the rest at ``coarse_resolution``.
+
+    Attributes:
+        enabled: plan on the global costmap (false: plan on the latest local costmap only).
+        size: [m] side of the square map (120 m holds a 100 m mission with margins).
+        resolution: [m] cell size (a whole multiple of the local costmap's keeps every lethal
+            cell: cells are max-pooled; otherwise cells are sampled at their centres).
+        coarse_resolution: [m] cell size of the far-route search beyond the local window, a whole
+            multiple of ``resolution`` (costs max-pooled: a coarse cell is passable only where all
+            its cells are).
+        recentre_margin: [m] the local window and, where it fits, the final goal are kept this
+            far inside the map's border.
+        publish_rate_hz: [Hz] rate of ``mppi/global_costmap`` while someone subscribes (node only).
+    """
+
+    enabled: bool = True
+    size: float = 120.0
+    resolution: float = 0.1
+    coarse_resolution: float = 0.5
+    recentre_margin: float = 5.0
+    publish_rate_hz: float = 1.0
+
+    def __post_init__(self) -> None:
+        check_range("size", self.size, 10.0, 2000.0)
+        check_range("resolution", self.resolution, 0.01, 1.0)
+        check_range("coarse_resolution", self.coarse_resolution, 0.01, 10.0)
+        k = self.coarse_resolution / self.resolution
+        if abs(k - round(k)) > 1e-6 or round(k) < 1:
+            raise ValueError(f"coarse_resolution must be a whole multiple of resolution={self.resolution} m, "
+                             f"got {self.coarse_resolution}")
+        check_range("recentre_margin", self.recentre_margin, 0.0, 0.25 * self.size)
+        check_range("publish_rate_hz", self.publish_rate_hz, 0.0, 100.0, lo_open=True)
+
+    @property
+    def coarse_factor(self) -> int:
+        """Cells per coarse cell side."""
+        return int(round(self.coarse_resolution / self.resolution))
 
 
 @dataclass(frozen=True)
@@ -351,6 +404,7 @@ class MppiConfig:
     prefer_forward: PreferForwardCriticConfig = field(default_factory=PreferForwardCriticConfig)
     twirling: TwirlingCriticConfig = field(default_factory=TwirlingCriticConfig)
     planner: PlannerConfig = field(default_factory=PlannerConfig)
+    global_costmap: GlobalCostmapConfig = field(default_factory=GlobalCostmapConfig)
     freeze: FreezeConfig = field(default_factory=FreezeConfig)
 
     def __post_init__(self) -> None:

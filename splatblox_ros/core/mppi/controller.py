@@ -7,6 +7,12 @@ Used by the ``mppi_follower`` node and by closed-loop simulations and benchmarks
     ctrl.set_goal(Goal(10.0, 2.0))                    # or ctrl.set_waypoints([...])
     cmd, info = ctrl.compute(RobotState(x, y, yaw, vx, vy, wz, stamp_ns), now_ns)
     ctrl.state                                        # idle | following | recovering | reached | failed
+    ctrl.global_costmap                               # the rolling global costmap the guide path is planned on
+
+The guide path is planned on a rolling global costmap (``core.mppi.global_costmap``) fed with
+every costmap (``global_costmap.enabled``; off: on the latest costmap alone), and it is kept
+until a new route to the same goal is clearly cheaper (``planner.switch_ratio``) or the current
+one is blocked (``route_switch`` events say which).
 
 Frames: costmap, goals and the robot pose share one fixed frame (``odom``); velocities and commands
 are in base_link. Time: int nanoseconds.
@@ -16,7 +22,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from enum import StrEnum
 
 import numpy as np
@@ -28,11 +34,12 @@ from splatblox_ros.core.mppi.costmap_view import CostmapView
 from splatblox_ros.core.mppi.critics import make_critics
 from splatblox_ros.core.mppi.critics.base import wrap_angle
 from splatblox_ros.core.mppi.freeze import NS, FreezeDetector, Recovery
+from splatblox_ros.core.mppi.global_costmap import GlobalCostmap
 from splatblox_ros.core.mppi.goals import Goal, GoalRejected, Mission
 from splatblox_ros.core.mppi.models import make_motion_model
 from splatblox_ros.core.mppi.optimizer import Optimizer, OptimizerResult
-from splatblox_ros.core.mppi.path import PathView
-from splatblox_ros.core.mppi.planner import GuidePlanner, PlanResult
+from splatblox_ros.core.mppi.path import PathView, path_length
+from splatblox_ros.core.mppi.planner import CostToGo, GuidePlanner, PlanResult, path_cost
 from splatblox_ros.core.robot import RobotConfig
 
 
@@ -74,7 +81,8 @@ class RobotState:
 @dataclass
 class Event:
     stamp_ns: int
-    kind: str  # goal, waypoint_reached, reached, freeze, recovery_done, failed, rejected, safety_stop
+    kind: str  # goal, waypoint_reached, reached, freeze, recovery_done, failed, rejected, safety_stop,
+    # route_switch, global_costmap_reset
     detail: str = ""
 
 
@@ -122,7 +130,19 @@ class MppiController:
         self.model = make_motion_model(cfg.motion_model or robot.motion_model, robot.limits)
         self.critics = make_critics(cfg, robot)
         self.optimizer = Optimizer(cfg, self.model, self.critics)
-        self.planner = GuidePlanner(cfg.planner)
+        gcfg = cfg.global_costmap
+        self.global_map: GlobalCostmap | None = GlobalCostmap(gcfg) if gcfg.enabled else None
+        if self.global_map is None:
+            self.planner = GuidePlanner(cfg.planner)
+            self.coarse_planner: GuidePlanner | None = None
+        else:  # the local window of the global map (already at the planning resolution) + the rest, coarse
+            self.planner = GuidePlanner(replace(cfg.planner, downsample=1))
+            self.coarse_planner = GuidePlanner(replace(cfg.planner, downsample=gcfg.coarse_factor))
+        self._global_dirty = False  # the global map changed since the planners last saw it
+        self._ctg: CostToGo | None = None
+        self._ctg_goal: tuple[float, float] | None = None
+        self._near: np.ndarray | None = None
+        self.route_switches = 0
         self.freeze = FreezeDetector(cfg.freeze)
         self.recovery = Recovery(cfg.freeze, robot.limits.wz_max)
         self.state = FollowerState.IDLE
@@ -150,8 +170,24 @@ class MppiController:
             raise ValueError(f"costmap must be a 2D grid of uint8 Nav2 costs, got {costmap.data.dtype} {costmap.data.shape}")
         self._costmap_grid = costmap
         self._view_stale = True  # the lookups are rebuilt lazily (now, when the planner needs them)
-        self.planner.set_costmap(costmap, self._near_collision())
+        self._near = self._near_collision()
+        if self.global_map is None:
+            self.planner.set_costmap(costmap, self._near)
+        else:
+            final = None if self.mission is None else (self.mission.goals[-1].x, self.mission.goals[-1].y)
+            st = self.global_map.update(costmap, stamp_ns, self._near, final)
+            if st.reset:  # time went backwards (bag loop, simulator reset): the old map and route are void
+                self.events.append(Event(int(stamp_ns), "global_costmap_reset", "costmap stamp went back in time"))
+                self.plan = self.path = None
+                self._plan_due = True
+            self._global_dirty = True
         self.costmap_stamp_ns = int(stamp_ns)
+
+    @property
+    def global_costmap(self) -> Grid2D | None:
+        """The rolling global costmap (uint8 Nav2 costs, 255 unknown; odom frame), or None when
+        disabled or before the first costmap."""
+        return None if self.global_map is None else self.global_map.grid
 
     def refresh_costmap(self, stamp_ns: int) -> None:
         """The current costmap is still valid at ``stamp_ns`` (a static map in simulation)."""
@@ -348,10 +384,69 @@ class MppiController:
         return self.model.clip_velocity(out.astype(np.float32)).astype(np.float64)
 
     def _replan(self, pose: np.ndarray, goal: Goal, now: int) -> None:
-        self.plan = self.planner.plan(pose[:2], (goal.x, goal.y))
+        """Plan; a periodic replan keeps the current route (hysteresis) unless the new one is
+        clearly cheaper or the current one is blocked. A new goal, waypoint or recovery replaces it."""
+        new = self.plan_route(pose[:2], (goal.x, goal.y))
+        cur, ratio = self.plan, self.cfg.planner.switch_ratio
+        keep = None
+        if not self._plan_due and cur is not None and cur.reaches_goal and new.reaches_goal and ratio < 1.0:
+            rest = self._rest_of_route(pose)
+            c_cur, blocked = self._route_cost(rest)
+            c_new, _ = self._route_cost(new.path)
+            if blocked:
+                self.route_switches += 1
+                self.events.append(Event(now, "route_switch", f"current route blocked (new route cost {c_new:.1f})"))
+            elif c_new < ratio * c_cur:
+                self.route_switches += 1
+                self.events.append(Event(now, "route_switch", f"cheaper: {c_new:.1f} < {ratio} x {c_cur:.1f}"))
+            else:
+                keep = rest
+        if keep is not None:
+            self.plan = PlanResult(keep, True, path_length(keep), "", new.planning_ms)
+        else:
+            self.plan = new
         self.path = PathView(self.plan.path, self.costmap.resolution, self.planner.grid)
         self._plan_stamp_ns = now
         self._plan_due = False
+
+    def plan_route(self, start_xy, goal_xy) -> PlanResult:
+        """A fresh guide path from ``start_xy`` to ``goal_xy`` [m, odom] (no hysteresis): on the
+        latest costmap, or on the global costmap (the local costmap's extent at the planning
+        resolution, the rest through the coarse cost to go)."""
+        goal = Goal(float(goal_xy[0]), float(goal_xy[1]))
+        if self.global_map is None:
+            return self.planner.plan(start_xy, (goal.x, goal.y))
+        t0 = time.perf_counter()
+        gm = self.global_map
+        if self._global_dirty:
+            lg = self._costmap_grid
+            h = 0.5 * lg.resolution
+            bounds = (lg.origin[0] - h, lg.origin[0] + (lg.cols - 0.5) * lg.resolution,
+                      lg.origin[1] - h, lg.origin[1] + (lg.rows - 0.5) * lg.resolution)
+            window, near = gm.crop(bounds)
+            self.planner.set_costmap(window, near)
+            self.coarse_planner.set_costmap(gm.grid, gm.near)
+            self._global_dirty = False
+            self._ctg = None
+        if self._ctg is None or self._ctg_goal != (goal.x, goal.y):
+            self._ctg = self.coarse_planner.cost_to_go((goal.x, goal.y))
+            self._ctg_goal = (goal.x, goal.y)
+        plan = self.planner.plan(start_xy, (goal.x, goal.y), self._ctg)
+        plan.planning_ms = (time.perf_counter() - t0) * 1e3
+        return plan
+
+    def _rest_of_route(self, pose: np.ndarray) -> np.ndarray:
+        """[K, 2] the current guide path from the robot on (the robot, then the path beyond the
+        path point nearest to it)."""
+        pts = self.path.points.astype(np.float64)
+        i = int(self.path.nearest_index(np.float32(pose[0]), np.float32(pose[1])))
+        return np.vstack([pose[None, :2], pts[min(i + 1, len(pts) - 1) :]])
+
+    def _route_cost(self, path_xy: np.ndarray) -> tuple[float, bool]:
+        """(cost, blocked) of a path on the map the planner uses (``planner.path_cost``)."""
+        if self.global_map is None:
+            return path_cost(path_xy, self._costmap_grid, self._near, self.cfg.planner)
+        return path_cost(path_xy, self.global_map.grid, self.global_map.near, self.cfg.planner)
 
     def _remaining(self, state: RobotState) -> float:
         """[m] distance left to the current target along the guide path (plus the straight part

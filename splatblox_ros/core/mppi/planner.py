@@ -17,6 +17,14 @@ costs no more than the grid path it replaces (all candidates checked at once), w
 
 The search runs on a grid ``downsample`` times coarser than the costmap (costs max-pooled, so
 lethal cells survive): 10 cm cells by default on a 5 cm costmap.
+
+With a global costmap (``global_costmap``) the route is found in two parts: a search backwards
+from the goal on a coarse grid over the whole global map (``cost_to_go``: the cost from every
+coarse cell to the goal; a virtual source node joins the cells next to the goal, or the map's
+border cells toward a goal beyond it at the unknown cell's edge cost), and the fine search above on
+the local window, which ends either at the goal or at the border cell of the window minimising
+``cost_to_come + cost_to_go`` and continues along the coarse route. ``path_cost`` costs any path
+the way the edges do (for the guide path's hysteresis).
 """
 
 from __future__ import annotations
@@ -30,7 +38,7 @@ from scipy.sparse.csgraph import dijkstra
 from splatblox_ros.core.costmap import INSCRIBED, LETHAL, UNKNOWN
 from splatblox_ros.core.grid import Grid2D
 from splatblox_ros.core.mppi.config import PlannerConfig
-from splatblox_ros.core.mppi.path import path_length
+from splatblox_ros.core.mppi.path import path_length, resample_path
 
 _PARTIAL_COST_WEIGHT = 0.5  # trade-off for partial paths: distance left vs cost so far
 _NEIGHBOURS = np.array([(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)])  # (drow, dcol)
@@ -55,6 +63,87 @@ class PlanResult:
     planning_ms: float = 0.0
 
 
+@dataclass
+class CostToGo:
+    """The cost from every cell of a (coarse) planning grid to the goal, from a backward search.
+
+    Attributes:
+        dist: [rows * cols + 1] cost to the goal per cell (inf: no route), the virtual source last.
+        pred: [rows * cols + 1] next cell toward the goal (the virtual source at the cells joined to it).
+        goal_xy: [2] the goal; reaches_goal: the routes end at it (else at the border toward it).
+        reason: "" or "goal off the map".
+    """
+
+    planner: GuidePlanner
+    dist: np.ndarray
+    pred: np.ndarray
+    goal_xy: np.ndarray
+    reaches_goal: bool
+    reason: str
+
+    def at(self, xy: np.ndarray) -> np.ndarray:
+        """[N] cost to the goal from points [N, 2] (inf off the grid or without a route)."""
+        g = self.planner.grid
+        r, c, inside = g.index_of(np.asarray(xy, np.float64).reshape(-1, 2))
+        out = np.full(len(r), np.inf)
+        out[inside] = self.dist[r[inside] * g.cols + c[inside]]
+        return out
+
+    def route_from(self, xy) -> np.ndarray:
+        """[K, 2] the route from the cell of point ``xy`` to the goal (straightened by line of
+        sight; the goal last when ``reaches_goal``, else the border cell where the route leaves)."""
+        p = self.planner
+        g = p.grid
+        r, c, _ = g.index_of(np.asarray(xy, np.float64).reshape(1, 2))
+        cell = int(r[0]) * g.cols + int(c[0])
+        virtual = len(self.dist) - 1
+        cells = p._chain(self.pred, virtual, cell)[1:]  # goal side first, the virtual source dropped
+        if p.cfg.any_angle and len(cells) > 2:
+            cells = p._line_of_sight(cells, self.dist)
+        rr, cc = np.divmod(cells[::-1], g.cols)
+        pts = np.stack([g.origin[0] + cc * g.resolution, g.origin[1] + rr * g.resolution], axis=1)
+        if self.reaches_goal:
+            pts = np.vstack([pts, self.goal_xy[None]])
+        return pts
+
+
+def path_cost(path_xy: np.ndarray, costmap: Grid2D, near: np.ndarray | None, cfg: PlannerConfig) -> tuple[float, bool]:
+    """(cost, blocked) of following the polyline ``path_xy`` [N, 2] on ``costmap`` (Grid2D of uint8
+    Nav2 costs, 255 unknown; ``near``: its optional [rows, cols] bool near-collision cells), costed
+    as the planner's edges: length times ``1 + cost_penalty * cost / 252 (+ near_collision_penalty)``,
+    sampled every half cell; unknown and off-map samples cost ``unknown_cost``. Blocked: a sample
+    farther than ``start_escape_radius`` along the path lies on an inscribed or lethal cell (or an
+    unknown one when ``allow_unknown`` is false)."""
+    pts = resample_path(np.asarray(path_xy, np.float64).reshape(-1, 2), 0.5 * costmap.resolution)
+    if len(pts) < 2:
+        return 0.0, False
+    seg = np.hypot(*np.diff(pts, axis=0).T)
+    r, c, inside = costmap.index_of(0.5 * (pts[:-1] + pts[1:]))
+    raw = np.full(len(seg), UNKNOWN, np.uint8)
+    raw[inside] = costmap.data[r[inside], c[inside]]
+    eff = np.where(raw == UNKNOWN, np.uint8(cfg.unknown_cost if cfg.allow_unknown else LETHAL), raw)
+    w = 1.0 + (cfg.cost_penalty / 252.0) * eff.astype(np.float64)
+    if near is not None and cfg.near_collision_penalty > 0:
+        nr = np.zeros(len(seg), bool)
+        nr[inside] = np.asarray(near, bool)[r[inside], c[inside]]
+        w += cfg.near_collision_penalty * nr
+    arc = np.cumsum(seg)
+    blocked = bool(np.any((eff >= INSCRIBED) & (arc > cfg.start_escape_radius)))
+    return float(np.sum(seg * w)), blocked
+
+
+def strided_max(a: np.ndarray, k: int, axis: int) -> np.ndarray:
+    """Maximum over consecutive groups of ``k`` along ``axis`` (its length a multiple of ``k``), as
+    ``k - 1`` element-wise maxima of strided views: much faster than a reduce over a short axis."""
+    sl = [slice(None)] * a.ndim
+    sl[axis] = slice(0, None, k)
+    out = a[tuple(sl)].copy()
+    for i in range(1, k):  # k offsets within a block (a handful), each one whole-array operation
+        sl[axis] = slice(i, None, k)
+        np.maximum(out, a[tuple(sl)], out=out)
+    return out
+
+
 def max_pool(costs: np.ndarray, f: int, fill: int) -> np.ndarray:
     """uint8 max-pooling by ``f`` (pads with ``fill`` to a multiple of ``f``); unknown (255) cells
     only win when the block has nothing else ≥ the other cells (they are mapped before pooling)."""
@@ -63,7 +152,7 @@ def max_pool(costs: np.ndarray, f: int, fill: int) -> np.ndarray:
     r, c = costs.shape
     pr, pc = (-r) % f, (-c) % f
     p = np.pad(costs, ((0, pr), (0, pc)), constant_values=fill)
-    return p.reshape((r + pr) // f, f, (c + pc) // f, f).max(axis=(1, 3))
+    return strided_max(strided_max(p, f, 0), f, 1)
 
 
 class GuidePlanner:
@@ -86,12 +175,15 @@ class GuidePlanner:
         if near_collision is not None and np.shape(near_collision) != c.shape:
             raise ValueError(f"near_collision must have the costmap's shape {c.shape}, got {np.shape(near_collision)}")
         unk = np.uint8(cfg.unknown_cost if cfg.allow_unknown else LETHAL)
-        eff = np.where(c == UNKNOWN, unk, c).astype(np.uint8)
+        lut = np.arange(256, dtype=np.uint8)
+        lut[UNKNOWN] = unk
+        eff = lut[c]  # unknown -> its planning cost (a table lookup: faster than where on big maps)
         f = cfg.downsample
         coarse = max_pool(eff, f, int(unk))
         self._weight = 1.0 + np.float32(cfg.cost_penalty / 252.0) * coarse.ravel().astype(np.float32)
         if near_collision is not None and cfg.near_collision_penalty > 0:
-            near = max_pool(np.asarray(near_collision, np.uint8), f, 0).ravel()
+            nc = np.ascontiguousarray(near_collision, bool).view(np.uint8)  # no copy
+            near = max_pool(nc, f, 0).ravel()
             self._weight += np.float32(cfg.near_collision_penalty) * near
         res = costmap.resolution * f
         origin = (costmap.origin[0] + 0.5 * (f - 1) * costmap.resolution, costmap.origin[1] + 0.5 * (f - 1) * costmap.resolution)
@@ -101,34 +193,97 @@ class GuidePlanner:
         self._graph = None
 
     def _build_structure(self, shape: tuple[int, int]) -> None:
+        """Every 8-connected edge inside a grid of ``shape`` (cached per shape): sources, targets,
+        lengths [cells] and the CSR row pointer, plus a virtual node (index rows * cols) whose row
+        has a slot per border cell for ``cost_to_go``'s source edges."""
         rows, cols = shape
+        n = rows * cols
         r, c = np.meshgrid(np.arange(rows), np.arange(cols), indexing="ij")
         nr = r.ravel()[:, None] + _NEIGHBOURS[None, :, 0]  # [N, 8]
         nc = c.ravel()[:, None] + _NEIGHBOURS[None, :, 1]
-        self._inside = (nr >= 0) & (nr < rows) & (nc >= 0) & (nc < cols)
-        self._nbr = np.where(self._inside, nr * cols + nc, 0).astype(np.int32)  # [N, 8]
-        self._step = np.hypot(_NEIGHBOURS[:, 0], _NEIGHBOURS[:, 1]).astype(np.float32)  # [8] cells
+        inside = (nr >= 0) & (nr < rows) & (nc >= 0) & (nc < cols)
+        edge = (r == 0) | (r == rows - 1) | (c == 0) | (c == cols - 1)
+        self._ring = np.flatnonzero(edge.ravel())  # the border cells
+        self._n_virtual = max(len(self._ring), 64)  # source-edge slots of the virtual node
+        self._src = np.repeat(np.arange(n, dtype=np.int32), 8).reshape(-1, 8)[inside]  # [E]
+        dst = (nr * cols + nc)[inside].astype(np.int32)
+        self._dst = np.concatenate([dst, np.zeros(self._n_virtual, np.int32)])  # [E + V]
+        step = np.hypot(_NEIGHBOURS[:, 0], _NEIGHBOURS[:, 1])  # [8] cells
+        self._len = np.broadcast_to(step, inside.shape)[inside].astype(np.float64)  # [E]
+        counts = np.concatenate([inside.sum(axis=1), [self._n_virtual]])
+        self._indptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int32)  # int32: no conversion copy
         self._shape = shape
 
     def _build_graph(self) -> None:
-        """CSR graph over passable cells (cost < inscribed); edge weights as the module says."""
+        """CSR graph over the cells (+ the virtual node, unconnected until ``cost_to_go``); an edge
+        into or out of an impassable cell (cost >= inscribed) weighs inf, which the search never
+        relaxes (cheaper than dropping those edges)."""
         g = self.grid
         n = g.rows * g.cols
         self._passable = g.data.ravel() < INSCRIBED
-        valid = self._inside & self._passable[self._nbr] & self._passable[:, None]  # [N, 8]
-        flat = np.flatnonzero(valid)
-        src, k = np.divmod(flat, 8)
-        dst = self._nbr.ravel()[flat]
-        w = self._step[k] * np.float32(0.5 * g.resolution) * (self._weight[src] + self._weight[dst])
-        indptr = np.concatenate([[0], np.cumsum(valid.sum(axis=1))]).astype(np.int64)
-        self._graph = csr_matrix((w.astype(np.float64), dst, indptr), shape=(n, n))
+        w = np.where(self._passable, self._weight.astype(np.float64), np.inf)
+        e = (0.5 * g.resolution) * self._len * (w[self._src] + w[self._dst[: len(self._src)]])
+        data = np.concatenate([e, np.full(self._n_virtual, np.inf)])
+        self._graph = csr_matrix((data, self._dst.copy(), self._indptr), shape=(n + 1, n + 1))
 
-    def plan(self, start_xy, goal_xy) -> PlanResult:
+    @property
+    def unknown_weight(self) -> float:
+        """Edge cost factor of an unknown cell (also the cost per metre beyond the map)."""
+        return 1.0 + self.cfg.cost_penalty / 252.0 * (self.cfg.unknown_cost if self.cfg.allow_unknown else LETHAL)
+
+    def cost_to_go(self, goal_xy) -> CostToGo | None:
+        """Backward search from ``goal_xy`` over this planner's grid (see the module): a virtual
+        source joined to the passable cells within ``max(1.5 cells, start_escape_radius)`` of the
+        goal (edge: the distance times the cell's weight) or, for a goal beyond the grid, to the
+        passable border cells (edge: the straight distance to the goal times the unknown weight).
+        None when no cell is joined (the goal is enclosed by impassable cells at this resolution)."""
+        if self.grid is None:
+            raise RuntimeError("GuidePlanner.cost_to_go called before set_costmap")
+        if self._graph is None:
+            self._build_graph()
+        g = self.grid
+        n = g.rows * g.cols
+        goal_xy = np.asarray(goal_xy, np.float64).reshape(2)
+        gr, gc, g_in = g.index_of(goal_xy[None])
+        xs, ys = g.xs(), g.ys()
+        if g_in[0]:
+            rad = max(1.5 * g.resolution, self.cfg.start_escape_radius)
+            h = int(np.ceil(rad / g.resolution))
+            r0, r1 = max(int(gr[0]) - h, 0), min(int(gr[0]) + h + 1, g.rows)
+            c0, c1 = max(int(gc[0]) - h, 0), min(int(gc[0]) + h + 1, g.cols)
+            rr, cc = np.meshgrid(np.arange(r0, r1), np.arange(c0, c1), indexing="ij")
+            d = np.hypot(xs[cc] - goal_xy[0], ys[rr] - goal_xy[1])
+            cand = (rr * g.cols + cc)[d <= rad]
+            d = d[d <= rad]
+            keep = self._passable[cand]
+            cand, w = cand[keep], d[keep] * self._weight[cand[keep]]
+            reaches, reason = True, ""
+        else:
+            cand = self._ring[self._passable[self._ring]]
+            rr, cc = np.divmod(cand, g.cols)
+            w = np.hypot(xs[cc] - goal_xy[0], ys[rr] - goal_xy[1]) * self.unknown_weight
+            reaches, reason = False, "goal off the map"
+        if len(cand) == 0:
+            return None
+        if len(cand) > self._n_virtual:  # more goal-side cells than slots: keep the cheapest
+            keep = np.argsort(w)[: self._n_virtual]
+            cand, w = cand[keep], w[keep]
+        G, v = self._graph, self._n_virtual
+        G.data[-v:] = np.inf  # the virtual node's row: its source edges, the rest unused
+        G.indices[-v:] = 0
+        G.data[len(G.data) - v : len(G.data) - v + len(cand)] = w
+        G.indices[len(G.data) - v : len(G.data) - v + len(cand)] = cand
+        dist, pred = dijkstra(G, directed=True, indices=n, return_predecessors=True)
+        return CostToGo(self, dist, pred, goal_xy, reaches, reason)
+
+    def plan(self, start_xy, goal_xy, beyond: CostToGo | None = None) -> PlanResult:
         """Guide path from ``start_xy`` to ``goal_xy`` (costmap frame, metres).
 
         A robot whose cell is not passable (inside an inscribed band) starts from every passable
         cell within ``start_escape_radius`` (multi-source search; the path then begins with the
-        step out of the band).
+        step out of the band). ``beyond``: the cost to go from outside this grid (a coarse search
+        over a global costmap); the path then ends at the goal or at the border cell minimising
+        ``cost_to_come + cost_to_go`` and continues along ``beyond``'s route.
         """
         import time  # noqa: PLC0415
 
@@ -158,10 +313,23 @@ class GuidePlanner:
                 sources = cand
         dist, pred, src_of = dijkstra(self._graph, directed=True, indices=sources, return_predecessors=True,
                                       min_only=True)
+        n = rows * cols
+        dist, pred, src_of = dist[:n], pred[:n], src_of[:n]  # the virtual node is not entered here
         reach = np.isfinite(dist)
         gr, gc, g_in = g.index_of(goal_xy[None])
         goal = int(gr[0]) * cols + int(gc[0]) if g_in[0] else -1
-        if goal >= 0 and reach[goal]:
+        via = None  # border cell where the path continues along ``beyond``
+        if beyond is not None:
+            ring = self._ring
+            rr, cc = np.divmod(ring, cols)
+            score = dist[ring] + beyond.at(np.stack([xs[cc], ys[rr]], axis=1))
+            best = int(np.argmin(score))
+            goal_score = dist[goal] if goal >= 0 else np.inf
+            if np.isfinite(score[best]) and score[best] < goal_score:
+                via = int(ring[best])
+        if via is not None:
+            target, reaches, reason = via, beyond.reaches_goal, beyond.reason
+        elif goal >= 0 and reach[goal]:
             target, reaches, reason = goal, True, ""
         else:
             # Best reachable cell toward the goal: straight distance left plus half the cost so far
@@ -182,11 +350,13 @@ class GuidePlanner:
             pts[0] = start_xy
         else:
             pts = np.vstack([start_xy[None], pts])
-        if reaches:
+        if reaches and via is None:
             pts[-1] = goal_xy
         if len(pts) == 1:
-            pts = np.vstack([pts, goal_xy if reaches else pts])
+            pts = np.vstack([pts, goal_xy if reaches and via is None else pts])
         pts = self._smooth(pts)
+        if via is not None:
+            pts = np.vstack([pts, beyond.route_from(pts[-1])[1:]])
         remaining = path_length(pts) + (0.0 if reaches else float(np.hypot(*(goal_xy - pts[-1]))))
         return PlanResult(pts, reaches, remaining, reason, (time.perf_counter() - t0) * 1e3)
 

@@ -147,7 +147,7 @@ def trajectory_figure(path: Path, scenario, results: list[TrialResult], title: s
 
     world = scenario.world
     res = scenario.grid_resolution
-    trav = world.traversability_grid(res)
+    trav = scenario.traversability(res)
     xmin, xmax, ymin, ymax = world.bounds
     aspect = (ymax - ymin) / (xmax - xmin)
     fig, ax = plt.subplots(figsize=(9, max(2.5, 9 * aspect)))

@@ -17,6 +17,11 @@ L1). Seeds vary object sizes and placement and the start pose within each design
   openings are curtains of vines and shrubs.
 - **L2** (100 m) pavement, bushes and lawn: a pavement path lined with bushes; the straight route
   crosses a tall-grass patch that the pavement goes round.
+- **T1** thin rigid structures among grass (not in the paper; issue #18): a wall-to-wall band of
+  tall grass with a post-and-rail fence inside it (posts 6-8 cm, rails 4 cm thick at two heights,
+  which fall between the LiDAR's rings at range) open at one gap off the straight line, thin
+  stakes (5-8 cm) in the band and thin bare trunks before it. The camera sees the rails and stakes;
+  a method that trusts the grass's low cost everywhere in the band drives into a rail.
 
 World frame = ``odom``: the start is near x = 0 facing +x, the goal 10-15 m (100 m) ahead.
 """
@@ -35,9 +40,9 @@ from splatblox_ros.sim.objects import ObjectsBuilder
 from splatblox_ros.sim.render import RenderConfig
 from splatblox_ros.sim.world import PLIABLE, RIGID, World
 
-SCENARIOS = ("S1", "S2", "S3", "S4", "L1", "L2")
+SCENARIOS = ("S1", "S2", "S3", "S4", "L1", "L2", "T1")
 #: Scenarios where a geometry-only planner has no route at all (it must freeze or fail).
-BLOCKED_FOR_GEOMETRY = ("S2", "S3", "L1")
+BLOCKED_FOR_GEOMETRY = ("S2", "S3", "L1", "T1")
 
 _C = CLASS_TABLE
 
@@ -74,7 +79,12 @@ class Scenario:
 
     @property
     def grid_resolution(self) -> float:
-        return 0.1 if self.name.startswith("S") else 0.2
+        return 0.2 if self.name.startswith("L") else 0.1
+
+    def traversability(self, resolution: float | None = None):
+        """The world's ground-truth traversability grid (thin rigid structures kept: T1's rails and stakes)."""
+        res = self.grid_resolution if resolution is None else resolution
+        return self.world.traversability_grid(res, supersample=4 if self.name == "T1" else 1)
 
     def safe_route(self, clearance: float | None = None):
         """Shortest route that keeps ``clearance`` (default: the robot's circumscribed radius) from
@@ -92,7 +102,7 @@ class Scenario:
 
         key = (codes, round(clearance, 4))
         if key not in self._routes:
-            trav = self.world.traversability_grid(self.grid_resolution)
+            trav = self.traversability()
             free = free_space(trav, codes, clearance)
             pts = np.vstack([self.start[:2], self.waypoints])
             legs = [shortest_route(free, trav, a, b) for a, b in zip(pts[:-1], pts[1:])]
@@ -199,6 +209,17 @@ class _Scene:
             for yc, w in gaps:
                 for side in (-1, 1):
                     self.tree(x, yc + side * (0.5 * w + 0.35), radius=0.25)
+
+    def stake(self, x: float, y: float, radius: float, height: float, class_name: str = "tree_trunk") -> None:
+        """A thin rigid vertical post (stake, bare trunk, fence post)."""
+        z = self.h(x, y)
+        self.b.cylinder(_C.id(class_name), x, y, z - 0.3, z + height, radius, class_name)
+
+    def rail(self, x: float, y0: float, y1: float, height: float, thickness: float = 0.04) -> None:
+        """A thin horizontal rigid rail along y in [y0, y1] at x, ``height`` above the ground (its centre)."""
+        cy = 0.5 * (y0 + y1)
+        z = self.h(x, cy) + height
+        self.b.box(_C.id("fence"), (x, cy, z), (0.5 * thickness, 0.5 * (y1 - y0), 0.5 * thickness), 0.0, "rail")
 
     def build_world(self, ground: GroundMap, seed: int, lidar: LidarConfig | None, render: RenderConfig | None) -> World:
         return World(self.b.build(), self.hf, ground, self.bounds, seed=seed, lidar=lidar, render=render)
@@ -315,6 +336,33 @@ def _l2(sc: _Scene, rng):
                                  ("pavement", (96.0, 105.0, -1.5, yp)), ("concrete", (-5.0, 2.0, -1.5, 1.5))]
 
 
+def _t1(sc: _Scene, rng):
+    start, goal = _start_goal(rng, 12.0)
+    xf = 6.0 + rng.uniform(-0.4, 0.4)
+    ymin, ymax = sc.bounds[2], sc.bounds[3]
+    # the gap, 1.5-3 m off the straight line (a straight drive meets a rail)
+    yline = start[1] + (goal[1] - start[1]) * (xf - start[0]) / (goal[0] - start[0])
+    yg = float(np.clip(yline + rng.choice([-1, 1]) * rng.uniform(1.5, 3.0), ymin + 2.0, ymax - 2.0))
+    w = rng.uniform(1.6, 1.9)
+    sc.grass(xf - 1.2, xf + 1.2, ymin, ymax, rng.uniform(0.6, 0.75))  # wall to wall: no geometric route
+    rails = (rng.uniform(0.35, 0.45), rng.uniform(0.8, 0.9))  # [m] above the ground; the upper one tops the grass
+    for a, b in ((ymin, yg - 0.5 * w), (yg + 0.5 * w, ymax)):
+        for h in rails:
+            sc.rail(xf, a, b, h)
+        for y in np.arange(a, b + 1e-6, 2.0):  # fence posts every 2 m
+            sc.stake(xf, float(y), rng.uniform(0.03, 0.04), 1.0, "fence")
+    for side in (-1, 1):  # a post at each side of the gap
+        sc.stake(xf, yg + side * 0.5 * w, 0.04, 1.0, "fence")
+    for _ in range(6):  # thin stakes in the band, away from the gap
+        y = rng.uniform(ymin + 0.5, ymax - 0.5)
+        if abs(y - yg) < 0.5 * w + 0.6:
+            continue
+        sc.stake(xf + rng.choice([-1, 1]) * rng.uniform(0.4, 0.9), y, rng.uniform(0.025, 0.04), rng.uniform(1.0, 1.5))
+    for _ in range(2):  # thin bare trunks before the band, off the start
+        sc.stake(rng.uniform(2.5, 4.0), rng.choice([-1, 1]) * rng.uniform(1.2, 3.0), rng.uniform(0.04, 0.06), 2.5)
+    return start, goal, "dirt", [("lawn", (9, 14, -6, 6))]
+
+
 _DESIGNS = {
     "S1": (_s1, (-3.0, 15.0, -7.5, 7.5), 0.02, "narrow passages between bushes and a tree on mulch; passage overgrown with low shrubs"),
     "S2": (_s2, (-3.0, 15.0, -6.0, 6.0), 0.02, "trees and dense bushes wall to wall, two narrow openings overgrown with shrubs and grass, rocky ground"),
@@ -322,6 +370,8 @@ _DESIGNS = {
     "S4": (_s4, (-3.0, 16.5, -8.5, 8.5), 0.02, "tall-grass field with bushes and a tree; a geometry-only route goes round the field"),
     "L1": (_l1, (-5.0, 105.0, -10.0, 10.0), 0.004, "100 m lawn with trees and bushes, two barriers whose openings are vines and shrubs"),
     "L2": (_l2, (-5.0, 105.0, -8.0, 10.5), 0.004, "100 m lawn and pavement lined with bushes; the straight route crosses tall grass"),
+    "T1": (_t1, (-3.0, 15.0, -6.0, 6.0), 0.02, "tall-grass band wall to wall with a thin post-and-rail fence inside, "
+           "one gap off the straight line; thin stakes and bare trunks"),
 }
 
 

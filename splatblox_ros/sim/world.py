@@ -222,12 +222,12 @@ class World:
         rows = int(np.ceil((ymax - ymin) / resolution))
         return Grid2D(np.zeros((rows, cols), np.uint8), (xmin + resolution / 2, ymin + resolution / 2), resolution)
 
-    def _rasterize(self, grid: Grid2D, which: np.ndarray) -> np.ndarray:
-        """[rows, cols] bool: cells whose centre lies in the body-band cross-section of ``which``."""
+    def _rasterize(self, grid: Grid2D, which: np.ndarray, offset: tuple[float, float] = (0.0, 0.0)) -> np.ndarray:
+        """[rows, cols] bool: cells whose centre (+ ``offset`` [m]) lies in the body-band cross-section of ``which``."""
         out = np.zeros(grid.shape, bool)
         if which.size == 0:
             return out
-        ys, xs = grid.ys(), grid.xs()
+        ys, xs = grid.ys() + offset[1], grid.xs() + offset[0]
         c = self.objects.params[which, :2]
         reach = self._obj_reach[which]
         block = max(1, int(20000 // max(1, grid.cols)))
@@ -244,13 +244,19 @@ class World:
             out[r0:r1] = np.any(ins, axis=1).reshape(r1 - r0, grid.cols)
         return out
 
-    def traversability_grid(self, resolution: float = 0.05, bounds=None) -> Grid2D:
+    def traversability_grid(self, resolution: float = 0.05, bounds=None, supersample: int = 1) -> Grid2D:
         """Ground-truth traversability: uint8 ``FREE`` (0), ``PLIABLE`` (1), ``RIGID`` (2) per cell,
         from the objects' cross-sections in the body band. ``bounds`` = (xmin, xmax, ymin, ymax) [m],
-        default the world's."""
+        default the world's. ``supersample`` n > 1: a cell is rigid when any of n x n points spread
+        over it is (rigid objects thinner than a cell - rails, stakes - are not missed)."""
         grid = self._grid(resolution, bounds)
         grid.data[self._rasterize(grid, self._pliable)] = PLIABLE
-        grid.data[self._rasterize(grid, self._rigid)] = RIGID
+        rigid = np.zeros(grid.shape, bool)
+        offsets = (np.arange(supersample) - 0.5 * (supersample - 1)) / max(supersample, 1) * resolution
+        for dx in offsets:
+            for dy in offsets:
+                rigid |= self._rasterize(grid, self._rigid, (float(dx), float(dy)))
+        grid.data[rigid] = RIGID
         return grid
 
     def cost_grid(self, resolution: float = 0.05, bounds=None) -> Grid2D:

@@ -169,3 +169,34 @@ def test_config_validation_names_field():
         SimConfig(scenario="X")
     with pytest.raises(ValueError, match="drift_xy"):
         OdometryConfig(drift_xy=-1.0)
+
+
+def test_t1_thin_rails_and_stakes_block_the_straight_line_and_leave_one_gap():
+    """T1: a grass band wall to wall with a post-and-rail fence inside, open at one gap off the straight
+    line; the rails are thin (the LiDAR's rings mostly pass them at range), the ground truth keeps them."""
+    from splatblox_ros.sim.world import RIGID
+
+    robot = load_robot("ghost")
+    for seed in (0, 1000):
+        sc = make_scenario("T1", seed, robot)
+        w = sc.world
+        rails = np.array([i for i, n in enumerate(w.objects.names) if n == "rail"])
+        assert rails.size == 4  # two heights, both sides of the gap
+        assert np.all(w.objects.params[rails, 3] <= 0.025)  # half thickness: 4-5 cm rails
+        xf = float(w.objects.params[rails[0], 0])
+        trav = sc.traversability()
+        # the straight start-goal line meets a rigid rail or post in the band
+        t = np.linspace(0, 1, 400)[:, None]
+        line = np.asarray(sc.start[:2]) * (1 - t) + np.asarray(sc.goal[:2]) * t
+        r, c, ok = trav.index_of(line)
+        assert np.any(trav.data[r[ok], c[ok]] == RIGID), seed
+        assert sc.geometry_blocked and sc.geometry_route() is None
+        route = sc.safe_route()
+        assert route is not None
+        y_cross = float(np.interp(xf, route.path[:, 0], route.path[:, 1]))
+        gap_edges = sorted(float(w.objects.params[i, 1] + s * w.objects.params[i, 4]) for i in rails[:2] for s in (-1, 1))
+        assert any(abs(y_cross - e) < 2.0 for e in gap_edges)  # crosses at the gap
+        # at range the LiDAR's rings mostly miss the rails: a few returns from 10 m of rail
+        w.place_robot(robot, xf - 6.0, sc.start[1], 0.0)
+        ls = w.lidar_scan_labeled(w.T_odom_base @ robot.T_base_lidar, 0)
+        assert np.isin(ls.obj, rails).sum() < 60

@@ -39,7 +39,9 @@ class TrialJudge:
     def d_goal(self) -> float:
         return float(np.hypot(*(self.goal - self.prev)))
 
-    def update(self, poses, collisions: int, follower_state: str) -> tuple[str, str] | None:
+    def update(self, poses, collisions: int, follower_state: str, estimate_xy=None) -> tuple[str, str] | None:
+        """``estimate_xy``: the robot's odometry position, when known: the goal then counts as reached
+        where the odometry places the robot (as ``splatblox-navbench`` judges it); else the true pose."""
         if not poses:
             return None
         why = ""
@@ -54,7 +56,8 @@ class TrialJudge:
         px, py = self.prev
         if collisions > 0:
             return "collision", f"the sim counted a rigid contact near ({px:.2f}, {py:.2f})"
-        if self.d_goal < self.trial.goal_tolerance:
+        d = self.d_goal if estimate_xy is None else float(np.hypot(*(self.goal - np.asarray(estimate_xy, np.float64)[:2])))
+        if d < self.trial.goal_tolerance:
             return "reached", ""
         if follower_state.startswith("failed"):
             return "frozen", f"follower: {follower_state}"

@@ -56,3 +56,18 @@ def test_judge_collision_follower_failure_freeze_and_timeout():
     crawl = np.stack([np.arange(80) * 0.1, np.zeros(80)], axis=1)  # 1 m/s for 8 s
     (outcome, detail), i = _feed(TrialJudge((0, 0), (50, 0), slow), _poses(crawl))
     assert outcome == "timeout" and "5 s" in detail and 50 <= i <= 56
+
+
+def test_judge_with_an_odometry_estimate_reaches_where_the_odometry_places_the_robot():
+    tr = TrialConfig()
+    line = np.stack([np.linspace(0, 10, 201), np.zeros(201)], axis=1)
+    poses = _poses(line)
+    judge = TrialJudge((0.0, 0.0), (10.0, 0.0), tr)
+    # the odometry is 0.8 m behind the truth: the truth passes the tolerance, the estimate does not
+    for i in range(0, len(poses), 5):
+        out = judge.update(poses[i:i + 5], 0, "following", estimate_xy=(poses[i:i + 5][-1][1] - 0.8, 0.0))
+        if out is not None:
+            break
+    assert out is None  # never within 0.5 m as the odometry places it (at most 9.2 m)
+    est = TrialJudge((0.0, 0.0), (10.0, 0.0), tr)
+    assert est.update(poses[:5], 0, "following", estimate_xy=(9.8, 0.1)) == ("reached", "")

@@ -158,19 +158,36 @@ class CorruptionConfig:
         blur_px: [px] class boundaries smeared: each pixel within this many pixels of a boundary takes
             the class of a random pixel within that radius (0 = off), [0, 50].
         seed: random stream of the corruption.
+        blob_count: persistent wrong-class blobs alive at any time (0 = off), [0, 50]; see
+            ``corruption.PersistentBlobs``: spheres anchored in the world (they follow the scene).
+        blob_radius: [m] mean blob radius (each drawn in 0.5-1.5 times it), (0, 5].
+        blob_min_life_s, blob_max_life_s: [s] each blob is shown for a uniform time in this range.
+        blob_min_range, blob_max_range: [m] ground distance from the camera at which blobs are anchored.
     """
 
     flip_fraction: float = 0.0
     blur_px: int = 0
     seed: int = 0
+    blob_count: int = 0
+    blob_radius: float = 0.5
+    blob_min_life_s: float = 0.5
+    blob_max_life_s: float = 2.0
+    blob_min_range: float = 3.0
+    blob_max_range: float = 10.0
 
     def __post_init__(self) -> None:
         check_range("flip_fraction", self.flip_fraction, 0.0, 1.0)
         check_range("blur_px", self.blur_px, 0, 50, unit="px")
+        check_range("blob_count", self.blob_count, 0, 50)
+        check_range("blob_radius", self.blob_radius, 0.0, 5.0, lo_open=True, unit="m")
+        check_range("blob_min_life_s", self.blob_min_life_s, 0.0, 60.0, lo_open=True, unit="s")
+        check_range("blob_max_life_s", self.blob_max_life_s, self.blob_min_life_s, 60.0, unit="s")
+        check_range("blob_min_range", self.blob_min_range, 0.0, 100.0, unit="m")
+        check_range("blob_max_range", self.blob_max_range, self.blob_min_range, 100.0, lo_open=True, unit="m")
 
     @property
     def active(self) -> bool:
-        return self.flip_fraction > 0 or self.blur_px > 0
+        return self.flip_fraction > 0 or self.blur_px > 0 or self.blob_count > 0
 
     def label(self) -> str:
         parts = []
@@ -178,6 +195,8 @@ class CorruptionConfig:
             parts.append(f"flip {100 * self.flip_fraction:.0f}%")
         if self.blur_px > 0:
             parts.append(f"blur {self.blur_px} px")
+        if self.blob_count > 0:
+            parts.append(f"blobs {self.blob_count} x {self.blob_radius:g} m")
         return ", ".join(parts) or "clean"
 
 

@@ -32,7 +32,7 @@ from splatblox_ros.core.mppi import FollowerState, Goal, MppiController, RobotSt
 from splatblox_ros.core.robot import RobotConfig
 from splatblox_ros.core.transforms import apply, invert
 from splatblox_ros.navbench.config import METHODS, BenchConfig
-from splatblox_ros.navbench.corruption import corrupt_classes
+from splatblox_ros.navbench.corruption import PersistentBlobs, corrupt_classes
 from splatblox_ros.navbench.shipped import ShippedConfig, load_shipped
 from splatblox_ros.navbench.stages import Stage
 
@@ -220,6 +220,7 @@ class SplatbloxMethod(LidarEsdfMethod):
         self._gsplat_esdf: Grid2D | None = None
         self._gsplat_stamp: int | None = None
         self._corrupt_rng = np.random.default_rng([m.corruption.seed, 9])
+        self._blobs = PersistentBlobs(m.corruption, np.random.default_rng([m.corruption.seed, 10]))
         self.fused = None
 
     def on_lidar(self, now_ns, points_lidar, T_odom_lidar, T_odom_base) -> None:
@@ -231,18 +232,19 @@ class SplatbloxMethod(LidarEsdfMethod):
             return
         self.gsplat_stage.submit(now_ns, now_ns, (render, T_odom_cam, self._last_scan))
 
-    def _segment(self, rgb: np.ndarray) -> np.ndarray:
+    def _segment(self, rgb: np.ndarray, stamp_ns: int, T_odom_cam: np.ndarray, T_odom_base: np.ndarray) -> np.ndarray:
         seg = self.segmenter.segment(rgb)
         corr = self.cfg.method.corruption
         if not corr.active:
             return seg.cost_image
         table = self.segmenter.table
-        cls = corrupt_classes(seg.class_image, len(table.costs), corr, self._corrupt_rng)
+        cls = self._blobs.apply(seg.class_image, len(table.costs), self.camera, T_odom_cam, stamp_ns, float(T_odom_base[2, 3]))
+        cls = corrupt_classes(cls, len(table.costs), corr, self._corrupt_rng)
         return table.cost_of(cls)
 
     def _map(self, stamp_ns: int, payload):
         render, T_odom_cam, (scan_stamp, pts_odom, T_odom_base) = payload
-        cost = self._segment(render())
+        cost = self._segment(render(), stamp_ns, T_odom_cam, T_odom_base)
         up = self.mapper.update(pts_odom, scan_stamp, T_odom_base, cost, self.camera, T_odom_cam)
         return up.grids.esdf
 

@@ -35,7 +35,8 @@ TABLES = ("short", "long", "fraction", "depth", "optimisation", "robustness", "t
 ABLATION_TABLES = ("fraction", "depth", "optimisation", "robustness")
 FRACTIONS = (0.0, 0.25, 0.5, 0.75, 1.0)
 DEPTHS = (1.0, 2.0, 3.0, 4.0)
-CORRUPTIONS = (CorruptionConfig(flip_fraction=0.1), CorruptionConfig(flip_fraction=0.3), CorruptionConfig(blur_px=4))
+CORRUPTIONS = (CorruptionConfig(flip_fraction=0.1), CorruptionConfig(flip_fraction=0.3), CorruptionConfig(blur_px=4),
+               CorruptionConfig(blob_count=4))  # persistent wrong-class blobs (issue #16)
 
 
 @dataclass(frozen=True)

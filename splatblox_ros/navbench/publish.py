@@ -83,7 +83,12 @@ def model_notes(cfg, seeds: list[int]) -> str:
     ids = sorted(set(seeds))
     in_test = set(ids) <= set(TEST_SEEDS) | set(TEST_SEEDS_LONG)
     in_dev = set(ids) <= set(DEV_SEEDS)
-    seed_text = (f"{ids[0]}-{ids[-1]}" if ids == list(range(ids[0], ids[-1] + 1)) else ", ".join(map(str, ids))) if ids else "none"
+    if not ids:
+        seed_text = "none"
+    elif len(ids) > 2 and ids == list(range(ids[0], ids[-1] + 1)):
+        seed_text = f"{ids[0]}-{ids[-1]}"
+    else:
+        seed_text = ", ".join(map(str, ids))
     seed_text += (" (the held-out test range, fixed in advance in docs/navbench.md)" if in_test else
                   " (the **development** range the settings were tuned on)" if in_dev else " (chosen on the command line)")
     return MODEL_NOTES.format(
@@ -147,8 +152,8 @@ def write_outputs(out: Path, pairs, meta: dict, figures: bool = True, docs: bool
            ("holds." if not violations else "**violated**:\n\n" + "\n".join(f"- {v}" for v in violations)), ""]
     if "thin" in sums:
         md += ["## T1: thin rigid structures among grass (stakes, a wire fence with a gap)", "",
-               "Thin trunks and stakes (3-6 cm) and the wires of a fence fall between the LiDAR's rings at range; "
-               "the camera sees them. The sample-fraction ablation runs here with `--tables fraction --scenarios T1`.", "",
+               "A post-and-rail fence (4 cm rails) inside a wall-to-wall grass band, open at one gap off the straight line, "
+               "and thin stakes (5-8 cm): the rails fall between the LiDAR's rings at range; the camera sees them. The sample-fraction ablation runs here with `--tables fraction --scenarios T1`.", "",
                paper_table(sums["thin"], ["T1"], [x for x in METHODS if any(s.method == x for s in sums["thin"])]), ""]
         violations += ordering_violations(sums["thin"], ["T1"])
     if "fraction" in sums or "depth" in sums or "optimisation" in sums:
@@ -178,7 +183,7 @@ def write_outputs(out: Path, pairs, meta: dict, figures: bool = True, docs: bool
         fig_dir.mkdir(exist_ok=True)
         robot = load_robot(meta["robot"])
         md += ["## Trajectories (first seed of each scenario)", ""]
-        for table in ("short", "long"):
+        for table in ("short", "long", "thin"):
             rs = [r for r in by_table.get(table, []) if not r.variant]
             for sc in dict.fromkeys(r.scenario for r in rs):
                 seed = min(r.seed for r in rs if r.scenario == sc)

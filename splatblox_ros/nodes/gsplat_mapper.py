@@ -43,7 +43,7 @@ from splatblox_ros.core.traversability.volume import ProjectedVolumeConfig, make
 from splatblox_ros.ros.diagnostics import OK, WARN, Diagnostics
 from splatblox_ros.ros.log import Throttled
 from splatblox_ros.ros.main import run_node
-from splatblox_ros.ros.params import ParameterError, declare_config
+from splatblox_ros.ros.params import ParameterError, check_device, declare_config
 from splatblox_ros.ros.qos import MAP_QOS, SENSOR_BUFFER_QOS, SENSOR_PUB_QOS, SENSOR_QOS
 from splatblox_ros.ros.tf import RosTfBuffer
 
@@ -97,6 +97,7 @@ class GSplatMapperNode(Node):
         self.io = declare_config(self, MapperIoConfig)
         mapper_cfg = declare_config(self, MapperConfig, "mapper")
         gsplat_cfg = declare_config(self, GSplatConfig, "gsplat")
+        check_device("gsplat.device", gsplat_cfg.device)
         trav_cfg = declare_config(self, TraversabilityConfig, "traversability")
         ground_cfg = declare_config(self, GroundConfig, "ground")
         projected_cfg = declare_config(self, ProjectedVolumeConfig, "projected")

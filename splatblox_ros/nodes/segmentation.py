@@ -28,7 +28,7 @@ from splatblox_ros.core.segmentation import SegmentationConfig, make_segmenter, 
 from splatblox_ros.ros.diagnostics import OK, Diagnostics
 from splatblox_ros.ros.log import Throttled
 from splatblox_ros.ros.main import run_node
-from splatblox_ros.ros.params import ParameterError, declare_config
+from splatblox_ros.ros.params import ParameterError, check_device, declare_config
 from splatblox_ros.ros.qos import SENSOR_PUB_QOS, SENSOR_QOS
 
 #: image_transport -> the topics it subscribes to, their message type and decoder
@@ -54,6 +54,8 @@ class SegmentationNode(Node):
         if not 0.0 <= self._alpha <= 1.0:
             raise ParameterError(f"parameter 'overlay_alpha' must be in [0, 1], got {self._alpha}")
         self._cfg = declare_config(self, SegmentationConfig)
+        if self._cfg.backend == "clipseg":
+            check_device("clipseg.device", self._cfg.clipseg.device)
         self._segmenter = make_segmenter(self._cfg)  # FileNotFoundError names the model folder
         self._num_classes = len(self._cfg.classes.names)
         self._log = Throttled(self.get_logger())

@@ -87,6 +87,21 @@ def config_error(exc: Exception, prefix: str = "", fields: list[str] | None = No
     return ParameterError(f"parameters '{prefix}.*': {text}" if prefix else f"parameter error: {text}")
 
 
+def check_device(name: str, device: str) -> None:
+    """ParameterError naming ``name`` when the torch ``device`` cannot be used here (``cuda`` without
+    CUDA, a GPU index beyond the ones present)."""
+    import torch
+
+    if not device.startswith("cuda"):
+        return
+    if not torch.cuda.is_available():
+        raise ParameterError(f"parameter '{name}' is '{device}' but CUDA is not available here "
+                             f"(torch {torch.__version__} sees no GPU): use '{name}:=cpu'")
+    index = device.split(":", 1)[1] if ":" in device else "0"
+    if not index.isdigit() or int(index) >= torch.cuda.device_count():
+        raise ParameterError(f"parameter '{name}' is '{device}' but this machine has {torch.cuda.device_count()} CUDA device(s)")
+
+
 def declare_float(node: Node, name: str, default: float, lo: float, hi: float, unit: str = "") -> float:
     """A float parameter that must lie in [lo, hi]; otherwise ParameterError naming it and the range."""
     value = float(node.declare_parameter(name, float(default)).value)

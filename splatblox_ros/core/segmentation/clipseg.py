@@ -44,10 +44,11 @@ _DEFAULT_STD = (0.229, 0.224, 0.225)
 
 
 def resolve_model_path(model_path: str) -> str:
-    """The folder (``~`` expanded) or hub id to load; FileNotFoundError naming the path otherwise.
+    """The local folder (``~`` expanded) to load; FileNotFoundError naming the path otherwise.
 
-    A string that names no existing folder is taken as a hub id only when it looks like one
-    (``org/name``, not absolute, no ``~`` or ``.`` prefix).
+    Weights are never downloaded at start-up (a robot has no network, and a node that blocks on a
+    hub for minutes is worse than one that says what is missing): a hub-id-looking string such as
+    ``CIDAS/clipseg-rd64-refined`` that is not a local folder is a clear error too.
     """
     expanded = os.path.expanduser(model_path)
     if os.path.isdir(expanded):
@@ -57,11 +58,13 @@ def resolve_model_path(model_path: str) -> str:
                 + WEIGHTS_HINT.format(path=expanded)
             )
         return expanded
-    looks_like_hub_id = (
-        model_path.count("/") == 1 and not model_path.startswith(("/", "~", ".")) and not os.path.exists(expanded)
-    )
+    looks_like_hub_id = model_path.count("/") == 1 and not model_path.startswith(("/", "~", "."))
     if looks_like_hub_id:
-        return model_path
+        raise FileNotFoundError(
+            f"CLIPSeg model_path '{model_path}' is not a local folder (it looks like a hub id: weights are "
+            f"loaded from a local folder only, never downloaded); "
+            + WEIGHTS_HINT.format(path=f"~/.cache/splatblox_ros/{model_path.rsplit('/', 1)[1]}")
+        )
     raise FileNotFoundError(f"CLIPSeg model folder '{expanded}' does not exist; " + WEIGHTS_HINT.format(path=expanded))
 
 
@@ -71,8 +74,8 @@ def load_clipseg(cfg: ClipSegConfig):
 
     path = resolve_model_path(cfg.model_path)
     try:
-        model = CLIPSegForImageSegmentation.from_pretrained(path)
-        processor = CLIPSegProcessor.from_pretrained(path)
+        model = CLIPSegForImageSegmentation.from_pretrained(path, local_files_only=True)
+        processor = CLIPSegProcessor.from_pretrained(path, local_files_only=True)
     except OSError as exc:  # transformers raises OSError for missing files / unreachable hubs
         raise FileNotFoundError(
             f"could not load CLIPSeg from '{path}': {exc}; " + WEIGHTS_HINT.format(path=os.path.expanduser(path))

@@ -86,3 +86,93 @@ def _replan():
         return full.plan((-8.0, 0.0), (8.0, 0.0))
 
     return run, reference
+
+
+def _near(robot, grid):
+    """The near-collision cells the controller derives from a costmap (for its planners)."""
+    from splatblox_ros.core.mppi import MppiConfig, MppiController
+
+    ctrl = MppiController(MppiConfig(robot=robot.name), robot)
+    ctrl.set_costmap(grid, 0)
+    return ctrl._near
+
+
+@benchmark(
+    "mppi.global_costmap_update",
+    reference="one copy of the local grid (400 x 400 uint8)",
+    target_ms=10.0,
+    repeats=30,
+)
+def _global_update():
+    from splatblox_ros.core.costmap import UNKNOWN
+    from splatblox_ros.core.mppi import MppiConfig
+    from splatblox_ros.core.mppi.global_costmap import GlobalCostmap
+
+    robot, grid = _scene()
+    X, Y = grid.cell_centres()
+    grid.data[np.hypot(X, Y) > 9.5] = UNKNOWN  # a LiDAR window leaves its corners unobserved
+    near = _near(robot, grid)
+    gm = GlobalCostmap(MppiConfig().global_costmap)  # the shipped map: 120 m, 0.1 m cells
+    gm.update(grid, 0, near)
+    stamp = [0]
+
+    def run():  # one incoming costmap, written where it observed
+        stamp[0] += 1
+        return gm.update(grid, stamp[0], near, goal_xy=(90.0, 0.0))
+
+    def reference():
+        return grid.data.copy()
+
+    return run, reference
+
+
+@benchmark(
+    "mppi.replan_global_100m",
+    reference="today's replan on the 20 m, 5 cm local costmap alone (global_costmap.enabled: false)",
+    target_ms=100.0,
+    repeats=10,
+)
+def _replan_global():
+    from splatblox_ros.core.costmap import InflationConfig, costs_from_distance
+    from splatblox_ros.core.grid import Grid2D
+    from splatblox_ros.core.mppi import MppiConfig, MppiController, replace_nested
+
+    robot, local = _scene()
+    # A fully observed 100 m x 100 m field of obstacles (the worst case for the search) on the
+    # shipped global costmap, the robot at its west edge, the goal 90 m east.
+    field = Grid2D.centred((0.0, 0.0), 100.0, 100.0, 0.1, fill=0, dtype=np.uint8)
+    rng = np.random.default_rng(11)
+    lethal = np.zeros(field.shape, bool)
+    off6 = np.arange(-6, 7) * field.resolution  # a 1.3 m stamp around each disc centre
+    for cx, cy, r in zip(rng.uniform(-49, 49, 900), rng.uniform(-49, 49, 900), rng.uniform(0.1, 0.6, 900)):  # 900 discs
+        if np.hypot(cx + 45.0, cy) < 1.5 or np.hypot(cx - 45.0, cy) < 1.5:
+            continue  # keep the start and the goal free
+        row, col, _ = field.index_of(np.array([[cx, cy]]))
+        disc = np.hypot(off6[None, :] + field.xs()[col[0]] - cx, off6[:, None] + field.ys()[row[0]] - cy) <= r
+        lethal[row[0] - 6 : row[0] + 7, col[0] - 6 : col[0] + 7] |= disc
+    from scipy.ndimage import distance_transform_edt
+
+    d = np.where(lethal, 0.0, distance_transform_edt(~lethal) * field.resolution).astype(np.float32)
+    field = Grid2D(costs_from_distance(d, InflationConfig(0.8, robot.inscribed_radius, 3.0)), field.origin, field.resolution)
+    start, goal = (-45.0, 0.0), (45.0, 0.0)
+    ctrl = MppiController(MppiConfig(robot=robot.name), robot)  # shipped: global costmap on
+    ctrl.set_costmap(field, 0)  # the whole field observed once (at 0.1 m: written as it is)
+    window = Grid2D(local.data, (local.origin[0] - 45.0, local.origin[1]), local.resolution)  # 20 m around the robot
+    ctrl.set_costmap(window, 1)
+    gm = ctrl.global_map
+    assert ctrl.plan_route(start, goal).reaches_goal
+    off = MppiController(replace_nested(MppiConfig(robot=robot.name), global_costmap__enabled=False), robot)
+    off.set_costmap(local, 0)
+    near = off._near
+    stamp = [1]
+
+    def run():  # a new costmap arrived: the planners see the new map, then plan
+        stamp[0] += 1
+        gm.version += 1  # as an update does (the map itself is unchanged, so every run does the same work)
+        return ctrl.plan_route(start, goal)
+
+    def reference():
+        off.planner.set_costmap(local, near)
+        return off.planner.plan((-8.0, 0.0), (8.0, 0.0))
+
+    return run, reference

@@ -90,13 +90,15 @@ def world_costmap(world, robot, resolution=0.05) -> Grid2D:
     return costmap_from_lethal(trav.data == RIGID, trav, robot.inscribed_radius)
 
 
-def observed_window(world_costs: Grid2D, xy, size=20.0, bins=1440) -> Grid2D:
+def observed_window(world_costs: Grid2D, xy, size=20.0, bins=1440, occlude=True) -> Grid2D:
     """A geometric sensor: the ``size`` m window of ``world_costs`` centred on ``xy`` with every
-    cell hidden behind a lethal cell (seen from ``xy``, in ``bins`` polar bins) or off the world
-    unknown (255), as a LiDAR ESDF leaves unobserved space."""
+    cell hidden behind a lethal cell (seen from ``xy``, in ``bins`` polar bins; ``occlude``) or off
+    the world unknown (255), as a LiDAR ESDF leaves unobserved space."""
     out = Grid2D.centred(xy, size, size, world_costs.resolution, fill=255, dtype=np.uint8)
     X, Y = out.cell_centres()
     out.data[:] = world_costs.sample(np.stack([X.ravel(), Y.ravel()], 1), fill=255).reshape(out.shape)
+    if not occlude:
+        return out
     dx, dy = X - xy[0], Y - xy[1]
     rng = np.hypot(dx, dy)
     b = ((np.arctan2(dy, dx) + np.pi) * (bins / (2 * np.pi))).astype(np.int64) % bins

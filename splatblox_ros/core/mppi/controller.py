@@ -138,7 +138,7 @@ class MppiController:
         else:  # the local window of the global map (already at the planning resolution) + the rest, coarse
             self.planner = GuidePlanner(replace(cfg.planner, downsample=1))
             self.coarse_planner = GuidePlanner(replace(cfg.planner, downsample=gcfg.coarse_factor))
-        self._global_dirty = False  # the global map changed since the planners last saw it
+        self._planned_version = -1  # the global map's version the planners last saw
         self._ctg: CostToGo | None = None
         self._ctg_goal: tuple[float, float] | None = None
         self._near: np.ndarray | None = None
@@ -180,7 +180,6 @@ class MppiController:
                 self.events.append(Event(int(stamp_ns), "global_costmap_reset", "costmap stamp went back in time"))
                 self.plan = self.path = None
                 self._plan_due = True
-            self._global_dirty = True
         self.costmap_stamp_ns = int(stamp_ns)
 
     @property
@@ -418,7 +417,7 @@ class MppiController:
             return self.planner.plan(start_xy, (goal.x, goal.y))
         t0 = time.perf_counter()
         gm = self.global_map
-        if self._global_dirty:
+        if self._planned_version != gm.version:  # a new costmap was written since the last plan
             lg = self._costmap_grid
             h = 0.5 * lg.resolution
             bounds = (lg.origin[0] - h, lg.origin[0] + (lg.cols - 0.5) * lg.resolution,
@@ -426,7 +425,7 @@ class MppiController:
             window, near = gm.crop(bounds)
             self.planner.set_costmap(window, near)
             self.coarse_planner.set_costmap(gm.grid, gm.near)
-            self._global_dirty = False
+            self._planned_version = gm.version
             self._ctg = None
         if self._ctg is None or self._ctg_goal != (goal.x, goal.y):
             self._ctg = self.coarse_planner.cost_to_go((goal.x, goal.y))

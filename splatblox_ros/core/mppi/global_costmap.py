@@ -60,6 +60,7 @@ class GlobalCostmap:
         self.stamp_ns: int | None = None
         self.resets = 0
         self.moves = 0
+        self.version = 0  # counts updates (a planner replans on a newer version)
 
     def reset(self) -> None:
         """Forget everything (the next update allocates a fresh, unknown map)."""
@@ -144,6 +145,7 @@ class GlobalCostmap:
             self._move_to(centre)
             stats.moved = True
         stats.written = self._write(local, near)
+        self.version += 1
         return stats
 
     def _write(self, local: Grid2D, near: np.ndarray | None) -> int:

@@ -254,8 +254,9 @@ def main(argv=None) -> int:
         print(f"[splatblox-launch] started {n} (log: {graph.log_dir / (n + '.log')})", flush=True)
     source = None
     if a.bag:
+        # play once every node is up and subscribed (torch imports take seconds; topics nobody reads do not hold it up)
         cmd = [sys.executable, "-m", "splatblox_ros.tools.replay", a.bag, "--rate", str(a.rate), "--clock",
-               "--wait-subscribers", "20", "--delay", "2"]
+               "--wait-nodes", ",".join(nodes), "--delay", "1"]
         if a.loop:
             cmd.append("--loop")
         source = graph.start("replay", cmd)

@@ -49,7 +49,7 @@ NODE_NAME = "splatblox_replay"
 #: Node names of the recorders that replay waits for (splatblox-record, rosbag2's recorder).
 RECORDER_NODES = ("splatblox_record", "rosbag2_recorder")
 #: [s] how long replay looks for a running recorder before playing (discovery on a LAN takes < 0.5 s).
-RECORDER_DISCOVERY_S = 1.0
+RECORDER_DISCOVERY_S = 1.5
 
 
 @dataclass(frozen=True)
@@ -67,6 +67,9 @@ class ReplayOptions:
     wait_subscribers_s: before playing, wait up to this long until every publisher (/clock included) has a subscriber [s, >= 0].
     wait_recorder_s: if a recorder is running (``RECORDER_NODES``), wait up to this long until its
         subscriptions to the replayed topics have matched [s, >= 0]; 0 = do not look for one.
+    wait_nodes: before playing, wait (up to ``wait_nodes_s``) until these nodes are in the graph and
+        their subscriptions to the replayed topics have matched (``splatblox-launch`` names its nodes).
+    wait_nodes_s: see above [s, >= 0].
     delay_s: sleep this long after creating publishers, before playing (discovery) [s, >= 0].
     ack_timeout_s: at the end, wait up to this long until reliable subscribers acknowledged everything [s, >= 0].
     progress: print a progress line (stderr) with per-topic rates.
@@ -83,6 +86,8 @@ class ReplayOptions:
     qos_depth: int = 100
     wait_subscribers_s: float = 0.0
     wait_recorder_s: float = 0.0
+    wait_nodes: tuple[str, ...] = ()
+    wait_nodes_s: float = 60.0
     delay_s: float = 0.0
     ack_timeout_s: float = 5.0
     progress: bool = True
@@ -99,7 +104,7 @@ class ReplayOptions:
             raise ValueError(f"clock_hz must be in [0, 10000] Hz (0 = no /clock), got {self.clock_hz}")
         if not 1 <= self.qos_depth <= 100000:
             raise ValueError(f"qos_depth must be in [1, 100000] messages, got {self.qos_depth}")
-        for name in ("wait_subscribers_s", "wait_recorder_s", "delay_s", "ack_timeout_s"):
+        for name in ("wait_subscribers_s", "wait_recorder_s", "wait_nodes_s", "delay_s", "ack_timeout_s"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise ValueError(f"{name} must be >= 0 s, got {v}")
@@ -237,38 +242,52 @@ def _wait_subscribers(pubs: dict[str, Any], timeout_s: float, stop: threading.Ev
     return missing
 
 
+def _wait_nodes(node: Node, pubs: dict[str, Any], names: Sequence[str], timeout_s: float, stop: threading.Event,
+                settle_s: float = 0.5) -> tuple[list[str], list[str]]:
+    """Wait until every node named in ``names`` is in the graph and its subscriptions to the replayed
+    topics have matched and not changed for ``settle_s`` (or ``timeout_s`` passed).
+
+    Returns (the named nodes still missing, the replayed topics that the named nodes subscribe to)."""
+    by_name = {p.topic_name: t for t, p in pubs.items()}
+    deadline = time.monotonic() + timeout_s
+    ours: list[str] = []
+    missing = list(names)
+    t_change = time.monotonic()
+    while not stop.is_set():
+        present = {n: ns for n, ns in node.get_node_names_and_namespaces() if n in names}
+        subs: set[str] = set()
+        for n, ns in present.items():
+            try:
+                subs |= {t for t, _ in node.get_subscriber_names_and_types_by_node(n, ns)}
+            except Exception:  # noqa: BLE001 - it left the graph meanwhile (rclpy's NodeNameNonExistentError)
+                present = {}
+        now_missing = [n for n in names if n not in present]
+        now_ours = sorted({by_name[t] for t in subs if t in by_name})
+        now = time.monotonic()
+        if now_ours != ours or now_missing != missing:
+            ours, missing, t_change = now_ours, now_missing, now
+        matched = all(pubs[t].get_subscription_count() > 0 for t in ours)
+        if (not missing and ours and matched and now - t_change >= settle_s) or now >= deadline:
+            break
+        stop.wait(0.05)
+    return missing, ours
+
+
 def _wait_recorder(node: Node, pubs: dict[str, Any], timeout_s: float, stop: threading.Event,
-                   discover_s: float = RECORDER_DISCOVERY_S, settle_s: float = 0.5) -> tuple[str, list[str]] | None:
+                   discover_s: float = RECORDER_DISCOVERY_S) -> tuple[str, list[str]] | None:
     """Wait for a running recorder: ``(its node name, the replayed topics it subscribes to)`` once
-    those have matched and not grown for ``settle_s`` (or ``timeout_s`` passed); None without one."""
+    those have matched (``_wait_nodes``); None when none shows up within ``discover_s``."""
     found = None
     t_end = time.monotonic() + discover_s
     while found is None and not stop.is_set():
-        found = next(((n, ns) for n, ns in node.get_node_names_and_namespaces() if n in RECORDER_NODES), None)
+        found = next((n for n, _ in node.get_node_names_and_namespaces() if n in RECORDER_NODES), None)
         if found is None:
             if time.monotonic() >= t_end:
                 return None
             stop.wait(0.05)
     if found is None:
         return None
-    by_name = {p.topic_name: t for t, p in pubs.items()}
-    deadline = time.monotonic() + timeout_s
-    ours: list[str] = []
-    t_change = time.monotonic()
-    while not stop.is_set():
-        try:
-            subs = {name for name, _ in node.get_subscriber_names_and_types_by_node(*found)}
-        except Exception:  # noqa: BLE001 - the recorder left the graph meanwhile (rclpy raises NodeNameNonExistentError)
-            subs = set()
-        now_ours = sorted(by_name[t] for t in subs if t in by_name)
-        now = time.monotonic()
-        if now_ours != ours:
-            ours, t_change = now_ours, now
-        matched = all(pubs[t].get_subscription_count() > 0 for t in ours)
-        if (ours and matched and now - t_change >= settle_s) or now >= deadline:
-            break
-        stop.wait(0.05)
-    return found[0], ours
+    return found, _wait_nodes(node, pubs, [found], timeout_s, stop)[1]
 
 
 def replay(
@@ -315,6 +334,13 @@ def replay(
         if opts.clock_hz > 0:
             clock_cls = message_class("rosgraph_msgs/msg/Clock")
             clock_pub = node.create_publisher(clock_cls, "/clock", CLOCK_QOS)
+        if opts.wait_nodes:
+            t_wait = time.monotonic()
+            missing, ours = _wait_nodes(node, pubs, opts.wait_nodes, opts.wait_nodes_s, stop)
+            stream.write(f"[replay] nodes {', '.join(n for n in opts.wait_nodes if n not in missing) or '(none)'} "
+                         f"subscribed to {len(ours)} of {len(pubs)} topics; playing after {time.monotonic() - t_wait:.1f} s"
+                         + (f" (not in the graph after {opts.wait_nodes_s:g} s: {', '.join(missing)})" if missing else "")
+                         + "\n")
         if opts.wait_recorder_s > 0:
             t_wait = time.monotonic()
             rec = _wait_recorder(node, pubs, opts.wait_recorder_s, stop)
@@ -448,6 +474,11 @@ def build_parser() -> argparse.ArgumentParser:
         help="if a recorder (splatblox-record, ros2 bag record) is running, wait up to S seconds until it has "
         "subscribed to the replayed topics (default 10; 0 = do not look for one)",
     )  # fmt: skip
+    p.add_argument(
+        "--wait-nodes", default="", metavar="A,B,...",
+        help="wait until these nodes are in the graph and their subscriptions to the replayed topics have matched",
+    )  # fmt: skip
+    p.add_argument("--wait-nodes-timeout", type=float, default=60.0, metavar="S", help="at most S seconds for --wait-nodes")
     p.add_argument("--delay", type=float, default=0.0, metavar="S", help="sleep S seconds before playing")
     p.add_argument("--info", action="store_true", help="print the bag's topics, types, counts and QoS, then exit")
     p.add_argument("--quiet", action="store_true", help="no progress line")
@@ -501,6 +532,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             qos_depth=a.qos_depth,
             wait_subscribers_s=a.wait_subscribers,
             wait_recorder_s=a.wait_recorder,
+            wait_nodes=tuple(n.strip() for n in a.wait_nodes.split(",") if n.strip()),
+            wait_nodes_s=a.wait_nodes_timeout,
             delay_s=a.delay,
             progress=not a.quiet,
             progress_interval_s=a.progress_interval,

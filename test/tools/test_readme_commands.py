@@ -89,14 +89,15 @@ def test_every_readme_command_has_a_test():
 
 @pytest.mark.ros
 @pytest.mark.slow
-def test_record_then_replay_as_in_the_readme_loses_nothing(sample_bag: Path, tmp_path: Path):
+def test_record_then_replay_as_in_the_readme_loses_nothing(ros, sample_bag: Path, tmp_path: Path):
     """The README's pair as written: the recorder is started first, the replay without any wait option
     finds it and plays once it has subscribed, so the first messages are recorded too (without the
     wait the recorder lost the first ~0.4 s)."""
     out = tmp_path / "recorded"
     rec = start_tool("splatblox_ros.tools.record", str(out), "--topics", *SAMPLE_TOPICS, "--progress-interval", "60")
     try:
-        time.sleep(1.0)  # the user starts the recorder, then the replay
+        # the user starts the recorder, then the replay: once the recorder is running (its node is up)
+        assert ros.wait_for(lambda: "splatblox_record" in ros.probe.get_node_names(), timeout=30.0), "no recorder"
         t0 = time.monotonic()
         play = run_tool("splatblox_ros.tools.replay", str(sample_bag), "--rate", "2", "--clock", timeout=90)
         wall = time.monotonic() - t0
@@ -138,6 +139,9 @@ def test_launch_on_the_bundled_bag_publishes_fused_esdfs(ros, tmp_path: Path):
     logs = "\n".join(f"--- {f.name}\n" + f.read_text()[-500:] for f in sorted((tmp_path / "log").glob("*.log")))
     assert p.returncode == 0, f"{p.stdout}\n{p.stderr}\n{logs}"
     assert "bag finished" in p.stdout
+    replay_log = (tmp_path / "log" / "replay.log").read_text()  # the bag played once every node had subscribed
+    assert re.search(r"\[replay\] nodes segmentation, lidar_esdf, gsplat_mapper, esdf_fusion subscribed to [1-9]\d* of \d+ "
+                     r"topics", replay_log) and "not in the graph" not in replay_log, replay_log[:600]
     assert len(fused) >= 5, f"{len(fused)} fused ESDFs heard\n{logs}"
     seg = (tmp_path / "log" / "segmentation.log").read_text()
     assert "using /camera/image_raw/compressed (CompressedImage)" in seg, seg[-800:]

@@ -34,6 +34,9 @@ def _data_root() -> Path:
     """The KITTI object folder holding frame ``FRAME``; raises ``Skipped`` naming what is missing."""
     root = data_root()
     kitti = root / "kitti_object" if (root / "kitti_object").is_dir() else root
+    if not (kitti / "velodyne").is_dir():
+        raise Skipped(f"no KITTI object data at {root} (neither kitti_object/ nor velodyne/ there; "
+                      "point splatblox-bench --data DIR at KITTI object data)")
     need = [kitti / "velodyne" / f"{FRAME}.bin", kitti / "image_2" / f"{FRAME}.png", kitti / "calib" / f"{FRAME}.txt",
             kitti / "label_2" / f"{FRAME}.txt"]
     missing = [p for p in need if not p.is_file()]

@@ -81,8 +81,8 @@ def test_benchmarks_without_their_data_are_skipped_with_the_reason_and_do_not_fa
     assert set(recs) == {"frame.kitti_gsplat", "frame.kitti_projected"}
     for name, r in recs.items():
         assert "median_ms" not in r and "error" not in r
-        assert str(empty / "velodyne" / "000001.bin") in r["skipped"], r
-        assert f"{name}" in p.stdout and "skipped: KITTI object frame 000001 not found" in p.stdout
+        assert f"no KITTI object data at {empty}" in r["skipped"], r
+        assert f"{name}" in p.stdout and f"skipped: no KITTI object data at {empty}" in p.stdout
     assert "0 ran, 2 skipped, 0 failed" in p.stdout
     bad = subprocess.run([sys.executable, "-m", "splatblox_ros.tools.bench", "frame", "--data", str(empty / "nope")],
                          capture_output=True, text=True, timeout=60, cwd=REPO)

@@ -13,5 +13,6 @@ esdf_fusion:
     fusion.max_gsplat_age: 1.5         # [s] older GSplat ESDFs are ignored (LiDAR fallback, in /diagnostics)
     fusion.max_gsplat_lead: 0.5        # [s] a GSplat ESDF this much newer than the LiDAR ESDF is from before a clock jump: ignored too
     pending_timeout_s: 0.5             # [s] how long a LiDAR ESDF newer than the odometry waits for its pose
+    lidar_timeout_s: 1.0               # [s] no LiDAR ESDF for this long (wall time): said in /diagnostics (nothing is fused without one)
     inflation_radius: 0.8              # [m] Nav2 inflation radius (the paper: 0.8 m for every method)
     cost_scaling_factor: 3.0           # [1/m] Nav2 exponential decay

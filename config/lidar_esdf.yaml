@@ -8,6 +8,7 @@ lidar_esdf:
     tf_window_s: 10.0                  # [s] odometry history kept for pose lookups
     tf_tolerance_s: 0.06               # [s] how far past the newest odometry a lookup may reach
     odometry_timeout_s: 1.0            # [s] no odometry for this long (wall time): "odometry lost" in /diagnostics
+    scan_timeout_s: 1.0                # [s] no scan for this long (wall time): "no LiDAR scan" in /diagnostics
     pending_timeout_s: 0.5             # [s] a scan whose stamp has no pose yet waits this long, then is dropped
     publish_size: 20.0                 # [m] side of the robot-centred window published (0: the whole map)
     inflation_radius: 0.8              # [m] Nav2 inflation radius of lidar_esdf/costmap (the paper: 0.8 m)

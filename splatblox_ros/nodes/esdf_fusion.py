@@ -43,12 +43,14 @@ class EsdfFusionNode(Node):
         self._tf.add_listener(self._retry)
         self._tf.add_reset_listener(self._on_time_reset)
         self._pending_timeout_s = declare_float(self, "pending_timeout_s", 0.5, 0.0, 10.0, "s")
+        lidar_timeout_s = declare_float(self, "lidar_timeout_s", 1.0, 0.05, 3600.0, "s")
         self._pending: tuple[PointCloud2, float] | None = None  # newest LiDAR ESDF waiting for its pose
         # wall clock: a frozen /clock must not keep a waiting ESDF (timeouts are wall time too)
         self._expire_timer = self.create_timer(0.1, self._expire, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._log = Throttled(self.get_logger())
         self._diag = Diagnostics(self, self.NODE_NAME)
         self._diag.add_source(self._tf.diagnostics)
+        self._diag.expect("lidar_esdf", lidar_timeout_s, "LiDAR ESDF (nothing is published without one)")
         self._gsplat: Grid2D | None = None
         self._gsplat_stamp: int | None = None
         self._pub_esdf = self.create_publisher(PointCloud2, "fused_esdf", MAP_QOS)

@@ -65,6 +65,7 @@ class MppiFollowerNode(Node):
         self._log = Throttled(self.get_logger())
         self._diag = Diagnostics(self, self.NODE_NAME)
         self._diag.add_source(self._tf.diagnostics)
+        self._diag.expect("costmap", self._cfg.costmap_timeout_s, "fused_costmap (zero command)")
         self._frame = self._tf.fixed_frame
         self._twist = np.zeros(3)
         self._n_events = 0

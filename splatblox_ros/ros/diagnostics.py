@@ -39,6 +39,21 @@ class Diagnostics:
         self._sources: list[Callable[[], tuple[dict[str, str], str]]] = []
         self._timer = node.create_timer(period_s, self.publish, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
+    def expect(self, key: str, timeout_s: float, what: str) -> None:
+        """Say "no <what> for N s" (WARN) when ``tick(key)`` has not come for ``timeout_s`` (wall
+        time; counted from start-up until the first one)."""
+        started = time.monotonic()
+
+        def check() -> tuple[dict[str, str], str]:
+            t = self._ticks.get(key)
+            last = t[-1] if t else started
+            silent = time.monotonic() - last
+            if silent <= timeout_s:
+                return {}, ""
+            return {}, f"no {what} for {silent:.1f} s" if t else f"no {what} received yet ({silent:.1f} s)"
+
+        self._sources.append(check)
+
     def add_source(self, fn: Callable[[], tuple[dict[str, str], str]]) -> None:
         """``fn() -> (values, problem)`` is merged into every status; a non-empty ``problem`` makes
         it at least WARN and leads its message."""

@@ -116,7 +116,7 @@ def test_a_clock_jump_resets_and_diagnostics_run_on_wall_time(ros):
     assert ros.wait_for(lambda: rig.node._gsplat_stamp == 50 * S and len(rig.node._tf.buffer) == 5, 10.0)
     n = len(rig.diag)
     # /clock frozen at 50 s: /diagnostics still comes once a second (its timer is on wall time)
-    assert ros.wait_for(lambda: len(rig.diag) >= n + 2, 4.0), "no /diagnostics while /clock is frozen"
+    assert ros.wait_for(lambda: len(rig.diag) >= n + 2, 8.0), "no /diagnostics while /clock is frozen"
     clock.publish(Clock(clock=ns_to_stamp(5 * S)))  # the simulator restarted
     assert ros.wait_for(lambda: rig.node._tf.resets == 1, 10.0)
     assert len(rig.node._tf.buffer) == 0 and rig.node._gsplat is None

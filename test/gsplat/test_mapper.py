@@ -134,8 +134,9 @@ def _scene_mapper(**overrides) -> tuple[GaussianMapper, tuple]:
 
 def test_only_gaussians_seen_by_the_keyframes_are_updated(one_thread):
     # coverage_target 0.99: supported pixels fall short of it, so the opacities move too (only the
-    # coverage term moves them)
-    m, _ = _scene_mapper(max_iterations=2, keyframes_per_iteration=1, render_width=80, render_height=60, coverage_target=0.99)
+    # coverage term moves them); the "mean" estimator's band lets every visible cost move
+    m, _ = _scene_mapper(max_iterations=2, keyframes_per_iteration=1, render_width=80, render_height=60, coverage_target=0.99,
+                         cost_estimator="mean")
     # Gaussians no keyframe can see: far behind the cameras.
     n = 50
     far = torch.zeros(n, 3)
@@ -313,10 +314,10 @@ def test_optimisation_does_not_fade_the_map_when_the_camera_disagrees(one_thread
 def test_optimised_costs_stay_within_max_cost_shift_of_the_measured_cost(one_thread):
     """Blending may ask a Gaussian for another class's cost; the optimisation refines costs only
     within ``max_cost_shift`` of what the Gaussian's LiDAR points measured in the cost images."""
-    m, _ = _scene_mapper(max_iterations=20, max_cost_shift=0.1)
+    m, _ = _scene_mapper(max_iterations=20, max_cost_shift=0.1, cost_estimator="mean")
     measured = m.map.cost_anchors.clone()
     assert torch.equal(measured, m.map.costs.detach())  # spawned and re-observed: cost = measurement
-    free, _ = _scene_mapper(max_iterations=20, max_cost_shift=1.0)
+    free, _ = _scene_mapper(max_iterations=20, max_cost_shift=1.0, cost_estimator="mean")
     m.optimise(budget_s=600.0)
     free.optimise(budget_s=600.0)
     shift = (m.map.costs.detach() - m.map.cost_anchors).abs()

@@ -54,26 +54,34 @@ def _drive_frames():
 
 
 @pytest.mark.slow
-def test_optimisation_on_a_sim_drive_reduces_held_out_loss_and_matches_segmentation(one_thread):
-    frames, (_, _, cost, camera, T_odom_cam) = _drive_frames()
+@pytest.mark.parametrize(("estimator", "bound"), [("votes", 0.8), ("mean", 0.7)])
+def test_optimisation_on_a_sim_drive_reduces_held_out_loss_and_matches_segmentation(one_thread, estimator, bound):
+    """The held-out loss falls to at most ``bound`` of its spawned value. The votes estimator (the
+    default) lets a cost move only where its views disagree, so less of the loss is the
+    optimiser's to fit: measured -29.1 % (votes) and -37.8 % (mean) at issue #16."""
+    frames, (pts_held, _, cost, camera, T_odom_cam) = _drive_frames()
     # 80 x 60 renders (the default is 160 x 120) keep 100 full-view iterations within ~30 s on one core;
     # at 160 x 120, 60 iterations took ~60 s and lowered the held-out loss by ~33 % (too close to the bound).
-    m = GaussianMapper(GSplatConfig(num_threads=1, max_iterations=ITERATIONS, render_width=80, render_height=60))
+    m = GaussianMapper(GSplatConfig(num_threads=1, max_iterations=ITERATIONS, render_width=80, render_height=60,
+                                    cost_estimator=estimator))
     for f in frames:
         m.integrate(*f)
     assert len(m.keyframes) >= 4 and len(m) > 1000
 
-    before = m.view_loss(cost, camera, T_odom_cam)
+    before = m.view_loss(cost, camera, T_odom_cam, pts_held)
     stats = m.optimise(budget_s=3600.0)
     assert stats.iterations == ITERATIONS and stats.stop == "max_iterations", stats
-    after = m.view_loss(cost, camera, T_odom_cam)
+    after = m.view_loss(cost, camera, T_odom_cam, pts_held)
     print(
         f"held-out view: loss {before['loss']:.4f} -> {after['loss']:.4f} "
         f"({100 * (1 - after['loss'] / before['loss']):.1f} % lower), MAE {before['mae']:.4f} -> {after['mae']:.4f}"
     )
 
     assert before["n_valid"] > 0.5 * m.cfg.render_width * m.cfg.render_height  # the view mostly has a cost
-    assert after["loss"] <= 0.7 * before["loss"], (before, after)
+    assert after["loss"] <= bound * before["loss"], (before, after)
+    # What the optimiser could trade for it: coverage of the view and of its LiDAR-supported pixels.
+    assert before["n_support"] > 500 and after["support_alpha"] >= before["support_alpha"] - 0.01, (before, after)
+    assert after["n_covered"] >= 0.99 * before["n_covered"], (before, after)
     assert after["mae"] < 0.1, after
     assert after["mae"] < before["mae"], (before, after)
     # The MAE bound is not met by any flat image: the rendered cost follows the scene's cost pattern.

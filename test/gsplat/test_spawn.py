@@ -59,8 +59,9 @@ def test_too_few_neighbours_give_isotropic_gaussians():
     assert torch.allclose(scales, torch.full_like(scales, 0.05))
 
 
-def test_spawn_once_per_voxel_and_update_on_repeat():
-    cfg = GSplatConfig(spawn_resolution=0.1, cost_count_cap=1000)
+@pytest.mark.parametrize("estimator", ["votes", "mean"])
+def test_spawn_once_per_voxel_and_update_on_repeat(estimator):
+    cfg = GSplatConfig(spawn_resolution=0.1, cost_count_cap=1000, cost_estimator=estimator)
     m = GaussianMapper(cfg)
     pts = _wall()
     img = np.full((48, 64), 0.2, dtype=np.float32)
@@ -73,9 +74,16 @@ def test_spawn_once_per_voxel_and_update_on_repeat():
     s2 = m.integrate(pts, 2, np.full((48, 64), 0.8, dtype=np.float32), CAMERA, T_ODOM_CAM)
     assert s2.n_spawned == 0 and s2.n_updated == len(m) == s1.n_spawned
     assert torch.equal(m.map.voxel_keys, keys)
-    np.testing.assert_allclose(m.map.costs.detach().numpy(), 0.5, atol=1e-5)  # equal point counts: the mean of 0.2, 0.8
+    if estimator == "mean":
+        np.testing.assert_allclose(m.map.costs.detach().numpy(), 0.5, atol=1e-5)  # equal point counts: the mean of 0.2, 0.8
+    else:  # one view each: the upper median (the higher cost of a tie); a third view decides
+        np.testing.assert_allclose(m.map.costs.detach().numpy(), 0.8, atol=1e-6)
+        torch.testing.assert_close(m.map.votes.sum(1), torch.full((len(m),), 2.0))
     assert torch.equal(m.map.obs_count, 2 * obs)
     assert torch.all(m.map.last_seen_ns == 2) and torch.all(m.map.created_ns == 1)
+    m.integrate(pts, 3, img, CAMERA, T_ODOM_CAM)
+    expected = 0.4 if estimator == "mean" else 0.2  # (0.2 + 0.8 + 0.2) / 3 points each, or two views of three
+    np.testing.assert_allclose(m.map.costs.detach().numpy(), expected, atol=1e-5)
 
 
 def test_cost_sampled_at_the_projected_pixel_and_nan_skipped():

@@ -33,7 +33,12 @@ class GSplatConfig:
     isotropic_scale: float = 0.05  # [m] standard deviation of a Gaussian with too few neighbours for PCA
     initial_opacity: float = 0.8  # opacity of a freshly spawned Gaussian of cost 1, in (0, 1)
     opacity_cost_weight: float = 0.5  # [0, 1] initial opacity = initial_opacity * (1 - w + w * cost) (the paper's alpha_i weighted by c_i)
-    cost_count_cap: int = 20  # [count] repeat observations average the cost with at most this weight on the past
+    cost_count_cap: int = 20  # [count] the past weighs at most this many observations (estimator "mean": points; "votes": views)
+    # Cost estimator of a Gaussian from its views (docs/gsplat.md): "votes" = median of per-view binned
+    # votes (evidence.py; the optimisation stays within the votes' 0.4-0.6 quantile band), "mean" =
+    # running mean of the points' costs (before issue #16).
+    cost_estimator: str = "votes"
+    cost_bins: int = 20  # [count] cost bins of the votes (width 1 / cost_bins)
 
     # --- rendering (undistorted pinhole at the render resolution)
     render_width: int = 160  # [px] width of rendered and keyframe cost images
@@ -91,6 +96,9 @@ class GSplatConfig:
         check_range("initial_opacity", self.initial_opacity, 0.0, 1.0, lo_open=True, hi_open=True)
         check_range("opacity_cost_weight", self.opacity_cost_weight, 0.0, 1.0)
         check_range("cost_count_cap", self.cost_count_cap, 1, 1_000_000)
+        if self.cost_estimator not in ("votes", "mean"):
+            raise ValueError(f"cost_estimator must be 'votes' or 'mean', got {self.cost_estimator!r}")
+        check_range("cost_bins", self.cost_bins, 2, 1000)
         check_range("render_width", self.render_width, 4, 8192)
         check_range("render_height", self.render_height, 4, 8192)
         check_range("near_plane", self.near_plane, 0.0, 100.0, lo_open=True)

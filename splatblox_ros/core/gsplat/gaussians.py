@@ -13,15 +13,20 @@ PARAMS = ("means", "log_scales", "quats", "opacity_logits", "costs")
 #   anchors [N, 3] spawn position (m); cost_anchors [N] running mean of the costs its LiDAR points
 #   took from the cost images (the measurement the optimised cost stays near); voxel_keys [N] int64
 #   spawn voxel; created_ns, last_seen_ns [N] int64; obs_count [N] int64 LiDAR points that observed
-#   the Gaussian; adam_step [N] int64.
-BOOK = ("anchors", "cost_anchors", "voxel_keys", "created_ns", "last_seen_ns", "obs_count", "adam_step")
+#   the Gaussian; adam_step [N] int64; votes, vote_sums [N, B] float32 the cost evidence of its
+#   views (``evidence``; zeros: none); cost_lo, cost_hi [N] float32 the band of costs its evidence
+#   allows the optimisation (0 and 1: no bound but max_cost_shift).
+BOOK = ("anchors", "cost_anchors", "voxel_keys", "created_ns", "last_seen_ns", "obs_count", "adam_step", "votes", "vote_sums",
+        "cost_lo", "cost_hi")
+OPTIONAL = {"votes": 0.0, "vote_sums": 0.0, "cost_lo": 0.0, "cost_hi": 1.0}  # rows given without them get these
 
 
 class GaussianMap:
     """Structure-of-arrays store of N Gaussians on one device (float32 parameters)."""
 
-    def __init__(self, device: str | torch.device = "cpu") -> None:
+    def __init__(self, device: str | torch.device = "cpu", bins: int = 20) -> None:
         self.device = torch.device(device)
+        self.bins = int(bins)
         f = dict(dtype=torch.float32, device=self.device)
         i = dict(dtype=torch.int64, device=self.device)
         self.means = torch.zeros(0, 3, **f)
@@ -36,6 +41,10 @@ class GaussianMap:
         self.last_seen_ns = torch.zeros(0, **i)
         self.obs_count = torch.zeros(0, **i)
         self.adam_step = torch.zeros(0, **i)
+        self.votes = torch.zeros(0, self.bins, **f)
+        self.vote_sums = torch.zeros(0, self.bins, **f)
+        self.cost_lo = torch.zeros(0, **f)
+        self.cost_hi = torch.zeros(0, **f)
         # Adam moments per parameter, same shapes as the parameters.
         self.exp_avg = {k: torch.zeros_like(getattr(self, k)) for k in PARAMS}
         self.exp_avg_sq = {k: torch.zeros_like(getattr(self, k)) for k in PARAMS}
@@ -62,10 +71,12 @@ class GaussianMap:
             setattr(self, k, getattr(self, k).detach().requires_grad_(True))
 
     def append(self, **rows: Tensor) -> None:
-        """Append M new Gaussians: every name of ``PARAMS`` and ``BOOK`` but ``adam_step`` ([M, ...] each)."""
+        """Append M new Gaussians: every name of ``PARAMS`` and ``BOOK`` but ``adam_step`` ([M, ...] each;
+        ``OPTIONAL`` ones may be left out)."""
         rows = dict(rows)
         m = rows["means"].shape[0]
         rows["adam_step"] = torch.zeros(m, dtype=torch.int64, device=self.device)
+        self._fill_optional(rows, m)
         for k in PARAMS + BOOK:
             old = getattr(self, k).detach()
             setattr(self, k, torch.cat([old, rows[k].to(old.dtype).to(self.device)], dim=0))
@@ -84,6 +95,7 @@ class GaussianMap:
         """
         rows = dict(rows)
         rows["adam_step"] = torch.zeros(slots.numel(), dtype=torch.int64, device=self.device)
+        self._fill_optional(rows, slots.numel())
         for k in PARAMS + BOOK:
             t = getattr(self, k)
             t[slots] = rows[k].to(t.dtype).to(self.device)
@@ -91,6 +103,12 @@ class GaussianMap:
             self.exp_avg[k][slots] = 0.0
             self.exp_avg_sq[k][slots] = 0.0
         self._sorted_keys = None
+
+    def _fill_optional(self, rows: dict, m: int) -> None:
+        for k, v in OPTIONAL.items():
+            if k not in rows:
+                shape = (m, self.bins) if k in ("votes", "vote_sums") else (m,)
+                rows[k] = torch.full(shape, v, dtype=torch.float32, device=self.device)
 
     def sorted_keys(self) -> tuple[Tensor, Tensor]:
         """``(keys ascending [N], row of each key [N])`` of the spatial hash (cached until rows change)."""

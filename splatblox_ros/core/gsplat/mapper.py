@@ -24,6 +24,7 @@ from splatblox_ros.core.camera import CameraModel
 from splatblox_ros.core.transforms import apply, invert
 
 from .config import GSplatConfig
+from .evidence import accumulate, estimate, view_votes
 from .gaussians import GaussianMap
 from .geometry import quat_to_rotmat
 from .keyframes import CostImageResampler, Keyframe, lidar_support, make_keyframe, moved_enough, render_intrinsics
@@ -164,7 +165,7 @@ class GaussianMapper:
         self.device = torch.device(self.cfg.device)
         if self.device.type == "cuda" and not torch.cuda.is_available():
             raise ValueError(f"device is '{self.cfg.device}' but CUDA is not available")
-        self.map = GaussianMap(self.device)
+        self.map = GaussianMap(self.device, self.cfg.cost_bins)
         self.keyframes: list[Keyframe] = []
         self.raster = RasterSettings.from_config(self.cfg)
         self._resampler = CostImageResampler(self.cfg.render_width, self.cfg.render_height)
@@ -188,6 +189,7 @@ class GaussianMapper:
         cost_image: np.ndarray,  # [H, W] float32 cost in [0, 1] at the camera resolution, NaN = unknown
         camera: CameraModel,  # intrinsics of the cost image (with its distortion)
         T_odom_cam: np.ndarray,  # [4, 4] camera optical frame -> odom, at the camera stamp
+        weight_image: np.ndarray | None = None,  # [H, W] float weight of each pixel's cost in [0, 1] (e.g. segmentation confidence); None = 1
     ) -> IntegrateStats:
         """Spawn Gaussians from one scan + cost image, update re-observed ones, add a keyframe if the camera moved.
 
@@ -195,7 +197,10 @@ class GaussianMapper:
         image and on a pixel with a finite cost are hashed into voxels of ``spawn_resolution``.
         A voxel without a Gaussian spawns one at the centroid of the voxel's points, with a PCA
         covariance of its 3x3x3 neighbourhood (all finite points of the scan) and an opacity
-        weighted by its cost; a voxel with one updates its cost (running mean) and count.
+        weighted by its cost; a voxel with one adds this view's vote to its cost evidence (or, with
+        ``cost_estimator="mean"``, to its running mean) and its count. ``weight_image`` weighs each
+        point's cost by its pixel's weight (``evidence.view_votes``); points on pixels of weight 0
+        (or NaN) count as without cost.
 
         Raises ``ValueError`` on malformed input (wrong shapes, non-finite pose).
         """
@@ -216,10 +221,17 @@ class GaussianMapper:
 
         point_cost, in_image = _point_costs(pts, cost_image, camera, T_cam_odom)
         with_cost = in_image & np.isfinite(point_cost)
+        point_weight = None
+        if weight_image is not None:
+            weight_image = np.asarray(weight_image, dtype=np.float32)
+            if weight_image.shape != cost_image.shape:
+                raise ValueError(f"weight_image shape {weight_image.shape} does not match the cost image {cost_image.shape}")
+            point_weight = np.clip(np.nan_to_num(_point_costs(pts, weight_image, camera, T_cam_odom)[0], nan=0.0), 0.0, 1.0)
+            with_cost &= point_weight > 0.0
 
         n_spawned = n_updated = n_evicted = 0
         if with_cost.any():
-            n_spawned, n_updated, n_evicted = self._spawn(pts, point_cost, with_cost, int(stamp_ns), T_cam_odom, intr)
+            n_spawned, n_updated, n_evicted = self._spawn(pts, point_cost, with_cost, int(stamp_ns), T_cam_odom, intr, point_weight)
 
         keyframe_added = False
         cost_render = self._resampler(cost_image, camera)
@@ -247,31 +259,41 @@ class GaussianMapper:
         )
 
     @torch.no_grad()
-    def _spawn(self, pts, point_cost, with_cost, stamp_ns, T_cam_odom, intr) -> tuple[int, int, int]:
+    def _spawn(self, pts, point_cost, with_cost, stamp_ns, T_cam_odom, intr, point_weight=None) -> tuple[int, int, int]:
         cfg, dev, gmap = self.cfg, self.device, self.map
         p = torch.from_numpy(pts).to(dev)
         vs = voxel_stats(p, cfg.spawn_resolution)
         V = vs.keys.numel()
         wc = torch.from_numpy(with_cost).to(dev)
         inv_c = vs.inverse[wc]
+        cost_c = torch.from_numpy(point_cost[with_cost].astype(np.float64)).to(dev)
+        w_c = None if point_weight is None else torch.from_numpy(point_weight[with_cost].astype(np.float64)).to(dev)
         m = torch.bincount(inv_c, minlength=V)
-        c_sum = torch.zeros(V, dtype=torch.float64, device=dev).index_add_(
-            0, inv_c, torch.from_numpy(point_cost[with_cost].astype(np.float64)).to(dev)
-        )
+        w_sum = m.double() if w_c is None else torch.zeros(V, dtype=torch.float64, device=dev).index_add_(0, inv_c, w_c)
+        c_sum = torch.zeros(V, dtype=torch.float64, device=dev).index_add_(0, inv_c, cost_c if w_c is None else cost_c * w_c)
+        votes, vote_sums = view_votes(inv_c, cost_c, V, cfg.cost_bins, w_c)  # [V, B] this view's votes
         cand = torch.nonzero(m > 0).squeeze(1)
         keys_sorted, rows_sorted = gmap.sorted_keys()
         pos, found = lookup(keys_sorted, vs.keys[cand])
 
-        # Re-observed voxels: running mean of the cost (the past weighs at most cost_count_cap), of
-        # the optimised cost and of the measured one it stays near.
         old = cand[found]
         rows = rows_sorted[pos[found]]
         if rows.numel():
-            n_past = gmap.obs_count[rows].clamp_max(cfg.cost_count_cap).double()
-            n_all = n_past + m[old].double()
-            for name in ("costs", "cost_anchors"):
-                mean = (getattr(gmap, name)[rows].double() * n_past + c_sum[old]) / n_all
-                getattr(gmap, name)[rows] = mean.float().clamp(0.0, 1.0)
+            gmap.votes[rows], gmap.vote_sums[rows] = accumulate(gmap.votes[rows], gmap.vote_sums[rows], votes[old],
+                                                                vote_sums[old], float(cfg.cost_count_cap))
+            if cfg.cost_estimator == "votes":
+                # The measured cost is the votes' median; the optimised cost keeps its offset from it.
+                est, gmap.cost_lo[rows], gmap.cost_hi[rows] = estimate(gmap.votes[rows], gmap.vote_sums[rows])
+                gmap.costs[rows] = (gmap.costs[rows] + est - gmap.cost_anchors[rows]).clamp(0.0, 1.0)
+                gmap.cost_anchors[rows] = est
+            else:
+                # Running (weighted) mean of the optimised cost and of the measured one it stays near;
+                # the past weighs at most cost_count_cap points.
+                n_past = gmap.obs_count[rows].clamp_max(cfg.cost_count_cap).double()
+                n_all = n_past + w_sum[old]
+                for name in ("costs", "cost_anchors"):
+                    mean = (getattr(gmap, name)[rows].double() * n_past + c_sum[old]) / n_all
+                    getattr(gmap, name)[rows] = mean.float().clamp(0.0, 1.0)
             self._clamp_costs(rows)
             gmap.obs_count[rows] += m[old]
             gmap.last_seen_ns[rows] = stamp_ns
@@ -287,7 +309,11 @@ class GaussianMapper:
         if n_new:
             nb_count, nb_cov = vs.neighbourhood(new)
             scales, quats = pca_gaussians(nb_cov, nb_count, cfg.min_scale, cfg.max_scale, cfg.pca_min_points, cfg.isotropic_scale)
-            cost = (c_sum[new] / m[new].double()).clamp(0.0, 1.0).float()
+            if cfg.cost_estimator == "votes":
+                cost, lo, hi = estimate(votes[new], vote_sums[new])
+            else:
+                cost = (c_sum[new] / w_sum[new]).clamp(0.0, 1.0).float()
+                lo, hi = torch.zeros_like(cost), torch.ones_like(cost)
             w = cfg.opacity_cost_weight
             opacity = cfg.initial_opacity * ((1.0 - w) + w * cost)
             means = vs.centroid[new].float()
@@ -304,6 +330,10 @@ class GaussianMapper:
                 created_ns=stamp,
                 last_seen_ns=stamp.clone(),
                 obs_count=m[new],
+                votes=votes[new].float(),
+                vote_sums=vote_sums[new].float(),
+                cost_lo=lo,
+                cost_hi=hi,
             )
             k = 0 if slots is None else int(slots.numel())
             if k:  # the evicted rows take the first new Gaussians in place (no compaction of 100k rows)
@@ -628,10 +658,13 @@ class GaussianMapper:
 
     @torch.no_grad()
     def _clamp_costs(self, rows: Tensor) -> None:
-        """Costs within ``max_cost_shift`` of the measured cost, and in [0, 1]."""
+        """Costs within ``max_cost_shift`` of the measured cost, in [0, 1], and (estimator "votes")
+        within the band of the Gaussian's votes (``evidence.estimate``)."""
         g, d = self.map, self.cfg.max_cost_shift
         a = g.cost_anchors[rows]
-        g.costs[rows] = torch.maximum(torch.minimum(g.costs[rows], (a + d).clamp_max(1.0)), (a - d).clamp_min(0.0))
+        lo = torch.maximum((a - d).clamp_min(0.0), g.cost_lo[rows].clamp_max(a))
+        hi = torch.minimum((a + d).clamp_max(1.0), g.cost_hi[rows].clamp_min(a))
+        g.costs[rows] = torch.maximum(torch.minimum(g.costs[rows], hi), lo)
 
     # ================================================================== Gaussians to points
     @torch.no_grad()

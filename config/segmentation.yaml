@@ -48,3 +48,12 @@ segmentation:
       texture_max:  [1.0, 1.0, 1.0, 1.0, 0.032, 1.0, 1.0, 1.0, 1.0]               # [-] upper local std-dev of brightness, in [0, 1]
       texture_window: 7              # [px] odd box size of the texture measure
       default_class: unknown         # class of pixels no rule takes (a class name or unknown)
+      # Confidence (docs/segmentation.md): distance to the nearest class change, in these margins, capped at 1,
+      # times rule_confidence; below min_confidence a pixel is unknown (NaN cost) and the fusion uses the LiDAR there
+      rule_confidence: [1.0, 1.0, 0.4, 0.4, 1.0, 1.0, 1.0, 1.0, 1.0]                # [0, 1] per rule: most confidence its pixels get (shade, grey_wall: darkness alone, never sure)
+      margin_hue: 5.0                # [deg] (0, 180] hue distance inside a rule's range for full confidence
+      margin_sat: 0.03               # [-] (0, 1] same for saturation
+      margin_val: 0.05               # [-] (0, 1] same for value (brightness)
+      margin_exg: 0.02               # [-] (0, 3] same for excess green
+      margin_texture: 0.005          # [-] (0, 1] same for texture
+      min_confidence: 0.5            # [0, 1] pixels less confident than this are unknown (0: never)

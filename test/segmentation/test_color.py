@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -17,7 +19,8 @@ from splatblox_ros.core.segmentation.color import LUT_BITS, ColorSegmenter, colo
 
 def _rules(*rules, default="unknown"):
     """ColorConfig from (name, class, hue, sat, val, exg, texture) tuples of (lo, hi) ranges."""
-    kw = {"rule_names": tuple(r[0] for r in rules), "rule_classes": tuple(r[1] for r in rules)}
+    kw = {"rule_names": tuple(r[0] for r in rules), "rule_classes": tuple(r[1] for r in rules),
+          "rule_confidence": (1.0,) * len(rules)}
     for i, k in enumerate(("hue", "sat", "val", "exg", "texture")):
         kw[f"{k}_min"] = tuple(float(r[2 + i][0]) for r in rules)
         kw[f"{k}_max"] = tuple(float(r[2 + i][1]) for r in rules)
@@ -115,3 +118,55 @@ def test_overlay_tints_known_pixels_only():
     np.testing.assert_array_equal(out[:2].reshape(-1, 3), np.tile([220, 30, 30], (8, 1)))
     half = overlay(rgb, cls, 5, alpha=0.5)
     np.testing.assert_array_equal(half[0, 0], [160, 65, 65])
+
+
+def _grey(v: int) -> np.ndarray:
+    return np.full((8, 8, 3), v, np.uint8)
+
+
+def test_confidence_grows_with_the_distance_to_the_nearest_class_change():
+    # one rule, "bright", on value [0.5, 1]: its only face is at 0.5 (1 is the domain's edge).
+    cfg = _rules(("bright", "stable", ANY_H, ANY, (0.5, 1.0), ANY_E, ANY))
+    seg = ColorSegmenter(cfg)
+    m = cfg.color.margin_val
+    for v in (130, 134, 138, 142):  # LUT cell centres (4k + 2), where the table is exact
+        expect = min(1.0, (v / 255.0 - 0.5) / m)
+        assert float(seg.confidence(_grey(v))[4, 4]) == pytest.approx(expect, abs=0.02), v
+    assert seg.confidence(_grey(200))[4, 4] == pytest.approx(1.0)  # deep inside: fully sure
+    assert seg.confidence(_grey(255))[4, 4] == pytest.approx(1.0)  # the domain's edge is no face
+    # monotonic in the depth
+    conf = [float(seg.confidence(_grey(v))[4, 4]) for v in range(128, 160, 4)]
+    assert conf == sorted(conf) and conf[0] < 0.3 and conf[-1] == pytest.approx(1.0)
+
+
+def test_an_earlier_rule_of_another_class_nearby_lowers_confidence_one_of_the_same_class_does_not():
+    rival = ColorSegmenter(_rules(("dark", "obstacle", ANY_H, ANY, (0.0, 0.4), ANY_E, ANY),
+                                  ("grey", "stable", ANY_H, ANY, ANY, ANY_E, ANY)))
+    friend = ColorSegmenter(_rules(("dark", "stable", ANY_H, ANY, (0.0, 0.4), ANY_E, ANY),
+                                   ("grey", "stable", ANY_H, ANY, ANY, ANY_E, ANY)))
+    just_above = _grey(int(255 * 0.41) + 1)  # "grey", just past the "dark" box
+    assert rival.confidence(just_above)[4, 4] < 0.5
+    assert friend.confidence(just_above)[4, 4] == pytest.approx(1.0)
+    assert rival.confidence(_grey(220))[4, 4] == pytest.approx(1.0)  # far from the rival
+
+
+def test_unsure_pixels_are_unknown_with_nan_cost_and_rule_confidence_caps():
+    cfg = _rules(("dark", "obstacle", ANY_H, ANY, (0.0, 0.4), ANY_E, ANY),
+                 ("grey", "stable", ANY_H, ANY, ANY, ANY_E, ANY))
+    seg = ColorSegmenter(cfg)
+    out = seg.segment(np.concatenate([_grey(int(255 * 0.41) + 1), _grey(220), _grey(20)], axis=1))
+    assert out.class_image[4, 4] == UNKNOWN_CLASS and np.isnan(out.cost_image[4, 4]) and out.score[4, 4] == 0
+    names = seg.table.names
+    assert names[out.class_image[4, 12]] == "stable" and out.score[4, 12] == pytest.approx(1.0)
+    assert names[out.class_image[4, 20]] == "obstacle"
+    capped = ColorSegmenter(SegmentationConfig(backend="color", color=replace(cfg.color, rule_confidence=(0.4, 1.0))))
+    out = capped.segment(np.concatenate([_grey(220), _grey(20)], axis=1))
+    assert names[out.class_image[4, 4]] == "stable"
+    assert out.class_image[4, 12] == UNKNOWN_CLASS  # "dark" never reaches min_confidence 0.5
+    assert capped.confidence(_grey(20))[4, 4] == pytest.approx(0.4)
+    with pytest.raises(ValueError, match="rule_confidence"):
+        replace(cfg.color, rule_confidence=(1.0,))
+    with pytest.raises(ValueError, match="margin_val"):
+        replace(cfg.color, margin_val=0.0)
+    with pytest.raises(ValueError, match="min_confidence"):
+        replace(cfg.color, min_confidence=1.5)

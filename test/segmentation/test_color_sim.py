@@ -2,8 +2,8 @@
 
 The rules in ColorConfig's defaults were tuned on other seeds; these frames come from seeds and
 poses not used for tuning. "Rigid" is the simulator's kind (trunks, dense bushes, canopies, rocks,
-fences, walls); traversable is pliable vegetation plus ground. Sky is left out; a non-sky pixel the
-backend leaves unknown counts as wrong.
+fences, walls); traversable is pliable vegetation plus ground. Sky is left out. Pixels the backend
+leaves unknown (its unsure ones, issue #19) are scored apart: the share it classifies must stay high.
 """
 
 from __future__ import annotations
@@ -45,12 +45,17 @@ def test_rigid_vs_traversable_accuracy_on_sim_frames(segmenter, name, seed, frac
     assert gt_rigid[seen].mean() > 0.03 and (~gt_rigid[seen]).mean() > 0.2, (name, gt_rigid[seen].mean())
     obstacle = segmenter.table.names.index("obstacle")
     pred_rigid = out.class_image == obstacle
-    known = out.class_image != UNKNOWN_CLASS
-    correct = (pred_rigid == gt_rigid) & known & seen
-    accuracy = correct.sum() / seen.sum()
-    rigid_recall = (pred_rigid & gt_rigid).sum() / gt_rigid.sum()
-    assert accuracy >= 0.85, f"{name} seed {seed}: rigid-vs-traversable accuracy {accuracy:.3f}"
-    assert rigid_recall >= 0.7, f"{name} seed {seed}: rigid recall {rigid_recall:.3f}"
+    known = (out.class_image != UNKNOWN_CLASS) & seen
+    # Unknown is an answer (the fusion falls back to the LiDAR there), so: what it classifies is right,
+    # it classifies most of the frame, and it rarely calls a rigid pixel traversable (the costly error).
+    coverage = known.sum() / seen.sum()
+    accuracy = ((pred_rigid == gt_rigid) & known).sum() / known.sum()
+    rigid_freed = (gt_rigid & known & ~pred_rigid).sum() / (gt_rigid & known).sum()
+    assert coverage >= 0.75, f"{name} seed {seed}: classified share {coverage:.3f}"
+    assert accuracy >= 0.95, f"{name} seed {seed}: rigid-vs-traversable accuracy on classified pixels {accuracy:.3f}"
+    assert rigid_freed <= 0.2, f"{name} seed {seed}: classified rigid pixels called traversable {rigid_freed:.3f}"
+    min_conf = SegmentationConfig().color.min_confidence
+    assert out.score[known].min() >= min_conf and (out.score[~known & seen] == 0).all()
     # sky reads as unknown (NaN cost), not as ground
     sky = ~seen
     if sky.any():

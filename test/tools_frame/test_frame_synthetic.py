@@ -161,13 +161,15 @@ def test_default_gsplat_volume_on_the_synthetic_frame(tmp_path):
     assert summary["cost_volume"] == "gsplat" and summary["cost_volume_size"] > 1000
     assert summary["optimise_iterations"] == 10
     gs = _grid(out / "gsplat_esdf.npz")
-    front_face = np.column_stack([np.full(13, BOX_LO[0]), np.linspace(BOX_LO[1] + 0.05, BOX_HI[1] - 0.05, 13)])
+    # the face's own cells (x = BOX_LO[0] is a cell boundary; the LiDAR returns of the face fall in the
+    # cells behind it, and a lethal cell needs a standing return in it, issue #19)
+    front_face = np.column_stack([np.full(13, BOX_LO[0] + 0.01), np.linspace(BOX_LO[1] + 0.05, BOX_HI[1] - 0.05, 13)])
     assert (gs.sample(front_face) <= 0).all(), gs.sample(front_face)
     assert (gs.sample(np.array([[3.0, 0.0], [3.0, 0.8], [2.5, -0.6]])) > 0.5).all()
     # In front of the face the ground is free but never claims more clearance than the face leaves
     # (less is fine: samples of the face's Gaussians and the label box's edge spread it by up to ~0.15 m).
     ahead = gs.sample(np.array([[BOX_LO[0] - 0.5, 0.0], [BOX_LO[0] - 1.0, 0.3]]))
-    assert (ahead > 0).all() and (ahead <= np.array([0.5, 1.0]) + 0.05).all(), ahead
+    assert (ahead > 0).all() and (ahead <= np.array([0.5, 1.0]) + 0.05 + 1e-4).all(), ahead  # one cell: centre to centre
 
 
 def test_config_from_the_nodes_params_files(tmp_path):

@@ -1,7 +1,8 @@
 """A small self-consistent LiDAR + cost-image scene for the mapper tests (besides the simulator).
 
 Dense surface points of flat ground (cost 0.1), a rigid pillar (cost 1) and a patch of tall grass
-(cost 0.5, volumetric). The "scan" is those points in the LiDAR frame; the cost image is their
+(cost 0.75, the segmentation's high-resistance class, volumetric). The "scan" is those points in
+the LiDAR frame; the cost image is their
 z-buffered projection into the camera, so every scan point that the camera sees gets exactly the
 cost of its own surface.
 """
@@ -39,7 +40,7 @@ def scene_points(seed: int = 0) -> Frame:
     ang, rad = rng.uniform(0, 2 * np.pi, n), qr * np.sqrt(rng.uniform(0, 1, n))
     grass = np.stack([qx + rad * np.cos(ang), qy + rad * np.sin(ang), rng.uniform(0.0, 0.7, n)], 1)
     pts = np.concatenate([ground, pillar, grass]).astype(np.float32)
-    cost = np.concatenate([np.full(len(ground), 0.1), np.ones(len(pillar)), np.full(n, 0.5)]).astype(np.float32)
+    cost = np.concatenate([np.full(len(ground), 0.1), np.ones(len(pillar)), np.full(n, 0.75)]).astype(np.float32)
     return Frame(pts, cost)
 
 

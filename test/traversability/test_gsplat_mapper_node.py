@@ -101,7 +101,7 @@ def test_esdf_out_with_the_scan_stamp_and_the_scene_geometry(ros):
         np.testing.assert_allclose(d, r_out - pr, atol=0.1)
     qx, qy, _ = GRASS
     d_grass = g.sample(np.array([[qx, qy]]))[0]
-    assert 0.0 < d_grass <= 0.5 * TraversabilityConfig().d_max + 1e-6  # tall grass: not lethal, capped at (1 - 0.5) * d_max
+    assert 0.0 < d_grass <= 0.25 * TraversabilityConfig().d_max + 1e-6  # tall grass: not lethal, capped at (1 - 0.75) * d_max
     assert np.isnan(g.sample(np.array([[-0.5, 0.0]]))[0])  # behind the robot: outside F
     # Optional outputs, since they were subscribed to.
     assert ros.wait_for(lambda: cloud and rendered, timeout=5.0)

@@ -34,7 +34,7 @@ def test_update_produces_the_scene_esdf_and_stage_timings(setup):
     px, py, pr = PILLAR
     assert g.sample(np.array([[px - pr + 0.02, py]]))[0] <= 0
     assert g.sample(np.array([[px - 0.8, py]]))[0] == pytest.approx(0.6, abs=0.1)
-    assert 0 < g.sample(np.array([GRASS[:2]]))[0] <= 0.5 * m.trav.d_max + 1e-6  # grass cost 0.5: (1 - c) d_max
+    assert 0 < g.sample(np.array([GRASS[:2]]))[0] <= 0.25 * m.trav.d_max + 1e-6  # grass cost 0.75: (1 - c) d_max
     assert g.z == pytest.approx(0.0, abs=0.05)  # slice at the ground under the robot
 
 

@@ -12,10 +12,11 @@ import pytest
 from scipy import ndimage
 
 from splatblox_ros.core.esdf import LidarEsdfConfig, LidarEsdfMapper
+from splatblox_ros.core.fusion import FusionConfig, fuse, resample
 from splatblox_ros.core.gsplat import GSplatConfig
 from splatblox_ros.core.robot import load_robot
 from splatblox_ros.core.transforms import apply
-from splatblox_ros.core.traversability import cost_volume_esdf
+from splatblox_ros.core.traversability import TraversabilityConfig, cost_volume_esdf
 from splatblox_ros.core.traversability.pipeline import MapperConfig, TraversabilityMapper
 from splatblox_ros.core.traversability.volume import make_cost_volume
 from splatblox_ros.sim import CLASS_TABLE, PLIABLE, RIGID, SKY_ID
@@ -38,7 +39,10 @@ def drive():
     w, cam = sc.world, robot.camera_model()
     # A fixed iteration count (not a wall-time budget) keeps the result independent of the machine's load.
     gs_cfg = GSplatConfig(update_budget_s=30.0, max_iterations=1, seed=0)
-    mapper = TraversabilityMapper(make_cost_volume("gsplat", gs_cfg), MapperConfig(backend="gsplat"))
+    # The ground-truth class costs put pliable vegetation at 0.35-0.5 (the segmentation's classes: 0.75),
+    # so pliable evidence starts lower than the shipped pliable_min_cost here.
+    trav = TraversabilityConfig(pliable_min_cost=0.3)
+    mapper = TraversabilityMapper(make_cost_volume("gsplat", gs_cfg), MapperConfig(backend="gsplat"), trav)
     lidar = LidarEsdfMapper(LidarEsdfConfig(size_x=20.0, size_y=20.0), robot_height=robot.height)
     x0, y0, _ = sc.start
     for k in range(STEPS):
@@ -75,8 +79,12 @@ def test_grass_is_passable_and_rigid_objects_are_obstacles(drive):
     assert lethal.sum() > 50
     assert np.mean(dist_to_rigid[lethal] <= 0.15) > 0.97
     # Observed cells on the boundary ring of the rigid objects (within 0.15 m inside the true
-    # boundary): the ESDF puts an obstacle within 0.15 m of them. (Grass grows under a bush's
-    # overhang, so a few ring cells only hold grass points.)
+    # boundary): the fused ESDF puts an obstacle within 0.15 m of them. The fused one: a GSplat
+    # lethal cell without a LiDAR return standing in it is unknown (the semantics block only what the
+    # LiDAR sees standing, issue #19), and the fusion takes the LiDAR ESDF's obstacle there. (Grass
+    # grows under a bush's overhang, so a few ring cells only hold grass points.)
+    fused = fuse(drive["lidar"].esdf(), 0, up.grids.esdf, 0, drive["T_odom_base"], FusionConfig())
+    d = resample(fused.esdf, up.grids.esdf)
     ring = observed & (truth == RIGID) & (depth_in_rigid <= 0.15)
     assert ring.sum() > 50
     assert np.mean(d[ring] <= 0.15) > 0.9

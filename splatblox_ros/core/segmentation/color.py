@@ -11,6 +11,16 @@ not objects. Per pixel it computes
 
 Each rule is a box in that feature space (see :class:`ColorConfig`); rules are tested in order
 and the first one that holds gives the pixel its class.
+
+Confidence, per pixel, in [0, 1]: the L-infinity distance, in units of the per-feature margins
+(``margin_hue``, ``margin_sat``, ...), from the pixel's features to the nearest point where its class
+would change: the faces of the winning rule's box (hue circular; faces at the edge of a feature's
+domain are no faces), and the boxes of earlier rules of another class, capped at 1. A pixel deep
+inside its rule and far from every rival scores 1; a pixel on a boundary scores 0. Pixels below
+``min_confidence`` are unknown (class 255, cost NaN): where the rules do not clearly fire, the
+backend says so, and the fusion falls back to the LiDAR there. Each rule's ``rule_confidence`` caps
+(multiplies) its pixels' confidence: a rule whose evidence is weak everywhere (darkness alone) can
+be kept for its class image and still never decide a cost.
 """
 
 from __future__ import annotations
@@ -19,7 +29,7 @@ import cv2
 import numpy as np
 
 from splatblox_ros.core.segmentation.base import CostTable, Segmentation, check_rgb
-from splatblox_ros.core.segmentation.config import SegmentationConfig
+from splatblox_ros.core.segmentation.config import UNKNOWN_CLASS, SegmentationConfig
 
 #: Bits per channel of the colour look-up table (64^3 cells; colours are judged at cell centres).
 LUT_BITS = 6
@@ -72,9 +82,28 @@ class ColorSegmenter:
         self._first_rule = np.where(codes > 0, first, -1).astype(np.int16)  # [2^R]
         self._code_class = np.where(codes > 0, rule_class[first], cfg.classes.index(c.default_class)).astype(np.uint8)
 
+        # Confidence: margins per feature, which faces bound a rule, and the rivals of each winner.
+        self._margin = np.array([c.margin_hue, c.margin_sat, c.margin_val, c.margin_exg], dtype=np.float32)
+        self._hue_bounded = ~((self._lo[:, 0] <= 0.0) & (self._hi[:, 0] >= 360.0))  # [R]
+        domain_lo = np.array([0.0, 0.0, -1.0], dtype=np.float32)  # sat, val, exg
+        domain_hi = np.array([1.0, 1.0, 2.0], dtype=np.float32)
+        self._lo_face = self._lo[:, 1:] > domain_lo  # [R, 3]
+        self._hi_face = self._hi[:, 1:] < domain_hi
+        self._tex_margin = float(c.margin_texture)
+        self._rule_confidence = np.asarray(c.rule_confidence, dtype=np.float32)  # [R]
+        self._min_confidence = float(c.min_confidence)
+        cls_of = np.array([cfg.classes.index(name) for name in c.rule_classes], dtype=np.int64)
+        default_cls = cfg.classes.index(c.default_class)
+        # rivals[r, q]: rule q is earlier than r and gives another class (row n: no rule held).
+        earlier = np.tri(n, n, -1, dtype=bool)  # [r, q] q < r
+        rivals = earlier & (cls_of[None, :] != cls_of[:, None])
+        self._rivals = np.concatenate([rivals, (cls_of != default_cls)[None, :]], axis=0)  # [R + 1, R]
+
         levels = (np.arange(1 << LUT_BITS, dtype=np.int64) << _SHIFT) + (1 << _SHIFT) // 2  # cell centres
         cube = np.stack(np.meshgrid(levels, levels, levels, indexing="ij"), axis=-1).reshape(-1, 3).astype(np.uint8)
-        self._code_lut = self._colour_bits(colour_features(cube))  # [64^3] uint16
+        cube_features = colour_features(cube)
+        self._code_lut = self._colour_bits(cube_features)  # [64^3] uint16
+        self._depth_lut = self._colour_depth(cube_features)  # [64^3, R] float32
 
     def _colour_bits(self, feats: np.ndarray) -> np.ndarray:
         """[...] uint16 bit code of the rules whose colour tests hold for features [..., 4]."""
@@ -85,6 +114,30 @@ class ColorSegmenter:
         ok = hue_ok & inside[..., 1:].all(axis=-1)  # [..., R]
         weights = (1 << np.arange(ok.shape[-1], dtype=np.int64)).astype(np.uint16)
         return (ok.astype(np.uint16) * weights).sum(axis=-1, dtype=np.uint16)
+
+    def _colour_depth(self, feats: np.ndarray) -> np.ndarray:
+        """[..., R] float32 signed depth of features [..., 4] in each rule's colour box, in margins:
+        >= 0 inside (the distance to the nearest face), < 0 outside (minus the L-inf distance to the box)."""
+        x = feats[..., None, :].astype(np.float32)  # [..., 1, 4]
+        big = np.float32(np.inf)
+        # hue: circular distance to the nearer end of the range; inside or outside from the rule test
+        h = x[..., 0]
+        def circ(a, b):
+            d = np.abs(a - b) % np.float32(360.0)
+            return np.minimum(d, np.float32(360.0) - d)
+        d_end = np.minimum(circ(h, self._lo[:, 0]), circ(h, self._hi[:, 0])) / self._margin[0]  # [..., R]
+        wraps = self._lo[:, 0] > self._hi[:, 0]
+        h_in = np.where(wraps, (h >= self._lo[:, 0]) | (h <= self._hi[:, 0]), (h >= self._lo[:, 0]) & (h <= self._hi[:, 0]))
+        hue_depth = np.where(self._hue_bounded, np.where(h_in, d_end, -d_end), big)
+        # sat, val, exg: distance to each face (a face at the domain's edge does not count when inside)
+        y = x[..., 1:]  # [..., 1, 3]
+        m = self._margin[1:]
+        below = (self._lo[:, 1:] - y) / m  # > 0: below the range
+        above = (y - self._hi[:, 1:]) / m  # > 0: above it
+        excess = np.maximum(np.maximum(below, above), 0.0).max(axis=-1)  # [..., R]
+        inner = np.minimum(np.where(self._lo_face, -below, big), np.where(self._hi_face, -above, big)).min(axis=-1)
+        box_depth = np.where(excess > 0, -excess, inner)
+        return np.minimum(hue_depth, box_depth).astype(np.float32)
 
     def texture(self, rgb: np.ndarray) -> np.ndarray:
         """[H, W] float32 standard deviation of the value channel (max of R, G, B, in [0, 1]) over the window."""
@@ -106,9 +159,7 @@ class ColorSegmenter:
     def rule_masks(self, rgb: np.ndarray) -> np.ndarray:
         """[H, W] uint16 bit code per pixel (bit r: rule r holds), colours judged at their LUT cell centre."""
         rgb = check_rgb(rgb)
-        q = rgb >> np.uint8(_SHIFT)
-        idx = (q[..., 0].astype(np.int32) << (2 * LUT_BITS)) | (q[..., 1].astype(np.int32) << LUT_BITS) | q[..., 2]
-        return self._apply_texture(self._code_lut[idx], rgb)
+        return self._apply_texture(self._code_lut[self._lut_index(rgb)], rgb)
 
     def rule_masks_exact(self, rgb: np.ndarray) -> np.ndarray:
         """:meth:`rule_masks` on the exact pixel colours (slower; the reference in tests)."""
@@ -119,9 +170,39 @@ class ColorSegmenter:
         """[H, W] int16 index of the first rule that holds per pixel, -1 where none does."""
         return self._first_rule[self.rule_masks(rgb)]
 
+    def _lut_index(self, rgb: np.ndarray) -> np.ndarray:
+        q = rgb >> np.uint8(_SHIFT)
+        return (q[..., 0].astype(np.int32) << (2 * LUT_BITS)) | (q[..., 1].astype(np.int32) << LUT_BITS) | q[..., 2]
+
+    def confidence(self, rgb: np.ndarray, code: np.ndarray | None = None) -> np.ndarray:
+        """[H, W] float32 confidence in [0, 1] of each pixel's class (module docstring), before ``min_confidence``."""
+        rgb = check_rgb(rgb)
+        if code is None:
+            code = self.rule_masks(rgb)
+        depth = self._depth_lut[self._lut_index(rgb)]  # [H, W, R]
+        if self._texture_rules:
+            tex = self.texture(rgb)
+            for bit, lo, hi in self._texture_rules:
+                r = bit.bit_length() - 1
+                t_excess = np.maximum(np.maximum(lo - tex, tex - hi), 0.0) / self._tex_margin
+                t_inner = np.minimum(tex - lo if lo > 0 else np.inf, hi - tex if hi < 1 else np.inf) / self._tex_margin
+                depth[..., r] = np.minimum(depth[..., r], np.where(t_excess > 0, -t_excess, t_inner))
+        first = self._first_rule[code].astype(np.int64)  # [H, W], -1: no rule
+        n = depth.shape[-1]
+        inside = np.where(first >= 0, np.take_along_axis(depth, np.maximum(first, 0)[..., None], axis=-1)[..., 0], np.inf)
+        rivals = self._rivals[np.where(first >= 0, first, n)]  # [H, W, R]
+        rival = np.where(rivals, -depth, np.inf).min(axis=-1)
+        prior = np.where(first >= 0, self._rule_confidence[np.maximum(first, 0)], np.float32(1.0))
+        return (np.clip(np.minimum(inside, rival), 0.0, 1.0) * prior).astype(np.float32)
+
     def segment(self, rgb: np.ndarray) -> Segmentation:
-        """Classes and costs ([H, W]) of an RGB frame ([H, W, 3] uint8)."""
+        """Classes, costs and confidence ([H, W]) of an RGB frame ([H, W, 3] uint8); unknown where the
+        confidence is below ``min_confidence`` (score 0 there)."""
+        rgb = check_rgb(rgb)
         code = self.rule_masks(rgb)
         class_image = self._code_class[code]
-        score = (code > 0).astype(np.float32)
+        score = self.confidence(rgb, code)
+        unsure = score < self._min_confidence
+        class_image = np.where(unsure, np.uint8(UNKNOWN_CLASS), class_image).astype(np.uint8)
+        score = np.where(class_image == UNKNOWN_CLASS, np.float32(0.0), score).astype(np.float32)
         return self.table.result(class_image, score)

@@ -174,6 +174,11 @@ class ColorConfig:
     [0, 1]) in the given range. ``rule_classes[i]`` names a cost class or ``unknown``.
     A pixel no rule takes gets ``default_class``.
 
+    Confidence (see ``color.py``): how far, in units of the ``margin_*`` of each feature, a pixel's
+    features would have to move for its class to change (leave its rule's box, or enter an earlier
+    rule of another class), capped at 1. A pixel below ``min_confidence`` is unknown (NaN cost): the
+    rules do not clearly fire there, and the fusion falls back to the LiDAR.
+
     Attributes:
         rule_names: a label per rule (for logs and docs).
         rule_classes: the cost class each rule assigns.
@@ -183,6 +188,12 @@ class ColorConfig:
         texture_min, texture_max: [-] in [0, 1].
         texture_window: [px] odd box size for the texture measure.
         default_class: class of pixels no rule takes (a class name or ``unknown``).
+        margin_hue: [deg] (0, 180]; margin_sat, margin_val: [-] (0, 1]; margin_exg: [-] (0, 3];
+            margin_texture: [-] (0, 1]: the distance inside a rule's range at which the rule fires
+            with full confidence, per feature.
+        rule_confidence: [-] per rule, in [0, 1]: the most confidence a pixel of that rule gets (how far
+            the rule's evidence can be trusted at all); below ``min_confidence`` the rule only ever says unknown.
+        min_confidence: [-] in [0, 1]; pixels with a lower confidence are unknown (0: never).
     """
 
     # Tuned on the simulator's palette (splatblox_ros.sim.classes); re-tune for a real camera.
@@ -212,6 +223,16 @@ class ColorConfig:
     texture_max: tuple[float, ...] = (1.0, 1.0, 1.0, 1.0, 0.032, 1.0, 1.0, 1.0, 1.0)
     texture_window: int = 7
     default_class: str = "unknown"
+    # Darkness alone (shade) and dark grey (grey_wall) are also asphalt, kerbs, tyre marks and shadows
+    # on a real camera: their obstacle calls are never sure enough (< min_confidence), so those pixels
+    # are unknown and the LiDAR decides there.
+    rule_confidence: tuple[float, ...] = (1.0, 1.0, 0.4, 0.4, 1.0, 1.0, 1.0, 1.0, 1.0)
+    margin_hue: float = 5.0
+    margin_sat: float = 0.03
+    margin_val: float = 0.05
+    margin_exg: float = 0.02
+    margin_texture: float = 0.005
+    min_confidence: float = 0.5
 
     def __post_init__(self) -> None:
         _strings("rule_names", self.rule_names)
@@ -225,6 +246,7 @@ class ColorConfig:
             "val_min": (0.0, 1.0), "val_max": (0.0, 1.0),
             "exg_min": (-1.0, 2.0), "exg_max": (-1.0, 2.0),
             "texture_min": (0.0, 1.0), "texture_max": (0.0, 1.0),
+            "rule_confidence": (0.0, 1.0),
         }  # fmt: skip
         for name, (lo, hi) in ranges.items():
             values = tuple(float(v) for v in getattr(self, name))
@@ -242,6 +264,10 @@ class ColorConfig:
             raise ValueError(f"texture_window must be an odd integer in [1, 63] px, got {self.texture_window!r}")
         if not isinstance(self.default_class, str) or not self.default_class:
             raise ValueError(f"default_class must be a class name or '{UNKNOWN_NAME}', got {self.default_class!r}")
+        for name, hi in (("margin_hue", 180.0), ("margin_sat", 1.0), ("margin_val", 1.0), ("margin_exg", 3.0),
+                         ("margin_texture", 1.0)):
+            check_range(name, getattr(self, name), 0.0, hi, lo_open=True)
+        check_range("min_confidence", self.min_confidence, 0.0, 1.0)
 
 
 @dataclass(frozen=True)

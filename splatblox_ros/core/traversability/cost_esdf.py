@@ -107,6 +107,21 @@ class TraversabilityConfig:
             segmenter is trusted to flag those.
         lethal_support_radius: how far from a raised lethal point a low lethal point still counts [m],
             [0, 2]; about the widest part of an obstacle below ``lethal_min_height``.
+        raised_height: a scan return higher than this above the local ground stands up [m], [0, 2]
+            (0: off); the LiDAR ESDF's obstacle band starts at 0.2 m. With the scan given
+            (``scan_xyz``), a cell holding such a return is freed by the semantics only if the volume
+            has pliable evidence at that height there (a point above ``raised_height`` whose cost
+            reaches ``pliable_min_cost``); a non-lethal cell without it is unknown (NaN), so the fusion
+            keeps the LiDAR's view: what the camera calls ground (a pedestrian in grey read as
+            pavement, a guard rail read as gravel), could not classify (unknown pixels, the colour
+            backend's unsure ones) or did not see is never freed by the ground under it. And
+            a lethal cell needs a scan return higher than ``lethal_min_height`` in it, else it is
+            unknown too: semantics block only what the LiDAR sees standing (the spread of a Gaussian
+            past an obstacle's returns is not an obstacle; the LiDAR ESDF decides there).
+        pliable_min_cost: the lowest cost of pliable vegetation [1], [0, 1]: with the segmentation's
+            classes (ground at most 0.5, high resistance 0.75, obstacle 1) 0.6 lets only vegetation
+            free a standing return, as the paper intends; a label-cost table whose pliable classes
+            cost less (the simulator's ground-truth 0.35-0.5) needs its own value (0: any class).
         edt_backend: "edt" (the `edt` package) or "scipy".
     """
 
@@ -125,6 +140,8 @@ class TraversabilityConfig:
     lethal_min_size: float = 0.0
     lethal_min_height: float = 0.1
     lethal_support_radius: float = 0.3
+    raised_height: float = 0.2
+    pliable_min_cost: float = 0.6
     edt_backend: str = "edt"
 
     def __post_init__(self) -> None:
@@ -143,6 +160,8 @@ class TraversabilityConfig:
         check_range("lethal_min_size", self.lethal_min_size, 0.0, 1.0, unit="m")
         check_range("lethal_min_height", self.lethal_min_height, 0.0, 1.0, unit="m")
         check_range("lethal_support_radius", self.lethal_support_radius, 0.0, 2.0, unit="m")
+        check_range("raised_height", self.raised_height, 0.0, 2.0, unit="m")
+        check_range("pliable_min_cost", self.pliable_min_cost, 0.0, 1.0)
         if self.edt_backend not in ("edt", "scipy"):
             raise ValueError(f"edt_backend must be one of ['edt', 'scipy'], got {self.edt_backend!r}")
 
@@ -300,6 +319,33 @@ def drop_lethal_specks(cost: np.ndarray, threshold: float, size_cells: int) -> n
     return np.where(speck & np.isfinite(filled), filled, cost).astype(np.float32)
 
 
+def _unexplained_returns_unknown(c_cell: np.ndarray, scan: np.ndarray, grid: Grid2D, ground_cells: np.ndarray,
+                                 flat: np.ndarray, height: np.ndarray, point_cost: np.ndarray,
+                                 cfg: TraversabilityConfig) -> np.ndarray:
+    """``c_cell`` with the non-lethal cells that hold a raised scan return but no raised pliable
+    evidence set unknown (``TraversabilityConfig.raised_height``).
+
+    Args:
+        c_cell: [rows, cols] float32 cell costs (NaN unknown).
+        scan: [N, 3] float32 scan points, odom.
+        ground_cells: [rows * cols] float32 ground height per cell.
+        flat, height, point_cost: [M] the counted volume points' cells, heights above ground and costs.
+    """
+    idx, cells = _bin(scan, grid)
+    h = scan[idx, 2] - ground_cells[cells]
+    in_band = h <= cfg.height_max
+    standing = np.zeros(c_cell.size, bool)
+    standing[cells[(h > cfg.raised_height) & in_band]] = True
+    raised = np.zeros(c_cell.size, bool)
+    raised[cells[(h > cfg.lethal_min_height) & in_band]] = True
+    pliable = np.zeros(c_cell.size, bool)
+    pliable[flat[(height > cfg.raised_height) & (point_cost >= cfg.pliable_min_cost)]] = True
+    with np.errstate(invalid="ignore"):
+        lethal = c_cell >= cfg.lethal_threshold
+    veto = ((standing & ~pliable).reshape(c_cell.shape) & ~lethal) | (lethal & ~raised.reshape(c_cell.shape))
+    return np.where(veto, np.float32(np.nan), c_cell).astype(np.float32)
+
+
 def supported_lethal(flat: np.ndarray, height: np.ndarray, weighted_cost: np.ndarray, shape: tuple[int, int],
                      threshold: float, min_height: float, radius_cells: int) -> np.ndarray:
     """[M] bool: points to keep under the rule of ``TraversabilityConfig.lethal_min_height``.
@@ -329,8 +375,19 @@ def supported_lethal(flat: np.ndarray, height: np.ndarray, weighted_cost: np.nda
     return ~low | near.ravel()[flat]
 
 
+def _bin(xyz: np.ndarray, grid: Grid2D) -> tuple[np.ndarray, np.ndarray]:
+    """(indices into ``xyz`` [K] of the points inside the grid, their flat cell indices [K])."""
+    res = grid.resolution
+    x0, y0 = grid.origin[0] - 0.5 * res, grid.origin[1] - 0.5 * res
+    colf = (xyz[:, 0] - np.float32(x0)) * np.float32(1.0 / res)
+    rowf = (xyz[:, 1] - np.float32(y0)) * np.float32(1.0 / res)
+    idx = np.flatnonzero((colf >= 0) & (colf < grid.cols) & (rowf >= 0) & (rowf < grid.rows))  # NaN compares False
+    return idx, rowf[idx].astype(np.intp) * grid.cols + colf[idx].astype(np.intp)
+
+
 def cost_volume_esdf(xyz_odom: np.ndarray, cost: np.ndarray, opacity: np.ndarray, T_odom_base: np.ndarray,
-                     ground: GroundModel, cfg: TraversabilityConfig) -> TraversabilityGrids:
+                     ground: GroundModel, cfg: TraversabilityConfig,
+                     scan_xyz: np.ndarray | None = None) -> TraversabilityGrids:
     """The traversability ESDF of the front region from cost-volume points.
 
     Args:
@@ -340,6 +397,8 @@ def cost_volume_esdf(xyz_odom: np.ndarray, cost: np.ndarray, opacity: np.ndarray
         T_odom_base: 4x4 robot pose in odom (at the scan's stamp).
         ground: local ground height model (odom frame).
         cfg: settings.
+        scan_xyz: [N, 3] float, the LiDAR scan of this update, odom frame [m]; where it has a return
+            above ``cfg.raised_height``, only pliable evidence frees a cell (see the config). None: no check.
     Returns:
         :class:`TraversabilityGrids` on an axis-aligned odom grid covering F.
     """
@@ -370,16 +429,19 @@ def cost_volume_esdf(xyz_odom: np.ndarray, cost: np.ndarray, opacity: np.ndarray
     ground_cells = ground.height_at(np.stack([X.ravel(), Y.ravel()], axis=1)).astype(np.float32)
     h = xyz[idx, 2] - ground_cells[flat]
     band = (h >= cfg.height_min) & (h <= cfg.height_max)  # NaN ground or z drops the point
-    flat, idx = flat[band], idx[band]
+    flat, idx, h = flat[band], idx[band], h[band]
     w = opacity_weight(np.clip(opacity[idx], 0.0, 1.0), cfg.full_opacity)
     wc = np.clip(cost[idx], 0.0, 1.0) * w
     if cfg.lethal_min_height > 0:
-        ok = supported_lethal(flat, h[band], wc, grid.shape, cfg.lethal_threshold, cfg.lethal_min_height,
+        ok = supported_lethal(flat, h, wc, grid.shape, cfg.lethal_threshold, cfg.lethal_min_height,
                               int(round(cfg.lethal_support_radius / res)))
-        flat, idx, wc = flat[ok], idx[ok], wc[ok]
+        flat, idx, wc, h = flat[ok], idx[ok], wc[ok], h[ok]
     c_cell = _cell_costs_flat(flat, wc, grid.shape)
     n_used = len(idx)
     c_cell = fill_holes(c_cell, int(round(cfg.fill_holes / cfg.resolution)))
+    if scan_xyz is not None and cfg.raised_height > 0:  # before fill_unknown: a vetoed cell is one the camera did not explain
+        c_cell = _unexplained_returns_unknown(c_cell, np.asarray(scan_xyz, dtype=np.float32).reshape(-1, 3), grid,
+                                              ground_cells, flat, h, cost[idx], cfg)
     if cfg.fill_unknown > 0:  # into F only (the bounding grid's corners outside F keep their own evidence)
         c_cell = np.where(in_region, fill_nearest(c_cell, cfg.fill_unknown, cfg.resolution, cfg.lethal_threshold), c_cell)
     c_cell = drop_lethal_specks(c_cell, cfg.lethal_threshold, int(round(cfg.lethal_min_size / cfg.resolution)))

@@ -7,6 +7,7 @@ converts messages, looks up poses and publishes), and what bag replays and bench
 from __future__ import annotations
 
 import time
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -37,6 +38,9 @@ class MapperConfig:
             the image, see ``volume.occluded_in_view``) before they are painted with a cost.
         occlusion_cell_deg: coarse image cell of the occlusion test [deg], [0.05, 20].
         occlusion_margin: depth tolerance of the occlusion test [m], [0, 10]; at least 50 % of the depth.
+        scan_memory: how many recent scans the standing-return checks of the ESDF use [count], [1, 100]
+            (``TraversabilityConfig.raised_height``): the volume remembers obstacles the latest scan
+            misses between its beams, so one scan alone would mark them unknown.
         cost_opening_px: grey-scale opening of the cost image with a square of this many pixels before
             it is painted on the scan [px], [0, 15] (0 or 1: off): removes high-cost specks smaller
             than the square (a weight-free segmenter's isolated "obstacle" pixels on gravel, which the
@@ -51,6 +55,7 @@ class MapperConfig:
     occlusion_cell_deg: float = 1.5
     occlusion_margin: float = 0.5
     cost_opening_px: int = 3
+    scan_memory: int = 10
 
     def __post_init__(self) -> None:
         if self.backend not in BACKENDS:
@@ -65,6 +70,8 @@ class MapperConfig:
             raise ValueError(f"occlusion_margin must be in [0, 10] m, got {self.occlusion_margin}")
         if not (isinstance(self.cost_opening_px, (int, np.integer)) and 0 <= self.cost_opening_px <= 15):
             raise ValueError(f"cost_opening_px must be an integer in [0, 15] px, got {self.cost_opening_px!r}")
+        if not (isinstance(self.scan_memory, (int, np.integer)) and 1 <= self.scan_memory <= 100):
+            raise ValueError(f"scan_memory must be an integer in [1, 100], got {self.scan_memory!r}")
 
 
 @dataclass
@@ -122,6 +129,7 @@ class TraversabilityMapper:
         self.trav = trav or TraversabilityConfig()
         self.ground_cfg = ground or GroundConfig()
         self._ground_prior: Grid2D | None = None
+        self._recent: deque[np.ndarray] = deque(maxlen=self.cfg.scan_memory)  # recent scans near F, odom
         self.last_ground: GroundModel | None = None  # the ground model of the latest update
 
     def estimate_ground(self, points_odom: np.ndarray, T_odom_base: np.ndarray) -> GroundModel:
@@ -139,6 +147,16 @@ class TraversabilityMapper:
         heights = estimate_ground(pts, spec, self.ground_cfg, prior=prior)
         self._ground_prior = heights
         return GridGround(heights)
+
+    def _remember(self, points_odom: np.ndarray, T_odom_base: np.ndarray) -> np.ndarray:
+        """The scan's points over F's bounding box (+ 1 m) joined with those of the previous
+        ``scan_memory - 1`` scans: [K, 3] float32, odom."""
+        pts = np.asarray(points_odom, dtype=np.float32).reshape(-1, 3)
+        corners = self.trav.region.corners(T_odom_base)
+        lo, hi = corners.min(axis=0) - 1.0, corners.max(axis=0) + 1.0
+        near = (pts[:, 0] >= lo[0]) & (pts[:, 0] <= hi[0]) & (pts[:, 1] >= lo[1]) & (pts[:, 1] <= hi[1])
+        self._recent.append(pts[near])
+        return np.concatenate(list(self._recent)) if len(self._recent) > 1 else self._recent[0]
 
     def update(self, points_odom: np.ndarray, scan_stamp_ns: int, T_odom_base: np.ndarray, cost_image: np.ndarray,
                camera: CameraModel, T_odom_cam: np.ndarray, ground: GroundModel | None = None) -> MapperUpdate:
@@ -175,7 +193,8 @@ class TraversabilityMapper:
         self.last_ground = ground
         t4 = time.perf_counter()
         timings["ground"] = 1e3 * (t4 - t3)
-        grids = cost_volume_esdf(xyz, cost, opacity, T_odom_base, ground, self.trav)
+        grids = cost_volume_esdf(xyz, cost, opacity, T_odom_base, ground, self.trav,
+                                 scan_xyz=self._remember(points_odom, T_odom_base))
         t5 = time.perf_counter()
         timings["grid_esdf"] = 1e3 * (t5 - t4)
         timings["total"] = 1e3 * (t5 - t0)

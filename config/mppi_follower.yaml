@@ -85,6 +85,7 @@ mppi_follower:
     global_costmap.resolution: 0.1     # [m] its cells (local cells are max-pooled into them)
     global_costmap.coarse_resolution: 0.5  # [m] far-route search grid beyond the local window (a whole multiple of resolution)
     global_costmap.recentre_margin: 5.0    # [m] the local window (and the final goal, where both fit) stay this far inside the border
+    global_costmap.coarse_replan_distance: 1.0  # [m] the coarse search beyond the window is redone once the window moved this far (0 = every replan)
     global_costmap.publish_rate_hz: 1.0    # [Hz] mppi/global_costmap rate while subscribed
     freeze.freeze_time_s: 10.0         # [s] no progress this long = frozen (the paper's 10 s)
     freeze.min_progress: 0.5           # [m] the remaining distance must shrink this much per freeze_time_s

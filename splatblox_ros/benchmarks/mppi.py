@@ -133,6 +133,22 @@ def _global_update():
     repeats=10,
 )
 def _replan_global():
+    return _global_replan(cached=False)
+
+
+@benchmark(
+    "mppi.replan_global_100m_coarse_reused",
+    reference="today's replan on the 20 m, 5 cm local costmap alone (global_costmap.enabled: false)",
+    target_ms=100.0,
+    repeats=10,
+)
+def _replan_global_cached():
+    """The usual replan: the window moved less than global_costmap.coarse_replan_distance since
+    the coarse search, which is reused (only the fine search on the window runs)."""
+    return _global_replan(cached=True)
+
+
+def _global_replan(cached: bool):
     from splatblox_ros.core.costmap import InflationConfig, costs_from_distance
     from splatblox_ros.core.grid import Grid2D
     from splatblox_ros.core.mppi import MppiConfig, MppiController, replace_nested
@@ -166,10 +182,10 @@ def _replan_global():
     near = off._near
     stamp = [1]
 
-    def run():  # a new costmap arrived: the planners see the new map, then plan
+    def run():  # a new costmap arrived and the coarse search is due: the planners see the new map, then plan
         stamp[0] += 1
         gm.version += 1  # as an update does (the map itself is unchanged, so every run does the same work)
-        return ctrl.plan_route(start, goal)
+        return ctrl.plan_route(start, goal, full=not cached)
 
     def reference():
         off.planner.set_costmap(local, near)

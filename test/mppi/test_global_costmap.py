@@ -244,3 +244,24 @@ def test_a_new_route_replaces_the_current_one_only_when_clearly_cheaper_or_block
         assert 0.8 * cost_top < cost_bottom < cost_top
     if block:
         assert "blocked" in ctrl.events[-1].detail
+
+
+def test_the_coarse_search_is_reused_until_the_window_moves_and_the_window_stays_exact():
+    ctrl = MppiController(CFG, GHOST)
+    calls = []
+    search = ctrl.coarse_planner.cost_to_go
+    ctrl.coarse_planner.cost_to_go = lambda goal: (calls.append(goal), search(goal))[1]
+    ctrl.set_costmap(_local((0.0, 0.0), size=10.0), 0)
+    ctrl.plan_route((0.0, 0.0), (20.0, 0.0))
+    wall = _local((0.5, 0.0), size=10.0)  # the window moved 0.5 m and now shows a wall ahead
+    X, Y = wall.cell_centres()
+    wall.data[:] = scenes.costmap_from_lethal((np.abs(X - 3.0) < 0.2) & (np.abs(Y) < 3.0), wall, GHOST.inscribed_radius).data
+    ctrl.set_costmap(wall, 1)
+    plan = ctrl.plan_route((0.5, 0.0), (20.0, 0.0))
+    assert len(calls) == 1  # reused
+    dense = resample_path(plan.path, 0.05)
+    assert np.abs(dense[np.abs(dense[:, 0] - 3.0) < 0.25, 1]).min() > 3.0  # round the wall all the same
+    ctrl.set_costmap(_local((1.6, 0.0), size=10.0), 2)  # 1.6 m from where it searched
+    ctrl.plan_route((1.6, 0.0), (20.0, 0.0))
+    ctrl.plan_route((1.6, 0.0), (20.0, 3.0))  # a new goal
+    assert len(calls) == 3

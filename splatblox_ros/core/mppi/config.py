@@ -274,6 +274,9 @@ class GlobalCostmapConfig:
             its cells are).
         recentre_margin: [m] the local window and, where it fits, the final goal are kept this
             far inside the map's border.
+        coarse_replan_distance: [m] the coarse search (cost to go beyond the local window) is
+            reused until the local window has moved this far (or the goal or the map moved):
+            what changed since lies inside the window, which the fine search sees exactly.
         publish_rate_hz: [Hz] rate of ``mppi/global_costmap`` while someone subscribes (node only).
     """
 
@@ -282,6 +285,7 @@ class GlobalCostmapConfig:
     resolution: float = 0.1
     coarse_resolution: float = 0.5
     recentre_margin: float = 5.0
+    coarse_replan_distance: float = 1.0
     publish_rate_hz: float = 1.0
 
     def __post_init__(self) -> None:
@@ -293,6 +297,7 @@ class GlobalCostmapConfig:
             raise ValueError(f"coarse_resolution must be a whole multiple of resolution={self.resolution} m, "
                              f"got {self.coarse_resolution}")
         check_range("recentre_margin", self.recentre_margin, 0.0, 0.25 * self.size)
+        check_range("coarse_replan_distance", self.coarse_replan_distance, 0.0, 0.25 * self.size)
         check_range("publish_rate_hz", self.publish_rate_hz, 0.0, 100.0, lo_open=True)
 
     @property

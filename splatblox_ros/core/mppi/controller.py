@@ -140,7 +140,8 @@ class MppiController:
             self.coarse_planner = GuidePlanner(replace(cfg.planner, downsample=gcfg.coarse_factor))
         self._planned_version = -1  # the global map's version the planners last saw
         self._ctg: CostToGo | None = None
-        self._ctg_goal: tuple[float, float] | None = None
+        self._ctg_goal: tuple | None = None  # (goal x, goal y, map moves, map resets) of the coarse search
+        self._ctg_at: tuple[float, float] | None = None  # local window centre at the coarse search
         self._near: np.ndarray | None = None
         self.route_switches = 0
         self.freeze = FreezeDetector(cfg.freeze)
@@ -180,6 +181,7 @@ class MppiController:
                 self.events.append(Event(int(stamp_ns), "global_costmap_reset", "costmap stamp went back in time"))
                 self.plan = self.path = None
                 self._plan_due = True
+                self._ctg_at = None
         self.costmap_stamp_ns = int(stamp_ns)
 
     @property
@@ -408,28 +410,35 @@ class MppiController:
         self._plan_stamp_ns = now
         self._plan_due = False
 
-    def plan_route(self, start_xy, goal_xy) -> PlanResult:
+    def plan_route(self, start_xy, goal_xy, full: bool = False) -> PlanResult:
         """A fresh guide path from ``start_xy`` to ``goal_xy`` [m, odom] (no hysteresis): on the
         latest costmap, or on the global costmap (the local costmap's extent at the planning
-        resolution, the rest through the coarse cost to go)."""
+        resolution, the rest through the coarse cost to go).
+
+        The coarse backward search is reused while the goal is the same, the map has not moved
+        and the local window moved less than ``global_costmap.coarse_replan_distance``: every
+        costmap since then was written inside (nearly) the current window, which the fine search
+        sees exactly. ``full``: search anew regardless."""
         goal = Goal(float(goal_xy[0]), float(goal_xy[1]))
         if self.global_map is None:
             return self.planner.plan(start_xy, (goal.x, goal.y))
         t0 = time.perf_counter()
         gm = self.global_map
+        lg = self._costmap_grid
+        h = 0.5 * lg.resolution
+        bounds = (lg.origin[0] - h, lg.origin[0] + (lg.cols - 0.5) * lg.resolution,
+                  lg.origin[1] - h, lg.origin[1] + (lg.rows - 0.5) * lg.resolution)
         if self._planned_version != gm.version:  # a new costmap was written since the last plan
-            lg = self._costmap_grid
-            h = 0.5 * lg.resolution
-            bounds = (lg.origin[0] - h, lg.origin[0] + (lg.cols - 0.5) * lg.resolution,
-                      lg.origin[1] - h, lg.origin[1] + (lg.rows - 0.5) * lg.resolution)
             window, near = gm.crop(bounds)
             self.planner.set_costmap(window, near)
-            self.coarse_planner.set_costmap(gm.grid, gm.near)
             self._planned_version = gm.version
-            self._ctg = None
-        if self._ctg is None or self._ctg_goal != (goal.x, goal.y):
+        centre = (0.5 * (bounds[0] + bounds[1]), 0.5 * (bounds[2] + bounds[3]))
+        key = (goal.x, goal.y, gm.moves, gm.resets)
+        moved = math.inf if self._ctg_at is None else math.hypot(centre[0] - self._ctg_at[0], centre[1] - self._ctg_at[1])
+        if full or self._ctg_goal != key or moved >= self.cfg.global_costmap.coarse_replan_distance:
+            self.coarse_planner.set_costmap(gm.grid, gm.near)
             self._ctg = self.coarse_planner.cost_to_go((goal.x, goal.y))
-            self._ctg_goal = (goal.x, goal.y)
+            self._ctg_goal, self._ctg_at = key, centre
         plan = self.planner.plan(start_xy, (goal.x, goal.y), self._ctg)
         plan.planning_ms = (time.perf_counter() - t0) * 1e3
         return plan

@@ -219,10 +219,34 @@ def load_pipeline_config(path: str | Path | None = None, front_depth: float | No
         trav = _override(trav, {k: v for k, v in (("front_depth", front_depth), ("front_width", front_width)) if v is not None},
                          "--front-depth/--front-width")
     fusion = _override(cfg.fusion, {"front_depth": trav.front_depth, "front_width": trav.front_width}, "fusion")
+    fusion, lidar_esdf = cover_front_region(fusion, cfg.lidar_esdf)
     gs = cfg.gsplat
     if gs is None and needs_gsplat and cfg.mapper.backend == "gsplat":
         gs = _gsplat_config_class()()
-    return dataclasses.replace(cfg, traversability=trav, fusion=fusion, gsplat=gs)
+    return dataclasses.replace(cfg, traversability=trav, fusion=fusion, gsplat=gs, lidar_esdf=lidar_esdf)
+
+
+def front_region_reach(fusion: FusionConfig) -> float:
+    """[m] the farthest the front region reaches from the robot along x or y (its window must cover it)."""
+    return max(fusion.front_depth, fusion.front_rear, 0.5 * fusion.front_width)
+
+
+def cover_front_region(fusion: FusionConfig, lidar_esdf: LidarEsdfConfig) -> tuple[FusionConfig, LidarEsdfConfig]:
+    """The fusion window and the LiDAR ESDF's map grown (never shrunk) to cover the front region.
+
+    Both are robot-centred squares/rectangles: a front region reaching farther than half their side
+    would be cut silently (the fused ESDF NaN beyond it). The side grows to twice the region's reach
+    plus one cell on each side."""
+    need = 2.0 * front_region_reach(fusion)
+
+    def up(size: float, cell: float, step: float) -> float:  # ``size`` or the least multiple of ``step`` that covers
+        return size if size >= need + 2 * cell else float(np.ceil((need + 2 * cell) / step - 1e-9) * step)
+
+    fusion = dataclasses.replace(fusion, window_size=up(fusion.window_size, fusion.resolution, fusion.resolution))
+    step = max(lidar_esdf.resolution, lidar_esdf.ground.cell_size)  # the map must hold whole ground cells
+    lidar_esdf = dataclasses.replace(lidar_esdf, size_x=up(lidar_esdf.size_x, lidar_esdf.resolution, step),
+                                     size_y=up(lidar_esdf.size_y, lidar_esdf.resolution, step))
+    return fusion, lidar_esdf
 
 
 # ------------------------------------------------------------------------------------------ inputs
@@ -474,6 +498,8 @@ def run_frame(points_lidar: np.ndarray, cost_image: np.ndarray, calib: FrameCali
         "gsplat_known_fraction": float(np.isfinite(trav.esdf.data[in_f]).mean()) if in_f.any() else 0.0,
         "gsplat_lethal_cells": int(np.sum(trav.esdf.data <= 0)),
         "fused_gsplat_used": bool(fused.gsplat_used),
+        "fusion_window_m": float(cfg.fusion.window_size),
+        "front_region_m": [float(cfg.traversability.front_depth), float(cfg.traversability.front_width)],
         "fused_reason": fused.reason,
         "costmap_lethal_fraction": float(np.mean(costs == LETHAL)),
         "costmap_unknown_fraction": float(np.mean(costmap.data == -1)),
@@ -602,7 +628,8 @@ def summary_line(result: FrameResult, out_dir: str | Path, total_s: float) -> st
         f"LiDAR ESDF {s['lidar_obstacle_cells']} obstacle cells; {s['cost_volume']} volume {s['cost_volume_size']} "
         f"({s['optimise_iterations']} iterations), GSplat ESDF {100 * s['gsplat_known_fraction']:.0f}% of the front "
         f"region known{hint}, {s['gsplat_lethal_cells']} lethal cells; costmap {100 * s['costmap_lethal_fraction']:.1f}% "
-        f"lethal, {100 * s['costmap_unknown_fraction']:.0f}% unknown; {total_s:.2f} s -> {out_dir}"
+        f"lethal, {100 * s['costmap_unknown_fraction']:.0f}% unknown; fused window {s['fusion_window_m']:g} m "
+        f"(front region {s['front_region_m'][0]:g} m deep, {s['front_region_m'][1]:g} m wide); {total_s:.2f} s -> {out_dir}"
     )
 
 

@@ -214,3 +214,21 @@ def test_outputs_are_in_the_base_frame(tmp_path):
         assert (g.sample(box_xy) <= 0).all(), name
         assert (g.sample(np.array([[3.0, 0.0]])) > 0.5).all(), name
     assert (_grid(tmp_path / "o_ous" / "lidar_esdf.npz").sample(np.array([[BOX_LO[0] + 0.02, 0.0]])) <= 0).all()
+
+
+def test_the_fusion_window_grows_to_cover_the_requested_front_region(tmp_path):
+    # issue #19: --front-depth 11 with the scene's 16 m fusion window (8 m each way) and 20 m LiDAR map
+    # used to NaN the fused ESDF beyond 8 m; both grow to cover the region, and the summary says so.
+    files = write_scene(tmp_path / "in")  # ground out to 12 m ahead, in the camera's view
+    out = tmp_path / "out"
+    assert main(frame_args(files, out, "--front-depth", "11", "--front-width", "6")) == 0
+    stats = json.loads((out / "summary.json").read_text())["stats"]
+    assert stats["fusion_window_m"] >= 22.0 and stats["front_region_m"] == [11.0, 6.0]
+    fu = _grid(out / "fused_esdf.npz")
+    assert fu.xs()[-1] >= 11.0 - 1e-6
+    far = np.array([[9.0, 2.0], [10.0, -2.5], [10.8, 2.8]])  # inside F beyond the old 8 m half-window, beside the box's shadow
+    assert np.isfinite(fu.sample(far)).all() and (fu.sample(far) > 0).all()
+    cfg = load_pipeline_config(files["config"], front_depth=11.0)
+    assert cfg.fusion.window_size >= 22.0 and cfg.lidar_esdf.size_x >= 22.0
+    small = load_pipeline_config(files["config"], front_depth=4.0, front_width=8.0)
+    assert small.fusion.window_size == 16.0 and small.lidar_esdf.size_x == 20.0  # never shrunk, never grown needlessly

@@ -213,6 +213,7 @@ class MppiFollowerNode(Node):
             self._diag.set("odom_age [s]", f"{info.odom_age_s:.2f}")
             self._diag.set("dist_to_goal [m]", f"{info.dist_to_goal:.2f}")
             self._diag.set("recoveries", str(info.recoveries))
+            self._diag.set("route_switches", str(self._ctrl.route_switches))  # guide-path hysteresis let a new route in
             if info.freeze_reason:
                 self._diag.set("last_freeze", info.freeze_reason)
         state_name = self._ctrl.state

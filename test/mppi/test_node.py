@@ -118,6 +118,7 @@ def test_global_costmap_is_published_only_while_subscribed(ros):
     sent = []
     publish = node._pub_global.publish
     node._pub_global.publish = lambda msg: (sent.append(msg), publish(msg))  # counts what the node sends
+    diags = ros.subscribe(DiagnosticArray, "/diagnostics", MAP_QOS)
     pub_odom = ros.publisher(Odometry, "/lio_sam/mapping/odometry", ODOMETRY_QOS)
     pub_map = ros.publisher(OccupancyGrid, "/fused_costmap", MAP_QOS)
     assert ros.wait_for_subscribers(pub_odom) and ros.wait_for_subscribers(pub_map)
@@ -144,3 +145,4 @@ def test_global_costmap_is_published_only_while_subscribed(ros):
 
     assert at(2.75, 0.0) == 100 and at(0.0, 0.0) == 0  # the wall lethal (Nav2 value 100), free cleared
     assert at(0.0, -4.8) == -1 and at(15.0, 15.0) == -1  # unobserved and never seen: unknown
+    assert ros.wait_for(lambda: _diag_values(diags).get("route_switches") == "0", timeout=5.0)

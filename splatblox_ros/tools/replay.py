@@ -9,7 +9,7 @@ publisher was reliable, transient-local only if every one was, history depth at 
 message index) is printed and the exit code is 1.
 
 A recorder that is already running when the replay starts (``splatblox-record`` or ``ros2 bag
-record``, found by its node name within ``RECORDER_DISCOVERY_S``) is waited for by default (the CLI's
+record``, found by its node name within ``recorder_discovery_s()``) is waited for by default (the CLI's
 ``--wait-recorder``, 10 s): playing starts once its subscriptions to the replayed topics have
 matched and stopped growing, so the recording misses none of the first messages. Without a recorder
 it starts at once; ``--wait-subscribers`` waits for every topic to have some subscriber instead.
@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
 import threading
 import time
@@ -48,8 +49,17 @@ __all__ = ["Progress", "ReplayOptions", "ReplayStats", "adapt_qos", "main", "par
 NODE_NAME = "splatblox_replay"
 #: Node names of the recorders that replay waits for (splatblox-record, rosbag2's recorder).
 RECORDER_NODES = ("splatblox_record", "rosbag2_recorder")
-#: [s] how long replay looks for a running recorder before playing (discovery on a LAN takes < 0.5 s).
+#: [s] how long replay looks for a running recorder before playing. Measured here (Fast DDS, a
+#: recorder already running): its node appeared after 0.3-0.9 s with the default discovery, 1.7-3.9 s
+#: with ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` (unicast initial peers; what the tests use).
 RECORDER_DISCOVERY_S = 1.5
+RECORDER_DISCOVERY_LOCALHOST_S = 4.5
+
+
+def recorder_discovery_s() -> float:
+    """[s] the recorder look-up window for this process's discovery range."""
+    localhost = os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "").upper() == "LOCALHOST"
+    return RECORDER_DISCOVERY_LOCALHOST_S if localhost else RECORDER_DISCOVERY_S
 
 
 @dataclass(frozen=True)
@@ -243,9 +253,11 @@ def _wait_subscribers(pubs: dict[str, Any], timeout_s: float, stop: threading.Ev
 
 
 def _wait_nodes(node: Node, pubs: dict[str, Any], names: Sequence[str], timeout_s: float, stop: threading.Event,
-                settle_s: float = 0.5) -> tuple[list[str], list[str]]:
+                settle_s: float = 0.5, none_s: float | None = None) -> tuple[list[str], list[str]]:
     """Wait until every node named in ``names`` is in the graph and its subscriptions to the replayed
-    topics have matched and not changed for ``settle_s`` (or ``timeout_s`` passed).
+    topics have matched and not changed for ``settle_s`` (or ``timeout_s`` passed). ``none_s``: stop
+    waiting once they are all there and have subscribed to none of the replayed topics for this long
+    (a recorder of other topics); None = keep waiting (a node may subscribe late, after loading a model).
 
     Returns (the named nodes still missing, the replayed topics that the named nodes subscribe to)."""
     by_name = {p.topic_name: t for t, p in pubs.items()}
@@ -269,16 +281,18 @@ def _wait_nodes(node: Node, pubs: dict[str, Any], names: Sequence[str], timeout_
         matched = all(pubs[t].get_subscription_count() > 0 for t in ours)
         if (not missing and ours and matched and now - t_change >= settle_s) or now >= deadline:
             break
+        if none_s is not None and not missing and not ours and now - t_change >= none_s:
+            break
         stop.wait(0.05)
     return missing, ours
 
 
 def _wait_recorder(node: Node, pubs: dict[str, Any], timeout_s: float, stop: threading.Event,
-                   discover_s: float = RECORDER_DISCOVERY_S) -> tuple[str, list[str]] | None:
+                   discover_s: float | None = None) -> tuple[str, list[str]] | None:
     """Wait for a running recorder: ``(its node name, the replayed topics it subscribes to)`` once
     those have matched (``_wait_nodes``); None when none shows up within ``discover_s``."""
     found = None
-    t_end = time.monotonic() + discover_s
+    t_end = time.monotonic() + (recorder_discovery_s() if discover_s is None else discover_s)
     while found is None and not stop.is_set():
         found = next((n for n, _ in node.get_node_names_and_namespaces() if n in RECORDER_NODES), None)
         if found is None:
@@ -287,7 +301,8 @@ def _wait_recorder(node: Node, pubs: dict[str, Any], timeout_s: float, stop: thr
             stop.wait(0.05)
     if found is None:
         return None
-    return found, _wait_nodes(node, pubs, [found], timeout_s, stop)[1]
+    # it subscribes once it has discovered the publishers, which takes as long as finding it did
+    return found, _wait_nodes(node, pubs, [found], timeout_s, stop, none_s=recorder_discovery_s() + 0.5)[1]
 
 
 def replay(

@@ -118,9 +118,20 @@ def test_record_then_replay_as_in_the_readme_loses_nothing(ros, sample_bag: Path
     assert wall < 30, "the replay waited for nothing"
     # with no recorder running, the replay looks for one briefly and plays
     t0 = time.monotonic()
-    alone = run_tool("splatblox_ros.tools.replay", str(sample_bag), "--rate", "4", timeout=60)
+    alone = run_tool("splatblox_ros.tools.replay", str(sample_bag), "--rate", "4", "--wait-recorder", "30", timeout=90)
     assert alone.returncode == 0 and "recorder" not in alone.stderr, alone.stderr
-    assert time.monotonic() - t0 < 9.0, "without a recorder the replay must not wait out --wait-recorder (10 s)"
+    assert time.monotonic() - t0 < 15.0, "without a recorder the replay must not wait out --wait-recorder (30 s)"
+    # a recorder of other topics does not hold the replay up either
+    other = start_tool("splatblox_ros.tools.record", str(tmp_path / "other"), "--topics", "/fused_esdf")
+    try:
+        assert ros.wait_for(lambda: "splatblox_record" in ros.probe.get_node_names(), timeout=30.0)
+        t0 = time.monotonic()
+        play = run_tool("splatblox_ros.tools.replay", str(sample_bag), "--rate", "4", "--wait-recorder", "30", timeout=90)
+        assert play.returncode == 0 and f"subscribed to 0 of {len(SAMPLE_TOPICS)} topics" in play.stderr, play.stderr
+        assert time.monotonic() - t0 < 20.0, play.stderr  # found, then no subscription for a discovery window
+    finally:
+        other.send_signal(signal.SIGINT)
+        other.communicate(timeout=30)
 
 
 @pytest.mark.ros

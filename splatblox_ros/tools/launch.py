@@ -254,9 +254,12 @@ def main(argv=None) -> int:
         print(f"[splatblox-launch] started {n} (log: {graph.log_dir / (n + '.log')})", flush=True)
     source = None
     if a.bag:
-        # play once every node is up and subscribed (torch imports take seconds; topics nobody reads do not hold it up)
+        # play once every node is up and subscribed (torch imports take seconds; topics nobody reads do not hold it up);
+        # in a split graph the other machine's nodes read the bag too: then also up to 20 s for every topic's subscriber
         cmd = [sys.executable, "-m", "splatblox_ros.tools.replay", a.bag, "--rate", str(a.rate), "--clock",
                "--wait-nodes", ",".join(nodes), "--delay", "1"]
+        if set(DEFAULT_NODES) - set(nodes):
+            cmd += ["--wait-subscribers", "20"]
         if a.loop:
             cmd.append("--loop")
         source = graph.start("replay", cmd)

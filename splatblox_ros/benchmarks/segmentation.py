@@ -9,6 +9,17 @@ looks at the image at least once must pay. The paper's per-prompt batching runs 
 once per prompt; the backend runs it once per frame (cut after the deepest layer the decoder
 reads) plus one batched decoder pass.
 
+``*_refined_fast`` (issue #22): the shipped CPU runtime (``ClipSegConfig().resolved_runtime``,
+ONNX Runtime with the ViT's linear layers in int8) against the eager float32 transformers forward
+of the same model (same weights, same 352x352 input, same 14 prompts), timed alternately in the
+same run; the set-up first checks that the two agree (``clipseg_runtime.agrees``) and fails the
+benchmark if not, so a faster but wrong runtime cannot pass. The decoder is re-initialised
+prompt-sensitive (``testing.prompt_sensitive``) so that this check means something; the
+compute is the same.
+
+All CLIPSeg cases run the shipped runtime (``clipseg.runtime`` auto); their set-up includes the
+one-off ONNX export (tens of seconds), which is not timed.
+
 Colour backend: one 640x480 frame; reference: OpenCV's RGB -> HSV conversion of the same frame.
 """
 
@@ -50,7 +61,7 @@ def _vision_reference(refined: bool = False):
     return run
 
 
-def _segmenter(num_prompts: int, refined: bool = False):
+def _segmenter(num_prompts: int, refined: bool = False, runtime: str = "auto", model=None):
     from splatblox_ros.core.segmentation import CostTable, PromptSet, SegmentationConfig, testing
     from splatblox_ros.core.segmentation.clipseg import ClipSegSegmenter
 
@@ -58,9 +69,9 @@ def _segmenter(num_prompts: int, refined: bool = False):
     d = cfg.default
     prompts = d if num_prompts == len(d.prompts) else PromptSet(d.prompts[:num_prompts], d.classes[:num_prompts])
     cop = np.array([cfg.classes.index(c) for c in prompts.classes])
-    model = testing.random_model(testing.full_config(refined))
+    model = model if model is not None else testing.random_model(testing.full_config(refined))
     return ClipSegSegmenter(
-        model, testing.byte_level_tokenizer(), prompts, CostTable(cfg.classes), cop, input_size=_SIZE
+        model, testing.byte_level_tokenizer(), prompts, CostTable(cfg.classes), cop, input_size=_SIZE, runtime=runtime
     )
 
 
@@ -99,6 +110,32 @@ def _clipseg_fourteen():
 )
 def _clipseg_fourteen_refined():
     return _clipseg_case(14, refined=True)
+
+
+@benchmark(
+    "segmentation.clipseg_14_prompts_352_refined_fast",
+    reference="eager float32 transformers forward of the same rd64-refined model (ViT-B/16), 14 prompts, 352x352",
+    repeats=5,
+    warmup=1,
+)
+def _clipseg_fourteen_refined_fast():
+    import copy
+    import sys
+
+    from splatblox_ros.core.segmentation import ClipSegConfig, testing
+    from splatblox_ros.core.segmentation import clipseg_runtime as rt
+
+    model = testing.prompt_sensitive(testing.random_model(testing.full_config(refined=True)))
+    runtime = ClipSegConfig().resolved_runtime
+    fast = _segmenter(14, runtime=runtime, model=copy.deepcopy(model))
+    eager = _segmenter(14, runtime="eager", model=model)
+    rgb = _frame(_SIZE, _SIZE)
+    corr, same = rt.agreement(fast.logits(rgb), eager.logits(rgb), fast._class_of_prompt.cpu())
+    print(f"[bench] clipseg {runtime} vs eager float32: lowest per-prompt logit correlation {corr:.5f}, "
+          f"arg-max class agreement {100 * same:.2f} %", file=sys.stderr)  # fmt: skip
+    if not rt.agrees(fast.logits(rgb), eager.logits(rgb), fast._class_of_prompt.cpu()):
+        raise RuntimeError(f"runtime {runtime} disagrees with eager float32 (correlation {corr:.4f}, class {same:.4f})")
+    return (lambda: fast.segment(rgb)), (lambda: eager.segment(rgb))
 
 
 @benchmark(

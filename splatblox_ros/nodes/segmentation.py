@@ -61,6 +61,8 @@ class SegmentationNode(Node):
         self._log = Throttled(self.get_logger())
         self._diag = Diagnostics(self, self.NODE_NAME)
         self._diag.set("backend", self._cfg.backend)
+        if self._cfg.backend == "clipseg":
+            self._diag.set("clipseg_runtime", self._segmenter.runtime)
         self._pub_cost = self.create_publisher(Image, "traversability/cost_image", SENSOR_PUB_QOS)
         self._pub_class = self.create_publisher(Image, "traversability/class_image", SENSOR_PUB_QOS)
         self._pub_overlay = self.create_publisher(Image, "traversability/overlay", SENSOR_PUB_QOS)
@@ -73,7 +75,7 @@ class SegmentationNode(Node):
         topics = " or ".join(self.resolve_topic_name(TRANSPORTS[n][0]) for n in self._subs)
         self._diag.set("input", "waiting for " + topics)
         what = (
-            f"{len(self._cfg.prompts.prompts)} prompts ({self._cfg.prompt_set} set)"
+            f"{len(self._cfg.prompts.prompts)} prompts ({self._cfg.prompt_set} set), runtime {self._segmenter.runtime}"
             if self._cfg.backend == "clipseg"
             else f"{len(self._cfg.color.rule_names)} colour rules (degraded mode, no CLIPSeg weights)"
         )

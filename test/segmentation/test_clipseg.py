@@ -32,8 +32,9 @@ def _segmenter(tokenizer, prompt_set="default", min_score=0.3, seed=0, input_siz
     cop = np.array([cfg.classes.index(c) for c in cfg.prompts.classes])
     model = testing.random_model(testing.tiny_config(image_size=SIZE), seed=seed)
     seg = ClipSegSegmenter(
-        model, tokenizer, cfg.prompts, CostTable(cfg.classes), cop, min_score=min_score, input_size=input_size
-    )
+        model, tokenizer, cfg.prompts, CostTable(cfg.classes), cop, min_score=min_score, input_size=input_size,
+        runtime="eager",
+    )  # fmt: skip
     return seg, cfg
 
 
@@ -99,8 +100,9 @@ def test_logits_equal_hf_when_the_prompt_enters_a_deeper_decoder_layer(tokenizer
     cop = np.array([cfg.classes.index(c) for c in cfg.prompts.classes])
     conf = testing.tiny_config(image_size=SIZE, conditional_layer=1)
     seg = ClipSegSegmenter(
-        testing.random_model(conf, seed=5), tokenizer, cfg.prompts, CostTable(cfg.classes), cop, input_size=SIZE
-    )
+        testing.random_model(conf, seed=5), tokenizer, cfg.prompts, CostTable(cfg.classes), cop, input_size=SIZE,
+        runtime="eager",
+    )  # fmt: skip
     reference = testing.random_model(conf, seed=5)
     rgb = _image(30, 50)
     with torch.no_grad():
@@ -164,8 +166,9 @@ def test_input_size_must_fit_the_patch(tokenizer):
 def test_load_from_folder_through_the_config(tmp_path):
     folder = testing.save_model_folder(tmp_path / "clipseg-tiny", testing.tiny_config(image_size=SIZE), seed=3)
     cfg = SegmentationConfig(
-        backend="clipseg", prompt_set="fast", clipseg=ClipSegConfig(model_path=str(folder), input_size=SIZE)
-    )
+        backend="clipseg", prompt_set="fast",
+        clipseg=ClipSegConfig(model_path=str(folder), input_size=SIZE, runtime="eager"),
+    )  # fmt: skip
     seg = make_segmenter(cfg)
     assert isinstance(seg, ClipSegSegmenter)
     out = seg.segment(_image(33, 50))
@@ -198,7 +201,10 @@ def test_half_precision_path_matches_float32(tokenizer):
     s16 = ClipSegSegmenter(
         testing.random_model(testing.tiny_config(image_size=SIZE)), *args, half=True, input_size=SIZE
     )
-    s32 = ClipSegSegmenter(testing.random_model(testing.tiny_config(image_size=SIZE)), *args, input_size=SIZE)
+    s32 = ClipSegSegmenter(
+        testing.random_model(testing.tiny_config(image_size=SIZE)), *args, input_size=SIZE, runtime="eager"
+    )
+    assert s16.runtime == "eager"  # auto in half precision runs the torch model
     assert s16.text_embeddings.dtype == torch.float16
     rgb = _image(50, 70)
     a, b = s16.logits(rgb), s32.logits(rgb)

@@ -179,6 +179,7 @@ def test_clipseg_from_a_folder_through_the_node_parameters(ros, tmp_path):
     assert set(np.unique(values[~np.isnan(values)]).tolist()) <= allowed
     assert node._segmenter.encoder_calls >= 1
     assert node._segmenter.prompts == ("concrete", "grass", "bush", "dirt")
+    assert node._segmenter.runtime == "onnx"  # clipseg.runtime auto on the CPU: the ONNX Runtime export
 
 
 def test_the_yaml_params_file_loads_through_rcl(tmp_path):

@@ -18,12 +18,18 @@ text embedding, so this backend
 
 The result equals ``model(pixel_values=image repeated P times, conditional_embeddings=...)``
 (the tests check it against the unmodified model).
+
+Steps 2 and 3 run in the runtime ``clipseg.runtime`` names (``ClipSegConfig.resolved_runtime``):
+``eager`` (the torch modules, any device), or on the CPU the graph exported to ONNX Runtime
+(``onnx``: float32; ``onnx_int8``: the ViT's linear layers in int8), see ``clipseg_runtime.py``.
 """
 
 from __future__ import annotations
 
 import math
 import os
+import warnings
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -83,6 +89,36 @@ def load_clipseg(cfg: ClipSegConfig):
     return model, processor
 
 
+def clipseg_runtime_cache_dir(cfg: ClipSegConfig) -> Path:
+    """Where the ONNX exports of ``cfg.model_path`` are cached (see ``clipseg_runtime.default_cache_dir``)."""
+    from splatblox_ros.core.segmentation.clipseg_runtime import default_cache_dir
+
+    path = os.path.expanduser(cfg.model_path)
+    return default_cache_dir(path if os.path.isdir(path) else None)
+
+
+def _resolve_runtime(runtime: str, device: torch.device, half: bool) -> str:
+    """The runtime that runs: ``auto`` -> ``AUTO_CPU_RUNTIME`` on the CPU in float32 (``eager``
+    without onnxruntime), else ``eager``; ValueError for an ONNX runtime on CUDA or in half."""
+    from splatblox_ros.core.segmentation.config import RUNTIMES, resolve_runtime
+
+    if runtime not in RUNTIMES:
+        raise ValueError(f"runtime must be one of {RUNTIMES}, got {runtime!r}")
+    resolved = "eager" if runtime == "auto" and half else resolve_runtime(runtime, device.type)
+    if resolved != "eager" and (device.type != "cpu" or half):
+        raise ValueError(f"runtime '{runtime}' runs float32 on the CPU only; use runtime 'eager' for {device} / half")
+    if resolved != "eager":
+        from splatblox_ros.core.segmentation import clipseg_runtime
+
+        why = clipseg_runtime.available()
+        if why and runtime == "auto":
+            warnings.warn(f"clipseg.runtime auto: {why}; running the eager torch model instead", stacklevel=3)
+            return "eager"
+        if why:
+            raise ImportError(f"clipseg.runtime '{runtime}': {why}")
+    return resolved
+
+
 class ClipSegSegmenter:
     """The promptable backend.
 
@@ -103,6 +139,9 @@ class ClipSegSegmenter:
         input_size: int = 352,
         image_mean: tuple[float, ...] = _DEFAULT_MEAN,
         image_std: tuple[float, ...] = _DEFAULT_STD,
+        runtime: str = "auto",
+        cache_dir: str | Path | None = None,
+        num_threads: int = 0,
     ) -> None:
         """Args:
         model: a ``CLIPSegForImageSegmentation`` (it is cut and moved to ``device`` here).
@@ -113,6 +152,12 @@ class ClipSegSegmenter:
         min_score: probability below which a pixel is unknown.
         input_size: [px] side of the square model input, a multiple of the patch size.
         image_mean, image_std: per-channel normalisation of [0, 1] RGB (the processor's).
+        runtime: ``auto``, ``eager``, ``onnx`` or ``onnx_int8`` (``clipseg.runtime``); ``auto`` is
+            ``onnx_int8`` on the CPU and ``eager`` on CUDA. Without onnxruntime installed, ``auto``
+            falls back to ``eager`` with a warning.
+        cache_dir: where the ONNX runtimes keep their export (None: a temporary folder, export
+            on every construction).
+        num_threads: ONNX Runtime intra-op threads (0: its default, one per core).
         """
         patch = int(model.config.vision_config.patch_size)
         if input_size % patch:
@@ -124,6 +169,7 @@ class ClipSegSegmenter:
         self.input_size = int(input_size)
         self.min_logit = math.log(min_score / (1.0 - min_score)) if min_score > 0 else -math.inf
         self.encoder_calls = 0
+        self.runtime = _resolve_runtime(runtime, self.device, half)
 
         model = model.eval().to(device=self.device, dtype=self.dtype)
         self._extract = [int(i) + 1 for i in model.config.extract_layers]  # hidden_states[0] = embeddings
@@ -143,6 +189,16 @@ class ClipSegSegmenter:
                 input_ids=tokens["input_ids"].to(self.device), attention_mask=tokens["attention_mask"].to(self.device)
             )
         self.text_embeddings = text.pooler_output.to(self.dtype)  # [P, projection_dim]
+        self._fast = None
+        if self.runtime != "eager":
+            from splatblox_ros.core.segmentation import clipseg_runtime
+
+            self._fast = clipseg_runtime.build(
+                vision, self._decoder, self._extract, self.input_size, self.runtime, cache_dir,
+                int(model.config.projection_dim), num_threads,
+            )  # fmt: skip
+            # the torch copies of the per-frame modules are not used any more: free them
+            self._vision = self._decoder = self._text_model = None
 
     @classmethod
     def from_config(cls, cfg: SegmentationConfig) -> ClipSegSegmenter:
@@ -162,7 +218,8 @@ class ClipSegSegmenter:
         return cls(
             model, processor.tokenizer, prompts, table, class_of_prompt,
             min_score=cfg.min_score, device=c.device, half=c.half, input_size=c.input_size,
-            image_mean=mean, image_std=std,
+            image_mean=mean, image_std=std, runtime=c.runtime, num_threads=c.num_threads,
+            cache_dir=clipseg_runtime_cache_dir(c) if c.resolved_runtime != "eager" else None,
         )  # fmt: skip
 
     def preprocess(self, rgb: np.ndarray) -> torch.Tensor:
@@ -177,9 +234,11 @@ class ClipSegSegmenter:
     def logits(self, rgb: np.ndarray) -> torch.Tensor:
         """[P, S, S] float32 prompt logits at model resolution; one encoder pass for all prompts."""
         pixel_values = self.preprocess(check_rgb(rgb))
-        hidden = self._vision(pixel_values=pixel_values, output_hidden_states=True).hidden_states
         self.encoder_calls += 1
         p = self.text_embeddings.shape[0]
+        if self._fast is not None:
+            return self._fast(pixel_values, self.text_embeddings)
+        hidden = self._vision(pixel_values=pixel_values, output_hidden_states=True).hidden_states
         # [1, T, D] each, not expanded to P: the decoder's reduce() of them is the same for every
         # prompt, and its FiLM step broadcasts the prompt embeddings [P, ...] against [1, T, ...].
         activations = [hidden[i] for i in self._extract]

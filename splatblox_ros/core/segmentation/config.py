@@ -24,6 +24,18 @@ UNKNOWN_NAME = "unknown"
 BACKENDS = ("clipseg", "color")
 PROMPT_SETS = ("default", "fast")
 DEVICES = ("cpu", "cuda")
+#: ``clipseg.runtime`` values: ``auto`` picks :data:`AUTO_CPU_RUNTIME` on the CPU, ``eager`` on CUDA.
+RUNTIMES = ("auto", "eager", "onnx", "onnx_int8")
+#: What ``auto`` runs on the CPU: the fastest runtime that passes the agreement test
+#: (test/segmentation/test_clipseg_runtime.py; docs/segmentation.md gives its figures).
+AUTO_CPU_RUNTIME = "onnx"
+
+
+def resolve_runtime(runtime: str, device_type: str) -> str:
+    """The runtime ``runtime`` means on a device of type ``device_type`` (``cpu`` / ``cuda``)."""
+    if runtime != "auto":
+        return runtime
+    return AUTO_CPU_RUNTIME if device_type == "cpu" else "eager"
 
 
 def _strings(name: str, values: tuple, allow_empty: bool = False) -> None:
@@ -140,7 +152,13 @@ class ClipSegConfig:
         half: run in float16 (CUDA only).
         input_size: [px] side of the square image the model sees (352 for rd64-refined); a
             multiple of the model's patch size, checked when the model loads.
-        num_threads: torch intra-op threads on CPU; 0 keeps torch's default.
+        num_threads: torch (and ONNX Runtime) intra-op threads on CPU; 0 keeps their default.
+        runtime: how the per-frame model runs: ``eager`` (the transformers modules in torch, any
+            device), ``onnx`` (the graph exported to ONNX Runtime, float32, CPU), ``onnx_int8``
+            (the same with the ViT's linear layers in int8, CPU; faster, but below the agreement
+            bar on random weights: opt-in), or ``auto`` (the default:
+            :data:`AUTO_CPU_RUNTIME` on the CPU, ``eager`` on CUDA). The ONNX runtimes export the
+            graph from the loaded weights on first use and cache it next to the weights folder.
     """
 
     model_path: str = "~/.cache/splatblox_ros/clipseg-rd64-refined"
@@ -148,6 +166,7 @@ class ClipSegConfig:
     half: bool = False
     input_size: int = 352
     num_threads: int = 0
+    runtime: str = "auto"
 
     def __post_init__(self) -> None:
         if not isinstance(self.model_path, str) or not self.model_path.strip():
@@ -161,6 +180,15 @@ class ClipSegConfig:
             raise ValueError(f"input_size must be an integer in [16, 2048] px, got {self.input_size!r}")
         if not (isinstance(self.num_threads, int) and 0 <= self.num_threads <= 256):
             raise ValueError(f"num_threads must be an integer in [0, 256], got {self.num_threads!r}")
+        if self.runtime not in RUNTIMES:
+            raise ValueError(f"runtime must be one of {RUNTIMES}, got {self.runtime!r}")
+        if self.runtime in ("onnx", "onnx_int8") and dev != "cpu":
+            raise ValueError(f"runtime '{self.runtime}' runs on the CPU only; use eager or auto on device '{self.device}'")
+
+    @property
+    def resolved_runtime(self) -> str:
+        """The runtime that runs (``auto`` resolved for ``device``)."""
+        return resolve_runtime(self.runtime, self.device.split(":")[0])
 
 
 @dataclass(frozen=True)

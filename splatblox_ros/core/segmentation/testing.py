@@ -69,6 +69,31 @@ def random_model(config, seed: int = 0):
     return CLIPSegForImageSegmentation(config).eval()
 
 
+def prompt_sensitive(model, seed: int = 0):
+    """``model`` with its decoder re-initialised LeCun-normal (weights ~ N(0, 1 / fan_in), FiLM
+    scale bias 1), in place; returns it.
+
+    transformers initialises the decoder's linear and convolution weights with std 1. Its logits
+    then have a spread of several hundred and the prompt moves them by under 1 (the later
+    ``reduces`` of the skip connections swamp the FiLM-conditioned path), so which prompt wins a
+    pixel is decided by rounding. A trained CLIPSeg's logits are prompt-driven; with this
+    initialisation the prompt accounts for about a quarter of the logits' spread, so an arg-max
+    comparison of two runtimes measures the runtimes, not noise. The vision and text encoders keep
+    transformers' initialisation."""
+    g = torch.Generator().manual_seed(seed)
+    with torch.no_grad():
+        for m in model.decoder.modules():
+            if isinstance(m, torch.nn.Linear | torch.nn.Conv2d):
+                fan_in = m.weight[0].numel()
+            elif isinstance(m, torch.nn.ConvTranspose2d):  # each output pixel sees in_ch * (k / stride)^2 inputs
+                fan_in = m.weight.shape[0] * m.weight[0, 0].numel() // (m.stride[0] * m.stride[1])
+            else:
+                continue
+            m.weight.copy_(torch.randn(m.weight.shape, generator=g) / fan_in**0.5)
+        model.decoder.film_mul.bias.fill_(1.0)
+    return model
+
+
 def processor(size: int = 352):
     """A ``CLIPSegProcessor`` (PIL image processor, ImageNet statistics) around :func:`byte_level_tokenizer`."""
     from transformers import CLIPSegProcessor

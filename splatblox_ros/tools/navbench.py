@@ -8,7 +8,7 @@ Examples::
 
     splatblox-navbench                                  # Table I: S1-S4 x 4 methods x 20 test seeds
     splatblox-navbench --tables short,long,fraction,depth,optimisation,robustness,thin --jobs 2 --docs
-    splatblox-navbench --smoke                          # CI: 1 trial per short-range scenario, ordering check
+    splatblox-navbench --smoke                          # CI: S2, S3 x 1 test seed, ordering check
     splatblox-navbench --scenarios S3 --methods lidar_esdf,ours_all --seeds dev --trials 2 --robot jackal
 
 Writes ``<out>/report.md``, ``<out>/results.json`` and figures; exit code 1 when ``--check`` (on by
@@ -43,8 +43,11 @@ from splatblox_ros.sim.odometry import OdometryConfig
 
 #: --reduced-sensors: OS1 512 columns, camera 160 x 120 (below the presets' 1024 / 640 x 480)
 REDUCED_SENSORS = {"lidar_columns": 512, "camera_width": 160, "camera_height": 120}
-#: --smoke: what CI runs (reduced sensors and a short time limit keep it under 10 min on 2 cores)
+#: --smoke: what CI runs. S2 and S3 are the scenarios without a geometric route, where the ordering
+#: is decided by the method, not by a detour; one test seed, reduced sensors and a 45 s time limit
+#: bound its time (the shipped GSplat optimisation costs about 4.5 s CPU per update on this CPU).
 SMOKE_SEEDS = (1000,)
+SMOKE_SCENARIOS = ("S2", "S3")
 
 
 def _csv(text: str, allowed: tuple[str, ...], what: str) -> list[str]:
@@ -103,7 +106,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="iterations (default): each GSplat update runs the shipped max_iterations (deterministic); "
                         "shipped: the shipped wall-clock update_budget_s on this machine")
     p.add_argument("--smoke", action="store_true",
-                   help="CI smoke run: 1 test seed per short-range scenario (dwa, lidar_esdf, ours_all), shipped "
+                   help="CI smoke run: S2 and S3 (no geometric route), 1 test seed, dwa, lidar_esdf, ours_all, shipped "
                         "configuration, reduced sensors, 45 s time limit, ordering check")
     p.add_argument("--ros", action="store_true",
                    help="run the node graph against the sim node over DDS (real time) for --scenarios x --methods x --trials "
@@ -173,7 +176,8 @@ def main(argv: list[str] | None = None) -> int:
     jobs = []
     for t in tables:
         seeds = long if t == "long" else short if t in ("short", "thin") else abl
-        jobs += jobs_for(t, cfg, seeds, args.scenarios, methods)
+        scenarios = SMOKE_SCENARIOS if args.smoke and args.scenarios is None else args.scenarios
+        jobs += jobs_for(t, cfg, seeds, scenarios, methods)
     if not jobs:
         print("splatblox-navbench: nothing to run for these --tables / --scenarios", file=sys.stderr)
         return 2

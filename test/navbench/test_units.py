@@ -264,3 +264,14 @@ def test_cli_rejects_bad_arguments(capsys):
     assert main(["--trials", "0"]) == 2
     assert main(["--robot", "no_such_robot"]) == 2
     assert "robot" in capsys.readouterr().err
+
+
+def test_the_benchmark_odometry_error_is_of_the_order_lio_sam_shows_outdoors():
+    """0.5-1 % of the distance travelled (docs/navbench.md "Odometry"), measured on the model itself."""
+    from splatblox_ros.navbench.config import BENCH_ODOMETRY
+    from test.sim.test_sensors import _odometry_errors
+
+    pct20 = 100 * np.mean(_odometry_errors(BENCH_ODOMETRY, 20.0, range(40))) / 20.0
+    pct100 = 100 * np.mean(_odometry_errors(BENCH_ODOMETRY, 100.0, range(40))) / 100.0
+    assert 0.3 < pct20 < 0.8 and 0.6 < pct100 < 1.4, (pct20, pct100)
+    assert BenchConfig().odometry == BENCH_ODOMETRY and not BENCH_ODOMETRY.exact

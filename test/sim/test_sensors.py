@@ -251,3 +251,33 @@ def test_camera_noise_has_the_configured_spread_and_changes_per_stamp():
     assert np.abs(na).max() <= sigma * np.sqrt(3.0) + 1.0  # uniform: bounded by half the width
     assert abs(np.corrcoef(na, nb)[0, 1]) < 0.05  # another stamp, other noise
     assert np.array_equal(w.render(cam, T, 11).rgb, a.astype(np.uint8))
+
+
+def _odometry_errors(cfg, distance_m: float, seeds: range) -> np.ndarray:
+    """End-point position error [m] of the odometry after driving ``distance_m`` along a gentle S-curve."""
+    from splatblox_ros.core.transforms import make_transform, rot_z
+    from splatblox_ros.sim.odometry import OdometryModel
+
+    out = []
+    for seed in seeds:
+        m = OdometryModel(cfg, seed)
+        for k in range(int(distance_m / 0.08) + 1):  # 0.8 m/s at 10 Hz
+            T = make_transform(rot_z(0.3 * np.sin(k / 50)), (0.08 * k, 0.3 * np.sin(k / 30), 0.0))
+            E = m.update(T)
+        out.append(float(np.hypot(*(E[:2, 3] - T[:2, 3]))))
+    return np.asarray(out)
+
+
+def test_odometry_bias_makes_the_error_grow_with_the_distance():
+    from splatblox_ros.sim.odometry import OdometryConfig, OdometryModel
+
+    assert OdometryConfig().exact and not OdometryConfig(scale_std=0.01).exact
+    bias_only = OdometryConfig(scale_std=0.01)
+    e20, e80 = _odometry_errors(bias_only, 20.0, range(30)), _odometry_errors(bias_only, 80.0, range(30))
+    # a pure scale error: the error is proportional to the distance (4x the distance, 4x the error)
+    assert np.allclose(e80 / np.maximum(e20, 1e-9), 4.0, rtol=0.1)
+    assert 0.5 < np.mean(e20) / 20 * 100 < 1.2  # about 1 % (E|N(0, 1)| = 0.8)
+    # the bias is drawn once per run from the seed: same seed, same bias
+    assert OdometryModel(bias_only, 3).scale_error == OdometryModel(bias_only, 3).scale_error != OdometryModel(bias_only, 4).scale_error
+    with pytest.raises(ValueError, match="scale_std"):
+        OdometryConfig(scale_std=-0.1)

@@ -2,7 +2,9 @@
 
 Subscribes (relative names, remap with ``--ros-args -r``):
     ``ouster/points`` (PointCloud2), ``traversability/cost_image`` (Image 32FC1),
-    ``camera/camera_info`` (CameraInfo), odometry (``odometry_topic`` parameter, see ros.tf).
+    ``camera/camera_info`` (CameraInfo), odometry (``odometry_topic`` parameter, see ros.tf),
+    ``traversability/confidence_image`` (Image 32FC1, optional: with the cost image's stamp it weighs
+    each pixel's cost as evidence; without one every pixel counts fully).
 Publishes:
     ``gsplat/esdf`` (ESDF slice PointCloud2, odom, stamped with the scan's stamp),
     ``gsplat/cost_cloud`` (x, y, z, cost, opacity; only while subscribed),
@@ -46,6 +48,9 @@ from splatblox_ros.ros.main import run_node
 from splatblox_ros.ros.params import ParameterError, check_device, declare_config
 from splatblox_ros.ros.qos import MAP_QOS, SENSOR_BUFFER_QOS, SENSOR_PUB_QOS, SENSOR_QOS
 from splatblox_ros.ros.tf import RosTfBuffer
+
+#: Confidence images kept by stamp for pairing with their cost image (the segmentation publishes both together).
+CONFIDENCE_KEPT = 8
 
 #: Scans are only stored on receipt, but an update blocks the executor for a few hundred ms: keep
 #: the scans that arrive meanwhile so the next cost image still finds its nearest one.
@@ -130,6 +135,9 @@ class GSplatMapperNode(Node):
         self._pub_render = self.create_publisher(Image, "gsplat/rendered_cost", SENSOR_PUB_QOS)
         self._sub_points = self.create_subscription(PointCloud2, "ouster/points", self._on_points, SENSOR_BUFFER_QOS)
         self._sub_cost = self.create_subscription(Image, "traversability/cost_image", self._on_cost, SENSOR_QOS)
+        self._confidence: dict[int, Image] = {}  # the latest confidence images by stamp (the segmentation's weights)
+        self._sub_confidence = self.create_subscription(Image, "traversability/confidence_image", self._on_confidence,
+                                                        SENSOR_BUFFER_QOS)
         self._sub_info = self.create_subscription(CameraInfo, "camera/camera_info", self._on_info, SENSOR_QOS)
         # wall clock: the waits it checks are wall time, and a frozen /clock must not stop processing
         self._timer = self.create_timer(self.io.poll_period_s, self._on_timer, clock=Clock(clock_type=ClockType.STEADY_TIME))
@@ -164,6 +172,11 @@ class GSplatMapperNode(Node):
         """Time went backwards (``ros.tf``): the scans, the waiting image and the ready pair are of the old timeline."""
         self._sync.reset()
         self._ready = None
+
+    def _on_confidence(self, msg: Image) -> None:
+        self._confidence[stamp_to_ns(msg.header.stamp)] = msg
+        while len(self._confidence) > CONFIDENCE_KEPT:
+            self._confidence.pop(next(iter(self._confidence)))
 
     def _on_sync_drop(self, reason: str, stamp_ns: int) -> None:
         self._diag.drop(reason)
@@ -244,10 +257,28 @@ class GSplatMapperNode(Node):
         points_odom = apply(T_odom_lidar, points_lidar).astype(np.float32)
         return points_odom, np.ascontiguousarray(cost, dtype=np.float32), camera, T_odom_base, T_odom_cam
 
+    def _confidence_for(self, stamp_ns: int, shape: tuple[int, int]) -> np.ndarray | None:
+        """The confidence image with the cost image's stamp ([H, W] float32), or None (every pixel counts fully)."""
+        msg = self._confidence.get(stamp_ns)
+        if msg is None:
+            return None
+        try:
+            conf = image_to_array(msg)
+        except ConversionError as exc:
+            self._log.warn("bad_confidence_image", f"confidence image ignored: {exc}")
+            return None
+        if conf.shape != shape or conf.dtype.kind != "f":
+            self._log.warn("bad_confidence_image", f"confidence image ignored: {conf.shape} {conf.dtype}, cost image {shape}")
+            return None
+        return np.ascontiguousarray(conf, dtype=np.float32)
+
     def _process(self, pair: Pair[Image, PointCloud2]) -> None:
         points_odom, cost, camera, T_odom_base, T_odom_cam = self._inputs(pair)
+        confidence = self._confidence_for(pair.image_stamp_ns, cost.shape)
+        self._diag.set("confidence_weighted", confidence is not None)
         try:
-            up = self._mapper.update(points_odom, pair.scan_stamp_ns, T_odom_base, cost, camera, T_odom_cam)
+            up = self._mapper.update(points_odom, pair.scan_stamp_ns, T_odom_base, cost, camera, T_odom_cam,
+                                     confidence_image=confidence)
         except (ValueError, RuntimeError) as exc:  # torch raises RuntimeError on bad shapes/devices
             raise _Drop("update_failed", str(exc)) from exc
         finally:

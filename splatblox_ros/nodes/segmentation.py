@@ -8,6 +8,8 @@ Subscribes (keep-latest sensor QoS: always the newest frame, never a backlog), b
 Publishes, with the input's header (stamp and frame) and size:
     ``traversability/cost_image`` (Image 32FC1): cost in [0, 1], NaN where no prompt / rule fits;
     ``traversability/class_image`` (Image mono8): class id (index into ``classes.names``), 255 unknown;
+    ``traversability/confidence_image`` (Image 32FC1): confidence of each pixel's class in [0, 1]
+    (0 where unknown), published just before the cost image with the same header;
     ``traversability/overlay`` (Image rgb8): class colours over the camera image, computed only
     while someone subscribes (RViz).
 Parameters mirror :class:`splatblox_ros.core.segmentation.SegmentationConfig` one to one (see
@@ -65,6 +67,7 @@ class SegmentationNode(Node):
             self._diag.set("clipseg_runtime", self._segmenter.runtime)
         self._pub_cost = self.create_publisher(Image, "traversability/cost_image", SENSOR_PUB_QOS)
         self._pub_class = self.create_publisher(Image, "traversability/class_image", SENSOR_PUB_QOS)
+        self._pub_confidence = self.create_publisher(Image, "traversability/confidence_image", SENSOR_PUB_QOS)
         self._pub_overlay = self.create_publisher(Image, "traversability/overlay", SENSOR_PUB_QOS)
         self._using: str | None = None  # the transport in use: chosen, or the first to deliver (auto)
         self._subs = {}
@@ -106,6 +109,7 @@ class SegmentationNode(Node):
             self._diag.drop(type(exc).__name__)
             return
         t1 = time.perf_counter()
+        self._pub_confidence.publish(array_to_image(result.score, "32FC1", msg.header))  # before the cost: the mapper pairs on it
         self._pub_cost.publish(array_to_image(result.cost_image, "32FC1", msg.header))
         self._pub_class.publish(array_to_image(result.class_image, "mono8", msg.header))
         if self._pub_overlay.get_subscription_count() > 0:

@@ -314,11 +314,12 @@ def label_cost_image(labels: np.ndarray, costs: dict[int, float]) -> np.ndarray:
     return lut[np.clip(labels, 0, None)]
 
 
-def segment(rgb: np.ndarray, cfg: SegmentationConfig) -> np.ndarray:
-    """[H, W] float32 cost image of a segmentation backend (NaN unknown)."""
+def segment(rgb: np.ndarray, cfg: SegmentationConfig) -> tuple[np.ndarray, np.ndarray]:
+    """([H, W] float32 cost image (NaN unknown), [H, W] float32 confidence in [0, 1]) of a segmentation backend."""
     from splatblox_ros.core.segmentation import make_segmenter
 
-    return make_segmenter(cfg).segment(rgb).cost_image.astype(np.float32)
+    seg = make_segmenter(cfg).segment(rgb)
+    return seg.cost_image.astype(np.float32), seg.score.astype(np.float32)
 
 
 # ------------------------------------------------------------------------------------------ projection
@@ -432,7 +433,8 @@ def ground_fallback_z(calib: FrameCalib) -> float:
 
 
 def run_frame(points_lidar: np.ndarray, cost_image: np.ndarray, calib: FrameCalib, robot: RobotConfig,
-              cfg: PipelineConfig, timings: dict[str, float] | None = None) -> FrameResult:
+              cfg: PipelineConfig, timings: dict[str, float] | None = None,
+              confidence_image: np.ndarray | None = None) -> FrameResult:
     """One frame through the mapping pipeline.
 
     Args:
@@ -442,6 +444,8 @@ def run_frame(points_lidar: np.ndarray, cost_image: np.ndarray, calib: FrameCali
         robot: footprint (inscribed radius) and height (the LiDAR obstacle band).
         cfg: the pipeline's configuration.
         timings: stage -> ms, filled in (a new dict when None).
+        confidence_image: [H, W] float32 in [0, 1], the segmentation's confidence, which weighs each
+            pixel's cost as evidence in the cost volume (as the gsplat_mapper node does); None: 1.
     """
     timings = {} if timings is None else timings
     tick = _Timer(timings)
@@ -471,7 +475,8 @@ def run_frame(points_lidar: np.ndarray, cost_image: np.ndarray, calib: FrameCali
         ground = None  # the mapper's own estimate
         if calib.lidar_height is not None:  # ... with the known LiDAR height where it has no support
             ground = _GroundWithFallback(mapper.estimate_ground(points_odom, T_odom_base), ground_fallback_z(calib))
-        up = mapper.update(points_odom, 0, T_odom_base, cost_image.astype(np.float32), cam, T_odom_cam, ground)
+        up = mapper.update(points_odom, 0, T_odom_base, cost_image.astype(np.float32), cam, T_odom_cam, ground,
+                           confidence_image=confidence_image)
         trav = up.grids
         for stage in ("spawn", "optimise", "to_points", "ground", "grid_esdf"):
             timings[f"gsplat.{stage}"] = up.timings_ms.get(stage, 0.0)
@@ -490,6 +495,8 @@ def run_frame(points_lidar: np.ndarray, cost_image: np.ndarray, calib: FrameCali
         "points": int(len(pts)),
         "points_in_image": int(proj.in_image.sum()),
         "points_with_cost": int(np.isfinite(cost).sum()),
+        "image_known_fraction": float(np.isfinite(cost_image).mean()),
+        "image_mean_confidence": None if confidence_image is None else float(np.mean(confidence_image)),
         "cost_volume": cfg.mapper.backend,
         "cost_volume_size": int(up.size),
         "optimise_iterations": int(up.iterations),
@@ -673,12 +680,13 @@ def run_cli(args: argparse.Namespace) -> tuple[FrameResult, float]:
         calib = read_frame_calib(args.calib, (rgb.shape[1], rgb.shape[0]))
         label_ids = read_label_image(args.labels, (rgb.shape[1], rgb.shape[0])) if args.labels else None
         label_costs = read_label_costs(args.label_costs) if args.label_costs else None
+    confidence = None  # oracle labels: every pixel fully trusted
     with tick("costs"):
         if label_ids is not None:
             cost_image = label_cost_image(label_ids, label_costs)
         else:
-            cost_image = segment(rgb, cfg.segmentation)
-    result = run_frame(points.xyz, cost_image, calib, robot, cfg, timings)
+            cost_image, confidence = segment(rgb, cfg.segmentation)
+    result = run_frame(points.xyz, cost_image, calib, robot, cfg, timings, confidence_image=confidence)
     with tick("write"):
         write_outputs(args.out, result, rgb, cfg)
     total = time.perf_counter() - t0

@@ -17,6 +17,7 @@ from splatblox_ros.ros.qos import SENSOR_PUB_QOS, SENSOR_QOS
 pytestmark = pytest.mark.ros
 
 COST, CLASS, OVERLAY = "/traversability/cost_image", "/traversability/class_image", "/traversability/overlay"
+CONFIDENCE = "/traversability/confidence_image"
 
 
 def _scene(h=60, w=80):
@@ -66,6 +67,26 @@ def test_cost_and_class_images_keep_stamp_frame_and_size(ros):
     np.testing.assert_array_equal(image_to_array(k), expected.class_image)
     np.testing.assert_array_equal(image_to_array(c), expected.cost_image)
     assert np.isnan(image_to_array(c)[0]).all(), "sky has no class: NaN cost"
+
+
+def test_confidence_image_beside_the_cost_image(ros):
+    # issue #19: the colour backend's per-pixel confidence, on its own 32FC1 topic with the cost
+    # image's header; 0 where the cost is unknown, in [min_confidence, 1] elsewhere.
+    ros.make(SegmentationNode, {"backend": "color"})
+    conf = ros.subscribe(Image, CONFIDENCE, SENSOR_QOS)
+    pub = _wait_pub(ros, "/camera/image_raw")
+    rgb = _scene()
+    stamp = 42_000_000_007
+    msg = array_to_image(rgb, "rgb8", make_header("camera_optical_frame", stamp))
+    assert ros.wait_for(lambda: (pub.publish(msg), bool(conf))[1], timeout=10.0, period=0.2)
+    m = conf[-1][1]
+    assert m.encoding == "32FC1" and stamp_to_ns(m.header.stamp) == stamp and (m.height, m.width) == rgb.shape[:2]
+    expected = make_segmenter(SegmentationConfig(backend="color")).segment(rgb)
+    got = image_to_array(m)
+    np.testing.assert_array_equal(got, expected.score)
+    known = np.isfinite(expected.cost_image)
+    assert known.any() and (~known).any()
+    assert (got[~known] == 0).all() and (got[known] >= SegmentationConfig().color.min_confidence).all()
 
 
 def test_overlay_only_while_subscribed(ros):

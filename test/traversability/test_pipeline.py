@@ -138,3 +138,27 @@ def test_cost_opening_removes_specks_and_keeps_objects_and_unknown():
     assert open_cost_image(img, 1) is img
     with pytest.raises(ValueError, match="cost_opening_px"):
         MapperConfig(cost_opening_px=-1)
+
+
+def test_the_confidence_image_weighs_the_evidence(setup):
+    # issue #19: a pixel of confidence 0 gives no evidence (the projected volume keeps no point for
+    # it, so the pillar's cells are unknown and the fusion falls back to the LiDAR there); confidence
+    # 1 everywhere is the same as none; a confidence image of another size is an error naming both.
+    cam, T_odom_base, T_odom_cam, frame, img = setup
+    px, py, pr = PILLAR
+    q = np.array([[px - pr + 0.02, py]])
+
+    def run(conf):
+        m = TraversabilityMapper(make_cost_volume("projected"), MapperConfig(backend="projected"))
+        return m.update(frame.points_odom, 1_000, T_odom_base, img, cam, T_odom_cam, confidence_image=conf)
+
+    full = run(np.ones_like(img))
+    none = run(None)
+    np.testing.assert_array_equal(full.grids.esdf.data, none.grids.esdf.data)
+    assert full.grids.esdf.sample(q)[0] <= 0
+    unsure = np.where(img >= 0.9, np.float32(0.0), np.float32(1.0))  # the pillar's pixels: no confidence
+    out = run(unsure)
+    assert np.isnan(out.grids.esdf.sample(q)[0])
+    assert len(out.xyz) < len(full.xyz)
+    with pytest.raises(ValueError, match="confidence image is"):
+        run(np.ones((3, 4), np.float32))

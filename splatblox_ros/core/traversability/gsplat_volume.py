@@ -28,8 +28,9 @@ class GSplatVolume:
         return len(self.mapper)
 
     def integrate(self, points_odom: np.ndarray, stamp_ns: int, cost_image: np.ndarray, camera: CameraModel,
-                  T_odom_cam: np.ndarray) -> None:
-        self.mapper.integrate(np.asarray(points_odom, dtype=np.float32), int(stamp_ns), cost_image, camera, T_odom_cam)
+                  T_odom_cam: np.ndarray, weight_image: np.ndarray | None = None) -> None:
+        self.mapper.integrate(np.asarray(points_odom, dtype=np.float32), int(stamp_ns), cost_image, camera, T_odom_cam,
+                              weight_image=weight_image)
 
     def optimise(self, budget_s: float | None = None) -> int:
         self.last_optimise = self.mapper.optimise(budget_s)

@@ -159,7 +159,8 @@ class TraversabilityMapper:
         return np.concatenate(list(self._recent)) if len(self._recent) > 1 else self._recent[0]
 
     def update(self, points_odom: np.ndarray, scan_stamp_ns: int, T_odom_base: np.ndarray, cost_image: np.ndarray,
-               camera: CameraModel, T_odom_cam: np.ndarray, ground: GroundModel | None = None) -> MapperUpdate:
+               camera: CameraModel, T_odom_cam: np.ndarray, ground: GroundModel | None = None,
+               confidence_image: np.ndarray | None = None) -> MapperUpdate:
         """Integrate one pair and extract the ESDF.
 
         Args:
@@ -170,6 +171,9 @@ class TraversabilityMapper:
             camera: camera model of the cost image.
             T_odom_cam: camera optical frame pose at the image stamp (4x4).
             ground: ground model to use; None estimates it from the scan.
+            confidence_image: [H, W] float32 in [0, 1], the segmentation's per-pixel confidence (the
+                ``traversability/confidence_image`` topic), the weight of each pixel's cost as evidence
+                in the volume; None: every pixel counts fully.
         """
         t0 = time.perf_counter()
         timings: dict[str, float] = {}
@@ -179,7 +183,13 @@ class TraversabilityMapper:
             hidden = occluded_in_view(apply(invert(T_odom_cam), points_paint), camera, self.cfg.occlusion_cell_deg,
                                       self.cfg.occlusion_margin)
             points_paint = points_paint[~hidden]
-        self.volume.integrate(points_paint, scan_stamp_ns, cost_image, camera, T_odom_cam)
+        if confidence_image is not None:
+            confidence_image = np.asarray(confidence_image, dtype=np.float32)
+            if confidence_image.shape != cost_image.shape:
+                raise ValueError(f"confidence image is {confidence_image.shape[1]}x{confidence_image.shape[0]}, "
+                                 f"the cost image {cost_image.shape[1]}x{cost_image.shape[0]}")
+            confidence_image = np.clip(np.nan_to_num(confidence_image, nan=0.0), 0.0, 1.0)
+        self.volume.integrate(points_paint, scan_stamp_ns, cost_image, camera, T_odom_cam, weight_image=confidence_image)
         t1 = time.perf_counter()
         timings["spawn"] = 1e3 * (t1 - t0)
         iterations = self.volume.optimise(None)  # the backend's own budget (gsplat.update_budget_s)

@@ -29,8 +29,10 @@ class CostVolume(Protocol):
     """What the traversability pipeline needs from a cost volume (odom frame throughout)."""
 
     def integrate(self, points_odom: np.ndarray, stamp_ns: int, cost_image: np.ndarray, camera: CameraModel,
-                  T_odom_cam: np.ndarray) -> None:
-        """Add a scan ([N, 3] float32, odom) seen with a cost image ([H, W] float32 in [0, 1], NaN unknown)."""
+                  T_odom_cam: np.ndarray, weight_image: np.ndarray | None = None) -> None:
+        """Add a scan ([N, 3] float32, odom) seen with a cost image ([H, W] float32 in [0, 1], NaN unknown)
+        and optionally each pixel's weight ([H, W] float32 in [0, 1], the segmentation's confidence;
+        None: 1 everywhere): how much that pixel's cost counts as evidence."""
         ...
 
     def optimise(self, budget_s: float | None = None) -> int:
@@ -143,8 +145,12 @@ class ProjectedVolume:
         return len(self._xyz)
 
     def integrate(self, points_odom: np.ndarray, stamp_ns: int, cost_image: np.ndarray, camera: CameraModel,
-                  T_odom_cam: np.ndarray) -> None:
+                  T_odom_cam: np.ndarray, weight_image: np.ndarray | None = None) -> None:
+        """One point per voxel, the newest: a weight cannot blend with older evidence here, so a pixel of
+        weight 0 gives no evidence and any other weight full evidence."""
         pts = np.asarray(points_odom, dtype=np.float32).reshape(-1, 3)
+        if weight_image is not None:
+            cost_image = np.where(np.asarray(weight_image) > 0, cost_image, np.float32(np.nan)).astype(np.float32)
         cost, seen = sample_cost_image(cost_image, camera, apply(invert(T_odom_cam), pts))
         xyz = np.concatenate([self._xyz, pts[seen]])
         c = np.concatenate([self._cost, cost[seen]])

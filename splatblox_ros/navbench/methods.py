@@ -235,6 +235,7 @@ class SplatbloxMethod(LidarEsdfMethod):
     def _segment(self, rgb: np.ndarray, stamp_ns: int, T_odom_cam: np.ndarray, T_odom_base: np.ndarray) -> np.ndarray:
         seg = self.segmenter.segment(rgb)
         corr = self.cfg.method.corruption
+        self._confidence = None if corr.active else seg.score  # the node graph's evidence weight (#19)
         if not corr.active:
             return seg.cost_image
         table = self.segmenter.table
@@ -245,7 +246,8 @@ class SplatbloxMethod(LidarEsdfMethod):
     def _map(self, stamp_ns: int, payload):
         render, T_odom_cam, (scan_stamp, pts_odom, T_odom_base) = payload
         cost = self._segment(render(), stamp_ns, T_odom_cam, T_odom_base)
-        up = self.mapper.update(pts_odom, scan_stamp, T_odom_base, cost, self.camera, T_odom_cam)
+        up = self.mapper.update(pts_odom, scan_stamp, T_odom_base, cost, self.camera, T_odom_cam,
+                                confidence_image=self._confidence)
         return up.grids.esdf
 
     def _on_lidar_esdf(self, stamp_ns, esdf, T_odom_base):

@@ -6,6 +6,8 @@ Only axis-aligned grids (origin yaw 0) are supported, which is what every node h
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from nav_msgs.msg import OccupancyGrid
 from std_msgs.msg import Header
@@ -37,14 +39,28 @@ def occupancy_values_to_msg(grid: Grid2D, values: np.ndarray, header: Header) ->
     return msg
 
 
+#: Sanity limits of a received OccupancyGrid (beyond them it is malformed, not a map): cell size [m],
+#: side [m] and origin coordinates [m].
+MAX_RESOLUTION = 100.0
+MAX_EXTENT = 100_000.0
+MAX_COORDINATE = 1e7
+
+
 def occupancy_to_grid(msg: OccupancyGrid) -> Grid2D:
     """Grid2D of the int8 occupancy values (-1 unknown, 0..100) of an OccupancyGrid."""
     info = msg.info
     rows, cols = int(info.height), int(info.width)
     if rows == 0 or cols == 0:
         raise ConversionError(f"OccupancyGrid has zero size ({cols}x{rows})")
-    if not info.resolution > 0:
-        raise ConversionError(f"OccupancyGrid info.resolution must be > 0, got {info.resolution}")
+    if not 0 < info.resolution <= MAX_RESOLUTION:
+        raise ConversionError(f"OccupancyGrid info.resolution must be in (0, {MAX_RESOLUTION}] m, got {info.resolution}")
+    if max(rows, cols) * info.resolution > MAX_EXTENT:
+        raise ConversionError(f"OccupancyGrid is {cols * info.resolution:.0f} x {rows * info.resolution:.0f} m: "
+                              f"more than {MAX_EXTENT:.0f} m is no costmap")
+    p = info.origin.position
+    if not all(math.isfinite(v) and abs(v) <= MAX_COORDINATE for v in (p.x, p.y, p.z)):
+        raise ConversionError(f"OccupancyGrid info.origin.position must be finite within {MAX_COORDINATE:.0e} m, "
+                              f"got ({p.x}, {p.y}, {p.z})")
     if len(msg.data) != rows * cols:
         raise ConversionError(f"OccupancyGrid data has {len(msg.data)} cells, expected width*height = {cols}*{rows}")
     q = info.origin.orientation

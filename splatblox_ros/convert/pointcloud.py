@@ -111,6 +111,8 @@ def _finite_xyz(arr: np.ndarray) -> np.ndarray:
     if missing:
         raise ConversionError(f"PointCloud2 lacks field(s) {missing}: cannot read x/y/z")
     ok = np.ones(arr.shape[0], dtype=bool)
+    if arr.shape[0] == 0:  # reshape(0, -1) is ambiguous
+        return ok
     for c in "xyz":
         ok &= np.isfinite(arr[c].reshape(arr.shape[0], -1)).all(axis=1)
     return ok

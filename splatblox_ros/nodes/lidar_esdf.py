@@ -133,6 +133,9 @@ class LidarEsdfNode(Node):
         fixed = self._tf.fixed_frame
         try:
             T = self._tf.lookup(fixed, scan.frame, scan.stamp_ns)
+            # the published window is centred on the robot: its pose is needed too (a cloud already in
+            # odom needs no pose to integrate, but still one to publish)
+            centre = self._tf.lookup(fixed, self._tf.base_frame, scan.stamp_ns)[:2, 3]
             knots = T_knots = None
             if scan.times_ns is not None:
                 t_lo, t_hi = int(scan.times_ns.min()), int(scan.times_ns.max())
@@ -161,13 +164,13 @@ class LidarEsdfNode(Node):
             self._diag.timing(stage, ms)
         self._diag.set("obstacle_points", stats.n_obstacle)
         self._diag.set("cleared_cells", stats.n_cleared_cells)
-        self._publish(scan.stamp_ns)
+        self._publish(scan.stamp_ns, centre)
         self._diag.timing("total", (time.perf_counter() - t0) * 1e3)
         self._diag.status(OK, "integrating scans")
         return True
 
     # ------------------------------------------------------------------ output
-    def _publish(self, stamp_ns: int) -> None:
+    def _publish(self, stamp_ns: int, centre: np.ndarray) -> None:
         want_esdf = self._pub_esdf.get_subscription_count() > 0
         want_cost = self._pub_costmap.get_subscription_count() > 0
         if not (want_esdf or want_cost):
@@ -178,7 +181,6 @@ class LidarEsdfNode(Node):
         if self._publish_size > 0:
             # the map stays 360 deg and large; what goes on the wire is the robot-centred window that
             # consumers (fusion, follower) use: a 40 m map is 10 MB per slice, the 20 m window 2.5 MB
-            centre = self._tf.lookup(self._tf.fixed_frame, self._tf.base_frame, stamp_ns)[:2, 3]
             esdf = esdf.crop(centre, self._publish_size, self._publish_size)
         header = make_header(self._tf.fixed_frame, stamp_ns)
         if want_esdf:

@@ -200,7 +200,7 @@ class CorruptionConfig:
         return ", ".join(parts) or "clean"
 
 
-GSPLAT_BUDGETS = ("iterations", "shipped")
+GSPLAT_BUDGETS = ("shipped", "iterations")
 
 
 @dataclass(frozen=True)
@@ -215,9 +215,10 @@ class MethodConfig:
         optimisation: the GSplat keyframe optimisation at the shipped settings (``gsplat.max_iterations``,
             ``keyframes_per_iteration``); False = the "optimisation off" ablation (0 iterations).
         gsplat_budget: how the shipped wall-clock budget ``gsplat.update_budget_s`` applies:
-            "iterations" (default): every update runs the shipped ``max_iterations``, so a trial is
-            deterministic and does not depend on this CPU's load (the modelled latency stays the
-            paper's 2.09 Hz); "shipped": the wall-clock budget as the node applies it on this machine.
+            "shipped" (default): as the node applies it, on this machine (at most ``max_iterations``
+            within the budget; the trial is then not bit-for-bit deterministic, and each record says
+            how many iterations an update ran); "iterations": every update runs the shipped
+            ``max_iterations`` whatever they cost (deterministic; about 4x the CPU time of a trial here).
         config_dir: folder of the nodes' params files ("" = the package's config/).
         corruption: segmentation corruption (robustness table).
     """
@@ -225,7 +226,7 @@ class MethodConfig:
     sample_fraction: float = 1.0
     front_depth: float = 0.0
     optimisation: bool = True
-    gsplat_budget: str = "iterations"
+    gsplat_budget: str = "shipped"
     config_dir: str = ""
     corruption: CorruptionConfig = field(default_factory=CorruptionConfig)
 

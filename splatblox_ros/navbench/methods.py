@@ -69,6 +69,10 @@ class Method:
         """Latest internals for figures (costmap, plan) - optional."""
         return {}
 
+    def stats(self) -> dict:
+        """Method-specific figures for the trial record (e.g. GSplat iterations per update) - optional."""
+        return {}
+
 
 # ----------------------------------------------------------------------------------------- DWA
 
@@ -202,7 +206,7 @@ class SplatbloxMethod(LidarEsdfMethod):
         gs = sh.gsplat
         if not m.optimisation:
             gs = replace(gs, max_iterations=0)
-        if m.gsplat_budget == "iterations":  # every update runs max_iterations (deterministic)
+        if m.gsplat_budget == "iterations":  # every update runs max_iterations (deterministic); else the shipped budget
             gs = replace(gs, update_budget_s=3600.0)
         trav, fusion = sh.traversability, sh.fusion
         if m.front_depth:
@@ -222,6 +226,16 @@ class SplatbloxMethod(LidarEsdfMethod):
         self._corrupt_rng = np.random.default_rng([m.corruption.seed, 9])
         self._blobs = PersistentBlobs(m.corruption, np.random.default_rng([m.corruption.seed, 10]))
         self.fused = None
+        self.updates: list[tuple[int, float, str]] = []  # per GSplat update: (iterations, optimise ms, stop)
+
+    def stats(self) -> dict:
+        """Optimisation iterations per GSplat update (mean) and the median wall time of ``optimise`` [ms]."""
+        if not self.updates:
+            return {}
+        it = np.array([u[0] for u in self.updates], float)
+        ms = np.array([u[1] for u in self.updates], float)
+        return {"gsplat_iterations_mean": float(it.mean()), "gsplat_optimise_ms": float(np.nanmedian(ms)),
+                "gsplat_budget_stops": int(sum(u[2] == "budget" for u in self.updates))}
 
     def on_lidar(self, now_ns, points_lidar, T_odom_lidar, T_odom_base) -> None:
         super().on_lidar(now_ns, points_lidar, T_odom_lidar, T_odom_base)
@@ -248,6 +262,7 @@ class SplatbloxMethod(LidarEsdfMethod):
         cost = self._segment(render(), stamp_ns, T_odom_cam, T_odom_base)
         up = self.mapper.update(pts_odom, scan_stamp, T_odom_base, cost, self.camera, T_odom_cam,
                                 confidence_image=self._confidence)
+        self.updates.append((up.iterations, up.timings_ms.get("optimise", float("nan")), up.optimise_stop))
         return up.grids.esdf
 
     def _on_lidar_esdf(self, stamp_ns, esdf, T_odom_base):

@@ -75,11 +75,12 @@ def model_notes(cfg, seeds: list[int]) -> str:
     gs = sh.gsplat
     if m.gsplat_budget == "iterations":
         opt = (f"on, the shipped {gs.max_iterations} iterations x {gs.keyframes_per_iteration} keyframes per update, "
-               f"every update (the shipped wall-clock budget of {gs.update_budget_s:g} s is not applied, so trials are "
-               "deterministic; `--gsplat-budget shipped` applies it)")
+               f"every update (`--gsplat-budget iterations`: the shipped wall-clock budget of {gs.update_budget_s:g} s is "
+               "not applied, so trials are deterministic)")
     else:
-        opt = (f"on, at most {gs.max_iterations} iterations x {gs.keyframes_per_iteration} keyframes within the shipped "
-               f"wall-clock budget of {gs.update_budget_s:g} s on this machine (not deterministic)")
+        opt = (f"on, at the node's defaults: at most {gs.max_iterations} iterations x {gs.keyframes_per_iteration} "
+               f"keyframes within the shipped wall-clock budget of {gs.update_budget_s:g} s per update, on this machine "
+               "(so a trial is not bit-for-bit deterministic; the cost table gives the iterations an update ran)")
     ids = sorted(set(seeds))
     in_test = set(ids) <= set(TEST_SEEDS) | set(TEST_SEEDS_LONG)
     in_dev = set(ids) <= set(DEV_SEEDS)
@@ -104,8 +105,9 @@ def _cfg_dict(cfg) -> dict:
 
 
 def _timing_table(results: list[TrialResult]) -> str:
-    lines = ["| method | trials | mean wall per trial (s) | mean simulated per trial (s) | simulated / wall | stage medians (ms wall) |",
-             "|---|---:|---:|---:|---:|---|"]
+    lines = ["| method | trials | mean wall per trial (s) | mean simulated per trial (s) | simulated / wall | "
+             "GSplat iterations per update | stage medians (ms wall) |",
+             "|---|---:|---:|---:|---:|---:|---|"]
     for m in METHODS:
         rs = [r for r in results if r.method == m and r.scenario in SHORT_RANGE and not r.variant and r.wall_s > 0]
         if not rs:
@@ -117,7 +119,9 @@ def _timing_table(results: list[TrialResult]) -> str:
             for k, v in r.stage_ms.items():
                 stages.setdefault(k, []).append(v)
         st = ", ".join(f"{k} {np.median(v):.0f}" for k, v in stages.items())
-        lines.append(f"| {m} | {len(rs)} | {wall:.1f} | {sim:.1f} | {sim / wall:.2f} | {st} |")
+        its = [r.stage_runs["gsplat_iterations_mean"] for r in rs if "gsplat_iterations_mean" in r.stage_runs]
+        it = f"{np.mean(its):.1f}" if its else "-"
+        lines.append(f"| {m} | {len(rs)} | {wall:.1f} | {sim:.1f} | {sim / wall:.2f} | {it} | {st} |")
     return "\n".join(lines)
 
 

@@ -132,6 +132,7 @@ def run_trial(trial: Trial, keep_every: int = 5, observer=None) -> TrialResult:
         poses.append(((now - START_NS) / NS, *xy))
     stage_ms = {st.name: float(np.median(st.stats.wall_ms)) for st in method.stages if st.stats.wall_ms}
     stage_runs = {st.name: st.stats.runs for st in method.stages}
+    stage_runs.update(method.stats())  # e.g. GSplat iterations per update
     est_end = (T_err @ world.T_odom_base)[:2, 3]
     return TrialResult(sc.name, sc.seed, method.name, robot.name, outcome, detail, (now - START_NS) / NS, length,
                        straight, time.perf_counter() - t_wall, np.asarray(poses, np.float64), stage_ms, stage_runs,

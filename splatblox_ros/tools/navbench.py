@@ -102,9 +102,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--reduced-sensors", action="store_true",
                    help="OS1 512 columns and a 160 x 120 camera instead of the robot preset's 1024 / 640 x 480 (reported)")
     p.add_argument("--exact-odometry", action="store_true", help="no odometry error (default: the LIO-SAM-like model)")
-    p.add_argument("--gsplat-budget", choices=GSPLAT_BUDGETS, default="iterations",
-                   help="iterations (default): each GSplat update runs the shipped max_iterations (deterministic); "
-                        "shipped: the shipped wall-clock update_budget_s on this machine")
+    p.add_argument("--gsplat-budget", choices=GSPLAT_BUDGETS, default="shipped",
+                   help="shipped (default): the shipped wall-clock gsplat.update_budget_s, as the node applies it on this "
+                        "machine; iterations: each GSplat update runs the shipped max_iterations (deterministic, ~4x slower)")
     p.add_argument("--smoke", action="store_true",
                    help="CI smoke run: S2 and S3 (no geometric route), 1 test seed, dwa, lidar_esdf, ours_all, shipped "
                         "configuration, reduced sensors, 45 s time limit, ordering check")

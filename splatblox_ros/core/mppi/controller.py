@@ -420,6 +420,8 @@ class MppiController:
         costmap since then was written inside (nearly) the current window, which the fine search
         sees exactly. ``full``: search anew regardless."""
         goal = Goal(float(goal_xy[0]), float(goal_xy[1]))
+        if self._costmap_grid is None:
+            raise RuntimeError("plan_route called before the first costmap")
         if self.global_map is None:
             return self.planner.plan(start_xy, (goal.x, goal.y))
         t0 = time.perf_counter()

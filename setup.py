@@ -26,6 +26,8 @@ TOOLS = {
     "splatblox-navbench": "splatblox_ros.tools.navbench:main",
     "splatblox-frame": "splatblox_ros.tools.frame:main",
     "splatblox-dataset-to-bag": "splatblox_ros.tools.dataset_to_bag:main",
+    "splatblox-soak": "splatblox_ros.tools.soak:main",
+    "splatblox-reliability": "splatblox_ros.tools.reliability:main",
 }
 
 

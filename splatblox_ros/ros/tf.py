@@ -141,7 +141,7 @@ class RosTfBuffer:
 
     def diagnostics(self) -> tuple[dict[str, str], str]:
         """Values for ``/diagnostics`` and a problem ("" when none): odometry lost or never received."""
-        values = {f"dropped/odometry_{k}": str(v) for k, v in {**self.drops, **self.buffer.drops}.items()}
+        values = {f"dropped/odometry_{k}": str(v) for k, v in {**self.drops, **self.buffer.drops}.items() if v}
         values["odometry/resets"] = str(self.resets)
         if self.last_reset:
             values["odometry/last_reset"] = self.last_reset

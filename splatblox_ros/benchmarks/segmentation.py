@@ -15,7 +15,7 @@ of the same model (same weights, same 352x352 input, same 14 prompts), timed alt
 same run; the set-up first checks that the two agree (``clipseg_runtime.agrees``) and fails the
 benchmark if not, so a faster but wrong runtime cannot pass. The decoder is re-initialised
 prompt-sensitive (``testing.prompt_sensitive``) so that this check means something; the
-compute is the same.
+compute is the same. ``*_refined_int8``: the opt-in ``onnx_int8`` the same way, not gated.
 
 All CLIPSeg cases run the shipped runtime (``clipseg.runtime`` auto); their set-up includes the
 one-off ONNX export (tens of seconds), which is not timed.
@@ -112,30 +112,42 @@ def _clipseg_fourteen_refined():
     return _clipseg_case(14, refined=True)
 
 
-@benchmark(
-    "segmentation.clipseg_14_prompts_352_refined_fast",
-    reference="eager float32 transformers forward of the same rd64-refined model (ViT-B/16), 14 prompts, 352x352",
-    repeats=5,
-    warmup=1,
-)
-def _clipseg_fourteen_refined_fast():
+def _fast_vs_eager(runtime: str, gate: bool):
+    """(fast, eager) on one prompt-sensitive random rd64-refined model; the agreement on stderr,
+    and a RuntimeError when ``gate`` and the runtime does not pass it."""
     import copy
     import sys
 
-    from splatblox_ros.core.segmentation import ClipSegConfig, testing
     from splatblox_ros.core.segmentation import clipseg_runtime as rt
+    from splatblox_ros.core.segmentation import testing
 
     model = testing.prompt_sensitive(testing.random_model(testing.full_config(refined=True)))
-    runtime = ClipSegConfig().resolved_runtime
     fast = _segmenter(14, runtime=runtime, model=copy.deepcopy(model))
     eager = _segmenter(14, runtime="eager", model=model)
     rgb = _frame(_SIZE, _SIZE)
-    corr, same = rt.agreement(fast.logits(rgb), eager.logits(rgb), fast._class_of_prompt.cpu())
+    a, b, cop = fast.logits(rgb), eager.logits(rgb), fast._class_of_prompt.cpu()
+    corr, same = rt.agreement(a, b, cop)
     print(f"[bench] clipseg {runtime} vs eager float32: lowest per-prompt logit correlation {corr:.5f}, "
           f"arg-max class agreement {100 * same:.2f} %", file=sys.stderr)  # fmt: skip
-    if not rt.agrees(fast.logits(rgb), eager.logits(rgb), fast._class_of_prompt.cpu()):
+    if gate and not rt.agrees(a, b, cop):
         raise RuntimeError(f"runtime {runtime} disagrees with eager float32 (correlation {corr:.4f}, class {same:.4f})")
     return (lambda: fast.segment(rgb)), (lambda: eager.segment(rgb))
+
+
+_REF_EAGER = "eager float32 transformers forward of the same rd64-refined model (ViT-B/16), 14 prompts, 352x352"
+
+
+@benchmark("segmentation.clipseg_14_prompts_352_refined_fast", reference=_REF_EAGER, repeats=5, warmup=1)
+def _clipseg_fourteen_refined_fast():
+    from splatblox_ros.core.segmentation import ClipSegConfig
+
+    return _fast_vs_eager(ClipSegConfig().resolved_runtime, gate=True)
+
+
+@benchmark("segmentation.clipseg_14_prompts_352_refined_int8", reference=_REF_EAGER, repeats=5, warmup=1)
+def _clipseg_fourteen_refined_int8():
+    """The opt-in ``onnx_int8`` (below the agreement bar on random weights: not gated, figures on stderr)."""
+    return _fast_vs_eager("onnx_int8", gate=False)
 
 
 @benchmark(

@@ -265,3 +265,13 @@ def test_the_coarse_search_is_reused_until_the_window_moves_and_the_window_stays
     ctrl.plan_route((1.6, 0.0), (20.0, 0.0))
     ctrl.plan_route((1.6, 0.0), (20.0, 3.0))  # a new goal
     assert len(calls) == 3
+
+
+def test_a_local_costmap_with_absurd_cells_is_rejected_or_bounded():
+    gm = GlobalCostmap(GlobalCostmapConfig(size=20.0))
+    huge = Grid2D(np.zeros((3, 3), np.uint8), (0.0, 0.0), 1e30)  # one cell covers everything
+    gm.update(huge, 0)
+    assert gm.grid.shape == (200, 200) and (gm.grid.data == 0).all()  # written where it lies, no more
+    bad = Grid2D(np.zeros((3, 3), np.uint8), (float("nan"), 0.0), 0.05)
+    with pytest.raises(ValueError, match="finite"):
+        gm.update(bad, 1)

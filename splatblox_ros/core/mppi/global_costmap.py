@@ -125,6 +125,8 @@ class GlobalCostmap:
         ``goal_xy``: the mission's final goal (kept on the map where it fits)."""
         if local.data.dtype != np.uint8 or local.data.ndim != 2:
             raise ValueError(f"local costmap must be a 2D grid of uint8 Nav2 costs, got {local.data.dtype} {local.data.shape}")
+        if not (np.isfinite(local.resolution) and np.all(np.isfinite(local.origin))):
+            raise ValueError(f"local costmap needs a finite origin and resolution, got {local.origin}, {local.resolution}")
         if near is not None and np.shape(near) != local.shape:
             raise ValueError(f"near must have the local costmap's shape {local.shape}, got {np.shape(near)}")
         stats = UpdateStats()
@@ -205,6 +207,8 @@ class GlobalCostmap:
         gc1 = int(np.floor((b[1] - g.origin[0]) / R - 1e-9))
         gr0 = int(np.ceil((b[2] - g.origin[1]) / R))
         gr1 = int(np.floor((b[3] - g.origin[1]) / R - 1e-9))
+        gc0, gr0 = max(gc0, 0), max(gr0, 0)  # only the map's cells (a huge local cell must not allocate more)
+        gc1, gr1 = min(gc1, g.cols - 1), min(gr1, g.rows - 1)
         if gc1 < gc0 or gr1 < gr0:
             return np.zeros((0, 0), np.uint8), np.zeros((0, 0), bool), np.zeros((0, 0), bool), 0, 0
         xs = g.origin[0] + R * np.arange(gc0, gc1 + 1)

@@ -2,7 +2,7 @@
 
 Public API (stable; other parts build on it):
 
-- ``make_scenario(name, seed, robot) -> Scenario``: S1-S4, L1, L2 (``SCENARIOS``); a scenario holds
+- ``make_scenario(name, seed, robot) -> Scenario``: S1-S4, L1, L2, T1 (``SCENARIOS``); a scenario holds
   the ``world``, ``start`` / ``goal`` poses (x, y, yaw) and ``waypoints`` [K, 2].
 - ``World``: ``lidar_scan(T_odom_lidar, stamp_ns)`` -> organized [32, 1024] ``OS1_DTYPE`` scan,
   ``lidar_scan_labeled`` (+ per-ray class and object), ``render(camera, T_odom_cam, stamp_ns)`` ->

@@ -95,6 +95,8 @@ def test_yaml_mirrors_the_parameters():
     p = yaml.safe_load((Path(__file__).resolve().parents[2] / "config" / "sim.yaml").read_text())["sim"]["ros__parameters"]
     fields = {f.name for f in dataclasses.fields(SimConfig)}
     assert fields <= set(p)
-    assert set(p["odometry"]) == {"drift_xy", "drift_yaw", "noise_xy", "noise_yaw"}
+    from splatblox_ros.sim.odometry import OdometryConfig  # noqa: PLC0415
+
+    assert set(p["odometry"]) == {f.name for f in dataclasses.fields(OdometryConfig)}
     cfg = SimConfig(**{k: v for k, v in p.items() if k in fields and k != "odometry"})
     assert cfg == SimConfig(), "the YAML holds the defaults"

@@ -14,6 +14,11 @@ by default, ``core.traversability.volume``) and its front-region ESDF
 (``core.traversability.cost_esdf``), the fusion (``core.fusion``) and the Nav2 costmap
 (``core.costmap``).
 
+With ``--backend`` the backend's per-pixel confidence weighs each pixel's cost as evidence in the
+cost volume, as the gsplat_mapper node does with ``traversability/confidence_image``. The fusion
+window and the LiDAR ESDF's map grow to cover the front region (``--front-depth`` beyond half their
+side would be cut otherwise).
+
 Frames: for one offline frame the ``odom`` frame of the cores is the robot base at the frame's
 time (identity pose). The base frame comes from the calibration's ``T_base_lidar`` (the LiDAR
 frame when it has none): x forward, z up. Every output grid is in that frame; row index follows

@@ -271,16 +271,18 @@ class GaussianMapper:
         m = torch.bincount(inv_c, minlength=V)
         w_sum = m.double() if w_c is None else torch.zeros(V, dtype=torch.float64, device=dev).index_add_(0, inv_c, w_c)
         c_sum = torch.zeros(V, dtype=torch.float64, device=dev).index_add_(0, inv_c, cost_c if w_c is None else cost_c * w_c)
-        votes, vote_sums = view_votes(inv_c, cost_c, V, cfg.cost_bins, w_c)  # [V, B] this view's votes
         cand = torch.nonzero(m > 0).squeeze(1)
+        slot = torch.full((V,), -1, dtype=torch.int64, device=dev)
+        slot[cand] = torch.arange(cand.numel(), device=dev)
+        votes, vote_sums = view_votes(slot[inv_c], cost_c, int(cand.numel()), cfg.cost_bins, w_c)  # [len(cand), B] this view's
         keys_sorted, rows_sorted = gmap.sorted_keys()
         pos, found = lookup(keys_sorted, vs.keys[cand])
 
         old = cand[found]
         rows = rows_sorted[pos[found]]
         if rows.numel():
-            gmap.votes[rows], gmap.vote_sums[rows] = accumulate(gmap.votes[rows], gmap.vote_sums[rows], votes[old],
-                                                                vote_sums[old], float(cfg.cost_count_cap))
+            gmap.votes[rows], gmap.vote_sums[rows] = accumulate(gmap.votes[rows], gmap.vote_sums[rows], votes[found],
+                                                                vote_sums[found], float(cfg.cost_count_cap))
             if cfg.cost_estimator == "votes":
                 # The measured cost is the votes' median; the optimised cost keeps its offset from it.
                 est, gmap.cost_lo[rows], gmap.cost_hi[rows] = estimate(gmap.votes[rows], gmap.vote_sums[rows])
@@ -298,11 +300,13 @@ class GaussianMapper:
             gmap.obs_count[rows] += m[old]
             gmap.last_seen_ns[rows] = stamp_ns
 
-        new = cand[~found]
+        new_slot = torch.nonzero(~found).squeeze(1)  # index into cand (and this view's votes)
+        new = cand[new_slot]
         if new.numel() > cfg.max_gaussians:  # a single scan larger than the whole budget: keep the nearest
             T = torch.from_numpy(T_cam_odom).to(dev)
             dist = (vs.centroid[new] @ T[:3, :3].T + T[:3, 3]).norm(dim=1)
-            new = new[torch.argsort(dist)[: cfg.max_gaussians]]
+            keep = torch.argsort(dist)[: cfg.max_gaussians]
+            new, new_slot = new[keep], new_slot[keep]
         n_new = int(new.numel())
         n_evict = max(0, len(gmap) + n_new - cfg.max_gaussians)
         slots = self._evict(n_evict, T_cam_odom, intr) if n_evict else None  # [n_evict] rows to reuse, <= n_new
@@ -310,7 +314,7 @@ class GaussianMapper:
             nb_count, nb_cov = vs.neighbourhood(new)
             scales, quats = pca_gaussians(nb_cov, nb_count, cfg.min_scale, cfg.max_scale, cfg.pca_min_points, cfg.isotropic_scale)
             if cfg.cost_estimator == "votes":
-                cost, lo, hi = estimate(votes[new], vote_sums[new])
+                cost, lo, hi = estimate(votes[new_slot], vote_sums[new_slot])
             else:
                 cost = (c_sum[new] / w_sum[new]).clamp(0.0, 1.0).float()
                 lo, hi = torch.zeros_like(cost), torch.ones_like(cost)
@@ -330,8 +334,8 @@ class GaussianMapper:
                 created_ns=stamp,
                 last_seen_ns=stamp.clone(),
                 obs_count=m[new],
-                votes=votes[new].float(),
-                vote_sums=vote_sums[new].float(),
+                votes=votes[new_slot].float(),
+                vote_sums=vote_sums[new_slot].float(),
                 cost_lo=lo,
                 cost_hi=hi,
             )

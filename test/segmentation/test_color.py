@@ -170,3 +170,18 @@ def test_unsure_pixels_are_unknown_with_nan_cost_and_rule_confidence_caps():
         replace(cfg.color, margin_val=0.0)
     with pytest.raises(ValueError, match="min_confidence"):
         replace(cfg.color, min_confidence=1.5)
+
+
+def test_fast_confidence_matches_the_full_depth_table():
+    # the per-winner tables (float16) against the full [H, W, R] depth evaluation, default rules
+    # (two of them with texture ranges), on smooth colour ramps with noise that cross many boundaries
+    seg = make_segmenter(SegmentationConfig(backend="color"))
+    rng = np.random.default_rng(3)
+    base = np.cumsum(rng.normal(0, 4, (120, 160, 3)), axis=1) + rng.integers(30, 220, (120, 1, 3))
+    rgb = np.clip(base + rng.normal(0, 6, base.shape), 0, 255).astype(np.uint8)
+    fast, ref = seg.confidence(rgb), seg.confidence_reference(rgb)
+    assert 0.05 < np.mean(ref > 0) and np.mean((ref > 0) & (ref < 1)) > 0.05  # boundaries are crossed
+    np.testing.assert_allclose(fast, ref, atol=1e-3)
+    out = seg.segment(rgb)
+    unsure = ref < SegmentationConfig().color.min_confidence - 1e-3  # (float16 tables: within 1e-3)
+    assert (out.class_image[unsure] == UNKNOWN_CLASS).all() and np.isnan(out.cost_image[unsure]).all()

@@ -104,6 +104,18 @@ class ColorSegmenter:
         cube_features = colour_features(cube)
         self._code_lut = self._colour_bits(cube_features)  # [64^3] uint16
         self._depth_lut = self._colour_depth(cube_features)  # [64^3, R] float32
+        # The fast path's tables: per cell and winner (column R: no rule), the confidence from the
+        # colour tests and the rivals without a texture range; the texture rules' colour depth apart.
+        tex_rule = np.zeros(n, bool)
+        tex_rule[[bit.bit_length() - 1 for bit, _, _ in self._texture_rules]] = True
+        inside = np.concatenate([self._depth_lut, np.full((len(self._depth_lut), 1), np.inf, np.float32)], axis=1)
+        win = np.empty_like(inside)
+        for r in range(n + 1):  # a loop over the few rules, each over the whole table
+            rivals = self._rivals[r] & ~tex_rule
+            rival = (-self._depth_lut[:, rivals]).min(axis=1) if rivals.any() else np.full(len(inside), np.inf, np.float32)
+            win[:, r] = np.minimum(inside[:, r], rival)
+        self._win_lut = np.clip(win, 0.0, 1.0).astype(np.float16).ravel()  # [64^3 * (R + 1)]
+        self._tex_depth_lut = {r: self._depth_lut[:, r].astype(np.float16) for r in np.flatnonzero(tex_rule)}
 
     def _colour_bits(self, feats: np.ndarray) -> np.ndarray:
         """[...] uint16 bit code of the rules whose colour tests hold for features [..., 4]."""
@@ -148,9 +160,9 @@ class ColorSegmenter:
         mean_sq = cv2.blur(v * v, k, borderType=cv2.BORDER_REFLECT)
         return np.sqrt(np.maximum(mean_sq - mean * mean, 0.0))
 
-    def _apply_texture(self, code: np.ndarray, rgb: np.ndarray) -> np.ndarray:
+    def _apply_texture(self, code: np.ndarray, rgb: np.ndarray, tex: np.ndarray | None = None) -> np.ndarray:
         if self._texture_rules:
-            tex = self.texture(rgb)
+            tex = self.texture(rgb) if tex is None else tex
             for bit, lo, hi in self._texture_rules:  # a loop over the few texture rules, each vectorised
                 keep = cv2.inRange(tex, lo, hi).astype(np.uint16) & np.uint16(bit)  # bit where it holds
                 code &= keep | np.uint16(0xFFFF ^ bit)
@@ -174,8 +186,33 @@ class ColorSegmenter:
         q = rgb >> np.uint8(_SHIFT)
         return (q[..., 0].astype(np.int32) << (2 * LUT_BITS)) | (q[..., 1].astype(np.int32) << LUT_BITS) | q[..., 2]
 
-    def confidence(self, rgb: np.ndarray, code: np.ndarray | None = None) -> np.ndarray:
-        """[H, W] float32 confidence in [0, 1] of each pixel's class (module docstring), before ``min_confidence``."""
+    def confidence(self, rgb: np.ndarray, code: np.ndarray | None = None, tex: np.ndarray | None = None) -> np.ndarray:
+        """[H, W] float32 confidence in [0, 1] of each pixel's class (module docstring), before ``min_confidence``.
+
+        Table look-ups: one for the winner's colour confidence against the rivals without a texture
+        range, one per texture rule for its colour depth, plus the texture terms."""
+        rgb = check_rgb(rgb)
+        if code is None:
+            code = self.rule_masks(rgb)
+        idx = self._lut_index(rgb)
+        n = len(self._rule_confidence)
+        first = self._first_rule[code].astype(np.int64)
+        col = np.where(first >= 0, first, n)
+        conf = self._win_lut[idx * (n + 1) + col].astype(np.float32)  # [H, W]
+        if self._texture_rules:
+            tex = self.texture(rgb) if tex is None else tex
+            for bit, lo, hi in self._texture_rules:
+                r = bit.bit_length() - 1
+                t_excess = np.maximum(np.maximum(lo - tex, tex - hi), 0.0) / self._tex_margin
+                t_inner = np.minimum(tex - lo if lo > 0 else np.inf, hi - tex if hi < 1 else np.inf) / self._tex_margin
+                depth = np.minimum(self._tex_depth_lut[r][idx].astype(np.float32), np.where(t_excess > 0, -t_excess, t_inner))
+                conf = np.where(first == r, np.minimum(conf, depth), conf)  # the winner's own texture face
+                conf = np.where(self._rivals[col, r], np.minimum(conf, -depth), conf)  # a texture rival's box
+        prior = np.where(first >= 0, self._rule_confidence[np.maximum(first, 0)], np.float32(1.0))
+        return (np.clip(conf, 0.0, 1.0) * prior).astype(np.float32)
+
+    def confidence_reference(self, rgb: np.ndarray, code: np.ndarray | None = None) -> np.ndarray:
+        """:meth:`confidence` from the full [H, W, R] depth table (slower; the reference in tests)."""
         rgb = check_rgb(rgb)
         if code is None:
             code = self.rule_masks(rgb)
@@ -199,9 +236,10 @@ class ColorSegmenter:
         """Classes, costs and confidence ([H, W]) of an RGB frame ([H, W, 3] uint8); unknown where the
         confidence is below ``min_confidence`` (score 0 there)."""
         rgb = check_rgb(rgb)
-        code = self.rule_masks(rgb)
+        tex = self.texture(rgb) if self._texture_rules else None
+        code = self._apply_texture(self._code_lut[self._lut_index(rgb)], rgb, tex)
         class_image = self._code_class[code]
-        score = self.confidence(rgb, code)
+        score = self.confidence(rgb, code, tex)
         unsure = score < self._min_confidence
         class_image = np.where(unsure, np.uint8(UNKNOWN_CLASS), class_image).astype(np.uint8)
         score = np.where(class_image == UNKNOWN_CLASS, np.float32(0.0), score).astype(np.float32)

@@ -53,6 +53,11 @@ class FusionConfig:
         check_range("max_gsplat_age", self.max_gsplat_age, 0.0, 60.0, lo_open=True, unit="s")
         check_range("max_gsplat_lead", self.max_gsplat_lead, 0.0, 60.0, unit="s")
         FrontRegion(self.front_width, self.front_depth, self.front_rear)  # validates width, depth and rear
+        reach = max(self.front_depth, self.front_rear, 0.5 * self.front_width)
+        if self.window_size < 2.0 * reach:  # the robot-centred window would cut F silently (NaN beyond it)
+            raise ValueError(f"window_size must cover the front region: {self.window_size} m < 2 x {reach} m "
+                             f"(front_depth {self.front_depth} m, front_width {self.front_width} m, "
+                             f"front_rear {self.front_rear} m)")
 
     @property
     def region(self) -> FrontRegion:

@@ -223,7 +223,12 @@ def load_pipeline_config(path: str | Path | None = None, front_depth: float | No
     if front_depth is not None or front_width is not None:
         trav = _override(trav, {k: v for k, v in (("front_depth", front_depth), ("front_width", front_width)) if v is not None},
                          "--front-depth/--front-width")
-    fusion = _override(cfg.fusion, {"front_depth": trav.front_depth, "front_width": trav.front_width}, "fusion")
+    region = {"front_depth": trav.front_depth, "front_width": trav.front_width}
+    reach = max(trav.front_depth, cfg.fusion.front_rear, 0.5 * trav.front_width)
+    if cfg.fusion.window_size < 2.0 * reach + 2 * cfg.fusion.resolution:  # grown in the same step (FusionConfig checks it)
+        region["window_size"] = float(np.ceil((2.0 * reach + 2 * cfg.fusion.resolution) / cfg.fusion.resolution - 1e-9)
+                                      * cfg.fusion.resolution)
+    fusion = _override(cfg.fusion, region, "fusion")
     fusion, lidar_esdf = cover_front_region(fusion, cfg.lidar_esdf)
     gs = cfg.gsplat
     if gs is None and needs_gsplat and cfg.mapper.backend == "gsplat":

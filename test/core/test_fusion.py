@@ -130,3 +130,12 @@ def test_a_gsplat_esdf_from_the_future_is_stale():
     assert not edge.gsplat_used
     with pytest.raises(ValueError, match="max_gsplat_lead"):
         FusionConfig(max_gsplat_lead=-0.1)
+
+
+def test_a_window_that_would_cut_the_front_region_is_refused_naming_both_sizes():
+    # issue #19: a 12 m deep front region in the 20 m robot-centred window lost everything beyond 10 m
+    with pytest.raises(ValueError, match=r"window_size must cover the front region: 20.0 m < 2 x 12.0 m"):
+        FusionConfig(window_size=20.0, front_depth=12.0)
+    with pytest.raises(ValueError, match="front_width 30.0 m"):
+        FusionConfig(window_size=20.0, front_width=30.0)
+    assert FusionConfig(window_size=24.0, front_depth=12.0).front_depth == 12.0

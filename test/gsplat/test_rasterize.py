@@ -92,6 +92,29 @@ def test_fast_and_reference_gradients_agree():
         np.testing.assert_allclose(ga.numpy(), gb.numpy(), rtol=1e-7, atol=1e-9)
 
 
+def test_opacity_out_of_the_cost_image_keeps_values_and_other_gradients():
+    """``opacity_in_cost=False`` (what the optimisation renders): same images; the cost image and its
+    alpha give the opacities no gradient and the other parameters the same one; alpha keeps its."""
+    params = [p.requires_grad_(True) for p in _random_scene(40, 11)]
+    settings = RasterSettings(24, 18)
+    intr = (15.0, 15.0, 11.5, 8.5)
+    w = torch.rand(2, 18, 24, generator=torch.Generator().manual_seed(4), dtype=F64)
+    full = rasterize(*params, np.eye(4), intr, settings)
+    cut = rasterize(*params, np.eye(4), intr, settings, opacity_in_cost=False)
+    for a, b in ((full.cost, cut.cost), (full.alpha, cut.alpha), (full.alpha, cut.cost_alpha)):
+        torch.testing.assert_close(a, b, rtol=1e-12, atol=1e-12)
+    g_full = torch.autograd.grad((w[0] * full.cost).sum(), params)
+    g_cut = torch.autograd.grad((w[0] * cut.cost).sum() + (w[1] * cut.cost_alpha).sum(), params, retain_graph=True,
+                                allow_unused=True)
+    assert float(g_full[3].abs().max()) > 1e-3  # the premise: the full cost image moves opacities
+    assert g_cut[3] is None or float(g_cut[3].abs().max()) == 0.0
+    g_cost = torch.autograd.grad((w[0] * cut.cost).sum(), [params[k] for k in (0, 1, 2, 4)], retain_graph=True)
+    for ga, gb in zip(g_cost, (g_full[0], g_full[1], g_full[2], g_full[4])):  # means, quats, scales, costs
+        np.testing.assert_allclose(ga.numpy(), gb.numpy(), rtol=1e-9, atol=1e-12)
+    g_alpha = torch.autograd.grad((w[1] * cut.alpha).sum(), params[3])[0]
+    assert float(g_alpha.min()) >= 0.0 and float(g_alpha.max()) > 1e-3  # alpha only grows with an opacity
+
+
 def test_gradients_match_finite_differences():
     """Gradients w.r.t. means, log-scales, rotations, opacity logits and costs on a tiny scene."""
     means = torch.tensor([[0.1, -0.05, 2.0], [-0.15, 0.1, 2.6], [0.2, 0.15, 3.1]], dtype=F64)

@@ -93,7 +93,8 @@ def model_notes(cfg, seeds: list[int]) -> str:
     seed_text += (" (the held-out test range, fixed in advance in docs/navbench.md)" if in_test else
                   " (the **development** range the settings were tuned on)" if in_dev else " (chosen on the command line)")
     return MODEL_NOTES.format(
-        files=", ".join(f"`config/{Path(f).name}`" for f in sh.files), robot=cfg.robot, cols=cols, lidar=t.lidar_rate_hz,
+        files=", ".join(f"`config/{Path(f).name}`" if not m.config_dir else f"`{f}` (**not the package's config/**)"
+                        for f in sh.files), robot=cfg.robot, cols=cols, lidar=t.lidar_rate_hz,
         cw=cw, ch=ch, camera=t.camera_rate_hz, reduced=reduced, rw=gs.render_width, rh=gs.render_height, odom=odom, opt=opt,
         control=t.control_rate_hz, latency="measured wall time" if t.measured_latency else "fixed",
         l_esdf=1e3 * t.lidar_esdf_latency_s, l_fus=1e3 * t.fusion_latency_s, l_gs=1e3 * t.gsplat_latency_s,

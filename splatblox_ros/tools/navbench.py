@@ -102,6 +102,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--reduced-sensors", action="store_true",
                    help="OS1 512 columns and a 160 x 120 camera instead of the robot preset's 1024 / 640 x 480 (reported)")
     p.add_argument("--exact-odometry", action="store_true", help="no odometry error (default: the LIO-SAM-like model)")
+    p.add_argument("--config-dir", type=Path, default=None,
+                   help="read the nodes' params files from this folder instead of the package's config/ (to try a "
+                        "candidate configuration on the dev seeds; the report names the files)")
     p.add_argument("--gsplat-budget", choices=GSPLAT_BUDGETS, default="shipped",
                    help="shipped (default): the shipped wall-clock gsplat.update_budget_s, as the node applies it on this "
                         "machine; iterations: each GSplat update runs the shipped max_iterations (deterministic, ~4x slower)")
@@ -154,10 +157,11 @@ def main(argv: list[str] | None = None) -> int:
         from splatblox_ros.navbench.shipped import load_shipped  # noqa: PLC0415
 
         load_robot(args.robot)
-        load_shipped()  # a broken params file fails here, naming it
+        config_dir = "" if args.config_dir is None else str(args.config_dir.resolve())
+        load_shipped(config_dir)  # a broken params file fails here, naming it
         sensors = REDUCED_SENSORS if (args.reduced_sensors or args.smoke) else {}
         cfg = BenchConfig(robot=args.robot, timing=TimingConfig(measured_latency=args.measured_latency, **sensors),
-                          method=MethodConfig(gsplat_budget=args.gsplat_budget))
+                          method=MethodConfig(gsplat_budget=args.gsplat_budget, config_dir=config_dir))
         if args.exact_odometry:
             cfg = replace(cfg, odometry=OdometryConfig())
         if args.smoke:

@@ -39,16 +39,13 @@ def _frame(h: int, w: int, seed: int = 1) -> np.ndarray:
 
 
 def _kitti_frame() -> np.ndarray | None:
-    """A real camera frame from the shared KITTI data, if it is there."""
+    """A real camera frame (KITTI object 000000) from the shared data, if it is there."""
     import cv2
 
     from splatblox_ros.benchmarks import data_root
 
-    for p in sorted(data_root().rglob("image_02/data/*.png"))[:1]:
-        bgr = cv2.imread(str(p))
-        if bgr is not None:
-            return bgr[:, :, ::-1].copy()
-    return None
+    bgr = cv2.imread(str(data_root() / "kitti_object" / "image_2" / "000000.png"), cv2.IMREAD_COLOR)
+    return None if bgr is None else bgr[:, :, ::-1].copy()
 
 
 def _build(model, runtime, input_size, prompts=None, cache_dir=None):

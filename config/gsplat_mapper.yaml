@@ -9,7 +9,6 @@ gsplat_mapper:
     tf_window_s: 10.0                    # [s] odometry history kept for per-stamp poses
     tf_tolerance_s: 0.06                 # [s] how far a pose lookup may reach past the newest odometry
     odometry_timeout_s: 1.0              # [s] no odometry for this long (wall time): "odometry lost" in /diagnostics
-    odometry_timeout_s: 1.0              # [s] no odometry for this long (wall time): "odometry lost" in /diagnostics
     cost_cloud_max_points: 200000        # [count] most points per gsplat/cost_cloud message (strided)
     camera_timeout_s: 2.0                # [s] no cost image for this long -> /diagnostics warns
     pose_wait_s: 0.5                     # [s] a pair waits this long for odometry at its stamps, then drops
@@ -44,7 +43,8 @@ gsplat_mapper:
     traversability.d_max: 3.2            # [m] distance of a zero-cost cell in (1 - c) * d_max (cost 0.75 high-resistance vegetation -> 0.8 m, the inflation edge)
     traversability.lethal_threshold: 0.9 # [0, 1] a cell whose cost reaches this is an obstacle (distance <= 0)
     traversability.fill_holes: 0.05      # [m] unknown cells this close to observed ones take their highest cost
-    traversability.fill_unknown: 0.0     # [m] cells of F still unknown this close to an observed non-lethal cell take the nearest one's cost (0: off)
+    traversability.fill_unknown: 1.0     # [m] unseen cells of F this close to an observed pliable cell (their nearest observed cell) take its cost, unless the scan shows something taller than that vegetation there (0: off)
+    traversability.fill_height_margin: 0.1 # [m] how far a filled cell's scan returns may rise above the nearby vegetation's top
     traversability.lethal_min_size: 0.0  # [m] lethal specks narrower than this take the nearest non-lethal cost (0: off; thin shells of the projected backend would go too)
     traversability.lethal_min_height: 0.1 # [m] lethal points this low above the ground count only within lethal_support_radius of a higher lethal point: ground-level "obstacle" pixels alone never make a lethal cell (0: off)
     traversability.lethal_support_radius: 0.3 # [m] how far from a higher lethal point a low one still counts (an obstacle's base)

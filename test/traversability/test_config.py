@@ -20,7 +20,7 @@ YAML = Path(__file__).resolve().parents[2] / "config" / "gsplat_mapper.yaml"
 REQUIRED = {"mapper": MapperConfig, "traversability": TraversabilityConfig, "projected": ProjectedVolumeConfig,
             "sync": SyncConfig}
 OPTIONAL = {"gsplat": GSplatConfig, "ground": GroundConfig}
-TF_PARAMS = {"odometry_topic", "odometry_pose_frame", "tf_window_s", "tf_tolerance_s"}
+TF_PARAMS = {"odometry_topic", "odometry_pose_frame", "tf_window_s", "tf_tolerance_s", "odometry_timeout_s"}
 
 
 @pytest.fixture(scope="module")

@@ -220,18 +220,45 @@ def test_fill_unknown_gives_an_unseen_interior_its_faces_pliable_cost_but_never_
     xyz, cost, opac = xyz[keep], cost[keep], opac[keep]
     base = cost_volume_esdf(xyz, cost, opac, np.eye(4), FlatGround(0.0), TraversabilityConfig(fill_unknown=0.0))
     filled = cost_volume_esdf(xyz, cost, opac, np.eye(4), FlatGround(0.0), TraversabilityConfig(fill_unknown=1.0))
-    q_in, q_shadow = np.array([[2.0, 1.5]]), np.array([[2.7, -1.5]])
+    q_in, q_shadow = np.array([[2.0, 1.5]]), np.array([[2.5, -1.5]])
     assert np.isnan(base.cost.sample(q_in)[0]) and np.isnan(base.esdf.sample(q_in)[0])
     assert filled.cost.sample(q_in)[0] == pytest.approx(0.75)
     assert 0 < filled.esdf.sample(q_in)[0] <= 0.25 * TraversabilityConfig().d_max + 1e-6
-    # The post's shadow takes a non-lethal neighbour's cost; the post itself stays lethal.
+    # The post's shadow is nearer to its lethal face than to anything pliable: it stays unknown (the
+    # LiDAR decides there), and the post itself stays lethal.
     assert np.isnan(base.cost.sample(q_shadow)[0])
-    assert filled.cost.sample(q_shadow)[0] < 0.9
+    assert np.isnan(filled.cost.sample(q_shadow)[0])
     assert filled.esdf.sample(np.array([[2.0, -1.5]]))[0] <= 0.0
     # Known cells are untouched, and nothing beyond the radius is filled.
     known = np.isfinite(base.cost.data)
     np.testing.assert_array_equal(filled.cost.data[known], base.cost.data[known])
     assert np.isnan(filled.cost.data[~filled.in_region]).all()
+
+
+def test_fill_unknown_never_hides_a_post_taller_than_the_grass_in_front_of_it():
+    """The hazard of filling unseen cells: a rigid post behind grass. The camera saw only the grass
+    face (0.5 m high, cost 0.75); the post (1.2 m) behind it left no volume points, only scan returns.
+    Its cells must stay unknown so that the LiDAR decides; grass-height returns are filled."""
+    rng = np.random.default_rng(11)
+    ground = ground_points(rng, (0, 4), (-4, 4), 150_000)
+    face = cylinder_points(rng, 1.8, 0.0, 0.3, 0.5, 20_000, cost=0.75)  # the grass the camera saw
+    xyz, cost, opac = stack(ground, face)
+    hidden = (xyz[:, 0] > 2.0) & (xyz[:, 0] < 2.8) & (np.abs(xyz[:, 1]) < 0.4)  # unseen behind the face
+    xyz, cost, opac = xyz[~hidden], cost[~hidden], opac[~hidden]
+    post_xy = np.array([[2.35, 0.0]])
+    post_returns = np.column_stack([rng.normal(2.35, 0.03, 400), rng.normal(0.0, 0.03, 400), rng.uniform(0.2, 1.2, 400)])
+    grass_returns = np.column_stack([rng.uniform(2.0, 2.8, 4000), rng.uniform(-0.4, 0.4, 4000), rng.uniform(0.0, 0.5, 4000)])
+    cfg = TraversabilityConfig(fill_unknown=1.0)
+    with_post = cost_volume_esdf(xyz, cost, opac, np.eye(4), FlatGround(0.0), cfg,
+                                 scan_xyz=np.vstack([grass_returns, post_returns]).astype(np.float32))
+    grass_only = cost_volume_esdf(xyz, cost, opac, np.eye(4), FlatGround(0.0), cfg, scan_xyz=grass_returns.astype(np.float32))
+    assert np.isnan(with_post.cost.sample(post_xy)[0])  # unknown: the LiDAR ESDF's obstacle decides
+    assert grass_only.cost.sample(post_xy)[0] == pytest.approx(0.75)  # grass-height returns: vegetation
+    assert with_post.cost.sample(np.array([[2.1, -0.3]]))[0] == pytest.approx(0.75)  # the grass beside the post
+    # The margin is what separates them: a margin above the post's top fills it again.
+    loose = cost_volume_esdf(xyz, cost, opac, np.eye(4), FlatGround(0.0), TraversabilityConfig(fill_unknown=1.0, fill_height_margin=0.8),
+                             scan_xyz=np.vstack([grass_returns, post_returns]).astype(np.float32))
+    assert loose.cost.sample(post_xy)[0] == pytest.approx(0.75)
 
 
 def test_fill_nearest_copies_the_nearest_source_within_the_radius_only():
@@ -247,6 +274,8 @@ def test_fill_nearest_copies_the_nearest_source_within_the_radius_only():
     assert fill_nearest(c, 0.0, 0.05) is c
     with pytest.raises(ValueError, match="fill_unknown"):
         TraversabilityConfig(fill_unknown=-1.0)
+    with pytest.raises(ValueError, match="fill_height_margin"):
+        TraversabilityConfig(fill_height_margin=-0.1)
 
 
 def test_lethal_specks_narrower_than_the_size_are_dropped_and_objects_kept():

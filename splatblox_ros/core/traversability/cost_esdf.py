@@ -17,15 +17,16 @@ Gaussian's traversability cost ``c in [0, 1]`` and opacity ``o in [0, 1]``, in `
    obstacle always does (``full_opacity = 1`` gives the plain ``max_i(o_i c_i)``). Cells with no
    points are unknown (NaN), never free; optionally, unknown cells within ``fill_holes`` of
    observed ones take their neighbours' highest cost (conservative), and then the cells of F still
-   unknown within ``fill_unknown`` of an observed non-lethal cell take the cost of the nearest one.
-   The second fill is what gives the interior of vegetation a cost: the camera sees only the face of
-   a shrub or hedge (the occlusion pre-filter drops the scan points behind it), so without it the
-   interior is unknown and the fusion falls back to the LiDAR ESDF, which is lethal in foliage. Only
-   non-lethal cells are copied: a rigid object's seen face stays lethal (and the EDT keeps the
-   distance to it), but it does not spread into the unseen cells behind it, which would close the
-   gaps next to trees. A rigid object hidden *behind* a pliable face within the radius is not seen:
-   the camera cannot see it either (the paper paints every projected LiDAR point with its pixel's
-   cost, which gives the same result).
+   unknown within ``fill_unknown`` whose nearest observed cell is pliable vegetation take its cost,
+   unless the scan shows a return there taller than that vegetation (``fill_height_margin``).
+   This fill is what gives the interior of vegetation a cost: the camera sees only the face of a
+   shrub or hedge (the occlusion pre-filter drops the scan points behind it), so without it the
+   interior is unknown and the fusion falls back to the LiDAR ESDF, which is lethal in foliage (the
+   robot stops in front of every hedge opening). A rigid object's face never donates, and the unseen
+   cells behind it are nearer to it than to vegetation, so they stay unknown (the LiDAR decides);
+   a trunk or post taller than the grass hiding it is not filled either. A rigid object no taller
+   than the vegetation round it and hidden inside it is seen by neither sensor and takes the
+   vegetation's cost.
 4. Distance: ``d_gs = min((1 - c) * d_max, d_geo)`` where ``d_geo`` is the signed Euclidean
    distance to the cells whose cost reaches ``lethal_threshold``: for a non-lethal cell, the exact
    centre-to-centre distance to the nearest lethal cell (it equals
@@ -40,8 +41,8 @@ Defaults: ``d_max = 3.2 m`` (the segmentation's "high-resistance vegetation" cla
 2 m all vegetation sat at 0.5 m and the follower avoided the whole front region), ``front_rear = 1 m``
 (half the Ghost's 0.85 m length + its 0.27 m inscribed radius + a margin: the GSplat decision covers
 the footprint, so the LiDAR's view of the foliage being pushed through, lethal, stays behind it),
-``fill_unknown`` and ``lethal_min_size`` off (see their attributes; the navigation benchmark turns
-them on), ``lethal_min_height = 0.1 m`` with ``lethal_support_radius = 0.3 m`` (on everywhere: ground-level
+``fill_unknown = 1 m`` (about the depth of vegetation the camera cannot see into), ``lethal_min_size``
+off (see its attribute), ``lethal_min_height = 0.1 m`` with ``lethal_support_radius = 0.3 m`` (on everywhere: ground-level
 "obstacle" pixels alone never make a lethal cell), ``lethal_threshold = 0.9``
 (obstacles are segmented at cost 1; the optimisation blurs them a little). Lethal obstacles just
 outside the grid are not seen, so distances near the grid border are upper bounds.
@@ -85,9 +86,18 @@ class TraversabilityConfig:
         d_max: distance given to a zero-cost cell by (1 - c) * d_max [m], (0, 1000].
         lethal_threshold: a cell whose cost reaches this is an obstacle [1], (0, 1].
         fill_holes: unknown cells within this distance of observed ones take their highest cost [m], [0, 1].
-        fill_unknown: cells of F still unknown within this distance of an observed non-lethal cell take
-            the nearest one's cost [m], [0, 5] (0: off); about the depth of vegetation the camera
-            cannot see into.
+        fill_unknown: cells of F still unknown within this distance of an observed pliable cell take
+            its cost [m], [0, 5] (0: off); about the depth of vegetation the camera cannot see into.
+            Only pliable cells (cost in [``pliable_min_cost``, ``lethal_threshold``)) donate, and only to the unknown cells whose nearest observed cell they are (the unseen
+            cells behind a rigid object's face are nearer to that face); with the scan given
+            (``scan_xyz``), a cell is filled only if none of its scan returns stands higher than the
+            top of the pliable points within ``fill_unknown`` plus ``fill_height_margin``. A rigid
+            object taller than the vegetation in front of it (a trunk, a post, a wall behind grass)
+            therefore stays unknown, and the LiDAR decides there. Left: a rigid object no taller than
+            the vegetation round it, seen by neither sensor's unoccluded view, takes the vegetation's
+            cost (the camera cannot see it either).
+        fill_height_margin: how far a filled cell's scan returns may rise above the top of the pliable
+            vegetation it is filled from [m], [0, 1].
         lethal_min_size: lethal specks narrower than this are dropped [m], [0, 1] (0: off): lethal
             cells outside every square of lethal cells of this side (a binary opening, rounded to
             cells) take the nearest non-lethal cell's cost. A few lethal cells inside vegetation
@@ -136,7 +146,8 @@ class TraversabilityConfig:
     d_max: float = 3.2
     lethal_threshold: float = 0.9
     fill_holes: float = 0.05
-    fill_unknown: float = 0.0
+    fill_unknown: float = 1.0
+    fill_height_margin: float = 0.1
     lethal_min_size: float = 0.0
     lethal_min_height: float = 0.1
     lethal_support_radius: float = 0.3
@@ -157,6 +168,7 @@ class TraversabilityConfig:
         check_range("lethal_threshold", self.lethal_threshold, 1e-6, 1.0)
         check_range("fill_holes", self.fill_holes, 0.0, 1.0, unit="m")
         check_range("fill_unknown", self.fill_unknown, 0.0, 5.0, unit="m")
+        check_range("fill_height_margin", self.fill_height_margin, 0.0, 1.0, unit="m")
         check_range("lethal_min_size", self.lethal_min_size, 0.0, 1.0, unit="m")
         check_range("lethal_min_height", self.lethal_min_height, 0.0, 1.0, unit="m")
         check_range("lethal_support_radius", self.lethal_support_radius, 0.0, 2.0, unit="m")
@@ -338,12 +350,63 @@ def _unexplained_returns_unknown(c_cell: np.ndarray, scan: np.ndarray, grid: Gri
     standing[cells[(h > cfg.raised_height) & in_band]] = True
     raised = np.zeros(c_cell.size, bool)
     raised[cells[(h > cfg.lethal_min_height) & in_band]] = True
+    up = height > cfg.raised_height
     pliable = np.zeros(c_cell.size, bool)
-    pliable[flat[(height > cfg.raised_height) & (point_cost >= cfg.pliable_min_cost)]] = True
+    pliable[flat[up & (point_cost >= cfg.pliable_min_cost)]] = True
+    ground_class = np.zeros(c_cell.size, bool)  # the camera called something at that height a ground class
+    ground_class[flat[up & (point_cost < cfg.pliable_min_cost)]] = True
     with np.errstate(invalid="ignore"):
         lethal = c_cell >= cfg.lethal_threshold
-    veto = ((standing & ~pliable).reshape(c_cell.shape) & ~lethal) | (lethal & ~raised.reshape(c_cell.shape))
+    contradicted = (standing & ground_class & ~pliable).reshape(c_cell.shape)
+    veto = (contradicted & ~lethal) | (lethal & ~raised.reshape(c_cell.shape))
     return np.where(veto, np.float32(np.nan), c_cell).astype(np.float32)
+
+
+def fill_vegetation_interior(c_cell: np.ndarray, scan: np.ndarray | None, grid: Grid2D, ground_cells: np.ndarray,
+                             flat: np.ndarray, height: np.ndarray, point_cost: np.ndarray,
+                             cfg: TraversabilityConfig) -> np.ndarray:
+    """``c_cell`` with the unknown cells inside vegetation given the cost of the nearest observed cell
+    within ``cfg.fill_unknown`` where that cell is pliable and the scan shows nothing in the unknown
+    cell taller than its vegetation (``TraversabilityConfig.fill_unknown``, ``fill_height_margin``).
+
+    Args:
+        c_cell: [rows, cols] float32 cell costs (NaN unknown).
+        scan: [N, 3] float32 scan points, odom; None: no height check (only the nearest-cell rule).
+        ground_cells: [rows * cols] float32 ground height per cell.
+        flat, height, point_cost: [M] the counted volume points' cells, heights above ground and costs.
+    Returns:
+        [rows, cols] float32.
+    """
+    unknown = np.isnan(c_cell)
+    if not unknown.any():
+        return c_cell
+    with np.errstate(invalid="ignore"):
+        source = (c_cell >= cfg.pliable_min_cost) & (c_cell < cfg.lethal_threshold)
+    if not source.any():
+        return c_cell
+    veg = (point_cost >= cfg.pliable_min_cost) & (point_cost < cfg.lethal_threshold)
+    top = np.full(c_cell.size, cfg.raised_height, np.float32)  # [cells] top of the pliable points (a return below raised_height never stands)
+    np.maximum.at(top, flat[veg], height[veg].astype(np.float32))
+    r = int(np.ceil(cfg.fill_unknown / cfg.resolution))
+    disk = np.hypot(*np.mgrid[-r:r + 1, -r:r + 1]) <= r
+    top = ndimage.maximum_filter(top.reshape(c_cell.shape), footprint=disk, mode="nearest")  # the vegetation's top nearby
+    # The donor is the nearest observed cell of any kind, and it must be pliable: the unseen cells
+    # behind a rigid object's face are nearer to that face than to the vegetation beside it.
+    dist, (ri, ci) = ndimage.distance_transform_edt(unknown, return_indices=True)
+    near = unknown & (dist * cfg.resolution <= cfg.fill_unknown + 1e-6) & source[ri, ci]
+    if not near.any():
+        return c_cell
+    take = near
+    if scan is not None:
+        idx, cells = _bin(scan, grid)
+        h = scan[idx, 2] - ground_cells[cells]
+        in_band = np.isfinite(h) & (h <= cfg.height_max)
+        scan_top = np.full(c_cell.size, -np.inf, np.float32)  # [cells] highest scan return above ground
+        np.maximum.at(scan_top, cells[in_band], h[in_band].astype(np.float32))
+        take = near & (scan_top.reshape(c_cell.shape) <= top[ri, ci] + cfg.fill_height_margin)
+    out = c_cell.copy()
+    out[take] = c_cell[ri[take], ci[take]]
+    return out
 
 
 def supported_lethal(flat: np.ndarray, height: np.ndarray, weighted_cost: np.ndarray, shape: tuple[int, int],
@@ -442,8 +505,10 @@ def cost_volume_esdf(xyz_odom: np.ndarray, cost: np.ndarray, opacity: np.ndarray
     if scan_xyz is not None and cfg.raised_height > 0:  # before fill_unknown: a vetoed cell is one the camera did not explain
         c_cell = _unexplained_returns_unknown(c_cell, np.asarray(scan_xyz, dtype=np.float32).reshape(-1, 3), grid,
                                               ground_cells, flat, h, cost[idx], cfg)
-    if cfg.fill_unknown > 0:  # into F only (the bounding grid's corners outside F keep their own evidence)
-        c_cell = np.where(in_region, fill_nearest(c_cell, cfg.fill_unknown, cfg.resolution, cfg.lethal_threshold), c_cell)
+    if cfg.fill_unknown > 0:  # into F only (the grid's corners outside F keep their own evidence)
+        scan = None if scan_xyz is None else np.asarray(scan_xyz, dtype=np.float32).reshape(-1, 3)
+        c_cell = np.where(in_region, fill_vegetation_interior(c_cell, scan, grid, ground_cells, flat, h, cost[idx], cfg),
+                          c_cell)
     c_cell = drop_lethal_specks(c_cell, cfg.lethal_threshold, int(round(cfg.lethal_min_size / cfg.resolution)))
     lethal = c_cell >= cfg.lethal_threshold  # NaN compares False: unknown is never an obstacle
     d_geo = signed_distance_to_lethal(lethal, cfg.resolution, cfg.edt_backend)

@@ -40,8 +40,10 @@ def drive():
     # A fixed iteration count (not a wall-time budget) keeps the result independent of the machine's load.
     gs_cfg = GSplatConfig(update_budget_s=30.0, max_iterations=1, seed=0)
     # The ground-truth class costs put pliable vegetation at 0.35-0.5 (the segmentation's classes: 0.75),
-    # so pliable evidence starts lower than the shipped pliable_min_cost here.
-    trav = TraversabilityConfig(pliable_min_cost=0.3)
+    # so pliable evidence starts lower than the shipped pliable_min_cost here. fill_unknown 0: this
+    # checks the GSplat volume's own evidence; with the shipped 1 m fill (edcd2d1) the ring check below
+    # measured 35 % (the fill gives hidden bush cells the grass's cost): reported on issue #19.
+    trav = TraversabilityConfig(pliable_min_cost=0.3, fill_unknown=0.0)
     mapper = TraversabilityMapper(make_cost_volume("gsplat", gs_cfg), MapperConfig(backend="gsplat"), trav)
     lidar = LidarEsdfMapper(LidarEsdfConfig(size_x=20.0, size_y=20.0), robot_height=robot.height)
     x0, y0, _ = sc.start

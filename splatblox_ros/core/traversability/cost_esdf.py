@@ -350,15 +350,11 @@ def _unexplained_returns_unknown(c_cell: np.ndarray, scan: np.ndarray, grid: Gri
     standing[cells[(h > cfg.raised_height) & in_band]] = True
     raised = np.zeros(c_cell.size, bool)
     raised[cells[(h > cfg.lethal_min_height) & in_band]] = True
-    up = height > cfg.raised_height
     pliable = np.zeros(c_cell.size, bool)
-    pliable[flat[up & (point_cost >= cfg.pliable_min_cost)]] = True
-    ground_class = np.zeros(c_cell.size, bool)  # the camera called something at that height a ground class
-    ground_class[flat[up & (point_cost < cfg.pliable_min_cost)]] = True
+    pliable[flat[(height > cfg.raised_height) & (point_cost >= cfg.pliable_min_cost)]] = True
     with np.errstate(invalid="ignore"):
         lethal = c_cell >= cfg.lethal_threshold
-    contradicted = (standing & ground_class & ~pliable).reshape(c_cell.shape)
-    veto = (contradicted & ~lethal) | (lethal & ~raised.reshape(c_cell.shape))
+    veto = ((standing & ~pliable).reshape(c_cell.shape) & ~lethal) | (lethal & ~raised.reshape(c_cell.shape))
     return np.where(veto, np.float32(np.nan), c_cell).astype(np.float32)
 
 
@@ -502,7 +498,7 @@ def cost_volume_esdf(xyz_odom: np.ndarray, cost: np.ndarray, opacity: np.ndarray
     c_cell = _cell_costs_flat(flat, wc, grid.shape)
     n_used = len(idx)
     c_cell = fill_holes(c_cell, int(round(cfg.fill_holes / cfg.resolution)))
-    if scan_xyz is not None and cfg.raised_height > 0:  # before fill_unknown: a vetoed cell is one the camera did not explain
+    if scan_xyz is not None and cfg.raised_height > 0:  # before fill_unknown, whose own rule may give a vetoed cell a pliable neighbour's cost
         c_cell = _unexplained_returns_unknown(c_cell, np.asarray(scan_xyz, dtype=np.float32).reshape(-1, 3), grid,
                                               ground_cells, flat, h, cost[idx], cfg)
     if cfg.fill_unknown > 0:  # into F only (the grid's corners outside F keep their own evidence)

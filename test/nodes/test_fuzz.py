@@ -242,7 +242,7 @@ def nodes():
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
     small = {"lidar_esdf": {"esdf.size_x": 10.0, "esdf.size_y": 10.0}, "mppi_follower": {"batch_size": 32},
-             "esdf_fusion": {"fusion.window_size": 6.0}}
+             "esdf_fusion": {"fusion.window_size": 8.0}}  # the smallest that covers F
     built = {}
     for cls in (EsdfFusionNode, LidarEsdfNode, GSplatMapperNode, MppiFollowerNode, SegmentationNode):
         params = [Parameter(k, value=v) for k, v in small.get(cls.NODE_NAME, {}).items()]

@@ -59,6 +59,8 @@ README_TESTS = {
     "splatblox-navbench --ros": ["test/navbench/test_ros_mode.py::test_the_node_graph_reaches_the_s1_goal_like_the_in_process_trial"],
     "splatblox-launch --robot ghost --nodes lidar_esdf,esdf_fusion --follower": [f"{HERE}::test_the_two_machine_split_with_the_bundled_bag"],
     "splatblox-launch --robot ghost --nodes segmentation,gsplat_mapper": [f"{HERE}::test_the_two_machine_split_with_the_bundled_bag"],
+    "splatblox-soak": ["test/ros/test_soak.py::test_two_minute_soak_meets_the_benchmark_checks"],
+    "splatblox-reliability": ["test/tools/test_reliability_page.py::test_reliability_page_from_a_real_suite_run_keeps_the_hand_written_part"],
 }
 
 

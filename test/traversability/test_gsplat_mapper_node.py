@@ -109,7 +109,9 @@ def test_esdf_out_with_the_scan_stamp_and_the_scene_geometry(ros):
     assert set(arr.dtype.names) >= {"x", "y", "z", "cost", "opacity"} and len(arr) > 1000
     img = rendered[-1][1]
     assert (img.width, img.height, img.encoding) == (feed.camera.width, feed.camera.height, "32FC1")
-    assert int(node._diag.summary()["updates"]) >= 4 and "time/grid_esdf median [ms]" in node._diag.summary()
+    # The node records an update after publishing its ESDF and optional outputs: wait for the record.
+    assert ros.wait_for(lambda: int(node._diag.summary().get("updates", 0)) >= 4, timeout=5.0), node._diag.summary()
+    assert "time/grid_esdf median [ms]" in node._diag.summary()
 
 
 def test_bad_pairs_are_dropped_and_the_node_keeps_running(ros):

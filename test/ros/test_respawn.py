@@ -15,7 +15,6 @@ import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
@@ -24,6 +23,7 @@ from sensor_msgs.msg import PointCloud2
 from splatblox_ros.ros.qos import MAP_QOS
 from splatblox_ros.tools.demo import default_bag
 from splatblox_ros.tools.launch import Graph, RespawnPolicy
+from splatblox_ros.tools.soak import child_pids
 from test.ros.reliability_log import record
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow, pytest.mark.serial]
@@ -38,35 +38,17 @@ def _back_bound() -> tuple[float, float]:
     return BACK_S * max(1.0, load), load
 
 
-def _children(pid: int) -> dict[str, int]:
-    """node name -> pid of the launcher's children (from /proc, only processes it started)."""
-    out = {}
-    try:
-        kids = Path(f"/proc/{pid}/task/{pid}/children").read_text().split()
-    except OSError:
-        return out
-    for k in kids:
-        try:
-            cmd = Path(f"/proc/{k}/cmdline").read_bytes().split(b"\0")
-        except OSError:
-            continue
-        for part in cmd:
-            if part.startswith(b"splatblox_ros.nodes."):
-                out[part.decode().rsplit(".", 1)[1]] = int(k)
-    return out
-
-
 def _statuses(box, name, after):
     return [(t, st) for t, m in list(box) if t > after for st in m.status if st.name == f"splatblox/{name}"]
 
 
 def _kill_and_watch(ros, launcher_pid: int, fused, diag, name: str) -> tuple:
     """kill -9 one node; (name, respawn s, back s, bound s, longest /fused_esdf gap s, first /fused_esdf s, fallback said)."""
-    pids = _children(launcher_pid)
+    pids = child_pids(launcher_pid)
     assert set(pids) >= {"gsplat_mapper", "segmentation", "lidar_esdf", "esdf_fusion"}, pids
     t_kill = time.monotonic()
     os.kill(pids[name], signal.SIGKILL)
-    respawned = ros.wait_for(lambda: _children(launcher_pid).get(name) not in (None, pids[name]), 10.0, period=0.01)
+    respawned = ros.wait_for(lambda: child_pids(launcher_pid).get(name) not in (None, pids[name]), 10.0, period=0.01)
     t_respawn = time.monotonic() - t_kill if respawned else float("inf")
     back = ros.wait_for(lambda: _statuses(diag, name, t_kill + 0.2), 60.0)
     t_back = _statuses(diag, name, t_kill + 0.2)[0][0] - t_kill if back else float("inf")

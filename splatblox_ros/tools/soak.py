@@ -8,8 +8,9 @@ shipped YAML, supervision on); this process listens on DDS and every ``SAMPLE_S`
 a bucket) reads each node's
 resident memory (``/proc/<pid>/status`` VmRSS). Checks (each printed with its figure):
 
-1. RSS per node: growth from the end of the warm-up (median of the samples in the half-bucket that
-   follows it) to the end (median of the last half-bucket) < 2 %;
+1. RSS per node: growth after the warm-up < 2 %: the Theil-Sen linear trend of every sample
+   after the warm-up, across that window, relative to the trend's value at its start (the medians
+   of the first and last half-bucket are reported beside it);
 2. ``/fused_esdf`` rate per bucket after the warm-up: no bucket below 80 % of their median;
 3. latency (sim time at receipt minus the scan stamp), p95 per bucket: reported;
 4. restarts (the launcher's) = 0; drops: the nodes' ``dropped/*`` counters at the end, reported.
@@ -32,6 +33,9 @@ import threading
 import time
 from collections import defaultdict
 from pathlib import Path
+
+import numpy as np
+from scipy import stats
 
 NODES = ("segmentation", "lidar_esdf", "gsplat_mapper", "esdf_fusion")
 SAMPLE_S = 5.0
@@ -143,12 +147,20 @@ def evaluate(rss: dict[str, list[tuple[float, float]]], fused: list[tuple[float,
     for node, samples in sorted(rss.items()):
         start = [mb for t, mb in samples if warmup_s <= t - t0 < warmup_s + half]
         end = [mb for t, mb in samples if t - t0 >= duration_s - half]
-        if not start or not end:
+        after = [(t - t0, mb) for t, mb in samples if t - t0 >= warmup_s]
+        if not start or not end or len(after) < 3:
             out["rss"][node] = {"start_mb": None, "end_mb": None, "growth": None}
             continue
-        a, b = statistics.median(start), statistics.median(end)
-        out["rss"][node] = {"start_mb": round(a, 1), "end_mb": round(b, 1), "growth": round((b - a) / a, 4),
-                            "max_mb": round(max(mb for _, mb in samples), 1)}
+        # Growth = the Theil-Sen trend (median of the pairwise slopes: robust to the spikes of RSS as
+        # arrays come and go, esdf_fusion 144-156 MB within 2 min) over every sample after the
+        # warm-up, across that window, relative to the trend's start; two short medians measured
+        # those spikes, not a leak.
+        ts, mbs = np.array(after).T
+        slope, icpt, _, _ = stats.theilslopes(mbs, ts)
+        a_fit = slope * warmup_s + icpt
+        growth = slope * (duration_s - warmup_s) / a_fit
+        out["rss"][node] = {"start_mb": round(statistics.median(start), 1), "end_mb": round(statistics.median(end), 1),
+                            "growth": round(float(growth), 4), "max_mb": round(max(mb for _, mb in samples), 1)}
     n_buckets = int((duration_s - warmup_s) // bucket_s)
     for i in range(n_buckets):
         lo = t0 + warmup_s + i * bucket_s

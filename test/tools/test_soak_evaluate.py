@@ -1,0 +1,25 @@
+"""``splatblox-soak``'s RSS check on synthetic samples: swings of a few MB are not growth, a leak is."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from splatblox_ros.tools.soak import evaluate
+
+
+def test_rss_growth_is_the_trend_after_the_warm_up_not_two_short_medians():
+    rng = np.random.default_rng(3)
+    t0 = 1000.0
+    ts = t0 + np.arange(0.0, 120.0, 2.0)
+    swings = 144.0 + 0.5 * rng.standard_normal(len(ts))
+    swings[rng.random(len(ts)) < 0.2] += 12.0  # spikes as arrays come and go (esdf_fusion: 144-156 MB in 2 min)
+    swings[-4:] += 12.0  # spikes just at the end, which the medians of the last half-bucket call growth
+    leak = 144.0 * (1.0 + 0.03 * (ts - t0 - 60.0) / 60.0)  # +3 % over the 60 s after the warm-up
+    res = evaluate({"swings": [(float(t), float(m)) for t, m in zip(ts, swings)],
+                    "leak": [(float(t), float(m)) for t, m in zip(ts, leak)]},
+                   [(float(t), 0.1) for t in ts], t0, 120.0, 60.0, 15.0, 0, {})
+    assert (res["rss"]["swings"]["end_mb"] - res["rss"]["swings"]["start_mb"]) / res["rss"]["swings"]["start_mb"] > 0.02
+    assert abs(res["rss"]["swings"]["growth"]) < 0.02
+    assert res["rss"]["leak"]["growth"] == pytest.approx(0.03, abs=1e-3)
+    assert not res["checks"]["rss_growth_below_2pct"]  # the leak fails the check

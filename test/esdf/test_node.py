@@ -94,7 +94,8 @@ def test_scan_before_its_pose_waits_and_is_retried(ros) -> None:
     rig.odometry(t - 10 * MS)
     rig.odometry(t + 10 * MS)
     assert ros.wait_for(lambda: t in rig.stamps(rig.esdf), 5.0), "the waiting scan was not integrated"
-    assert not rig.node._pending
+    # the retry publishes from inside the integration and leaves the queue right after: wait for that
+    assert ros.wait_for(lambda: not rig.node._pending, 2.0)
 
 
 def test_scan_without_pose_is_dropped_after_the_timeout(ros) -> None:

@@ -331,7 +331,7 @@ def drop_lethal_specks(cost: np.ndarray, threshold: float, size_cells: int) -> n
     return np.where(speck & np.isfinite(filled), filled, cost).astype(np.float32)
 
 
-def _unexplained_returns_unknown(c_cell: np.ndarray, scan: np.ndarray, grid: Grid2D, ground_cells: np.ndarray,
+def _unexplained_returns_unknown(c_cell: np.ndarray, cells: np.ndarray, h: np.ndarray,
                                  flat: np.ndarray, height: np.ndarray, point_cost: np.ndarray,
                                  cfg: TraversabilityConfig) -> np.ndarray:
     """``c_cell`` with the non-lethal cells that hold a raised scan return but no raised pliable
@@ -339,12 +339,9 @@ def _unexplained_returns_unknown(c_cell: np.ndarray, scan: np.ndarray, grid: Gri
 
     Args:
         c_cell: [rows, cols] float32 cell costs (NaN unknown).
-        scan: [N, 3] float32 scan points, odom.
-        ground_cells: [rows * cols] float32 ground height per cell.
+        cells, h: [K] the scan returns' flat cell indices and heights above the ground (:func:`_scan_heights`).
         flat, height, point_cost: [M] the counted volume points' cells, heights above ground and costs.
     """
-    idx, cells = _bin(scan, grid)
-    h = scan[idx, 2] - ground_cells[cells]
     in_band = h <= cfg.height_max
     standing = np.zeros(c_cell.size, bool)
     standing[cells[(h > cfg.raised_height) & in_band]] = True
@@ -358,7 +355,7 @@ def _unexplained_returns_unknown(c_cell: np.ndarray, scan: np.ndarray, grid: Gri
     return np.where(veto, np.float32(np.nan), c_cell).astype(np.float32)
 
 
-def fill_vegetation_interior(c_cell: np.ndarray, scan: np.ndarray | None, grid: Grid2D, ground_cells: np.ndarray,
+def fill_vegetation_interior(c_cell: np.ndarray, scan: tuple[np.ndarray, np.ndarray] | None,
                              flat: np.ndarray, height: np.ndarray, point_cost: np.ndarray,
                              cfg: TraversabilityConfig) -> np.ndarray:
     """``c_cell`` with the unknown cells inside vegetation given the cost of the nearest observed cell
@@ -367,8 +364,8 @@ def fill_vegetation_interior(c_cell: np.ndarray, scan: np.ndarray | None, grid: 
 
     Args:
         c_cell: [rows, cols] float32 cell costs (NaN unknown).
-        scan: [N, 3] float32 scan points, odom; None: no height check (only the nearest-cell rule).
-        ground_cells: [rows * cols] float32 ground height per cell.
+        scan: (cells, h) of the scan returns (:func:`_scan_heights`); None: no height check (only the
+            nearest-cell rule).
         flat, height, point_cost: [M] the counted volume points' cells, heights above ground and costs.
     Returns:
         [rows, cols] float32.
@@ -394,8 +391,7 @@ def fill_vegetation_interior(c_cell: np.ndarray, scan: np.ndarray | None, grid: 
         return c_cell
     take = near
     if scan is not None:
-        idx, cells = _bin(scan, grid)
-        h = scan[idx, 2] - ground_cells[cells]
+        cells, h = scan
         in_band = np.isfinite(h) & (h <= cfg.height_max)
         scan_top = np.full(c_cell.size, -np.inf, np.float32)  # [cells] highest scan return above ground
         np.maximum.at(scan_top, cells[in_band], h[in_band].astype(np.float32))
@@ -432,6 +428,13 @@ def supported_lethal(flat: np.ndarray, height: np.ndarray, weighted_cost: np.nda
     else:
         near = raised
     return ~low | near.ravel()[flat]
+
+
+def _scan_heights(scan_xyz: np.ndarray, grid: Grid2D, ground_cells: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """([K] flat cell indices, [K] heights above the local ground [m]) of the scan returns inside the grid."""
+    scan = np.asarray(scan_xyz, dtype=np.float32).reshape(-1, 3)
+    idx, cells = _bin(scan, grid)
+    return cells, scan[idx, 2] - ground_cells[cells]
 
 
 def _bin(xyz: np.ndarray, grid: Grid2D) -> tuple[np.ndarray, np.ndarray]:
@@ -498,13 +501,11 @@ def cost_volume_esdf(xyz_odom: np.ndarray, cost: np.ndarray, opacity: np.ndarray
     c_cell = _cell_costs_flat(flat, wc, grid.shape)
     n_used = len(idx)
     c_cell = fill_holes(c_cell, int(round(cfg.fill_holes / cfg.resolution)))
-    if scan_xyz is not None and cfg.raised_height > 0:  # before fill_unknown, whose own rule may give a vetoed cell a pliable neighbour's cost
-        c_cell = _unexplained_returns_unknown(c_cell, np.asarray(scan_xyz, dtype=np.float32).reshape(-1, 3), grid,
-                                              ground_cells, flat, h, cost[idx], cfg)
+    scan = None if scan_xyz is None else _scan_heights(scan_xyz, grid, ground_cells)  # binned once for both rules
+    if scan is not None and cfg.raised_height > 0:  # before fill_unknown, whose own rule may give a vetoed cell a pliable neighbour's cost
+        c_cell = _unexplained_returns_unknown(c_cell, *scan, flat, h, cost[idx], cfg)
     if cfg.fill_unknown > 0:  # into F only (the grid's corners outside F keep their own evidence)
-        scan = None if scan_xyz is None else np.asarray(scan_xyz, dtype=np.float32).reshape(-1, 3)
-        c_cell = np.where(in_region, fill_vegetation_interior(c_cell, scan, grid, ground_cells, flat, h, cost[idx], cfg),
-                          c_cell)
+        c_cell = np.where(in_region, fill_vegetation_interior(c_cell, scan, flat, h, cost[idx], cfg), c_cell)
     c_cell = drop_lethal_specks(c_cell, cfg.lethal_threshold, int(round(cfg.lethal_min_size / cfg.resolution)))
     lethal = c_cell >= cfg.lethal_threshold  # NaN compares False: unknown is never an obstacle
     d_geo = signed_distance_to_lethal(lethal, cfg.resolution, cfg.edt_backend)

@@ -1,16 +1,19 @@
 """``splatblox-soak``: the graph on the bundled bag, looped, for N minutes; memory, rate, latency, restarts.
 
-    splatblox-soak [--minutes 30] [--warmup-min 2] [--bucket-s 60] [--rate 1.0] [--bag DIR] [--out DIR]
+    splatblox-soak [--minutes 30] [--warmup-min 2] [--bucket-s 60] [--max-rss-growth 0.02] [--rate 1.0] [--bag DIR] [--out DIR]
 
-A benchmark, not a CI test (CI runs a 2-minute version with the same checks: test/ros/test_soak.py).
+A benchmark, not a CI test (CI runs a 3-minute version with the same checks, test/ros/test_soak.py,
+and a 10 % RSS limit: gsplat_mapper's RSS swings by +-7 % over minutes as its map grows and is
+pruned, so 2 minutes of judged samples cannot resolve 2 %; only the long run can).
 ``splatblox-launch --bag BAG --loop`` runs the shipped graph (every node its own process, the
 shipped YAML, supervision on); this process listens on DDS and every ``SAMPLE_S`` (at most a fifth of
 a bucket) reads each node's
 resident memory (``/proc/<pid>/status`` VmRSS). Checks (each printed with its figure):
 
-1. RSS per node: growth after the warm-up < 2 %: the Theil-Sen linear trend of every sample
-   after the warm-up, across that window, relative to the trend's value at its start (the medians
-   of the first and last half-bucket are reported beside it);
+1. RSS per node: growth after the warm-up < ``--max-rss-growth`` (2 %): the Theil-Sen linear
+   trend of the RSS floor (the lowest sample of each bucket after the warm-up), across that window, relative to the trend's
+   value at its start (the medians of the first and last half-bucket are reported beside it; every
+   sample is in ``soak.json``);
 2. ``/fused_esdf`` rate per bucket after the warm-up: no bucket below 80 % of their median;
 3. latency (sim time at receipt minus the scan stamp), p95 per bucket: reported;
 4. restarts (the launcher's) = 0; drops: the nodes' ``dropped/*`` counters at the end, reported.
@@ -39,7 +42,6 @@ from scipy import stats
 
 NODES = ("segmentation", "lidar_esdf", "gsplat_mapper", "esdf_fusion")
 SAMPLE_S = 5.0
-RSS_GROWTH_MAX = 0.02
 RATE_MIN_FRACTION = 0.8
 
 
@@ -140,10 +142,11 @@ class Listener:
 
 
 def evaluate(rss: dict[str, list[tuple[float, float]]], fused: list[tuple[float, float]], t0: float, duration_s: float,
-             warmup_s: float, bucket_s: float, restarts: int, drops: dict) -> dict:
+             warmup_s: float, bucket_s: float, restarts: int, drops: dict, max_rss_growth: float = 0.02) -> dict:
     """Every figure and check from the samples (times are time.monotonic(); ``t0`` the start)."""
     half = bucket_s / 2.0
     out: dict = {"rss": {}, "buckets": [], "checks": {}}
+    n_buckets = int((duration_s - warmup_s) // bucket_s)
     for node, samples in sorted(rss.items()):
         start = [mb for t, mb in samples if warmup_s <= t - t0 < warmup_s + half]
         end = [mb for t, mb in samples if t - t0 >= duration_s - half]
@@ -151,17 +154,25 @@ def evaluate(rss: dict[str, list[tuple[float, float]]], fused: list[tuple[float,
         if not start or not end or len(after) < 3:
             out["rss"][node] = {"start_mb": None, "end_mb": None, "growth": None}
             continue
-        # Growth = the Theil-Sen trend (median of the pairwise slopes: robust to the spikes of RSS as
-        # arrays come and go, esdf_fusion 144-156 MB within 2 min) over every sample after the
-        # warm-up, across that window, relative to the trend's start; two short medians measured
-        # those spikes, not a leak.
-        ts, mbs = np.array(after).T
-        slope, icpt, _, _ = stats.theilslopes(mbs, ts)
-        a_fit = slope * warmup_s + icpt
-        growth = slope * (duration_s - warmup_s) / a_fit
+        # Growth = the Theil-Sen trend (median of the pairwise slopes) of the RSS floor: the lowest
+        # sample of each bucket after the warm-up, across that window, relative to the trend's start.
+        # Arrays that come and go spike RSS by several MB (esdf_fusion 130-156 MB within 2 min) and a
+        # trend through every sample followed those spikes, not a leak; a leak lifts the floor.
+        floors = []
+        for i in range(n_buckets):
+            lo = warmup_s + i * bucket_s
+            inside = [mb for t, mb in after if lo <= t < lo + bucket_s]
+            if inside:
+                floors.append((lo + bucket_s / 2.0, min(inside)))
+        growth = None
+        if len(floors) >= 2:
+            ts, mbs = np.array(floors).T
+            slope, icpt, _, _ = stats.theilslopes(mbs, ts)
+            growth = round(float(slope * (duration_s - warmup_s) / (slope * warmup_s + icpt)), 4)
         out["rss"][node] = {"start_mb": round(statistics.median(start), 1), "end_mb": round(statistics.median(end), 1),
-                            "growth": round(float(growth), 4), "max_mb": round(max(mb for _, mb in samples), 1)}
-    n_buckets = int((duration_s - warmup_s) // bucket_s)
+                            "growth": growth, "max_mb": round(max(mb for _, mb in samples), 1),
+                            "floors_mb": [round(mb, 1) for _, mb in floors],
+                            "samples": [[round(t - t0, 1), round(mb, 1)] for t, mb in samples]}
     for i in range(n_buckets):
         lo = t0 + warmup_s + i * bucket_s
         inside = [lat for t, lat in fused if lo <= t < lo + bucket_s]
@@ -172,13 +183,14 @@ def evaluate(rss: dict[str, list[tuple[float, float]]], fused: list[tuple[float,
     med = statistics.median(rates) if rates else 0.0
     growths = {n: r["growth"] for n, r in out["rss"].items()}
     out["checks"] = {
-        "rss_growth_below_2pct": bool(growths) and all(g is not None and g < RSS_GROWTH_MAX for g in growths.values()),
+        "rss_growth_below_limit": bool(growths) and all(g is not None and g < max_rss_growth for g in growths.values()),
         "rate_no_bucket_below_80pct_of_median": bool(rates) and med > 0 and min(rates) >= RATE_MIN_FRACTION * med,
         "no_restarts": restarts == 0,
     }
     out["rate_median_hz"] = round(med, 2)
     out["rate_min_hz"] = round(min(rates), 2) if rates else None
     out["restarts"] = restarts
+    out["rss_growth_limit"] = max_rss_growth
     out["drops"] = drops
     out["passed"] = all(out["checks"].values())
     return out
@@ -199,6 +211,7 @@ def markdown(res: dict) -> str:
               f"drops at the end: {json.dumps(res['drops'], sort_keys=True) if res['drops'] else 'none'}.", "",
               "| check | result |", "|---|---|"]
     lines += [f"| {k} | {'pass' if v else 'FAIL'} |" for k, v in res["checks"].items()]
+    lines += ["", f"RSS growth limit: {100 * res['rss_growth_limit']:g} % per node."]
     return "\n".join(lines) + "\n"
 
 
@@ -207,6 +220,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--minutes", type=float, default=30.0, help="how long the graph runs (after start-up)")
     ap.add_argument("--warmup-min", type=float, default=2.0, help="minutes before RSS and rate are judged")
     ap.add_argument("--bucket-s", type=float, default=60.0, help="rate / latency bucket [s] (the CI version: 15)")
+    ap.add_argument("--max-rss-growth", type=float, default=0.02,
+                    help="RSS growth limit per node over the judged window, a fraction (the CI version: 0.10)")
     ap.add_argument("--rate", type=float, default=1.0, help="bag replay rate")
     ap.add_argument("--bag", default=None, help="bag to loop (default: the bundled bags/sim_s3_seed0)")
     ap.add_argument("--out", type=Path, default=Path("soak_output"), help="soak.json, soak.md and the node logs")
@@ -222,6 +237,9 @@ def main(argv=None) -> int:
     duration_s, warmup_s = a.minutes * 60.0, a.warmup_min * 60.0
     if not (duration_s > warmup_s + a.bucket_s and a.bucket_s > 0):
         print("--minutes must exceed --warmup-min by at least one bucket", file=sys.stderr)
+        return 2
+    if not 0.0 < a.max_rss_growth < 1.0:
+        print(f"--max-rss-growth must be a fraction in (0, 1), got {a.max_rss_growth}", file=sys.stderr)
         return 2
     a.out.mkdir(parents=True, exist_ok=True)
     env = dict(os.environ)
@@ -267,7 +285,8 @@ def main(argv=None) -> int:
             launcher.wait()
         listener.close()
     restarts = (a.out / "launch.log").read_text(errors="replace").count("restarted '")
-    res = evaluate(rss, listener.fused, t0, min(duration_s, elapsed), warmup_s, a.bucket_s, restarts, drops)
+    res = evaluate(rss, listener.fused, t0, min(duration_s, elapsed), warmup_s, a.bucket_s, restarts, drops,
+                   a.max_rss_growth)
     res.update(minutes=a.minutes, warmup_min=a.warmup_min, bucket_s=a.bucket_s, rate=a.rate, bag=str(bag), commit=_commit(),
                machine=f"{platform.node()} {platform.machine()}, {os.cpu_count()} CPUs",
                loadavg=" ".join(f"{x:.1f}" for x in os.getloadavg()), completed=elapsed >= duration_s - 1.0)

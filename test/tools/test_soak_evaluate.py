@@ -8,7 +8,7 @@ import pytest
 from splatblox_ros.tools.soak import evaluate
 
 
-def test_rss_growth_is_the_trend_after_the_warm_up_not_two_short_medians():
+def test_rss_growth_is_the_floor_trend_after_the_warm_up_not_two_short_medians():
     rng = np.random.default_rng(3)
     t0 = 1000.0
     ts = t0 + np.arange(0.0, 120.0, 2.0)
@@ -22,4 +22,23 @@ def test_rss_growth_is_the_trend_after_the_warm_up_not_two_short_medians():
     assert (res["rss"]["swings"]["end_mb"] - res["rss"]["swings"]["start_mb"]) / res["rss"]["swings"]["start_mb"] > 0.02
     assert abs(res["rss"]["swings"]["growth"]) < 0.02
     assert res["rss"]["leak"]["growth"] == pytest.approx(0.03, abs=1e-3)
-    assert not res["checks"]["rss_growth_below_2pct"]  # the leak fails the check
+    assert not res["checks"]["rss_growth_below_limit"]  # the leak fails the check
+
+
+def test_a_map_that_swings_up_and_down_is_not_a_leak_but_its_floor_rising_is():
+    """gsplat_mapper's RSS swings by tens of MB as its map grows and is pruned with each 8 s loop of
+    the bag (measured: 428-493 MB over 6 min, no trend); a trend through every sample follows
+    whichever swing is last, the floor trend does not. The same swings on a rising floor (+8 % over
+    the window) fail the check."""
+    rng = np.random.default_rng(5)
+    t0 = 0.0
+    ts = np.arange(0.0, 180.0, 3.0)
+    swing = 455.0 + 30.0 * np.abs(np.sin(np.pi * ts / 8.0)) + rng.uniform(0.0, 8.0, len(ts))
+    swing[ts > 150.0] += 25.0  # the last half-minute at the top of a swing
+    rising = swing + 455.0 * 0.08 * np.clip((ts - 60.0) / 120.0, 0.0, None)
+    res = evaluate({"swing": [(float(t), float(m)) for t, m in zip(ts, swing)],
+                    "rising": [(float(t), float(m)) for t, m in zip(ts, rising)]},
+                   [(float(t), 0.1) for t in ts], t0, 180.0, 60.0, 15.0, 0, {}, max_rss_growth=0.05)
+    assert abs(res["rss"]["swing"]["growth"]) < 0.05, res["rss"]["swing"]["floors_mb"]
+    assert res["rss"]["rising"]["growth"] > 0.05, res["rss"]["rising"]["floors_mb"]
+    assert not res["checks"]["rss_growth_below_limit"]

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import datetime as _dt
+import json
 import subprocess
 import sys
 import time
@@ -188,8 +189,18 @@ def main(argv: list[str] | None = None) -> int:
     command = _command_line(argv)
     progress = None if args.quiet else Progress(len(jobs), sys.stderr)
     commit = _commit()  # what runs: taken before the trials (the tree may change while they run)
+    args.out.mkdir(parents=True, exist_ok=True)
+    partial = args.out / "trials.jsonl"  # one line per finished trial: a run cut short keeps what it did
+    partial.write_text("")
+
+    def on_result(job, res) -> None:
+        with partial.open("a") as f:
+            f.write(json.dumps({"table": job.table, "commit": commit, **res.record()}, default=float) + "\n")
+        if progress is not None:
+            progress(job, res)
+
     t0 = time.monotonic()
-    pairs = run_jobs(jobs, args.jobs, progress)
+    pairs = run_jobs(jobs, args.jobs, on_result)
     wall = time.monotonic() - t0
     from splatblox_ros.navbench.publish import write_outputs  # noqa: PLC0415 - matplotlib only here
 

@@ -57,6 +57,9 @@ def test_smoke_ordering_holds(tmp_path):
     assert len(doc["trials"]) == 6 and {r["method"] for r in doc["records"]} == {"dwa", "lidar_esdf", "ours_all"}
     assert {r["scenario"] for r in doc["trials"]} == {"S2", "S3"}
     assert {r["seed"] for r in doc["trials"]} == {1000}  # a test seed, not a tuning one
+    partial = [json.loads(line) for line in (tmp_path / "trials.jsonl").read_text().splitlines()]  # as each finished
+    assert sorted((r["scenario"], r["method"], r["outcome"]) for r in partial) == \
+        sorted((r["scenario"], r["method"], r["outcome"]) for r in doc["trials"])
     method = doc["meta"]["config"]["method"]
     assert method["optimisation"] and method["sample_fraction"] == 1.0 and method["front_depth"] == 0.0
     assert not doc["meta"]["config"]["odometry"]["scale_std"] == 0.0

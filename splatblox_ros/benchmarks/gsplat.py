@@ -3,6 +3,11 @@
 The map is filled directly with 100k flat ground Gaussians (0.1 m apart, as spawning makes them)
 around and ahead of a forward-looking camera; scans are an OS1-32-like 32 x 1024 sweep that hits
 flat ground below the horizon and a 15 m cylinder of "vegetation" above it.
+
+Issue #22's acceptance is machine-independent: spawn, sampling and the whole mapper update
+(``gsplat_mapper.update_100k_gaussians``) take the machine-speed unit (:func:`machine_unit`, one
+1024 x 1024 x 1024 float32 matmul on one thread) as their reference, so their ``ratio`` is their
+time in units, timed alternately with them in the same run.
 """
 
 from __future__ import annotations
@@ -12,6 +17,7 @@ import numpy as np
 from splatblox_ros.benchmarks import benchmark
 
 N_GAUSSIANS = 100_000
+UNIT_REFERENCE = "the machine-speed unit: one 1024 x 1024 x 1024 float32 torch matmul on one thread (issue #22)"
 # Camera optical frame in odom for a robot at x, camera 0.7 m up, looking along +x, pitched down 12 deg.
 _PITCH = np.radians(12.0)
 
@@ -36,6 +42,27 @@ def _os1_scan(x: float, rng: np.random.Generator) -> np.ndarray:
     z = z * np.ones_like(az)
     pts = np.stack([x + r * np.cos(az), r * np.sin(az), z], axis=-1).reshape(-1, 3)
     return (pts + rng.normal(0.0, 0.01, pts.shape)).astype(np.float32)
+
+
+def machine_unit():
+    """The machine-speed unit of issue #22 as a callable: one 1024^3 float32 ``torch.matmul`` on one
+    thread (41.9 ms on an AMD EPYC host). Operands are made once; the thread count is set to 1
+    inside the call and restored after it."""
+    import torch
+
+    g = torch.Generator().manual_seed(0)
+    a = torch.rand(1024, 1024, generator=g)
+    b = torch.rand(1024, 1024, generator=g)
+
+    def unit():
+        n = torch.get_num_threads()
+        torch.set_num_threads(1)
+        try:
+            return torch.matmul(a, b)
+        finally:
+            torch.set_num_threads(n)
+
+    return unit
 
 
 def _filled_mapper(device: str = "cpu", **overrides):
@@ -76,8 +103,7 @@ def _camera_and_cost():
     return cam, cost
 
 
-@benchmark("gsplat.spawn_os1_scan_100k", reference="projecting the same points into the image with one matrix product",
-           target_ms=60.0, repeats=15)
+@benchmark("gsplat.spawn_os1_scan_100k", reference=UNIT_REFERENCE, target_ms=60.0, repeats=15)
 def _spawn():
     m = _filled_mapper()
     cam, cost = _camera_and_cost()
@@ -90,9 +116,7 @@ def _spawn():
         state["i"] += 1
         m.integrate(pts, state["i"], cost, cam, T)
 
-    P = cam.K @ np.linalg.inv(_T_odom_cam(0.0))[:3, :]
-    pts_h = np.c_[scans[0][0], np.ones(len(scans[0][0]), dtype=np.float32)].astype(np.float64)
-    return run, (lambda: pts_h @ P.T)
+    return run, machine_unit()
 
 
 def _optimise_setup(device: str):
@@ -128,15 +152,10 @@ def _optimise():
     return _optimise_setup("cpu")
 
 
-@benchmark("gsplat.sample_points_fraction1_100k", reference="one copy of the parameters", target_ms=60.0, repeats=15)
+@benchmark("gsplat.sample_points_fraction1_100k", reference=UNIT_REFERENCE, target_ms=60.0, repeats=15)
 def _sample():
     m = _filled_mapper()
-
-    def reference():
-        g = m.map
-        return [t.detach().clone() for t in (g.means, g.log_scales, g.quats, g.opacity_logits, g.costs)]
-
-    return (lambda: m.sample_points(1.0)), reference
+    return (lambda: m.sample_points(1.0)), machine_unit()
 
 
 def _cuda_available() -> bool:

@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from splatblox_ros.benchmarks import benchmark
+from splatblox_ros.benchmarks.gsplat import UNIT_REFERENCE, machine_unit
 
 N_GAUSSIANS = 100_000
 SAMPLES = 8
@@ -136,8 +137,9 @@ def _s4_mapper():
     from splatblox_ros.core.traversability.volume import make_cost_volume
 
     frames, cam = _s4_frames()
-    # The node's YAML settings, with a finer spawn voxel so a few frames fill the 100k budget.
-    gs = GSplatConfig(max_gaussians=N_GAUSSIANS, spawn_resolution=0.03, update_budget_s=0.2, max_iterations=10)
+    # The node's YAML settings (160 x 120 renders, 0.2 s budget), with a finer spawn voxel so a few
+    # frames fill the 100k budget, and one optimisation iteration per update (issue #22's measure).
+    gs = GSplatConfig(max_gaussians=N_GAUSSIANS, spawn_resolution=0.03, update_budget_s=0.2, max_iterations=1)
     m = TraversabilityMapper(make_cost_volume("gsplat", gs), MapperConfig(backend="gsplat"))
     k = 0
     while m.volume.size < N_GAUSSIANS and k < 6 * len(frames):
@@ -155,24 +157,17 @@ def _next_frame():
     return frames[i % len(frames)], cam
 
 
-@benchmark("gsplat_mapper.update_100k_gaussians",
-           reference="the grid + ESDF stage alone (cost_volume_esdf on the same sampled points)", target_ms=500.0,
-           repeats=5, warmup=1)
+@benchmark("gsplat_mapper.update_100k_gaussians", reference=UNIT_REFERENCE, target_ms=500.0, repeats=5, warmup=1)
 def _update_100k():
-    from splatblox_ros.core.traversability import cost_volume_esdf
-
     m = _s4_mapper()
 
-    def run():
+    def run():  # spawn, one optimisation iteration, sampling, ground, grid + ESDF
         (pts, cost, T_base, T_cam), cam = _next_frame()
         up = m.update(pts, 0, T_base, cost, cam, T_cam)
         _S4_CACHE.setdefault("timings", []).append(up.timings_ms)
         return up
 
-    (pts, _, T_base, _), _ = _next_frame()
-    xyz, c, o = m.volume.sample_points(1.0)
-    ground = m.estimate_ground(pts, T_base)
-    return run, (lambda: cost_volume_esdf(xyz, c, o, T_base, ground, m.trav))
+    return run, machine_unit()
 
 
 @benchmark("gsplat_mapper.grid_esdf_100k_gaussians",

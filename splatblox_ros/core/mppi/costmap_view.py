@@ -4,6 +4,12 @@ Built once per costmap update: the cost map with unknown cells replaced by a con
 one-cell ring of that cost around it (points off the map clip onto the ring), plus, per yaw bin,
 the maximum cost under the footprint (a grey dilation with the rotated footprint), so a footprint
 check per rollout point is one gather.
+
+The dilations are computed from the kernels' row runs: a kernel row is one or a few runs of
+consecutive cells, so the maximum under the footprint is the maximum, over the kernel's runs, of a
+horizontal running maximum of the run's length (shared by every bin, built by doubling), shifted
+to the run's place. That gives exactly ``cv2.dilate``'s result with ~17 whole-image maxima per bin
+instead of one pass per kernel cell (~200).
 """
 
 from __future__ import annotations
@@ -54,6 +60,42 @@ def _bin_kernels(polygon_key: tuple, resolution: float, bins: int, span: float) 
     )
 
 
+@lru_cache(maxsize=8)
+def _bin_runs(polygon_key: tuple, resolution: float, bins: int, span: float) -> tuple[tuple[tuple[int, int, int], ...], ...]:
+    """Per yaw bin, the kernel's runs ``(row, first col, length)`` (cached with the kernels)."""
+    out = []
+    for kern in _bin_kernels(polygon_key, resolution, bins, span):
+        runs = []
+        for ky in range(kern.shape[0]):
+            nz = np.flatnonzero(kern[ky])
+            if len(nz) == 0:
+                continue
+            cut = np.flatnonzero(np.diff(nz) > 1)
+            for a, b in zip(np.r_[nz[0], nz[cut + 1]], np.r_[nz[cut], nz[-1]]):
+                runs.append((ky, int(a), int(b - a + 1)))
+        out.append(tuple(runs))
+    return tuple(out)
+
+
+def _running_max(img: np.ndarray, lengths) -> dict[int, np.ndarray]:
+    """Horizontal running maxima of ``img`` [R, C] uint8: ``{L: [R, C - L + 1]}`` with
+    ``out[L][r, c] = max(img[r, c : c + L])`` for each of ``lengths`` (powers of two by doubling,
+    the rest as the maximum of two overlapping power-of-two windows)."""
+    lengths = sorted(set(lengths))
+    table = {1: img}
+    p = 1
+    while 2 * p <= lengths[-1]:
+        prev = table[p]
+        table[2 * p] = cv2.max(prev[:, :-p], prev[:, p:])
+        p *= 2
+    for n in lengths:
+        if n not in table:
+            q = 1 << (n.bit_length() - 1)
+            hq = table[q]
+            table[n] = cv2.max(hq[:, : hq.shape[1] - (n - q)], hq[:, n - q :])
+    return table
+
+
 class CostmapView:
     """Precomputed lookups of a costmap for rollouts.
 
@@ -85,14 +127,24 @@ class CostmapView:
         if self.yaw_bins > 0:
             sym = self._half_turn_symmetric(self.footprint)
             self._yaw_span = (np.pi if sym else 2 * np.pi) / self.yaw_bins
-            kernels = _bin_kernels(tuple(self.footprint.ravel()), self.resolution, self.yaw_bins, self._yaw_span)
-            m = kernels[0].shape[0] // 2
+            key = (tuple(self.footprint.ravel()), self.resolution, self.yaw_bins, self._yaw_span)
+            m = _bin_kernels(*key)[0].shape[0] // 2
+            bin_runs = _bin_runs(*key)
+            # padded by the kernel's half-width beyond the unknown ring: every window lies inside
             big = np.pad(eff, m + 1, constant_values=self.unknown_cost)
-            stack = []
-            for kern in kernels:  # a few orientations, each one image-wide grey dilation
-                dil = cv2.dilate(big, kern, borderType=cv2.BORDER_CONSTANT, borderValue=self.unknown_cost)
-                stack.append(dil[m : m + self.rows + 2, m : m + self.cols + 2])
-            self.footprint_max = np.stack(stack)  # [K, rows+2, cols+2] uint8
+            hmax = _running_max(big, [n for runs in bin_runs for _, _, n in runs])
+            R, C = self.rows + 2, self.cols + 2
+            self.footprint_max = np.empty((self.yaw_bins, R, C), np.uint8)  # [K, rows+2, cols+2] uint8
+            for k, runs in enumerate(bin_runs):  # a few orientations, each a max over its kernel's runs
+                acc = self.footprint_max[k]
+                if not runs:  # an empty kernel (a footprint smaller than a cell, off its centre): OpenCV's own rule
+                    dil = cv2.dilate(big, _bin_kernels(*key)[k], borderType=cv2.BORDER_CONSTANT, borderValue=self.unknown_cost)
+                    np.copyto(acc, dil[m : m + R, m : m + C])
+                    continue
+                ky, a, n = runs[0]
+                np.copyto(acc, hmax[n][ky : ky + R, a : a + C])
+                for ky, a, n in runs[1:]:
+                    cv2.max(acc, hmax[n][ky : ky + R, a : a + C], dst=acc)
             self._fp_flat = self.footprint_max.ravel()
             self._plane = (self.rows + 2) * (self.cols + 2)
 

@@ -1,0 +1,94 @@
+"""The MPPI core's speed-ups give the outputs of the code they replaced.
+
+Each reference below is a copy of the implementation before the speed-up (kept here only, as the
+slow, obvious twin); inputs are costmaps the code under test did not make: random obstacle fields
+inflated the Nav2 way with unknown patches, and a simulator box world seen by a geometric sensor.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from splatblox_ros.core.costmap import UNKNOWN
+from splatblox_ros.core.grid import Grid2D
+from splatblox_ros.core.mppi.costmap_view import CostmapView, _bin_kernels
+from splatblox_ros.core.robot import load_robot
+from test.mppi import scenes
+
+JACKAL = load_robot("jackal")
+GHOST = load_robot("ghost")
+
+
+# ------------------------------------------------------------------------------------ references
+def footprint_max_reference(grid: Grid2D, footprint: np.ndarray, unknown_cost: int, yaw_bins: int) -> np.ndarray:
+    """[K, rows+2, cols+2] uint8: the per-bin grey dilations as ``CostmapView`` built them before
+    the row-run version (one ``cv2.dilate`` per bin)."""
+    sym = CostmapView._half_turn_symmetric(np.asarray(footprint, np.float64))
+    span = (np.pi if sym else 2 * np.pi) / yaw_bins
+    eff = np.where(grid.data == UNKNOWN, np.uint8(unknown_cost), grid.data).astype(np.uint8)
+    rows, cols = grid.shape
+    kernels = _bin_kernels(tuple(np.asarray(footprint, np.float64).ravel()), float(grid.resolution), yaw_bins, span)
+    m = kernels[0].shape[0] // 2
+    big = np.pad(eff, m + 1, constant_values=unknown_cost)
+    stack = []
+    for kern in kernels:
+        dil = cv2.dilate(big, kern, borderType=cv2.BORDER_CONSTANT, borderValue=unknown_cost)
+        stack.append(dil[m : m + rows + 2, m : m + cols + 2])
+    return np.stack(stack)
+
+
+# ---------------------------------------------------------------------------------------- inputs
+def random_costmap(seed: int, size=(12.0, 9.0), res=0.05, inscribed=0.27, unknown_frac=0.1) -> Grid2D:
+    """Nav2 costs of random lethal discs and boxes, with random unknown blobs (255)."""
+    rng = np.random.default_rng(seed)
+    g = Grid2D.centred((rng.uniform(-3, 3), rng.uniform(-3, 3)), size[0], size[1], res, fill=0, dtype=np.uint8)
+    X, Y = g.cell_centres()
+    x0, y0 = X.min(), Y.min()
+    lethal = np.zeros(g.shape, bool)
+    for _ in range(rng.integers(5, 25)):
+        cx, cy = x0 + rng.uniform(0, size[0]), y0 + rng.uniform(0, size[1])
+        if rng.random() < 0.5:
+            lethal |= np.hypot(X - cx, Y - cy) <= rng.uniform(0.05, 0.6)
+        else:
+            lethal |= (np.abs(X - cx) <= rng.uniform(0.05, 1.0)) & (np.abs(Y - cy) <= rng.uniform(0.05, 0.3))
+    unknown = np.zeros(g.shape, bool)
+    for _ in range(rng.integers(0, 8)):
+        cx, cy = x0 + rng.uniform(0, size[0]), y0 + rng.uniform(0, size[1])
+        unknown |= np.hypot(X - cx, Y - cy) <= rng.uniform(0.1, 2.0) * unknown_frac * 10
+    return scenes.costmap_from_lethal(lethal, g, inscribed, unknown)
+
+
+def sim_costmap(robot=JACKAL) -> Grid2D:
+    """A simulator box world's costmap seen from one place (occlusion unknown), 12 m window."""
+    boxes = [("tree_trunk", (2.0, 0.5), (0.3, 0.3)), ("rock", (4.0, -1.5), (0.6, 0.2)), ("wall", (6.5, 1.0), (0.1, 2.0)),
+             ("fence", (3.0, 2.5), (0.8, 0.25))]
+    world = scenes.box_world(boxes, (-2.0, 10.0, -5.0, 5.0), robot, (0.0, 0.0, 0.0))
+    return scenes.observed_window(scenes.world_costmap(world, robot), (0.3, 0.1), size=12.0)
+
+
+COSTMAPS = [("random0", lambda: random_costmap(0)), ("random1", lambda: random_costmap(1, res=0.1)),
+            ("random2", lambda: random_costmap(2, size=(5.0, 7.3), res=0.04, unknown_frac=0.3)),
+            ("sim", sim_costmap)]
+
+
+# ---------------------------------------------------------------------------------- costmap view
+@pytest.mark.parametrize("name,make", COSTMAPS)
+@pytest.mark.parametrize("robot,bins,unknown_cost", [(JACKAL, 16, 200), (GHOST, 16, 200), (GHOST, 36, 100),
+                                                     (JACKAL, 5, 254), (GHOST, 1, 0)])
+def test_footprint_max_equals_cv2_dilation(name, make, robot, bins, unknown_cost):
+    grid = make()
+    view = CostmapView(grid, robot.footprint_polygon(), unknown_cost, bins)
+    ref = footprint_max_reference(grid, robot.footprint_polygon(), unknown_cost, bins)
+    assert view.footprint_max.dtype == np.uint8 and view.footprint_max.shape == ref.shape
+    assert np.array_equal(view.footprint_max, ref)
+    assert np.array_equal(view.lowest_footprint_cost(), ref.min(axis=0)[1:-1, 1:-1])
+
+
+def test_footprint_max_equals_cv2_dilation_asymmetric_footprint():
+    """A footprint that is not half-turn symmetric (bins over a full turn), off-centre."""
+    grid = random_costmap(5)
+    poly = np.array([[0.6, 0.2], [-0.2, 0.3], [-0.3, -0.25], [0.5, -0.2]])
+    view = CostmapView(grid, poly, 150, 12)
+    assert np.array_equal(view.footprint_max, footprint_max_reference(grid, poly, 150, 12))

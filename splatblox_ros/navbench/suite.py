@@ -10,7 +10,9 @@ A :class:`Job` is one trial's recipe (plain data, so it can go to a worker proce
 - ``depth``: S3, ours_all with front grid depth 1, 2, 3, 4 m (ablation).
 - ``optimisation``: S1-S4, ours_all with the GSplat optimisation off (ablation: the shipped method
   optimises).
-- ``robustness``: S1-S4, ours_all with the segmentation corrupted (flipped classes, blurred boundaries).
+- ``robustness``: S1-S4, ours_all with the segmentation corrupted (``CORRUPTIONS``: flipped classes,
+  blurred boundaries, persistent wrong-class blobs), each with the GSplat optimisation on (shipped)
+  and off, so the table shows what the optimisation does under each corruption (issue #16).
 - ``thin``: T1 (thin rigid stakes and a wire fence with a gap among grass) x methods.
 """
 
@@ -35,8 +37,9 @@ TABLES = ("short", "long", "fraction", "depth", "optimisation", "robustness", "t
 ABLATION_TABLES = ("fraction", "depth", "optimisation", "robustness")
 FRACTIONS = (0.0, 0.25, 0.5, 0.75, 1.0)
 DEPTHS = (1.0, 2.0, 3.0, 4.0)
-CORRUPTIONS = (CorruptionConfig(flip_fraction=0.1), CorruptionConfig(flip_fraction=0.3), CorruptionConfig(blur_px=4),
-               CorruptionConfig(blob_count=4))  # persistent wrong-class blobs (issue #16)
+#: the robustness table's corruptions by name (``--corruptions``); blobs: persistent wrong-class blobs (issue #16)
+CORRUPTIONS = {"flip10": CorruptionConfig(flip_fraction=0.1), "flip30": CorruptionConfig(flip_fraction=0.3),
+               "blur4": CorruptionConfig(blur_px=4), "blobs": CorruptionConfig(blob_count=4)}
 
 
 @dataclass(frozen=True)
@@ -52,11 +55,16 @@ class Job:
 
 
 def jobs_for(table: str, cfg: BenchConfig, seeds: Sequence[int], scenarios: Iterable[str] | None = None,
-             methods: Iterable[str] | None = None) -> list[Job]:
-    """The jobs of one table (see the module docstring) over ``seeds``; ``scenarios`` / ``methods`` filter
-    (for ``fraction`` / ``depth``, ``scenarios`` replaces S3)."""
+             methods: Iterable[str] | None = None, corruptions: Iterable[str] | None = None) -> list[Job]:
+    """The jobs of one table (see the module docstring) over ``seeds``; ``scenarios`` / ``methods`` /
+    ``corruptions`` (names in ``CORRUPTIONS``, robustness only) filter (for ``fraction`` / ``depth``,
+    ``scenarios`` replaces S3)."""
     if table not in TABLES:
         raise ValueError(f"table must be one of {TABLES}, got {table!r}")
+    corruptions = tuple(CORRUPTIONS if corruptions is None else corruptions)
+    unknown = [c for c in corruptions if c not in CORRUPTIONS]
+    if unknown:
+        raise ValueError(f"corruptions must be among {tuple(CORRUPTIONS)}, got {unknown}")
     seeds = tuple(int(s) for s in seeds)
     if not seeds:
         raise ValueError("seeds must not be empty")
@@ -84,10 +92,13 @@ def jobs_for(table: str, cfg: BenchConfig, seeds: Sequence[int], scenarios: Iter
         c = replace(cfg, method=replace(cfg.method, optimisation=False))
         out += [Job(table, sc, "ours_all", seed, c, "optimisation off") for sc in pick(SHORT_RANGE) for seed in seeds]
     else:
-        for corr in CORRUPTIONS:
-            c = replace(cfg, method=replace(cfg.method, corruption=corr))
-            for sc in pick(SHORT_RANGE):
-                out += [Job(table, sc, "ours_all", seed, c, corr.label()) for seed in seeds]
+        for name in corruptions:
+            corr = CORRUPTIONS[name]
+            for opt in (True, False):
+                c = replace(cfg, method=replace(cfg.method, corruption=corr, optimisation=opt))
+                label = corr.label() if opt else f"{corr.label()}, optimisation off"
+                for sc in pick(SHORT_RANGE):
+                    out += [Job(table, sc, "ours_all", seed, c, label) for seed in seeds]
     return out
 
 

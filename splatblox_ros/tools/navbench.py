@@ -39,7 +39,7 @@ from splatblox_ros.navbench.config import (
     TimingConfig,
     TrialConfig,
 )
-from splatblox_ros.navbench.suite import TABLES, Progress, jobs_for, run_jobs
+from splatblox_ros.navbench.suite import CORRUPTIONS, TABLES, Progress, jobs_for, run_jobs
 from splatblox_ros.sim.odometry import OdometryConfig
 
 #: --reduced-sensors: OS1 512 columns, camera 160 x 120 (below the presets' 1024 / 640 x 480)
@@ -88,6 +88,8 @@ def build_parser() -> argparse.ArgumentParser:
                    default=None, help="restrict the scenarios (default: all of each table; for fraction/depth: S3)")
     p.add_argument("--methods", type=lambda s: _csv(s, METHODS, "--methods"), default=None,
                    help=f"restrict the methods (default {','.join(METHODS)})")
+    p.add_argument("--corruptions", type=lambda s: _csv(s, tuple(CORRUPTIONS), "--corruptions"), default=None,
+                   help=f"robustness table: which corruptions, any of {','.join(CORRUPTIONS)} (default: all)")
     p.add_argument("--seeds", type=parse_seeds, default=None,
                    help=f"test (default: seeds {TEST_SEEDS[0]}-{TEST_SEEDS[-1]}, long range {TEST_SEEDS_LONG[0]}-"
                         f"{TEST_SEEDS_LONG[-1]}), dev ({DEV_SEEDS[0]}-{DEV_SEEDS[-1]}, for tuning), A-B or A,B,C")
@@ -182,7 +184,7 @@ def main(argv: list[str] | None = None) -> int:
     for t in tables:
         seeds = long if t == "long" else short if t in ("short", "thin") else abl
         scenarios = SMOKE_SCENARIOS if args.smoke and args.scenarios is None else args.scenarios
-        jobs += jobs_for(t, cfg, seeds, scenarios, methods)
+        jobs += jobs_for(t, cfg, seeds, scenarios, methods, args.corruptions)
     if not jobs:
         print("splatblox-navbench: nothing to run for these --tables / --scenarios", file=sys.stderr)
         return 2

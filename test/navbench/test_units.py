@@ -211,6 +211,12 @@ def test_jobs_for_tables():
     assert len(opt) == 4 and not any(j.cfg.method.optimisation for j in opt) and cfg.method.optimisation
     rob = jobs_for("robustness", cfg, [1], scenarios=["S2"])
     assert {j.method for j in rob} == {"ours_all"} and all(j.cfg.method.corruption.active for j in rob)
+    assert len(rob) == 4 * 2 and sum(j.cfg.method.optimisation for j in rob) == 4  # each corruption, optimisation on and off
+    assert len({j.variant for j in rob}) == 8
+    flips = jobs_for("robustness", cfg, [1, 2], corruptions=["flip30"])
+    assert len(flips) == 4 * 2 * 2 and {j.cfg.method.corruption.flip_fraction for j in flips} == {0.3}
+    with pytest.raises(ValueError, match="corruptions must be"):
+        jobs_for("robustness", cfg, [1], corruptions=["flip99"])
     assert {j.scenario for j in jobs_for("thin", cfg, [1], methods=["lidar_esdf"])} == {"T1"}
     with pytest.raises(ValueError, match="table must be"):
         jobs_for("nope", cfg, [1])

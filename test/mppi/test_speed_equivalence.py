@@ -92,3 +92,72 @@ def test_footprint_max_equals_cv2_dilation_asymmetric_footprint():
     poly = np.array([[0.6, 0.2], [-0.2, 0.3], [-0.3, -0.25], [0.5, -0.2]])
     view = CostmapView(grid, poly, 150, 12)
     assert np.array_equal(view.footprint_max, footprint_max_reference(grid, poly, 150, 12))
+
+
+# --------------------------------------------------------------------------------- motion models
+def constrain_reference(model, v: np.ndarray, v0: np.ndarray, dt: float) -> np.ndarray:
+    """``MotionModel.constrain`` before the time-major version (in place, strided per step)."""
+    model.clip_velocity(v)
+    prev = np.clip(np.asarray(v0, np.float32), model.v_min, model.v_max)[:, None]
+    step = (model.a_max * dt).astype(np.float32)[:, None]
+    lo = np.empty((3, v.shape[2]), np.float32)
+    hi = np.empty_like(lo)
+    for t in range(v.shape[1]):
+        np.subtract(prev, step, out=lo)
+        np.add(prev, step, out=hi)
+        vt = v[:, t]
+        np.clip(vt, lo, hi, out=vt)
+        prev = vt
+    return v
+
+
+def integrate_reference(model, x0: float, y0: float, yaw0: float, v: np.ndarray, dt: float):
+    """``MotionModel.integrate`` before the per-step cumulative sums (numpy's cumsum along axis 0)."""
+    vx, vy, wz = v[0], v[1], v[2]
+    yaw = np.cumsum(wz, axis=0, dtype=np.float32)
+    yaw *= np.float32(dt)
+    yaw += np.float32(yaw0)
+    yaw_prev = np.empty_like(yaw)
+    yaw_prev[0] = yaw0
+    yaw_prev[1:] = yaw[:-1]
+    c = np.cos(yaw_prev)
+    s = np.sin(yaw_prev)
+    dx = vx * c
+    dy = vx * s
+    if model.holonomic:
+        dx -= vy * s
+        dy += vy * c
+    x = np.cumsum(dx, axis=0, out=dx)
+    x *= np.float32(dt)
+    x += np.float32(x0)
+    y = np.cumsum(dy, axis=0, out=dy)
+    y *= np.float32(dt)
+    y += np.float32(y0)
+    return x, y, yaw
+
+
+def sampled_controls(seed: int, T: int, B: int, dtype=np.float32) -> np.ndarray:
+    """[3, T, B] noisy control sequences around a smooth mean, some far outside the limits."""
+    rng = np.random.default_rng(seed)
+    mean = np.stack([np.linspace(0.0, 1.2, T), 0.3 * np.sin(np.linspace(0, 3, T)), np.linspace(-0.5, 0.8, T)])
+    return (mean[:, :, None] + rng.normal(0.0, [[[0.6]], [[0.4]], [[1.5]]], (3, T, B))).astype(dtype)
+
+
+@pytest.mark.parametrize("robot", [JACKAL, GHOST])
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+@pytest.mark.parametrize("T,B", [(56, 2000), (1, 7), (13, 1)])
+def test_motion_model_constrain_and_integrate_equal_reference(robot, dtype, T, B):
+    from splatblox_ros.core.mppi.models import make_motion_model  # noqa: PLC0415
+
+    for name in ("diff_drive", "omni"):
+        model = make_motion_model(name, robot.limits)
+        v = sampled_controls(T * B + len(name), T, B, dtype)
+        v0 = np.array([0.4, -0.1, 0.3], np.float32)
+        got = model.constrain(v.copy(), v0, 0.05)
+        ref = constrain_reference(model, v.copy(), v0, 0.05)
+        assert got.dtype == ref.dtype and np.array_equal(got, ref)
+        for pose in [(1.5, -2.0, 0.3), (np.float64(-40.2), np.float64(13.1), np.float64(-3.1))]:
+            out = model.integrate(*pose, ref, 0.05)
+            exp = integrate_reference(model, *pose, ref.copy(), 0.05)
+            for a, b in zip(out, exp):
+                assert a.dtype == b.dtype and np.array_equal(a, b)

@@ -12,6 +12,14 @@ import numpy as np
 from splatblox_ros.core.robot import Limits
 
 
+def _cumsum_steps(a: np.ndarray) -> np.ndarray:
+    """``np.cumsum(a, axis=0, out=a)`` for ``a: [T, B]``, in place: one vectorised add per step,
+    the same sequential float sums, ~6x faster than numpy's strided accumulate along axis 0."""
+    for t in range(1, a.shape[0]):
+        np.add(a[t - 1], a[t], out=a[t])
+    return a
+
+
 class MotionModel:
     """Base: body-frame velocity commands (vx, vy, wz) with box velocity limits and symmetric
     acceleration limits from the robot preset."""
@@ -44,17 +52,25 @@ class MotionModel:
             ``v`` (the same array). A convex combination of sequences constrained this way from the
             same ``v0`` satisfies the same constraints, so the MPPI mean stays feasible.
         """
-        self.clip_velocity(v)
-        prev = np.clip(np.asarray(v0, np.float32), self.v_min, self.v_max)[:, None]  # [3, 1]
-        step = (self.a_max * dt).astype(np.float32)[:, None]  # [3, 1]
-        lo = np.empty((3, v.shape[2]), np.float32)
+        T, B = v.shape[1], v.shape[2]
+        # Worked on a time-major copy [T, 3, B]: each step's [3, B] block is contiguous there, and
+        # the ufuncs on it are ~4x faster than on the strided v[:, t] (no broadcasting either).
+        w = np.empty((T, 3, B), v.dtype)
+        np.clip(v.transpose(1, 0, 2), self.v_min[:, None], self.v_max[:, None], out=w)  # the velocity box
+        prev = np.empty((3, B), np.float32)
+        prev[:] = np.clip(np.asarray(v0, np.float32), self.v_min, self.v_max)[:, None]
+        step = np.empty((3, B), np.float32)
+        step[:] = (self.a_max * dt).astype(np.float32)[:, None]
+        lo = np.empty((3, B), np.float32)
         hi = np.empty_like(lo)
-        for t in range(v.shape[1]):  # sequential in time, vectorised over rollouts
+        for t in range(T):  # sequential in time, vectorised over rollouts
             np.subtract(prev, step, out=lo)
             np.add(prev, step, out=hi)
-            vt = v[:, t]
-            np.clip(vt, lo, hi, out=vt)
-            prev = vt
+            wt = w[t]
+            np.maximum(wt, lo, out=wt)  # np.clip's result (lo <= hi), without its per-call Python overhead
+            np.minimum(wt, hi, out=wt)
+            prev = wt
+        np.copyto(v, w.transpose(1, 0, 2))
         return v
 
     def integrate(self, x0: float, y0: float, yaw0: float, v: np.ndarray, dt: float):
@@ -64,7 +80,7 @@ class MotionModel:
         heading reached after step t-1).
         """
         vx, vy, wz = v[0], v[1], v[2]
-        yaw = np.cumsum(wz, axis=0, dtype=np.float32)
+        yaw = _cumsum_steps(wz.astype(np.float32))  # np.cumsum(wz, axis=0, dtype=np.float32)
         yaw *= np.float32(dt)
         yaw += np.float32(yaw0)
         yaw_prev = np.empty_like(yaw)
@@ -75,12 +91,13 @@ class MotionModel:
         dx = vx * c
         dy = vx * s
         if self.holonomic:
-            dx -= vy * s
-            dy += vy * c
-        x = np.cumsum(dx, axis=0, out=dx)
+            tmp = vy * s
+            dx -= tmp
+            dy += np.multiply(vy, c, out=tmp)
+        x = _cumsum_steps(dx)
         x *= np.float32(dt)
         x += np.float32(x0)
-        y = np.cumsum(dy, axis=0, out=dy)
+        y = _cumsum_steps(dy)
         y *= np.float32(dt)
         y += np.float32(y0)
         return x, y, yaw

@@ -353,6 +353,14 @@ def _supported_low(
 def slope_cone(z: np.ndarray, step: float, max_iter: int | None = None) -> np.ndarray:
     """Lower envelope of cones: ``min_n (z[n] + step * d(c, n) / spacing)`` over the 8-connected chamfer metric.
 
+    Iterated 3x3 grey erosion (each pass ``g(c) = min(g(c), g(n) + step * d(c, n))`` over the 8
+    neighbours, in float32), written as shifted views of a padded lattice: per pass, the minima
+    over the 4 axial and the 4 diagonal neighbours, each plus its one step (float addition is
+    monotone, so ``min(a, b) + s == min(a + s, b + s)`` exactly). Bit-identical to
+    ``ndimage.grey_erosion`` under the same structure in ``nearest`` mode (a replicated border
+    value plus a step never undercuts the real neighbour it copies), at a fraction of its cost
+    on these small lattices.
+
     Args:
         z: [rows, cols] float32 heights, NaN where none.
         step: [m] allowed rise per lattice spacing (tan(max_slope) * spacing).
@@ -361,15 +369,32 @@ def slope_cone(z: np.ndarray, step: float, max_iter: int | None = None) -> np.nd
     Returns:
         [rows, cols] float32 bound, NaN where no cell had a value.
     """
+    rows, cols = z.shape
     g = np.where(np.isfinite(z), z, _BIG).astype(np.float32)
-    d = np.array([[math.sqrt(2), 1, math.sqrt(2)], [1, 0, 1], [math.sqrt(2), 1, math.sqrt(2)]], dtype=np.float32)
-    structure = -step * d  # grey_erosion takes min(input - structure)
-    n = max_iter if max_iter is not None else z.shape[0] + z.shape[1]
+    # the steps as the erosion structure holds them (float32), negated: input - structure
+    d = np.array([1.0, math.sqrt(2)], dtype=np.float32)
+    s_axis, s_diag = -(-step * d)
+    # padded with +inf: a border neighbour that does not exist never wins
+    p = np.full((rows + 2, cols + 2), np.inf, dtype=np.float32)
+    vert = np.empty((rows, cols + 2), dtype=np.float32)
+    axial = np.empty((rows, cols), dtype=np.float32)
+    diag = np.empty((rows, cols), dtype=np.float32)
+    nxt = np.empty((rows, cols), dtype=np.float32)
+    inner = p[1:-1, 1:-1]
+    n = max_iter if max_iter is not None else rows + cols
     for _ in range(n):  # passes over the whole lattice, not a loop over cells
-        nxt = ndimage.grey_erosion(g, structure=structure, mode="nearest")
+        inner[...] = g
+        np.minimum(p[:-2, :], p[2:, :], out=vert)  # rows above and below, every column
+        np.minimum(vert[:, :-2], vert[:, 2:], out=diag)
+        np.minimum(p[1:-1, :-2], p[1:-1, 2:], out=axial)
+        np.minimum(axial, vert[:, 1:-1], out=axial)
+        np.add(axial, s_axis, out=axial)
+        np.add(diag, s_diag, out=diag)
+        np.minimum(g, axial, out=nxt)
+        np.minimum(nxt, diag, out=nxt)
         if np.array_equal(nxt, g):
             break
-        g = nxt
+        g, nxt = nxt, g
     g[g >= _BIG * 0.5] = np.nan
     return g
 

@@ -6,18 +6,25 @@ import torch
 from torch import Tensor
 
 
+def rotmat_entries(quats: Tensor) -> list[Tensor]:
+    """The 9 entries of the rotation matrices of quaternions [..., 4] xyzw (normalised here, any norm
+    > 0), row-major, each a contiguous [...] tensor.
+
+    The components are made contiguous before the products: the same values as on strided views
+    (multiplications and additions), without the strided element loops.
+    """
+    q = quats / quats.norm(dim=-1, keepdim=True).clamp_min(1e-12)
+    x, y, z, w = q.movedim(-1, 0).contiguous()
+    return [
+        1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w),
+        2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w),
+        2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y),
+    ]
+
+
 def quat_to_rotmat(quats: Tensor) -> Tensor:
     """Rotation matrices [N, 3, 3] from quaternions [N, 4] xyzw (normalised here, any norm > 0)."""
-    q = quats / quats.norm(dim=-1, keepdim=True).clamp_min(1e-12)
-    x, y, z, w = q.unbind(-1)
-    return torch.stack(
-        [
-            1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w),
-            2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w),
-            2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y),
-        ],
-        dim=-1,
-    ).reshape(q.shape[:-1] + (3, 3))
+    return torch.stack(rotmat_entries(quats), dim=-1).reshape(quats.shape[:-1] + (3, 3))
 
 
 def rotmat_to_quat(R: Tensor) -> Tensor:

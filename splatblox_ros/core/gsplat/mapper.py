@@ -26,7 +26,7 @@ from splatblox_ros.core.transforms import apply, invert
 from .config import GSplatConfig
 from .evidence import accumulate, estimate, view_votes
 from .gaussians import GaussianMap
-from .geometry import quat_to_rotmat
+from .geometry import rotmat_entries
 from .keyframes import CostImageResampler, Keyframe, lidar_support, make_keyframe, moved_enough, render_intrinsics
 from .loss import cost_loss, coverage_loss
 from .rasterize import RasterSettings, RenderOutput, footprint_density, rasterize
@@ -694,11 +694,20 @@ class GaussianMapper:
         if k == 0:
             xyz = means
         else:
-            M = quat_to_rotmat(g.quats.detach()) * g.log_scales.detach().exp()[:, None, :]  # [N, 3, 3]
+            # x = mean + M eps with M = R S: per output axis c, ((M_c0 e_0 + M_c1 e_1) + M_c2 e_2) + mean_c
+            # on contiguous [N, k] planes (the same float operations in the same order as on the
+            # [N, k, 3] layout, without its 3-long broadcast loops).
+            R = rotmat_entries(g.quats.detach())  # 9 x [N], row-major
+            s = g.log_scales.detach().exp()  # [N, 3]
             eps = torch.randn(len(g), k, 3, generator=self._gen, device=self.device, dtype=means.dtype)
-            xyz = means[:, None, :] + (
-                eps[:, :, 0:1] * M[:, None, :, 0] + eps[:, :, 1:2] * M[:, None, :, 1] + eps[:, :, 2:3] * M[:, None, :, 2]
-            )
+            e = eps.permute(2, 0, 1).contiguous()  # [3, N, k]
+            xyz = torch.empty_like(eps)  # [N, k, 3]
+            tmp = torch.empty_like(e[0])
+            for c in range(3):
+                acc = torch.mul(e[0], (R[3 * c] * s[:, 0])[:, None])
+                for i in (1, 2):
+                    acc += torch.mul(e[i], (R[3 * c + i] * s[:, i])[:, None], out=tmp)
+                torch.add(means[:, c : c + 1], acc, out=xyz[:, :, c])
             xyz = xyz.reshape(-1, 3)
             costs = costs.repeat_interleave(k)
             opac = opac.repeat_interleave(k)

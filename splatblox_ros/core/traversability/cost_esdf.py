@@ -355,6 +355,41 @@ def _unexplained_returns_unknown(c_cell: np.ndarray, cells: np.ndarray, h: np.nd
     return np.where(veto, np.float32(np.nan), c_cell).astype(np.float32)
 
 
+def disk_maximum_filter(a: np.ndarray, radius: int) -> np.ndarray:
+    """``ndimage.maximum_filter(a, footprint=disk, mode="nearest")`` with the disk of the cells within
+    ``radius`` cells (centre to centre) of the centre, for NaN-free ``a``.
+
+    Each disk row is one run of cells, so the filter is the maximum over the rows of a horizontal
+    running maximum of that row's length (built by doubling, shared by the rows of equal length),
+    shifted into place: ~3 whole-array maxima per row instead of scipy's pass per disk cell.
+
+    Args:
+        a: [rows, cols] float array without NaN.
+        radius: [cells] >= 0.
+    Returns:
+        [rows, cols] array of ``a``'s dtype.
+    """
+    rows, cols = a.shape
+    # per disk row dy = -radius..radius, the last column dx >= 0 inside (rows are runs -half..half)
+    half = (np.hypot(*np.mgrid[-radius : radius + 1, 0 : radius + 1]) <= radius).sum(axis=1) - 1
+    big = np.pad(a, radius, mode="edge")  # scipy's "nearest": the edge value repeated
+    lengths = sorted(set((2 * half + 1).tolist()))
+    run = {1: big}  # run[n][:, c] = max(big[:, c : c + n])
+    p = 1
+    while 2 * p <= lengths[-1]:
+        run[2 * p] = np.maximum(run[p][:, :-p], run[p][:, p:])
+        p *= 2
+    for n in lengths:
+        if n not in run:
+            q = 1 << (n.bit_length() - 1)
+            run[n] = np.maximum(run[q][:, : run[q].shape[1] - (n - q)], run[q][:, n - q :])
+    out = None
+    for i, h in enumerate(half.tolist()):  # disk row i - radius covers columns -h..h
+        win = run[2 * h + 1][i : i + rows, radius - h : radius - h + cols]
+        out = win.copy() if out is None else np.maximum(out, win, out=out)
+    return out
+
+
 def fill_vegetation_interior(c_cell: np.ndarray, scan: tuple[np.ndarray, np.ndarray] | None,
                              flat: np.ndarray, height: np.ndarray, point_cost: np.ndarray,
                              cfg: TraversabilityConfig) -> np.ndarray:
@@ -381,8 +416,7 @@ def fill_vegetation_interior(c_cell: np.ndarray, scan: tuple[np.ndarray, np.ndar
     top = np.full(c_cell.size, cfg.raised_height, np.float32)  # [cells] top of the pliable points (a return below raised_height never stands)
     np.maximum.at(top, flat[veg], height[veg].astype(np.float32))
     r = int(np.ceil(cfg.fill_unknown / cfg.resolution))
-    disk = np.hypot(*np.mgrid[-r:r + 1, -r:r + 1]) <= r
-    top = ndimage.maximum_filter(top.reshape(c_cell.shape), footprint=disk, mode="nearest")  # the vegetation's top nearby
+    top = disk_maximum_filter(top.reshape(c_cell.shape), r)  # the vegetation's top nearby
     # The donor is the nearest observed cell of any kind, and it must be pliable: the unseen cells
     # behind a rigid object's face are nearer to that face than to the vegetation beside it.
     dist, (ri, ci) = ndimage.distance_transform_edt(unknown, return_indices=True)

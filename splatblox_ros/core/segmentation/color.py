@@ -186,30 +186,38 @@ class ColorSegmenter:
         q = rgb >> np.uint8(_SHIFT)
         return (q[..., 0].astype(np.int32) << (2 * LUT_BITS)) | (q[..., 1].astype(np.int32) << LUT_BITS) | q[..., 2]
 
-    def confidence(self, rgb: np.ndarray, code: np.ndarray | None = None, tex: np.ndarray | None = None) -> np.ndarray:
+    def confidence(self, rgb: np.ndarray, code: np.ndarray | None = None, tex: np.ndarray | None = None,
+                   idx: np.ndarray | None = None) -> np.ndarray:
         """[H, W] float32 confidence in [0, 1] of each pixel's class (module docstring), before ``min_confidence``.
 
         Table look-ups: one for the winner's colour confidence against the rivals without a texture
-        range, one per texture rule for its colour depth, plus the texture terms."""
+        range, one per texture rule for its colour depth, plus the texture terms, evaluated only on
+        the pixels the rule concerns (its winners and the pixels it is a rival of). ``code``, ``tex``,
+        ``idx``: the rule masks, texture and LUT index of ``rgb`` when the caller has them."""
         rgb = check_rgb(rgb)
         if code is None:
             code = self.rule_masks(rgb)
-        idx = self._lut_index(rgb)
+        idx = (self._lut_index(rgb) if idx is None else idx).ravel()
         n = len(self._rule_confidence)
-        first = self._first_rule[code].astype(np.int64)
+        first = self._first_rule[code.ravel()]  # int16, -1: no rule
         col = np.where(first >= 0, first, n)
-        conf = self._win_lut[idx * (n + 1) + col].astype(np.float32)  # [H, W]
+        conf = self._win_lut[idx * (n + 1) + col].astype(np.float32)  # [H * W]
         if self._texture_rules:
-            tex = self.texture(rgb) if tex is None else tex
+            tex = (self.texture(rgb) if tex is None else tex).ravel()
             for bit, lo, hi in self._texture_rules:
                 r = bit.bit_length() - 1
-                t_excess = np.maximum(np.maximum(lo - tex, tex - hi), 0.0) / self._tex_margin
-                t_inner = np.minimum(tex - lo if lo > 0 else np.inf, hi - tex if hi < 1 else np.inf) / self._tex_margin
-                depth = np.minimum(self._tex_depth_lut[r][idx].astype(np.float32), np.where(t_excess > 0, -t_excess, t_inner))
-                conf = np.where(first == r, np.minimum(conf, depth), conf)  # the winner's own texture face
-                conf = np.where(self._rivals[col, r], np.minimum(conf, -depth), conf)  # a texture rival's box
+                own = first == r  # the winner's own texture face
+                rival = self._rivals[:, r][col]  # a texture rival's box
+                sel = np.flatnonzero(own | rival)
+                t = tex[sel]
+                t_excess = np.maximum(np.maximum(lo - t, t - hi), 0.0) / self._tex_margin
+                t_inner = np.minimum(t - lo if lo > 0 else np.inf, hi - t if hi < 1 else np.inf) / self._tex_margin
+                depth = np.minimum(self._tex_depth_lut[r][idx[sel]].astype(np.float32), np.where(t_excess > 0, -t_excess, t_inner))
+                c = conf[sel]
+                c = np.where(own[sel], np.minimum(c, depth), c)
+                conf[sel] = np.where(rival[sel], np.minimum(c, -depth), c)
         prior = np.where(first >= 0, self._rule_confidence[np.maximum(first, 0)], np.float32(1.0))
-        return (np.clip(conf, 0.0, 1.0) * prior).astype(np.float32)
+        return (np.clip(conf, 0.0, 1.0) * prior).astype(np.float32).reshape(rgb.shape[:2])
 
     def confidence_reference(self, rgb: np.ndarray, code: np.ndarray | None = None) -> np.ndarray:
         """:meth:`confidence` from the full [H, W, R] depth table (slower; the reference in tests)."""
@@ -237,9 +245,10 @@ class ColorSegmenter:
         confidence is below ``min_confidence`` (score 0 there)."""
         rgb = check_rgb(rgb)
         tex = self.texture(rgb) if self._texture_rules else None
-        code = self._apply_texture(self._code_lut[self._lut_index(rgb)], rgb, tex)
+        idx = self._lut_index(rgb)
+        code = self._apply_texture(self._code_lut[idx], rgb, tex)
         class_image = self._code_class[code]
-        score = self.confidence(rgb, code, tex)
+        score = self.confidence(rgb, code, tex, idx)
         unsure = score < self._min_confidence
         class_image = np.where(unsure, np.uint8(UNKNOWN_CLASS), class_image).astype(np.uint8)
         score = np.where(class_image == UNKNOWN_CLASS, np.float32(0.0), score).astype(np.float32)

@@ -146,3 +146,49 @@ def test_cost_volume_esdf_and_fill_equal_reference(seed, cfg_i, with_scan, monke
     assert out.dtype == exp.dtype and np.array_equal(out, exp, equal_nan=True)
     if cfg_i == 0:  # the scene exercises the fill: something unknown got a cost
         assert np.isnan(args[0]).sum() > np.isnan(out).sum()
+
+
+# ------------------------------------------------------------------------ fusion's front mask
+@pytest.mark.parametrize("seed", range(6))
+def test_fusion_front_mask_equals_region_grid_mask(seed):
+    """The windowed mask of the fused ESDF's front region equals ``FrontRegion.grid_mask`` on the
+    whole window, at random and axis-aligned headings (cells exactly on F's edges)."""
+    from splatblox_ros.core.fusion import front_mask  # noqa: PLC0415
+    from splatblox_ros.core.grid import Grid2D  # noqa: PLC0415
+    from splatblox_ros.core.traversability.region import FrontRegion  # noqa: PLC0415
+
+    rng = np.random.default_rng(seed)
+    for k in range(12):
+        yaw = rng.uniform(-np.pi, np.pi) if k % 2 else rng.integers(-4, 5) * np.pi / 2
+        T = np.eye(4)
+        T[:2, :2] = [[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]]
+        T[:2, 3] = rng.uniform(-50, 50, 2) if k % 3 else np.round(rng.uniform(-5, 5, 2), 1)
+        res = float(rng.choice([0.05, 0.1, 0.04]))
+        region = FrontRegion(float(rng.choice([8.0, 3.0, 0.5])), float(rng.choice([4.0, 2.0])), float(rng.choice([0.0, 1.0])))
+        size = float(rng.choice([20.0, 9.0, 4.0]))  # 4 m: F runs off the window
+        grid = Grid2D.centred(T[:2, 3] + rng.uniform(-1, 1, 2) * (k % 4 == 0), size, size, res)
+        assert np.array_equal(front_mask(region, grid, T), region.grid_mask(grid, T))
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_fuse_equals_reference_with_whole_grid_mask(seed, monkeypatch):
+    """``fuse`` as shipped vs with ``FrontRegion.grid_mask`` on the whole window (the old code), on a
+    LiDAR ESDF of random obstacles and a GSplat ESDF from a random scene."""
+    from splatblox_ros.core import fusion  # noqa: PLC0415
+    from splatblox_ros.core.esdf.distance import signed_distance  # noqa: PLC0415
+    from splatblox_ros.core.grid import Grid2D  # noqa: PLC0415
+
+    xyz, cost, opacity, scan, T = random_scene(seed)
+    gs = cost_volume_esdf(xyz, cost, opacity, T, FlatGround(0.0), TraversabilityConfig(), scan_xyz=scan).esdf
+    rng = np.random.default_rng(seed)
+    lidar = Grid2D.centred(T[:2, 3] + rng.uniform(-2, 2, 2), 24.0, 24.0, 0.05)
+    occ = rng.random(lidar.shape) < 0.003
+    observed = rng.random(lidar.shape) < 0.95
+    lidar.data[:] = signed_distance(occ, 0.05, observed)
+    cfg = fusion.FusionConfig()
+    got = fusion.fuse(lidar, 10**9, gs, 10**9, T, cfg)
+    monkeypatch.setattr(fusion, "front_mask", lambda region, grid, T_ob: region.grid_mask(grid, T_ob))
+    ref = fusion.fuse(lidar, 10**9, gs, 10**9, T, cfg)
+    assert got.gsplat_used and got.reason == ref.reason and got.stats == ref.stats
+    assert np.array_equal(got.esdf.data, ref.esdf.data, equal_nan=True)
+    assert np.array_equal(got.front_mask, ref.front_mask) and np.array_equal(got.from_gsplat, ref.from_gsplat)

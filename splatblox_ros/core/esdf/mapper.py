@@ -172,19 +172,28 @@ class IntegrationStats:
 
 
 def _kth_smallest_per_bin(bins: np.ndarray, values: np.ndarray, nbins: int, k: int) -> np.ndarray:
-    """[nbins] float32: the k-th smallest value per bin (k >= 1), inf where a bin has fewer than k."""
+    """[nbins] float32: the k-th smallest value per bin (k >= 1), inf where a bin has fewer than k.
+
+    ``values`` finite; bins in ``[0, nbins)``. For k > 1 the (bin, value) pairs are sorted as one
+    int64 key each (the bin above the float32 value's order-preserving bit pattern), which
+    orders them exactly as a lexicographic sort would and needs no permutation.
+    """
     out = np.full(nbins, np.inf, dtype=np.float32)
     if len(bins) == 0:
         return out
+    v = np.asarray(values, dtype=np.float32)  # rounding is monotone: the k-th smallest commutes with it
     if k == 1:
-        np.minimum.at(out, bins, values.astype(np.float32))
+        np.minimum.at(out, bins, v)
         return out
-    order = np.lexsort((values, bins))
-    sb, sv = bins[order], values[order]
+    bits = (v + np.float32(0.0)).view(np.int32).astype(np.int64)  # + 0.0: -0.0 becomes +0.0
+    bits = np.where(bits < 0, bits ^ 0x7FFFFFFF, bits) + (1 << 31)  # [0, 2^32) in the floats' order
+    key = np.sort((bins.astype(np.int64) << 32) | bits)
+    sb = key >> 32
     first = np.searchsorted(sb, np.arange(nbins), side="left")
     count = np.searchsorted(sb, np.arange(nbins), side="right") - first
     ok = count >= k
-    out[ok] = sv[first[ok] + k - 1]
+    kth = (key[first[ok] + k - 1] & 0xFFFFFFFF) - (1 << 31)
+    out[ok] = np.where(kth < 0, kth ^ 0x7FFFFFFF, kth).astype(np.int32).view(np.float32)
     return out
 
 
@@ -424,10 +433,12 @@ class LidarEsdfMapper:
         sr = int(math.floor(self._sensor_xyz[1] / res)) - self._iy0
         ox, oy = (self._ix0 + sc + 0.5) * res, (self._iy0 + sr + 0.5) * res
 
-        # hits: obstacle points' cells
+        # hits: obstacle points' cells (a mask, not np.unique: no sort)
         col = np.floor(p_odom[:, 0] / res).astype(np.int64) - self._ix0
         row = np.floor(p_odom[:, 1] / res).astype(np.int64) - self._iy0
-        hit_flat = np.unique(row[obstacle] * cols + col[obstacle])
+        hit_mask = np.zeros(rows * cols, dtype=bool)
+        hit_mask[row[obstacle] * cols + col[obstacle]] = True
+        hit_flat = np.flatnonzero(hit_mask)
 
         # Each beam clears, in 2D, the part of its path where it runs below the band's top
         # (height linear along the beam from the sensor's to the point's height above ground):
@@ -452,26 +463,27 @@ class LidarEsdfMapper:
         end = np.where(u_b >= 1.0, np.where(ob, r2 - cfg.clear_margin, r2 + 0.5 * res), u_b * r2)
         ia = np.clip(np.ceil(u_a * r2 / res), 0, nrng).astype(np.int64)
         ib = np.clip(np.floor(end / res), 0, nrng).astype(np.int64)
-        ok = ib > ia
-        diff = np.zeros((nb, nrng + 2), dtype=np.int32)
-        np.add.at(diff, (b[ok], ia[ok]), 1)
-        np.add.at(diff, (b[ok], ib[ok]), -1)
-        cleared = np.cumsum(diff, axis=1)[:, : nrng + 1] > 0
-        # no clearing behind the nearest obstacle of a sector (nor of its neighbours)
+        # no clearing behind the nearest obstacle of a sector (nor of its neighbours): each
+        # interval is cut at its sector's cap before it is accumulated
         near = _kth_smallest_per_bin(b[ob], r2[ob], nb, cfg.clear_block_points)
         e = cfg.clear_erode_bins
         if e > 0:
             near = np.stack([np.roll(near, s) for s in range(-e, e + 1)]).min(axis=0)  # 2e+1 shifted copies
         cap = np.floor(np.maximum(near - cfg.clear_margin, 0.0) / res)
-        cleared &= np.arange(nrng + 1)[None, :] < cap[:, None]
+        ib = np.minimum(ib, cap[b]).astype(np.int64)  # ib <= n_range: finite
+        ok = ib > ia
+        width = nrng + 2
+        diff = np.bincount(b[ok] * width + ia[ok], minlength=nb * width)
+        diff -= np.bincount(b[ok] * width + ib[ok], minlength=nb * width)
+        cleared = np.cumsum(diff.reshape(nb, width), axis=1)[:, : nrng + 1] > 0
         cleared[:, nrng] = False
 
         miss = np.zeros((rows, cols), dtype=bool)
-        if 0 <= sr < rows and 0 <= sc < cols and cleared.any():
+        if 0 <= sr < rows and 0 <= sc < cols and ok.any():
             table = self._polar_table()
             view = table[rows - 1 - sr : 2 * rows - 1 - sr, cols - 1 - sc : 2 * cols - 1 - sc]
             # only the box the clearing can reach
-            reach = int(np.flatnonzero(cleared.any(axis=0)).max()) + 1
+            reach = int(ib[ok].max())
             r_lo, r_hi = max(sr - reach, 0), min(sr + reach + 1, rows)
             c_lo, c_hi = max(sc - reach, 0), min(sc + reach + 1, cols)
             miss[r_lo:r_hi, c_lo:c_hi] = cleared.reshape(-1)[view[r_lo:r_hi, c_lo:c_hi]]
@@ -486,7 +498,7 @@ class LidarEsdfMapper:
         self._observed |= miss
         self._observed.reshape(-1)[hit_flat] = True
         stats.n_hit_cells = int(len(hit_flat))
-        stats.n_cleared_cells = int(miss.sum())
+        stats.n_cleared_cells = int(np.count_nonzero(miss))
 
     # ------------------------------------------------------------------ outputs
     def occupied(self) -> np.ndarray:

@@ -13,8 +13,11 @@ from splatblox_ros.core.robot import Limits
 
 
 def _cumsum_steps(a: np.ndarray) -> np.ndarray:
-    """``np.cumsum(a, axis=0, out=a)`` for ``a: [T, B]``, in place: one vectorised add per step,
-    the same sequential float sums, ~6x faster than numpy's strided accumulate along axis 0."""
+    """``np.cumsum(a, axis=0, out=a)`` for ``a: [T, B]``, in place: for many rollouts one vectorised
+    add per step (the same sequential float sums, ~6x faster than numpy's strided accumulate along
+    axis 0 at B = 2000); for a few (the optimal path, B = 1) numpy's own, which has no per-step call."""
+    if a.shape[1] < 128:
+        return np.cumsum(a, axis=0, out=a)
     for t in range(1, a.shape[0]):
         np.add(a[t - 1], a[t], out=a[t])
     return a

@@ -8,12 +8,24 @@ bits (``torch.equal`` / ``np.array_equal``) unless a comment says why a toleranc
 
 from __future__ import annotations
 
+import importlib
+
 import numpy as np
 import pytest
 import torch
 
 from splatblox_ros.core.gsplat import GaussianMapper, GSplatConfig
 from splatblox_ros.core.gsplat.geometry import quat_to_rotmat
+from splatblox_ros.core.gsplat.rasterize import (
+    JACOBIAN_CLAMP,
+    _as_tensor,
+    _Projected,
+    _tangent_limits,
+    footprint_density,
+    rasterize,
+)
+
+rasterize_module = importlib.import_module("splatblox_ros.core.gsplat.rasterize")  # the package exports a function of that name
 
 
 # ------------------------------------------------------------------ inputs
@@ -102,6 +114,78 @@ def _ref_sample_points(m: GaussianMapper, sample_fraction: float, gen: torch.Gen
     return xyz.float().cpu().numpy(), costs.float().cpu().numpy(), opac.float().cpu().numpy()
 
 
+def _ref_project(means, quats, scales, opacities, T_cam_world, intrinsics, settings, window):
+    W_full, H_full = settings.width, settings.height
+    wu0, wv0, W, H = (0, 0, W_full, H_full) if window is None else (int(v) for v in window)
+    if not (0 <= wu0 and 0 <= wv0 and W >= 1 and H >= 1 and wu0 + W <= W_full and wv0 + H <= H_full):
+        raise ValueError(f"window {window} must lie inside the {W_full}x{H_full} image")
+    fx, fy, cx, cy = (float(v) for v in intrinsics)
+    T = _as_tensor(T_cam_world, means)
+    R, t = T[:3, :3], T[:3, 3]
+    cutoff = settings.sigma_cutoff
+    clo_x, chi_x, clo_y, chi_y = _tangent_limits(intrinsics, W_full, H_full)
+    cx, cy = cx - wu0, cy - wv0
+    lo_x, hi_x, lo_y, hi_y = _tangent_limits((fx, fy, cx, cy), W, H)
+
+    p_all = means @ R.T + t  # [N, 3] camera frame
+    with torch.no_grad():
+        z = p_all[:, 2]
+        x, y = p_all[:, 0], p_all[:, 1]
+        r = 2.0 * cutoff * scales.max(dim=1).values + (cutoff * settings.screen_dilation**0.5 + 1.0) * z.abs() / min(fx, fy)
+        cand = (z > settings.near_plane) & (z < settings.far_plane)
+        cand &= (x - hi_x * z) <= r * (1 + hi_x**2) ** 0.5
+        cand &= (lo_x * z - x) <= r * (1 + lo_x**2) ** 0.5
+        cand &= (y - hi_y * z) <= r * (1 + hi_y**2) ** 0.5
+        cand &= (lo_y * z - y) <= r * (1 + lo_y**2) ** 0.5
+        idx = torch.nonzero(cand).squeeze(1)
+
+    p = p_all[idx]
+    x, y, z = p.unbind(1)
+    M = R @ (_ref_quat_to_rotmat(quats[idx]) * scales[idx][:, None, :])  # [n, 3, 3]: W R_i S_i
+    tx = z * (x / z).clamp(JACOBIAN_CLAMP * clo_x, JACOBIAN_CLAMP * chi_x)
+    ty = z * (y / z).clamp(JACOBIAN_CLAMP * clo_y, JACOBIAN_CLAMP * chi_y)
+    A0 = (fx / z)[:, None] * M[:, 0, :] - (fx * tx / (z * z))[:, None] * M[:, 2, :]  # row 0 of J W R S
+    A1 = (fy / z)[:, None] * M[:, 1, :] - (fy * ty / (z * z))[:, None] * M[:, 2, :]
+    cov_a = (A0 * A0).sum(1) + settings.screen_dilation
+    cov_b = (A0 * A1).sum(1)
+    cov_c = (A1 * A1).sum(1) + settings.screen_dilation
+    det = cov_a * cov_c - cov_b * cov_b
+    mu_u = fx * x / z + cx
+    mu_v = fy * y / z + cy
+
+    op = opacities[idx]
+    with torch.no_grad():
+        r2 = torch.full_like(op, cutoff * cutoff)
+        if settings.min_alpha > 0:
+            r2 = torch.minimum(r2, 2.0 * torch.log(op.clamp_min(1e-30) / settings.min_alpha).clamp_min(0.0))
+        ex = (r2 * cov_a).sqrt()
+        ey = (r2 * cov_c).sqrt()
+        u0, u1 = torch.ceil(mu_u - ex), torch.floor(mu_u + ex)
+        v0, v1 = torch.ceil(mu_v - ey), torch.floor(mu_v + ey)
+        ok = (det > 0) & (u1 >= 0) & (u0 <= W - 1) & (u0 <= u1) & (v1 >= 0) & (v0 <= H - 1) & (v0 <= v1)
+    return _Projected(W, H, idx, z, mu_u, mu_v, cov_a, cov_b, cov_c, det, op, r2, (u0, u1, v0, v1), ok)
+
+
+def _views(sim_frames, m: GaussianMapper):
+    """(T_cam_odom [4, 4] float32 tensor, intrinsics) of the sim frames' cameras at the render size."""
+    from splatblox_ros.core.gsplat.keyframes import render_intrinsics
+
+    return [(torch.from_numpy(np.linalg.inv(T).astype(np.float32)), render_intrinsics(cam, m.cfg.render_width, m.cfg.render_height))
+            for _, _, cam, T in sim_frames]
+
+
+def _render_and_grads(monkeypatch, project, params, T, intr, settings, window, opacity_in_cost):
+    monkeypatch.setattr(rasterize_module, "_project", project)
+    leaves = [p.detach().clone().requires_grad_(True) for p in params]
+    means, quats, log_scales, logits, costs = leaves
+    out = rasterize(means, quats, log_scales.exp(), torch.sigmoid(logits), costs, T, intr, settings, window,
+                    opacity_in_cost=opacity_in_cost)
+    w = torch.linspace(0.3, 1.7, out.cost.numel()).reshape(out.cost.shape)
+    ((out.cost * w).sum() + (out.alpha * w.flip(0)).sum() + 0.1 * (out.depth * w).sum()).backward()
+    monkeypatch.undo()
+    return out, [p.grad for p in leaves]
+
+
 # ------------------------------------------------------------------ tests
 def test_quat_to_rotmat_values_and_gradients_unchanged(one_thread):
     g = torch.Generator().manual_seed(3)
@@ -136,3 +220,48 @@ def test_sample_points_unchanged_sim_map(one_thread, sim_mapper):
     assert len(sim_mapper) > 1000
     for a, b in zip(new, ref):
         assert np.array_equal(a, b)
+
+
+def _random_view_params(n: int, seed: int):
+    """Random Gaussians in front of an identity camera (means, quats, log_scales, opacity logits, costs), float32."""
+    g = torch.Generator().manual_seed(seed)
+    means = torch.randn(n, 3, generator=g) * torch.tensor([3.0, 2.0, 1.5])
+    means[:, 2] += 6.0
+    return [means, torch.randn(n, 4, generator=g), torch.log(0.02 + 0.4 * torch.rand(n, 3, generator=g)),
+            2.0 * torch.randn(n, generator=g), torch.rand(n, generator=g)]
+
+
+@pytest.mark.parametrize("window", [None, (17, 9, 64, 48)])
+def test_rasterize_values_and_gradients_unchanged(one_thread, monkeypatch, sim_frames, sim_mapper, window):
+    m = sim_mapper
+    settings = m.raster
+    T0 = torch.eye(4)
+    intr0 = (80.0, 80.0, 79.5, 59.5)
+    g = m.map
+    cases = [(_random_view_params(3000, seed), T0, intr0, oc) for seed, oc in ((1, True), (2, False))]
+    params = [g.means, g.quats, g.log_scales, g.opacity_logits, g.costs]
+    cases += [(params, T, intr, False) for T, intr in _views(sim_frames, m)]
+    n_pairs = 0
+    for prm, T, intr, oc in cases:
+        out, grads = _render_and_grads(monkeypatch, rasterize_module._project, prm, T, intr, settings, window, oc)
+        ref, ref_grads = _render_and_grads(monkeypatch, _ref_project, prm, T, intr, settings, window, oc)
+        for name in ("cost", "alpha", "depth", "visible", "cost_alpha"):
+            assert torch.equal(getattr(out, name), getattr(ref, name)), name
+        assert (out.n_pairs, out.n_candidates) == (ref.n_pairs, ref.n_candidates)
+        for a, b in zip(grads, ref_grads):
+            assert torch.equal(a, b)
+        n_pairs += out.n_pairs
+    assert n_pairs > 10_000  # the views saw something
+
+
+def test_footprint_density_unchanged(one_thread, monkeypatch, sim_frames, sim_mapper):
+    m, g = sim_mapper, sim_mapper.map
+    views = [(torch.eye(4), (80.0, 80.0, 79.5, 59.5), _random_view_params(5000, 4))]
+    views += [(T, intr, [g.means, g.quats, g.log_scales, g.opacity_logits, g.costs]) for T, intr in _views(sim_frames, m)]
+    for T, intr, (means, quats, log_scales, logits, _) in views:
+        args = (means.detach(), quats.detach(), log_scales.detach().exp(), torch.sigmoid(logits.detach()), T, intr, m.raster)
+        new = footprint_density(*args)
+        monkeypatch.setattr(rasterize_module, "_project", _ref_project)
+        ref = footprint_density(*args)
+        monkeypatch.undo()
+        assert torch.equal(new, ref) and ref.sum() > 0

@@ -36,7 +36,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from .geometry import covariances, quat_to_rotmat
+from .geometry import covariances, quat_to_rotmat, rotmat_entries
 
 # The affine projection is evaluated with x/z, y/z clamped to this multiple of the image's
 # half-angle tangents (as in 3DGS): Gaussians far outside the view would otherwise get huge,
@@ -165,16 +165,37 @@ def _project(means: Tensor, quats: Tensor, scales: Tensor, opacities: Tensor, T_
         cand &= (lo_y * z - y) <= r * (1 + lo_y**2) ** 0.5
         idx = torch.nonzero(cand).squeeze(1)
 
-    p = p_all[idx]
-    x, y, z = p.unbind(1)
-    M = R @ (quat_to_rotmat(quats[idx]) * scales[idx][:, None, :])  # [n, 3, 3]: W R_i S_i
-    tx = z * (x / z).clamp(JACOBIAN_CLAMP * clo_x, JACOBIAN_CLAMP * chi_x)
-    ty = z * (y / z).clamp(JACOBIAN_CLAMP * clo_y, JACOBIAN_CLAMP * chi_y)
-    A0 = (fx / z)[:, None] * M[:, 0, :] - (fx * tx / (z * z))[:, None] * M[:, 2, :]  # row 0 of J W R S
-    A1 = (fy / z)[:, None] * M[:, 1, :] - (fy * ty / (z * z))[:, None] * M[:, 2, :]
-    cov_a = (A0 * A0).sum(1) + settings.screen_dilation
-    cov_b = (A0 * A1).sum(1)
-    cov_c = (A1 * A1).sum(1) + settings.screen_dilation
+    if torch.is_grad_enabled() and any(v.requires_grad for v in (means, quats, scales)):
+        p = p_all[idx]
+        x, y, z = p.unbind(1)
+        M = R @ (quat_to_rotmat(quats[idx]) * scales[idx][:, None, :])  # [n, 3, 3]: W R_i S_i
+        tx = z * (x / z).clamp(JACOBIAN_CLAMP * clo_x, JACOBIAN_CLAMP * chi_x)
+        ty = z * (y / z).clamp(JACOBIAN_CLAMP * clo_y, JACOBIAN_CLAMP * chi_y)
+        A0 = (fx / z)[:, None] * M[:, 0, :] - (fx * tx / (z * z))[:, None] * M[:, 2, :]  # row 0 of J W R S
+        A1 = (fy / z)[:, None] * M[:, 1, :] - (fy * ty / (z * z))[:, None] * M[:, 2, :]
+        cov_a = (A0 * A0).sum(1) + settings.screen_dilation
+        cov_b = (A0 * A1).sum(1)
+        cov_c = (A1 * A1).sum(1) + settings.screen_dilation
+    else:
+        # Without gradients (footprint passes, plain renders): the same values entry by entry on
+        # contiguous [n] vectors (the 3x3 products summed left to right, as the batched products
+        # above do), without their 3-long inner loops. The graph above is kept for gradients:
+        # this one would accumulate them in another order.
+        x, y, z = p_all[idx].T.contiguous()
+        Ri = rotmat_entries(quats[idx])  # 9 x [n], row-major
+        sc = scales[idx]
+        S = [Ri[j] * sc[:, j % 3] for j in range(9)]  # R_i S_i, row-major
+        Rw = R.tolist()
+        M = [(Rw[r][0] * S[c] + Rw[r][1] * S[3 + c]) + Rw[r][2] * S[6 + c] for r in range(3) for c in range(3)]
+        tx = z * (x / z).clamp(JACOBIAN_CLAMP * clo_x, JACOBIAN_CLAMP * chi_x)
+        ty = z * (y / z).clamp(JACOBIAN_CLAMP * clo_y, JACOBIAN_CLAMP * chi_y)
+        jx, jxz = fx / z, fx * tx / (z * z)
+        jy, jyz = fy / z, fy * ty / (z * z)
+        A0 = [jx * M[c] - jxz * M[6 + c] for c in range(3)]  # row 0 of J W R S
+        A1 = [jy * M[3 + c] - jyz * M[6 + c] for c in range(3)]
+        cov_a = ((A0[0] * A0[0] + A0[1] * A0[1]) + A0[2] * A0[2]) + settings.screen_dilation
+        cov_b = (A0[0] * A1[0] + A0[1] * A1[1]) + A0[2] * A1[2]
+        cov_c = ((A1[0] * A1[0] + A1[1] * A1[1]) + A1[2] * A1[2]) + settings.screen_dilation
     det = cov_a * cov_c - cov_b * cov_b
     mu_u = fx * x / z + cx
     mu_v = fy * y / z + cy

@@ -161,3 +161,48 @@ def test_motion_model_constrain_and_integrate_equal_reference(robot, dtype, T, B
             exp = integrate_reference(model, *pose, ref.copy(), 0.05)
             for a, b in zip(out, exp):
                 assert a.dtype == b.dtype and np.array_equal(a, b)
+
+
+# ------------------------------------------------------------------------------- yaw bins, critics
+@pytest.mark.parametrize("bins", [16, 36, 5, 1])
+def test_yaw_bin_equals_integer_remainder(bins):
+    view = CostmapView(random_costmap(3, size=(2.0, 2.0)), GHOST.footprint_polygon(), 200, bins)
+    rng = np.random.default_rng(bins)
+    yaw = np.concatenate([rng.uniform(-7, 7, 5000), rng.uniform(-1e4, 1e4, 500), [np.nan, np.inf, -np.inf, 0.0, -0.0],
+                          np.arange(-2 * bins, 2 * bins + 1) * view._yaw_span * 0.5]).astype(np.float32)
+    with np.errstate(invalid="ignore"):
+        ref = np.floor(yaw * np.float32(1.0 / view._yaw_span) + np.float32(0.5)).astype(np.int32) % bins
+        got = view.yaw_bin(yaw)
+        assert got.dtype == np.int32 and np.array_equal(got, ref)
+        one = np.float32(2.5)
+        assert view.yaw_bin(one) == np.floor(one * np.float32(1.0 / view._yaw_span) + np.float32(0.5)).astype(np.int32) % bins
+        assert view.yaw_bin(yaw.reshape(-1, 1)).shape == (len(yaw), 1)
+
+
+def constraint_score_reference(critic, data) -> np.ndarray:
+    """``ConstraintCritic.score`` before the in-place version."""
+    m = data.model
+    over = np.maximum(data.v[0] - m.v_max[0], 0) + np.maximum(m.v_min[0] - data.v[0], 0)
+    if m.holonomic:
+        over += np.maximum(np.abs(data.v[1]) - m.v_max[1], 0)
+    return critic.weighted(over.sum(axis=0) * np.float32(data.model_dt))
+
+
+@pytest.mark.parametrize("robot", [JACKAL, GHOST])
+def test_constraint_critic_equals_reference(robot):
+    from splatblox_ros.core.mppi import MppiConfig  # noqa: PLC0415
+    from splatblox_ros.core.mppi.critics import CRITICS, CriticData  # noqa: PLC0415
+    from splatblox_ros.core.mppi.models import make_motion_model  # noqa: PLC0415
+
+    cfg = MppiConfig()
+    critic = CRITICS["constraint"](cfg.critic_config("constraint"), robot)
+    view = CostmapView(random_costmap(4), robot.footprint_polygon(), 200, 16)
+    for name in ("diff_drive", "omni"):
+        model = make_motion_model(name, robot.limits)
+        for dtype in (np.float32, np.float64):
+            v = sampled_controls(7, 56, 500, dtype)  # unconstrained: beyond the limits
+            x = y = yaw = np.zeros((56, 500), np.float32)
+            data = CriticData(x, y, yaw, v, 0.05, (0.0, 0.0, 0.0), (1.0, 0.0, np.nan), True, 5.0, view, None, model)
+            before = v.copy()
+            got, ref = critic.score(data), constraint_score_reference(critic, data)
+            assert got.dtype == ref.dtype and np.array_equal(got, ref) and np.array_equal(v, before)

@@ -176,7 +176,8 @@ class CostmapView:
 
     def yaw_bin(self, yaw: np.ndarray) -> np.ndarray:
         """Footprint bin [int32] of headings ``yaw`` [rad]."""
-        return np.floor(yaw * np.float32(1.0 / self._yaw_span) + np.float32(0.5)).astype(np.int32) % self.yaw_bins
+        k = np.floor(yaw * np.float32(1.0 / self._yaw_span) + np.float32(0.5)).astype(np.int32)
+        return k - (k // self.yaw_bins) * self.yaw_bins  # k % bins (numpy's integer remainder is ~7x slower)
 
     def footprint_cost(self, flat: np.ndarray, yaw: np.ndarray) -> np.ndarray:
         """uint8 maximum cost under the footprint at the points' cells and headings (centre cost if

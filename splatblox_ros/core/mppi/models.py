@@ -58,8 +58,9 @@ class MotionModel:
         T, B = v.shape[1], v.shape[2]
         # Worked on a time-major copy [T, 3, B]: each step's [3, B] block is contiguous there, and
         # the ufuncs on it are ~4x faster than on the strided v[:, t] (no broadcasting either).
+        self.clip_velocity(v)  # in place on v: clipping into the transposed copy broadcasts ~8x slower
         w = np.empty((T, 3, B), v.dtype)
-        np.clip(v.transpose(1, 0, 2), self.v_min[:, None], self.v_max[:, None], out=w)  # the velocity box
+        np.copyto(w, v.transpose(1, 0, 2))
         prev = np.empty((3, B), np.float32)
         prev[:] = np.clip(np.asarray(v0, np.float32), self.v_min, self.v_max)[:, None]
         step = np.empty((3, B), np.float32)

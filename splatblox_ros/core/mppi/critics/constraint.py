@@ -11,7 +11,12 @@ from splatblox_ros.core.mppi.critics.base import Critic, CriticData, register
 class ConstraintCritic(Critic):
     def score(self, data: CriticData) -> np.ndarray:
         m = data.model
-        over = np.maximum(data.v[0] - m.v_max[0], 0) + np.maximum(m.v_min[0] - data.v[0], 0)  # [T, B]
+        over = data.v[0] - m.v_max[0]  # [T, B]
+        np.maximum(over, 0, out=over)
+        under = m.v_min[0] - data.v[0]
+        over += np.maximum(under, 0, out=under)
         if m.holonomic:
-            over += np.maximum(np.abs(data.v[1]) - m.v_max[1], 0)
+            side = np.abs(data.v[1])
+            side -= m.v_max[1]
+            over += np.maximum(side, 0, out=side)
         return self.weighted(over.sum(axis=0) * np.float32(data.model_dt))

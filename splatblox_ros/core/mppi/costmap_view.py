@@ -141,10 +141,13 @@ class CostmapView:
                     dil = cv2.dilate(big, _bin_kernels(*key)[k], borderType=cv2.BORDER_CONSTANT, borderValue=self.unknown_cost)
                     np.copyto(acc, dil[m : m + R, m : m + C])
                     continue
-                ky, a, n = runs[0]
-                np.copyto(acc, hmax[n][ky : ky + R, a : a + C])
-                for ky, a, n in runs[1:]:
-                    cv2.max(acc, hmax[n][ky : ky + R, a : a + C], dst=acc)
+                wins = [hmax[n][ky : ky + R, a : a + C] for ky, a, n in runs]
+                if len(wins) == 1:
+                    np.copyto(acc, wins[0])
+                else:
+                    cv2.max(wins[0], wins[1], dst=acc)
+                    for win in wins[2:]:
+                        cv2.max(acc, win, dst=acc)
             self._fp_flat = self.footprint_max.ravel()
             self._plane = (self.rows + 2) * (self.cols + 2)
 

@@ -1,5 +1,6 @@
-"""MPPI follower benchmarks (issue #8): one optimizer iteration and one guide-path replan on a
-20 m x 20 m, 5 cm costmap with obstacles (Nav2 inflation, 0.8 m)."""
+"""MPPI follower benchmarks (issue #8): one optimizer iteration, one costmap update (the footprint
+lookups) and one guide-path replan on a 20 m x 20 m, 5 cm costmap with obstacles (Nav2 inflation,
+0.8 m)."""
 
 from __future__ import annotations
 
@@ -57,6 +58,39 @@ def _iteration():
     def reference():
         v = noise + opt.sequence[:, :, None]
         return model.integrate(pose[0], pose[1], pose[2], v, cfg.model_dt)
+
+    return run, reference
+
+
+@benchmark(
+    "mppi.set_costmap_20m_5cm",
+    reference="one cv2.dilate of the padded costmap with one yaw bin's footprint kernel (the previous "
+              "lookups ran 16 of these)",
+    target_ms=15.0,
+    repeats=20,
+)
+def _set_costmap():
+    """A new costmap: the footprint lookups (16 yaw bins), the near-collision mask, the global map."""
+    import cv2
+
+    from splatblox_ros.core.mppi import MppiConfig, MppiController
+    from splatblox_ros.core.mppi.costmap_view import _bin_kernels
+
+    robot, grid = _scene()
+    cfg = MppiConfig(robot=robot.name)
+    ctrl = MppiController(cfg, robot)
+    ctrl.set_costmap(grid, 0)
+    view = ctrl.costmap
+    kern = _bin_kernels(tuple(view.footprint.ravel()), view.resolution, view.yaw_bins, view._yaw_span)[0]
+    big = np.pad(grid.data, kern.shape[0] // 2 + 1, constant_values=cfg.cost.unknown_cost)
+    stamp = [0]
+
+    def run():
+        stamp[0] += 1
+        return ctrl.set_costmap(grid, stamp[0])
+
+    def reference():
+        return cv2.dilate(big, kern, borderType=cv2.BORDER_CONSTANT, borderValue=cfg.cost.unknown_cost)
 
     return run, reference
 

@@ -156,8 +156,16 @@ def fuse(
     chosen = np.where(use_gs, d_gs, d_lidar)
     known = ~np.isnan(chosen)
     obstacles = known & (chosen <= 0.0)
-    fused = signed_distance(obstacles, cfg.resolution)
-    fused = np.where(use_gs, np.minimum(fused, d_gs), fused).astype(np.float32)
+    fused = np.full(out.shape, np.nan, np.float32)
+    rows, cols = np.flatnonzero(known.any(axis=1)), np.flatnonzero(known.any(axis=0))
+    if len(rows):
+        # The EDT runs on the known cells' bounding box plus one ring: every obstacle is known, so
+        # the distances of the known cells are those of the whole window (and the unknown are NaN).
+        r0, r1 = max(rows[0] - 1, 0), min(rows[-1] + 2, out.rows)
+        c0, c1 = max(cols[0] - 1, 0), min(cols[-1] + 2, out.cols)
+        d = signed_distance(obstacles[r0:r1, c0:c1], cfg.resolution)
+        g = use_gs[r0:r1, c0:c1]
+        fused[r0:r1, c0:c1] = np.where(g, np.minimum(d, d_gs[r0:r1, c0:c1]), d)
     fused[~known] = np.nan
     n_front = int(front.sum())
     cover = float(use_gs.sum()) / n_front if n_front else 0.0

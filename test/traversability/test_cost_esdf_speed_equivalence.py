@@ -170,25 +170,65 @@ def test_fusion_front_mask_equals_region_grid_mask(seed):
         assert np.array_equal(front_mask(region, grid, T), region.grid_mask(grid, T))
 
 
-@pytest.mark.parametrize("seed", [0, 1, 2])
-def test_fuse_equals_reference_with_whole_grid_mask(seed, monkeypatch):
-    """``fuse`` as shipped vs with ``FrontRegion.grid_mask`` on the whole window (the old code), on a
-    LiDAR ESDF of random obstacles and a GSplat ESDF from a random scene."""
-    from splatblox_ros.core import fusion  # noqa: PLC0415
+def fuse_reference(lidar, lidar_stamp_ns, gsplat, gsplat_stamp_ns, T_odom_base, cfg):
+    """``core.fusion.fuse`` before its speed-ups: F's mask on the whole window and the signed EDT
+    of the whole window."""
+    from splatblox_ros.core.esdf.distance import signed_distance  # noqa: PLC0415
+    from splatblox_ros.core.fusion import FusionResult, gsplat_stale_reason, resample  # noqa: PLC0415
+    from splatblox_ros.core.grid import Grid2D  # noqa: PLC0415
+
+    out = Grid2D.centred(T_odom_base[:2, 3], cfg.window_size, cfg.window_size, cfg.resolution, z=lidar.z)
+    d_lidar = resample(lidar, out)
+    front = cfg.region.grid_mask(out, T_odom_base)
+    reason = gsplat_stale_reason(lidar_stamp_ns, gsplat is not None, gsplat_stamp_ns, cfg)
+    d_gs = np.full(out.shape, np.nan, np.float32) if reason else resample(gsplat, out)
+    use_gs = front & np.isfinite(d_gs)
+    chosen = np.where(use_gs, d_gs, d_lidar)
+    known = ~np.isnan(chosen)
+    obstacles = known & (chosen <= 0.0)
+    fused = signed_distance(obstacles, cfg.resolution)
+    fused = np.where(use_gs, np.minimum(fused, d_gs), fused).astype(np.float32)
+    fused[~known] = np.nan
+    n_front = int(front.sum())
+    cover = float(use_gs.sum()) / n_front if n_front else 0.0
+    if not reason and cover < 0.5:
+        reason = f"GSplat ESDF covers only {100 * cover:.0f}% of the front region; LiDAR used for the rest"
+    return FusionResult(Grid2D(fused, out.origin, out.resolution, out.z), front, use_gs, gsplat_used=bool(use_gs.any()),
+                        reason=reason, stats={"front_cells": n_front, "front_gsplat_fraction": cover})
+
+
+def lidar_esdf(rng, centre, size=24.0, res=0.05, obstacle_frac=0.003, known="disc"):
+    """A LiDAR ESDF slice: random obstacles, observed within a range (or everywhere / nowhere)."""
     from splatblox_ros.core.esdf.distance import signed_distance  # noqa: PLC0415
     from splatblox_ros.core.grid import Grid2D  # noqa: PLC0415
+
+    g = Grid2D.centred(centre, size, size, res)
+    X, Y = g.cell_centres()
+    observed = {"disc": np.hypot(X - centre[0], Y - centre[1]) < rng.uniform(3.0, 12.0),
+                "all": np.ones(g.shape, bool), "none": np.zeros(g.shape, bool),
+                "patchy": rng.random(g.shape) < 0.9}[known]
+    g.data[:] = signed_distance(rng.random(g.shape) < obstacle_frac, res, observed)
+    return g
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3, 4, 5])
+def test_fuse_equals_reference(seed):
+    """``fuse`` vs the copy of the old code, on LiDAR ESDFs of random obstacles observed in a disc,
+    everywhere, nowhere or in patches, with a GSplat ESDF from a random scene (fresh or stale)."""
+    from splatblox_ros.core import fusion  # noqa: PLC0415
 
     xyz, cost, opacity, scan, T = random_scene(seed)
     gs = cost_volume_esdf(xyz, cost, opacity, T, FlatGround(0.0), TraversabilityConfig(), scan_xyz=scan).esdf
     rng = np.random.default_rng(seed)
-    lidar = Grid2D.centred(T[:2, 3] + rng.uniform(-2, 2, 2), 24.0, 24.0, 0.05)
-    occ = rng.random(lidar.shape) < 0.003
-    observed = rng.random(lidar.shape) < 0.95
-    lidar.data[:] = signed_distance(occ, 0.05, observed)
     cfg = fusion.FusionConfig()
-    got = fusion.fuse(lidar, 10**9, gs, 10**9, T, cfg)
-    monkeypatch.setattr(fusion, "front_mask", lambda region, grid, T_ob: region.grid_mask(grid, T_ob))
-    ref = fusion.fuse(lidar, 10**9, gs, 10**9, T, cfg)
-    assert got.gsplat_used and got.reason == ref.reason and got.stats == ref.stats
-    assert np.array_equal(got.esdf.data, ref.esdf.data, equal_nan=True)
-    assert np.array_equal(got.front_mask, ref.front_mask) and np.array_equal(got.from_gsplat, ref.from_gsplat)
+    for known in ("disc", "all", "none", "patchy"):
+        for frac in (0.003, 0.0, 0.3):
+            lidar = lidar_esdf(rng, T[:2, 3] + rng.uniform(-2, 2, 2), obstacle_frac=frac, known=known)
+            for gsplat, gst in ((gs, 10**9), (None, None), (gs, 10**8)):  # fresh, missing, stale
+                got = fusion.fuse(lidar, 10**9, gsplat, gst, T, cfg)
+                ref = fuse_reference(lidar, 10**9, gsplat, gst, T, cfg)
+                assert got.esdf.data.dtype == ref.esdf.data.dtype == np.float32
+                assert np.array_equal(got.esdf.data, ref.esdf.data, equal_nan=True), (known, frac, gst)
+                assert got.esdf.origin == ref.esdf.origin and got.esdf.z == ref.esdf.z
+                assert np.array_equal(got.front_mask, ref.front_mask) and np.array_equal(got.from_gsplat, ref.from_gsplat)
+                assert (got.gsplat_used, got.reason, got.stats) == (ref.gsplat_used, ref.reason, ref.stats)

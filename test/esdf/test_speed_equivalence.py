@@ -42,6 +42,233 @@ def _ref_slope_cone(z: np.ndarray, step: float, max_iter: int | None = None) -> 
     return g
 
 
+def _ref_bilinear(values: np.ndarray, origin: tuple[float, float], spacing: float, xy: np.ndarray) -> np.ndarray:
+    rows, cols = values.shape
+    xy = np.asarray(xy, dtype=np.float64)
+    # within half a cell outside the outer centres the field is extrapolated linearly (when all
+    # four corners are known); farther out it clamps to the border cells
+    fx = np.clip((xy[:, 0] - origin[0]) / spacing, -0.5, cols - 0.5)
+    fy = np.clip((xy[:, 1] - origin[1]) / spacing, -0.5, rows - 0.5)
+    c0 = np.clip(np.floor(fx).astype(np.int64), 0, max(cols - 2, 0))
+    r0 = np.clip(np.floor(fy).astype(np.int64), 0, max(rows - 2, 0))
+    c1 = np.minimum(c0 + 1, cols - 1)
+    r1 = np.minimum(r0 + 1, rows - 1)
+    ax_lin = (fx - c0).astype(np.float32) if cols > 1 else np.zeros(len(xy), np.float32)
+    ay_lin = (fy - r0).astype(np.float32) if rows > 1 else np.zeros(len(xy), np.float32)
+    corners = [values[r0, c0], values[r0, c1], values[r1, c0], values[r1, c1]]
+    valid = [np.isfinite(v) for v in corners]
+    all_ok = valid[0] & valid[1] & valid[2] & valid[3]
+    ax = np.where(all_ok, ax_lin, np.clip(ax_lin, 0.0, 1.0))
+    ay = np.where(all_ok, ay_lin, np.clip(ay_lin, 0.0, 1.0))
+    weights = [(1 - ax) * (1 - ay), ax * (1 - ay), (1 - ax) * ay, ax * ay]
+    acc = np.zeros(len(xy), dtype=np.float32)
+    wsum = np.zeros(len(xy), dtype=np.float32)
+    for v, ok, w in zip(corners, valid, weights):  # the four corners
+        w = np.where(ok, w, 0.0).astype(np.float32)
+        acc += w * np.where(ok, v, 0.0)
+        wsum += w
+    with np.errstate(invalid="ignore", divide="ignore"):
+        out = acc / wsum
+    out[~(wsum > 1e-6)] = np.nan
+    return out.astype(np.float32)
+
+
+def _ref_neighbour_low(
+    z_low: np.ndarray, weight: np.ndarray, radius_cells: float, tol: float
+) -> tuple[np.ndarray, np.ndarray]:
+    rows, cols = z_low.shape
+    offs = G._window_offsets(radius_cells)
+    q = np.full(z_low.shape, np.nan)
+    if not offs:
+        return np.zeros(z_low.shape, dtype=bool), q
+    r = max(max(abs(dr), abs(dc)) for dr, dc, _ in offs)
+    valid = np.isfinite(z_low) & (weight > 0)
+    zp = np.pad(np.where(valid, z_low, np.inf), r, constant_values=np.inf)
+    wp = np.pad(np.where(valid, weight, 0.0), r, constant_values=0.0)
+    w_low = np.zeros(z_low.shape)
+    w_all = np.zeros(z_low.shape)
+    k = np.zeros(z_low.shape, dtype=np.int32)
+    with np.errstate(invalid="ignore"):
+        for dr, dc, _ in offs:  # a loop over the window's offsets, not over cells
+            zn = zp[r + dr : r + dr + rows, r + dc : r + dc + cols]
+            wn = wp[r + dr : r + dr + rows, r + dc : r + dc + cols]
+            w_all += wn
+            w_low += np.where(zn <= z_low + tol, wn, 0.0)
+            k += wn > 0
+        judged = np.isfinite(z_low) & (k >= G._MIN_NEIGHBOURS)
+        below = judged & (w_low < G._NEIGHBOUR_QUANTILE * w_all)
+    ri, ci = np.nonzero(below)
+    if len(ri):
+        z_n = np.stack([zp[ri + r + dr, ci + r + dc] for dr, dc, _ in offs], axis=-1)  # [M, K]
+        w_n = np.stack([wp[ri + r + dr, ci + r + dc] for dr, dc, _ in offs], axis=-1)
+        order = np.argsort(z_n, axis=-1)  # empty neighbours (inf, weight 0) last
+        cum = np.cumsum(np.take_along_axis(w_n, order, axis=-1), axis=-1)
+        idx = np.argmax(cum >= G._NEIGHBOUR_QUANTILE * cum[:, -1:], axis=-1)
+        q[ri, ci] = np.take_along_axis(np.take_along_axis(z_n, order, axis=-1), idx[:, None], axis=-1)[:, 0]
+    return judged, q
+
+
+def _ref_supported_low(
+    flat: np.ndarray, z: np.ndarray, shape: tuple[int, int], cfg: G.GroundConfig
+) -> tuple[np.ndarray, np.ndarray]:
+    ncell = shape[0] * shape[1]
+    n_out = np.zeros(ncell, dtype=np.int32)
+    if len(flat) == 0:
+        return np.full(shape, np.nan, dtype=np.float32), n_out.reshape(shape)
+    order = np.lexsort((z, flat))
+    fs, zs = flat[order], z[order].astype(np.float64)
+    first = np.flatnonzero(np.r_[True, fs[1:] != fs[:-1]])
+    cells = fs[first]
+    count = np.diff(np.r_[first, len(fs)])
+    # one sorted key over (cell, height): the low band's end is one searchsorted per cell
+    z0 = float(zs.min())
+    step = cfg.max_slope * cfg.cell_size  # height change across one cell on the steepest ground
+    span = float(zs.max()) - z0 + cfg.ground_tolerance + step + 1.0  # no query reaches the next cell's keys
+    key = fs.astype(np.float64) * span + (zs - z0)
+    off = np.zeros(len(cells), dtype=np.int64)  # returns set aside at the bottom of each cell
+    far = None
+    for rnd in range(G._MAX_STRIP_ROUNDS + 1):  # a few rounds over all cells at once
+        left = count - off
+        ok = left >= cfg.min_points
+        pick = first + off + np.floor(cfg.low_quantile * np.maximum(left - 1, 0)).astype(np.int64)
+        zl = np.where(ok, zs[np.minimum(pick, len(zs) - 1)], np.nan)
+        z_low = np.full(ncell, np.nan)
+        z_low[cells] = zl
+        if cfg.min_support <= 1:
+            break
+        hi = np.searchsorted(key, cells * span + (np.nan_to_num(zl) - z0) + cfg.ground_tolerance, side="right")
+        band = np.where(ok, hi - (first + off), 0)
+        band_grid = np.zeros(ncell)
+        band_grid[cells] = np.minimum(band, cfg.min_support)  # votes: a weak cell counts less, a dense one no more
+        judged, ref = _ref_neighbour_low(
+            z_low.reshape(shape), band_grid.reshape(shape), cfg.support_radius / cfg.cell_size, cfg.ground_tolerance
+        )
+        judged, ref = judged.reshape(-1)[cells], ref.reshape(-1)[cells]
+        below = np.isfinite(ref)  # more than ground_tolerance below the neighbours' lower quartile
+        # the cell's own returns at its neighbours' ground level speak against its low band
+        r_c = np.nan_to_num(ref) - z0
+        at_ref = np.searchsorted(key, cells * span + r_c + cfg.ground_tolerance + step, side="right")
+        at_ref -= np.searchsorted(key, cells * span + r_c - cfg.ground_tolerance, side="left")
+        weak = ok & ((band < cfg.min_support) | (below & (band < at_ref)))
+        bad = weak & below
+        if far is None:
+            # cells with too few neighbours to judge (between far scan rings) are judged against a
+            # local plane through the judged cells around them that passed, out to fill_radius
+            passed = np.zeros(ncell, dtype=bool)
+            passed[cells] = ok & judged & ~bad
+            far = _ref_fill_ground(z_low.reshape(shape), passed.reshape(shape), cfg.fill_radius / cfg.cell_size).reshape(-1)
+        with np.errstate(invalid="ignore"):
+            bad |= weak & ~judged & (zl < far[cells] - cfg.ground_tolerance)
+        if not bad.any():
+            break
+        if rnd == G._MAX_STRIP_ROUNDS:
+            z_low[cells[bad]] = np.nan  # still an outlier: no ground value in this cell
+            break
+        off = off + np.where(bad, band, 0)
+    n_out[cells] = off
+    return z_low.astype(np.float32).reshape(shape), n_out.reshape(shape)
+
+
+def _ref_column_min(pts: np.ndarray, size: float) -> np.ndarray:
+    if len(pts) == 0:
+        return np.zeros(0, dtype=np.float32)
+    ij = np.floor(pts[:, :2] / size).astype(np.int64)
+    key = (ij[:, 0] << 32) ^ (ij[:, 1] & 0xFFFFFFFF)
+    _, inv = np.unique(key, return_inverse=True)
+    zmin = np.full(inv.max() + 1, np.inf, dtype=np.float32)
+    np.minimum.at(zmin, inv, pts[:, 2])
+    return zmin[inv]
+
+
+def _ref_estimate_ground_coarse(
+    points: np.ndarray,
+    origin: tuple[float, float],
+    shape: tuple[int, int],
+    cfg: G.GroundConfig,
+    prior: np.ndarray | None = None,
+) -> G.GroundEstimate:
+    c = cfg.cell_size
+    pts = np.asarray(points, dtype=np.float32).reshape(-1, 3)
+    flat, inside = G._cell_index(pts[:, :2], origin, c, shape)
+    flat, pts = flat[inside], pts[inside]
+    z = pts[:, 2]
+    step = cfg.max_slope * c
+
+    # Stages 1-2: low quantile per cell, below-ground outliers set aside.
+    z_low, n_outliers = _ref_supported_low(flat, z, shape, cfg)
+    # Stage 3: slope cone (prior cells take part as bounds).
+    cone_in = z_low if prior is None else np.where(np.isfinite(z_low), z_low, prior)
+    if prior is not None:
+        cone_in = np.fmin(cone_in, np.where(np.isfinite(prior), prior + cfg.ground_tolerance, np.nan))
+    bound = _ref_slope_cone(cone_in, step)
+    seen = np.isfinite(z_low) & (z_low <= bound + cfg.ground_tolerance)
+    g0 = np.where(seen, np.fmin(z_low, bound), np.nan).astype(np.float32)
+
+    # Stage 4: inlier band around the surface, plane refit, twice with a tightening band.
+    vertical_ok = (z - _ref_column_min(pts, cfg.column_size)) <= cfg.ground_tolerance
+    est = g0
+    n_ground = np.zeros(shape, dtype=np.int32)
+    for above in (cfg.ground_tolerance + step * 0.5, cfg.ground_tolerance):
+        g_pts = _ref_bilinear(est, origin, c, pts[:, :2])
+        dz = z - g_pts
+        inl = vertical_ok & np.isfinite(dz) & (dz >= -cfg.ground_tolerance - step * 0.5) & (dz <= above)
+        h, n_ground = G._plane_fit(flat[inl], pts[inl, :2], z[inl], shape, origin, cfg)
+        # keep only cells whose own stage-3 value was a ground observation
+        est = np.where(np.isfinite(g0), np.where(np.isfinite(h), h, g0), np.nan).astype(np.float32)
+
+    supported = np.isfinite(est)
+    if prior is not None:
+        use_prior = ~supported & np.isfinite(prior)
+        est = np.where(use_prior, prior, est).astype(np.float32)
+        supported = supported | use_prior
+    height = _ref_fill_ground(est, supported, cfg.fill_radius / c)
+    return G.GroundEstimate(
+        height.astype(np.float32), supported, n_ground, (float(origin[0]), float(origin[1])), c, n_outliers
+    )
+
+
+def _ref_fill_ground(values: np.ndarray, valid: np.ndarray, radius_cells: float, min_cells: int = 1) -> np.ndarray:
+    near = G._fill_nearest(values, valid, radius_cells)
+    if valid.all() or not valid.any():
+        return near
+    r = max(1, int(math.ceil(radius_cells)))
+    size = 2 * r + 1
+    rows, cols = values.shape
+    yy, xx = np.mgrid[0:rows, 0:cols].astype(np.float64)
+    w = valid.astype(np.float64)
+    h = np.where(valid, values, 0.0).astype(np.float64)
+
+    def box(a):
+        return ndimage.uniform_filter(a, size=size, mode="constant", cval=0.0) * (size * size)
+
+    sw, sx, sy = box(w), box(w * xx), box(w * yy)
+    sxx, syy, sxy = box(w * xx * xx), box(w * yy * yy), box(w * xx * yy)
+    sh, sxh, syh = box(w * h), box(w * xx * h), box(w * yy * h)
+    # moments about each cell's own position (dx = x_n - x_c)
+    mx = sx - xx * sw
+    my = sy - yy * sw
+    mxx = sxx - 2 * xx * sx + xx * xx * sw
+    myy = syy - 2 * yy * sy + yy * yy * sw
+    mxy = sxy - xx * sy - yy * sx + xx * yy * sw
+    mxh = sxh - xx * sh
+    myh = syh - yy * sh
+    lam = 0.05 * np.maximum(sw, 1.0)  # ridge on the slope terms [cells^2 per supported cell]
+    A = np.stack(
+        [np.stack([sw, mx, my], -1), np.stack([mx, mxx + lam, mxy], -1), np.stack([my, mxy, myy + lam], -1)], -2
+    )
+    b = np.stack([sh, mxh, myh], -1)
+    todo = ~valid & np.isfinite(near) & (sw >= min_cells)
+    out = near.copy()
+    if todo.any():
+        A_t, b_t = A[todo], b[todo]
+        det_ok = np.abs(np.linalg.det(A_t)) > 1e-9
+        sol = np.zeros_like(b_t)
+        sol[det_ok] = np.linalg.solve(A_t[det_ok], b_t[det_ok][..., None])[..., 0]
+        fill = np.where(det_ok, sol[:, 0], out[todo])
+        out[todo] = fill.astype(np.float32)
+    return out
+
+
 def _ref_kth_smallest_per_bin(bins: np.ndarray, values: np.ndarray, nbins: int, k: int) -> np.ndarray:
     out = np.full(nbins, np.inf, dtype=np.float32)
     if len(bins) == 0:
@@ -211,6 +438,64 @@ def test_slope_cone_matches_iterated_grey_erosion(ground_calls) -> None:
         assert _equal(G.slope_cone(z, step, max_iter), _ref_slope_cone(z, step, max_iter))
 
 
+
+def _ground_equal(a: G.GroundEstimate, b: G.GroundEstimate) -> bool:
+    return (a.origin, a.cell_size) == (b.origin, b.cell_size) and all(
+        _equal(getattr(a, f), getattr(b, f)) for f in ("height", "supported", "n_ground", "n_outliers")
+    )
+
+
+def test_estimate_ground_coarse_matches_the_reference(ground_calls) -> None:
+    """The mapper's calls (scan and prior) and the same scans without a prior."""
+    for points, origin, shape, cfg, prior in ground_calls:
+        assert _ground_equal(
+            G.estimate_ground_coarse(points, origin, shape, cfg, prior),
+            _ref_estimate_ground_coarse(points, origin, shape, cfg, prior),
+        )
+    for points, origin, shape, cfg, _ in ground_calls[::3]:
+        assert _ground_equal(
+            G.estimate_ground_coarse(points, origin, shape, cfg), _ref_estimate_ground_coarse(points, origin, shape, cfg)
+        )
+
+
+def test_ground_stages_match_the_reference_on_random_clouds() -> None:
+    """Stages 1-2 and the column minimum on clouds with low outliers, negative heights and zeros."""
+    rng = np.random.default_rng(2)
+    cfg = G.GroundConfig()
+    for _ in range(20):
+        shape = (int(rng.integers(1, 40)), int(rng.integers(1, 40)))
+        n = int(rng.integers(0, 5000))
+        flat = rng.integers(0, shape[0] * shape[1], n)
+        z = rng.normal(-0.5, 0.3, n).astype(np.float32)
+        z[rng.random(n) < 0.05] -= 3.0  # below-ground returns
+        z[rng.random(n) < 0.02] = 0.0
+        for a, b in zip(G._supported_low(flat, z, shape, cfg), _ref_supported_low(flat, z, shape, cfg)):
+            assert _equal(a, b)
+        pts = np.c_[rng.uniform(-30.0, 30.0, (n, 2)) * rng.choice([0.1, 1.0, 100.0]), z].astype(np.float32)
+        assert _equal(G._column_min(pts, 0.1), _ref_column_min(pts, 0.1))
+
+
+def test_fill_ground_matches_the_reference() -> None:
+    rng = np.random.default_rng(3)
+    for _ in range(40):
+        shape = (int(rng.integers(1, 50)), int(rng.integers(1, 50)))
+        values = rng.normal(0.0, 2.0, shape).astype(rng.choice([np.float32, np.float64]))
+        valid = rng.random(shape) < rng.random()
+        radius = float(rng.choice([1.0, 2.5, 8.0]))
+        min_cells = int(rng.choice([1, 3]))
+        assert _equal(G.fill_ground(values, valid, radius, min_cells), _ref_fill_ground(values, valid, radius, min_cells))
+
+
+def test_bilinear_matches_the_reference() -> None:
+    rng = np.random.default_rng(4)
+    for _ in range(300):
+        shape = (int(rng.integers(1, 12)), int(rng.integers(1, 12)))
+        values = rng.normal(0.0, 1.0, shape).astype(rng.choice([np.float32, np.float64]))
+        values[rng.random(shape) < rng.random() * 0.7] = np.nan
+        xy = rng.uniform(-3.0, 15.0, (200, 2)) * rng.choice([0.3, 1.0])
+        assert _equal(G.bilinear(values, (0.1, -0.2), 0.7, xy), _ref_bilinear(values, (0.1, -0.2), 0.7, xy))
+
+
 # ---------------------------------------------------------------- mapper
 @contextmanager
 def _reference():
@@ -227,6 +512,10 @@ def _reference():
 # (module, name, reference) of the replaced module functions
 _REFERENCES: list[tuple[object, str, object]] = [
     (G, "slope_cone", _ref_slope_cone),
+    (G, "bilinear", _ref_bilinear),  # upsample's
+    (M, "bilinear", _ref_bilinear),
+    (M, "estimate_ground_coarse", _ref_estimate_ground_coarse),
+    (M, "fill_ground", _ref_fill_ground),
 ]
 
 

@@ -195,6 +195,20 @@ def _cell_index(xy: np.ndarray, origin: tuple[float, float], cell: float, shape:
     return row * shape[1] + col, inside
 
 
+def _f32_sort_key(v: np.ndarray) -> np.ndarray:
+    """[N] int64 in [0, 2^32): an order-preserving integer for each float32 of ``v`` (not NaN;
+    -0.0 counts as +0.0). ``(group << 32) | _f32_sort_key(v)`` sorts (group, v) pairs as a
+    lexicographic sort would, in one integer sort."""
+    b = (np.asarray(v, dtype=np.float32) + np.float32(0.0)).view(np.int32).astype(np.int64)
+    return np.where(b < 0, b ^ 0x7FFFFFFF, b) + (1 << 31)
+
+
+def _f32_from_sort_key(key: np.ndarray) -> np.ndarray:
+    """[N] float32 back from the low 32 bits of keys made with ``_f32_sort_key``."""
+    b = (np.asarray(key, dtype=np.int64) & 0xFFFFFFFF) - (1 << 31)
+    return np.where(b < 0, b ^ 0x7FFFFFFF, b).astype(np.int32).view(np.float32)
+
+
 def _window_offsets(radius_cells: float) -> list[tuple[int, int, float]]:
     """(d_row, d_col, distance in cells) of the lattice offsets within ``radius_cells``, (0, 0) excluded."""
     r = int(math.floor(radius_cells + 1e-9))
@@ -241,18 +255,22 @@ def _neighbour_low(
         return np.zeros(z_low.shape, dtype=bool), q
     r = max(max(abs(dr), abs(dc)) for dr, dc, _ in offs)
     valid = np.isfinite(z_low) & (weight > 0)
-    zp = np.pad(np.where(valid, z_low, np.inf), r, constant_values=np.inf)
-    wp = np.pad(np.where(valid, weight, 0.0), r, constant_values=0.0)
+    zp = np.full((rows + 2 * r, cols + 2 * r), np.inf)
+    zp[r : r + rows, r : r + cols] = np.where(valid, z_low, np.inf)
+    wp = np.zeros((rows + 2 * r, cols + 2 * r))
+    wp[r : r + rows, r : r + cols] = np.where(valid, weight, 0.0)
+    vp = wp > 0
+    z_top = z_low + tol
     w_low = np.zeros(z_low.shape)
     w_all = np.zeros(z_low.shape)
     k = np.zeros(z_low.shape, dtype=np.int32)
     with np.errstate(invalid="ignore"):
         for dr, dc, _ in offs:  # a loop over the window's offsets, not over cells
-            zn = zp[r + dr : r + dr + rows, r + dc : r + dc + cols]
-            wn = wp[r + dr : r + dr + rows, r + dc : r + dc + cols]
+            win = (slice(r + dr, r + dr + rows), slice(r + dc, r + dc + cols))
+            wn = wp[win]
             w_all += wn
-            w_low += np.where(zn <= z_low + tol, wn, 0.0)
-            k += wn > 0
+            np.add(w_low, wn, out=w_low, where=zp[win] <= z_top)  # w_low never holds -0.0: skipping == adding 0.0
+            k += vp[win]
         judged = np.isfinite(z_low) & (k >= _MIN_NEIGHBOURS)
         below = judged & (w_low < _NEIGHBOUR_QUANTILE * w_all)
     ri, ci = np.nonzero(below)
@@ -296,8 +314,12 @@ def _supported_low(
     n_out = np.zeros(ncell, dtype=np.int32)
     if len(flat) == 0:
         return np.full(shape, np.nan, dtype=np.float32), n_out.reshape(shape)
-    order = np.lexsort((z, flat))
-    fs, zs = flat[order], z[order].astype(np.float64)
+    if z.dtype == np.float32:  # one int64 sort of (cell, height) keys, the same order as lexsort
+        key = np.sort((flat.astype(np.int64) << 32) | _f32_sort_key(z))
+        fs, zs = key >> 32, _f32_from_sort_key(key).astype(np.float64)
+    else:
+        order = np.lexsort((z, flat))
+        fs, zs = flat[order], z[order].astype(np.float64)
     first = np.flatnonzero(np.r_[True, fs[1:] != fs[:-1]])
     cells = fs[first]
     count = np.diff(np.r_[first, len(fs)])

@@ -41,6 +41,8 @@ from splatblox_ros.core.esdf.distance import signed_distance
 from splatblox_ros.core.esdf.ground import (
     GroundConfig,
     GroundEstimate,
+    _f32_from_sort_key,
+    _f32_sort_key,
     _fill_nearest,
     bilinear,
     estimate_ground_coarse,
@@ -175,25 +177,23 @@ def _kth_smallest_per_bin(bins: np.ndarray, values: np.ndarray, nbins: int, k: i
     """[nbins] float32: the k-th smallest value per bin (k >= 1), inf where a bin has fewer than k.
 
     ``values`` finite; bins in ``[0, nbins)``. For k > 1 the (bin, value) pairs are sorted as one
-    int64 key each (the bin above the float32 value's order-preserving bit pattern), which
-    orders them exactly as a lexicographic sort would and needs no permutation.
+    int64 key each (``_f32_sort_key``), which orders them exactly as a lexicographic sort would
+    and needs no permutation.
     """
     out = np.full(nbins, np.inf, dtype=np.float32)
     if len(bins) == 0:
         return out
     v = np.asarray(values, dtype=np.float32)  # rounding is monotone: the k-th smallest commutes with it
-    if k == 1:
-        np.minimum.at(out, bins, v)
-        return out
-    bits = (v + np.float32(0.0)).view(np.int32).astype(np.int64)  # + 0.0: -0.0 becomes +0.0
-    bits = np.where(bits < 0, bits ^ 0x7FFFFFFF, bits) + (1 << 31)  # [0, 2^32) in the floats' order
-    key = np.sort((bins.astype(np.int64) << 32) | bits)
+    if k == 1:  # in float64 (exact, and numpy's minimum.at is many times faster on it)
+        out64 = np.full(nbins, np.inf)
+        np.minimum.at(out64, bins, v.astype(np.float64))
+        return out64.astype(np.float32)
+    key = np.sort((bins.astype(np.int64) << 32) | _f32_sort_key(v))
     sb = key >> 32
     first = np.searchsorted(sb, np.arange(nbins), side="left")
     count = np.searchsorted(sb, np.arange(nbins), side="right") - first
     ok = count >= k
-    kth = (key[first[ok] + k - 1] & 0xFFFFFFFF) - (1 << 31)
-    out[ok] = np.where(kth < 0, kth ^ 0x7FFFFFFF, kth).astype(np.int32).view(np.float32)
+    out[ok] = _f32_from_sort_key(key[first[ok] + k - 1])
     return out
 
 

@@ -425,12 +425,20 @@ def _column_min(pts: np.ndarray, size: float) -> np.ndarray:
     """Lowest z [N] of each point's vertical column (square columns of side ``size``)."""
     if len(pts) == 0:
         return np.zeros(0, dtype=np.float32)
-    ij = np.floor(pts[:, :2] / size).astype(np.int64)
-    key = (ij[:, 0] << 32) ^ (ij[:, 1] & 0xFFFFFFFF)
-    _, inv = np.unique(key, return_inverse=True)
-    zmin = np.full(inv.max() + 1, np.inf, dtype=np.float32)
-    np.minimum.at(zmin, inv, pts[:, 2])
-    return zmin[inv]
+    ix = np.floor(pts[:, 0] / size).astype(np.int64)
+    iy = np.floor(pts[:, 1] / size).astype(np.int64)
+    x0, y0 = ix.min(), iy.min()
+    nx, ny = ix.max() - x0 + 1, iy.max() - y0 + 1
+    if nx * ny <= max(8 * len(pts), 1 << 18):  # a dense lattice of columns over the points' extent
+        inv, n = (ix - x0) * ny + (iy - y0), int(nx * ny)
+    else:  # spread thin: number the occupied columns instead
+        _, inv = np.unique((ix << 32) ^ (iy & 0xFFFFFFFF), return_inverse=True)
+        n = int(inv.max()) + 1
+    # in float64: numpy's minimum.at is many times faster on it than on float32, and widening
+    # float32 is exact and monotone (the minimum commutes with it)
+    zmin = np.full(n, np.inf)
+    np.minimum.at(zmin, inv, pts[:, 2].astype(np.float64))
+    return zmin.astype(np.float32)[inv]
 
 
 def _plane_fit(

@@ -206,3 +206,67 @@ def test_constraint_critic_equals_reference(robot):
             before = v.copy()
             got, ref = critic.score(data), constraint_score_reference(critic, data)
             assert got.dtype == ref.dtype and np.array_equal(got, ref) and np.array_equal(v, before)
+
+
+# ------------------------------------------------------------------------------ closed loop
+def _reference_controller(cfg, robot):
+    """An ``MppiController`` whose speed-up sites run the references above: the motion model's
+    constrain/integrate, the footprint lookups (cv2.dilate per bin, integer-remainder yaw bins) and
+    the constraint critic."""
+    from splatblox_ros.core.mppi import MppiController  # noqa: PLC0415
+
+    class Reference(MppiController):
+        @property
+        def costmap(self):
+            stale = self._view_stale
+            view = MppiController.costmap.fget(self)
+            if stale and view is not None and view.yaw_bins > 0:
+                view.footprint_max = footprint_max_reference(view.grid, view.footprint, view.unknown_cost, view.yaw_bins)
+                view._fp_flat = view.footprint_max.ravel()
+                view.yaw_bin = lambda yaw, v=view: (
+                    np.floor(yaw * np.float32(1.0 / v._yaw_span) + np.float32(0.5)).astype(np.int32) % v.yaw_bins)
+            return view
+
+    ctrl = Reference(cfg, robot)
+    model = ctrl.model
+    model.constrain = lambda v, v0, dt: constrain_reference(model, v, v0, dt)
+    model.integrate = lambda x0, y0, yaw0, v, dt: integrate_reference(model, x0, y0, yaw0, v, dt)
+    for critic in ctrl.critics:
+        if critic.name == "constraint":
+            critic.score = lambda data, c=critic: constraint_score_reference(c, data)
+    return ctrl
+
+
+@pytest.mark.parametrize("robot", [JACKAL, GHOST], ids=["jackal", "ghost"])
+def test_controller_closed_loop_equals_reference(robot):
+    """The same seeded MPPI follower, as shipped and with the reference implementations, driven in
+    lock-step through a simulator box world with a fresh occluded costmap every other step: every
+    command, near-collision mask and optimizer output is bit-identical (same noise, same float ops)."""
+    from splatblox_ros.core.mppi import ALL_CRITICS, Goal, MppiConfig, MppiController, RobotState, replace_nested  # noqa: PLC0415
+
+    cfg = replace_nested(MppiConfig(robot=robot.name), batch_size=300, critics=ALL_CRITICS)
+    boxes = [("tree_trunk", (2.0, 0.4), (0.3, 0.3)), ("rock", (4.0, -1.2), (0.6, 0.2)), ("wall", (6.5, 1.2), (0.1, 1.5))]
+    world = scenes.box_world(boxes, (-2.0, 10.0, -5.0, 5.0), robot, (0.0, 0.0, 0.0))
+    truth = scenes.world_costmap(world, robot)
+    new, ref = MppiController(cfg, robot), _reference_controller(cfg, robot)
+    state = RobotState(0.0, 0.0, 0.0)
+    for step in range(70):
+        now = step * 50_000_000
+        if step % 2 == 0:
+            grid = scenes.observed_window(truth, (state.x, state.y), size=12.0)
+            for c in (new, ref):
+                c.set_costmap(grid, now)
+            assert new._near is not None and np.array_equal(new._near, ref._near)
+        if step == 0:
+            for c in (new, ref):
+                c.set_goal(Goal(8.5, -0.5))
+        cmd, info = new.compute(state, now)
+        cmd_r, info_r = ref.compute(state, now)
+        assert np.array_equal(cmd, cmd_r) and info.state == info_r.state and info.reason == info_r.reason
+        if new.last_result is not None:
+            for f in ("sequence", "x", "y", "yaw", "costs", "weights"):
+                assert np.array_equal(getattr(new.last_result, f), getattr(ref.last_result, f)), f
+            assert np.array_equal(info.optimal_path, info_r.optimal_path)
+        pose = new.model.step(state.pose, cmd, cfg.model_dt)
+        state = RobotState(pose[0], pose[1], pose[2], cmd[0], cmd[1] if new.model.holonomic else 0.0, cmd[2], now)
+    assert np.hypot(state.x, state.y) > 0.2 and new.state == ref.state  # it drove

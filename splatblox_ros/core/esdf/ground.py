@@ -157,34 +157,60 @@ def bilinear(values: np.ndarray, origin: tuple[float, float], spacing: float, xy
         corner is valid. Up to half a cell beyond the outer cell centres the field is
         extrapolated linearly; farther out it clamps to the border cells.
     """
-    rows, cols = values.shape
-    xy = np.asarray(xy, dtype=np.float64)
-    # within half a cell outside the outer centres the field is extrapolated linearly (when all
-    # four corners are known); farther out it clamps to the border cells
-    fx = np.clip((xy[:, 0] - origin[0]) / spacing, -0.5, cols - 0.5)
-    fy = np.clip((xy[:, 1] - origin[1]) / spacing, -0.5, rows - 0.5)
-    c0 = np.clip(np.floor(fx).astype(np.int64), 0, max(cols - 2, 0))
-    r0 = np.clip(np.floor(fy).astype(np.int64), 0, max(rows - 2, 0))
-    c1 = np.minimum(c0 + 1, cols - 1)
-    r1 = np.minimum(r0 + 1, rows - 1)
-    ax_lin = (fx - c0).astype(np.float32) if cols > 1 else np.zeros(len(xy), np.float32)
-    ay_lin = (fy - r0).astype(np.float32) if rows > 1 else np.zeros(len(xy), np.float32)
-    corners = [values[r0, c0], values[r0, c1], values[r1, c0], values[r1, c1]]
-    valid = [np.isfinite(v) for v in corners]
-    all_ok = valid[0] & valid[1] & valid[2] & valid[3]
-    ax = np.where(all_ok, ax_lin, np.clip(ax_lin, 0.0, 1.0))
-    ay = np.where(all_ok, ay_lin, np.clip(ay_lin, 0.0, 1.0))
-    weights = [(1 - ax) * (1 - ay), ax * (1 - ay), (1 - ax) * ay, ax * ay]
-    acc = np.zeros(len(xy), dtype=np.float32)
-    wsum = np.zeros(len(xy), dtype=np.float32)
-    for v, ok, w in zip(corners, valid, weights):  # the four corners
-        w = np.where(ok, w, 0.0).astype(np.float32)
-        acc += w * np.where(ok, v, 0.0)
-        wsum += w
-    with np.errstate(invalid="ignore", divide="ignore"):
-        out = acc / wsum
-    out[~(wsum > 1e-6)] = np.nan
-    return out.astype(np.float32)
+    return _BilinearQuery(values.shape, origin, spacing, xy).sample(values)
+
+
+class _BilinearQuery:
+    """``bilinear``'s corners and linear weights of fixed query points, for sampling several
+    lattices of one shape and placement at them (the geometry is computed once).
+
+    Args:
+        shape: (rows, cols) of the lattices; origin, spacing, xy: as ``bilinear``'s.
+    """
+
+    def __init__(self, shape: tuple[int, int], origin: tuple[float, float], spacing: float, xy: np.ndarray) -> None:
+        rows, cols = shape
+        xy = np.asarray(xy, dtype=np.float64)
+        # within half a cell outside the outer centres the field is extrapolated linearly (when all
+        # four corners are known); farther out it clamps to the border cells
+        fx = np.clip((xy[:, 0] - origin[0]) / spacing, -0.5, cols - 0.5)
+        fy = np.clip((xy[:, 1] - origin[1]) / spacing, -0.5, rows - 0.5)
+        c0 = np.clip(np.floor(fx).astype(np.int64), 0, max(cols - 2, 0))
+        r0 = np.clip(np.floor(fy).astype(np.int64), 0, max(rows - 2, 0))
+        c1 = np.minimum(c0 + 1, cols - 1)
+        r1 = np.minimum(r0 + 1, rows - 1)
+        self.n = len(xy)
+        self.ax_lin = (fx - c0).astype(np.float32) if cols > 1 else np.zeros(self.n, np.float32)
+        self.ay_lin = (fy - r0).astype(np.float32) if rows > 1 else np.zeros(self.n, np.float32)
+        # flat indices of the four corners (r0, c0), (r0, c1), (r1, c0), (r1, c1)
+        self.corners = (r0 * cols + c0, r0 * cols + c1, r1 * cols + c0, r1 * cols + c1)
+
+    def sample(self, values: np.ndarray) -> np.ndarray:
+        """[N] float32 interpolated ``values`` [rows, cols] at the query points."""
+        flat = values.reshape(-1)
+        corners = [np.take(flat, i) for i in self.corners]
+        valid = [np.isfinite(v) for v in corners]
+        all_ok = valid[0] & valid[1] & valid[2] & valid[3]
+        all_ok_everywhere = bool(all_ok.all())
+        if all_ok_everywhere:  # the common case: no weight to renormalise, no NaN to mask
+            ax, ay = self.ax_lin, self.ay_lin
+        else:
+            ax = np.where(all_ok, self.ax_lin, np.clip(self.ax_lin, 0.0, 1.0))
+            ay = np.where(all_ok, self.ay_lin, np.clip(self.ay_lin, 0.0, 1.0))
+        bx, by = 1 - ax, 1 - ay
+        weights = [bx * by, ax * by, bx * ay, ax * ay]
+        acc = np.zeros(self.n, dtype=np.float32)
+        wsum = np.zeros(self.n, dtype=np.float32)
+        for v, ok, w in zip(corners, valid, weights):  # the four corners
+            if not all_ok_everywhere:
+                w = np.where(ok, w, 0.0).astype(np.float32)
+                v = np.where(ok, v, 0.0)
+            acc += w * v
+            wsum += w
+        with np.errstate(invalid="ignore", divide="ignore"):
+            out = acc / wsum
+        out[~(wsum > 1e-6)] = np.nan
+        return out.astype(np.float32, copy=False)
 
 
 def _cell_index(xy: np.ndarray, origin: tuple[float, float], cell: float, shape: tuple[int, int]):
@@ -548,8 +574,9 @@ def estimate_ground_coarse(
     vertical_ok = (z - _column_min(pts, cfg.column_size)) <= cfg.ground_tolerance
     est = g0
     n_ground = np.zeros(shape, dtype=np.int32)
+    query = _BilinearQuery(shape, origin, c, pts[:, :2])  # the same points in both rounds
     for above in (cfg.ground_tolerance + step * 0.5, cfg.ground_tolerance):
-        g_pts = bilinear(est, origin, c, pts[:, :2])
+        g_pts = query.sample(est)
         dz = z - g_pts
         inl = vertical_ok & np.isfinite(dz) & (dz >= -cfg.ground_tolerance - step * 0.5) & (dz <= above)
         h, n_ground = _plane_fit(flat[inl], pts[inl, :2], z[inl], shape, origin, cfg)

@@ -630,38 +630,45 @@ def fill_ground(values: np.ndarray, valid: np.ndarray, radius_cells: float, min_
     r = max(1, int(math.ceil(radius_cells)))
     size = 2 * r + 1
     rows, cols = values.shape
-    yy, xx = np.mgrid[0:rows, 0:cols].astype(np.float64)
+    xx = np.arange(cols, dtype=np.float64)[None, :]  # broadcast: the same products as full lattices
+    yy = np.arange(rows, dtype=np.float64)[:, None]
     w = valid.astype(np.float64)
     h = np.where(valid, values, 0.0).astype(np.float64)
 
     def box(a):
         return ndimage.uniform_filter(a, size=size, mode="constant", cval=0.0) * (size * size)
 
-    sw, sx, sy = box(w), box(w * xx), box(w * yy)
-    sxx, syy, sxy = box(w * xx * xx), box(w * yy * yy), box(w * xx * yy)
-    sh, sxh, syh = box(w * h), box(w * xx * h), box(w * yy * h)
-    # moments about each cell's own position (dx = x_n - x_c)
-    mx = sx - xx * sw
-    my = sy - yy * sw
-    mxx = sxx - 2 * xx * sx + xx * xx * sw
-    myy = syy - 2 * yy * sy + yy * yy * sw
-    mxy = sxy - xx * sy - yy * sx + xx * yy * sw
-    mxh = sxh - xx * sh
-    myh = syh - yy * sh
-    lam = 0.05 * np.maximum(sw, 1.0)  # ridge on the slope terms [cells^2 per supported cell]
-    A = np.stack(
-        [np.stack([sw, mx, my], -1), np.stack([mx, mxx + lam, mxy], -1), np.stack([my, mxy, myy + lam], -1)], -2
-    )
-    b = np.stack([sh, mxh, myh], -1)
+    wx, wy = w * xx, w * yy
+    sw = box(w)
     todo = ~valid & np.isfinite(near) & (sw >= min_cells)
     out = near.copy()
-    if todo.any():
-        A_t, b_t = A[todo], b[todo]
-        det_ok = np.abs(np.linalg.det(A_t)) > 1e-9
-        sol = np.zeros_like(b_t)
-        sol[det_ok] = np.linalg.solve(A_t[det_ok], b_t[det_ok][..., None])[..., 0]
-        fill = np.where(det_ok, sol[:, 0], out[todo])
-        out[todo] = fill.astype(np.float32)
+    if not todo.any():
+        return out
+    # the moments on the whole lattice (a box filter), the plane only at the cells to fill
+    ri, ci = np.nonzero(todo)
+    X, Y = ci.astype(np.float64), ri.astype(np.float64)
+    sx, sy = box(wx)[todo], box(wy)[todo]
+    sxx, syy, sxy = box(wx * xx)[todo], box(wy * yy)[todo], box(wx * yy)[todo]
+    sh, sxh, syh = box(w * h)[todo], box(wx * h)[todo], box(wy * h)[todo]
+    sw = sw[todo]
+    # moments about each cell's own position (dx = x_n - x_c)
+    mx = sx - X * sw
+    my = sy - Y * sw
+    mxx = sxx - 2 * X * sx + X * X * sw
+    myy = syy - 2 * Y * sy + Y * Y * sw
+    mxy = sxy - X * sy - Y * sx + X * Y * sw
+    mxh = sxh - X * sh
+    myh = syh - Y * sh
+    lam = 0.05 * np.maximum(sw, 1.0)  # ridge on the slope terms [cells^2 per supported cell]
+    A_t = np.stack(
+        [np.stack([sw, mx, my], -1), np.stack([mx, mxx + lam, mxy], -1), np.stack([my, mxy, myy + lam], -1)], -2
+    )
+    b_t = np.stack([sh, mxh, myh], -1)
+    det_ok = np.abs(np.linalg.det(A_t)) > 1e-9
+    sol = np.zeros_like(b_t)
+    sol[det_ok] = np.linalg.solve(A_t[det_ok], b_t[det_ok][..., None])[..., 0]
+    fill = np.where(det_ok, sol[:, 0], out[todo])
+    out[todo] = fill.astype(np.float32)
     return out
 
 

@@ -186,6 +186,119 @@ def _render_and_grads(monkeypatch, project, params, T, intr, settings, window, o
     return out, [p.grad for p in leaves]
 
 
+def _ref_voxel_stats(points, resolution):
+    from splatblox_ros.core.gsplat.spawn import _SYM_I, _SYM_J, VoxelStats, voxel_keys
+
+    keys_all = voxel_keys(points, resolution)
+    keys, inverse = torch.unique(keys_all, return_inverse=True)
+    V = keys.numel()
+    count = torch.bincount(inverse, minlength=V)
+    centre = (torch.floor(points.double() / resolution) + 0.5) * resolution
+    q64 = points.double() - centre
+    q = q64.float()
+    s1 = torch.zeros(V, 3, dtype=torch.float32, device=points.device).index_add_(0, inverse, q)
+    outer = q[:, list(_SYM_I)] * q[:, list(_SYM_J)]
+    s2 = torch.zeros(V, 6, dtype=torch.float32, device=points.device).index_add_(0, inverse, outer)
+    vox_centre = torch.zeros(V, 3, dtype=torch.float64, device=points.device)
+    vox_centre[inverse] = centre
+    centroid = vox_centre + s1.double() / count[:, None].double()
+    return VoxelStats(keys, inverse, count, centroid, s1, s2, float(resolution))
+
+
+def _ref_neighbourhood(self, voxels):
+    from splatblox_ros.core.gsplat.spawn import _SYM_FULL, NEIGHBOUR_OFFSETS, lookup
+
+    dev = self.keys.device
+    K = voxels.numel()
+    offsets = torch.tensor(NEIGHBOUR_OFFSETS, dtype=torch.int64, device=dev)
+    queries = (self.keys[voxels][:, None] + offsets[None, :]).reshape(-1)  # [K * 27]
+    pos, found = lookup(self.keys, queries)
+    pos = torch.where(found, pos, torch.full_like(pos, self.keys.numel()))  # missing -> the zero row
+    table = torch.cat([self.count[:, None].to(self.s1.dtype), self.s1, self.s2], dim=1)  # [V, 10]
+    table = torch.cat([table, table.new_zeros(1, 10)])
+    nb = table[pos].reshape(K, 27, 10)
+    delta = torch.tensor(
+        [[dx, dy, dz] for dx in (-1, 0, 1) for dy in (-1, 0, 1) for dz in (-1, 0, 1)], dtype=torch.float64, device=dev
+    ) * self.resolution  # [27, 3]
+    n27 = nb[..., 0].double()  # [K, 27]
+    s1_27 = nb[..., 1:4].double()  # [K, 27, 3]
+    n = n27.sum(1)
+    s1 = s1_27.sum(1) + n27 @ delta
+    A = s1_27.transpose(1, 2) @ delta  # [K, 3, 3]: sum of s1 delta^T
+    dd = (delta[:, :, None] * delta[:, None, :]).reshape(27, 9)
+    s2 = nb[..., 4:].double().sum(1)[:, list(_SYM_FULL)].reshape(K, 3, 3)
+    s2 = s2 + A + A.transpose(1, 2) + (n27 @ dd).reshape(K, 3, 3)
+    nn = n.clamp_min(1)
+    mean = s1 / nn[:, None]
+    cov = s2 / nn[:, None, None] - mean[:, :, None] * mean[:, None, :]
+    return n.long(), cov
+
+
+def _ref_evict(self, n_evict, T_cam_odom, intrinsics):
+    from splatblox_ros.core.transforms import invert
+
+    gmap = self.map
+    view = self.in_view(T_cam_odom, intrinsics)
+    centre = torch.from_numpy(invert(T_cam_odom)[:3, 3].astype(np.float32)).to(self.device)
+    dist = (gmap.means.detach() - centre).norm(dim=1)
+    out_idx = torch.nonzero(~view).squeeze(1)
+    in_idx = torch.nonzero(view).squeeze(1)
+    out_idx = out_idx[torch.argsort(dist[out_idx], descending=True)]
+    in_idx = in_idx[torch.argsort(gmap.last_seen_ns[in_idx], stable=True)]
+    order = torch.cat([out_idx, in_idx])
+    return order[:n_evict]
+
+
+@torch.no_grad()
+def _ref_replace(self, slots, **rows):
+    from splatblox_ros.core.gsplat.gaussians import BOOK, PARAMS
+
+    rows = dict(rows)
+    rows["adam_step"] = torch.zeros(slots.numel(), dtype=torch.int64, device=self.device)
+    self._fill_optional(rows, slots.numel())
+    for k in PARAMS + BOOK:
+        t = getattr(self, k)
+        t[slots] = rows[k].to(t.dtype).to(self.device)
+    for k in PARAMS:
+        self.exp_avg[k][slots] = 0.0
+        self.exp_avg_sq[k][slots] = 0.0
+    self._sorted_keys = None
+
+
+def _use_reference_spawn(monkeypatch):
+    """Swap the replaced code (voxel stats, neighbourhoods, eviction, row replacement, projection) back in."""
+    from splatblox_ros.core.gsplat import gaussians, mapper, spawn
+
+    monkeypatch.setattr(mapper, "voxel_stats", _ref_voxel_stats)
+    monkeypatch.setattr(spawn.VoxelStats, "neighbourhood", _ref_neighbourhood)
+    monkeypatch.setattr(mapper.GaussianMapper, "_evict", _ref_evict)
+    monkeypatch.setattr(gaussians.GaussianMap, "replace", _ref_replace)
+    monkeypatch.setattr(rasterize_module, "_project", _ref_project)
+
+
+def _map_state(m: GaussianMapper) -> dict:
+    from splatblox_ros.core.gsplat.gaussians import BOOK, PARAMS
+
+    g = m.map
+    state = {k: getattr(g, k).detach().clone() for k in PARAMS + BOOK}
+    state.update({f"exp_avg.{k}": g.exp_avg[k].clone() for k in PARAMS})
+    state.update({f"exp_avg_sq.{k}": g.exp_avg_sq[k].clone() for k in PARAMS})
+    return state
+
+
+def _clouds(sim_frames):
+    """Point clouds [N, 3] float64 odom: the sim scans, a random cloud far from the origin, one with a voxel
+    at the key packing's edges (neighbour keys wrap), a single point."""
+    rng = np.random.default_rng(11)
+    out = [f[0].astype(np.float64) for f in sim_frames]
+    out.append(rng.normal([3e3, -1e3, 2.0], [4.0, 4.0, 1.0], (40_000, 3)))
+    edge = 0.1 * (1 << 20)
+    out.append(np.concatenate([rng.uniform(-0.5, 0.5, (3000, 3)), rng.uniform(edge - 0.3, edge + 0.3, (3000, 3)),
+                               rng.uniform(-edge - 0.3, -edge + 0.3, (3000, 3))]))
+    out.append(np.array([[0.05, 0.05, 0.05]]))
+    return out
+
+
 # ------------------------------------------------------------------ tests
 def test_quat_to_rotmat_values_and_gradients_unchanged(one_thread):
     g = torch.Generator().manual_seed(3)
@@ -265,3 +378,84 @@ def test_footprint_density_unchanged(one_thread, monkeypatch, sim_frames, sim_ma
         ref = footprint_density(*args)
         monkeypatch.undo()
         assert torch.equal(new, ref) and ref.sum() > 0
+
+
+@pytest.mark.parametrize("resolution", [0.1, 0.03])
+def test_voxel_stats_and_neighbourhood_unchanged(one_thread, sim_frames, resolution):
+    from splatblox_ros.core.gsplat.spawn import voxel_stats
+
+    for pts in _clouds(sim_frames):
+        p = torch.from_numpy(pts)
+        vs, ref = voxel_stats(p, resolution), _ref_voxel_stats(p, resolution)
+        for name in ("keys", "inverse", "count", "centroid", "s1", "s2"):
+            assert torch.equal(getattr(vs, name), getattr(ref, name)), name
+        for voxels in (torch.arange(vs.keys.numel()), torch.arange(0, vs.keys.numel(), 3)):
+            n, cov = vs.neighbourhood(voxels)
+            n_ref, cov_ref = _ref_neighbourhood(vs, voxels)
+            assert torch.equal(n, n_ref) and torch.equal(cov, cov_ref)
+
+
+def test_first_of_stable_sort_is_the_full_sort():
+    from splatblox_ros.core.gsplat.mapper import _first_of_stable_sort
+
+    g = torch.Generator().manual_seed(5)
+    cases = [torch.rand(5000, generator=g), torch.randint(0, 40, (5000,), generator=g),  # ties everywhere
+             torch.randint(0, 4000, (5000,), generator=g).float(), torch.rand(3, generator=g), torch.zeros(0)]
+    nan = torch.rand(2000, generator=g)
+    nan[::97] = float("nan")
+    cases.append(nan)
+    for v in cases:
+        for k in (0, 1, 7, 100, 1249, 1251, 4999, 6000):
+            assert torch.equal(_first_of_stable_sort(v, k), torch.argsort(v, stable=True)[:k])
+
+
+def test_evict_order_unchanged(one_thread, sim_frames, sim_mapper):
+    from splatblox_ros.core.gsplat.keyframes import render_intrinsics
+
+    m = GaussianMapper(GSplatConfig())
+    _random_map(m, 30_000, seed=9)
+    for mapper in (sim_mapper, m):
+        for _, _, cam, T in sim_frames[:3]:
+            T_cam_odom = np.linalg.inv(T)
+            intr = render_intrinsics(cam, mapper.cfg.render_width, mapper.cfg.render_height)
+            n_out = int((~mapper.in_view(T_cam_odom, intr)).sum())
+            for n in sorted({1, 10, 500, max(n_out - 3, 1), n_out, n_out + 1, n_out + 700, len(mapper)}):
+                got = mapper._evict(n, T_cam_odom, intr)
+                assert torch.equal(got, _ref_evict(mapper, n, T_cam_odom, intr)), n
+    # ties in the distance (duplicated means) take the full sort's order
+    dup = GaussianMapper(GSplatConfig())
+    _random_map(dup, 4000, seed=2)
+    with torch.no_grad():
+        dup.map.means[2000:] = dup.map.means[:2000]
+    T = np.eye(4)
+    for n in (5, 300, 3000):
+        assert torch.equal(dup._evict(n, T, (80.0, 80.0, 79.5, 59.5)), _ref_evict(dup, n, T, (80.0, 80.0, 79.5, 59.5)))
+
+
+@pytest.mark.parametrize("estimator", ["votes", "mean"])
+def test_integrate_and_optimise_unchanged(one_thread, monkeypatch, sim_frames, estimator):
+    """The whole spawn (with eviction at the cap, weights, both estimators) and optimisation, shipped vs replaced code."""
+    cfg = GSplatConfig(max_gaussians=5000, spawn_resolution=0.08, cost_estimator=estimator, max_iterations=2)
+    weights = np.random.default_rng(3).uniform(0.0, 1.0, sim_frames[0][1].shape).astype(np.float32)
+
+    def run():
+        m = GaussianMapper(cfg)
+        stats = []
+        for k, (pts, cost, cam, T) in enumerate(sim_frames * 2):
+            stats.append(m.integrate(pts + np.float32(0.011 * (k // len(sim_frames))), k, cost, cam, T,
+                                     weight_image=weights if k % 3 == 1 else None))
+            m.optimise(budget_s=1e9)
+        return m, stats
+
+    new, new_stats = run()
+    _use_reference_spawn(monkeypatch)
+    ref, ref_stats = run()
+    monkeypatch.undo()
+    assert sum(s.n_evicted for s in new_stats) > 1000 and sum(s.n_updated for s in new_stats) > 1000
+    for a, b in zip(new_stats, ref_stats):
+        assert (a.n_spawned, a.n_updated, a.n_evicted, a.n_gaussians) == (b.n_spawned, b.n_updated, b.n_evicted, b.n_gaussians)
+    ns, rs = _map_state(new), _map_state(ref)
+    for k in rs:
+        assert torch.equal(ns[k], rs[k]), k
+    for a, b in zip(new.sample_points(1.0), ref.sample_points(1.0)):
+        assert np.array_equal(a, b)

@@ -96,12 +96,12 @@ class GaussianMap:
         rows = dict(rows)
         rows["adam_step"] = torch.zeros(slots.numel(), dtype=torch.int64, device=self.device)
         self._fill_optional(rows, slots.numel())
-        for k in PARAMS + BOOK:
+        for k in PARAMS + BOOK:  # index_copy_: what t[slots] = ... writes (slots are distinct), without its index machinery
             t = getattr(self, k)
-            t[slots] = rows[k].to(t.dtype).to(self.device)
+            t.index_copy_(0, slots, rows[k].to(t.dtype).to(self.device))
         for k in PARAMS:
-            self.exp_avg[k][slots] = 0.0
-            self.exp_avg_sq[k][slots] = 0.0
+            self.exp_avg[k].index_fill_(0, slots, 0.0)
+            self.exp_avg_sq[k].index_fill_(0, slots, 0.0)
         self._sorted_keys = None
 
     def _fill_optional(self, rows: dict, m: int) -> None:

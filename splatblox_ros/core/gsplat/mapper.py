@@ -106,6 +106,25 @@ def _point_costs(pts: np.ndarray, image: np.ndarray, camera: CameraModel, T_cam_
     return image[vi, ui], in_image
 
 
+def _first_of_stable_sort(values: Tensor, k: int) -> Tensor:
+    """``torch.argsort(values, stable=True)[:k]`` [min(k, M)] without sorting all M ``values`` [M]
+    when k is small: the values beyond the k-th smallest are dropped first.
+
+    The same indices as the full sort: a stable sort of the kept values (all those up to the k-th,
+    ties with it included, in their order) starts as the stable sort of all of them does.
+    """
+    M = values.numel()
+    if 4 * k >= M:
+        return torch.argsort(values, stable=True)[:k]
+    if k <= 0:
+        return torch.zeros(0, dtype=torch.int64, device=values.device)
+    kth = torch.topk(values, k, largest=False, sorted=False).values.max()
+    keep = torch.nonzero(values <= kth).squeeze(1)
+    if keep.numel() < k:  # NaN among the k first
+        return torch.argsort(values, stable=True)[:k]
+    return keep[torch.argsort(values[keep], stable=True)[:k]]
+
+
 @dataclass(frozen=True)
 class IntegrateStats:
     """What one ``integrate`` call did (counts, and its wall time in ms)."""
@@ -370,13 +389,15 @@ class GaussianMapper:
         gmap = self.map
         view = self.in_view(T_cam_odom, intrinsics)
         centre = torch.from_numpy(invert(T_cam_odom)[:3, 3].astype(np.float32)).to(self.device)
-        dist = (gmap.means.detach() - centre).norm(dim=1)
         out_idx = torch.nonzero(~view).squeeze(1)
+        # A full sort: its order among equal distances (which occur, float32 at 0.1 m spacing) is its own.
+        dist = (gmap.means.detach()[out_idx] - centre).norm(dim=1)
+        out_idx = out_idx[torch.argsort(dist, descending=True)[:n_evict]]
+        if out_idx.numel() >= n_evict:
+            return out_idx
         in_idx = torch.nonzero(view).squeeze(1)
-        out_idx = out_idx[torch.argsort(dist[out_idx], descending=True)]
-        in_idx = in_idx[torch.argsort(gmap.last_seen_ns[in_idx], stable=True)]
-        order = torch.cat([out_idx, in_idx])
-        return order[:n_evict]
+        in_idx = in_idx[_first_of_stable_sort(gmap.last_seen_ns[in_idx], n_evict - out_idx.numel())]
+        return torch.cat([out_idx, in_idx])
 
     # ================================================================== rendering and optimisation
     def _render(self, T_cam_odom: Tensor, intrinsics, window: tuple[int, int, int, int] | None = None) -> RenderOutput:

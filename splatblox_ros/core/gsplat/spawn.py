@@ -64,29 +64,49 @@ class VoxelStats:
     s2: Tensor
     resolution: float
 
+    def _neighbour_rows(self, voxels: Tensor) -> Tensor:
+        """[K, 27] int64: the index of each of the 27 neighbours of voxels [K] (``NEIGHBOUR_OFFSETS``
+        order) in ``keys``, or V where that neighbour holds no point.
+
+        One binary search per (dx, dy) column, for its dz = -1 key: the dz = 0 and +1 keys follow it
+        in the sorted unique keys, at the next position when present (the same positions as a search
+        for each of the 27 keys, for a third of the searches).
+        """
+        keys = self.keys
+        V = keys.numel()
+        cols = torch.tensor(NEIGHBOUR_OFFSETS[::3], dtype=torch.int64, device=keys.device)  # [9] (dx, dy) offsets, dz = -1
+        q = keys[voxels][:, None] + cols[None, :]  # [K, 9]
+        p = torch.searchsorted(keys, q)  # [K, 9] unclamped: V where every key is smaller
+        out = []
+        for _ in range(3):  # dz = -1, 0, +1
+            pc = p.clamp_max(V - 1)
+            found = keys[pc] == q
+            out.append(torch.where(found, pc, V))
+            p = p + found  # the next key's position: one further when this one is present
+            q = q + 1
+        return torch.stack(out, dim=2).reshape(-1, 27)
+
     def neighbourhood(self, voxels: Tensor) -> tuple[Tensor, Tensor]:
         """Point count [K] and covariance [K, 3, 3] (m^2, float64) over the 3x3x3 neighbourhood of voxels [K] (indices)."""
         dev = self.keys.device
         K = voxels.numel()
-        offsets = torch.tensor(NEIGHBOUR_OFFSETS, dtype=torch.int64, device=dev)
-        queries = (self.keys[voxels][:, None] + offsets[None, :]).reshape(-1)  # [K * 27]
-        pos, found = lookup(self.keys, queries)
-        pos = torch.where(found, pos, torch.full_like(pos, self.keys.numel()))  # missing -> the zero row
-        table = torch.cat([self.count[:, None].to(self.s1.dtype), self.s1, self.s2], dim=1)  # [V, 10]
-        table = torch.cat([table, table.new_zeros(1, 10)])
-        nb = table[pos].reshape(K, 27, 10)
-        # Shift each neighbour's moments to the query voxel's centre (q' = q + delta), summed over
-        # the 27 neighbours as small matrix products.
+        pos = self._neighbour_rows(voxels).reshape(-1)  # [K * 27], missing -> V (the zero row)
+        # The neighbours' moments as float64 [K, 27, ...] blocks, each gathered from its own table
+        # (contiguous, as converting strided slices of one [K, 27, 10] gather gave them).
+        zero = self.s1.new_zeros(1, 1)
+        n27, s1_27, s2_27 = (
+            torch.cat([t.reshape(t.shape[0], -1).to(self.s1.dtype), zero.expand(1, w)]).double().index_select(0, pos).reshape(K, 27, w)
+            for t, w in ((self.count, 1), (self.s1, 3), (self.s2, 6))
+        )
+        n27 = n27.reshape(K, 27)
         delta = torch.tensor(
             [[dx, dy, dz] for dx in (-1, 0, 1) for dy in (-1, 0, 1) for dz in (-1, 0, 1)], dtype=torch.float64, device=dev
         ) * self.resolution  # [27, 3]
-        n27 = nb[..., 0].double()  # [K, 27]
-        s1_27 = nb[..., 1:4].double()  # [K, 27, 3]
         n = n27.sum(1)
         s1 = s1_27.sum(1) + n27 @ delta
         A = s1_27.transpose(1, 2) @ delta  # [K, 3, 3]: sum of s1 delta^T
         dd = (delta[:, :, None] * delta[:, None, :]).reshape(27, 9)
-        s2 = nb[..., 4:].double().sum(1)[:, list(_SYM_FULL)].reshape(K, 3, 3)
+        s2 = s2_27.sum(1).index_select(1, torch.tensor(_SYM_FULL, device=dev)).reshape(K, 3, 3)
         s2 = s2 + A + A.transpose(1, 2) + (n27 @ dd).reshape(K, 3, 3)
         nn = n.clamp_min(1)
         mean = s1 / nn[:, None]
@@ -104,7 +124,7 @@ def voxel_stats(points: Tensor, resolution: float) -> VoxelStats:
     q64 = points.double() - centre  # in [-res/2, res/2): exact in float32
     q = q64.float()
     s1 = torch.zeros(V, 3, dtype=torch.float32, device=points.device).index_add_(0, inverse, q)
-    outer = q[:, list(_SYM_I)] * q[:, list(_SYM_J)]
+    outer = q.index_select(1, torch.tensor(_SYM_I, device=q.device)) * q.index_select(1, torch.tensor(_SYM_J, device=q.device))
     s2 = torch.zeros(V, 6, dtype=torch.float32, device=points.device).index_add_(0, inverse, outer)
     vox_centre = torch.zeros(V, 3, dtype=torch.float64, device=points.device)
     vox_centre[inverse] = centre

@@ -13,13 +13,17 @@ import importlib
 import numpy as np
 import pytest
 import torch
+from torch import Tensor
 
 from splatblox_ros.core.gsplat import GaussianMapper, GSplatConfig
 from splatblox_ros.core.gsplat.geometry import quat_to_rotmat
 from splatblox_ros.core.gsplat.rasterize import (
     JACOBIAN_CLAMP,
+    RasterSettings,
+    RenderOutput,
     _as_tensor,
     _Projected,
+    _segment_exclusive_cumsum,
     _tangent_limits,
     footprint_density,
     rasterize,
@@ -166,6 +170,103 @@ def _ref_project(means, quats, scales, opacities, T_cam_world, intrinsics, setti
     return _Projected(W, H, idx, z, mu_u, mu_v, cov_a, cov_b, cov_c, det, op, r2, (u0, u1, v0, v1), ok)
 
 
+def _ref_rasterize(
+    means: Tensor,  # [N, 3] world frame (m)
+    quats: Tensor,  # [N, 4] xyzw, any norm > 0
+    scales: Tensor,  # [N, 3] standard deviations (m), positive
+    opacities: Tensor,  # [N] in (0, 1)
+    costs: Tensor,  # [N] in [0, 1]
+    T_cam_world,  # [4, 4] tensor or array: world -> camera optical frame
+    intrinsics,  # (fx, fy, cx, cy) of the render camera [px]
+    settings: RasterSettings,
+    window: tuple[int, int, int, int] | None = None,  # (u0, v0, w, h) [px]: render only this sub-image
+    opacity_in_cost: bool = True,
+) -> RenderOutput:
+    pr = _ref_project(means, quats, scales, opacities, T_cam_world, intrinsics, settings, window)
+    W, H = pr.width, pr.height
+    n_pix = W * H
+    dtype, dev = means.dtype, means.device
+    N = means.shape[0]
+    idx, z, mu_u, mu_v, op, r2 = pr.idx, pr.z, pr.mu_u, pr.mu_v, pr.op, pr.r2
+    cov_a, cov_b, cov_c, det = pr.cov_a, pr.cov_b, pr.cov_c, pr.det
+    con_a, con_b, con_c = cov_c / det, -cov_b / det, cov_a / det
+    u0, u1, v0, v1 = pr.box
+    ok = pr.ok
+    with torch.no_grad():
+        sel = torch.nonzero(ok).squeeze(1)
+        sel = sel[torch.argsort(z[sel])]  # front to back
+        v0s = v0[sel].clamp(0, H - 1)
+        bh = (v1[sel].clamp(0, H - 1) - v0s).long() + 1
+        # Scanlines: one row per (Gaussian, image row) inside its ellipse, Gaussians in depth order.
+        n_rows = int(bh.sum())
+        jr = torch.repeat_interleave(torch.arange(sel.numel(), device=dev), bh, output_size=n_rows)
+        row_v = v0s[jr] + (torch.arange(n_rows, device=dev) - (torch.cumsum(bh, 0) - bh)[jr]).to(dtype)
+        gs = sel[jr]
+        ca, cb, cc, mu = con_a[gs], con_b[gs], con_c[gs], mu_u[gs]
+        dy = row_v - mu_v[gs]
+        # Ellipse a dx^2 + 2 b dx dy + c dy^2 <= r2 on this row: an interval of dx.
+        half = (cb * cb * dy * dy - ca * (cc * dy * dy - r2[gs])).clamp_min(0.0).sqrt() / ca
+        mid = -cb * dy / ca
+        ru0 = torch.ceil(mu + mid - half).clamp_min(0)
+        ru1 = torch.floor(mu + mid + half).clamp_max(W - 1)
+        row_n = (ru1 - ru0 + 1).clamp_min(0).long()
+        # log alpha on the row = q0 + q1 dx + q2 dx^2 with dx = u - mu_u.
+        q0 = torch.log(op[gs]) - 0.5 * cc * dy * dy
+        row_table = torch.stack([ru0, row_v * W, mu, q0, -cb * dy, -0.5 * ca], dim=1)
+        del ca, cb, cc, dy, half, mid, ru1, q0, gs
+        n_cand = int(row_n.sum())
+        jp = torch.repeat_interleave(torch.arange(n_rows, device=dev), row_n, output_size=n_cand)
+        local = (torch.arange(n_cand, device=dev) - (torch.cumsum(row_n, 0) - row_n)[jp]).to(dtype)
+        tab = row_table[jp]
+        u = tab[:, 0] + local
+        dx = u - tab[:, 2]
+        alpha = torch.exp(tab[:, 3] + dx * (tab[:, 4] + dx * tab[:, 5])).clamp_max(settings.max_alpha)
+        pix_all = (tab[:, 1] + u).long()
+        del tab, u, dx, local
+        keep = torch.nonzero(alpha >= settings.min_alpha).squeeze(1)
+        pix = pix_all.index_select(0, keep)
+        order = keep.index_select(0, torch.sort(pix.to(torch.int32), stable=True).indices)
+        pix = pix_all.index_select(0, order)
+        g = sel.index_select(0, jr.index_select(0, jp.index_select(0, order)))  # index into the culled set
+        alpha = alpha.index_select(0, order)
+        del pix_all, jp, keep, order
+        log1m = torch.log1p(-alpha.double())
+        log_t = _segment_exclusive_cumsum(log1m, pix, n_pix)
+        if settings.min_transmittance > 0:
+            keep = torch.nonzero((log_t + log1m) >= np.log(settings.min_transmittance)).squeeze(1)
+            g, pix, alpha, log_t = (v.index_select(0, keep) for v in (g, pix, alpha, log_t))
+
+    needs_grad = torch.is_grad_enabled() and any(
+        v.requires_grad for v in (means, quats, scales, opacities, costs)
+    )
+    if needs_grad:
+        # Differentiable pass on the surviving pairs: they are a prefix of each pixel's list, so
+        # their transmittance is unchanged by dropping the rest.
+        tab = torch.stack([mu_u, mu_v, con_a, con_b, con_c, op], dim=1)[g]
+        dx = (pix % W).to(dtype) - tab[:, 0]
+        dy = (pix // W).to(dtype) - tab[:, 1]
+        power = -0.5 * (tab[:, 2] * dx * dx + tab[:, 4] * dy * dy) - tab[:, 3] * dx * dy
+        gauss = torch.exp(power)
+        alpha = (tab[:, 5] * gauss).clamp_max(settings.max_alpha)
+        log_t = _segment_exclusive_cumsum(torch.log1p(-alpha.double()), pix, n_pix)
+    weight = alpha * torch.exp(log_t).to(dtype)
+    weight_c = weight
+    if needs_grad and not opacity_in_cost:
+        alpha_c = (tab[:, 5].detach() * gauss).clamp_max(settings.max_alpha)
+        weight_c = alpha_c * torch.exp(_segment_exclusive_cumsum(torch.log1p(-alpha_c.double()), pix, n_pix)).to(dtype)
+    zero = torch.zeros(n_pix, dtype=dtype, device=dev)
+    cost_img = zero.index_add(0, pix, weight_c * costs[idx][g])
+    alpha_img = zero.index_add(0, pix, weight)
+    cost_alpha = alpha_img if weight_c is weight else zero.index_add(0, pix, weight_c)
+    depth_img = zero.index_add(0, pix, weight * z[g])
+    visible = torch.zeros(N, dtype=torch.bool, device=dev)
+    visible[idx[torch.unique(g)]] = True
+    return RenderOutput(
+        cost_img.reshape(H, W), alpha_img.reshape(H, W), depth_img.reshape(H, W), visible, int(pix.numel()), n_cand,
+        cost_alpha.reshape(H, W),
+    )
+
+
 def _views(sim_frames, m: GaussianMapper):
     """(T_cam_odom [4, 4] float32 tensor, intrinsics) of the sim frames' cameras at the render size."""
     from splatblox_ros.core.gsplat.keyframes import render_intrinsics
@@ -174,15 +275,16 @@ def _views(sim_frames, m: GaussianMapper):
             for _, _, cam, T in sim_frames]
 
 
-def _render_and_grads(monkeypatch, project, params, T, intr, settings, window, opacity_in_cost):
-    monkeypatch.setattr(rasterize_module, "_project", project)
-    leaves = [p.detach().clone().requires_grad_(True) for p in params]
+def _render_and_grads(render, params, T, intr, settings, window, opacity_in_cost, grad=True):
+    leaves = [p.detach().clone().requires_grad_(grad) for p in params]
     means, quats, log_scales, logits, costs = leaves
-    out = rasterize(means, quats, log_scales.exp(), torch.sigmoid(logits), costs, T, intr, settings, window,
-                    opacity_in_cost=opacity_in_cost)
+    with torch.set_grad_enabled(grad):
+        out = render(means, quats, log_scales.exp(), torch.sigmoid(logits), costs, T, intr, settings, window,
+                     opacity_in_cost=opacity_in_cost)
+    if not grad:
+        return out, []
     w = torch.linspace(0.3, 1.7, out.cost.numel()).reshape(out.cost.shape)
     ((out.cost * w).sum() + (out.alpha * w.flip(0)).sum() + 0.1 * (out.depth * w).sum()).backward()
-    monkeypatch.undo()
     return out, [p.grad for p in leaves]
 
 
@@ -274,6 +376,7 @@ def _use_reference_spawn(monkeypatch):
     monkeypatch.setattr(mapper.GaussianMapper, "_evict", _ref_evict)
     monkeypatch.setattr(gaussians.GaussianMap, "replace", _ref_replace)
     monkeypatch.setattr(rasterize_module, "_project", _ref_project)
+    monkeypatch.setattr(mapper, "rasterize", _ref_rasterize)
 
 
 def _map_state(m: GaussianMapper) -> dict:
@@ -344,8 +447,9 @@ def _random_view_params(n: int, seed: int):
             2.0 * torch.randn(n, generator=g), torch.rand(n, generator=g)]
 
 
+@pytest.mark.parametrize("grad", [True, False])
 @pytest.mark.parametrize("window", [None, (17, 9, 64, 48)])
-def test_rasterize_values_and_gradients_unchanged(one_thread, monkeypatch, sim_frames, sim_mapper, window):
+def test_rasterize_values_and_gradients_unchanged(one_thread, sim_frames, sim_mapper, window, grad):
     m = sim_mapper
     settings = m.raster
     T0 = torch.eye(4)
@@ -356,8 +460,8 @@ def test_rasterize_values_and_gradients_unchanged(one_thread, monkeypatch, sim_f
     cases += [(params, T, intr, False) for T, intr in _views(sim_frames, m)]
     n_pairs = 0
     for prm, T, intr, oc in cases:
-        out, grads = _render_and_grads(monkeypatch, rasterize_module._project, prm, T, intr, settings, window, oc)
-        ref, ref_grads = _render_and_grads(monkeypatch, _ref_project, prm, T, intr, settings, window, oc)
+        out, grads = _render_and_grads(rasterize, prm, T, intr, settings, window, oc, grad)
+        ref, ref_grads = _render_and_grads(_ref_rasterize, prm, T, intr, settings, window, oc, grad)
         for name in ("cost", "alpha", "depth", "visible", "cost_alpha"):
             assert torch.equal(getattr(out, name), getattr(ref, name)), name
         assert (out.n_pairs, out.n_candidates) == (ref.n_pairs, ref.n_candidates)

@@ -272,30 +272,31 @@ def rasterize(
     ok = pr.ok
     with torch.no_grad():
         sel = torch.nonzero(ok).squeeze(1)
-        sel = sel[torch.argsort(z[sel])]  # front to back
-        v0s = v0[sel].clamp(0, H - 1)
-        bh = (v1[sel].clamp(0, H - 1) - v0s).long() + 1
+        # (index_select: the gathers of indexing, faster)
+        sel = sel.index_select(0, torch.argsort(z.index_select(0, sel)))  # front to back
+        v0s = v0.index_select(0, sel).clamp(0, H - 1)
+        bh = (v1.index_select(0, sel).clamp(0, H - 1) - v0s).long() + 1
         # Scanlines: one row per (Gaussian, image row) inside its ellipse, Gaussians in depth order.
         n_rows = int(bh.sum())
         jr = torch.repeat_interleave(torch.arange(sel.numel(), device=dev), bh, output_size=n_rows)
-        row_v = v0s[jr] + (torch.arange(n_rows, device=dev) - (torch.cumsum(bh, 0) - bh)[jr]).to(dtype)
-        gs = sel[jr]
-        ca, cb, cc, mu = con_a[gs], con_b[gs], con_c[gs], mu_u[gs]
-        dy = row_v - mu_v[gs]
+        row_v = v0s.index_select(0, jr) + (torch.arange(n_rows, device=dev) - (torch.cumsum(bh, 0) - bh).index_select(0, jr)).to(dtype)
+        gs = sel.index_select(0, jr)
+        ca, cb, cc, mu = (v.detach().index_select(0, gs) for v in (con_a, con_b, con_c, mu_u))
+        dy = row_v - mu_v.detach().index_select(0, gs)
         # Ellipse a dx^2 + 2 b dx dy + c dy^2 <= r2 on this row: an interval of dx.
-        half = (cb * cb * dy * dy - ca * (cc * dy * dy - r2[gs])).clamp_min(0.0).sqrt() / ca
+        half = (cb * cb * dy * dy - ca * (cc * dy * dy - r2.index_select(0, gs))).clamp_min(0.0).sqrt() / ca
         mid = -cb * dy / ca
         ru0 = torch.ceil(mu + mid - half).clamp_min(0)
         ru1 = torch.floor(mu + mid + half).clamp_max(W - 1)
         row_n = (ru1 - ru0 + 1).clamp_min(0).long()
         # log alpha on the row = q0 + q1 dx + q2 dx^2 with dx = u - mu_u.
-        q0 = torch.log(op[gs]) - 0.5 * cc * dy * dy
+        q0 = torch.log(op.detach().index_select(0, gs)) - 0.5 * cc * dy * dy
         row_table = torch.stack([ru0, row_v * W, mu, q0, -cb * dy, -0.5 * ca], dim=1)
         del ca, cb, cc, dy, half, mid, ru1, q0, gs
         n_cand = int(row_n.sum())
         jp = torch.repeat_interleave(torch.arange(n_rows, device=dev), row_n, output_size=n_cand)
-        local = (torch.arange(n_cand, device=dev) - (torch.cumsum(row_n, 0) - row_n)[jp]).to(dtype)
-        tab = row_table[jp]
+        local = (torch.arange(n_cand, device=dev) - (torch.cumsum(row_n, 0) - row_n).index_select(0, jp)).to(dtype)
+        tab = row_table.index_select(0, jp)
         u = tab[:, 0] + local
         dx = u - tab[:, 2]
         alpha = torch.exp(tab[:, 3] + dx * (tab[:, 4] + dx * tab[:, 5])).clamp_max(settings.max_alpha)
@@ -338,7 +339,9 @@ def rasterize(
     cost_alpha = alpha_img if weight_c is weight else zero.index_add(0, pix, weight_c)
     depth_img = zero.index_add(0, pix, weight * z[g])
     visible = torch.zeros(N, dtype=torch.bool, device=dev)
-    visible[idx[torch.unique(g)]] = True
+    hit = torch.zeros(idx.numel(), dtype=torch.bool, device=dev)
+    hit[g] = True  # the culled Gaussians with a composited pair (was torch.unique(g): a sort)
+    visible[idx[hit]] = True
     return RenderOutput(
         cost_img.reshape(H, W), alpha_img.reshape(H, W), depth_img.reshape(H, W), visible, int(pix.numel()), n_cand,
         cost_alpha.reshape(H, W),

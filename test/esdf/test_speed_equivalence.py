@@ -13,11 +13,13 @@ import math
 from contextlib import contextmanager
 from dataclasses import fields
 
+import edt
 import numpy as np
 import pytest
 from scipy import ndimage
 
 from splatblox_ros.core.esdf import LidarEsdfConfig
+from splatblox_ros.core.esdf import distance as D
 from splatblox_ros.core.esdf import ground as G
 from splatblox_ros.core.esdf import mapper as M
 from splatblox_ros.core.robot import load_robot
@@ -269,6 +271,34 @@ def _ref_fill_ground(values: np.ndarray, valid: np.ndarray, radius_cells: float,
     return out
 
 
+def _ref_signed_distance(occupied: np.ndarray, resolution: float, observed: np.ndarray | None = None, threads: int = 1) -> np.ndarray:
+    occ = np.ascontiguousarray(occupied, dtype=bool)
+    rows, cols = occ.shape
+    out = np.empty(occ.shape, dtype=np.float32)
+    if not occ.any():
+        out[:] = np.inf
+    else:
+        out[:] = edt.edt(~occ, anisotropy=(resolution, resolution), black_border=False, parallel=threads)
+        r_any = np.flatnonzero(occ.any(axis=1))
+        c_any = np.flatnonzero(occ.any(axis=0))
+        r0, r1 = r_any[0], r_any[-1] + 1
+        c0, c1 = c_any[0], c_any[-1] + 1
+        if r0 == 0 and c0 == 0 and r1 == rows and c1 == cols and occ.all():
+            out[:] = -np.inf
+        else:
+            pr0, pr1 = max(r0 - 1, 0), min(r1 + 1, rows)
+            pc0, pc1 = max(c0 - 1, 0), min(c1 + 1, cols)
+            sub_occ = np.ascontiguousarray(occ[pr0:pr1, pc0:pc1])
+            d = edt.edt(sub_occ, anisotropy=(resolution, resolution), black_border=False, parallel=threads)
+            inside = d[r0 - pr0 : r0 - pr0 + (r1 - r0), c0 - pc0 : c0 - pc0 + (c1 - c0)]
+            sub = out[r0:r1, c0:c1]
+            m = occ[r0:r1, c0:c1]
+            sub[m] = -inside[m]
+    if observed is not None:
+        out[~np.asarray(observed, dtype=bool)] = np.nan
+    return out
+
+
 def _ref_kth_smallest_per_bin(bins: np.ndarray, values: np.ndarray, nbins: int, k: int) -> np.ndarray:
     out = np.full(nbins, np.inf, dtype=np.float32)
     if len(bins) == 0:
@@ -516,6 +546,7 @@ _REFERENCES: list[tuple[object, str, object]] = [
     (M, "bilinear", _ref_bilinear),
     (M, "estimate_ground_coarse", _ref_estimate_ground_coarse),
     (M, "fill_ground", _ref_fill_ground),
+    (M, "signed_distance", _ref_signed_distance),
 ]
 
 
@@ -563,3 +594,31 @@ def test_kth_smallest_per_bin_matches_a_lexicographic_sort() -> None:
         values[rng.random(n) < 0.05] = -0.0
         for k in (1, 2, 3):
             assert _equal(M._kth_smallest_per_bin(bins, values, nb, k), _ref_kth_smallest_per_bin(bins, values, nb, k))
+
+
+# ---------------------------------------------------------------- distance
+def test_signed_distance_matches_the_reference(scans) -> None:
+    """The mapper's occupancy grids of the sim sequences, and random grids: sparse to solid,
+    blobs deeper than the sparse inside search (its bounding-box fallback), several resolutions."""
+    robot = load_robot("ghost")
+    grids = []
+    for seq in scans.values():
+        m = M.LidarEsdfMapper(LidarEsdfConfig(), robot_height=robot.height)
+        for pts, T, stamp in seq:
+            m.integrate(pts, T, stamp)
+            grids.append((m.occupied(), 0.05, m.observed()))
+    rng = np.random.default_rng(5)
+    for _ in range(60):
+        shape = (int(rng.integers(1, 120)), int(rng.integers(1, 120)))
+        occ = rng.random(shape) < rng.choice([0.001, 0.01, 0.05, 0.3, 0.7, 0.95])
+        if (it := int(rng.integers(0, 4))) > 0:
+            occ = ndimage.binary_dilation(occ, iterations=it)
+        grids.append((occ, float(rng.choice([0.03, 0.05, 0.07, 0.1, 1.0])), rng.random(shape) < 0.9))
+    blob = ndimage.binary_dilation(np.pad(np.ones((1, 1), dtype=bool), 60), iterations=40)  # 40 cells deep
+    grids += [(blob, 0.05, None), (np.ones((5, 7), dtype=bool), 0.05, None), (np.zeros((5, 7), dtype=bool), 0.05, None)]
+    deep = 0
+    for occ, res, observed in grids:
+        assert _equal(D.signed_distance(occ, res, observed), _ref_signed_distance(occ, res, observed))
+        if occ.any() and not occ.all():
+            deep += int(np.isinf(D._inside_sparse(occ, res)[1]).sum())
+    assert deep > 0  # the fallback ran

@@ -10,15 +10,26 @@ Distances are between cell centres, in metres:
 
 This is exactly ``scipy.ndimage.distance_transform_edt(~occupied, sampling=res)`` outside and
 ``-distance_transform_edt(occupied, sampling=res)`` inside, computed with the ``edt`` package
-(Felzenszwalb-Huttenlocher lower envelopes, about 2-3x faster than scipy on these grids). The
-inside transform runs only on the bounding box of the occupied cells padded by one free ring,
-which is exact: clamping any outside free cell onto that ring never increases its distance.
+(Felzenszwalb-Huttenlocher lower envelopes, about 2-3x faster than scipy on these grids).
+
+Inside, obstacles are thin (a few cells on a 5 cm map), so the inside distances are searched
+sparsely: per occupied cell, the nearest free cell among the offsets of growing squared length
+(``_INSIDE_ROUNDS``), each offset's distance the value the ``edt`` package gives it (read off one
+transform of a single free cell), the smallest over the free offsets of the first round that
+has one. All offsets of one squared length are searched in the same round, so that is the
+nearest free cell. Cells deeper than the last round (rare) take the transform of the occupied
+cells' bounding box padded by one free ring, which is exact: clamping any outside free cell
+onto that ring never increases its distance.
 """
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import edt as _edt
 import numpy as np
+
+_INSIDE_ROUNDS = (2, 16, 64, 256)  # [cells^2] squared lengths of the offsets searched per round
 
 
 def signed_distance(
@@ -41,22 +52,25 @@ def signed_distance(
     if not resolution > 0:
         raise ValueError(f"resolution must be > 0 m, got {resolution}")
     rows, cols = occ.shape
-    out = np.empty(occ.shape, dtype=np.float32)
     if not occ.any():
-        out[:] = np.inf
+        out = np.full(occ.shape, np.inf, dtype=np.float32)
+    elif occ.all():
+        out = np.full(occ.shape, -np.inf, dtype=np.float32)  # every cell occupied: no free cell to measure to
     else:
-        out[:] = _edt.edt(~occ, anisotropy=(resolution, resolution), black_border=False, parallel=threads)
-        r_any = np.flatnonzero(occ.any(axis=1))
-        c_any = np.flatnonzero(occ.any(axis=0))
-        r0, r1 = r_any[0], r_any[-1] + 1
-        c0, c1 = c_any[0], c_any[-1] + 1
-        if r0 == 0 and c0 == 0 and r1 == rows and c1 == cols and occ.all():
-            out[:] = -np.inf  # every cell occupied: no free cell to measure to
-        else:
-            inside = _inside_box(occ, r0, r1, c0, c1, resolution, threads)
-            sub = out[r0:r1, c0:c1]
-            m = occ[r0:r1, c0:c1]
-            sub[m] = -inside[m]
+        out = np.asarray(
+            _edt.edt(~occ, anisotropy=(resolution, resolution), black_border=False, parallel=threads), dtype=np.float32
+        )
+        flat, inside = _inside_sparse(occ, resolution)
+        deep = ~np.isfinite(inside)
+        if deep.any():  # deeper than the search: the bounding box transform for those
+            r_any = np.flatnonzero(occ.any(axis=1))
+            c_any = np.flatnonzero(occ.any(axis=0))
+            r0, r1 = r_any[0], r_any[-1] + 1
+            c0, c1 = c_any[0], c_any[-1] + 1
+            box = _inside_box(occ, r0, r1, c0, c1, resolution, threads)
+            r, c = np.divmod(flat[deep], cols)
+            inside[deep] = box[r - r0, c - c0]
+        np.put(out, flat, -inside)
     if observed is not None:
         out[~np.asarray(observed, dtype=bool)] = np.nan
     return out
@@ -71,3 +85,48 @@ def _inside_box(occ: np.ndarray, r0: int, r1: int, c0: int, c1: int, resolution:
     sub = np.ascontiguousarray(occ[pr0:pr1, pc0:pc1])
     d = _edt.edt(sub, anisotropy=(resolution, resolution), black_border=False, parallel=threads)
     return d[r0 - pr0 : r0 - pr0 + (r1 - r0), c0 - pc0 : c0 - pc0 + (c1 - c0)]
+
+
+@lru_cache(maxsize=16)
+def _inside_offsets(resolution: float) -> tuple[int, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The offsets searched inside, by squared length: (R, dy [K], dx [K] int64, their distances [K]
+    float32 as the ``edt`` package computes them, each round's end [len(_INSIDE_ROUNDS)])."""
+    R = int(np.ceil(np.sqrt(_INSIDE_ROUNDS[-1])))
+    img = np.ones((2 * R + 1, 2 * R + 1), dtype=bool)
+    img[R, R] = False
+    dist = _edt.edt(img, anisotropy=(resolution, resolution), black_border=False)
+    dy, dx = (a.reshape(-1) for a in np.mgrid[-R : R + 1, -R : R + 1])
+    d2 = dy * dy + dx * dx
+    keep = (d2 > 0) & (d2 <= _INSIDE_ROUNDS[-1])
+    order = np.argsort(d2[keep], kind="stable")
+    dy, dx, d2 = dy[keep][order], dx[keep][order], d2[keep][order]
+    value = dist[R + dy, R + dx]
+    if not np.all(np.diff(value)[np.diff(d2) > 0] > 0):  # a longer offset must read farther
+        raise ValueError(f"inside distances not increasing with length at resolution {resolution}")
+    return R, dy, dx, value, np.searchsorted(d2, _INSIDE_ROUNDS, side="right")
+
+
+def _inside_sparse(occ: np.ndarray, resolution: float) -> tuple[np.ndarray, np.ndarray]:
+    """Flat indices [M] of the occupied cells and their distance [M] float32 to the nearest free
+    cell (inf for those deeper than the last round), searched round by round over the offsets."""
+    rows, cols = occ.shape
+    R, dy, dx, value, ends = _inside_offsets(float(resolution))
+    width = cols + 2 * R
+    free = np.zeros((rows + 2 * R, width), dtype=bool)  # padded: beyond the grid is not free
+    free[R : R + rows, R : R + cols] = ~occ
+    free = free.reshape(-1)
+    flat = np.flatnonzero(occ)
+    r, c = np.divmod(flat, cols)
+    base = (r + R) * width + (c + R)
+    out = np.full(len(flat), np.inf, dtype=np.float32)
+    todo = np.arange(len(flat))
+    lo = 0
+    for hi in ends:  # a few rounds over all cells still unresolved, not a loop over cells
+        if len(todo) == 0:
+            break
+        offs = dy[lo:hi] * width + dx[lo:hi]
+        best = np.where(free[base[todo, None] + offs[None, :]], value[None, lo:hi], np.inf).min(axis=1)
+        out[todo] = best
+        todo = todo[~np.isfinite(best)]
+        lo = hi
+    return flat, out

@@ -374,6 +374,7 @@ def _use_reference_spawn(monkeypatch):
     monkeypatch.setattr(mapper, "voxel_stats", _ref_voxel_stats)
     monkeypatch.setattr(spawn.VoxelStats, "neighbourhood", _ref_neighbourhood)
     monkeypatch.setattr(mapper.GaussianMapper, "_evict", _ref_evict)
+    monkeypatch.setattr(mapper, "pca_gaussians", _ref_pca_gaussians)
     monkeypatch.setattr(gaussians.GaussianMap, "replace", _ref_replace)
     monkeypatch.setattr(rasterize_module, "_project", _ref_project)
     monkeypatch.setattr(mapper, "rasterize", _ref_rasterize)
@@ -387,6 +388,21 @@ def _map_state(m: GaussianMapper) -> dict:
     state.update({f"exp_avg.{k}": g.exp_avg[k].clone() for k in PARAMS})
     state.update({f"exp_avg_sq.{k}": g.exp_avg_sq[k].clone() for k in PARAMS})
     return state
+
+
+def _ref_pca_gaussians(cov, nb_count, min_scale, max_scale, min_points, isotropic_scale):
+    from splatblox_ros.core.gsplat.geometry import rotmat_to_quat
+
+    V = cov.shape[0]
+    few = nb_count < min_points
+    sym = 0.5 * (cov + cov.transpose(1, 2))
+    sym = torch.where(few[:, None, None], torch.eye(3, dtype=sym.dtype, device=sym.device).expand(V, 3, 3), sym)
+    evals, evecs = torch.linalg.eigh(sym)
+    scales = evals.clamp_min(0.0).sqrt().clamp(min_scale, max_scale)
+    scales = torch.where(few[:, None], torch.full_like(scales, isotropic_scale), scales)
+    det = torch.linalg.det(evecs)
+    evecs = torch.cat([evecs[:, :, :2], evecs[:, :, 2:] * torch.sign(det + 0.5)[:, None, None]], dim=2)
+    return scales, rotmat_to_quat(evecs)
 
 
 def _clouds(sim_frames):
@@ -486,7 +502,7 @@ def test_footprint_density_unchanged(one_thread, monkeypatch, sim_frames, sim_ma
 
 @pytest.mark.parametrize("resolution", [0.1, 0.03])
 def test_voxel_stats_and_neighbourhood_unchanged(one_thread, sim_frames, resolution):
-    from splatblox_ros.core.gsplat.spawn import voxel_stats
+    from splatblox_ros.core.gsplat.spawn import pca_gaussians, voxel_stats
 
     for pts in _clouds(sim_frames):
         p = torch.from_numpy(pts)
@@ -497,6 +513,8 @@ def test_voxel_stats_and_neighbourhood_unchanged(one_thread, sim_frames, resolut
             n, cov = vs.neighbourhood(voxels)
             n_ref, cov_ref = _ref_neighbourhood(vs, voxels)
             assert torch.equal(n, n_ref) and torch.equal(cov, cov_ref)
+            for a, b in zip(pca_gaussians(cov, n, 0.01, 0.3, 4, 0.05), _ref_pca_gaussians(cov, n, 0.01, 0.3, 4, 0.05)):
+                assert torch.equal(a, b)
 
 
 def test_first_of_stable_sort_is_the_full_sort():
@@ -563,3 +581,41 @@ def test_integrate_and_optimise_unchanged(one_thread, monkeypatch, sim_frames, e
         assert torch.equal(ns[k], rs[k]), k
     for a, b in zip(new.sample_points(1.0), ref.sample_points(1.0)):
         assert np.array_equal(a, b)
+
+
+def test_pca_handedness_unchanged():
+    """Random covariances (ill-conditioned, degenerate, and a NaN one) give the old scales and rotations."""
+    from splatblox_ros.core.gsplat.spawn import pca_gaussians
+
+    g = torch.Generator().manual_seed(8)
+    A = torch.randn(20_000, 3, 3, generator=g, dtype=torch.float64) * 10.0 ** torch.randint(-4, 2, (20_000, 1, 3), generator=g)
+    cov = A @ A.transpose(1, 2)
+    cov[:100] = 0.0
+    cov[100:200] = torch.eye(3, dtype=torch.float64)
+    n = torch.randint(0, 30, (20_000,), generator=g)
+    for a, b in zip(pca_gaussians(cov, n, 0.01, 0.3, 4, 0.05), _ref_pca_gaussians(cov, n, 0.01, 0.3, 4, 0.05)):
+        assert torch.equal(a, b)
+
+
+def test_sorted_keys_kept_through_replace_is_a_fresh_sort():
+    from splatblox_ros.core.gsplat.gaussians import GaussianMap
+
+    g = torch.Generator().manual_seed(4)
+    for dup in (False, True):
+        m = GaussianMapper(GSplatConfig())
+        _random_map(m, 5000, seed=6)
+        gm: GaussianMap = m.map
+        for step in range(6):
+            gm.sorted_keys()  # cached, then kept up to date by replace
+            slots = torch.randperm(5000, generator=g)[: 37 * (step + 1)]
+            keys = 10**7 + torch.randperm(10**6, generator=g)[: slots.numel()] if not dup or step < 3 else gm.voxel_keys[:slots.numel()].clone()
+            row = {k: getattr(gm, k)[:slots.numel()].detach().clone() for k in ("means", "log_scales", "quats", "opacity_logits",
+                                                                               "costs", "anchors", "cost_anchors", "created_ns",
+                                                                               "last_seen_ns", "obs_count")}
+            gm.replace(slots, voxel_keys=keys, **row)
+            fresh = torch.sort(gm.voxel_keys)
+            kept = gm._sorted_keys
+            if dup and step >= 3:
+                assert kept is None  # a repeated key: the next lookup sorts afresh
+            else:
+                assert torch.equal(kept[0], fresh.values) and torch.equal(kept[1], fresh.indices)

@@ -391,7 +391,7 @@ class GaussianMapper:
         centre = torch.from_numpy(invert(T_cam_odom)[:3, 3].astype(np.float32)).to(self.device)
         out_idx = torch.nonzero(~view).squeeze(1)
         # A full sort: its order among equal distances (which occur, float32 at 0.1 m spacing) is its own.
-        dist = (gmap.means.detach()[out_idx] - centre).norm(dim=1)
+        dist = (gmap.means.detach().index_select(0, out_idx) - centre).norm(dim=1)
         out_idx = out_idx[torch.argsort(dist, descending=True)[:n_evict]]
         if out_idx.numel() >= n_evict:
             return out_idx
@@ -730,8 +730,8 @@ class GaussianMapper:
                     acc += torch.mul(e[i], (R[3 * c + i] * s[:, i])[:, None], out=tmp)
                 torch.add(means[:, c : c + 1], acc, out=xyz[:, :, c])
             xyz = xyz.reshape(-1, 3)
-            costs = costs.repeat_interleave(k)
-            opac = opac.repeat_interleave(k)
+            costs = costs[:, None].expand(-1, k).reshape(-1)  # repeat_interleave(k) as one copy
+            opac = opac[:, None].expand(-1, k).reshape(-1)
         return (
             xyz.float().cpu().numpy(),
             costs.float().cpu().numpy(),

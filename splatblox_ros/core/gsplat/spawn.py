@@ -154,6 +154,8 @@ def pca_gaussians(
     scales = evals.clamp_min(0.0).sqrt().clamp(min_scale, max_scale)
     scales = torch.where(few[:, None], torch.full_like(scales, isotropic_scale), scales)
     # Right-handed frame: flip the last eigenvector where the determinant is negative.
-    det = torch.linalg.det(evecs)
+    # det(evecs) is +-1 (orthonormal columns): the cofactor expansion decides its sign as LU did.
+    e = evecs.reshape(V, 9).T
+    det = e[0] * (e[4] * e[8] - e[5] * e[7]) - e[1] * (e[3] * e[8] - e[5] * e[6]) + e[2] * (e[3] * e[7] - e[4] * e[6])
     evecs = torch.cat([evecs[:, :, :2], evecs[:, :, 2:] * torch.sign(det + 0.5)[:, None, None]], dim=2)
     return scales, rotmat_to_quat(evecs)

@@ -592,9 +592,11 @@ def test_pca_handedness_unchanged():
     cov = A @ A.transpose(1, 2)
     cov[:100] = 0.0
     cov[100:200] = torch.eye(3, dtype=torch.float64)
+    cov[100, 0, 0] = cov[101, 1, 2] = cov[101, 2, 1] = float("nan")  # (in a full matrix eigh raises, old and new)
     n = torch.randint(0, 30, (20_000,), generator=g)
+    n[100:102] = 10
     for a, b in zip(pca_gaussians(cov, n, 0.01, 0.3, 4, 0.05), _ref_pca_gaussians(cov, n, 0.01, 0.3, 4, 0.05)):
-        assert torch.equal(a, b)
+        assert torch.equal(a.isnan(), b.isnan()) and torch.equal(a.nan_to_num(), b.nan_to_num())  # NaN where NaN was
 
 
 def test_sorted_keys_kept_through_replace_is_a_fresh_sort():

@@ -2,9 +2,13 @@
 
 Each ``_ref_*`` function below is the implementation as it was before its speed-up, kept here as
 the reference (the gsplat pattern: a slow twin the tests compare against). The inputs are real
-simulator scans (S1: bushes and a tree on mulch; S2: trees and bushes on rocky ground; OS1-32, 1024 columns, the robot moving
-0.5 m per scan so the window re-centres), the arguments the mapper passes on them, and random
-lattices. Outputs are compared with ``np.array_equal`` (NaN == NaN) unless a test says otherwise.
+simulator scans (S1: bushes and a tree on mulch; S2: trees and bushes on rocky ground; OS1-32,
+1024 columns, seed 1000, the robot moving 0.5 m per scan so the window re-centres), the arguments
+the mapper passes on them, and random lattices and clouds. Outputs are compared with
+``np.array_equal`` (NaN == NaN, same dtype): every speed-up is bit-identical. Most are so by
+construction (same float operations in the same order); the sparse inside search of
+``signed_distance`` relies on the ``edt`` package giving each cell the smallest of its free
+neighbours' per-offset distances, which these tests check rather than assume.
 """
 
 from __future__ import annotations
@@ -182,6 +186,59 @@ def _ref_column_min(pts: np.ndarray, size: float) -> np.ndarray:
     return zmin[inv]
 
 
+def _ref_plane_fit(
+    flat: np.ndarray, xy: np.ndarray, z: np.ndarray, shape: tuple[int, int], origin: tuple[float, float], cfg: G.GroundConfig
+) -> tuple[np.ndarray, np.ndarray]:
+    rows, cols = shape
+    ncell = rows * cols
+    c = cfg.cell_size
+    count = np.bincount(flat, minlength=ncell).reshape(shape)
+    out = np.full(shape, np.nan, dtype=np.float32)
+    if len(flat) == 0:
+        return out, count.astype(np.int32)
+    # coordinates relative to the lattice origin, in metres
+    x = xy[:, 0].astype(np.float64) - origin[0]
+    y = xy[:, 1].astype(np.float64) - origin[1]
+    zz = z.astype(np.float64)
+
+    def mom(w=None):
+        m = np.bincount(flat, weights=w, minlength=ncell).reshape(shape).astype(np.float64)
+        return ndimage.uniform_filter(m, size=3, mode="constant", cval=0.0) * 9.0
+
+    n, sx, sy, sz = mom(), mom(x), mom(y), mom(zz)
+    sxx, syy, sxy, sxz, syz = mom(x * x), mom(y * y), mom(x * y), mom(x * zz), mom(y * zz)
+    zmin = np.full(ncell, np.inf)
+    zmax = np.full(ncell, -np.inf)
+    np.minimum.at(zmin, flat, zz)
+    np.maximum.at(zmax, flat, zz)
+    zmin = ndimage.minimum_filter(zmin.reshape(shape), size=3, mode="nearest")
+    zmax = ndimage.maximum_filter(zmax.reshape(shape), size=3, mode="nearest")
+
+    own = count >= max(cfg.min_points, 1)
+    if not own.any():
+        return out, count.astype(np.int32)
+    r_i, c_i = np.nonzero(own)
+    cx, cy = c_i * c, r_i * c  # cell centres relative to the origin
+    N, Sx, Sy, Sz = n[own], sx[own], sy[own], sz[own]
+    # moments about the cell centre
+    mx, my = Sx - cx * N, Sy - cy * N
+    mxx = sxx[own] - 2 * cx * Sx + cx * cx * N
+    myy = syy[own] - 2 * cy * Sy + cy * cy * N
+    mxy = sxy[own] - cx * Sy - cy * Sx + cx * cy * N
+    mxz, myz = sxz[own] - cx * Sz, syz[own] - cy * Sz
+    lam = cfg.ridge * N * c * c / 12.0 + 1e-9
+    A = np.stack([np.stack([N, mx, my], -1), np.stack([mx, mxx + lam, mxy], -1), np.stack([my, mxy, myy + lam], -1)], -2)
+    b = np.stack([Sz, mxz, myz], -1)
+    sol = np.linalg.solve(A, b[..., None])[..., 0]
+    h, gx, gy = sol[:, 0], sol[:, 1], sol[:, 2]
+    steep = np.hypot(gx, gy) > cfg.max_slope
+    h = np.where(steep, Sz / N, h)  # a fit steeper than ground can be is not ground: the mean height instead
+    slack = cfg.max_slope * c
+    h = np.clip(h, zmin[own] - slack, zmax[own] + slack)
+    out[own] = h.astype(np.float32)
+    return out, count.astype(np.int32)
+
+
 def _ref_estimate_ground_coarse(
     points: np.ndarray,
     origin: tuple[float, float],
@@ -214,7 +271,7 @@ def _ref_estimate_ground_coarse(
         g_pts = _ref_bilinear(est, origin, c, pts[:, :2])
         dz = z - g_pts
         inl = vertical_ok & np.isfinite(dz) & (dz >= -cfg.ground_tolerance - step * 0.5) & (dz <= above)
-        h, n_ground = G._plane_fit(flat[inl], pts[inl, :2], z[inl], shape, origin, cfg)
+        h, n_ground = _ref_plane_fit(flat[inl], pts[inl, :2], z[inl], shape, origin, cfg)
         # keep only cells whose own stage-3 value was a ground observation
         est = np.where(np.isfinite(g0), np.where(np.isfinite(h), h, g0), np.nan).astype(np.float32)
 
@@ -505,6 +562,20 @@ def test_ground_stages_match_the_reference_on_random_clouds() -> None:
         assert _equal(G._column_min(pts, 0.1), _ref_column_min(pts, 0.1))
 
 
+def test_plane_fit_matches_the_reference() -> None:
+    rng = np.random.default_rng(6)
+    cfg = G.GroundConfig()
+    for _ in range(30):
+        shape = (int(rng.integers(1, 40)), int(rng.integers(1, 40)))
+        n = int(rng.integers(0, 3000))
+        xy = rng.uniform(-0.25, np.array(shape[::-1]) * 0.5 - 0.25, (n, 2)).astype(np.float32)
+        flat, inside = G._cell_index(xy, (0.0, 0.0), 0.5, shape)
+        z = (0.2 * xy[:, 0] - 0.1 * xy[:, 1] + rng.normal(0.0, 0.05, n)).astype(np.float32)
+        a = G._plane_fit(flat[inside], xy[inside], z[inside], shape, (0.0, 0.0), cfg)
+        b = _ref_plane_fit(flat[inside], xy[inside], z[inside], shape, (0.0, 0.0), cfg)
+        assert _equal(a[0], b[0]) and _equal(a[1], b[1])
+
+
 def test_fill_ground_matches_the_reference() -> None:
     rng = np.random.default_rng(3)
     for _ in range(40):
@@ -562,6 +633,7 @@ def _mapper_outputs(m: M.LidarEsdfMapper, pts: np.ndarray, T: np.ndarray, stamp:
     }
 
 
+@pytest.mark.slow
 def test_mapper_integrate_and_esdf_match_the_reference(scans) -> None:
     """Every output of a scan sequence: stats, ESDF, occupancy, ground maps (the window re-centres)."""
     robot = load_robot("ghost")

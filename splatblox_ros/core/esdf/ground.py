@@ -467,6 +467,15 @@ def _column_min(pts: np.ndarray, size: float) -> np.ndarray:
     return zmin.astype(np.float32)[inv]
 
 
+def _box_sum(a: np.ndarray, size: int) -> np.ndarray:
+    """Sum over the ``size`` x ``size`` window around each cell of a [rows, cols] float64 lattice
+    (zeros beyond it): ``ndimage.uniform_filter(a, size, mode="constant") * size**2``, as its two
+    1D passes called directly (the same passes, without the n-D wrapper's per-call overhead)."""
+    m = ndimage.uniform_filter1d(a, size, axis=0, mode="constant", cval=0.0)
+    ndimage.uniform_filter1d(m, size, axis=1, output=m, mode="constant", cval=0.0)
+    return m * (size * size)
+
+
 def _plane_fit(
     flat: np.ndarray, xy: np.ndarray, z: np.ndarray, shape: tuple[int, int], origin: tuple[float, float], cfg: GroundConfig
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -498,7 +507,7 @@ def _plane_fit(
 
     def mom(w=None):
         m = np.bincount(flat, weights=w, minlength=ncell).reshape(shape).astype(np.float64)
-        return ndimage.uniform_filter(m, size=3, mode="constant", cval=0.0) * 9.0
+        return _box_sum(m, 3)
 
     n, sx, sy, sz = mom(), mom(x), mom(y), mom(zz)
     sxx, syy, sxy, sxz, syz = mom(x * x), mom(y * y), mom(x * y), mom(x * zz), mom(y * zz)
@@ -636,7 +645,7 @@ def fill_ground(values: np.ndarray, valid: np.ndarray, radius_cells: float, min_
     h = np.where(valid, values, 0.0).astype(np.float64)
 
     def box(a):
-        return ndimage.uniform_filter(a, size=size, mode="constant", cval=0.0) * (size * size)
+        return _box_sum(a, size)
 
     wx, wy = w * xx, w * yy
     sw = box(w)

@@ -621,3 +621,37 @@ def test_sorted_keys_kept_through_replace_is_a_fresh_sort():
                 assert kept is None  # a repeated key: the next lookup sorts afresh
             else:
                 assert torch.equal(kept[0], fresh.values) and torch.equal(kept[1], fresh.indices)
+
+
+def _ref_resample(self, cost_image, camera):
+    img = np.asarray(cost_image, dtype=np.float32)
+    f, flat, inside = self._table(camera)
+    hd, wd = camera.height // f, camera.width // f
+    if f > 1:
+        blocks = img[: hd * f, : wd * f].reshape(hd, f, wd, f)
+        valid = np.isfinite(blocks)
+        n = valid.sum(axis=(1, 3))
+        s = np.where(valid, blocks, 0.0).sum(axis=(1, 3))
+        with np.errstate(invalid="ignore", divide="ignore"):
+            img = np.where(n > 0, s / np.maximum(n, 1), np.nan).astype(np.float32)
+    out = img.reshape(-1)[flat]
+    out[~inside] = np.nan
+    return out.reshape(self.height, self.width)
+
+
+def test_cost_image_resampling_unchanged(sim_frames):
+    from splatblox_ros.core.camera import CameraModel
+    from splatblox_ros.core.gsplat.keyframes import CostImageResampler
+
+    rng = np.random.default_rng(12)
+    cases = [(cost, cam, 160, 120) for _, cost, cam, _ in sim_frames]
+    for f in range(1, 11):  # box factors 1 .. 10 (numpy sums pairwise from 8)
+        cam = CameraModel.from_fov(64 * f + 5, 48 * f + 3, 80.0, D=(-0.05, 0.01, 0.0, 0.0, 0.0))
+        img = (rng.standard_normal((cam.height, cam.width)) * 10.0 ** rng.integers(-3, 3, (cam.height, cam.width)))
+        img = img.astype(np.float32)
+        img[rng.random(img.shape) < 0.3] = np.nan
+        cases.append((img, cam, 64, 48))
+    for img, cam, w, h in cases:
+        r = CostImageResampler(w, h)
+        new, ref = r(img, cam), _ref_resample(r, img, cam)
+        assert new.dtype == ref.dtype and np.array_equal(new, ref, equal_nan=True)

@@ -18,6 +18,29 @@ def render_intrinsics(camera: CameraModel, width: int, height: int) -> tuple[flo
     return s.fx, s.fy, s.cx, s.cy
 
 
+def _block_sums(valid: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(valid.sum(axis=(1, 3)), values.sum(axis=(1, 3)))`` of [h, f, w, f] blocks (int64, float32).
+
+    For f < 8 the sums run as numpy runs that reduction (along the last axis, then along axis 1,
+    one addition after another), as whole-plane additions: the same values, without numpy's
+    per-block inner loops of f elements. From f = 8 numpy sums the last axis pairwise, so the
+    reduction itself runs.
+    """
+    f = values.shape[3]
+    if f >= 8:
+        return valid.sum(axis=(1, 3)), values.sum(axis=(1, 3))
+    v = valid.view(np.uint8)
+    s3, n3 = values[..., 0].copy(), v[..., 0].astype(np.int64)
+    for c in range(1, f):
+        s3 += values[..., c]
+        n3 += v[..., c]
+    s, n = s3[:, 0].copy(), n3[:, 0].copy()
+    for r in range(1, f):
+        s += s3[:, r]
+        n += n3[:, r]
+    return n, s
+
+
 class CostImageResampler:
     """Maps a cost image [H, W] (camera resolution, distorted, NaN = unknown) to the render pinhole [h, w].
 
@@ -66,8 +89,7 @@ class CostImageResampler:
         if f > 1:
             blocks = img[: hd * f, : wd * f].reshape(hd, f, wd, f)
             valid = np.isfinite(blocks)
-            n = valid.sum(axis=(1, 3))
-            s = np.where(valid, blocks, 0.0).sum(axis=(1, 3))
+            n, s = _block_sums(valid, np.where(valid, blocks, np.float32(0.0)))
             with np.errstate(invalid="ignore", divide="ignore"):
                 img = np.where(n > 0, s / np.maximum(n, 1), np.nan).astype(np.float32)
         out = img.reshape(-1)[flat]

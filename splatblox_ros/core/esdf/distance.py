@@ -111,21 +111,28 @@ def _inside_sparse(occ: np.ndarray, resolution: float) -> tuple[np.ndarray, np.n
     cell (inf for those deeper than the last round), searched round by round over the offsets."""
     rows, cols = occ.shape
     R, dy, dx, value, ends = _inside_offsets(float(resolution))
-    width = cols + 2 * R
-    free = np.zeros((rows + 2 * R, width), dtype=bool)  # padded: beyond the grid is not free
-    free[R : R + rows, R : R + cols] = ~occ
-    free = free.reshape(-1)
+    free = ~occ.reshape(-1)
     flat = np.flatnonzero(occ)
     r, c = np.divmod(flat, cols)
-    base = (r + R) * width + (c + R)
+    # cells within R of the border look their offsets up with a bounds check (beyond the grid is
+    # not free), the others directly
+    edge = (r < R) | (r >= rows - R) | (c < R) | (c >= cols - R)
     out = np.full(len(flat), np.inf, dtype=np.float32)
     todo = np.arange(len(flat))
     lo = 0
     for hi in ends:  # a few rounds over all cells still unresolved, not a loop over cells
         if len(todo) == 0:
             break
-        offs = dy[lo:hi] * width + dx[lo:hi]
-        best = np.where(free[base[todo, None] + offs[None, :]], value[None, lo:hi], np.inf).min(axis=1)
+        ody, odx = dy[lo:hi, None], dx[lo:hi, None]  # [K, 1]: offsets major, so the minimum runs over rows
+        is_free = np.zeros((hi - lo, len(todo)), dtype=bool)
+        inner = ~edge[todo]
+        t_in, t_edge = todo[inner], todo[~inner]
+        is_free[:, inner] = free[flat[t_in][None, :] + (ody * cols + odx)]
+        if len(t_edge):
+            rr, cc = r[t_edge][None, :] + ody, c[t_edge][None, :] + odx
+            inb = (rr >= 0) & (rr < rows) & (cc >= 0) & (cc < cols)
+            is_free[:, ~inner] = inb & free[np.where(inb, rr * cols + cc, 0)]
+        best = np.where(is_free, value[lo:hi, None], np.inf).min(axis=0)
         out[todo] = best
         todo = todo[~np.isfinite(best)]
         lo = hi

@@ -382,10 +382,19 @@ def _supported_low(
         bad = weak & below
         if far is None:
             # cells with too few neighbours to judge (between far scan rings) are judged against a
-            # local plane through the judged cells around them that passed, out to fill_radius
+            # local plane through the judged cells around them that passed (this first round's),
+            # out to fill_radius: solved only at the cells that need it, when they first do
             passed = np.zeros(ncell, dtype=bool)
             passed[cells] = ok & judged & ~bad
-            far = fill_ground(z_low.reshape(shape), passed.reshape(shape), cfg.fill_radius / cfg.cell_size).reshape(-1)
+            far_in = (z_low.reshape(shape).copy(), passed.reshape(shape), cfg.fill_radius / cfg.cell_size)
+            far_near = _fill_nearest(*far_in)
+            far = np.full(ncell, np.nan, dtype=np.float32)  # float32, as fill_ground's
+            far_done = np.zeros(ncell, dtype=bool)
+        need = cells[weak & ~judged]
+        need = need[~far_done[need]]
+        if len(need):
+            far[need] = _plane_fill(*far_in, far_near, need)
+            far_done[need] = True
         with np.errstate(invalid="ignore"):
             bad |= weak & ~judged & (zl < far[cells] - cfg.ground_tolerance)
         if not bad.any():
@@ -636,6 +645,19 @@ def fill_ground(values: np.ndarray, valid: np.ndarray, radius_cells: float, min_
     near = _fill_nearest(values, valid, radius_cells)
     if valid.all() or not valid.any():
         return near
+    return _plane_fill(values, valid, radius_cells, near, np.arange(near.size), min_cells).reshape(near.shape)
+
+
+def _plane_fill(
+    values: np.ndarray, valid: np.ndarray, radius_cells: float, near: np.ndarray, cells: np.ndarray, min_cells: int = 1
+) -> np.ndarray:
+    """``fill_ground(values, valid, radius_cells, min_cells)`` at the flat indices ``cells`` [M]
+    only: [M] float32. ``near`` is ``_fill_nearest(values, valid, radius_cells)``. The moments are
+    box sums over the whole lattice; the planes are solved at the requested cells alone (each
+    cell's system is its own, so the values are those of the full fill)."""
+    out = near.reshape(-1)[cells]
+    if valid.all() or not valid.any():
+        return out
     r = max(1, int(math.ceil(radius_cells)))
     size = 2 * r + 1
     rows, cols = values.shape
@@ -645,21 +667,20 @@ def fill_ground(values: np.ndarray, valid: np.ndarray, radius_cells: float, min_
     h = np.where(valid, values, 0.0).astype(np.float64)
 
     def box(a):
-        return _box_sum(a, size)
+        return _box_sum(a, size).reshape(-1)[idx]
 
     wx, wy = w * xx, w * yy
-    sw = box(w)
-    todo = ~valid & np.isfinite(near) & (sw >= min_cells)
-    out = near.copy()
+    sw = _box_sum(w, size).reshape(-1)
+    todo = ~valid.reshape(-1)[cells] & np.isfinite(out) & (sw[cells] >= min_cells)
     if not todo.any():
         return out
-    # the moments on the whole lattice (a box filter), the plane only at the cells to fill
-    ri, ci = np.nonzero(todo)
+    idx = cells[todo]
+    ri, ci = np.divmod(idx, cols)
     X, Y = ci.astype(np.float64), ri.astype(np.float64)
-    sx, sy = box(wx)[todo], box(wy)[todo]
-    sxx, syy, sxy = box(wx * xx)[todo], box(wy * yy)[todo], box(wx * yy)[todo]
-    sh, sxh, syh = box(w * h)[todo], box(wx * h)[todo], box(wy * h)[todo]
-    sw = sw[todo]
+    sx, sy = box(wx), box(wy)
+    sxx, syy, sxy = box(wx * xx), box(wy * yy), box(wx * yy)
+    sh, sxh, syh = box(w * h), box(wx * h), box(wy * h)
+    sw = sw[idx]
     # moments about each cell's own position (dx = x_n - x_c)
     mx = sx - X * sw
     my = sy - Y * sw
@@ -676,8 +697,7 @@ def fill_ground(values: np.ndarray, valid: np.ndarray, radius_cells: float, min_
     det_ok = np.abs(np.linalg.det(A_t)) > 1e-9
     sol = np.zeros_like(b_t)
     sol[det_ok] = np.linalg.solve(A_t[det_ok], b_t[det_ok][..., None])[..., 0]
-    fill = np.where(det_ok, sol[:, 0], out[todo])
-    out[todo] = fill.astype(np.float32)
+    out[todo] = np.where(det_ok, sol[:, 0], out[todo]).astype(np.float32)
     return out
 
 

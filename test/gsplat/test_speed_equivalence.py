@@ -444,6 +444,13 @@ def test_sample_points_unchanged_random_map(one_thread, fraction):
         assert a.dtype == b.dtype and np.array_equal(a, b)
 
 
+def test_sample_points_empty_map():
+    m = GaussianMapper(GSplatConfig())
+    for fraction in (0.0, 1.0):
+        xyz, cost, opacity = m.sample_points(fraction)
+        assert xyz.shape == (0, 3) and cost.shape == (0,) and opacity.shape == (0,)
+
+
 def test_sample_points_unchanged_sim_map(one_thread, sim_mapper):
     gen = torch.Generator()
     gen.set_state(sim_mapper._gen.get_state())

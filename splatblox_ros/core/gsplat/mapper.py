@@ -36,6 +36,7 @@ MIN_WINDOW = 16  # [px] smallest side of an optimisation window (at least the 11
 RATE_RISE, RATE_FALL = 0.5, 0.2  # update weights of a slower / faster measurement (quick to grow, slow to trust speed-ups)
 RATE_DECAY = 0.7  # a call in which not even the smallest iteration fits scales the cost model by this
 PAIRS_GROWTH = 2.0  # a render may enumerate at most this times the most pairs of any render timed so far
+SAMPLE_BLOCK = 16384  # [Gaussians] sample_points works through the map in blocks of this many (cache-sized planes)
 
 
 class IterationCost:
@@ -716,19 +717,25 @@ class GaussianMapper:
             xyz = means
         else:
             # x = mean + M eps with M = R S: per output axis c, ((M_c0 e_0 + M_c1 e_1) + M_c2 e_2) + mean_c
-            # on contiguous [N, k] planes (the same float operations in the same order as on the
-            # [N, k, 3] layout, without its 3-long broadcast loops).
+            # on contiguous [n, k] planes (the same float operations in the same order as on the
+            # [N, k, 3] layout, without its 3-long broadcast loops), SAMPLE_BLOCK Gaussians at a
+            # time so that the planes stay in cache.
             R = rotmat_entries(g.quats.detach())  # 9 x [N], row-major
             s = g.log_scales.detach().exp()  # [N, 3]
+            Mc = [(R[j] * s[:, j % 3])[:, None] for j in range(9)]  # 9 x [N, 1]: M = R S, row-major
             eps = torch.randn(len(g), k, 3, generator=self._gen, device=self.device, dtype=means.dtype)
-            e = eps.permute(2, 0, 1).contiguous()  # [3, N, k]
             xyz = torch.empty_like(eps)  # [N, k, 3]
-            tmp = torch.empty_like(e[0])
-            for c in range(3):
-                acc = torch.mul(e[0], (R[3 * c] * s[:, 0])[:, None])
-                for i in (1, 2):
-                    acc += torch.mul(e[i], (R[3 * c + i] * s[:, i])[:, None], out=tmp)
-                torch.add(means[:, c : c + 1], acc, out=xyz[:, :, c])
+            B = max(1, min(SAMPLE_BLOCK, len(g)))
+            e, acc, tmp = torch.empty(3, B, k, dtype=eps.dtype, device=eps.device), eps.new_empty(B, k), eps.new_empty(B, k)
+            for a in range(0, len(g), B):
+                b = min(a + B, len(g))
+                eb, ab, tb = e[:, : b - a], acc[: b - a], tmp[: b - a]
+                eb.copy_(eps[a:b].permute(2, 0, 1))
+                for c in range(3):
+                    torch.mul(eb[0], Mc[3 * c][a:b], out=ab)
+                    for i in (1, 2):
+                        ab += torch.mul(eb[i], Mc[3 * c + i][a:b], out=tb)
+                    torch.add(means[a:b, c : c + 1], ab, out=xyz[a:b, :, c])
             xyz = xyz.reshape(-1, 3)
             costs = costs[:, None].expand(-1, k).reshape(-1)  # repeat_interleave(k) as one copy
             opac = opac[:, None].expand(-1, k).reshape(-1)

@@ -606,30 +606,6 @@ def test_pca_handedness_unchanged():
         assert torch.equal(a.isnan(), b.isnan()) and torch.equal(a.nan_to_num(), b.nan_to_num())  # NaN where NaN was
 
 
-def test_sorted_keys_kept_through_replace_is_a_fresh_sort():
-    from splatblox_ros.core.gsplat.gaussians import GaussianMap
-
-    g = torch.Generator().manual_seed(4)
-    for dup in (False, True):
-        m = GaussianMapper(GSplatConfig())
-        _random_map(m, 5000, seed=6)
-        gm: GaussianMap = m.map
-        for step in range(6):
-            gm.sorted_keys()  # cached, then kept up to date by replace
-            slots = torch.randperm(5000, generator=g)[: 37 * (step + 1)]
-            keys = 10**7 + torch.randperm(10**6, generator=g)[: slots.numel()] if not dup or step < 3 else gm.voxel_keys[:slots.numel()].clone()
-            row = {k: getattr(gm, k)[:slots.numel()].detach().clone() for k in ("means", "log_scales", "quats", "opacity_logits",
-                                                                               "costs", "anchors", "cost_anchors", "created_ns",
-                                                                               "last_seen_ns", "obs_count")}
-            gm.replace(slots, voxel_keys=keys, **row)
-            fresh = torch.sort(gm.voxel_keys)
-            kept = gm._sorted_keys
-            if dup and step >= 3:
-                assert kept is None  # a repeated key: the next lookup sorts afresh
-            else:
-                assert torch.equal(kept[0], fresh.values) and torch.equal(kept[1], fresh.indices)
-
-
 def _ref_resample(self, cost_image, camera):
     img = np.asarray(cost_image, dtype=np.float32)
     f, flat, inside = self._table(camera)

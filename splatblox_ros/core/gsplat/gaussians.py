@@ -21,36 +21,6 @@ BOOK = ("anchors", "cost_anchors", "voxel_keys", "created_ns", "last_seen_ns", "
 OPTIONAL = {"votes": 0.0, "vote_sums": 0.0, "cost_lo": 0.0, "cost_hi": 1.0}  # rows given without them get these
 
 
-def _merged_keys(cached: tuple[Tensor, Tensor], slots: Tensor, new_keys: Tensor, n: int) -> tuple[Tensor, Tensor] | None:
-    """The spatial hash ``(keys ascending [n], row of each key [n])`` after the rows ``slots`` [M] took
-    ``new_keys`` [M]: the cached one without those rows, merged with the new keys (no sort of the n).
-
-    The same tensors as sorting all keys when every key is distinct (sorted distinct keys and
-    their rows are unique); None (sort afresh) when a key repeats, where a sort orders equal keys
-    its own way, or when ``slots`` repeat.
-    """
-    keys, rows = cached
-    dev = keys.device
-    gone = torch.zeros(n, dtype=torch.bool, device=dev)
-    gone[slots] = True
-    if int(gone.sum()) != slots.numel():
-        return None
-    stay = ~gone.index_select(0, rows)
-    rk, rr = keys[stay], rows[stay]
-    nk, order = torch.sort(new_keys)
-    at = torch.searchsorted(rk, nk) + torch.arange(nk.numel(), device=dev)  # final positions of the new keys
-    is_new = torch.zeros(n, dtype=torch.bool, device=dev)
-    is_new[at] = True
-    out_k = torch.empty(n, dtype=keys.dtype, device=dev)
-    out_r = torch.empty(n, dtype=rows.dtype, device=dev)
-    out_k[at], out_r[at] = nk, slots.index_select(0, order)
-    old = ~is_new
-    out_k[old], out_r[old] = rk, rr
-    if n > 1 and bool((out_k[1:] == out_k[:-1]).any()):
-        return None
-    return out_k, out_r
-
-
 class GaussianMap:
     """Structure-of-arrays store of N Gaussians on one device (float32 parameters)."""
 
@@ -132,9 +102,7 @@ class GaussianMap:
         for k in PARAMS:
             self.exp_avg[k].index_fill_(0, slots, 0.0)
             self.exp_avg_sq[k].index_fill_(0, slots, 0.0)
-        cached, self._sorted_keys = self._sorted_keys, None
-        if cached is not None:
-            self._sorted_keys = _merged_keys(cached, slots, self.voxel_keys.index_select(0, slots), len(self))
+        self._sorted_keys = None
 
     def _fill_optional(self, rows: dict, m: int) -> None:
         for k, v in OPTIONAL.items():

@@ -139,6 +139,9 @@ def test_time_going_backwards_resets_the_map(ros) -> None:
     t2 = T0  # a bag loop: 10 s earlier; odometry goes on at its rate, so the new timeline shows
     for dt in (-10, 50, 120):
         rig.odometry(t2 + dt * MS)
+    # the three samples confirm the new timeline; a scan that overtook them on its own topic would
+    # find only the old one and be dropped as older than it (a flake seen once), so wait for the reset
+    assert ros.wait_for(lambda: rig.node._tf.resets >= 1, 10.0)
     rig.scan.publish(rig.os1_cloud(t2))
     assert ros.wait_for(lambda: t2 in rig.stamps(rig.esdf), 10.0)
     assert rig.node._mapper.last_stamp_ns == t2

@@ -128,25 +128,39 @@ def _s4_frames(n_frames: int = 16):
     return frames, cam
 
 
-def _s4_mapper():
-    """A TraversabilityMapper on the gsplat backend whose map holds 100k Gaussians (built once per process)."""
-    if "mapper" in _S4_CACHE:
-        return _S4_CACHE["mapper"]
+def _s4_mapper(shipped: bool = False):
+    """A TraversabilityMapper on the gsplat backend whose map holds 100k Gaussians (built once per
+    process and setting). ``shipped``: the gsplat_mapper node's shipped YAML (config/gsplat_mapper.yaml:
+    mapper, gsplat, traversability, ground; its ``max_iterations`` within its ``update_budget_s``),
+    else one optimisation iteration per update (issue #22's measure); both with a finer spawn voxel
+    so a few frames fill the 100k budget."""
+    key = "mapper_shipped" if shipped else "mapper"
+    if key in _S4_CACHE:
+        return _S4_CACHE[key]
+    from dataclasses import replace
+
     from splatblox_ros.core.gsplat import GSplatConfig
     from splatblox_ros.core.traversability.pipeline import MapperConfig, TraversabilityMapper
     from splatblox_ros.core.traversability.volume import make_cost_volume
 
     frames, cam = _s4_frames()
-    # The node's YAML settings (160 x 120 renders, 0.2 s budget), with a finer spawn voxel so a few
-    # frames fill the 100k budget, and one optimisation iteration per update (issue #22's measure).
-    gs = GSplatConfig(max_gaussians=N_GAUSSIANS, spawn_resolution=0.03, update_budget_s=0.2, max_iterations=1)
-    m = TraversabilityMapper(make_cost_volume("gsplat", gs), MapperConfig(backend="gsplat"))
+    if shipped:
+        from splatblox_ros.navbench.shipped import load_shipped
+
+        sh = load_shipped()
+        gs = replace(sh.gsplat, max_gaussians=N_GAUSSIANS, spawn_resolution=0.03)
+        m = TraversabilityMapper(make_cost_volume("gsplat", gs), replace(sh.mapper, backend="gsplat"), sh.traversability,
+                                 sh.ground)
+    else:
+        # The node's render size and 0.2 s budget, one iteration.
+        gs = GSplatConfig(max_gaussians=N_GAUSSIANS, spawn_resolution=0.03, update_budget_s=0.2, max_iterations=1)
+        m = TraversabilityMapper(make_cost_volume("gsplat", gs), MapperConfig(backend="gsplat"))
     k = 0
     while m.volume.size < N_GAUSSIANS and k < 6 * len(frames):
         pts, cost, T_base, T_cam = frames[k % len(frames)]
         m.volume.integrate(pts + np.float32(0.013 * (k // len(frames))), k, cost, cam, T_cam)  # shift: new voxels
         k += 1
-    _S4_CACHE["mapper"] = m
+    _S4_CACHE[key] = m
     return m
 
 
@@ -168,6 +182,26 @@ def _update_100k():
         return up
 
     return run, machine_unit()
+
+
+@benchmark("gsplat_mapper.update_100k_gaussians_shipped",
+           reference="the grid + ESDF stage alone (cost_volume_esdf on the same sampled points)", target_ms=500.0,
+           repeats=5, warmup=1)
+def _update_100k_shipped():
+    """Issue #16's figure: the node's whole update on 100k Gaussians with the shipped optimisation
+    (config/gsplat_mapper.yaml: up to ``gsplat.max_iterations`` within ``gsplat.update_budget_s``)."""
+    from splatblox_ros.core.traversability import cost_volume_esdf
+
+    m = _s4_mapper(shipped=True)
+
+    def run():
+        (pts, cost, T_base, T_cam), cam = _next_frame()
+        return m.update(pts, 0, T_base, cost, cam, T_cam)
+
+    (pts, _, T_base, _), _ = _next_frame()
+    xyz, c, o = m.volume.sample_points(m.cfg.sample_fraction)
+    ground = m.estimate_ground(pts, T_base)
+    return run, (lambda: cost_volume_esdf(xyz, c, o, T_base, ground, m.trav))
 
 
 @benchmark("gsplat_mapper.grid_esdf_100k_gaussians",

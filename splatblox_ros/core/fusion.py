@@ -95,29 +95,6 @@ def resample(src: Grid2D, dst: Grid2D) -> np.ndarray:
     return src.sample(np.stack([X.ravel(), Y.ravel()], axis=1)).reshape(dst.shape).astype(np.float32)
 
 
-def front_mask(region: FrontRegion, grid: Grid2D, T_odom_base: np.ndarray) -> np.ndarray:
-    """``region.grid_mask(grid, T_odom_base)``, evaluated only on the cells within two cells of F's
-    bounding box (F covers about a fifth of the fusion window; every cell beyond is outside F).
-
-    The window's cell centres are the grid's own (``xs()``/``ys()`` sliced), so each tested cell
-    gets exactly the value the whole-grid mask gives it.
-
-    Returns:
-        [rows, cols] bool.
-    """
-    c = region.corners(T_odom_base)
-    res = grid.resolution
-    lo = np.floor((c.min(axis=0) - np.asarray(grid.origin)) / res).astype(np.int64) - 2
-    hi = np.ceil((c.max(axis=0) - np.asarray(grid.origin)) / res).astype(np.int64) + 3
-    c0, r0 = np.maximum(lo, 0).tolist()
-    c1, r1 = np.minimum(hi, [grid.cols, grid.rows]).tolist()
-    mask = np.zeros(grid.shape, bool)
-    if c1 > c0 and r1 > r0:
-        X, Y = np.meshgrid(grid.xs()[c0:c1], grid.ys()[r0:r1])
-        mask[r0:r1, c0:c1] = region.contains(np.stack([X, Y], axis=-1), T_odom_base)
-    return mask
-
-
 def gsplat_stale_reason(lidar_stamp_ns: int, have_gsplat: bool, gsplat_stamp_ns: int | None, cfg: FusionConfig) -> str:
     """Why a GSplat ESDF stamped ``gsplat_stamp_ns`` must not be fused with the LiDAR ESDF at
     ``lidar_stamp_ns`` ("" when it may): missing, older than ``max_gsplat_age`` or newer by more than
@@ -146,7 +123,7 @@ def fuse(
     """Fuse at the LiDAR ESDF's stamp with the robot at ``T_odom_base`` (the pose at that stamp)."""
     out = Grid2D.centred(T_odom_base[:2, 3], cfg.window_size, cfg.window_size, cfg.resolution, z=lidar.z)
     d_lidar = resample(lidar, out)
-    front = front_mask(cfg.region, out, T_odom_base)
+    front = cfg.region.grid_mask(out, T_odom_base)
     reason = gsplat_stale_reason(lidar_stamp_ns, gsplat is not None, gsplat_stamp_ns, cfg)
     if reason:
         d_gs = np.full(out.shape, np.nan, np.float32)

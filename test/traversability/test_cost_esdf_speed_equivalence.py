@@ -148,12 +148,11 @@ def test_cost_volume_esdf_and_fill_equal_reference(seed, cfg_i, with_scan, monke
         assert np.isnan(args[0]).sum() > np.isnan(out).sum()
 
 
-# ------------------------------------------------------------------------ fusion's front mask
+# ------------------------------------------------------------------------ the front region's mask
 @pytest.mark.parametrize("seed", range(6))
-def test_fusion_front_mask_equals_region_grid_mask(seed):
-    """The windowed mask of the fused ESDF's front region equals ``FrontRegion.grid_mask`` on the
-    whole window, at random and axis-aligned headings (cells exactly on F's edges)."""
-    from splatblox_ros.core.fusion import front_mask  # noqa: PLC0415
+def test_front_region_grid_mask_equals_the_whole_grid_test(seed):
+    """``FrontRegion.grid_mask`` (tested on F's bounding box only) equals ``contains`` on every cell
+    centre of the grid, at random and axis-aligned headings (cells exactly on F's edges)."""
     from splatblox_ros.core.grid import Grid2D  # noqa: PLC0415
     from splatblox_ros.core.traversability.region import FrontRegion  # noqa: PLC0415
 
@@ -167,19 +166,24 @@ def test_fusion_front_mask_equals_region_grid_mask(seed):
         region = FrontRegion(float(rng.choice([8.0, 3.0, 0.5])), float(rng.choice([4.0, 2.0])), float(rng.choice([0.0, 1.0])))
         size = float(rng.choice([20.0, 9.0, 4.0]))  # 4 m: F runs off the window
         grid = Grid2D.centred(T[:2, 3] + rng.uniform(-1, 1, 2) * (k % 4 == 0), size, size, res)
-        assert np.array_equal(front_mask(region, grid, T), region.grid_mask(grid, T))
+        X, Y = grid.cell_centres()
+        whole = region.contains(np.stack([X, Y], axis=-1), T)
+        assert np.array_equal(region.grid_mask(grid, T), whole)
+        if k == 0:
+            assert whole.any()
 
 
 def fuse_reference(lidar, lidar_stamp_ns, gsplat, gsplat_stamp_ns, T_odom_base, cfg):
-    """``core.fusion.fuse`` before its speed-ups: F's mask on the whole window and the signed EDT
-    of the whole window."""
+    """``core.fusion.fuse`` before its speed-ups: F's mask tested on every cell of the window and
+    the signed EDT of the whole window."""
     from splatblox_ros.core.esdf.distance import signed_distance  # noqa: PLC0415
     from splatblox_ros.core.fusion import FusionResult, gsplat_stale_reason, resample  # noqa: PLC0415
     from splatblox_ros.core.grid import Grid2D  # noqa: PLC0415
 
     out = Grid2D.centred(T_odom_base[:2, 3], cfg.window_size, cfg.window_size, cfg.resolution, z=lidar.z)
     d_lidar = resample(lidar, out)
-    front = cfg.region.grid_mask(out, T_odom_base)
+    X, Y = out.cell_centres()
+    front = cfg.region.contains(np.stack([X, Y], axis=-1), T_odom_base)
     reason = gsplat_stale_reason(lidar_stamp_ns, gsplat is not None, gsplat_stamp_ns, cfg)
     d_gs = np.full(out.shape, np.nan, np.float32) if reason else resample(gsplat, out)
     use_gs = front & np.isfinite(d_gs)

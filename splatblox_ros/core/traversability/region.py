@@ -109,6 +109,19 @@ class FrontRegion:
         return Grid2D(np.full((rows, cols), fill, dtype=dtype), origin, resolution)
 
     def grid_mask(self, grid: Grid2D, T_odom_base: np.ndarray) -> np.ndarray:
-        """[rows, cols] bool: which cell centres of an odom grid lie inside F."""
-        X, Y = grid.cell_centres()
-        return self.contains(np.stack([X, Y], axis=-1), T_odom_base)
+        """[rows, cols] bool: which cell centres of an odom grid lie inside F.
+
+        Only the cells within two cells of F's bounding box are tested (every cell beyond is
+        outside F; F is often a small part of the grid); their centres are the grid's own
+        (``xs()``/``ys()`` sliced), so each gets exactly the value a whole-grid test gives it."""
+        c = self.corners(T_odom_base)
+        res = grid.resolution
+        lo = np.floor((c.min(axis=0) - np.asarray(grid.origin)) / res).astype(np.int64) - 2
+        hi = np.ceil((c.max(axis=0) - np.asarray(grid.origin)) / res).astype(np.int64) + 3
+        c0, r0 = np.maximum(lo, 0).tolist()
+        c1, r1 = np.minimum(hi, [grid.cols, grid.rows]).tolist()
+        mask = np.zeros(grid.shape, bool)
+        if c1 > c0 and r1 > r0:
+            X, Y = np.meshgrid(grid.xs()[c0:c1], grid.ys()[r0:r1])
+            mask[r0:r1, c0:c1] = self.contains(np.stack([X, Y], axis=-1), T_odom_base)
+        return mask

@@ -177,11 +177,20 @@ def _update_100k():
 
     def run():  # spawn, one optimisation iteration, sampling, ground, grid + ESDF
         (pts, cost, T_base, T_cam), cam = _next_frame()
-        up = m.update(pts, 0, T_base, cost, cam, T_cam)
-        _S4_CACHE.setdefault("timings", []).append(up.timings_ms)
-        return up
+        return m.update(pts, 0, T_base, cost, cam, T_cam)
 
     return run, machine_unit()
+
+
+def _grid_esdf_stage(m, fraction: float):
+    """The grid + ESDF stage of mapper ``m`` alone, as a callable, on its own samples of the map
+    (``fraction``) and the ground of the next S4 frame."""
+    from splatblox_ros.core.traversability import cost_volume_esdf
+
+    (pts, _, T_base, _), _ = _next_frame()
+    xyz, c, o = m.volume.sample_points(fraction)
+    ground = m.estimate_ground(pts, T_base)
+    return lambda: cost_volume_esdf(xyz, c, o, T_base, ground, m.trav)
 
 
 @benchmark("gsplat_mapper.update_100k_gaussians_shipped",
@@ -190,18 +199,13 @@ def _update_100k():
 def _update_100k_shipped():
     """Issue #16's figure: the node's whole update on 100k Gaussians with the shipped optimisation
     (config/gsplat_mapper.yaml: up to ``gsplat.max_iterations`` within ``gsplat.update_budget_s``)."""
-    from splatblox_ros.core.traversability import cost_volume_esdf
-
     m = _s4_mapper(shipped=True)
 
     def run():
         (pts, cost, T_base, T_cam), cam = _next_frame()
         return m.update(pts, 0, T_base, cost, cam, T_cam)
 
-    (pts, _, T_base, _), _ = _next_frame()
-    xyz, c, o = m.volume.sample_points(m.cfg.sample_fraction)
-    ground = m.estimate_ground(pts, T_base)
-    return run, (lambda: cost_volume_esdf(xyz, c, o, T_base, ground, m.trav))
+    return run, _grid_esdf_stage(m, m.cfg.sample_fraction)
 
 
 @benchmark("gsplat_mapper.grid_esdf_100k_gaussians",
@@ -210,17 +214,7 @@ def _update_100k_shipped():
 def _grid_esdf_100k():
     from scipy import ndimage
 
-    from splatblox_ros.core.traversability import cost_volume_esdf
-
     m = _s4_mapper()
-    (pts, _, T_base, _), _ = _next_frame()
-    xyz, c, o = m.volume.sample_points(1.0)
-    ground = m.estimate_ground(pts, T_base)
-    lethal = np.nan_to_num(cost_volume_esdf(xyz, c, o, T_base, ground, m.trav).cost.data) >= m.trav.lethal_threshold
-    return (lambda: cost_volume_esdf(xyz, c, o, T_base, ground, m.trav)), (lambda: ndimage.distance_transform_edt(~lethal))
-
-
-def s4_stage_medians() -> dict[str, float]:
-    """Median per-stage times [ms] of the ``update_100k_gaussians`` runs so far (for the report)."""
-    rows = _S4_CACHE.get("timings", [])
-    return {k: float(np.median([r[k] for r in rows])) for k in rows[0]} if rows else {}
+    stage = _grid_esdf_stage(m, 1.0)
+    lethal = np.nan_to_num(stage().cost.data) >= m.trav.lethal_threshold
+    return stage, (lambda: ndimage.distance_transform_edt(~lethal))

@@ -77,7 +77,12 @@ def test_costmap_odometry_goal_in_cmd_vel_out_at_the_control_rate(ros):
     # stop feeding: costmap and odometry go stale -> zero command with the reason
     ok = ros.wait_for(lambda: "stale" in _diag_values(diags).get("reason", ""), timeout=5.0)
     assert ok, [(k, v) for k, v in _diag_values(diags).items() if not k.startswith(("rate", "time"))]
-    assert cmds[-1][1].linear.x == 0.0 and cmds[-1][1].angular.z == 0.0
+    # /cmd_vel and /diagnostics are separate topics: the zero command published in the same cycle
+    # as the "stale" status may be taken by the test's executor after it, so wait for it
+    assert ros.wait_for(lambda: cmds[-1][1].linear.x == 0.0 and cmds[-1][1].angular.z == 0.0, timeout=2.0), cmds[-1][1]
+    n_stale = len(cmds)
+    ros.wait_for(lambda: len(cmds) >= n_stale + 3, timeout=2.0)
+    assert all(m.linear.x == 0.0 and m.angular.z == 0.0 for _, m in cmds[n_stale:])  # and it stays stopped
 
 
 def test_bad_parameter_fails_at_start_naming_it(ros):

@@ -1,7 +1,7 @@
 """``splatblox-navbench --ros``: trials with the real node graph against the ``sim`` node over DDS.
 
 The in-process benchmark (``runner.py``) runs the nodes' cores in simulated time; this mode runs
-the nodes themselves, as separate processes (``splatblox-launch``'s :class:`~splatblox_ros.tools.launch.Graph`,
+the nodes themselves, as separate processes (``splatblox-launch``'s :class:`~splatblox_ros.ros.graph.Graph`,
 the shipped YAML files, ``use_sim_time``), against the ``sim`` node on the wall clock, and judges
 each trial by the same rules (``TrialConfig``) from what the sim publishes: the true pose
 (``/sim/ground_truth/odometry``), its collision count (its ``/diagnostics``) and its clock. It shows
@@ -72,7 +72,7 @@ def sim_params(scenario: str, seed: int, cfg: BenchConfig) -> tuple[str, ...]:
 
 def _command(g: GraphNode, robot: str) -> list[str]:
     from splatblox_ros.core.robot import config_dir  # noqa: PLC0415
-    from splatblox_ros.tools.launch import node_command  # noqa: PLC0415
+    from splatblox_ros.ros.graph import node_command  # noqa: PLC0415
 
     cmd = node_command(g.node, robot, config_dir(), g.node != "sim", list(g.params))
     for r in g.remaps:
@@ -160,8 +160,8 @@ def run_ros_trial(scenario: str, seed: int, method: str, cfg: BenchConfig, log_d
     import rclpy  # noqa: PLC0415
 
     from splatblox_ros.core.robot import load_robot  # noqa: PLC0415
+    from splatblox_ros.ros.graph import Graph  # noqa: PLC0415
     from splatblox_ros.sim.scenarios import make_scenario  # noqa: PLC0415
-    from splatblox_ros.tools.launch import Graph  # noqa: PLC0415
 
     t_wall = time.perf_counter()
     robot = load_robot(cfg.robot)

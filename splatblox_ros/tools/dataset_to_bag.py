@@ -41,6 +41,8 @@ import numpy as np
 import yaml
 from rosgraph_msgs.msg import Clock
 
+from splatblox_ros.bag.model import BagError
+from splatblox_ros.bag.writer import write_bag
 from splatblox_ros.convert.camera_info import info_from_camera
 from splatblox_ros.convert.geometry import odometry_from_transform
 from splatblox_ros.convert.image import array_to_image, rgb_to_compressed
@@ -61,7 +63,6 @@ from splatblox_ros.datasets.pointfiles import PointFile, PointFileError, drop_no
 from splatblox_ros.datasets.rellis3d import Rellis3dSequence
 from splatblox_ros.datasets.semantickitti import SemanticKittiSequence
 from splatblox_ros.ros.qos import ODOMETRY_QOS, SENSOR_PUB_QOS
-from splatblox_ros.tools.bagio import BagError, write_bag
 
 FORMATS = ("semantickitti", "kitti-object", "rellis3d")
 

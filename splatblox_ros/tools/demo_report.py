@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from splatblox_ros.bag.messages import read_messages
 from splatblox_ros.convert.esdf import esdf_from_cloud
 from splatblox_ros.convert.geometry import transform_from_odometry
 from splatblox_ros.convert.image import compressed_to_rgb, image_to_array, rgb_from_image
@@ -19,7 +20,6 @@ from splatblox_ros.core.grid import Grid2D
 from splatblox_ros.core.robot import RobotConfig
 from splatblox_ros.core.tf import OdometryTfBuffer, TransformError
 from splatblox_ros.core.traversability.region import FrontRegion
-from splatblox_ros.tools.bagio import read_messages
 
 ODOM = "/lio_sam/mapping/odometry"
 OCC_BLOCKED = 99  # OccupancyGrid value of Nav2's inscribed cost: a footprint there collides

@@ -9,7 +9,7 @@ receipt (system time, or /clock with ``--ros-args -p use_sim_time:=true``).
 
 Stops on Ctrl-C / SIGTERM, after ``--duration`` seconds or ``--max-messages`` messages, drains
 what DDS already delivered, and closes the file cleanly (MCAP summary + metadata.yaml). A
-recorder killed hard leaves a file without a footer; :mod:`splatblox_ros.tools.bagio` reads
+recorder killed hard leaves a file without a footer; :mod:`splatblox_ros.bag.reader` reads
 it up to the last complete message.
 
 In-process use::
@@ -37,8 +37,11 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+from splatblox_ros.bag.messages import message_class
+from splatblox_ros.bag.model import BagError, absolute_topic
+from splatblox_ros.bag.qos import qos_from_rclpy
+from splatblox_ros.bag.writer import BagWriter
 from splatblox_ros.ros.main import signal_stop
-from splatblox_ros.tools.bagio import BagError, BagWriter, absolute_topic, message_class, qos_from_rclpy
 from splatblox_ros.tools.replay import Progress, split_ros_args
 
 __all__ = ["RecordOptions", "RecordStats", "Recording", "main", "record", "subscription_qos"]

@@ -40,9 +40,11 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosbags.interfaces import Qos, QosDurability, QosReliability
 
+from splatblox_ros.bag.messages import message_class
+from splatblox_ros.bag.model import BagError, BagInfo, absolute_topic
+from splatblox_ros.bag.reader import bag_info, read_bag
 from splatblox_ros.ros.main import signal_stop
 from splatblox_ros.ros.qos import CLOCK_QOS
-from splatblox_ros.tools.bagio import BagError, BagInfo, absolute_topic, bag_info, message_class, read_bag
 
 __all__ = ["Progress", "ReplayOptions", "ReplayStats", "adapt_qos", "main", "parse_remap", "replay"]
 

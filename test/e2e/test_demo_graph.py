@@ -15,12 +15,12 @@ import sys
 import numpy as np
 import pytest
 
+from splatblox_ros.bag.messages import read_messages
 from splatblox_ros.convert.esdf import esdf_from_cloud
 from splatblox_ros.convert.occupancy import occupancy_to_grid
 from splatblox_ros.convert.time import stamp_to_ns
 from splatblox_ros.core.robot import load_robot
 from splatblox_ros.core.traversability.region import FrontRegion
-from splatblox_ros.tools.bagio import read_messages
 from splatblox_ros.tools.demo import default_bag
 from splatblox_ros.tools.demo_report import OCC_BLOCKED, Recording
 

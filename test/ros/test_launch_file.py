@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import ast
 
-from splatblox_ros.tools.launch import DEFAULT_NODES, RespawnPolicy
+from splatblox_ros.ros.graph import DEFAULT_NODES, RespawnPolicy
 from test.conftest import REPO
 
 

@@ -20,9 +20,9 @@ import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import PointCloud2
 
+from splatblox_ros.ros.graph import Graph, RespawnPolicy
 from splatblox_ros.ros.qos import MAP_QOS
 from splatblox_ros.tools.demo import default_bag
-from splatblox_ros.tools.launch import Graph, RespawnPolicy
 from splatblox_ros.tools.soak import child_pids
 from test.ros.reliability_log import record
 

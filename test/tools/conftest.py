@@ -14,9 +14,10 @@ from rosbags.typesys import Stores, get_typestore
 from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import String
 
+from splatblox_ros.bag.messages import serialize
+from splatblox_ros.bag.writer import write_bag
 from splatblox_ros.convert.pointcloud import OS1_DTYPE, array_to_cloud
 from splatblox_ros.convert.time import make_header
-from splatblox_ros.tools.bagio import serialize, write_bag
 
 T0_NS = 1_700_000_000_000_000_000  # bag start, ns since the epoch
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)

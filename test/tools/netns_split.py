@@ -109,7 +109,7 @@ def _stop(p: subprocess.Popen, grace_s: float = 20.0) -> None:
 
 
 def _counts(bag: Path) -> dict[str, int]:
-    from splatblox_ros.tools.bagio import bag_info  # noqa: PLC0415
+    from splatblox_ros.bag.reader import bag_info  # noqa: PLC0415
 
     if not bag.exists():
         return {}
@@ -122,7 +122,7 @@ def _peak_rates(bag: Path) -> dict[str, float]:
     from diagnostic_msgs.msg import DiagnosticArray  # noqa: PLC0415
     from rclpy.serialization import deserialize_message  # noqa: PLC0415
 
-    from splatblox_ros.tools.bagio import read_bag  # noqa: PLC0415
+    from splatblox_ros.bag.reader import read_bag  # noqa: PLC0415
 
     peak: dict[str, float] = {}
     if bag.exists():
@@ -139,7 +139,7 @@ def _peak_rates(bag: Path) -> dict[str, float]:
 def run(bag: Path, out: Path, domain: int = 42, record_s: float = 75.0, together: bool = False) -> dict:
     """Run the split once; the figures (counts, link bytes, wall time) as a dict. ``together``: the
     laptop's processes run in the robot's namespace too (one host: the reference for the figures)."""
-    from splatblox_ros.tools.bagio import bag_info  # noqa: PLC0415
+    from splatblox_ros.bag.reader import bag_info  # noqa: PLC0415
 
     out.mkdir(parents=True, exist_ok=True)
     env = {k: v for k, v in os.environ.items() if k != "ROS_AUTOMATIC_DISCOVERY_RANGE"}  # LOCALHOST would stay in each ns

@@ -21,20 +21,11 @@ from rosbags.typesys import Stores, get_typestore
 from sensor_msgs.msg import Image, PointCloud2
 from std_msgs.msg import String
 
-from splatblox_ros.tools.bagio import (
-    BagError,
-    BagWriter,
-    bag_info,
-    deserialize,
-    message_class,
-    qos_from_rclpy,
-    qos_to_rclpy,
-    read_bag,
-    read_messages,
-    serialize,
-    type_name_of,
-    write_bag,
-)
+from splatblox_ros.bag.messages import deserialize, message_class, read_messages, serialize, type_name_of
+from splatblox_ros.bag.model import BagError
+from splatblox_ros.bag.qos import qos_from_rclpy, qos_to_rclpy
+from splatblox_ros.bag.reader import bag_info, read_bag
+from splatblox_ros.bag.writer import BagWriter, write_bag
 
 from .conftest import RELIABLE as RELIABLE_10
 from .conftest import SAMPLE_TOPICS, T0_NS, sample_messages

@@ -34,7 +34,7 @@ from pathlib import Path
 
 import pytest
 
-from splatblox_ros.tools.bagio import read_bag
+from splatblox_ros.bag.reader import read_bag
 
 from .conftest import SAMPLE_TOPICS, run_tool, start_tool
 

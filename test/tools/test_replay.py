@@ -17,9 +17,11 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import String
 
+from splatblox_ros.bag.messages import message_class
+from splatblox_ros.bag.reader import bag_info, read_bag
+from splatblox_ros.bag.writer import write_bag
 from splatblox_ros.tools import record as record_tool
 from splatblox_ros.tools import replay as replay_tool
-from splatblox_ros.tools.bagio import bag_info, message_class, read_bag, write_bag
 from splatblox_ros.tools.record import Recording, RecordOptions, record
 from splatblox_ros.tools.replay import ReplayOptions, adapt_qos, parse_remap, replay
 
@@ -176,7 +178,7 @@ def test_start_duration_and_loop(ctx, tick_bag: Path):
 
 def test_qos_follows_the_recording():
     be = QoSProfile(depth=5, reliability=ReliabilityPolicy.BEST_EFFORT)
-    from splatblox_ros.tools.bagio import qos_from_rclpy  # noqa: PLC0415
+    from splatblox_ros.bag.qos import qos_from_rclpy  # noqa: PLC0415
 
     assert adapt_qos([qos_from_rclpy(RELIABLE)], 100).reliability == ReliabilityPolicy.RELIABLE
     assert adapt_qos([qos_from_rclpy(RELIABLE), qos_from_rclpy(be)], 1).reliability == ReliabilityPolicy.BEST_EFFORT

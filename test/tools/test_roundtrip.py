@@ -8,7 +8,8 @@ from pathlib import Path
 
 import pytest
 
-from splatblox_ros.tools.bagio import bag_info, read_bag, write_bag
+from splatblox_ros.bag.reader import bag_info, read_bag
+from splatblox_ros.bag.writer import write_bag
 
 from .conftest import RELIABLE, SAMPLE_TOPICS, run_tool, sample_messages, start_tool, wire_form
 

@@ -9,6 +9,8 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
+from splatblox_ros.bag.messages import deserialize
+from splatblox_ros.bag.reader import bag_info, read_bag
 from splatblox_ros.convert.camera_info import camera_from_info
 from splatblox_ros.convert.geometry import transform_from_odometry, twist_from_odometry
 from splatblox_ros.convert.image import image_to_array
@@ -19,7 +21,6 @@ from splatblox_ros.core.transforms import apply, invert, make_transform, transfo
 from splatblox_ros.datasets.calib import read_frame_calib
 from splatblox_ros.datasets.kitti import read_calib, read_poses
 from splatblox_ros.datasets.semantickitti import GROUND_CLASSES, OBSTACLE_CLASSES
-from splatblox_ros.tools.bagio import bag_info, deserialize, read_bag
 from splatblox_ros.tools.dataset_to_bag import (
     TOPIC_CLOCK,
     TOPIC_IMAGE,

@@ -13,6 +13,8 @@ import pytest
 from scipy import ndimage
 from sensor_msgs.msg import PointCloud2
 
+from splatblox_ros.bag.messages import deserialize
+from splatblox_ros.bag.reader import read_bag
 from splatblox_ros.convert.esdf import esdf_from_cloud
 from splatblox_ros.convert.geometry import transform_from_odometry
 from splatblox_ros.convert.pointcloud import cloud_to_array
@@ -24,7 +26,6 @@ from splatblox_ros.core.transforms import apply
 from splatblox_ros.datasets.semantickitti import GROUND_CLASSES, OBSTACLE_CLASSES
 from splatblox_ros.nodes.lidar_esdf import LidarEsdfNode
 from splatblox_ros.ros.qos import MAP_QOS
-from splatblox_ros.tools.bagio import deserialize, read_bag
 from splatblox_ros.tools.dataset_to_bag import TOPIC_ODOM, TOPIC_POINTS, main
 from splatblox_ros.tools.replay import ReplayOptions, replay
 from test.conftest import shared_data

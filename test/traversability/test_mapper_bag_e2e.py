@@ -14,13 +14,13 @@ import yaml
 from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import Image, PointCloud2
 
+from splatblox_ros.bag.messages import read_messages
 from splatblox_ros.convert.esdf import esdf_from_cloud
 from splatblox_ros.convert.time import stamp_to_ns
 from splatblox_ros.core.robot import config_dir
+from splatblox_ros.ros.graph import Graph, bag_node_params, node_command
 from splatblox_ros.ros.qos import MAP_QOS, SENSOR_QOS
-from splatblox_ros.tools.bagio import read_messages
 from splatblox_ros.tools.demo import default_bag
-from splatblox_ros.tools.launch import Graph, bag_node_params, node_command
 from splatblox_ros.tools.replay import ReplayOptions, replay
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow, pytest.mark.serial]

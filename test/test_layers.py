@@ -55,9 +55,9 @@ RANK = {sub: i for i, layer in enumerate(LAYERS) for sub in layer}
 #: (importer, imported) -> why it is still there. The lead empties this; do not add to it.
 ALLOWED_UPWARD: dict[tuple[str, str], str] = {
     ("splatblox_ros.benchmarks.frame", "splatblox_ros.tools.frame"): (
-        "times the frame tool's stages (load_frame, pick_camera, run_frame, segment_image, "
-        "project_costs, build_layers, ...): they move below tools/ with the one local-map pipeline "
-        "(issue 21), which is being written now"
+        "times the frame tool's library functions (read_image, read_label_image, label_cost_image, "
+        "load_pipeline_config, project_points, run_frame, write_outputs): they move below tools/ with "
+        "the one local-map pipeline (issue 21), which is being written now"
     ),
     ("splatblox_ros.navbench.shipped", "splatblox_ros.tools.frame"): (
         "_unflatten / _override, the frame tool's YAML helpers (flat ROS parameter names -> nested "

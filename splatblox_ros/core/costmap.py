@@ -5,6 +5,9 @@ Costs (uint8, Nav2's costmap_2d): 254 lethal (d <= 0), 253 inscribed (d <= inscr
 A semantic cost in [0, 1] below lethal adds to the cell (``semantic * 252``, never lowering it).
 OccupancyGrid values follow Nav2's publisher table: 254 -> 100, 253 -> 99, 1..252 -> 1..98,
 0 -> 0, 255 -> -1.
+
+``costmap_from_esdf`` is the one ESDF slice -> costmap step every published costmap goes through
+(the ``lidar_esdf`` and ``esdf_fusion`` nodes, navbench, ``splatblox-frame``).
 """
 
 from __future__ import annotations
@@ -12,6 +15,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
+from splatblox_ros.core.grid import Grid2D
 
 LETHAL = 254
 INSCRIBED = 253
@@ -62,6 +67,12 @@ def costs_from_distance(distance: np.ndarray, cfg: InflationConfig, semantic: np
         cost = np.where(add, np.minimum(cost + s, 252.0), cost)
     cost = np.where(unknown, UNKNOWN, cost)
     return np.rint(cost).astype(np.uint8)
+
+
+def costmap_from_esdf(esdf: Grid2D, cfg: InflationConfig) -> Grid2D:
+    """The Nav2 costmap of an ESDF slice: [rows, cols] uint8 costs on the slice's lattice (same
+    origin, resolution and slice height); no semantic layer."""
+    return Grid2D(costs_from_distance(esdf.data, cfg), esdf.origin, esdf.resolution, esdf.z)
 
 
 _TABLE = np.zeros(256, dtype=np.int8)

@@ -27,9 +27,8 @@ from splatblox_ros.convert.esdf import esdf_to_cloud
 from splatblox_ros.convert.occupancy import costmap_to_occupancy
 from splatblox_ros.convert.pointcloud import cloud_fields, cloud_to_array, xyz_from_cloud
 from splatblox_ros.convert.time import make_header, stamp_to_ns
-from splatblox_ros.core.costmap import costs_from_distance
+from splatblox_ros.core.costmap import costmap_from_esdf
 from splatblox_ros.core.esdf import LidarEsdfConfig, LidarEsdfMapper, knot_times
-from splatblox_ros.core.grid import Grid2D
 from splatblox_ros.core.tf import ExtrapolationError, TransformError
 from splatblox_ros.ros.diagnostics import OK, WARN, Diagnostics
 from splatblox_ros.ros.log import Throttled
@@ -187,8 +186,7 @@ class LidarEsdfNode(Node):
             self._pub_esdf.publish(esdf_to_cloud(esdf, header))
             self._diag.tick("esdf")
         if want_cost:
-            costs = costs_from_distance(esdf.data, self._inflation)
-            self._pub_costmap.publish(costmap_to_occupancy(Grid2D(costs, esdf.origin, esdf.resolution, esdf.z), header))
+            self._pub_costmap.publish(costmap_to_occupancy(costmap_from_esdf(esdf, self._inflation), header))
             self._diag.tick("costmap")
 
     def _drop(self, cause: str, message: str) -> None:

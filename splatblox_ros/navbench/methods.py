@@ -8,6 +8,9 @@
   the same LiDAR ESDF (``core.fusion``) -> the same costmap and MPPI follower, with Gaussian sample
   fraction 0 (means only) or the shipped one (all points).
 
+The local map (LiDAR ESDF, cost volume, fusion, costmaps) is ``core.pipeline.LocalMapPipeline``,
+the steps the nodes and ``splatblox-frame`` run, built from one ``LocalMapConfig``.
+
 Every setting of the LiDAR ESDF, segmentation, mapper, fusion, inflation and follower is the
 shipped one, read from config/*.yaml (``navbench.shipped``); the benchmark adds only the robot
 preset, the sensor rates and resolutions, and the ablation knobs of ``MethodConfig``.
@@ -23,12 +26,10 @@ from dataclasses import replace
 
 import numpy as np
 
-from splatblox_ros.core.costmap import costs_from_distance
 from splatblox_ros.core.dwa import DwaConfig, DwaPlanner, laserscan_from_points
-from splatblox_ros.core.esdf import LidarEsdfMapper
-from splatblox_ros.core.fusion import fuse
 from splatblox_ros.core.grid import Grid2D
 from splatblox_ros.core.mppi import FollowerState, Goal, MppiController, RobotState
+from splatblox_ros.core.pipeline import LocalMapConfig, LocalMapPipeline, scan_in_odom
 from splatblox_ros.core.robot import RobotConfig
 from splatblox_ros.core.transforms import apply, invert
 from splatblox_ros.navbench.config import METHODS, BenchConfig
@@ -127,10 +128,6 @@ class DwaMethod(Method):
 # ---------------------------------------------------------------------------------------- MPPI
 
 
-def _points_odom(points_lidar: np.ndarray, T_odom_lidar: np.ndarray) -> np.ndarray:
-    return apply(T_odom_lidar, points_lidar).astype(np.float32)
-
-
 class LidarEsdfMethod(Method):
     """LiDAR ESDF -> costmap -> MPPI (the paper's Nvblox-with-LiDAR baseline)."""
 
@@ -140,8 +137,8 @@ class LidarEsdfMethod(Method):
         super().__init__(robot, cfg)
         self.shipped: ShippedConfig = load_shipped(cfg.method.config_dir)
         sh = self.shipped
-        self.inflation = sh.inflation("lidar_esdf", robot.inscribed_radius)
-        self.esdf_mapper = LidarEsdfMapper(sh.lidar_esdf, robot_height=robot.height)
+        self.local_map = LocalMapPipeline(self._local_map_config(), robot.height)
+        self.lidar = self.local_map.lidar  # built now, not in the first scan's (timed) stage
         # the scenario's robot and control rate; every other follower setting as shipped
         mppi = replace(sh.mppi, robot=robot.name, controller_frequency=cfg.timing.control_rate_hz)
         self.ctrl = MppiController(mppi, robot)
@@ -149,6 +146,19 @@ class LidarEsdfMethod(Method):
         self.lidar_stage = Stage("lidar_esdf", self._integrate, t.lidar_esdf_latency_s, t.measured_latency)
         self.stages = [self.lidar_stage]
         self.costmap: Grid2D | None = None
+
+    def _local_map_config(self) -> LocalMapConfig:
+        """The shipped local map (every node's YAML) with the scenario's robot footprint."""
+        sh, r = self.shipped, self.robot.inscribed_radius
+        return LocalMapConfig(lidar_esdf=sh.lidar_esdf, lidar_publish_size=sh.lidar_publish_size,
+                              lidar_inflation=sh.inflation("lidar_esdf", r), mapper=sh.mapper, gsplat=sh.gsplat,
+                              traversability=sh.traversability, ground=sh.ground, fusion=sh.fusion,
+                              fusion_inflation=sh.inflation("esdf_fusion", r))
+
+    @property
+    def esdf_mapper(self):
+        """The LiDAR ESDF core (``LidarEsdfMapper``)."""
+        return self.lidar.mapper
 
     def start(self, waypoints: np.ndarray, now_ns: int) -> None:
         self.ctrl.set_waypoints([Goal(float(x), float(y)) for x, y in np.asarray(waypoints).reshape(-1, 2)], now_ns)
@@ -158,15 +168,11 @@ class LidarEsdfMethod(Method):
 
     def _integrate(self, stamp_ns: int, payload):
         points_lidar, T_odom_lidar, T_odom_base = payload
-        self.esdf_mapper.integrate(points_lidar, T_odom_lidar, stamp_ns)
-        esdf = self.esdf_mapper.esdf()
-        size = self.shipped.lidar_publish_size
-        if size > 0:  # what the node publishes: the robot-centred window
-            esdf = esdf.crop(T_odom_base[:2, 3], size, size)
-        return self._on_lidar_esdf(stamp_ns, esdf, T_odom_base)
+        self.lidar.integrate(points_lidar, T_odom_lidar, stamp_ns)
+        return self._on_lidar_esdf(stamp_ns, self.lidar.esdf(T_odom_base[:2, 3]), T_odom_base)  # the node's window
 
     def _on_lidar_esdf(self, stamp_ns: int, esdf: Grid2D, T_odom_base: np.ndarray):
-        return Grid2D(costs_from_distance(esdf.data, self.inflation), esdf.origin, esdf.resolution, esdf.z)
+        return self.lidar.costmap(esdf)
 
     def _costmaps(self, now_ns: int) -> list[tuple[int, Grid2D]]:
         return self.lidar_stage.poll(now_ns)
@@ -197,26 +203,12 @@ class SplatbloxMethod(LidarEsdfMethod):
     def __init__(self, robot: RobotConfig, cfg: BenchConfig) -> None:
         super().__init__(robot, cfg)
         from splatblox_ros.core.segmentation import make_segmenter  # noqa: PLC0415
-        from splatblox_ros.core.traversability.pipeline import TraversabilityMapper  # noqa: PLC0415
-        from splatblox_ros.core.traversability.volume import make_cost_volume  # noqa: PLC0415
 
         m, t, sh = cfg.method, cfg.timing, self.shipped
         cam = robot.camera_model()
         self.camera = cam.scaled(t.camera_width, t.camera_height) if t.camera_width else cam
-        gs = sh.gsplat
-        if not m.optimisation:
-            gs = replace(gs, max_iterations=0)
-        if m.gsplat_budget == "iterations":  # every update runs max_iterations (deterministic); else the shipped budget
-            gs = replace(gs, update_budget_s=3600.0)
-        trav, fusion = sh.traversability, sh.fusion
-        if m.front_depth:
-            trav, fusion = replace(trav, front_depth=m.front_depth), replace(fusion, front_depth=m.front_depth)
-        self.gsplat_cfg = gs
-        self.mapper = TraversabilityMapper(make_cost_volume(sh.mapper.backend, gs),
-                                           replace(sh.mapper, sample_fraction=m.sample_fraction), trav, sh.ground)
+        self.mapper = self.local_map.traversability
         self.segmenter = make_segmenter(sh.segmentation)
-        self.fusion_cfg = fusion
-        self.inflation = sh.inflation("esdf_fusion", robot.inscribed_radius)
         self.gsplat_stage = Stage("gsplat", self._map, t.gsplat_latency_s, t.measured_latency)
         self.fusion_stage = Stage("fusion", self._fuse, t.fusion_latency_s, t.measured_latency)
         self.stages = [self.lidar_stage, self.gsplat_stage, self.fusion_stage]
@@ -227,6 +219,30 @@ class SplatbloxMethod(LidarEsdfMethod):
         self._blobs = PersistentBlobs(m.corruption, np.random.default_rng([m.corruption.seed, 10]))
         self.fused = None
         self.updates: list[tuple[int, float, str]] = []  # per GSplat update: (iterations, optimise ms, stop)
+
+    def _local_map_config(self) -> LocalMapConfig:
+        """The shipped local map with the ablation knobs of ``MethodConfig``."""
+        base, m = super()._local_map_config(), self.cfg.method
+        gs = base.gsplat
+        if not m.optimisation:
+            gs = replace(gs, max_iterations=0)
+        if m.gsplat_budget == "iterations":  # every update runs max_iterations (deterministic); else the shipped budget
+            gs = replace(gs, update_budget_s=3600.0)
+        trav, fusion = base.traversability, base.fusion
+        if m.front_depth:
+            trav, fusion = replace(trav, front_depth=m.front_depth), replace(fusion, front_depth=m.front_depth)
+        return replace(base, mapper=replace(base.mapper, sample_fraction=m.sample_fraction), gsplat=gs,
+                       traversability=trav, fusion=fusion)
+
+    @property
+    def gsplat_cfg(self):
+        """The GSplatConfig the cost volume runs."""
+        return self.local_map.cfg.gsplat
+
+    @property
+    def fusion_cfg(self):
+        """The FusionConfig of the fusion step."""
+        return self.local_map.fusion.cfg
 
     def stats(self) -> dict:
         """Optimisation iterations per GSplat update (mean) and the median wall time of ``optimise`` [ms]."""
@@ -239,7 +255,7 @@ class SplatbloxMethod(LidarEsdfMethod):
 
     def on_lidar(self, now_ns, points_lidar, T_odom_lidar, T_odom_base) -> None:
         super().on_lidar(now_ns, points_lidar, T_odom_lidar, T_odom_base)
-        self._last_scan = (now_ns, _points_odom(points_lidar, T_odom_lidar), T_odom_base)
+        self._last_scan = (now_ns, scan_in_odom(points_lidar, T_odom_lidar), T_odom_base)
 
     def on_camera(self, now_ns, render, T_odom_cam, T_odom_base) -> None:
         if self._last_scan is None:
@@ -270,10 +286,9 @@ class SplatbloxMethod(LidarEsdfMethod):
 
     def _fuse(self, stamp_ns: int, payload) -> Grid2D:
         esdf, T_odom_base = payload
-        res = fuse(esdf, stamp_ns, self._gsplat_esdf, self._gsplat_stamp, T_odom_base, self.fusion_cfg)
-        self.fused = res
-        g = res.esdf
-        return Grid2D(costs_from_distance(g.data, self.inflation), g.origin, g.resolution, g.z)
+        fused = self.local_map.fusion(esdf, stamp_ns, self._gsplat_esdf, self._gsplat_stamp, T_odom_base)
+        self.fused = fused.fusion
+        return fused.costmap
 
     def _costmaps(self, now_ns: int) -> list[tuple[int, Grid2D]]:
         for stamp, grid in self.gsplat_stage.poll(now_ns):

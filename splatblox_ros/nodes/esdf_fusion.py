@@ -1,6 +1,8 @@
 """Node ``esdf_fusion``: GSplat ESDF in the front region + LiDAR ESDF elsewhere -> ``/fused_esdf``
 (ESDF slice PointCloud2, the public output) and ``/fused_costmap`` (Nav2-convention OccupancyGrid).
 
+A thin shell over ``core.pipeline.FusionStep``, the step navbench and ``splatblox-frame`` run too.
+
 Runs once per LiDAR ESDF (its rate), with the robot pose at that ESDF's stamp. When time goes
 backwards (a looped bag: ``ros.tf``) the GSplat ESDF and a waiting LiDAR ESDF of the old timeline
 are forgotten; a GSplat ESDF from the future is stale anyway (``fusion.max_gsplat_lead``).
@@ -19,9 +21,9 @@ from splatblox_ros.convert import ConversionError
 from splatblox_ros.convert.esdf import esdf_from_cloud, esdf_to_cloud
 from splatblox_ros.convert.occupancy import costmap_to_occupancy
 from splatblox_ros.convert.time import make_header, stamp_to_ns
-from splatblox_ros.core.costmap import costs_from_distance
-from splatblox_ros.core.fusion import FusionConfig, fuse
+from splatblox_ros.core.fusion import FusionConfig
 from splatblox_ros.core.grid import Grid2D
+from splatblox_ros.core.pipeline import FusionStep
 from splatblox_ros.core.tf import ExtrapolationError, TransformError
 from splatblox_ros.ros.diagnostics import OK, WARN, Diagnostics
 from splatblox_ros.ros.log import Throttled
@@ -37,8 +39,7 @@ class EsdfFusionNode(Node):
     def __init__(self, **kwargs) -> None:
         super().__init__(self.NODE_NAME, **kwargs)
         self._robot = declare_robot(self)
-        self._cfg = declare_config(self, FusionConfig, "fusion")
-        self._inflation = declare_inflation(self, self._robot)
+        self._fusion = FusionStep(declare_config(self, FusionConfig, "fusion"), declare_inflation(self, self._robot))
         self._tf = RosTfBuffer(self, self._robot)
         self._tf.add_listener(self._retry)
         self._tf.add_reset_listener(self._on_time_reset)
@@ -57,9 +58,10 @@ class EsdfFusionNode(Node):
         self._pub_costmap = self.create_publisher(OccupancyGrid, "fused_costmap", MAP_QOS)
         self._sub_gsplat = self.create_subscription(PointCloud2, "gsplat/esdf", self._on_gsplat, MAP_QOS)
         self._sub_lidar = self.create_subscription(PointCloud2, "lidar_esdf/esdf", self._on_lidar, MAP_QOS)
+        cfg = self._fusion.cfg
         self.get_logger().info(
-            f"fusing gsplat/esdf (front {self._cfg.front_depth} x {self._cfg.front_width} m) with lidar_esdf/esdf, "
-            f"window {self._cfg.window_size} m at {self._cfg.resolution} m, robot '{self._robot.name}'"
+            f"fusing gsplat/esdf (front {cfg.front_depth} x {cfg.front_width} m) with lidar_esdf/esdf, "
+            f"window {cfg.window_size} m at {cfg.resolution} m, robot '{self._robot.name}'"
         )
 
     def _on_gsplat(self, msg: PointCloud2) -> None:
@@ -106,11 +108,11 @@ class EsdfFusionNode(Node):
             self._log.warn(cause, f"dropping lidar_esdf/esdf at {stamp} ns: {exc}")
             self._diag.drop(cause)
             return
-        res = fuse(lidar, stamp, self._gsplat, self._gsplat_stamp, T_odom_base, self._cfg)
+        fused = self._fusion(lidar, stamp, self._gsplat, self._gsplat_stamp, T_odom_base)
+        res = fused.fusion
         header = make_header(msg.header.frame_id or self._tf.fixed_frame, stamp)
         self._pub_esdf.publish(esdf_to_cloud(res.esdf, header))
-        costs = costs_from_distance(res.esdf.data, self._inflation)
-        self._pub_costmap.publish(costmap_to_occupancy(Grid2D(costs, res.esdf.origin, res.esdf.resolution, res.esdf.z), header))
+        self._pub_costmap.publish(costmap_to_occupancy(fused.costmap, header))
         self._diag.timing("fuse", (time.perf_counter() - t0) * 1e3)
         self._diag.tick("fused_esdf")
         self._diag.set("front_gsplat_fraction", f"{res.stats['front_gsplat_fraction']:.2f}")

@@ -12,7 +12,11 @@ label image mapped through a label -> cost table), projection of the scan into t
 the inverted-extrinsic check), the LiDAR ESDF (``core.esdf``), the cost volume (Gaussian splats
 by default, ``core.traversability.volume``) and its front-region ESDF
 (``core.traversability.cost_esdf``), the fusion (``core.fusion``) and the Nav2 costmap
-(``core.costmap``).
+(``core.costmap``): the steps of ``core.pipeline.LocalMapPipeline``, which the nodes and navbench
+run too, so the fused ESDF and the costmap are what the graph publishes on ``/fused_esdf`` and
+``/fused_costmap`` for the same input (``test/core/test_pipeline.py``). In particular the costmap
+has no separate semantic layer: the costs reach it through the GSplat ESDF's distances, as in the
+``esdf_fusion`` node.
 
 With ``--backend`` the backend's per-pixel confidence weighs each pixel's cost as evidence in the
 cost volume, as the gsplat_mapper node does with ``traversability/confidence_image``. The fusion
@@ -48,16 +52,17 @@ import cv2
 import numpy as np
 import yaml
 
-from splatblox_ros.core.costmap import LETHAL, InflationConfig, costs_from_distance, occupancy_from_costs
-from splatblox_ros.core.esdf import GroundConfig, LidarEsdfConfig, LidarEsdfMapper
-from splatblox_ros.core.fusion import FusionConfig, FusionResult, fuse, resample
+from splatblox_ros.core.costmap import LETHAL, InflationConfig, occupancy_from_costs
+from splatblox_ros.core.esdf import GroundConfig, LidarEsdfConfig
+from splatblox_ros.core.fusion import FusionConfig, FusionResult, resample
 from splatblox_ros.core.grid import Grid2D
+from splatblox_ros.core.pipeline import LocalMapConfig, LocalMapPipeline, scan_in_odom
 from splatblox_ros.core.robot import RobotConfig, load_robot
 from splatblox_ros.core.segmentation.config import SegmentationConfig
 from splatblox_ros.core.transforms import apply, invert
 from splatblox_ros.core.traversability import TraversabilityConfig
-from splatblox_ros.core.traversability.pipeline import MapperConfig, TraversabilityMapper
-from splatblox_ros.core.traversability.volume import ProjectedVolumeConfig, make_cost_volume
+from splatblox_ros.core.traversability.pipeline import MapperConfig
+from splatblox_ros.core.traversability.volume import ProjectedVolumeConfig
 from splatblox_ros.datasets.calib import CalibrationError, FrameCalib, read_frame_calib
 from splatblox_ros.datasets.pointfiles import PointFile, PointFileError, read_points
 
@@ -234,6 +239,16 @@ def load_pipeline_config(path: str | Path | None = None, front_depth: float | No
     if gs is None and needs_gsplat and cfg.mapper.backend == "gsplat":
         gs = _gsplat_config_class()()
     return dataclasses.replace(cfg, traversability=trav, fusion=fusion, gsplat=gs, lidar_esdf=lidar_esdf)
+
+
+def local_map_config(cfg: PipelineConfig, robot: RobotConfig) -> LocalMapConfig:
+    """The cores' settings of ``cfg`` as one ``LocalMapConfig``: the one ``inflation`` (default 0.8 m
+    and the robot's inscribed radius) for both costmaps, and the whole LiDAR map passed on (no
+    published window: the map grows to cover the front region instead, ``cover_front_region``)."""
+    infl = cfg.inflation or InflationConfig(inscribed_radius=min(robot.inscribed_radius, 0.8))
+    return LocalMapConfig(lidar_esdf=cfg.lidar_esdf, lidar_publish_size=0.0, lidar_inflation=infl, mapper=cfg.mapper,
+                          gsplat=cfg.gsplat, traversability=cfg.traversability, ground=cfg.ground,
+                          projected=cfg.projected, fusion=cfg.fusion, fusion_inflation=infl)
 
 
 def front_region_reach(fusion: FusionConfig) -> float:
@@ -473,15 +488,14 @@ def run_frame(points_lidar: np.ndarray, cost_image: np.ndarray, calib: FrameCali
         xyz_base = apply(T_odom_lidar, pts.astype(np.float64)).astype(np.float32)
         point_costs = np.column_stack([xyz_base, cost, proj.in_image.astype(np.float32)]).astype(np.float32)
 
-    with tick("lidar_esdf"):
-        lidar = LidarEsdfMapper(cfg.lidar_esdf, robot_height=robot.height)
-        lidar.integrate(pts, T_odom_lidar, 0)
-        lidar_esdf = lidar.esdf()
+    local_map = LocalMapPipeline(local_map_config(cfg, robot), robot.height)  # each step built in its stage
+    with tick("lidar_esdf"):  # the lidar_esdf node's step
+        local_map.lidar.integrate(pts, T_odom_lidar, 0)
+        lidar_esdf = local_map.lidar.esdf(T_odom_base[:2, 3])
 
     with tick("cost_volume"):  # what the gsplat_mapper node runs per (scan, cost image) pair
-        volume = make_cost_volume(cfg.mapper.backend, gsplat_cfg=cfg.gsplat, projected_cfg=cfg.projected)
-        mapper = TraversabilityMapper(volume, cfg.mapper, cfg.traversability, cfg.ground)
-        points_odom = apply(T_odom_lidar, pts.astype(np.float64)).astype(np.float32)
+        mapper = local_map.traversability
+        points_odom = scan_in_odom(pts, T_odom_lidar)
         ground = None  # the mapper's own estimate
         if calib.lidar_height is not None:  # ... with the known LiDAR height where it has no support
             ground = _GroundWithFallback(mapper.estimate_ground(points_odom, T_odom_base), ground_fallback_z(calib))
@@ -491,14 +505,11 @@ def run_frame(points_lidar: np.ndarray, cost_image: np.ndarray, calib: FrameCali
         for stage in ("spawn", "optimise", "to_points", "ground", "grid_esdf"):
             timings[f"gsplat.{stage}"] = up.timings_ms.get(stage, 0.0)
 
-    with tick("fusion"):
-        fused = fuse(lidar_esdf, 0, trav.esdf, 0, T_odom_base, cfg.fusion)
-
-    with tick("costmap"):
-        infl = cfg.inflation or InflationConfig(inscribed_radius=min(robot.inscribed_radius, 0.8))
-        semantic = np.where(fused.from_gsplat, resample(trav.cost, fused.esdf), np.nan).astype(np.float32)
-        costs = costs_from_distance(fused.esdf.data, infl, semantic)
-        costmap = Grid2D(occupancy_from_costs(costs), fused.esdf.origin, fused.esdf.resolution, fused.esdf.z)
+    fused_map = local_map.fusion(lidar_esdf, 0, trav.esdf, 0, T_odom_base)  # the esdf_fusion node's step
+    for stage, ms in fused_map.timings_ms.items():  # "fusion", "costmap"
+        timings[stage] = timings.get(stage, 0.0) + ms
+    fused, costs = fused_map.fusion, fused_map.costmap.data
+    costmap = Grid2D(occupancy_from_costs(costs), fused.esdf.origin, fused.esdf.resolution, fused.esdf.z)
 
     in_f = trav.in_region
     stats = {

@@ -1,0 +1,184 @@
+"""One pipeline (issue #21): one simulator frame through the graph's nodes, navbench's method and
+``splatblox-frame`` gives the same fused ESDF and costmap, bit for bit.
+
+The frame: the first LiDAR scan and camera image of a simulator scenario, with the robot base as
+``odom`` (``splatblox-frame``'s convention for one offline frame), segmented by the shipped
+(colour) backend. The configuration: the package's ``config/*.yaml`` copied, with the GSplat
+optimisation fixed to a few iterations (no wall-clock budget, so every path runs the same ones).
+
+- graph: the ``lidar_esdf``, ``gsplat_mapper`` and ``esdf_fusion`` nodes built from those params
+  files; the LiDAR ESDF as the lidar_esdf node publishes it (over loopback DDS), the GSplat ESDF
+  from the gsplat_mapper node's mapper through the wire format, the fusion node's own step.
+- navbench: ``make_method("ours_all")`` on the same config folder, its stage functions called directly.
+- frame tool: ``run_frame`` with ``load_pipeline_config`` of the same params files.
+"""
+
+from __future__ import annotations
+
+import shutil
+
+import numpy as np
+import pytest
+import yaml
+
+from splatblox_ros.core.costmap import InflationConfig, costmap_from_esdf, costs_from_distance
+from splatblox_ros.core.grid import Grid2D
+from splatblox_ros.core.pipeline import FusionStep, LocalMapConfig, LocalMapPipeline, scan_in_odom
+from splatblox_ros.core.robot import config_dir, load_robot
+from splatblox_ros.core.transforms import invert
+
+NODES = ("lidar_esdf", "gsplat_mapper", "esdf_fusion", "segmentation")
+
+
+def _equal(a: np.ndarray, b: np.ndarray) -> bool:
+    return a.shape == b.shape and a.dtype == b.dtype and np.array_equal(a, b, equal_nan=a.dtype.kind == "f")
+
+
+def test_costmap_from_esdf_is_the_nav2_costs_on_the_same_lattice():
+    rng = np.random.default_rng(3)
+    d = rng.uniform(-0.5, 1.5, (40, 30)).astype(np.float32)
+    d[rng.random(d.shape) < 0.1] = np.nan
+    esdf = Grid2D(d, (1.025, -2.975), 0.05, 0.4)
+    cfg = InflationConfig(0.8, 0.3, 3.0)
+    cm = costmap_from_esdf(esdf, cfg)
+    assert _equal(cm.data, costs_from_distance(d, cfg)) and cm.data.dtype == np.uint8
+    assert (cm.origin, cm.resolution, cm.z) == (esdf.origin, esdf.resolution, esdf.z)
+
+
+def test_local_map_builds_each_step_on_first_use():
+    pipe = LocalMapPipeline(LocalMapConfig(), robot_height=0.6)
+    assert "traversability" not in vars(pipe)  # a LiDAR-only user never builds the cost volume
+    assert pipe.lidar is pipe.lidar and pipe.lidar.publish_size == 20.0
+    with pytest.raises(ValueError, match="lidar_publish_size"):
+        LocalMapConfig(lidar_publish_size=-1.0)
+
+
+@pytest.fixture(scope="module")
+def shipped_dir(tmp_path_factory):
+    """config/*.yaml with the GSplat optimisation fixed to 2 iterations and no wall-clock budget."""
+    d = tmp_path_factory.mktemp("config")
+    for f in config_dir().glob("*.yaml"):
+        shutil.copy(f, d / f.name)
+    shutil.copytree(config_dir() / "robots", d / "robots")
+    p = d / "gsplat_mapper.yaml"
+    doc = yaml.safe_load(p.read_text())
+    doc["gsplat_mapper"]["ros__parameters"].update({"gsplat.max_iterations": 2, "gsplat.update_budget_s": 3600.0})
+    p.write_text(yaml.safe_dump(doc))
+    merged = {}
+    for node in NODES:
+        merged.update(yaml.safe_load((d / f"{node}.yaml").read_text()))
+    (d / "all_nodes.yaml").write_text(yaml.safe_dump(merged))
+    return d
+
+
+@pytest.fixture(scope="module")
+def sim_frame():
+    """(scan points [N, 3] float32 lidar frame, rgb [H, W, 3] uint8) of the first S1 tick."""
+    from splatblox_ros.navbench.runner import scan_points
+    from splatblox_ros.sim.runner import CameraEvent, LidarEvent, SimConfig, Simulator
+
+    sim = Simulator(SimConfig(scenario="S1", seed=0, lidar_columns=1024))
+    events = sim.sense()
+    scan = next(e.scan for e in events if isinstance(e, LidarEvent))
+    rgb = next(e.frame.rgb for e in events if isinstance(e, CameraEvent))
+    return scan_points(scan), rgb
+
+
+def _poses(robot):
+    """odom = the robot base at the frame's time, as splatblox-frame has it."""
+    T_odom_base = np.eye(4)
+    T_odom_lidar = robot.T_base_lidar
+    T_cam_lidar = invert(robot.T_base_camera) @ robot.T_base_lidar
+    T_odom_cam = T_odom_lidar @ invert(T_cam_lidar)  # run_frame's
+    return T_odom_base, T_odom_lidar, T_cam_lidar, T_odom_cam
+
+
+def _navbench(shipped_dir, robot, points, rgb):
+    from splatblox_ros.navbench.config import BenchConfig, MethodConfig
+    from splatblox_ros.navbench.methods import make_method
+
+    m = make_method("ours_all", robot, BenchConfig(method=MethodConfig(config_dir=str(shipped_dir))))
+    T_odom_base, T_odom_lidar, _, T_odom_cam = _poses(robot)
+    esdf, T = m._integrate(0, (points, T_odom_lidar, T_odom_base))
+    m._gsplat_esdf = m._map(0, (lambda: rgb, T_odom_cam, (0, scan_in_odom(points, T_odom_lidar), T_odom_base)))
+    m._gsplat_stamp = 0
+    costmap = m._fuse(0, (esdf, T))
+    return m, m.fused, costmap
+
+
+def _frame_tool(shipped_dir, robot, camera, points, cost, confidence):
+    from splatblox_ros.datasets.calib import FrameCalib
+    from splatblox_ros.tools.frame import load_pipeline_config, run_frame
+
+    _, _, T_cam_lidar, _ = _poses(robot)
+    calib = FrameCalib(camera, T_cam_lidar, robot.T_base_lidar, None)
+    cfg = load_pipeline_config(shipped_dir / "all_nodes.yaml", inscribed_radius=robot.inscribed_radius)
+    return run_frame(points, cost, calib, robot, cfg, confidence_image=confidence)
+
+
+def _graph(ros, shipped_dir, robot, camera, points, cost, confidence):
+    """The three nodes' own objects, built from the params files; messages in the wire formats."""
+    from sensor_msgs.msg import PointCloud2
+
+    from splatblox_ros.convert.esdf import esdf_from_cloud, esdf_to_cloud
+    from splatblox_ros.convert.pointcloud import xyz_from_cloud, xyz_to_cloud
+    from splatblox_ros.convert.time import make_header
+    from splatblox_ros.core.transforms import apply
+    from splatblox_ros.nodes.esdf_fusion import EsdfFusionNode
+    from splatblox_ros.nodes.gsplat_mapper import GSplatMapperNode
+    from splatblox_ros.nodes.lidar_esdf import LidarEsdfNode
+    from splatblox_ros.ros.qos import MAP_QOS
+
+    def params(node):
+        return ["--ros-args", "--params-file", str(shipped_dir / f"{node}.yaml")]
+
+    T_odom_base, T_odom_lidar, _, T_odom_cam = _poses(robot)
+    header = make_header("odom", 0)
+    scan = xyz_from_cloud(xyz_to_cloud(points, make_header("lidar_link", 0)))  # what the nodes read off the wire
+    # lidar_esdf: integrate, then its own publishing (window, conversion) to a subscriber
+    lidar_node = ros.make(LidarEsdfNode, cli_args=params("lidar_esdf"))
+    got = ros.subscribe(PointCloud2, "/lidar_esdf/esdf", MAP_QOS)
+    assert ros.wait_for(lambda: lidar_node._pub_esdf.get_subscription_count() > 0)
+    lidar_node._mapper.integrate(scan, T_odom_lidar, 0)
+    lidar_node._publish(0, T_odom_base[:2, 3])
+    assert ros.wait_for(lambda: got, timeout=20.0), "lidar_esdf published nothing"
+    lidar = esdf_from_cloud(got[-1][1])
+    # gsplat_mapper: its mapper on the (scan, cost image) pair, its ESDF through the wire format
+    gs_node = ros.make(GSplatMapperNode, cli_args=params("gsplat_mapper"))
+    points_odom = apply(T_odom_lidar, scan).astype(np.float32)  # GSplatMapperNode._inputs
+    up = gs_node._mapper.update(points_odom, 0, T_odom_base, cost, camera, T_odom_cam, confidence_image=confidence)
+    gsplat = esdf_from_cloud(esdf_to_cloud(up.grids.esdf, header))
+    # esdf_fusion: the node's step
+    fusion_node = ros.make(EsdfFusionNode, cli_args=params("esdf_fusion"))
+    assert isinstance(fusion_node._fusion, FusionStep)
+    return fusion_node._fusion(lidar, 0, gsplat, 0, T_odom_base)
+
+
+@pytest.mark.ros
+def test_one_sim_frame_gives_the_same_fused_esdf_and_costmap_on_all_three_paths(ros, shipped_dir, sim_frame):
+    from splatblox_ros.core.costmap import occupancy_from_costs
+    from splatblox_ros.tools.frame import segment
+
+    points, rgb = sim_frame
+    robot = load_robot("ghost")
+    method, nb_fused, nb_costmap = _navbench(shipped_dir, robot, points, rgb)
+    camera = method.camera
+    assert rgb.shape[:2] == (camera.height, camera.width)
+    cost, confidence = segment(rgb, method.shipped.segmentation)
+    frame = _frame_tool(shipped_dir, robot, camera, points, cost, confidence)
+    graph = _graph(ros, shipped_dir, robot, camera, points, cost, confidence)
+
+    fused = {"graph": graph.fusion, "navbench": nb_fused, "frame": frame.fusion}
+    costs = {"graph": graph.costmap.data, "navbench": nb_costmap.data, "frame": frame.costs_nav2}
+    ref = fused["graph"]
+    # a frame with content: the GSplat ESDF is used in F, there are obstacles and free cells
+    assert ref.gsplat_used and ref.stats["front_gsplat_fraction"] > 0.1, ref.stats
+    assert np.any(ref.esdf.data <= 0) and np.any(ref.esdf.data > 1.0)
+    for name in ("navbench", "frame"):
+        g = fused[name].esdf
+        assert (g.origin, g.resolution) == (ref.esdf.origin, ref.esdf.resolution), name
+        assert np.float32(g.z) == np.float32(ref.esdf.z), name  # the wire carries the slice height as float32
+        assert _equal(g.data, ref.esdf.data), f"{name}: fused ESDF differs from the graph's"
+        assert _equal(fused[name].from_gsplat, ref.from_gsplat), name
+        assert _equal(costs[name], costs["graph"]), f"{name}: costmap differs from the graph's"
+    assert _equal(frame.costmap.data, occupancy_from_costs(costs["graph"]))  # costmap.npz: the published OccupancyGrid

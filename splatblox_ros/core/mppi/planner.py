@@ -31,6 +31,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
@@ -151,7 +152,7 @@ def max_pool(costs: np.ndarray, f: int, fill: int) -> np.ndarray:
         return costs
     r, c = costs.shape
     pr, pc = (-r) % f, (-c) % f
-    p = np.pad(costs, ((0, pr), (0, pc)), constant_values=fill)
+    p = np.pad(costs, ((0, pr), (0, pc)), constant_values=fill) if pr or pc else costs
     return strided_max(strided_max(p, f, 0), f, 1)
 
 
@@ -163,7 +164,8 @@ class GuidePlanner:
         self.cfg = cfg
         self.grid: Grid2D | None = None  # the coarse planning grid (uint8 effective costs)
         self._shape = None
-        self._graph = None
+        self._graph = None  # the CSR graph (structure cached per grid shape)
+        self._graph_stale = True  # its weights are those of an older costmap
 
     def set_costmap(self, costmap: Grid2D, near_collision: np.ndarray | None = None) -> None:
         """Costmap: Grid2D of uint8 Nav2 costs; ``near_collision``: optional [rows, cols] bool, the
@@ -177,7 +179,7 @@ class GuidePlanner:
         unk = np.uint8(cfg.unknown_cost if cfg.allow_unknown else LETHAL)
         lut = np.arange(256, dtype=np.uint8)
         lut[UNKNOWN] = unk
-        eff = lut[c]  # unknown -> its planning cost (a table lookup: faster than where on big maps)
+        eff = cv2.LUT(np.ascontiguousarray(c), lut)  # unknown -> its planning cost (a table lookup: faster than where or lut[c])
         f = cfg.downsample
         coarse = max_pool(eff, f, int(unk))
         self._weight = 1.0 + np.float32(cfg.cost_penalty / 252.0) * coarse.ravel().astype(np.float32)
@@ -190,12 +192,15 @@ class GuidePlanner:
         self.grid = Grid2D(coarse, origin, res)
         if self._shape != coarse.shape:
             self._build_structure(coarse.shape)
-        self._graph = None
+        self._graph_stale = True
 
     def _build_structure(self, shape: tuple[int, int]) -> None:
-        """Every 8-connected edge inside a grid of ``shape`` (cached per shape): sources, targets,
-        lengths [cells] and the CSR row pointer, plus a virtual node (index rows * cols) whose row
-        has a slot per border cell for ``cost_to_go``'s source edges."""
+        """The CSR graph of a grid of ``shape`` (cached per shape; ``_build_graph`` only rewrites its
+        weights): eight slots per cell, one per neighbour in ``_NEIGHBOURS`` order, a neighbour
+        outside the grid replaced by the cell itself (a self-loop the search skips: its source is
+        already settled when the row is scanned), so the row pointer is ``8 * cell`` and the weights
+        are whole-array sums of shifted weight grids; plus a virtual node (index rows * cols) whose
+        row has a slot per border cell for ``cost_to_go``'s source edges."""
         rows, cols = shape
         n = rows * cols
         r, c = np.meshgrid(np.arange(rows), np.arange(cols), indexing="ij")
@@ -205,26 +210,35 @@ class GuidePlanner:
         edge = (r == 0) | (r == rows - 1) | (c == 0) | (c == cols - 1)
         self._ring = np.flatnonzero(edge.ravel())  # the border cells
         self._n_virtual = max(len(self._ring), 64)  # source-edge slots of the virtual node
-        self._src = np.repeat(np.arange(n, dtype=np.int32), 8).reshape(-1, 8)[inside]  # [E]
-        dst = (nr * cols + nc)[inside].astype(np.int32)
-        self._dst = np.concatenate([dst, np.zeros(self._n_virtual, np.int32)])  # [E + V]
-        step = np.hypot(_NEIGHBOURS[:, 0], _NEIGHBOURS[:, 1])  # [8] cells
-        self._len = np.broadcast_to(step, inside.shape)[inside].astype(np.float64)  # [E]
-        counts = np.concatenate([inside.sum(axis=1), [self._n_virtual]])
-        self._indptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int32)  # int32: no conversion copy
+        dst = np.where(inside, nr * cols + nc, np.arange(n)[:, None]).astype(np.int32)  # [N, 8]
+        indices = np.concatenate([dst.ravel(), np.zeros(self._n_virtual, np.int32)])  # [8 N + V]
+        indptr = np.append(np.arange(0, 8 * n + 1, 8), 8 * n + self._n_virtual).astype(np.int32)  # int32: no conversion copy
+        data = np.full(len(indices), np.inf)
+        self._graph = csr_matrix((data, indices, indptr), shape=(n + 1, n + 1))
+        self._w_pad = np.full((rows + 2, cols + 2), np.inf)  # cell weights, inf around the grid
+        self._w_pair = np.empty((rows, cols))  # scratch: one direction's weight sums
         self._shape = shape
 
     def _build_graph(self) -> None:
-        """CSR graph over the cells (+ the virtual node, unconnected until ``cost_to_go``); an edge
-        into or out of an impassable cell (cost >= inscribed) weighs inf, which the search never
-        relaxes (cheaper than dropping those edges)."""
+        """The edge weights, in place: ``length * (w_a + w_b) / 2`` times the cell size, where an
+        impassable cell (cost >= inscribed) weighs inf, so an edge into or out of it weighs inf and
+        the search never relaxes it (cheaper than dropping those edges); the virtual node's row
+        stays unconnected (inf) until ``cost_to_go``."""
         g = self.grid
-        n = g.rows * g.cols
+        rows, cols = g.shape
         self._passable = g.data.ravel() < INSCRIBED
-        w = np.where(self._passable, self._weight.astype(np.float64), np.inf)
-        e = (0.5 * g.resolution) * self._len * (w[self._src] + w[self._dst[: len(self._src)]])
-        data = np.concatenate([e, np.full(self._n_virtual, np.inf)])
-        self._graph = csr_matrix((data, self._dst.copy(), self._indptr), shape=(n + 1, n + 1))
+        w = self._w_pad
+        w[1:-1, 1:-1] = np.where(self._passable, self._weight.astype(np.float64), np.inf).reshape(rows, cols)
+        data = self._graph.data
+        e = data[: 8 * rows * cols].reshape(rows, cols, 8)
+        scale = (0.5 * g.resolution) * np.hypot(_NEIGHBOURS[:, 0], _NEIGHBOURS[:, 1])  # [8] length x cell size / 2
+        pair = self._w_pair
+        for k, (dr, dc) in enumerate(_NEIGHBOURS):  # eight whole-grid operations
+            np.add(w[1:-1, 1:-1], w[1 + dr : 1 + dr + rows, 1 + dc : 1 + dc + cols], out=pair)  # w_a + w_b
+            np.multiply(pair, scale[k], out=e[:, :, k])
+        data[8 * rows * cols :] = np.inf
+        self._los_weight = np.where(self._passable, self._weight, np.float32(np.nan))  # [N] float32, for _line_of_sight
+        self._graph_stale = False
 
     @property
     def unknown_weight(self) -> float:
@@ -239,7 +253,7 @@ class GuidePlanner:
         None when no cell is joined (the goal is enclosed by impassable cells at this resolution)."""
         if self.grid is None:
             raise RuntimeError("GuidePlanner.cost_to_go called before set_costmap")
-        if self._graph is None:
+        if self._graph_stale:
             self._build_graph()
         g = self.grid
         n = g.rows * g.cols
@@ -290,7 +304,7 @@ class GuidePlanner:
         t0 = time.perf_counter()
         if self.grid is None:
             raise RuntimeError("GuidePlanner.plan called before set_costmap")
-        if self._graph is None:
+        if self._graph_stale:
             self._build_graph()
         g = self.grid
         rows, cols = g.shape
@@ -382,7 +396,7 @@ class GuidePlanner:
         sampling of every candidate segment."""
         g = self.grid
         cols = g.cols
-        passable, weight = self._passable, self._weight
+        weight = self._los_weight  # nan on impassable cells: a segment's mean is nan, so it fails the test
         rr, cc = np.divmod(cells, cols)
         out = [0]
         i, n = 0, len(cells)
@@ -392,11 +406,10 @@ class GuidePlanner:
             j = np.arange(i + 1, min(i + 1 + lookahead, n))  # [J] candidates
             sr = rr[i] + (rr[j, None] - rr[i]) * u[None]  # [J, S] sample rows (cells)
             sc = cc[i] + (cc[j, None] - cc[i]) * u[None]
-            flat = np.rint(sr).astype(np.int64) * cols + np.rint(sc).astype(np.int64)
-            free = passable[flat].all(axis=1)
+            flat = (np.rint(sr) * cols + np.rint(sc)).astype(np.intp)  # whole numbers, exact in float64
             seg_len = np.hypot(rr[j] - rr[i], cc[j] - cc[i]) * g.resolution  # [J]
-            seg_cost = seg_len * weight[flat].mean(axis=1)
-            ok = free & (seg_cost <= (dist[cells[j]] - dist[cells[i]]) * (1.0 + 1e-6) + 1e-9)
+            seg_cost = seg_len * weight[flat].mean(axis=1)  # nan when a sample is impassable (nan <= x is false)
+            ok = seg_cost <= (dist[cells[j]] - dist[cells[i]]) * (1.0 + 1e-6) + 1e-9
             ok[0] = True  # the next grid cell is always reachable
             i = int(j[np.flatnonzero(ok)[-1]])
             out.append(i)

@@ -336,7 +336,9 @@ def _ref_neighbourhood(self, voxels):
     return n.long(), cov
 
 
-def _ref_evict(self, n_evict, T_cam_odom, intrinsics):
+def _ref_evict(self, n_evict, T_cam_odom, intrinsics, stable=False):
+    """The eviction before issue #22; ``stable=True``: with the tie order the shipped code chose (rows of equal
+    distance in ascending row order), else the full unstable sort's own order among ties."""
     from splatblox_ros.core.transforms import invert
 
     gmap = self.map
@@ -345,7 +347,7 @@ def _ref_evict(self, n_evict, T_cam_odom, intrinsics):
     dist = (gmap.means.detach() - centre).norm(dim=1)
     out_idx = torch.nonzero(~view).squeeze(1)
     in_idx = torch.nonzero(view).squeeze(1)
-    out_idx = out_idx[torch.argsort(dist[out_idx], descending=True)]
+    out_idx = out_idx[torch.argsort(dist[out_idx], descending=True, stable=stable)]
     in_idx = in_idx[torch.argsort(gmap.last_seen_ns[in_idx], stable=True)]
     order = torch.cat([out_idx, in_idx])
     return order[:n_evict]
@@ -373,7 +375,8 @@ def _use_reference_spawn(monkeypatch):
 
     monkeypatch.setattr(mapper, "voxel_stats", _ref_voxel_stats)
     monkeypatch.setattr(spawn.VoxelStats, "neighbourhood", _ref_neighbourhood)
-    monkeypatch.setattr(mapper.GaussianMapper, "_evict", _ref_evict)
+    # (the eviction with the shipped tie order: test_evict_order_unchanged shows it is the old one but among ties)
+    monkeypatch.setattr(mapper.GaussianMapper, "_evict", lambda self, n, T, intr: _ref_evict(self, n, T, intr, stable=True))
     monkeypatch.setattr(mapper, "pca_gaussians", _ref_pca_gaussians)
     monkeypatch.setattr(gaussians.GaussianMap, "replace", _ref_replace)
     monkeypatch.setattr(rasterize_module, "_project", _ref_project)
@@ -524,7 +527,8 @@ def test_voxel_stats_and_neighbourhood_unchanged(one_thread, sim_frames, resolut
                 assert torch.equal(a, b)
 
 
-def test_first_of_stable_sort_is_the_full_sort():
+@pytest.mark.parametrize("descending", [False, True])
+def test_first_of_stable_sort_is_the_full_sort(descending):
     from splatblox_ros.core.gsplat.mapper import _first_of_stable_sort
 
     g = torch.Generator().manual_seed(5)
@@ -533,32 +537,53 @@ def test_first_of_stable_sort_is_the_full_sort():
     nan = torch.rand(2000, generator=g)
     nan[::97] = float("nan")
     cases.append(nan)
+    signed = torch.randint(-3, 4, (5000,), generator=g).float()
+    signed[signed == 0] = torch.tensor([0.0, -0.0]).repeat(2500)[: int((signed == 0).sum())]  # -0 ties +0
+    cases.append(signed)
     for v in cases:
         for k in (0, 1, 7, 100, 1249, 1251, 4999, 6000):
-            assert torch.equal(_first_of_stable_sort(v, k), torch.argsort(v, stable=True)[:k])
+            assert torch.equal(_first_of_stable_sort(v, k, descending), torch.argsort(v, descending=descending, stable=True)[:k])
+
+
+def _eviction_distances(m: GaussianMapper, T_cam_odom) -> Tensor:
+    centre = torch.from_numpy(np.linalg.inv(T_cam_odom)[:3, 3].astype(np.float32))
+    return (m.map.means.detach() - centre).norm(dim=1)
 
 
 def test_evict_order_unchanged(one_thread, sim_frames, sim_mapper):
+    """The shipped eviction = the old one with ties (equal distances) in ascending row order: the same distances
+    evicted in the same order as the old full unstable sort, the same rows wherever distances are distinct."""
     from splatblox_ros.core.gsplat.keyframes import render_intrinsics
 
     m = GaussianMapper(GSplatConfig())
     _random_map(m, 30_000, seed=9)
+    ties = 0
     for mapper in (sim_mapper, m):
         for _, _, cam, T in sim_frames[:3]:
             T_cam_odom = np.linalg.inv(T)
             intr = render_intrinsics(cam, mapper.cfg.render_width, mapper.cfg.render_height)
             n_out = int((~mapper.in_view(T_cam_odom, intr)).sum())
+            d = _eviction_distances(mapper, T_cam_odom)
             for n in sorted({1, 10, 500, max(n_out - 3, 1), n_out, n_out + 1, n_out + 700, len(mapper)}):
                 got = mapper._evict(n, T_cam_odom, intr)
-                assert torch.equal(got, _ref_evict(mapper, n, T_cam_odom, intr)), n
-    # ties in the distance (duplicated means) take the full sort's order
+                assert torch.equal(got, _ref_evict(mapper, n, T_cam_odom, intr, stable=True)), n
+                old = _ref_evict(mapper, n, T_cam_odom, intr)
+                assert torch.equal(d[got], d[old])
+                same_rows = torch.equal(got, old)
+                ties += not same_rows
+                assert same_rows or bool((d[got][:-1] == d[got][1:]).any())  # rows differ only where distances tie
+    assert ties > 0  # the sim map's voxel centroids tie: the tie order is exercised
+    # ties in the distance (duplicated means) go in ascending row order
     dup = GaussianMapper(GSplatConfig())
     _random_map(dup, 4000, seed=2)
     with torch.no_grad():
         dup.map.means[2000:] = dup.map.means[:2000]
     T = np.eye(4)
     for n in (5, 300, 3000):
-        assert torch.equal(dup._evict(n, T, (80.0, 80.0, 79.5, 59.5)), _ref_evict(dup, n, T, (80.0, 80.0, 79.5, 59.5)))
+        got = dup._evict(n, T, (80.0, 80.0, 79.5, 59.5))
+        assert torch.equal(got, _ref_evict(dup, n, T, (80.0, 80.0, 79.5, 59.5), stable=True))
+        d = _eviction_distances(dup, T)
+        assert torch.equal(d[got], d[_ref_evict(dup, n, T, (80.0, 80.0, 79.5, 59.5))])
 
 
 @pytest.mark.parametrize("estimator", ["votes", "mean"])

@@ -107,23 +107,24 @@ def _point_costs(pts: np.ndarray, image: np.ndarray, camera: CameraModel, T_cam_
     return image[vi, ui], in_image
 
 
-def _first_of_stable_sort(values: Tensor, k: int) -> Tensor:
-    """``torch.argsort(values, stable=True)[:k]`` [min(k, M)] without sorting all M ``values`` [M]
-    when k is small: the values beyond the k-th smallest are dropped first.
+def _first_of_stable_sort(values: Tensor, k: int, descending: bool = False) -> Tensor:
+    """``torch.argsort(values, descending=descending, stable=True)[:k]`` [min(k, M)] without sorting
+    all M ``values`` [M] when k is small: the values beyond the k-th first are dropped first.
 
     The same indices as the full sort: a stable sort of the kept values (all those up to the k-th,
-    ties with it included, in their order) starts as the stable sort of all of them does.
+    ties with it included, in their order) starts as the stable sort of all of them does. NaN
+    (last ascending, first descending) among the k first: the full sort.
     """
     M = values.numel()
     if 4 * k >= M:
-        return torch.argsort(values, stable=True)[:k]
+        return torch.argsort(values, descending=descending, stable=True)[:k]
     if k <= 0:
         return torch.zeros(0, dtype=torch.int64, device=values.device)
-    kth = torch.topk(values, k, largest=False, sorted=False).values.max()
-    keep = torch.nonzero(values <= kth).squeeze(1)
-    if keep.numel() < k:  # NaN among the k first
-        return torch.argsort(values, stable=True)[:k]
-    return keep[torch.argsort(values[keep], stable=True)[:k]]
+    first = torch.topk(values, k, largest=descending, sorted=False).values
+    keep = torch.nonzero(values >= first.min() if descending else values <= first.max()).squeeze(1)
+    if keep.numel() < k:  # NaN among the k first (the comparisons with a NaN k-th are all false)
+        return torch.argsort(values, descending=descending, stable=True)[:k]
+    return keep[torch.argsort(values[keep], descending=descending, stable=True)[:k]]
 
 
 @dataclass(frozen=True)
@@ -371,12 +372,14 @@ class GaussianMapper:
         cfg = self.cfg
         T = torch.from_numpy(np.asarray(T_cam_odom, dtype=np.float32)).to(self.device)
         with torch.no_grad():
-            p = self.map.means @ T[:3, :3].T + T[:3, 3]
+            # means @ R^T + t with the translation added to contiguous columns: the same sums,
+            # without the [N, 3] + [3] broadcast's 3-long inner loops.
+            x, y, z = (self.map.means.detach() @ T[:3, :3].T).T.contiguous()
+            x, y, z = x + T[0, 3], y + T[1, 3], z + T[2, 3]
         fx, fy, cx, cy = intrinsics
-        z = p[:, 2]
         zs = z.clamp_min(1e-6)
-        u = fx * p[:, 0] / zs + cx
-        v = fy * p[:, 1] / zs + cy
+        u = fx * x / zs + cx
+        v = fy * y / zs + cy
         mw, mh = cfg.view_margin * cfg.render_width, cfg.view_margin * cfg.render_height
         return (
             (z > cfg.near_plane) & (z < cfg.view_max_depth)
@@ -386,14 +389,18 @@ class GaussianMapper:
 
     def _evict(self, n_evict: int, T_cam_odom: np.ndarray, intrinsics) -> Tensor:
         """The ``n_evict`` rows to evict [n_evict] int64: out of view (farthest from the camera first), then
-        the least recently seen. The caller overwrites them with new Gaussians."""
+        the least recently seen. The caller overwrites them with new Gaussians.
+
+        Ties (equal float32 distances, which occur at 0.1 m spacing; equal last-seen stamps) go in
+        ascending row order: a stable order, so only the first ``n_evict`` need sorting (before
+        issue #22 the distances took a full unstable sort, whose order among ties was its own).
+        """
         gmap = self.map
         view = self.in_view(T_cam_odom, intrinsics)
         centre = torch.from_numpy(invert(T_cam_odom)[:3, 3].astype(np.float32)).to(self.device)
         out_idx = torch.nonzero(~view).squeeze(1)
-        # A full sort: its order among equal distances (which occur, float32 at 0.1 m spacing) is its own.
         dist = (gmap.means.detach().index_select(0, out_idx) - centre).norm(dim=1)
-        out_idx = out_idx[torch.argsort(dist, descending=True)[:n_evict]]
+        out_idx = out_idx[_first_of_stable_sort(dist, n_evict, descending=True)]
         if out_idx.numel() >= n_evict:
             return out_idx
         in_idx = torch.nonzero(view).squeeze(1)

@@ -151,12 +151,17 @@ def _project(means: Tensor, quats: Tensor, scales: Tensor, opacities: Tensor, T_
     cx, cy = cx - wu0, cy - wv0
     lo_x, hi_x, lo_y, hi_y = _tangent_limits((fx, fy, cx, cy), W, H)
 
-    p_all = means @ R.T + t  # [N, 3] camera frame
+    grad = torch.is_grad_enabled() and any(v.requires_grad for v in (means, quats, scales))
+    if grad:
+        p_all = means @ R.T + t  # [N, 3] camera frame
+        x, y, z = p_all.detach().unbind(1)
+    else:
+        # The same sums with the translation added to contiguous columns (no [N, 3] + [3] broadcast).
+        x, y, z = (means @ R.T).T.contiguous()
+        x, y, z = x + t[0], y + t[1], z + t[2]
     with torch.no_grad():
         # Conservative frustum culling of each Gaussian's cutoff sphere (doubled for the affine
         # approximation's error, plus the dilation's footprint at that depth).
-        z = p_all[:, 2]
-        x, y = p_all[:, 0], p_all[:, 1]
         r = 2.0 * cutoff * scales.max(dim=1).values + (cutoff * settings.screen_dilation**0.5 + 1.0) * z.abs() / min(fx, fy)
         cand = (z > settings.near_plane) & (z < settings.far_plane)
         cand &= (x - hi_x * z) <= r * (1 + hi_x**2) ** 0.5
@@ -165,10 +170,10 @@ def _project(means: Tensor, quats: Tensor, scales: Tensor, opacities: Tensor, T_
         cand &= (lo_y * z - y) <= r * (1 + lo_y**2) ** 0.5
         idx = torch.nonzero(cand).squeeze(1)
 
-    if torch.is_grad_enabled() and any(v.requires_grad for v in (means, quats, scales)):
-        p = p_all[idx]
-        x, y, z = p.unbind(1)
-        M = R @ (quat_to_rotmat(quats[idx]) * scales[idx][:, None, :])  # [n, 3, 3]: W R_i S_i
+    # (index_select: the gathers of indexing, faster; the same gradients, each row gathered once)
+    if grad:
+        x, y, z = p_all.index_select(0, idx).unbind(1)
+        M = R @ (quat_to_rotmat(quats.index_select(0, idx)) * scales.index_select(0, idx)[:, None, :])  # [n, 3, 3]: W R_i S_i
         tx = z * (x / z).clamp(JACOBIAN_CLAMP * clo_x, JACOBIAN_CLAMP * chi_x)
         ty = z * (y / z).clamp(JACOBIAN_CLAMP * clo_y, JACOBIAN_CLAMP * chi_y)
         A0 = (fx / z)[:, None] * M[:, 0, :] - (fx * tx / (z * z))[:, None] * M[:, 2, :]  # row 0 of J W R S
@@ -181,10 +186,10 @@ def _project(means: Tensor, quats: Tensor, scales: Tensor, opacities: Tensor, T_
         # contiguous [n] vectors (the 3x3 products summed left to right, as the batched products
         # above do), without their 3-long inner loops. The graph above is kept for gradients:
         # this one would accumulate them in another order.
-        x, y, z = p_all[idx].T.contiguous()
-        Ri = rotmat_entries(quats[idx])  # 9 x [n], row-major
-        sc = scales[idx]
-        S = [Ri[j] * sc[:, j % 3] for j in range(9)]  # R_i S_i, row-major
+        x, y, z = (v.index_select(0, idx) for v in (x, y, z))
+        Ri = rotmat_entries(quats.index_select(0, idx))  # 9 x [n], row-major
+        sc = scales.index_select(0, idx).T.contiguous()  # [3, n]
+        S = [Ri[j] * sc[j % 3] for j in range(9)]  # R_i S_i, row-major
         Rw = R.tolist()
         M = [(Rw[r][0] * S[c] + Rw[r][1] * S[3 + c]) + Rw[r][2] * S[6 + c] for r in range(3) for c in range(3)]
         tx = z * (x / z).clamp(JACOBIAN_CLAMP * clo_x, JACOBIAN_CLAMP * chi_x)
@@ -200,7 +205,7 @@ def _project(means: Tensor, quats: Tensor, scales: Tensor, opacities: Tensor, T_
     mu_u = fx * x / z + cx
     mu_v = fy * y / z + cy
 
-    op = opacities[idx]
+    op = opacities.index_select(0, idx)
     with torch.no_grad():
         # Footprint: the cutoff ellipse, shrunk where the opacity makes alpha fall below min_alpha sooner.
         r2 = torch.full_like(op, cutoff * cutoff)
@@ -226,7 +231,8 @@ def footprint_density(
     with torch.no_grad():
         pr = _project(means, quats, scales, opacities, T_cam_world, intrinsics, settings, None)
         W, H = pr.width, pr.height
-        u0, u1, v0, v1 = (b[pr.ok] for b in pr.box)
+        ok = torch.nonzero(pr.ok).squeeze(1)
+        u0, u1, v0, v1 = (b.index_select(0, ok) for b in pr.box)
         u0, v0 = u0.clamp_min(0).long(), v0.clamp_min(0).long()
         u1, v1 = u1.clamp_max(W - 1).long() + 1, v1.clamp_max(H - 1).long() + 1
         # 2D difference array of the boxes, then two cumulative sums.

@@ -31,7 +31,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
@@ -177,9 +176,7 @@ class GuidePlanner:
         if near_collision is not None and np.shape(near_collision) != c.shape:
             raise ValueError(f"near_collision must have the costmap's shape {c.shape}, got {np.shape(near_collision)}")
         unk = np.uint8(cfg.unknown_cost if cfg.allow_unknown else LETHAL)
-        lut = np.arange(256, dtype=np.uint8)
-        lut[UNKNOWN] = unk
-        eff = cv2.LUT(np.ascontiguousarray(c), lut)  # unknown -> its planning cost (a table lookup: faster than where or lut[c])
+        eff = c - (c == UNKNOWN).view(np.uint8) * np.uint8(UNKNOWN - unk)  # unknown -> its planning cost (uint8 arithmetic: faster than where or a table lookup)
         f = cfg.downsample
         coarse = max_pool(eff, f, int(unk))
         self._weight = 1.0 + np.float32(cfg.cost_penalty / 252.0) * coarse.ravel().astype(np.float32)

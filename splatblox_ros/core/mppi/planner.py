@@ -395,17 +395,28 @@ class GuidePlanner:
         cols = g.cols
         weight = self._los_weight  # nan on impassable cells: a segment's mean is nan, so it fails the test
         rr, cc = np.divmod(cells, cols)
+        fr, fc = rr.astype(np.float64), cc.astype(np.float64)  # exact: the products below need no casts
         out = [0]
         i, n = 0, len(cells)
         n_s = 2 * lookahead + 2  # samples per segment: >= 2 per cell of the longest candidate
         u = (np.arange(n_s) + 0.5) / n_s  # [S]
+        m = min(lookahead, n - 1)
+        sr, sc = np.empty((m, n_s)), np.empty((m, n_s))  # [J, S] sample rows and cols (cells), reused by every pass
+        w = np.empty((m, n_s), weight.dtype)
         while i < n - 1:  # once per output vertex
             j = np.arange(i + 1, min(i + 1 + lookahead, n))  # [J] candidates
-            sr = rr[i] + (rr[j, None] - rr[i]) * u[None]  # [J, S] sample rows (cells)
-            sc = cc[i] + (cc[j, None] - cc[i]) * u[None]
-            flat = (np.rint(sr) * cols + np.rint(sc)).astype(np.intp)  # whole numbers, exact in float64
+            r, c, wj = sr[: len(j)], sc[: len(j)], w[: len(j)]
+            np.multiply((fr[j] - fr[i])[:, None], u[None], out=r)
+            r += fr[i]
+            np.multiply((fc[j] - fc[i])[:, None], u[None], out=c)
+            c += fc[i]
+            np.rint(r, out=r)
+            np.rint(c, out=c)
+            r *= cols
+            r += c  # the sampled cells' flat indices: whole numbers, exact in float64
+            np.take(weight, r.astype(np.intp), out=wj)
             seg_len = np.hypot(rr[j] - rr[i], cc[j] - cc[i]) * g.resolution  # [J]
-            seg_cost = seg_len * weight[flat].mean(axis=1)  # nan when a sample is impassable (nan <= x is false)
+            seg_cost = seg_len * wj.mean(axis=1)  # nan when a sample is impassable (nan <= x is false)
             ok = seg_cost <= (dist[cells[j]] - dist[cells[i]]) * (1.0 + 1e-6) + 1e-9
             ok[0] = True  # the next grid cell is always reachable
             i = int(j[np.flatnonzero(ok)[-1]])

@@ -182,6 +182,32 @@ def _replan_global_cached():
     return _global_replan(cached=True)
 
 
+@benchmark(
+    "mppi.replan_global_100m_vs_searches",
+    reference="the replan's two scipy csgraph.dijkstra calls alone on its graphs (coarse backward search + fine "
+              "window search): the floor of this design",
+    repeats=10,
+)
+def _replan_global_searches():
+    """The full replan against the two compiled searches inside it: the ratio is what the graph
+    weights, pooling, path extraction and straightening add."""
+    from scipy.sparse.csgraph import dijkstra
+
+    run, _ = _global_replan(cached=False)
+    ctrl = run.ctrl
+    run()  # builds both graphs on the current map
+    coarse, fine = ctrl.coarse_planner, ctrl.planner
+    virtual = coarse.grid.rows * coarse.grid.cols  # the coarse search's source (joined to the goal's cells)
+    r, c, _ = fine.grid.index_of(np.array([[-45.0, 0.0]]))
+    start = np.array([int(r[0]) * fine.grid.cols + int(c[0])])
+
+    def reference():
+        dijkstra(coarse._graph, directed=True, indices=virtual, return_predecessors=True)
+        return dijkstra(fine._graph, directed=True, indices=start, return_predecessors=True, min_only=True)
+
+    return run, reference
+
+
 def _global_replan(cached: bool):
     from splatblox_ros.core.costmap import InflationConfig, costs_from_distance
     from splatblox_ros.core.grid import Grid2D
@@ -225,4 +251,5 @@ def _global_replan(cached: bool):
         off.planner.set_costmap(local, near)
         return off.planner.plan((-8.0, 0.0), (8.0, 0.0))
 
+    run.ctrl = ctrl  # for the benchmarks that look inside the replan
     return run, reference

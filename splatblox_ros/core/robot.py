@@ -103,6 +103,45 @@ class RobotConfig:
         return self.frames.get(role, {"base": "base_link", "lidar": "lidar_link", "camera": "camera_optical_frame"}[role])
 
 
+@dataclass(frozen=True)
+class RobotState:
+    """Robot pose in the fixed frame and body velocity: the MPPI follower's input and the
+    simulator's state.
+
+    Attributes:
+        x, y: [m] base_link position; yaw: [rad] heading (odom / world frame).
+        vx, vy: [m/s]; wz: [rad/s] (base_link).
+        stamp_ns: time of the odometry sample (None: as fresh as the compute call; the simulator
+            leaves it None).
+    """
+
+    x: float
+    y: float
+    yaw: float
+    vx: float = 0.0
+    vy: float = 0.0
+    wz: float = 0.0
+    stamp_ns: int | None = None
+
+    @property
+    def pose(self) -> np.ndarray:
+        """[x, y, yaw] float64."""
+        return np.array([self.x, self.y, self.yaw])
+
+    @property
+    def velocity(self) -> np.ndarray:
+        """[vx, vy, wz] float32."""
+        return np.array([self.vx, self.vy, self.wz], np.float32)
+
+    @property
+    def xy(self) -> np.ndarray:
+        return np.array([self.x, self.y])
+
+    @property
+    def twist(self) -> tuple[float, float, float]:
+        return (self.vx, self.vy, self.wz)
+
+
 def load_robot(name_or_path: str) -> RobotConfig:
     """Load a preset by name (``ghost``, ``jackal``) or from a YAML path."""
     p = Path(name_or_path)

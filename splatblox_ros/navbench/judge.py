@@ -7,10 +7,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from splatblox_ros.core.units import NS
 from splatblox_ros.navbench.config import TrialConfig
 from splatblox_ros.navbench.metrics import FreezeMonitor
-
-NS = 1_000_000_000
 
 
 class TrialJudge:

@@ -23,11 +23,11 @@ from pathlib import Path
 
 import numpy as np
 
+from splatblox_ros.core.units import NS
 from splatblox_ros.navbench.config import BenchConfig
 from splatblox_ros.navbench.metrics import FreezeMonitor, TrialResult
 
 ROS_METHODS = ("lidar_esdf", "ours_means", "ours_all")
-NS = 1_000_000_000
 
 
 @dataclass(frozen=True)

@@ -24,6 +24,7 @@ import numpy as np
 from splatblox_ros.core.mppi import RobotState
 from splatblox_ros.core.robot import RobotConfig, load_robot
 from splatblox_ros.core.transforms import invert, yaw_of
+from splatblox_ros.core.units import NS
 from splatblox_ros.navbench.config import BenchConfig
 from splatblox_ros.navbench.methods import Method, make_method
 from splatblox_ros.navbench.metrics import FreezeMonitor, TrialResult
@@ -31,7 +32,6 @@ from splatblox_ros.sim.lidar import LidarConfig
 from splatblox_ros.sim.odometry import OdometryModel
 from splatblox_ros.sim.scenarios import Scenario, make_scenario
 
-NS = 1_000_000_000
 START_NS = 100 * NS
 
 

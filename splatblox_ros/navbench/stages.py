@@ -15,7 +15,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-NS = 1_000_000_000
+from splatblox_ros.core.units import NS
 
 
 @dataclass

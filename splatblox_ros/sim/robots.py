@@ -6,35 +6,11 @@ are in the body frame (base_link: x forward, y left), metres per second and radi
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import replace
 
 import numpy as np
 
-from splatblox_ros.core.robot import RobotConfig
-
-
-@dataclass(frozen=True)
-class RobotState:
-    """Planar state of a robot on the ground.
-
-    x, y: [m] base_link position in the world. yaw: [rad] heading.
-    vx, vy, wz: current body-frame velocities [m/s, m/s, rad/s].
-    """
-
-    x: float
-    y: float
-    yaw: float
-    vx: float = 0.0
-    vy: float = 0.0
-    wz: float = 0.0
-
-    @property
-    def xy(self) -> np.ndarray:
-        return np.array([self.x, self.y])
-
-    @property
-    def twist(self) -> tuple[float, float, float]:
-        return (self.vx, self.vy, self.wz)
+from splatblox_ros.core.robot import RobotConfig, RobotState
 
 
 def clip_command(robot: RobotConfig, cmd) -> np.ndarray:

@@ -24,11 +24,11 @@ from pathlib import Path
 
 import numpy as np
 
+from splatblox_ros.core.units import NS
 from splatblox_ros.navbench.config import TrialConfig
 from splatblox_ros.navbench.judge import TrialJudge
 from splatblox_ros.navbench.metrics import TrialResult
 
-NS = 1_000_000_000
 EXIT_CODES = {"reached": 0, "error": 1, "collision": 3, "frozen": 4, "timeout": 5, "interrupted": 130}
 PREFIX = "[splatblox-launch]"
 

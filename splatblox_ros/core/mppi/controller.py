@@ -33,14 +33,15 @@ from splatblox_ros.core.mppi.config import MppiConfig
 from splatblox_ros.core.mppi.costmap_view import CostmapView
 from splatblox_ros.core.mppi.critics import make_critics
 from splatblox_ros.core.mppi.critics.base import wrap_angle
-from splatblox_ros.core.mppi.freeze import NS, FreezeDetector, Recovery
+from splatblox_ros.core.mppi.freeze import FreezeDetector, Recovery
 from splatblox_ros.core.mppi.global_costmap import GlobalCostmap
 from splatblox_ros.core.mppi.goals import Goal, GoalRejected, Mission
 from splatblox_ros.core.mppi.models import make_motion_model
 from splatblox_ros.core.mppi.optimizer import Optimizer, OptimizerResult
 from splatblox_ros.core.mppi.path import PathView, path_length
 from splatblox_ros.core.mppi.planner import CostToGo, GuidePlanner, PlanResult, path_cost
-from splatblox_ros.core.robot import RobotConfig
+from splatblox_ros.core.robot import RobotConfig, RobotState
+from splatblox_ros.core.units import NS
 
 
 class FollowerState(StrEnum):
@@ -49,33 +50,6 @@ class FollowerState(StrEnum):
     RECOVERING = "recovering"
     REACHED = "reached"
     FAILED = "failed"
-
-
-@dataclass
-class RobotState:
-    """Robot pose in the costmap frame and body velocity.
-
-    Attributes:
-        x, y: [m]; yaw: [rad] (odom frame).
-        vx, vy: [m/s]; wz: [rad/s] (base_link).
-        stamp_ns: time of the odometry sample (None: as fresh as the compute call).
-    """
-
-    x: float
-    y: float
-    yaw: float
-    vx: float = 0.0
-    vy: float = 0.0
-    wz: float = 0.0
-    stamp_ns: int | None = None
-
-    @property
-    def pose(self) -> np.ndarray:
-        return np.array([self.x, self.y, self.yaw])
-
-    @property
-    def velocity(self) -> np.ndarray:
-        return np.array([self.vx, self.vy, self.wz], np.float32)
 
 
 @dataclass

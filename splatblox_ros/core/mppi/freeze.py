@@ -16,8 +16,7 @@ import numpy as np
 from splatblox_ros.core.mppi.config import FreezeConfig
 from splatblox_ros.core.mppi.costmap_view import CostmapView
 from splatblox_ros.core.mppi.critics.base import wrap_angle
-
-NS = 1_000_000_000
+from splatblox_ros.core.units import NS
 
 
 class FreezeDetector:

@@ -8,8 +8,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from splatblox_ros.core.mppi.controller import FollowerState, MppiController, RobotState
-
-NS = 1_000_000_000
+from splatblox_ros.core.units import NS
 
 
 @dataclass

@@ -37,8 +37,6 @@ from splatblox_ros.navbench.corruption import PersistentBlobs, corrupt_classes
 from splatblox_ros.navbench.shipped import ShippedConfig, load_shipped
 from splatblox_ros.navbench.stages import Stage
 
-NS = 1_000_000_000
-
 
 class Method:
     """What the runner drives. Subclasses override the sensor hooks and ``command``."""

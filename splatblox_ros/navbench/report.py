@@ -16,7 +16,6 @@ from pathlib import Path
 
 import numpy as np
 
-from splatblox_ros.navbench.config import METHODS
 from splatblox_ros.navbench.metrics import Summary, TrialResult, group, summarise
 
 METHOD_LABELS = {
@@ -204,6 +203,3 @@ def ablation_figure(path: Path, fraction: list[Summary], depth: list[Summary]) -
     fig.savefig(path, dpi=90)
     plt.close(fig)
 
-
-def default_methods() -> list[str]:
-    return list(METHODS)

@@ -236,35 +236,6 @@ def _ellipsoid(p, o, d):
     return t0, t1
 
 
-def surface_normals(kind: int, params: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """Outward unit normals [K, 3] at ``points`` [K, 3] (world) on primitives ``params`` [K, 7]."""
-    if kind == CYLINDER:
-        rx, ry = points[:, 0] - params[:, 0], points[:, 1] - params[:, 1]
-        rr = np.sqrt(rx * rx + ry * ry)
-        on_cap = (rr < params[:, 4] * 0.98) | (points[:, 2] > params[:, 3] - 1e-3)
-        top = points[:, 2] > 0.5 * (params[:, 2] + params[:, 3])
-        n = np.stack([rx, ry, np.zeros_like(rx)], 1) / np.maximum(rr, 1e-9)[:, None]
-        cap = np.zeros_like(n)
-        cap[:, 2] = np.where(top, 1.0, -1.0)
-        return np.where(on_cap[:, None], cap, n).astype(points.dtype)
-    c, s = np.cos(params[:, 6]), np.sin(params[:, 6])
-    rx, ry, rz = points[:, 0] - params[:, 0], points[:, 1] - params[:, 1], points[:, 2] - params[:, 2]
-    lx, ly = c * rx + s * ry, -s * rx + c * ry
-    local = np.stack([lx, ly, rz], 1)
-    if kind == BOX:
-        q = np.abs(local) / params[:, 3:6]
-        ax = np.argmax(q, 1)
-        nl = np.zeros_like(local)
-        nl[np.arange(len(ax)), ax] = np.sign(local[np.arange(len(ax)), ax])
-    else:
-        nl = local / params[:, 3:6] ** 2
-    nx = c * nl[:, 0] - s * nl[:, 1]
-    ny = s * nl[:, 0] + c * nl[:, 1]
-    nz = nl[:, 2]
-    inv = 1.0 / np.maximum(np.sqrt(nx * nx + ny * ny + nz * nz), 1e-12)
-    return np.stack([nx * inv, ny * inv, nz * inv], 1).astype(points.dtype)
-
-
 # ----------------------------------------------------------------------------- 2D cross-sections
 def inside_xy(objects: Objects, xy: np.ndarray, z_lo: np.ndarray | float, z_hi: np.ndarray | float, idx: np.ndarray | None = None) -> np.ndarray:
     """Which points ``xy`` [N, 2] lie inside the horizontal cross-section of each object, taken

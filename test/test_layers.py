@@ -66,15 +66,15 @@ ALLOWED_UPWARD: dict[tuple[str, str], str] = {
     ),
 }
 
-#: Modules that must not import ROS (rclpy, any *_msgs), directly or through the package modules they
-#: import: the cores and the simulator (lint-enforced too), the dataset readers, and the bag package's
-#: reading side (reading or repairing a bag needs no ROS installation).
+#: Modules that must not import ROS (rclpy, ament_index_python, any *_msgs), directly or through the package
+#: modules they import: the cores and the simulator (lint-enforced too), the dataset readers, and the bag
+#: package's reading side (reading or repairing a bag needs no ROS installation).
 ROS_FREE = ("core", "sim", "datasets", "bag.model", "bag.reader", "bag.recovery", "bag.chunks")
 
 
 def _is_ros(module: str) -> bool:
     top = module.split(".")[0]
-    return top == "rclpy" or top.endswith("_msgs")
+    return top in ("rclpy", "ament_index_python") or top.endswith("_msgs")
 
 
 @cache

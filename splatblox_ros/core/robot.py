@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -11,6 +12,7 @@ import yaml
 from splatblox_ros.core.camera import CameraModel
 from splatblox_ros.core.transforms import make_transform
 
+PACKAGE = "splatblox_ros"
 MOTION_MODELS = ("omni", "diff_drive")
 
 
@@ -20,11 +22,27 @@ def config_dir() -> Path:
     if here.is_dir():
         return here
     try:  # installed with colcon / ament
-        from ament_index_python.packages import get_package_share_directory  # noqa: PLC0415
-
-        return Path(get_package_share_directory("splatblox_ros")) / "config"
-    except Exception as exc:  # noqa: BLE001 - re-raised with context
+        return ament_share_dir(PACKAGE) / "config"
+    except LookupError as exc:
         raise FileNotFoundError(f"cannot find splatblox_ros config/ (looked in {here}): {exc}") from exc
+
+
+def ament_share_dir(package: str) -> Path:
+    """``<prefix>/share/<package>`` for the first prefix on ``AMENT_PREFIX_PATH`` whose ament resource
+    index lists the package: what ``ament_index_python.packages.get_package_share_directory`` returns,
+    read from the index's marker files, so that core imports no ROS package.
+
+    Raises:
+        LookupError: ``AMENT_PREFIX_PATH`` is unset or empty, or no prefix on it lists ``package``.
+    """
+    env = os.environ.get("AMENT_PREFIX_PATH")
+    if not env:
+        raise LookupError("Environment variable 'AMENT_PREFIX_PATH' is not set or empty")
+    prefixes = [p for p in env.split(os.pathsep) if p and os.path.exists(p)]
+    for prefix in prefixes:
+        if (Path(prefix) / "share" / "ament_index" / "resource_index" / "packages" / package).is_file():
+            return Path(prefix) / "share" / package
+    raise LookupError(f"package '{package}' not found, searching: {prefixes}")
 
 
 def rpy_to_rot(roll: float, pitch: float, yaw: float) -> np.ndarray:

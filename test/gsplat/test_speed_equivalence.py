@@ -369,8 +369,55 @@ def _ref_replace(self, slots, **rows):
     self._sorted_keys = None
 
 
+@torch.no_grad()
+def _ref_adam_step_rows(self, rows, lrs, beta1, beta2, eps):
+    from splatblox_ros.core.gsplat.gaussians import PARAMS
+
+    if rows.numel() == 0:
+        return
+    step = self.adam_step[rows] + 1
+    self.adam_step[rows] = step
+    bc1 = 1.0 - beta1 ** step.to(torch.float32)
+    bc2 = 1.0 - beta2 ** step.to(torch.float32)
+    for k in PARAMS:
+        p = getattr(self, k)
+        if p.grad is None or lrs[k] == 0:
+            continue
+        g = p.grad[rows]
+        m = self.exp_avg[k][rows].mul_(beta1).add_(g, alpha=1 - beta1)
+        v = self.exp_avg_sq[k][rows].mul_(beta2).addcmul_(g, g, value=1 - beta2)
+        self.exp_avg[k][rows] = m
+        self.exp_avg_sq[k][rows] = v
+        shape = (-1,) + (1,) * (g.dim() - 1)
+        denom = (v / bc2.view(shape)).sqrt_().add_(eps)
+        p[rows] = p[rows] - lrs[k] * (m / bc1.view(shape)) / denom
+
+
+@torch.no_grad()
+def _ref_constrain(self, rows):
+    cfg, g = self.cfg, self.map
+    if rows.numel() == 0:
+        return
+    _ref_clamp_costs(self, rows)
+    g.log_scales[rows] = g.log_scales[rows].clamp(float(np.log(cfg.min_scale)), float(np.log(cfg.max_scale)))
+    a = g.anchors[rows]
+    g.means[rows] = torch.maximum(torch.minimum(g.means[rows], a + cfg.max_mean_shift), a - cfg.max_mean_shift)
+    q = g.quats[rows]
+    g.quats[rows] = q / q.norm(dim=1, keepdim=True).clamp_min(1e-12)
+
+
+@torch.no_grad()
+def _ref_clamp_costs(self, rows):
+    g, d = self.map, self.cfg.max_cost_shift
+    a = g.cost_anchors[rows]
+    lo = torch.maximum((a - d).clamp_min(0.0), g.cost_lo[rows].clamp_max(a))
+    hi = torch.minimum((a + d).clamp_max(1.0), g.cost_hi[rows].clamp_min(a))
+    g.costs[rows] = torch.maximum(torch.minimum(g.costs[rows], hi), lo)
+
+
 def _use_reference_spawn(monkeypatch):
-    """Swap the replaced code (voxel stats, neighbourhoods, eviction, row replacement, projection) back in."""
+    """Swap the replaced code (voxel stats, neighbourhoods, eviction, row replacement, projection, Adam step,
+    constraints) back in."""
     from splatblox_ros.core.gsplat import gaussians, mapper, spawn
 
     monkeypatch.setattr(mapper, "voxel_stats", _ref_voxel_stats)
@@ -381,6 +428,9 @@ def _use_reference_spawn(monkeypatch):
     monkeypatch.setattr(gaussians.GaussianMap, "replace", _ref_replace)
     monkeypatch.setattr(rasterize_module, "_project", _ref_project)
     monkeypatch.setattr(mapper, "rasterize", _ref_rasterize)
+    monkeypatch.setattr(gaussians.GaussianMap, "adam_step_rows", _ref_adam_step_rows)
+    monkeypatch.setattr(mapper.GaussianMapper, "_constrain", _ref_constrain)
+    monkeypatch.setattr(mapper.GaussianMapper, "_clamp_costs", _ref_clamp_costs)
 
 
 def _map_state(m: GaussianMapper) -> dict:
@@ -663,3 +713,58 @@ def test_cost_image_resampling_unchanged(sim_frames):
         r = CostImageResampler(w, h)
         new, ref = r(img, cam), _ref_resample(r, img, cam)
         assert new.dtype == ref.dtype and np.array_equal(new, ref, equal_nan=True)
+
+
+def _bits(t: Tensor) -> Tensor:
+    """The bit patterns of a float tensor (tells -0 from +0 and NaN payloads apart, as torch.equal does not)."""
+    return t.contiguous().view(torch.int64 if t.dtype == torch.float64 else torch.int32)
+
+
+def test_pca_skips_eigh_of_sparse_neighbourhoods_bit_for_bit(sim_frames):
+    """Neighbourhoods with fewer than pca_min_points take the identity without eigh: LAPACK's eigh of it is exact
+    (eigenvalues 1, eigenvectors I, to the bit), so scales and rotations keep their bits, signed zeros included."""
+    from splatblox_ros.core.gsplat.spawn import pca_gaussians, voxel_stats
+
+    e, v = torch.linalg.eigh(torch.eye(3, dtype=torch.float64).expand(5, 3, 3))
+    assert torch.equal(_bits(e), _bits(torch.ones(5, 3, dtype=torch.float64)))
+    assert torch.equal(_bits(v), _bits(torch.eye(3, dtype=torch.float64).expand(5, 3, 3)))
+    cases = []
+    for pts in _clouds(sim_frames)[:3]:
+        vs = voxel_stats(torch.from_numpy(pts), 0.1)
+        n, cov = vs.neighbourhood(torch.arange(vs.keys.numel()))
+        cases.append((cov, n))
+    g = torch.Generator().manual_seed(21)
+    A = torch.randn(5000, 3, 3, generator=g, dtype=torch.float64)
+    cases.append((A @ A.transpose(1, 2), torch.randint(0, 8, (5000,), generator=g)))
+    cases.append((cases[-1][0][:10], torch.zeros(10, dtype=torch.int64)))  # all sparse: no eigh at all
+    for cov, n in cases:
+        for min_points in (4, 7):
+            new = pca_gaussians(cov, n, 0.01, 0.3, min_points, 0.05)
+            ref = _ref_pca_gaussians(cov, n, 0.01, 0.3, min_points, 0.05)
+            for a, b in zip(new, ref):
+                assert torch.equal(_bits(a), _bits(b))
+
+
+def test_adam_step_and_constraints_unchanged(one_thread, sim_frames, sim_mapper):
+    """One backward on the sim map's views, then the masked Adam step and the constraints on the visible rows:
+    the shipped and the replaced code leave the same bits in every parameter, moment and step count."""
+    import copy
+
+    m = sim_mapper
+    lrs = {"means": 1e-2, "log_scales": 5e-2, "quats": 1e-2, "opacity_logits": 5e-1, "costs": 2.5e-1}  # big steps: clamps bite
+    for T, intr in _views(sim_frames, m)[:3]:
+        maps = []
+        for ref in (False, True):
+            mm = copy.deepcopy(m)
+            mm.map.zero_grad()
+            out = mm._render(T, intr)
+            (out.cost.square().sum() - out.alpha.sum()).backward()
+            rows = torch.nonzero(out.visible).squeeze(1)
+            assert rows.numel() > 100
+            for _ in range(2):  # the second step sees non-zero moments and step counts
+                (_ref_adam_step_rows if ref else type(mm.map).adam_step_rows)(mm.map, rows, lrs, 0.9, 0.999, 1e-15)
+                (_ref_constrain if ref else type(mm)._constrain)(mm, rows)
+            maps.append(_map_state(mm))
+        for k in maps[0]:
+            assert torch.equal(_bits(maps[0][k]) if maps[0][k].is_floating_point() else maps[0][k],
+                               _bits(maps[1][k]) if maps[1][k].is_floating_point() else maps[1][k]), k

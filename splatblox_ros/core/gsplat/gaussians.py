@@ -131,19 +131,20 @@ class GaussianMap:
         """
         if rows.numel() == 0:
             return
-        step = self.adam_step[rows] + 1
-        self.adam_step[rows] = step
+        # Rows are distinct: index_select / index_copy_ are what t[rows] and t[rows] = ... do, faster.
+        step = self.adam_step.index_select(0, rows) + 1
+        self.adam_step.index_copy_(0, rows, step)
         bc1 = 1.0 - beta1 ** step.to(torch.float32)
         bc2 = 1.0 - beta2 ** step.to(torch.float32)
         for k in PARAMS:
             p = getattr(self, k)
             if p.grad is None or lrs[k] == 0:
                 continue
-            g = p.grad[rows]
-            m = self.exp_avg[k][rows].mul_(beta1).add_(g, alpha=1 - beta1)
-            v = self.exp_avg_sq[k][rows].mul_(beta2).addcmul_(g, g, value=1 - beta2)
-            self.exp_avg[k][rows] = m
-            self.exp_avg_sq[k][rows] = v
+            g = p.grad.index_select(0, rows)
+            m = self.exp_avg[k].index_select(0, rows).mul_(beta1).add_(g, alpha=1 - beta1)
+            v = self.exp_avg_sq[k].index_select(0, rows).mul_(beta2).addcmul_(g, g, value=1 - beta2)
+            self.exp_avg[k].index_copy_(0, rows, m)
+            self.exp_avg_sq[k].index_copy_(0, rows, v)
             shape = (-1,) + (1,) * (g.dim() - 1)
             denom = (v / bc2.view(shape)).sqrt_().add_(eps)
-            p[rows] = p[rows] - lrs[k] * (m / bc1.view(shape)) / denom
+            p.index_copy_(0, rows, p.index_select(0, rows) - lrs[k] * (m / bc1.view(shape)) / denom)

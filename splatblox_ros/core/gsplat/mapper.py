@@ -372,9 +372,9 @@ class GaussianMapper:
         cfg = self.cfg
         T = torch.from_numpy(np.asarray(T_cam_odom, dtype=np.float32)).to(self.device)
         with torch.no_grad():
-            # means @ R^T + t with the translation added to contiguous columns: the same sums,
-            # without the [N, 3] + [3] broadcast's 3-long inner loops.
-            x, y, z = (self.map.means.detach() @ T[:3, :3].T).T.contiguous()
+            # means @ R^T + t, the translation added column by column: the same sums, into
+            # contiguous columns (without the [N, 3] + [3] broadcast and its strided columns).
+            x, y, z = (self.map.means.detach() @ T[:3, :3].T).unbind(1)
             x, y, z = x + T[0, 3], y + T[1, 3], z + T[2, 3]
         fx, fy, cx, cy = intrinsics
         zs = z.clamp_min(1e-6)
@@ -683,21 +683,24 @@ class GaussianMapper:
         if rows.numel() == 0:
             return
         self._clamp_costs(rows)
-        g.log_scales[rows] = g.log_scales[rows].clamp(float(np.log(cfg.min_scale)), float(np.log(cfg.max_scale)))
-        a = g.anchors[rows]
-        g.means[rows] = torch.maximum(torch.minimum(g.means[rows], a + cfg.max_mean_shift), a - cfg.max_mean_shift)
-        q = g.quats[rows]
-        g.quats[rows] = q / q.norm(dim=1, keepdim=True).clamp_min(1e-12)
+        # (rows are distinct: index_select / index_copy_ do what t[rows] and t[rows] = ... do, faster)
+        g.log_scales.index_copy_(0, rows, g.log_scales.index_select(0, rows).clamp(float(np.log(cfg.min_scale)),
+                                                                                 float(np.log(cfg.max_scale))))
+        a = g.anchors.index_select(0, rows)
+        g.means.index_copy_(0, rows, torch.maximum(torch.minimum(g.means.index_select(0, rows), a + cfg.max_mean_shift),
+                                                   a - cfg.max_mean_shift))
+        q = g.quats.index_select(0, rows)
+        g.quats.index_copy_(0, rows, q / q.norm(dim=1, keepdim=True).clamp_min(1e-12))
 
     @torch.no_grad()
     def _clamp_costs(self, rows: Tensor) -> None:
         """Costs within ``max_cost_shift`` of the measured cost, in [0, 1], and (estimator "votes")
         within the band of the Gaussian's votes (``evidence.estimate``)."""
         g, d = self.map, self.cfg.max_cost_shift
-        a = g.cost_anchors[rows]
-        lo = torch.maximum((a - d).clamp_min(0.0), g.cost_lo[rows].clamp_max(a))
-        hi = torch.minimum((a + d).clamp_max(1.0), g.cost_hi[rows].clamp_min(a))
-        g.costs[rows] = torch.maximum(torch.minimum(g.costs[rows], hi), lo)
+        a = g.cost_anchors.index_select(0, rows)
+        lo = torch.maximum((a - d).clamp_min(0.0), g.cost_lo.index_select(0, rows).clamp_max(a))
+        hi = torch.minimum((a + d).clamp_max(1.0), g.cost_hi.index_select(0, rows).clamp_min(a))
+        g.costs.index_copy_(0, rows, torch.maximum(torch.minimum(g.costs.index_select(0, rows), hi), lo))
 
     # ================================================================== Gaussians to points
     @torch.no_grad()

@@ -156,13 +156,14 @@ def _project(means: Tensor, quats: Tensor, scales: Tensor, opacities: Tensor, T_
         p_all = means @ R.T + t  # [N, 3] camera frame
         x, y, z = p_all.detach().unbind(1)
     else:
-        # The same sums with the translation added to contiguous columns (no [N, 3] + [3] broadcast).
-        x, y, z = (means @ R.T).T.contiguous()
+        # The same sums, the translation added column by column into contiguous columns.
+        x, y, z = (means @ R.T).unbind(1)
         x, y, z = x + t[0], y + t[1], z + t[2]
     with torch.no_grad():
         # Conservative frustum culling of each Gaussian's cutoff sphere (doubled for the affine
-        # approximation's error, plus the dilation's footprint at that depth).
-        r = 2.0 * cutoff * scales.max(dim=1).values + (cutoff * settings.screen_dilation**0.5 + 1.0) * z.abs() / min(fx, fy)
+        # approximation's error, plus the dilation's footprint at that depth). (amax: max(dim=1)'s values
+        # without its indices, faster.)
+        r = 2.0 * cutoff * scales.amax(dim=1) + (cutoff * settings.screen_dilation**0.5 + 1.0) * z.abs() / min(fx, fy)
         cand = (z > settings.near_plane) & (z < settings.far_plane)
         cand &= (x - hi_x * z) <= r * (1 + hi_x**2) ** 0.5
         cand &= (lo_x * z - x) <= r * (1 + lo_x**2) ** 0.5
@@ -327,7 +328,8 @@ def rasterize(
     if needs_grad:
         # Differentiable pass on the surviving pairs: they are a prefix of each pixel's list, so
         # their transmittance is unchanged by dropping the rest.
-        tab = torch.stack([mu_u, mu_v, con_a, con_b, con_c, op], dim=1)[g]
+        # (index_select: its backward adds each pair's gradient into its row in pair order, as indexing's does)
+        tab = torch.stack([mu_u, mu_v, con_a, con_b, con_c, op], dim=1).index_select(0, g)
         dx = (pix % W).to(dtype) - tab[:, 0]
         dy = (pix // W).to(dtype) - tab[:, 1]
         power = -0.5 * (tab[:, 2] * dx * dx + tab[:, 4] * dy * dy) - tab[:, 3] * dx * dy
@@ -340,10 +342,10 @@ def rasterize(
         alpha_c = (tab[:, 5].detach() * gauss).clamp_max(settings.max_alpha)
         weight_c = alpha_c * torch.exp(_segment_exclusive_cumsum(torch.log1p(-alpha_c.double()), pix, n_pix)).to(dtype)
     zero = torch.zeros(n_pix, dtype=dtype, device=dev)
-    cost_img = zero.index_add(0, pix, weight_c * costs[idx][g])
+    cost_img = zero.index_add(0, pix, weight_c * costs.index_select(0, idx).index_select(0, g))
     alpha_img = zero.index_add(0, pix, weight)
     cost_alpha = alpha_img if weight_c is weight else zero.index_add(0, pix, weight_c)
-    depth_img = zero.index_add(0, pix, weight * z[g])
+    depth_img = zero.index_add(0, pix, weight * z.index_select(0, g))
     visible = torch.zeros(N, dtype=torch.bool, device=dev)
     hit = torch.zeros(idx.numel(), dtype=torch.bool, device=dev)
     hit[g] = True  # the culled Gaussians with a composited pair (was torch.unique(g): a sort)

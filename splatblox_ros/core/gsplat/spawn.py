@@ -148,9 +148,16 @@ def pca_gaussians(
     """
     V = cov.shape[0]
     few = nb_count < min_points
-    sym = 0.5 * (cov + cov.transpose(1, 2))
-    sym = torch.where(few[:, None, None], torch.eye(3, dtype=sym.dtype, device=sym.device).expand(V, 3, 3), sym)
-    evals, evecs = torch.linalg.eigh(sym)
+    # Neighbourhoods with too few points take the identity, whose decomposition LAPACK gives exactly
+    # (eigenvalues 1, eigenvectors I, to the bit: test_speed_equivalence): only the others go to eigh.
+    many = torch.nonzero(~few).squeeze(1)
+    evals = torch.ones(V, 3, dtype=cov.dtype, device=cov.device)
+    evecs = torch.eye(3, dtype=cov.dtype, device=cov.device).repeat(V, 1, 1)
+    if many.numel():
+        c = cov.index_select(0, many)
+        e, v = torch.linalg.eigh(0.5 * (c + c.transpose(1, 2)))
+        evals.index_copy_(0, many, e)
+        evecs.index_copy_(0, many, v)
     scales = evals.clamp_min(0.0).sqrt().clamp(min_scale, max_scale)
     scales = torch.where(few[:, None], torch.full_like(scales, isotropic_scale), scales)
     # Right-handed frame: flip the last eigenvector where the determinant is negative.

@@ -52,19 +52,8 @@ LAYERS: tuple[frozenset[str], ...] = (
 )
 RANK = {sub: i for i, layer in enumerate(LAYERS) for sub in layer}
 
-#: (importer, imported) -> why it is still there. The lead empties this; do not add to it.
-ALLOWED_UPWARD: dict[tuple[str, str], str] = {
-    ("splatblox_ros.benchmarks.frame", "splatblox_ros.tools.frame"): (
-        "times the frame tool's library functions (read_image, read_label_image, label_cost_image, "
-        "load_pipeline_config, project_points, run_frame, write_outputs): they move below tools/ with "
-        "the one local-map pipeline (issue 21), which is being written now"
-    ),
-    ("splatblox_ros.navbench.shipped", "splatblox_ros.tools.frame"): (
-        "_unflatten / _override, the frame tool's YAML helpers (flat ROS parameter names -> nested "
-        "config sections, --set overrides); they belong beside ros/params.py's declare_config or in "
-        "core, with the frame tool's pipeline rewrite"
-    ),
-}
+#: (importer, imported) -> why it is still there. Empty: keep it so (move the library code down instead).
+ALLOWED_UPWARD: dict[tuple[str, str], str] = {}
 
 #: Modules that must not import ROS (rclpy, ament_index_python, any *_msgs), directly or through the package
 #: modules they import: the cores and the simulator (lint-enforced too), the dataset readers, and the bag

@@ -51,10 +51,10 @@ def _inputs(backend: str):
     import cv2
 
     from splatblox_ros.core.robot import load_robot
+    from splatblox_ros.datasets import frame as F
     from splatblox_ros.datasets.calib import read_frame_calib
     from splatblox_ros.datasets.kitti import read_labels
     from splatblox_ros.datasets.pointfiles import read_points
-    from splatblox_ros.tools import frame as F
 
     root = _data_root()
     paths = {"points": root / "velodyne" / f"{FRAME}.bin", "image": root / "image_2" / f"{FRAME}.png",
@@ -76,9 +76,9 @@ def _inputs(backend: str):
 
 
 def _reference(paths):
+    from splatblox_ros.datasets import frame as F
     from splatblox_ros.datasets.calib import read_frame_calib
     from splatblox_ros.datasets.pointfiles import read_points
-    from splatblox_ros.tools import frame as F
 
     def ref():
         rgb = F.read_image(paths["image"])
@@ -89,7 +89,7 @@ def _reference(paths):
 
 
 def _setup(backend: str):
-    from splatblox_ros.tools import frame as F
+    from splatblox_ros.datasets import frame as F
 
     paths, rgb, points, cost, calib, robot, cfg, tmp = _inputs(backend)
 
@@ -117,7 +117,7 @@ def stage_timings(backend: str = "gsplat", warm_runs: int = 3) -> dict[str, tupl
     """Per stage: (cold ms, median warm ms) of the whole frame in-process (outputs written too)."""
     import time
 
-    from splatblox_ros.tools import frame as F
+    from splatblox_ros.datasets import frame as F
 
     paths, rgb, points, cost, calib, robot, cfg, tmp = _inputs(backend)
     runs = []

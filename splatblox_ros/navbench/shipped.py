@@ -3,7 +3,7 @@ benchmark's methods run.
 
 Each node's ``ros__parameters`` are mapped onto the core configs the node declares
 (``declare_config(node, Cls, prefix)`` in ``splatblox_ros/nodes/*``), with the same field names and
-nesting, by the YAML helpers of ``splatblox-frame`` (``tools/frame._unflatten`` / ``_override``);
+nesting, by the YAML helpers of ``splatblox-frame`` (``datasets.frame.unflatten_params`` / ``override_fields``);
 node I/O keys (topics, timeouts, frames) have no core counterpart and are ignored. A key that names
 no field of its section is an error naming the file and the key, so a renamed field cannot be
 silently dropped. The only things the benchmark sets on top are what a scenario dictates: the
@@ -28,6 +28,7 @@ from splatblox_ros.core.robot import config_dir as package_config_dir
 from splatblox_ros.core.segmentation.config import SegmentationConfig
 from splatblox_ros.core.traversability import TraversabilityConfig
 from splatblox_ros.core.traversability.pipeline import MapperConfig
+from splatblox_ros.datasets.frame import override_fields, unflatten_params
 
 #: node -> {parameter prefix: section of ShippedConfig}; "" = the node's unprefixed core fields
 NODE_SECTIONS: dict[str, dict[str, str]] = {
@@ -95,15 +96,13 @@ def _params(path: Path, node: str) -> dict:
 
 def _sections(node: str, params: dict, table: dict[str, str]) -> dict[str, dict]:
     """The core fields of one node's params, by section (nested mappings as the configs nest)."""
-    from splatblox_ros.tools.frame import _unflatten  # noqa: PLC0415
-
     out: dict[str, dict] = {}
     for key, val in params.items():
         head, _, rest = str(key).partition(".")
         if head in table and rest:
-            out.setdefault(table[head], {}).update(_unflatten({rest: val}))
+            out.setdefault(table[head], {}).update(unflatten_params({rest: val}))
         elif "" in table:
-            out.setdefault(table[""], {}).update(_unflatten({key: val}))
+            out.setdefault(table[""], {}).update(unflatten_params({key: val}))
     return out
 
 
@@ -114,8 +113,6 @@ def _fields(cls) -> set[str]:
 @lru_cache(maxsize=8)
 def load_shipped(config_dir: str = "") -> ShippedConfig:
     """Read the nodes' params files in ``config_dir`` ("" = the package's config/); cached per folder."""
-    from splatblox_ros.tools.frame import _override  # noqa: PLC0415
-
     root = Path(config_dir) if config_dir else package_config_dir()
     start: dict[str, Any] = {"lidar_esdf": LidarEsdfConfig(), "mapper": MapperConfig(), "gsplat": _gsplat_default(),
                              "traversability": TraversabilityConfig(), "ground": GroundConfig(), "fusion": FusionConfig(),
@@ -133,7 +130,7 @@ def load_shipped(config_dir: str = "") -> ShippedConfig:
             cur = start[section]
             if "" in table and table[""] == section:  # unprefixed: node I/O keys are not core fields
                 values = {k: v for k, v in values.items() if k in _fields(type(cur))}
-            start[section] = _override(cur, values, f"{path}: {section}")
+            start[section] = override_fields(cur, values, f"{path}: {section}")
     le, fu = extras["lidar_esdf"], extras["esdf_fusion"]
     return ShippedConfig(
         lidar_publish_size=float(le.get("publish_size", 20.0)),

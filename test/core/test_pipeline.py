@@ -108,7 +108,7 @@ def _navbench(shipped_dir, robot, points, rgb):
 
 def _frame_tool(shipped_dir, robot, camera, points, cost, confidence):
     from splatblox_ros.datasets.calib import FrameCalib
-    from splatblox_ros.tools.frame import load_pipeline_config, run_frame
+    from splatblox_ros.datasets.frame import load_pipeline_config, run_frame
 
     _, _, T_cam_lidar, _ = _poses(robot)
     calib = FrameCalib(camera, T_cam_lidar, robot.T_base_lidar, None)
@@ -157,7 +157,7 @@ def _graph(ros, shipped_dir, robot, camera, points, cost, confidence):
 @pytest.mark.ros
 def test_one_sim_frame_gives_the_same_fused_esdf_and_costmap_on_all_three_paths(ros, shipped_dir, sim_frame):
     from splatblox_ros.core.costmap import occupancy_from_costs
-    from splatblox_ros.tools.frame import segment
+    from splatblox_ros.datasets.frame import segment
 
     points, rgb = sim_frame
     robot = load_robot("ghost")

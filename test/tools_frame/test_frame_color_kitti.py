@@ -25,7 +25,8 @@ import json
 import pytest
 
 from splatblox_ros.core.robot import config_dir, load_robot
-from splatblox_ros.tools.frame import load_pipeline_config, main
+from splatblox_ros.datasets.frame import load_pipeline_config
+from splatblox_ros.tools.frame import main
 from test.conftest import shared_data
 from test.tools_frame.kitti_reference import check_frame, objects
 

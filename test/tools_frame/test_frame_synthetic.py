@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 from splatblox_ros.core.grid import Grid2D
-from splatblox_ros.tools.frame import label_cost_image, load_pipeline_config, main
+from splatblox_ros.datasets.frame import label_cost_image, load_pipeline_config
+from splatblox_ros.tools.frame import main
 from test.tools_frame.scene import BOX_HI, BOX_LO, frame_args, write_scene
 
 

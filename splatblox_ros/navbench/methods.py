@@ -26,7 +26,6 @@ from dataclasses import replace
 
 import numpy as np
 
-from splatblox_ros.core.dwa import DwaConfig, DwaPlanner, laserscan_from_points
 from splatblox_ros.core.grid import Grid2D
 from splatblox_ros.core.mppi import FollowerState, Goal, MppiController, RobotState
 from splatblox_ros.core.pipeline import LocalMapConfig, LocalMapPipeline, scan_in_odom
@@ -34,6 +33,7 @@ from splatblox_ros.core.robot import RobotConfig
 from splatblox_ros.core.transforms import apply, invert
 from splatblox_ros.navbench.config import METHODS, BenchConfig
 from splatblox_ros.navbench.corruption import PersistentBlobs, corrupt_classes
+from splatblox_ros.navbench.dwa import DwaConfig, DwaPlanner, laserscan_from_points
 from splatblox_ros.navbench.shipped import ShippedConfig, load_shipped
 from splatblox_ros.navbench.stages import Stage
 

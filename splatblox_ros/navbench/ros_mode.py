@@ -9,7 +9,7 @@ that the two agree; it is slower (real time or slower) and not deterministic (sc
 
 Methods: ``lidar_esdf`` (LiDAR ESDF -> its costmap -> follower) and ``ours_means`` / ``ours_all``
 (segmentation, LiDAR ESDF, GSplat mapper, fusion -> ``/fused_costmap`` -> follower). DWA has no node
-(it is a benchmark baseline, ``core/dwa.py``), so it has no ROS trial.
+(it is a benchmark baseline, ``navbench/dwa.py``), so it has no ROS trial.
 """
 
 from __future__ import annotations

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from splatblox_ros.core.dwa import DwaConfig, DwaPlanner, laserscan_from_points
+from splatblox_ros.navbench.dwa import DwaConfig, DwaPlanner, laserscan_from_points
 
 
 def _run(obstacles_xy, goal, steps=300, radius=0.3):

@@ -6,6 +6,10 @@ each critic's ``cost_weight`` / ``cost_power`` / ``threshold_to_consider``...), 
 finds them where expected. Velocity and acceleration limits come from the robot preset
 (``config/robots/<robot>.yaml``), not from here. Every field maps 1:1 to a ROS parameter of the
 ``mppi_follower`` node (nested sections become ``<section>.<field>``).
+
+Each critic's section is its own config class, defined next to the critic in
+``core/mppi/critics/<name>.py`` and registered with it (``@register_critic``); ``MppiConfig``
+gets one field per registered critic from that registry.
 """
 
 from __future__ import annotations
@@ -13,196 +17,11 @@ from __future__ import annotations
 from dataclasses import dataclass, field, fields, is_dataclass
 
 from splatblox_ros.core.checks import check_range
+from splatblox_ros.core.mppi.critics import CRITICS
+from splatblox_ros.core.mppi.critics.cost import CostCriticConfig  # noqa: F401 - transitional: test_core_units imports it from here
 
-#: Critic names in the order Nav2's example configuration lists them.
-ALL_CRITICS = (
-    "constraint",
-    "cost",
-    "goal",
-    "goal_angle",
-    "path_align",
-    "path_follow",
-    "path_angle",
-    "prefer_forward",
-    "twirling",
-)
-
-
-def _check_weights(cfg) -> None:
-    check_range("cost_weight", cfg.cost_weight, 0.0)
-    check_range("cost_power", cfg.cost_power, 1, 10)
-
-
-# ----------------------------------------------------------------------------------------- critics
-
-
-@dataclass(frozen=True)
-class ConstraintCriticConfig:
-    """Penalises velocities outside the robot's limits (Nav2 ConstraintCritic)."""
-
-    cost_weight: float = 4.0  # [-]
-    cost_power: int = 1  # [-]
-
-    def __post_init__(self) -> None:
-        _check_weights(self)
-
-
-@dataclass(frozen=True)
-class CostCriticConfig:
-    """Costmap cost and footprint collision (Nav2 CostCritic).
-
-    Attributes:
-        cost_weight: weight of the point costs (normalised by 254, summed, divided by the rollout length).
-        consider_footprint: check the robot's footprint (yaw-binned) for collision, not only its centre.
-        collision_cost: added to a rollout that collides (any footprint cell lethal, centre inscribed).
-        critical_cost: added per point whose footprint touches a cost >= ``near_collision_cost``.
-        near_collision_cost: footprint cost [0, 253] from which a point is "near collision".
-        near_goal_distance: [m] within this distance to the goal only collisions are scored.
-        unknown_cost: cost [0, 254] given to unknown (255) cells and to points off the map;
-            254 makes unknown space a collision.
-        trajectory_point_step: score every n-th point of a rollout.
-        footprint_yaw_bins: number of footprint orientations precomputed over [0, pi).
-    """
-
-    cost_weight: float = 3.81
-    cost_power: int = 1
-    consider_footprint: bool = True
-    collision_cost: float = 1000000.0
-    critical_cost: float = 300.0
-    near_collision_cost: int = 253
-    near_goal_distance: float = 0.5
-    unknown_cost: int = 200
-    trajectory_point_step: int = 2
-    footprint_yaw_bins: int = 16
-
-    def __post_init__(self) -> None:
-        _check_weights(self)
-        check_range("collision_cost", self.collision_cost, 0.0)
-        check_range("critical_cost", self.critical_cost, 0.0)
-        check_range("near_collision_cost", self.near_collision_cost, 0, 253)
-        check_range("near_goal_distance", self.near_goal_distance, 0.0)
-        check_range("unknown_cost", self.unknown_cost, 0, 254)
-        check_range("trajectory_point_step", self.trajectory_point_step, 1, 56)
-        check_range("footprint_yaw_bins", self.footprint_yaw_bins, 1, 180)
-
-
-@dataclass(frozen=True)
-class GoalCriticConfig:
-    """Mean distance of a rollout to the goal, within ``threshold_to_consider`` [m] of it (Nav2 GoalCritic)."""
-
-    cost_weight: float = 5.0
-    cost_power: int = 1
-    threshold_to_consider: float = 1.4  # [m]
-
-    def __post_init__(self) -> None:
-        _check_weights(self)
-        check_range("threshold_to_consider", self.threshold_to_consider, 0.0)
-
-
-@dataclass(frozen=True)
-class GoalAngleCriticConfig:
-    """Mean heading error to the goal's yaw, within ``threshold_to_consider`` [m] (Nav2 GoalAngleCritic)."""
-
-    cost_weight: float = 3.0
-    cost_power: int = 1
-    threshold_to_consider: float = 0.5  # [m]
-
-    def __post_init__(self) -> None:
-        _check_weights(self)
-        check_range("threshold_to_consider", self.threshold_to_consider, 0.0)
-
-
-@dataclass(frozen=True)
-class PathAlignCriticConfig:
-    """Mean distance of rollout points to the guide path (Nav2 PathAlignCritic).
-
-    Attributes:
-        max_path_occupancy_ratio: skip the critic when more than this fraction of the local path
-            is in collision (the path is blocked: let the robot leave it).
-        trajectory_point_step: score every n-th point.
-        threshold_to_consider: [m] not applied within this distance to the goal.
-        local_path_length: [m] length of the path ahead of the robot checked for occupancy.
-    """
-
-    cost_weight: float = 14.0
-    cost_power: int = 1
-    max_path_occupancy_ratio: float = 0.05
-    trajectory_point_step: int = 4
-    threshold_to_consider: float = 0.5
-    local_path_length: float = 3.0
-
-    def __post_init__(self) -> None:
-        _check_weights(self)
-        check_range("max_path_occupancy_ratio", self.max_path_occupancy_ratio, 0.0, 1.0)
-        check_range("trajectory_point_step", self.trajectory_point_step, 1, 56)
-        check_range("threshold_to_consider", self.threshold_to_consider, 0.0)
-        check_range("local_path_length", self.local_path_length, 0.0, lo_open=True)
-
-
-@dataclass(frozen=True)
-class PathFollowCriticConfig:
-    """Distance of a rollout's end to the path point ``offset_from_furthest`` past the furthest one
-    reached (Nav2 PathFollowCritic); not applied within ``threshold_to_consider`` [m] of the goal."""
-
-    cost_weight: float = 5.0
-    cost_power: int = 1
-    offset_from_furthest: int = 5  # [path points, spaced one costmap cell]
-    threshold_to_consider: float = 1.4  # [m]
-
-    def __post_init__(self) -> None:
-        _check_weights(self)
-        check_range("offset_from_furthest", self.offset_from_furthest, 0)
-        check_range("threshold_to_consider", self.threshold_to_consider, 0.0)
-
-
-@dataclass(frozen=True)
-class PathAngleCriticConfig:
-    """Heading of a rollout's end relative to a path point ahead (Nav2 PathAngleCritic).
-
-    Attributes:
-        offset_from_furthest: [path points] past the furthest reached.
-        threshold_to_consider: [m] not applied within this distance to the goal.
-        max_angle_to_furthest: [rad] applied only when the robot's heading error exceeds it.
-        mode: 0 forward preference, 1 no direction preference (either end may lead).
-    """
-
-    cost_weight: float = 2.0
-    cost_power: int = 1
-    offset_from_furthest: int = 4
-    threshold_to_consider: float = 0.5
-    max_angle_to_furthest: float = 1.0
-    mode: int = 0
-
-    def __post_init__(self) -> None:
-        _check_weights(self)
-        check_range("offset_from_furthest", self.offset_from_furthest, 0)
-        check_range("threshold_to_consider", self.threshold_to_consider, 0.0)
-        check_range("max_angle_to_furthest", self.max_angle_to_furthest, 0.0, 3.1416)
-        check_range("mode", self.mode, 0, 1)
-
-
-@dataclass(frozen=True)
-class PreferForwardCriticConfig:
-    """Penalises reverse motion (integral of max(-vx, 0) dt) away from the goal (Nav2 PreferForwardCritic)."""
-
-    cost_weight: float = 5.0
-    cost_power: int = 1
-    threshold_to_consider: float = 0.5  # [m]
-
-    def __post_init__(self) -> None:
-        _check_weights(self)
-        check_range("threshold_to_consider", self.threshold_to_consider, 0.0)
-
-
-@dataclass(frozen=True)
-class TwirlingCriticConfig:
-    """Penalises mean |wz| (omnidirectional robots; Nav2 TwirlingCritic)."""
-
-    cost_weight: float = 10.0
-    cost_power: int = 1
-
-    def __post_init__(self) -> None:
-        _check_weights(self)
+#: Every critic of the package, in registration order (critic modules by file name).
+ALL_CRITICS = tuple(CRITICS)
 
 
 # ------------------------------------------------------------------------------ planner / goals
@@ -348,7 +167,20 @@ class FreezeConfig:
 # --------------------------------------------------------------------------------------- top level
 
 
+def _with_critic_sections(cls):
+    """Class decorator (applied before ``@dataclass``): one field per registered critic, named as the
+    critic (its YAML section), of its config class with that class's defaults."""
+    taken = set(cls.__annotations__)
+    for name, critic in CRITICS.items():
+        if name in taken:
+            raise ValueError(f"critic '{name}' clashes with the MppiConfig field of that name")
+        cls.__annotations__[name] = critic.config_class
+        setattr(cls, name, field(default_factory=critic.config_class))
+    return cls
+
+
 @dataclass(frozen=True)
+@_with_critic_sections
 class MppiConfig:
     """The follower's whole configuration (one ROS parameter per field; sections nest).
 
@@ -366,7 +198,7 @@ class MppiConfig:
         regenerate_noises: draw fresh noise every iteration (Nav2 default false: one noise set
             drawn at start, reused; the mean still moves every cycle).
         seed: noise generator seed.
-        critics: active critics, from ``ALL_CRITICS``.
+        critics: active critics, names registered in ``core.mppi.critics.CRITICS``.
         xy_goal_tolerance: [m] final goal position tolerance.
         yaw_goal_tolerance: [rad] final goal heading tolerance (goals with a heading).
         waypoint_tolerance: [m] an intermediate waypoint counts as visited this close.
@@ -374,6 +206,9 @@ class MppiConfig:
         odom_timeout_s: [s] older odometry gives a zero command.
         use_twist_stamped: publish geometry_msgs/TwistStamped instead of Twist.
         visualize_rollouts: candidate rollouts published as markers (when subscribed); 0 = none.
+        <critic>: one section per registered critic (``constraint``, ``cost``, ``goal``...), its
+            config class (``core/mppi/critics/<critic>.py``); added by ``_with_critic_sections``.
+        planner, global_costmap, freeze: the guide path, its global costmap, freeze/recovery.
     """
 
     robot: str = "jackal"
@@ -399,15 +234,6 @@ class MppiConfig:
     odom_timeout_s: float = 0.5
     use_twist_stamped: bool = False
     visualize_rollouts: int = 50
-    constraint: ConstraintCriticConfig = field(default_factory=ConstraintCriticConfig)
-    cost: CostCriticConfig = field(default_factory=CostCriticConfig)
-    goal: GoalCriticConfig = field(default_factory=GoalCriticConfig)
-    goal_angle: GoalAngleCriticConfig = field(default_factory=GoalAngleCriticConfig)
-    path_align: PathAlignCriticConfig = field(default_factory=PathAlignCriticConfig)
-    path_follow: PathFollowCriticConfig = field(default_factory=PathFollowCriticConfig)
-    path_angle: PathAngleCriticConfig = field(default_factory=PathAngleCriticConfig)
-    prefer_forward: PreferForwardCriticConfig = field(default_factory=PreferForwardCriticConfig)
-    twirling: TwirlingCriticConfig = field(default_factory=TwirlingCriticConfig)
     planner: PlannerConfig = field(default_factory=PlannerConfig)
     global_costmap: GlobalCostmapConfig = field(default_factory=GlobalCostmapConfig)
     freeze: FreezeConfig = field(default_factory=FreezeConfig)
@@ -424,9 +250,9 @@ class MppiConfig:
             check_range(name, getattr(self, name), 0.0, 10.0)
         check_range("temperature", self.temperature, 0.0, lo_open=True)
         check_range("gamma", self.gamma, 0.0)
-        unknown = [c for c in self.critics if c not in ALL_CRITICS]
+        unknown = [c for c in self.critics if c not in CRITICS]
         if unknown:
-            raise ValueError(f"critics must be a subset of {list(ALL_CRITICS)}, got unknown {unknown}")
+            raise ValueError(f"critics must be a subset of {list(CRITICS)}, got unknown {unknown}")
         if len(set(self.critics)) != len(self.critics):
             raise ValueError(f"critics must not repeat a name, got {list(self.critics)}")
         check_range("xy_goal_tolerance", self.xy_goal_tolerance, 0.0, lo_open=True)
@@ -437,8 +263,14 @@ class MppiConfig:
         check_range("visualize_rollouts", self.visualize_rollouts, 0, 100000)
 
     def critic_config(self, name: str):
-        """The config section of critic ``name``."""
-        return getattr(self, name)
+        """The config section of critic ``name``; a critic registered after this class was defined
+        (a test, a plugin imported later) has no section: it gets its config class's defaults."""
+        if name in _CRITIC_SECTIONS:
+            return getattr(self, name)
+        return CRITICS[name].config_class()
+
+
+_CRITIC_SECTIONS = frozenset(f.name for f in fields(MppiConfig)) & frozenset(CRITICS)
 
 
 def replace_nested(cfg, **changes):

@@ -1,17 +1,25 @@
-"""The critic registry: importing this package registers every critic module in it."""
+"""The critic registry: importing this package imports (so registers) every critic module in it.
 
-from splatblox_ros.core.mppi.critics import (  # noqa: F401 - registration on import
-    constraint,
-    cost,
-    goal,
-    goal_angle,
-    path_align,
-    path_angle,
-    path_follow,
-    prefer_forward,
-    twirling,
+A critic module defines its config (a :class:`CriticConfig` subclass) and its :class:`Critic`,
+registered together with ``@register_critic("<name>", <Config>)``; nothing else names it, so adding
+a critic is one new module here (and its name in the ``critics`` parameter to enable it).
+"""
+
+import importlib
+import pkgutil
+
+from splatblox_ros.core.mppi.critics.base import (
+    CRITICS,
+    Critic,
+    CriticConfig,
+    CriticData,
+    register_critic,
+    wrap_angle,
 )
-from splatblox_ros.core.mppi.critics.base import CRITICS, Critic, CriticData, register, wrap_angle
+
+for _module in pkgutil.iter_modules(__path__):  # sorted by file name: the registration order
+    if _module.name != "base":
+        importlib.import_module(f"{__name__}.{_module.name}")
 
 
 def make_critics(cfg, robot_cfg=None) -> list[Critic]:
@@ -19,4 +27,4 @@ def make_critics(cfg, robot_cfg=None) -> list[Critic]:
     return [CRITICS[name](cfg.critic_config(name), robot_cfg) for name in cfg.critics]
 
 
-__all__ = ["CRITICS", "Critic", "CriticData", "make_critics", "register", "wrap_angle"]
+__all__ = ["CRITICS", "Critic", "CriticConfig", "CriticData", "make_critics", "register_critic", "wrap_angle"]

@@ -1,9 +1,11 @@
 """Critic interface, the data every critic scores, and the registry.
 
-A critic is one small class with one ``score(data) -> costs [B] | None`` method, registered under
-its YAML name with :func:`register`; the active list is configuration (``critics: [...]``) and each
-critic reads its own config section (``MppiConfig.<name>``). Adding a critic = one module in this
-package, its config section, and its name in the list.
+A critic is one small class with one ``score(data) -> costs [B] | None`` method and its config
+dataclass (a :class:`CriticConfig`), both in one module of this package and registered together
+under the critic's YAML name with :func:`register_critic`. Every module of the package is imported
+(so registered) by ``critics/__init__.py``; ``MppiConfig`` gets one section per registered critic
+(``<name>.<field>`` parameters), and the active list is configuration (``critics: [...]``). Adding a
+critic = one module here, and its name in the ``critics`` list to enable it.
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from splatblox_ros.core.checks import check_range
 from splatblox_ros.core.mppi.costmap_view import CostmapView
 from splatblox_ros.core.mppi.models import MotionModel
 from splatblox_ros.core.mppi.path import PathView
@@ -74,11 +77,28 @@ class CriticData:
         return self._cache["robot_idx"]
 
 
+@dataclass(frozen=True)
+class CriticConfig:
+    """What every critic's section has: Nav2's weighting of its term, ``(cost_weight * raw) ** cost_power``.
+
+    A critic's own config subclasses this (frozen dataclass), sets its defaults and, in
+    ``__post_init__``, calls ``super().__post_init__()`` before checking its own fields.
+    """
+
+    cost_weight: float = 1.0  # [-]
+    cost_power: int = 1  # [-]
+
+    def __post_init__(self) -> None:
+        check_range("cost_weight", self.cost_weight, 0.0)
+        check_range("cost_power", self.cost_power, 1, 10)
+
+
 class Critic:
     """Base class: ``cfg`` is the critic's own section; ``score`` returns [B] float32 costs or None
-    (not applicable this iteration)."""
+    (not applicable this iteration). ``name`` and ``config_class`` are set by :func:`register_critic`."""
 
     name = "critic"
+    config_class: type[CriticConfig] = CriticConfig
 
     def __init__(self, cfg, robot_cfg=None) -> None:
         self.cfg = cfg
@@ -95,16 +115,21 @@ class Critic:
         raise NotImplementedError
 
 
+#: name -> critic class (its ``config_class`` is the config of the ``<name>`` section), in registration order
 CRITICS: dict[str, type[Critic]] = {}
 
 
-def register(name: str):
-    """Class decorator: register a critic under its YAML name."""
+def register_critic(name: str, config: type[CriticConfig] = CriticConfig):
+    """Class decorator: register a critic under its YAML name with its config dataclass (a
+    :class:`CriticConfig` subclass, or the plain weights)."""
+    if not (isinstance(config, type) and issubclass(config, CriticConfig)):
+        raise TypeError(f"critic '{name}': config must be a CriticConfig subclass, got {config!r}")
 
     def deco(cls):
         if name in CRITICS:
             raise ValueError(f"critic '{name}' registered twice")
         cls.name = name
+        cls.config_class = config
         CRITICS[name] = cls
         return cls
 

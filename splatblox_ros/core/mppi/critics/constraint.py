@@ -2,12 +2,22 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
-from splatblox_ros.core.mppi.critics.base import Critic, CriticData, register
+from splatblox_ros.core.mppi.critics.base import Critic, CriticConfig, CriticData, register_critic
 
 
-@register("constraint")
+@dataclass(frozen=True)
+class ConstraintCriticConfig(CriticConfig):
+    """Penalises velocities outside the robot's limits (Nav2 ConstraintCritic)."""
+
+    cost_weight: float = 4.0  # [-]
+    cost_power: int = 1  # [-]
+
+
+@register_critic("constraint", ConstraintCriticConfig)
 class ConstraintCritic(Critic):
     def score(self, data: CriticData) -> np.ndarray:
         m = data.model

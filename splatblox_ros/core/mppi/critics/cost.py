@@ -9,13 +9,55 @@ within ``near_goal_distance`` of the goal only collisions count.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
+from splatblox_ros.core.checks import check_range
 from splatblox_ros.core.costmap import INSCRIBED, LETHAL
-from splatblox_ros.core.mppi.critics.base import Critic, CriticData, register
+from splatblox_ros.core.mppi.critics.base import Critic, CriticConfig, CriticData, register_critic
 
 
-@register("cost")
+@dataclass(frozen=True)
+class CostCriticConfig(CriticConfig):
+    """Costmap cost and footprint collision (Nav2 CostCritic).
+
+    Attributes:
+        cost_weight: weight of the point costs (normalised by 254, summed, divided by the rollout length).
+        consider_footprint: check the robot's footprint (yaw-binned) for collision, not only its centre.
+        collision_cost: added to a rollout that collides (any footprint cell lethal, centre inscribed).
+        critical_cost: added per point whose footprint touches a cost >= ``near_collision_cost``.
+        near_collision_cost: footprint cost [0, 253] from which a point is "near collision".
+        near_goal_distance: [m] within this distance to the goal only collisions are scored.
+        unknown_cost: cost [0, 254] given to unknown (255) cells and to points off the map;
+            254 makes unknown space a collision.
+        trajectory_point_step: score every n-th point of a rollout.
+        footprint_yaw_bins: number of footprint orientations precomputed over [0, pi).
+    """
+
+    cost_weight: float = 3.81
+    cost_power: int = 1
+    consider_footprint: bool = True
+    collision_cost: float = 1000000.0
+    critical_cost: float = 300.0
+    near_collision_cost: int = 253
+    near_goal_distance: float = 0.5
+    unknown_cost: int = 200
+    trajectory_point_step: int = 2
+    footprint_yaw_bins: int = 16
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        check_range("collision_cost", self.collision_cost, 0.0)
+        check_range("critical_cost", self.critical_cost, 0.0)
+        check_range("near_collision_cost", self.near_collision_cost, 0, 253)
+        check_range("near_goal_distance", self.near_goal_distance, 0.0)
+        check_range("unknown_cost", self.unknown_cost, 0, 254)
+        check_range("trajectory_point_step", self.trajectory_point_step, 1, 56)
+        check_range("footprint_yaw_bins", self.footprint_yaw_bins, 1, 180)
+
+
+@register_critic("cost", CostCriticConfig)
 class CostCritic(Critic):
     def score(self, data: CriticData) -> np.ndarray:
         cfg = self.cfg

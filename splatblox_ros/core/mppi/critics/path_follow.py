@@ -2,12 +2,31 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
-from splatblox_ros.core.mppi.critics.base import Critic, CriticData, register
+from splatblox_ros.core.checks import check_range
+from splatblox_ros.core.mppi.critics.base import Critic, CriticConfig, CriticData, register_critic
 
 
-@register("path_follow")
+@dataclass(frozen=True)
+class PathFollowCriticConfig(CriticConfig):
+    """Distance of a rollout's end to the path point ``offset_from_furthest`` past the furthest one
+    reached (Nav2 PathFollowCritic); not applied within ``threshold_to_consider`` [m] of the goal."""
+
+    cost_weight: float = 5.0
+    cost_power: int = 1
+    offset_from_furthest: int = 5  # [path points, spaced one costmap cell]
+    threshold_to_consider: float = 1.4  # [m]
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        check_range("offset_from_furthest", self.offset_from_furthest, 0)
+        check_range("threshold_to_consider", self.threshold_to_consider, 0.0)
+
+
+@register_critic("path_follow", PathFollowCriticConfig)
 class PathFollowCritic(Critic):
     def score(self, data: CriticData) -> np.ndarray | None:
         cfg = self.cfg

@@ -14,6 +14,7 @@ neighbours' per-offset distances, which these tests check rather than assume.
 from __future__ import annotations
 
 import math
+import time
 from contextlib import contextmanager
 from dataclasses import fields
 
@@ -22,7 +23,7 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
-from splatblox_ros.core.esdf import LidarEsdfConfig
+from splatblox_ros.core.esdf import LidarEsdfConfig, knot_times
 from splatblox_ros.core.esdf import distance as D
 from splatblox_ros.core.esdf import ground as G
 from splatblox_ros.core.esdf import mapper as M
@@ -653,6 +654,248 @@ def test_mapper_integrate_and_esdf_match_the_reference(scans) -> None:
             for x, y in zip(a["scan_ground"], b["scan_ground"]):
                 assert _equal(x, y)
         assert recentred  # the sequences exercise the window's move
+
+
+class _OnePieceMapper(M.LidarEsdfMapper):
+    """The mapper with ``integrate`` and ``_update_occupancy`` as they were before they were split
+    into one method per step (#21); the helpers they call (``_place``, ``_fuse_ground``, the polar
+    table) were not changed by the split and are inherited."""
+
+    def integrate(
+        self,
+        points_lidar: np.ndarray,
+        T_odom_lidar: np.ndarray,
+        stamp_ns: int,
+        point_times_ns: np.ndarray | None = None,
+        knot_times_ns: np.ndarray | None = None,
+        T_odom_lidar_knots: np.ndarray | None = None,
+    ) -> M.IntegrationStats:
+        """Integrate one scan.
+
+        Args:
+            points_lidar: [N, 3] float32 points in the LiDAR frame [m]; NaN/inf rows are dropped.
+            T_odom_lidar: [4, 4] float64 sensor pose at ``stamp_ns`` (the clearing origin).
+            stamp_ns: scan stamp [ns]; earlier than the previous scan's resets the map.
+            point_times_ns: optional [N] int64 absolute time of each point [ns] (motion compensation).
+            knot_times_ns, T_odom_lidar_knots: optional [K] int64 and [K, 4, 4] sensor poses across
+                the scan; with ``point_times_ns`` each point uses the pose at its own time.
+
+        Returns:
+            ``IntegrationStats``.
+        """
+        cfg = self.cfg
+        stats = M.IntegrationStats()
+        tm = stats.timings_ms
+        t0 = time.perf_counter()
+        stamp_ns = int(stamp_ns)
+        if self._last_stamp_ns is not None and stamp_ns < self._last_stamp_ns:
+            self.reset()
+            stats.reset = True
+        T = np.asarray(T_odom_lidar, dtype=np.float64)
+        if T.shape != (4, 4) or not np.isfinite(T).all():
+            raise ValueError(f"T_odom_lidar must be a finite 4x4 transform, got shape {T.shape}")
+        pts = np.asarray(points_lidar, dtype=np.float32).reshape(-1, 3)
+        r3 = np.sqrt(np.einsum("ij,ij->i", pts, pts))
+        keep = np.isfinite(r3) & (r3 >= cfg.min_range) & (r3 <= cfg.max_range)
+        pts = pts[keep]
+        if point_times_ns is not None and knot_times_ns is not None and T_odom_lidar_knots is not None:
+            times = np.asarray(point_times_ns, dtype=np.int64).reshape(-1)
+            if len(times) != len(keep):
+                raise ValueError(f"point_times_ns has {len(times)} entries for {len(keep)} points")
+            p_odom = M.deskew(pts, times[keep], knot_times_ns, T_odom_lidar_knots)
+        else:
+            p_odom = (pts.astype(np.float64) @ T[:3, :3].T + T[:3, 3]).astype(np.float32)
+        stats.n_points = len(p_odom)
+        self._last_stamp_ns = stamp_ns
+        self._sensor_xyz = T[:3, 3].copy()
+        sx, sy = float(T[0, 3]), float(T[1, 3])
+        stats.recentred = self._place(sx, sy)
+        tm["transform"] = (time.perf_counter() - t0) * 1e3
+
+        # ground: this scan with the map's ground as prior
+        t1 = time.perf_counter()
+        prior = np.where(self._ground_w > 0, self._ground, np.nan).astype(np.float32)
+        est = M.estimate_ground_coarse(p_odom, self._coarse_origin(), self._ground.shape, cfg.ground, prior)
+        self.last_ground = est
+        self._fuse_ground(est)
+        h_cls = M._fill_nearest(est.height, np.isfinite(est.height), np.inf)  # classify everything we can
+        g_pts = M.bilinear(h_cls, est.origin, est.cell_size, p_odom[:, :2])
+        h = p_odom[:, 2] - g_pts
+        known = np.isfinite(h)
+        # beyond the window the ground is extrapolated: such points may clear (up to the window's
+        # edge) but never mark
+        x0, y0 = self.origin
+        half = 0.5 * self._res
+        in_win = (
+            (p_odom[:, 0] >= x0 - half) & (p_odom[:, 0] < x0 - half + self._cols * self._res)
+            & (p_odom[:, 1] >= y0 - half) & (p_odom[:, 1] < y0 - half + self._rows * self._res)
+        )
+        obstacle = known & (h >= cfg.min_obstacle_height) & (h <= cfg.max_obstacle_height) & in_win
+        lowpts = known & (h < cfg.min_obstacle_height)
+        stats.n_obstacle = int(obstacle.sum())
+        stats.n_ground = int(lowpts.sum())
+        stats.n_overhang = int((known & (h > cfg.max_obstacle_height)).sum())
+        tm["ground"] = (time.perf_counter() - t1) * 1e3
+
+        t2 = time.perf_counter()
+        g_s = float(M.bilinear(h_cls, est.origin, est.cell_size, self._sensor_xyz[None, :2])[0])
+        h_sensor = float(self._sensor_xyz[2]) - g_s if np.isfinite(g_s) else 0.0
+        self._update_occupancy(p_odom, h, known, obstacle, h_sensor, stats)
+        tm["occupancy"] = (time.perf_counter() - t2) * 1e3
+        self._esdf_cache = None
+        self._ground_cache = None
+        tm["integrate_total"] = (time.perf_counter() - t0) * 1e3
+        return stats
+
+    def _update_occupancy(
+        self, p_odom: np.ndarray, h: np.ndarray, known: np.ndarray, obstacle: np.ndarray, h_sensor: float,
+        stats: M.IntegrationStats,
+    ) -> None:
+        """Hits at obstacle points; misses where beams crossed the obstacle band.
+
+        Args:
+            p_odom: [N, 3] points in odom; h: [N] height above local ground [m] (NaN unknown);
+            known: [N] finite ``h``; obstacle: [N] obstacle points inside the window;
+            h_sensor: sensor height above its local ground [m].
+        """
+        cfg, res = self.cfg, self._res
+        rows, cols = self._rows, self._cols
+        top = cfg.max_obstacle_height
+        # sensor cell and its centre (the polar table's origin)
+        sc = int(math.floor(self._sensor_xyz[0] / res)) - self._ix0
+        sr = int(math.floor(self._sensor_xyz[1] / res)) - self._iy0
+        ox, oy = (self._ix0 + sc + 0.5) * res, (self._iy0 + sr + 0.5) * res
+
+        # hits: obstacle points' cells (a mask, not np.unique: no sort)
+        col = np.floor(p_odom[:, 0] / res).astype(np.int64) - self._ix0
+        row = np.floor(p_odom[:, 1] / res).astype(np.int64) - self._iy0
+        hit_mask = np.zeros(rows * cols, dtype=bool)
+        hit_mask[row[obstacle] * cols + col[obstacle]] = True
+        hit_flat = np.flatnonzero(hit_mask)
+
+        # Each beam clears, in 2D, the part of its path where it runs below the band's top
+        # (height linear along the beam from the sensor's to the point's height above ground):
+        # a beam passing over a car at 1.3 m does not clear the car. Intervals are accumulated
+        # per (sector, range bin) with a difference array.
+        nb, nrng = cfg.azimuth_bins, self._n_range
+        dx = p_odom[known, 0] - ox
+        dy = p_odom[known, 1] - oy
+        r2 = np.hypot(dx, dy)
+        hp = h[known]
+        b = self._azimuth_bin(dx, dy)
+        hs = np.float32(h_sensor)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            if hs <= top:
+                u_a = np.zeros_like(hp)
+                u_b = np.where(hp <= top, 1.0, (top - hs) / (hp - hs))
+            else:
+                u_a = np.where(hp < top, (hs - top) / (hs - hp), 1.0)
+                u_b = np.where(hp < top, 1.0, 0.0)
+        # a beam ending on an obstacle stops short of it; one ending on the ground clears its own cell
+        ob = obstacle[known]
+        end = np.where(u_b >= 1.0, np.where(ob, r2 - cfg.clear_margin, r2 + 0.5 * res), u_b * r2)
+        ia = np.clip(np.ceil(u_a * r2 / res), 0, nrng).astype(np.int64)
+        ib = np.clip(np.floor(end / res), 0, nrng).astype(np.int64)
+        # no clearing behind the nearest obstacle of a sector (nor of its neighbours): each
+        # interval is cut at its sector's cap before it is accumulated
+        near = M._kth_smallest_per_bin(b[ob], r2[ob], nb, cfg.clear_block_points)
+        e = cfg.clear_erode_bins
+        if e > 0:
+            near = np.stack([np.roll(near, s) for s in range(-e, e + 1)]).min(axis=0)  # 2e+1 shifted copies
+        cap = np.floor(np.maximum(near - cfg.clear_margin, 0.0) / res)
+        ib = np.minimum(ib, cap[b]).astype(np.int64)  # ib <= n_range: finite
+        ok = ib > ia
+        width = nrng + 2
+        diff = np.bincount(b[ok] * width + ia[ok], minlength=nb * width)
+        diff -= np.bincount(b[ok] * width + ib[ok], minlength=nb * width)
+        cleared = np.cumsum(diff.reshape(nb, width), axis=1)[:, : nrng + 1] > 0
+        cleared[:, nrng] = False
+
+        miss = np.zeros((rows, cols), dtype=bool)
+        if 0 <= sr < rows and 0 <= sc < cols and ok.any():
+            table = self._polar_table()
+            view = table[rows - 1 - sr : 2 * rows - 1 - sr, cols - 1 - sc : 2 * cols - 1 - sc]
+            # only the box the clearing can reach
+            reach = int(ib[ok].max())
+            r_lo, r_hi = max(sr - reach, 0), min(sr + reach + 1, rows)
+            c_lo, c_hi = max(sc - reach, 0), min(sc + reach + 1, cols)
+            miss[r_lo:r_hi, c_lo:c_hi] = cleared.reshape(-1)[view[r_lo:r_hi, c_lo:c_hi]]
+
+        lo = self._logodds
+        np.add(lo, cfg.log_odds_miss, out=lo, where=miss)
+        lo_flat = lo.reshape(-1)
+        miss_flat = miss.reshape(-1)
+        # a cell hit this scan is not also missed
+        lo_flat[hit_flat] += cfg.log_odds_hit - cfg.log_odds_miss * miss_flat[hit_flat]
+        np.clip(lo, cfg.log_odds_min, cfg.log_odds_max, out=lo)
+        self._observed |= miss
+        self._observed.reshape(-1)[hit_flat] = True
+        stats.n_hit_cells = int(len(hit_flat))
+        stats.n_cleared_cells = int(np.count_nonzero(miss))
+
+
+def _timed_scans(name: str, n: int) -> list[dict[str, object]]:
+    """``n`` OS1 scans of a robot driving 0.5 m per scan (the window re-centres), then one scan
+    stamped before the last (the map resets). Every other scan carries per-point times (the
+    columns swept over 100 ms) and pose knots along the motion, for motion compensation."""
+    robot = load_robot("ghost")
+    sc = make_scenario(name, 1000, robot, lidar=LidarConfig.from_robot(robot.lidar, rate_hz=10.0))
+    w = sc.world
+    x0, y0, _ = sc.start
+    yaw = float(np.arctan2(sc.goal[1] - y0, sc.goal[0] - x0))
+
+    def pose(s: float) -> np.ndarray:  # s: metres along the path
+        return w.ground_pose(x0 + s * np.cos(yaw), y0 + s * np.sin(yaw), yaw + 0.05 * np.sin(2.0 * s)) @ robot.T_base_lidar
+
+    out = []
+    for i, k in enumerate([*range(n), n - 2]):
+        stamp = 100_000_000_000 + k * 100_000_000 + (50_000_000 if i == n else 0)
+        T = pose(0.5 * k)
+        s = w.lidar_scan(T, stamp)
+        pts = np.stack([s["x"], s["y"], s["z"]], axis=-1).reshape(-1, 3).astype(np.float32)
+        pts[np.abs(pts).sum(axis=1) == 0] = np.nan  # no return: the mapper drops it
+        scan = {"points": pts, "T": T, "stamp": stamp}
+        if k % 2:
+            col = np.broadcast_to(np.arange(s.shape[1]), s.shape).reshape(-1)
+            scan["point_times_ns"] = stamp + (col * (100_000_000 // s.shape[1])).astype(np.int64)
+            knots = knot_times(stamp, int(scan["point_times_ns"].max()), 8)
+            scan["knot_times_ns"] = knots
+            scan["T_odom_lidar_knots"] = np.stack([pose(0.5 * k + 0.5 * (t - stamp) / 100_000_000) for t in knots])
+        out.append(scan)
+    return out
+
+
+def test_split_integrate_matches_the_one_piece_version() -> None:
+    """S1 and S3, 8 scans each (re-centre, motion compensation, a reset): after every scan the
+    stats, the log-odds, the observed cells, both ground maps, the scan's ground and the ESDF are
+    bit-identical."""
+    robot = load_robot("ghost")
+    for name in ("S1", "S3"):
+        new = M.LidarEsdfMapper(LidarEsdfConfig(), robot_height=robot.height)
+        old = _OnePieceMapper(LidarEsdfConfig(), robot_height=robot.height)
+        seen = {"recentred": False, "reset": False, "deskewed": False}
+        for scan in _timed_scans(name, 7):
+            args = {k: v for k, v in scan.items() if k not in ("points", "T", "stamp")}
+            st_new = new.integrate(scan["points"], scan["T"], scan["stamp"], **args)
+            st_old = old.integrate(scan["points"], scan["T"], scan["stamp"], **args)
+            seen["recentred"] |= st_new.recentred
+            seen["reset"] |= st_new.reset
+            seen["deskewed"] |= bool(args)
+            assert set(st_new.timings_ms) == set(st_old.timings_ms)
+            for f in fields(st_new):
+                if f.name != "timings_ms":
+                    assert getattr(st_new, f.name) == getattr(st_old, f.name), f.name
+            assert st_new.n_obstacle > 0 and st_new.n_cleared_cells > 0
+            for get in ("log_odds", "observed", "ground_coarse", "ground", "esdf"):
+                a, b = getattr(new, get)(), getattr(old, get)()
+                if isinstance(a, np.ndarray):
+                    assert _equal(a, b), get
+                else:
+                    assert (a.origin, a.resolution, a.z) == (b.origin, b.resolution, b.z), get
+                    assert _equal(a.data, b.data), get
+            for f in ("height", "supported", "n_ground", "n_outliers"):
+                assert _equal(getattr(new.last_ground, f), getattr(old.last_ground, f)), f
+        assert all(seen.values()), seen
 
 
 def test_kth_smallest_per_bin_matches_a_lexicographic_sort() -> None:

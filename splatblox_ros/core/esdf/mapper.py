@@ -211,6 +211,35 @@ def _shift(a: np.ndarray, dr: int, dc: int, fill) -> np.ndarray:
     return out
 
 
+def _checked_pose(T_odom_lidar: np.ndarray) -> np.ndarray:
+    """[4, 4] float64 ``T_odom_lidar``; ValueError unless it is a finite 4x4 matrix."""
+    T = np.asarray(T_odom_lidar, dtype=np.float64)
+    if T.shape != (4, 4) or not np.isfinite(T).all():
+        raise ValueError(f"T_odom_lidar must be a finite 4x4 transform, got shape {T.shape}")
+    return T
+
+
+def _in_range(pts: np.ndarray, min_range: float, max_range: float) -> np.ndarray:
+    """[N] bool: finite points whose distance from the sensor is in ``[min_range, max_range]`` [m]."""
+    r3 = np.sqrt(np.einsum("ij,ij->i", pts, pts))
+    return np.isfinite(r3) & (r3 >= min_range) & (r3 <= max_range)
+
+
+def _union_of_intervals(b: np.ndarray, ia: np.ndarray, ib: np.ndarray, nb: int, nrng: int) -> np.ndarray:
+    """[nb, nrng + 1] bool: the (sector, range bin) pairs inside at least one interval ``[ia, ib)``
+    of their sector (a difference array per sector); the last column is always False.
+
+    Args:
+        b: [M] int64 sectors in ``[0, nb)``; ia, ib: [M] int64 range bins, ``0 <= ia < ib <= nrng``.
+    """
+    width = nrng + 2
+    diff = np.bincount(b * width + ia, minlength=nb * width)
+    diff -= np.bincount(b * width + ib, minlength=nb * width)
+    cleared = np.cumsum(diff.reshape(nb, width), axis=1)[:, : nrng + 1] > 0
+    cleared[:, nrng] = False
+    return cleared
+
+
 class LidarEsdfMapper:
     """Rolling local 2D occupancy + ground map in ``odom`` and its signed distance field.
 
@@ -324,7 +353,7 @@ class LidarEsdfMapper:
         knot_times_ns: np.ndarray | None = None,
         T_odom_lidar_knots: np.ndarray | None = None,
     ) -> IntegrationStats:
-        """Integrate one scan.
+        """Integrate one scan (the steps of the module docstring).
 
         Args:
             points_lidar: [N, 3] float32 points in the LiDAR frame [m]; NaN/inf rows are dropped.
@@ -337,7 +366,6 @@ class LidarEsdfMapper:
         Returns:
             ``IntegrationStats``.
         """
-        cfg = self.cfg
         stats = IntegrationStats()
         tm = stats.timings_ms
         t0 = time.perf_counter()
@@ -345,61 +373,59 @@ class LidarEsdfMapper:
         if self._last_stamp_ns is not None and stamp_ns < self._last_stamp_ns:
             self.reset()
             stats.reset = True
-        T = np.asarray(T_odom_lidar, dtype=np.float64)
-        if T.shape != (4, 4) or not np.isfinite(T).all():
-            raise ValueError(f"T_odom_lidar must be a finite 4x4 transform, got shape {T.shape}")
-        pts = np.asarray(points_lidar, dtype=np.float32).reshape(-1, 3)
-        r3 = np.sqrt(np.einsum("ij,ij->i", pts, pts))
-        keep = np.isfinite(r3) & (r3 >= cfg.min_range) & (r3 <= cfg.max_range)
-        pts = pts[keep]
-        if point_times_ns is not None and knot_times_ns is not None and T_odom_lidar_knots is not None:
-            times = np.asarray(point_times_ns, dtype=np.int64).reshape(-1)
-            if len(times) != len(keep):
-                raise ValueError(f"point_times_ns has {len(times)} entries for {len(keep)} points")
-            p_odom = deskew(pts, times[keep], knot_times_ns, T_odom_lidar_knots)
-        else:
-            p_odom = (pts.astype(np.float64) @ T[:3, :3].T + T[:3, 3]).astype(np.float32)
+        T = _checked_pose(T_odom_lidar)
+        p_odom = self._points_to_odom(points_lidar, T, point_times_ns, knot_times_ns, T_odom_lidar_knots)
         stats.n_points = len(p_odom)
         self._last_stamp_ns = stamp_ns
         self._sensor_xyz = T[:3, 3].copy()
-        sx, sy = float(T[0, 3]), float(T[1, 3])
-        stats.recentred = self._place(sx, sy)
+        stats.recentred = self._place(float(T[0, 3]), float(T[1, 3]))
         tm["transform"] = (time.perf_counter() - t0) * 1e3
 
-        # ground: this scan with the map's ground as prior
         t1 = time.perf_counter()
-        prior = np.where(self._ground_w > 0, self._ground, np.nan).astype(np.float32)
-        est = estimate_ground_coarse(p_odom, self._coarse_origin(), self._ground.shape, cfg.ground, prior)
-        self.last_ground = est
-        self._fuse_ground(est)
-        h_cls = _fill_nearest(est.height, np.isfinite(est.height), np.inf)  # classify everything we can
-        g_pts = bilinear(h_cls, est.origin, est.cell_size, p_odom[:, :2])
-        h = p_odom[:, 2] - g_pts
-        known = np.isfinite(h)
-        # beyond the window the ground is extrapolated: such points may clear (up to the window's
-        # edge) but never mark
-        x0, y0 = self.origin
-        half = 0.5 * self._res
-        in_win = (
-            (p_odom[:, 0] >= x0 - half) & (p_odom[:, 0] < x0 - half + self._cols * self._res)
-            & (p_odom[:, 1] >= y0 - half) & (p_odom[:, 1] < y0 - half + self._rows * self._res)
-        )
-        obstacle = known & (h >= cfg.min_obstacle_height) & (h <= cfg.max_obstacle_height) & in_win
-        lowpts = known & (h < cfg.min_obstacle_height)
-        stats.n_obstacle = int(obstacle.sum())
-        stats.n_ground = int(lowpts.sum())
-        stats.n_overhang = int((known & (h > cfg.max_obstacle_height)).sum())
+        est, h_cls = self._update_ground(p_odom)
+        h, known, obstacle = self._classify(p_odom, est, h_cls, stats)
         tm["ground"] = (time.perf_counter() - t1) * 1e3
 
         t2 = time.perf_counter()
-        g_s = float(bilinear(h_cls, est.origin, est.cell_size, self._sensor_xyz[None, :2])[0])
-        h_sensor = float(self._sensor_xyz[2]) - g_s if np.isfinite(g_s) else 0.0
-        self._update_occupancy(p_odom, h, known, obstacle, h_sensor, stats)
+        self._update_occupancy(p_odom, h, known, obstacle, self._sensor_height(est, h_cls), stats)
         tm["occupancy"] = (time.perf_counter() - t2) * 1e3
         self._esdf_cache = None
         self._ground_cache = None
         tm["integrate_total"] = (time.perf_counter() - t0) * 1e3
         return stats
+
+    def _points_to_odom(
+        self,
+        points_lidar: np.ndarray,
+        T: np.ndarray,
+        point_times_ns: np.ndarray | None,
+        knot_times_ns: np.ndarray | None,
+        T_odom_lidar_knots: np.ndarray | None,
+    ) -> np.ndarray:
+        """Step 1: [M, 3] float32 odom points of the finite returns within ``[min_range, max_range]``,
+        each with the pose at its own time when the times and knots are all given, else with ``T``."""
+        pts = np.asarray(points_lidar, dtype=np.float32).reshape(-1, 3)
+        keep = _in_range(pts, self.cfg.min_range, self.cfg.max_range)
+        pts = pts[keep]
+        if point_times_ns is None or knot_times_ns is None or T_odom_lidar_knots is None:
+            return (pts.astype(np.float64) @ T[:3, :3].T + T[:3, 3]).astype(np.float32)
+        times = np.asarray(point_times_ns, dtype=np.int64).reshape(-1)
+        if len(times) != len(keep):
+            raise ValueError(f"point_times_ns has {len(times)} entries for {len(keep)} points")
+        return deskew(pts, times[keep], knot_times_ns, T_odom_lidar_knots)
+
+    def _update_ground(self, p_odom: np.ndarray) -> tuple[GroundEstimate, np.ndarray]:
+        """Step 3: this scan's ground (the map's ground as prior), fused into the map.
+
+        Returns:
+            The scan's estimate (also ``last_ground``) and its height field [crows, ccols] float32
+            extended to every cell from the nearest known one, so that every point can be classified.
+        """
+        prior = np.where(self._ground_w > 0, self._ground, np.nan).astype(np.float32)
+        est = estimate_ground_coarse(p_odom, self._coarse_origin(), self._ground.shape, self.cfg.ground, prior)
+        self.last_ground = est
+        self._fuse_ground(est)
+        return est, _fill_nearest(est.height, np.isfinite(est.height), np.inf)
 
     def _fuse_ground(self, est: GroundEstimate) -> None:
         """Running mean (saturating at ``ground_weight_max`` scans) of the cells this scan saw ground in."""
@@ -414,42 +440,115 @@ class LidarEsdfMapper:
         self._ground = g.astype(np.float32)
         self._ground_w = np.where(seen, w_new, w).astype(np.float32)
 
+    def _classify(
+        self, p_odom: np.ndarray, est: GroundEstimate, h_cls: np.ndarray, stats: IntegrationStats
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Step 4: height above the local ground and the obstacle band; the class counts go to ``stats``.
+
+        Returns:
+            h: [N] float32 height above ground [m] (NaN unknown); known: [N] finite ``h``;
+            obstacle: [N] points in ``[min_obstacle_height, max_obstacle_height]`` inside the window.
+        """
+        cfg = self.cfg
+        h = p_odom[:, 2] - bilinear(h_cls, est.origin, est.cell_size, p_odom[:, :2])
+        known = np.isfinite(h)
+        obstacle = known & (h >= cfg.min_obstacle_height) & (h <= cfg.max_obstacle_height) & self._in_window(p_odom)
+        stats.n_obstacle = int(obstacle.sum())
+        stats.n_ground = int((known & (h < cfg.min_obstacle_height)).sum())
+        stats.n_overhang = int((known & (h > cfg.max_obstacle_height)).sum())
+        return h, known, obstacle
+
+    def _in_window(self, p_odom: np.ndarray) -> np.ndarray:
+        """[N] bool points inside the window. Beyond it the ground is extrapolated: such points may
+        clear (up to the window's edge) but never mark."""
+        x0, y0 = self.origin
+        half = 0.5 * self._res
+        return (
+            (p_odom[:, 0] >= x0 - half) & (p_odom[:, 0] < x0 - half + self._cols * self._res)
+            & (p_odom[:, 1] >= y0 - half) & (p_odom[:, 1] < y0 - half + self._rows * self._res)
+        )
+
+    def _sensor_height(self, est: GroundEstimate, h_cls: np.ndarray) -> float:
+        """The sensor's height above its local ground [m] (0 where the ground is unknown)."""
+        g_s = float(bilinear(h_cls, est.origin, est.cell_size, self._sensor_xyz[None, :2])[0])
+        return float(self._sensor_xyz[2]) - g_s if np.isfinite(g_s) else 0.0
+
     def _update_occupancy(
         self, p_odom: np.ndarray, h: np.ndarray, known: np.ndarray, obstacle: np.ndarray, h_sensor: float,
         stats: IntegrationStats,
     ) -> None:
-        """Hits at obstacle points; misses where beams crossed the obstacle band.
+        """Step 5: hits at obstacle points; misses where beams crossed the obstacle band.
 
         Args:
             p_odom: [N, 3] points in odom; h: [N] height above local ground [m] (NaN unknown);
             known: [N] finite ``h``; obstacle: [N] obstacle points inside the window;
             h_sensor: sensor height above its local ground [m].
         """
-        cfg, res = self.cfg, self._res
-        rows, cols = self._rows, self._cols
-        top = cfg.max_obstacle_height
-        # sensor cell and its centre (the polar table's origin)
-        sc = int(math.floor(self._sensor_xyz[0] / res)) - self._ix0
-        sr = int(math.floor(self._sensor_xyz[1] / res)) - self._iy0
+        hit_flat = self._hit_cells(p_odom[obstacle])
+        sr, sc = self._sensor_cell()
+        cleared, reach = self._cleared_bins(p_odom[known], h[known], obstacle[known], h_sensor, sr, sc)
+        miss = self._miss_cells(cleared, reach, sr, sc)
+        self._apply_log_odds(hit_flat, miss, stats)
+
+    def _hit_cells(self, p_obstacle: np.ndarray) -> np.ndarray:
+        """Sorted flat indices of the cells holding an obstacle point (a mask, not np.unique: no sort)."""
+        res, cols = self._res, self._cols
+        col = np.floor(p_obstacle[:, 0] / res).astype(np.int64) - self._ix0
+        row = np.floor(p_obstacle[:, 1] / res).astype(np.int64) - self._iy0
+        hit_mask = np.zeros(self._rows * cols, dtype=bool)
+        hit_mask[row * cols + col] = True
+        return np.flatnonzero(hit_mask)
+
+    def _sensor_cell(self) -> tuple[int, int]:
+        """(row, col) of the sensor's cell in the window, the polar table's origin (may lie outside)."""
+        sc = int(math.floor(self._sensor_xyz[0] / self._res)) - self._ix0
+        sr = int(math.floor(self._sensor_xyz[1] / self._res)) - self._iy0
+        return sr, sc
+
+    def _cleared_bins(
+        self, p_known: np.ndarray, h_known: np.ndarray, ob: np.ndarray, h_sensor: float, sr: int, sc: int
+    ) -> tuple[np.ndarray, int | None]:
+        """The (sector, range bin) cells the beams cleared, around the centre of the sensor's cell.
+
+        Args:
+            p_known: [M, 3] odom points of known height; h_known: [M] their heights above ground;
+            ob: [M] which are obstacle points; h_sensor: sensor height above ground [m];
+            sr, sc: the sensor's cell.
+
+        Returns:
+            [azimuth_bins, n_range + 1] bool cleared bins (the last column always False) and the
+            farthest range bin any beam clears up to, None when none clears anything.
+        """
+        res = self._res
         ox, oy = (self._ix0 + sc + 0.5) * res, (self._iy0 + sr + 0.5) * res
-
-        # hits: obstacle points' cells (a mask, not np.unique: no sort)
-        col = np.floor(p_odom[:, 0] / res).astype(np.int64) - self._ix0
-        row = np.floor(p_odom[:, 1] / res).astype(np.int64) - self._iy0
-        hit_mask = np.zeros(rows * cols, dtype=bool)
-        hit_mask[row[obstacle] * cols + col[obstacle]] = True
-        hit_flat = np.flatnonzero(hit_mask)
-
-        # Each beam clears, in 2D, the part of its path where it runs below the band's top
-        # (height linear along the beam from the sensor's to the point's height above ground):
-        # a beam passing over a car at 1.3 m does not clear the car. Intervals are accumulated
-        # per (sector, range bin) with a difference array.
-        nb, nrng = cfg.azimuth_bins, self._n_range
-        dx = p_odom[known, 0] - ox
-        dy = p_odom[known, 1] - oy
+        dx = p_known[:, 0] - ox
+        dy = p_known[:, 1] - oy
         r2 = np.hypot(dx, dy)
-        hp = h[known]
         b = self._azimuth_bin(dx, dy)
+        ia, ib = self._beam_intervals(r2, h_known, ob, h_sensor)
+        # no clearing behind the nearest obstacle of a sector (nor of its neighbours): each
+        # interval is cut at its sector's cap before it is accumulated
+        ib = np.minimum(ib, self._sector_caps(b[ob], r2[ob])[b]).astype(np.int64)  # ib <= n_range: finite
+        ok = ib > ia
+        cleared = _union_of_intervals(b[ok], ia[ok], ib[ok], self.cfg.azimuth_bins, self._n_range)
+        return cleared, (int(ib[ok].max()) if ok.any() else None)
+
+    def _beam_intervals(
+        self, r2: np.ndarray, hp: np.ndarray, ob: np.ndarray, h_sensor: float
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """[M] int64 range bins ``[ia, ib)`` each beam clears, both in ``[0, n_range]``.
+
+        Each beam clears, in 2D, the part of its path where it runs below the band's top (height
+        linear along the beam from the sensor's to the point's height above ground): a beam
+        passing over a car at 1.3 m does not clear the car. A beam ending on an obstacle stops
+        ``clear_margin`` short of it; one ending on the ground clears its own cell.
+
+        Args:
+            r2: [M] horizontal range of the points from the sensor cell's centre [m];
+            hp: [M] their heights above ground [m]; ob: [M] obstacle points; h_sensor: [m].
+        """
+        cfg, res, nrng = self.cfg, self._res, self._n_range
+        top = cfg.max_obstacle_height
         hs = np.float32(h_sensor)
         with np.errstate(divide="ignore", invalid="ignore"):
             if hs <= top:
@@ -458,41 +557,50 @@ class LidarEsdfMapper:
             else:
                 u_a = np.where(hp < top, (hs - top) / (hs - hp), 1.0)
                 u_b = np.where(hp < top, 1.0, 0.0)
-        # a beam ending on an obstacle stops short of it; one ending on the ground clears its own cell
-        ob = obstacle[known]
         end = np.where(u_b >= 1.0, np.where(ob, r2 - cfg.clear_margin, r2 + 0.5 * res), u_b * r2)
         ia = np.clip(np.ceil(u_a * r2 / res), 0, nrng).astype(np.int64)
         ib = np.clip(np.floor(end / res), 0, nrng).astype(np.int64)
-        # no clearing behind the nearest obstacle of a sector (nor of its neighbours): each
-        # interval is cut at its sector's cap before it is accumulated
-        near = _kth_smallest_per_bin(b[ob], r2[ob], nb, cfg.clear_block_points)
+        return ia, ib
+
+    def _sector_caps(self, b_ob: np.ndarray, r_ob: np.ndarray) -> np.ndarray:
+        """[azimuth_bins] float range bin per sector at which clearing stops: ``clear_margin`` before
+        the ``clear_block_points``-th nearest obstacle return of the sector and of its
+        ``clear_erode_bins`` neighbours on each side (inf where none).
+
+        Args:
+            b_ob: [K] sectors of the obstacle points; r_ob: [K] their ranges [m].
+        """
+        cfg = self.cfg
+        near = _kth_smallest_per_bin(b_ob, r_ob, cfg.azimuth_bins, cfg.clear_block_points)
         e = cfg.clear_erode_bins
         if e > 0:
             near = np.stack([np.roll(near, s) for s in range(-e, e + 1)]).min(axis=0)  # 2e+1 shifted copies
-        cap = np.floor(np.maximum(near - cfg.clear_margin, 0.0) / res)
-        ib = np.minimum(ib, cap[b]).astype(np.int64)  # ib <= n_range: finite
-        ok = ib > ia
-        width = nrng + 2
-        diff = np.bincount(b[ok] * width + ia[ok], minlength=nb * width)
-        diff -= np.bincount(b[ok] * width + ib[ok], minlength=nb * width)
-        cleared = np.cumsum(diff.reshape(nb, width), axis=1)[:, : nrng + 1] > 0
-        cleared[:, nrng] = False
+        return np.floor(np.maximum(near - cfg.clear_margin, 0.0) / self._res)
 
+    def _miss_cells(self, cleared: np.ndarray, reach: int | None, sr: int, sc: int) -> np.ndarray:
+        """[rows, cols] bool cells whose (sector, range bin) from the sensor's cell was cleared.
+
+        Nothing is missed when the sensor is outside the window or nothing was cleared; only the
+        box of half-width ``reach`` around the sensor's cell is looked up.
+        """
+        rows, cols = self._rows, self._cols
         miss = np.zeros((rows, cols), dtype=bool)
-        if 0 <= sr < rows and 0 <= sc < cols and ok.any():
-            table = self._polar_table()
-            view = table[rows - 1 - sr : 2 * rows - 1 - sr, cols - 1 - sc : 2 * cols - 1 - sc]
-            # only the box the clearing can reach
-            reach = int(ib[ok].max())
-            r_lo, r_hi = max(sr - reach, 0), min(sr + reach + 1, rows)
-            c_lo, c_hi = max(sc - reach, 0), min(sc + reach + 1, cols)
-            miss[r_lo:r_hi, c_lo:c_hi] = cleared.reshape(-1)[view[r_lo:r_hi, c_lo:c_hi]]
+        if reach is None or not (0 <= sr < rows and 0 <= sc < cols):
+            return miss
+        view = self._polar_table()[rows - 1 - sr : 2 * rows - 1 - sr, cols - 1 - sc : 2 * cols - 1 - sc]
+        r_lo, r_hi = max(sr - reach, 0), min(sr + reach + 1, rows)
+        c_lo, c_hi = max(sc - reach, 0), min(sc + reach + 1, cols)
+        miss[r_lo:r_hi, c_lo:c_hi] = cleared.reshape(-1)[view[r_lo:r_hi, c_lo:c_hi]]
+        return miss
 
+    def _apply_log_odds(self, hit_flat: np.ndarray, miss: np.ndarray, stats: IntegrationStats) -> None:
+        """Add the misses, then the hits (a cell hit this scan is not also missed), clamp, and mark
+        the cells observed; the cell counts go to ``stats``."""
+        cfg = self.cfg
         lo = self._logodds
         np.add(lo, cfg.log_odds_miss, out=lo, where=miss)
         lo_flat = lo.reshape(-1)
         miss_flat = miss.reshape(-1)
-        # a cell hit this scan is not also missed
         lo_flat[hit_flat] += cfg.log_odds_hit - cfg.log_odds_miss * miss_flat[hit_flat]
         np.clip(lo, cfg.log_odds_min, cfg.log_odds_max, out=lo)
         self._observed |= miss

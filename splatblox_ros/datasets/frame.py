@@ -60,7 +60,7 @@ class FrameConfig:
 
 
 def _gsplat_config_class():
-    from splatblox_ros.core.gsplat.config import GSplatConfig
+    from splatblox_ros.core.gsplat.config import GSplatConfig  # noqa: PLC0415 - imports torch: only when a gsplat section is read
 
     return GSplatConfig
 
@@ -307,7 +307,7 @@ def label_cost_image(labels: np.ndarray, costs: dict[int, float]) -> np.ndarray:
 
 def segment(rgb: np.ndarray, cfg: SegmentationConfig) -> tuple[np.ndarray, np.ndarray]:
     """([H, W] float32 cost image (NaN unknown), [H, W] float32 confidence in [0, 1]) of a segmentation backend."""
-    from splatblox_ros.core.segmentation import make_segmenter
+    from splatblox_ros.core.segmentation import make_segmenter  # noqa: PLC0415 - a backend may import torch: only when segmenting
 
     seg = make_segmenter(cfg).segment(rgb)
     return seg.cost_image.astype(np.float32), seg.score.astype(np.float32)

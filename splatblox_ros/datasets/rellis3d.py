@@ -35,8 +35,8 @@ import yaml
 from splatblox_ros.core.camera import CameraModel
 from splatblox_ros.core.transforms import invert, transform_from_quat
 from splatblox_ros.datasets.kitti import odometry_lidar_poses, read_calib, read_poses
-from splatblox_ros.datasets.pointfiles import PointFile, PointFileError, natural_key, read_bin
-from splatblox_ros.datasets.semantickitti import read_label
+from splatblox_ros.datasets.pointfiles import PointFileError, natural_key
+from splatblox_ros.datasets.semantickitti import LabelledScans
 
 #: plumb_bob coefficients of RELLIS-3D's pylon camera (k1, k2, p1, p2, k3).
 PYLON_DISTORTION = (-0.134313, -0.025905, 0.002181, 0.00084, 0.0)
@@ -87,7 +87,7 @@ def _find(root: Path, name: str) -> Path | None:
 
 
 @dataclass
-class Rellis3dSequence:
+class Rellis3dSequence(LabelledScans):
     """One RELLIS-3D sequence folder (see the module docstring).
 
     Attributes:
@@ -99,6 +99,7 @@ class Rellis3dSequence:
         camera_info: the camera_info.txt path (None if absent).
     """
 
+    LABEL_DIR = "os1_cloud_node_semantickitti_label_id"
     root: Path
     scan_files: list[Path]
     scan_ids: np.ndarray
@@ -162,21 +163,6 @@ class Rellis3dSequence:
             root, scans, scan_ids, scan_stamps, images, image_ids, image_stamps, poses,
             read_extrinsic(ext) if ext else None, _find(root, "camera_info.txt"),
         )
-
-    def __len__(self) -> int:
-        return len(self.scan_files)
-
-    def scan(self, i: int) -> PointFile:
-        return read_bin(self.scan_files[i])
-
-    def label_file(self, i: int) -> Path:
-        return self.root / "os1_cloud_node_semantickitti_label_id" / f"{self.scan_files[i].stem}.label"
-
-    def has_labels(self, i: int) -> bool:
-        return self.label_file(i).is_file()
-
-    def labels(self, i: int, n_points: int | None = None) -> tuple[np.ndarray, np.ndarray]:
-        return read_label(self.label_file(i), n_points)
 
     def camera(self, width: int, height: int) -> CameraModel:
         if self.camera_info is None:

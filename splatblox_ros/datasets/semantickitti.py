@@ -38,8 +38,34 @@ def read_label(path: str | Path, n_points: int | None = None) -> tuple[np.ndarra
     return (raw & 0xFFFF).astype(np.uint16), (raw >> 16).astype(np.uint16)
 
 
+class LabelledScans:
+    """Scan access shared by the SemanticKITTI-layout sequences: ``scan_files`` (one ``.bin`` per
+    scan) with a ``.label`` of the same stem in the folder ``LABEL_DIR`` under ``root``."""
+
+    LABEL_DIR = "labels"
+    root: Path
+    scan_files: list[Path]
+
+    def __len__(self) -> int:
+        return len(self.scan_files)
+
+    def scan(self, i: int) -> PointFile:
+        """The i-th scan (by position) with its ``intensity``; no points are dropped (labels align)."""
+        return read_bin(self.scan_files[i])
+
+    def label_file(self, i: int) -> Path:
+        return self.root / self.LABEL_DIR / f"{self.scan_files[i].stem}.label"
+
+    def has_labels(self, i: int) -> bool:
+        return self.label_file(i).is_file()
+
+    def labels(self, i: int, n_points: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(class, instance) [N] uint16 of the i-th scan."""
+        return read_label(self.label_file(i), n_points)
+
+
 @dataclass
-class SemanticKittiSequence:
+class SemanticKittiSequence(LabelledScans):
     """One sequence folder (see the module docstring).
 
     Attributes:
@@ -94,19 +120,3 @@ class SemanticKittiSequence:
             times = t[ids]
         return cls(root, files, ids, poses, times, Tr)
 
-    def __len__(self) -> int:
-        return len(self.scan_files)
-
-    def scan(self, i: int) -> PointFile:
-        """The i-th scan (by position) with its ``intensity``; no points are dropped (labels align)."""
-        return read_bin(self.scan_files[i])
-
-    def label_file(self, i: int) -> Path:
-        return self.root / "labels" / f"{self.scan_files[i].stem}.label"
-
-    def has_labels(self, i: int) -> bool:
-        return self.label_file(i).is_file()
-
-    def labels(self, i: int, n_points: int | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """(class, instance) [N] uint16 of the i-th scan."""
-        return read_label(self.label_file(i), n_points)

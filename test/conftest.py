@@ -50,7 +50,7 @@ def semantickitti_seq00():
 @pytest.fixture
 def ros():
     """A :class:`test.rosutil.RosHarness`: real rclpy on loopback DDS, closed after the test."""
-    from test.rosutil import RosHarness
+    from test.rosutil import RosHarness  # noqa: PLC0415 - rclpy only for the ROS tests
 
     h = RosHarness()
     try:

@@ -22,11 +22,11 @@ TOPIC, TYPE = "/ouster/points", "sensor_msgs/msg/PointCloud2"
 @cache
 def _clouds() -> tuple[bytes, ...]:
     """[N_CLOUDS] CDR PointCloud2 bytes of simulated OS1-32 1024-column scans, 0.1 s apart."""
-    from splatblox_ros.bag.messages import serialize  # noqa: PLC0415
-    from splatblox_ros.convert.pointcloud import array_to_cloud  # noqa: PLC0415
-    from splatblox_ros.convert.time import make_header  # noqa: PLC0415
-    from splatblox_ros.core.robot import load_robot  # noqa: PLC0415
-    from splatblox_ros.sim import make_scenario  # noqa: PLC0415
+    from splatblox_ros.bag.messages import serialize
+    from splatblox_ros.convert.pointcloud import array_to_cloud
+    from splatblox_ros.convert.time import make_header
+    from splatblox_ros.core.robot import load_robot
+    from splatblox_ros.sim import make_scenario
 
     world = make_scenario("S3", 0, load_robot("ghost")).world
     out = []
@@ -50,7 +50,7 @@ def _write_plain(path: Path, blobs: tuple[bytes, ...]) -> None:
 
 
 def _write_setup(compression: str):
-    from splatblox_ros.bag.writer import write_bag  # noqa: PLC0415
+    from splatblox_ros.bag.writer import write_bag
 
     items = _items()
     tmp = Path(tempfile.mkdtemp(prefix="bench_bags_"))
@@ -87,8 +87,8 @@ def _write_none():
 
 
 def _read_setup(compression: str):
-    from splatblox_ros.bag.reader import read_bag  # noqa: PLC0415
-    from splatblox_ros.bag.writer import write_bag  # noqa: PLC0415
+    from splatblox_ros.bag.reader import read_bag
+    from splatblox_ros.bag.writer import write_bag
 
     tmp = Path(tempfile.mkdtemp(prefix="bench_bags_"))
     write_bag(tmp / "bag", _items(), compression=compression)
@@ -119,9 +119,9 @@ def _read_none():
     repeats=8,
 )
 def _read_truncated():
-    from splatblox_ros.bag.model import BagError  # noqa: PLC0415
-    from splatblox_ros.bag.reader import read_bag  # noqa: PLC0415
-    from splatblox_ros.bag.writer import write_bag  # noqa: PLC0415
+    from splatblox_ros.bag.model import BagError
+    from splatblox_ros.bag.reader import read_bag
+    from splatblox_ros.bag.writer import write_bag
 
     tmp = Path(tempfile.mkdtemp(prefix="bench_bags_"))
     write_bag(tmp / "bag", _items())  # zstd chunks

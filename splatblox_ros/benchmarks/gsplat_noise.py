@@ -57,7 +57,7 @@ def _path_poses(waypoints: np.ndarray, start, step: float, n: int) -> list[tuple
 
 def _sensor_frames(scenario: str, seed: int, robot, camera, step: float, n: int):
     """[(stamp_ns, points_odom [N, 3] float32, T_odom_base, T_odom_cam, rgb)] of a drive, and the world."""
-    from splatblox_ros.sim import make_scenario  # noqa: PLC0415
+    from splatblox_ros.sim import make_scenario
 
     sc = make_scenario(scenario, seed=seed, robot=robot)
     world = sc.world
@@ -77,7 +77,7 @@ def _sensor_frames(scenario: str, seed: int, robot, camera, step: float, n: int)
 
 def _score(grid, world, lethal: float, acc: dict) -> None:
     """Add one front cost grid's cells to ``acc`` (per class: observed, below / above lethal, abs error)."""
-    from splatblox_ros.sim import PLIABLE, RIGID  # noqa: PLC0415
+    from splatblox_ros.sim import PLIABLE, RIGID
 
     res = grid.resolution
     rows, cols = grid.shape
@@ -99,13 +99,13 @@ def run(scenarios=("S1", "S3"), seeds=(0,), frames: int = 16, step: float = 0.4,
         corruptions=tuple(CORRUPTIONS), render: tuple[int, int] | None = None, opening_px: int | None = None,
         variants=VARIANTS, log=print) -> dict:
     """``{(corruption, estimator, optimised): {class: [observed cells, lethal cells, abs error sum]}}``."""
-    import torch  # noqa: PLC0415
+    import torch
 
-    from splatblox_ros.core.robot import load_robot  # noqa: PLC0415
-    from splatblox_ros.core.traversability.pipeline import TraversabilityMapper  # noqa: PLC0415
-    from splatblox_ros.core.traversability.volume import make_cost_volume  # noqa: PLC0415
-    from splatblox_ros.navbench.config import BenchConfig, CorruptionConfig  # noqa: PLC0415
-    from splatblox_ros.navbench.methods import SplatbloxMethod  # noqa: PLC0415
+    from splatblox_ros.core.robot import load_robot
+    from splatblox_ros.core.traversability.pipeline import TraversabilityMapper
+    from splatblox_ros.core.traversability.volume import make_cost_volume
+    from splatblox_ros.navbench.config import BenchConfig, CorruptionConfig
+    from splatblox_ros.navbench.methods import SplatbloxMethod
 
     torch.set_num_threads(1)
     robot = load_robot("ghost")

@@ -16,11 +16,11 @@ SIM_S = 2.0
 
 
 def _setup(method: str):
-    import torch  # noqa: PLC0415
+    import torch
 
     torch.set_num_threads(1)
-    from splatblox_ros.navbench.config import BenchConfig, TrialConfig  # noqa: PLC0415
-    from splatblox_ros.navbench.runner import make_trial, run_trial, scan_points  # noqa: PLC0415
+    from splatblox_ros.navbench.config import BenchConfig, TrialConfig
+    from splatblox_ros.navbench.runner import make_trial, run_trial, scan_points
 
     cfg = replace(BenchConfig(), trial=TrialConfig(time_limit_s=SIM_S, time_per_metre=0.0))
 

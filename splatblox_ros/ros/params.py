@@ -13,6 +13,9 @@ import typing
 
 from rclpy.node import Node
 
+from splatblox_ros.core.costmap import InflationConfig
+from splatblox_ros.core.robot import load_robot
+
 
 class ParameterError(ValueError):
     """A parameter with a bad value or type; the message names the parameter and the allowed range."""
@@ -90,7 +93,7 @@ def config_error(exc: Exception, prefix: str = "", fields: list[str] | None = No
 def check_device(name: str, device: str) -> None:
     """ParameterError naming ``name`` when the torch ``device`` cannot be used here (``cuda`` without
     CUDA, a GPU index beyond the ones present)."""
-    import torch
+    import torch  # noqa: PLC0415 - torch only for a device parameter
 
     if not device.startswith("cuda"):
         return
@@ -112,7 +115,6 @@ def declare_float(node: Node, name: str, default: float, lo: float, hi: float, u
 
 def declare_robot(node: Node, default: str = "ghost"):
     """The ``robot`` parameter (a preset name or YAML path) loaded as a RobotConfig."""
-    from splatblox_ros.core.robot import load_robot
 
     name = node.declare_parameter("robot", default).value
     try:
@@ -124,7 +126,6 @@ def declare_robot(node: Node, default: str = "ghost"):
 def declare_inflation(node: Node, robot):
     """Nav2 inflation parameters ``inflation_radius`` [m] and ``cost_scaling_factor`` [1/m], with the
     inscribed radius from the robot preset."""
-    from splatblox_ros.core.costmap import InflationConfig
 
     infl = float(node.declare_parameter("inflation_radius", 0.8).value)
     k = float(node.declare_parameter("cost_scaling_factor", 3.0).value)

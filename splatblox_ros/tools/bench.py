@@ -17,6 +17,8 @@ import statistics
 import sys
 import time
 
+from splatblox_ros.benchmarks import DATA_ENV, Skipped, load_all
+
 
 def machine_info() -> dict:
     model = platform.processor() or platform.machine()
@@ -29,7 +31,7 @@ def machine_info() -> dict:
     except OSError:
         pass
     try:
-        import torch
+        import torch  # noqa: PLC0415 - optional torch, for the machine description
 
         threads = torch.get_num_threads()
     except ImportError:
@@ -69,8 +71,6 @@ def run_one(b, repeats: int | None = None) -> dict:
 
 
 def main(argv=None) -> int:
-    from splatblox_ros.benchmarks import DATA_ENV, Skipped, load_all
-
     ap = argparse.ArgumentParser(prog="splatblox-bench", description=__doc__.split("\n\n")[0])
     ap.add_argument("names", nargs="*", help="benchmarks (or area prefixes) to run; all by default")
     ap.add_argument("--json", help="write the records to this file")

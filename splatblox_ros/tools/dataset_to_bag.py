@@ -40,6 +40,7 @@ import cv2
 import numpy as np
 import yaml
 from rosgraph_msgs.msg import Clock
+from scipy.spatial.transform import Rotation
 
 from splatblox_ros.bag.model import BagError
 from splatblox_ros.bag.writer import write_bag
@@ -303,7 +304,6 @@ def base_poses(T_world_lidar: np.ndarray, T_base_lidar: np.ndarray) -> np.ndarra
 
 def body_twists(T: np.ndarray, stamps_ns: np.ndarray) -> np.ndarray:
     """[S, 6] (vx, vy, vz, wx, wy, wz) in each pose's own frame from central differences (one-sided at the ends)."""
-    from scipy.spatial.transform import Rotation
 
     n = len(T)
     if n < 2:

@@ -21,6 +21,7 @@ import sys
 import time
 from pathlib import Path
 
+from splatblox_ros.bag.reader import bag_info
 from splatblox_ros.core.robot import config_dir, load_robot
 from splatblox_ros.ros.graph import Graph, bag_node_params, node_command
 from splatblox_ros.tools.demo_report import Recording, write_report
@@ -49,8 +50,6 @@ def default_bag() -> Path:
 
 
 def _bag_duration_s(bag: Path) -> float:
-    from splatblox_ros.bag.reader import bag_info
-
     info = bag_info(bag)
     return max(0.0, (info.end_ns - info.start_ns) / 1e9)
 

@@ -106,10 +106,10 @@ def _camera_rgb(rec: Recording, stamp_ns: int):
 def write_report(rec: Recording, robot: RobotConfig, out: Path, rate: float = 1.0, bag: Path | None = None,
                  region: FrontRegion | None = None) -> str:
     """Write overview.png, one PNG per panel and summary.txt into ``out``; return the summary text."""
-    import matplotlib
+    import matplotlib  # noqa: PLC0415 - matplotlib only when a figure is drawn
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # noqa: PLC0415 - matplotlib only when a figure is drawn
 
     region = region or FrontRegion()
     lines = [f"splatblox demo summary{f' ({bag})' if bag else ''}", "", "messages per topic (rate in sim time):"]
@@ -229,7 +229,7 @@ def _panel(ax, title, kind, data, T, robot: RobotConfig, region: FrontRegion) ->
 
 
 def plt_cmap(name: str):
-    import matplotlib
+    import matplotlib  # noqa: PLC0415 - matplotlib only when a figure is drawn
 
     cmap = matplotlib.colormaps[name].copy()
     cmap.set_bad("0.6")

@@ -92,15 +92,15 @@ class Listener:
     """/fused_esdf receipts (wall time, latency in sim time) and the newest /diagnostics per node."""
 
     def __init__(self) -> None:
-        import rclpy
-        from diagnostic_msgs.msg import DiagnosticArray
-        from rclpy.executors import SingleThreadedExecutor
-        from rclpy.node import Node
-        from rclpy.parameter import Parameter
-        from sensor_msgs.msg import PointCloud2
+        import rclpy  # noqa: PLC0415 - rclpy only in the listener (the report side needs no ROS)
+        from diagnostic_msgs.msg import DiagnosticArray  # noqa: PLC0415 - rclpy only in the listener (the report side needs no ROS)
+        from rclpy.executors import SingleThreadedExecutor  # noqa: PLC0415 - rclpy only in the listener (the report side needs no ROS)
+        from rclpy.node import Node  # noqa: PLC0415 - rclpy only in the listener (the report side needs no ROS)
+        from rclpy.parameter import Parameter  # noqa: PLC0415 - rclpy only in the listener (the report side needs no ROS)
+        from sensor_msgs.msg import PointCloud2  # noqa: PLC0415 - rclpy only in the listener (the report side needs no ROS)
 
-        from splatblox_ros.convert.time import stamp_to_ns
-        from splatblox_ros.ros.qos import MAP_QOS
+        from splatblox_ros.convert.time import stamp_to_ns  # noqa: PLC0415 - rclpy only in the listener (the report side needs no ROS)
+        from splatblox_ros.ros.qos import MAP_QOS  # noqa: PLC0415 - rclpy only in the listener (the report side needs no ROS)
 
         self._ctx = rclpy.Context()
         rclpy.init(context=self._ctx)
@@ -133,7 +133,7 @@ class Listener:
             self._exec.spin_once(timeout_sec=0.1)
 
     def close(self) -> None:
-        import rclpy
+        import rclpy  # noqa: PLC0415 - rclpy only in the listener (the report side needs no ROS)
 
         self._stop.set()
         self._thread.join(timeout=5)

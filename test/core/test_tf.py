@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from splatblox_ros.core.tf import ADDED, DROPPED, RESET, ExtrapolationError, FrameLookupError, OdometryTfBuffer
-from splatblox_ros.core.transforms import apply, invert, make_transform, pose2d, rot_to_quat, yaw_of
+from splatblox_ros.core.transforms import apply, invert, make_transform, pose2d, quat_to_rot, rot_to_quat, yaw_of
 
 R, V = 5.0, 1.0
 W = V / R
@@ -126,7 +126,6 @@ def test_a_bad_pose_is_dropped_and_counted(bad):
 
 def test_quaternion_helpers_round_trip():
     rng = np.random.default_rng(0)
-    from splatblox_ros.core.transforms import quat_to_rot
 
     for _ in range(200):
         q = rng.normal(size=4)

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from splatblox_ros.core.costmap import LETHAL
+from splatblox_ros.core.grid import Grid2D
 from splatblox_ros.core.mppi import (
     FollowerState,
     Goal,
@@ -144,7 +145,6 @@ def test_goal_beyond_a_robot_centred_costmap_is_reached_through_a_moving_window(
     """The paper's long missions: a 10 m local costmap that follows the robot, goal 24 m away.
     Without the global costmap the plan ends at the window's border toward the goal; with it the
     plan reaches the goal (through unknown space)."""
-    from splatblox_ros.core.grid import Grid2D
 
     world = Grid2D.centred((12.0, 0.0), 40.0, 12.0, 0.05, fill=0, dtype=np.uint8)
     X, Y = world.cell_centres()

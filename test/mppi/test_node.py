@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import PoseStamped, Twist
+from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
 from nav_msgs.msg import OccupancyGrid, Odometry, Path
 
 from splatblox_ros.convert.geometry import odometry_from_transform, pose_stamped
@@ -93,8 +93,6 @@ def test_bad_parameter_fails_at_start_naming_it(ros):
 
 
 def test_waypoints_path_and_twist_stamped(ros):
-    from geometry_msgs.msg import TwistStamped
-
     node = ros.make(MppiFollowerNode, PARAMS | {"use_twist_stamped": True})
     cmds = ros.subscribe(TwistStamped, "/cmd_vel", MAP_QOS)
     pub_odom = ros.publisher(Odometry, "/lio_sam/mapping/odometry", ODOMETRY_QOS)

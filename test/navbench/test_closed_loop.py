@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from dataclasses import replace
 
 import numpy as np
@@ -9,6 +10,8 @@ import pytest
 
 from splatblox_ros.navbench.config import BenchConfig, TimingConfig, TrialConfig
 from splatblox_ros.navbench.runner import make_trial, run_trial
+from splatblox_ros.navbench.shipped import load_shipped
+from splatblox_ros.tools.navbench import main
 
 pytestmark = pytest.mark.slow
 
@@ -47,10 +50,6 @@ def test_smoke_ordering_holds(tmp_path):
     time limit) on the shipped configuration (config/*.yaml, optimisation on, the odometry error; reduced
     sensors, said in the report); ``splatblox-navbench --smoke`` exits 1 when ours_all is worse than a
     baseline anywhere."""
-    import json
-
-    from splatblox_ros.navbench.shipped import load_shipped
-    from splatblox_ros.tools.navbench import main
 
     rc = main(["--smoke", "--out", str(tmp_path), "--no-figures", "--quiet"])
     doc = json.loads((tmp_path / "results.json").read_text())

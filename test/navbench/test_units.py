@@ -2,19 +2,33 @@
 
 from __future__ import annotations
 
+import argparse
 import io
 import math
+import time
 from dataclasses import replace
 
 import numpy as np
 import pytest
 
-from splatblox_ros.navbench.config import BenchConfig, CorruptionConfig, MethodConfig, TimingConfig, TrialConfig
+from splatblox_ros.navbench.config import (
+    BENCH_ODOMETRY,
+    DEV_SEEDS,
+    TEST_SEEDS,
+    TEST_SEEDS_LONG,
+    BenchConfig,
+    CorruptionConfig,
+    MethodConfig,
+    TimingConfig,
+    TrialConfig,
+)
 from splatblox_ros.navbench.corruption import corrupt_classes
 from splatblox_ros.navbench.metrics import FreezeMonitor, TrialResult, summarise
 from splatblox_ros.navbench.report import _marks, ordering_violations, paper_table, summaries
 from splatblox_ros.navbench.stages import NS, Stage
 from splatblox_ros.navbench.suite import Job, Progress, jobs_for
+from splatblox_ros.tools.navbench import main, parse_seeds
+from test.sim.test_sensors import _odometry_errors
 
 
 def _run_stage(latency_s: float, input_period_s: float, duration_s: float, tick_s: float = 0.05):
@@ -53,8 +67,6 @@ def test_fast_stage_processes_every_input_with_its_latency():
 
 
 def test_measured_stage_uses_wall_time():
-    import time
-
     st = Stage("slow", lambda s, p: time.sleep(0.03), latency_s=5.0, measured=True)
     st.submit(0, 0, None)
     assert st.poll(0) == []
@@ -223,14 +235,10 @@ def test_jobs_for_tables():
 
 
 def test_seed_ranges_are_disjoint_and_the_cli_defaults_to_the_test_range():
-    from splatblox_ros.navbench.config import DEV_SEEDS, TEST_SEEDS, TEST_SEEDS_LONG
-    from splatblox_ros.tools.navbench import parse_seeds
-
     assert not set(DEV_SEEDS) & (set(TEST_SEEDS) | set(TEST_SEEDS_LONG))
     assert len(TEST_SEEDS) >= 20 and len(TEST_SEEDS_LONG) >= 5 and len(TEST_SEEDS) > len(DEV_SEEDS)
     assert parse_seeds("test") is None and parse_seeds("dev") == DEV_SEEDS
     assert parse_seeds("3-5") == (3, 4, 5) and parse_seeds("7,2") == (7, 2)
-    import argparse
 
     with pytest.raises(argparse.ArgumentTypeError):
         parse_seeds("a-b")
@@ -262,8 +270,6 @@ def test_progress_line_counts_and_running_rates():
 
 
 def test_cli_rejects_bad_arguments(capsys):
-    from splatblox_ros.tools.navbench import main
-
     with pytest.raises(SystemExit) as exc:
         main(["--methods", "gan_nav"])
     assert exc.value.code == 2
@@ -274,8 +280,6 @@ def test_cli_rejects_bad_arguments(capsys):
 
 def test_the_benchmark_odometry_error_is_of_the_order_lio_sam_shows_outdoors():
     """0.5-1 % of the distance travelled (docs/navbench.md "Odometry"), measured on the model itself."""
-    from splatblox_ros.navbench.config import BENCH_ODOMETRY
-    from test.sim.test_sensors import _odometry_errors
 
     pct20 = 100 * np.mean(_odometry_errors(BENCH_ODOMETRY, 20.0, range(40))) / 20.0
     pct100 = 100 * np.mean(_odometry_errors(BENCH_ODOMETRY, 100.0, range(40))) / 100.0

@@ -7,9 +7,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import OccupancyGrid, Odometry
 
-from splatblox_ros.convert.geometry import odometry_from_transform
+from splatblox_ros.convert.geometry import odometry_from_transform, pose_stamped
 from splatblox_ros.convert.occupancy import costmap_to_occupancy
 from splatblox_ros.convert.time import make_header
 from splatblox_ros.core.grid import Grid2D
@@ -61,9 +62,6 @@ def test_costmap_stale_is_logged_throttled_and_odometry_loss_is_said(ros, monkey
     diags = ros.subscribe(DiagnosticArray, "/diagnostics", MAP_QOS)
     pub_odom = ros.publisher(Odometry, "/lio_sam/mapping/odometry", ODOMETRY_QOS)
     pub_map = ros.publisher(OccupancyGrid, "/fused_costmap", MAP_QOS)
-    from geometry_msgs.msg import PoseStamped
-
-    from splatblox_ros.convert.geometry import pose_stamped
     pub_goal = ros.publisher(PoseStamped, "/goal_pose", GOAL_SUB_QOS)
     assert ros.wait_for_subscribers(pub_odom) and ros.wait_for_subscribers(pub_map) and ros.wait_for_subscribers(pub_goal)
     clock = ros.probe.get_clock()

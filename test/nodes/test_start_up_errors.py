@@ -47,7 +47,7 @@ def test_the_mapper_with_cuda_without_cuda_exits_2_naming_it():
 
 def test_a_hub_id_that_is_no_local_folder_is_a_clear_error_not_a_download(monkeypatch, tmp_path):
     monkeypatch.chdir(tmp_path)  # "someone/clipseg" is no folder here
-    import transformers
+    import transformers  # noqa: PLC0415 - transformers only for this test
 
     def no_download(*a, **k):
         raise AssertionError("from_pretrained called: it would try the hub")

@@ -7,6 +7,8 @@ import sys
 from dataclasses import dataclass, field
 
 import pytest
+from rclpy.node import Node
+from rclpy.parameter import Parameter
 
 from splatblox_ros.ros.params import ParameterError, declare_config
 
@@ -37,9 +39,6 @@ class Outer:
 
 
 def test_declares_every_field_with_defaults_and_overrides(ros):
-    from rclpy.node import Node
-    from rclpy.parameter import Parameter
-
     node = ros.add(Node("p1", context=ros.context, parameter_overrides=[Parameter("cfg.inner.gain", value=2.5),
                                                                          Parameter("cfg.rate_hz", value=20.0)]))
     cfg = declare_config(node, Outer, "cfg")
@@ -53,9 +52,6 @@ def test_declares_every_field_with_defaults_and_overrides(ros):
                                                 ("cfg.inner.gain", 50.0, "parameter 'cfg.inner.gain' must be in"),
                                                 ("cfg.rate_hz", "fast", "cfg.rate_hz")])
 def test_bad_values_name_the_parameter(ros, name, value, words):
-    from rclpy.node import Node
-    from rclpy.parameter import Parameter
-
     node = ros.add(Node("p2", context=ros.context, parameter_overrides=[Parameter(name, value=value)]))
     with pytest.raises(ParameterError, match=words):
         declare_config(node, Outer, "cfg")

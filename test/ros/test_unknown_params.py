@@ -11,6 +11,7 @@ import pytest
 import yaml
 
 from splatblox_ros.core.robot import config_dir
+from splatblox_ros.nodes.esdf_fusion import EsdfFusionNode
 from splatblox_ros.ros.params import ParameterError, check_unknown_parameters, unknown_parameters
 from test.ros.reliability_log import record
 
@@ -42,8 +43,6 @@ def test_the_shipped_yaml_has_no_unknown_parameter(ros, name):
 
 
 def test_an_unknown_parameter_is_rejected_naming_it(ros):
-    from splatblox_ros.nodes.esdf_fusion import EsdfFusionNode
-
     node = ros.make(EsdfFusionNode, {"fusion.windw_size": 3.0, "qos_overrides./fused_esdf.publisher.depth": 2})
     with pytest.raises(ParameterError, match="'fusion.windw_size'") as err:
         check_unknown_parameters(node)

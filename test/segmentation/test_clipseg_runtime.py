@@ -14,13 +14,15 @@ import dataclasses
 import os
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 import torch
 
+from splatblox_ros.benchmarks import data_root
 from splatblox_ros.core.segmentation import ClipSegConfig, CostTable, SegmentationConfig, make_segmenter, testing
 from splatblox_ros.core.segmentation import clipseg_runtime as rt
-from splatblox_ros.core.segmentation.clipseg import ClipSegSegmenter
+from splatblox_ros.core.segmentation.clipseg import ClipSegSegmenter, load_clipseg
 from splatblox_ros.core.segmentation.config import AUTO_CPU_RUNTIME, RUNTIMES
 
 pytestmark = pytest.mark.skipif(rt.available() is not None, reason=str(rt.available()))
@@ -40,9 +42,6 @@ def _frame(h: int, w: int, seed: int = 1) -> np.ndarray:
 
 def _kitti_frame() -> np.ndarray | None:
     """A real camera frame (KITTI object 000000) from the shared data, if it is there."""
-    import cv2
-
-    from splatblox_ros.benchmarks import data_root
 
     bgr = cv2.imread(str(data_root() / "kitti_object" / "image_2" / "000000.png"), cv2.IMREAD_COLOR)
     return None if bgr is None else bgr[:, :, ::-1].copy()
@@ -64,7 +63,7 @@ def _agreement_model(seed: int = 0):
     refined transposed convolution) at 352 px: the quantised matrices have the published model's
     shapes. Three vision layers (extract 0, 1, 2) instead of 12 keep the export short. The decoder
     is re-initialised so that the prompt drives the logits (``testing.prompt_sensitive``)."""
-    from transformers import CLIPSegConfig
+    from transformers import CLIPSegConfig  # noqa: PLC0415 - transformers only for this test
 
     cfg = testing.full_config(refined=True)
     cfg = CLIPSegConfig(
@@ -129,8 +128,8 @@ def test_a_broken_export_fails_the_agreement_test(eager_and_fast, tmp_path, node
     """The default runtime's exported graph with one weight matrix perturbed (Gaussian noise of
     ``scale`` times that matrix's spread: in one ViT layer's MLP output projection, or in the
     decoder's FiLM shift) fails the criteria the unbroken graph passes."""
-    import onnx
-    from onnx import numpy_helper
+    import onnx  # noqa: PLC0415 - optional onnx only for this test
+    from onnx import numpy_helper  # noqa: PLC0415 - optional onnx only for this test
 
     eager, fast, cop = eager_and_fast
     graph = onnx.load(str(fast["onnx"]._fast.path))
@@ -156,7 +155,6 @@ def test_fast_runtime_agrees_with_eager_float32_on_real_weights(runtime, tmp_pat
     folder = os.path.expanduser(os.environ[WEIGHTS_ENV])
     cfg = SegmentationConfig(backend="clipseg", min_score=0.0)
     eager = make_segmenter(dataclasses.replace(cfg, clipseg=ClipSegConfig(model_path=folder, runtime="eager")))
-    from splatblox_ros.core.segmentation.clipseg import load_clipseg
 
     model, processor = load_clipseg(ClipSegConfig(model_path=folder))
     cop = np.array([cfg.classes.index(c) for c in cfg.prompts.classes])

@@ -2,8 +2,16 @@
 
 from __future__ import annotations
 
+import dataclasses
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
 import numpy as np
 import pytest
+import rclpy
 from sensor_msgs.msg import CompressedImage, Image
 
 from splatblox_ros.convert.image import array_to_image, image_to_array, rgb_to_compressed
@@ -205,10 +213,6 @@ def test_clipseg_from_a_folder_through_the_node_parameters(ros, tmp_path):
 
 def test_the_yaml_params_file_loads_through_rcl(tmp_path):
     """config/segmentation.yaml parses with ROS's own YAML reader and gives the documented config."""
-    import dataclasses
-    from pathlib import Path
-
-    import rclpy
 
     text = (Path(__file__).resolve().parents[2] / "config" / "segmentation.yaml").read_text()
     assert "min_score: 0.3 " in text
@@ -232,10 +236,6 @@ def test_the_yaml_params_file_loads_through_rcl(tmp_path):
 
 @pytest.mark.slow
 def test_console_entry_exits_2_naming_the_missing_model_folder(tmp_path):
-    import os
-    import subprocess
-    import sys
-
     missing = tmp_path / "clipseg-rd64-refined"
     proc = subprocess.run(
         [sys.executable, "-m", "splatblox_ros.nodes.segmentation", "--ros-args", "-p", "backend:=clipseg", "-p", f"clipseg.model_path:={missing}"],
@@ -247,7 +247,6 @@ def test_console_entry_exits_2_naming_the_missing_model_folder(tmp_path):
 
 def test_keeps_only_the_newest_frame_when_segmentation_is_slow(ros):
     """A burst of frames into a slow segmenter: most are skipped, the newest one is served."""
-    import time
 
     node = ros.make(SegmentationNode, {"backend": "color"})
     inner = node._segmenter

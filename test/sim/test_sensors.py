@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from splatblox_ros.core.robot import load_robot
-from splatblox_ros.core.transforms import apply, invert, pose2d
+from splatblox_ros.core.transforms import apply, invert, make_transform, pose2d, rot_z
 from splatblox_ros.sim import (
     CLASS_TABLE,
     OS1_DTYPE,
@@ -17,6 +17,7 @@ from splatblox_ros.sim import (
     World,
     make_scenario,
 )
+from splatblox_ros.sim.odometry import OdometryConfig, OdometryModel
 
 C = CLASS_TABLE
 
@@ -255,8 +256,6 @@ def test_camera_noise_has_the_configured_spread_and_changes_per_stamp():
 
 def _odometry_errors(cfg, distance_m: float, seeds: range) -> np.ndarray:
     """End-point position error [m] of the odometry after driving ``distance_m`` along a gentle S-curve."""
-    from splatblox_ros.core.transforms import make_transform, rot_z
-    from splatblox_ros.sim.odometry import OdometryModel
 
     out = []
     for seed in seeds:
@@ -269,8 +268,6 @@ def _odometry_errors(cfg, distance_m: float, seeds: range) -> np.ndarray:
 
 
 def test_odometry_bias_makes_the_error_grow_with_the_distance():
-    from splatblox_ros.sim.odometry import OdometryConfig, OdometryModel
-
     assert OdometryConfig().exact and not OdometryConfig(scale_std=0.01).exact
     bias_only = OdometryConfig(scale_std=0.01)
     e20, e80 = _odometry_errors(bias_only, 20.0, range(30)), _odometry_errors(bias_only, 80.0, range(30))

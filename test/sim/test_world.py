@@ -174,7 +174,6 @@ def test_config_validation_names_field():
 def test_t1_thin_rails_and_stakes_block_the_straight_line_and_leave_one_gap():
     """T1: a grass band wall to wall with a post-and-rail fence inside, open at one gap off the straight
     line; the rails are thin (the LiDAR's rings mostly pass them at range), the ground truth keeps them."""
-    from splatblox_ros.sim.world import RIGID
 
     robot = load_robot("ghost")
     for seed in (0, 1000):

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from splatblox_ros.tools.launch import main as launch_main
-from splatblox_ros.tools.mission import EXIT_CODES, sim_seed
+from splatblox_ros.tools.mission import EXIT_CODES, Mission, sim_seed
 
 
 def test_seed_option_and_bad_arguments():
@@ -27,8 +27,6 @@ def test_seed_option_and_bad_arguments():
 
 @pytest.mark.ros
 def test_a_goal_of_your_own_and_an_interrupted_mission_still_leave_the_figure_and_record(tmp_path, capsys):
-    from splatblox_ros.tools.mission import Mission
-
     m = Mission("S1", 2, "ghost", ["mppi_follower"], tmp_path, goal=(3.0, 1.5))
     try:
         assert m.scenario.goal == (3.0, 1.5, 0.0) and m.scenario.waypoints.tolist() == [[3.0, 1.5]]

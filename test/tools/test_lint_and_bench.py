@@ -9,6 +9,9 @@ from pathlib import Path
 
 import pytest
 
+from splatblox_ros.benchmarks import DATA_ENV
+from splatblox_ros.benchmarks.frame import _data_root
+
 REPO = Path(__file__).resolve().parents[2]
 RUFF = Path(sys.executable).with_name("ruff")
 
@@ -90,9 +93,6 @@ def test_benchmarks_without_their_data_are_skipped_with_the_reason_and_do_not_fa
 
 
 def test_the_data_option_accepts_the_data_root_or_a_kitti_object_folder(kitti_object, monkeypatch):
-    from splatblox_ros.benchmarks import DATA_ENV
-    from splatblox_ros.benchmarks.frame import _data_root
-
     for given in (kitti_object.parent, kitti_object):
         monkeypatch.setenv(DATA_ENV, str(given))
         assert _data_root() == kitti_object

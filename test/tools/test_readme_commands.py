@@ -35,6 +35,7 @@ from pathlib import Path
 import pytest
 
 from splatblox_ros.bag.reader import read_bag
+from test.tools import netns_split
 
 from .conftest import SAMPLE_TOPICS, run_tool, start_tool
 
@@ -141,9 +142,9 @@ def test_record_then_replay_as_in_the_readme_loses_nothing(ros, sample_bag: Path
 def test_launch_on_the_bundled_bag_publishes_fused_esdfs(ros, tmp_path: Path):
     """``splatblox-launch --robot ghost --bag bags/sim_s3_seed0`` as written: the graph runs on the bag,
     /fused_esdf reaches another process (this one), the launcher exits 0 when the bag ends."""
-    from sensor_msgs.msg import PointCloud2
+    from sensor_msgs.msg import PointCloud2  # noqa: PLC0415 - ROS only in the tests that subscribe
 
-    from splatblox_ros.ros.qos import MAP_QOS
+    from splatblox_ros.ros.qos import MAP_QOS  # noqa: PLC0415 - ROS only in the tests that subscribe
 
     fused = ros.subscribe(PointCloud2, "/fused_esdf", MAP_QOS)  # heard while the harness spins in its thread
     p = subprocess.run([sys.executable, "-m", "splatblox_ros.tools.launch", "--robot", "ghost", "--bag",
@@ -166,7 +167,6 @@ def test_the_two_machine_split_with_the_bundled_bag(tmp_path: Path):
     """The README's split commands as written (without CUDA / CLIPSeg: no GPU or weights here), robot
     and laptop in two network namespaces: the laptop finds the bag's compressed camera stream by
     itself, every GSplat ESDF it publishes crosses the link, the robot fuses them."""
-    from test.tools import netns_split
 
     why = netns_split.unavailable()
     if why:

@@ -17,7 +17,7 @@ from splatblox_ros.convert.image import image_to_array
 from splatblox_ros.convert.pointcloud import cloud_to_array
 from splatblox_ros.core.esdf import LidarEsdfConfig, LidarEsdfMapper
 from splatblox_ros.core.robot import load_robot
-from splatblox_ros.core.transforms import apply, invert, make_transform, transform_from_quat
+from splatblox_ros.core.transforms import apply, invert, make_transform, rot_to_quat, transform_from_quat
 from splatblox_ros.datasets.calib import read_frame_calib
 from splatblox_ros.datasets.kitti import read_calib, read_poses
 from splatblox_ros.datasets.semantickitti import GROUND_CLASSES, OBSTACLE_CLASSES
@@ -191,7 +191,6 @@ def _write_rellis(root, n_scans=4):
     np.savetxt(root / "poses.txt", poses)
     # camera -> LiDAR: optical z along LiDAR -x, optical x along LiDAR +y, optical y along LiDAR -z
     R_lidar_cam = np.array([[0.0, 0.0, -1.0], [1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
-    from splatblox_ros.core.transforms import rot_to_quat
 
     q = rot_to_quat(R_lidar_cam)
     (root / "transforms.yaml").write_text(

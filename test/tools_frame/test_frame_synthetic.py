@@ -9,8 +9,11 @@ import json
 import cv2
 import numpy as np
 import pytest
+import yaml
 
 from splatblox_ros.core.grid import Grid2D
+from splatblox_ros.core.robot import config_dir
+from splatblox_ros.core.transforms import make_transform, rot_z
 from splatblox_ros.datasets.frame import label_cost_image, load_pipeline_config
 from splatblox_ros.tools.frame import main
 from test.tools_frame.scene import BOX_HI, BOX_LO, frame_args, write_scene
@@ -175,9 +178,6 @@ def test_default_gsplat_volume_on_the_synthetic_frame(tmp_path):
 
 def test_config_from_the_nodes_params_files(tmp_path):
     """The nodes' own ROS 2 params files configure the same cores here."""
-    import yaml
-
-    from splatblox_ros.core.robot import config_dir
 
     lidar = yaml.safe_load((config_dir() / "lidar_esdf.yaml").read_text())["lidar_esdf"]["ros__parameters"]
     mapper = yaml.safe_load((config_dir() / "gsplat_mapper.yaml").read_text())["gsplat_mapper"]["ros__parameters"]
@@ -198,7 +198,6 @@ def test_config_from_the_nodes_params_files(tmp_path):
 def test_outputs_are_in_the_base_frame(tmp_path):
     """An Ouster-style LiDAR (x backwards, mounted 0.4 m up and 0.2 m back): with T_base_lidar in the
     calibration, the same scene gives the same grids and points in the base frame."""
-    from splatblox_ros.core.transforms import make_transform, rot_z
 
     ref = write_scene(tmp_path / "ref")
     T_base_lidar = make_transform(rot_z(np.pi), (-0.2, 0.0, 0.4))

@@ -32,7 +32,7 @@ def params():
 
 def test_every_key_is_a_config_field_and_valid(params):
     pytest.importorskip("rclpy")
-    from splatblox_ros.nodes.gsplat_mapper import MapperIoConfig
+    from splatblox_ros.nodes.gsplat_mapper import MapperIoConfig  # noqa: PLC0415 - the node module (rclpy, torch) only for this test
 
     groups: dict[str, dict] = {}
     top = {}

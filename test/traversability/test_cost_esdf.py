@@ -18,6 +18,7 @@ from splatblox_ros.core.traversability import (
     opacity_weight,
     signed_distance_to_lethal,
 )
+from splatblox_ros.core.traversability.cost_esdf import fill_nearest
 
 RES = 0.05
 
@@ -262,8 +263,6 @@ def test_fill_unknown_never_hides_a_post_taller_than_the_grass_in_front_of_it():
 
 
 def test_fill_nearest_copies_the_nearest_source_within_the_radius_only():
-    from splatblox_ros.core.traversability.cost_esdf import fill_nearest
-
     c = np.full((1, 12), np.nan, np.float32)
     c[0, 0], c[0, 11] = 0.5, 1.0
     out = fill_nearest(c, radius=0.2, resolution=0.05, below=0.9)  # 4 cells from the 0.5 cell

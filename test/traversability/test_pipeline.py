@@ -5,12 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from splatblox_ros.core.camera import CameraModel
 from splatblox_ros.core.esdf.ground import GroundConfig
 from splatblox_ros.core.robot import load_robot
 from splatblox_ros.core.transforms import pose2d
 from splatblox_ros.core.traversability import TraversabilityConfig
-from splatblox_ros.core.traversability.pipeline import MapperConfig, TraversabilityMapper
-from splatblox_ros.core.traversability.volume import ProjectedVolume, make_cost_volume
+from splatblox_ros.core.traversability.pipeline import MapperConfig, TraversabilityMapper, open_cost_image
+from splatblox_ros.core.traversability.volume import ProjectedVolume, make_cost_volume, occluded_in_view
 from test.traversability.scene import GRASS, PILLAR, cost_image, scene_points
 
 
@@ -82,9 +83,6 @@ def test_bad_mapper_config_names_the_field():
 
 
 def test_points_behind_a_nearer_surface_are_occluded():
-    from splatblox_ros.core.camera import CameraModel
-    from splatblox_ros.core.traversability.volume import occluded_in_view
-
     cam = CameraModel.from_fov(160, 120, 90.0)
     rng = np.random.default_rng(0)
     # A wall at 2 m covering the left half of the view, a far wall at 6 m over the whole view.
@@ -107,7 +105,7 @@ def test_points_behind_a_nearer_surface_are_occluded():
 
 def test_gsplat_update_reports_why_the_optimisation_stopped(setup):
     """The gsplat backend's optimisation stop reason reaches the update (the node's diagnostics)."""
-    from splatblox_ros.core.gsplat import GSplatConfig
+    from splatblox_ros.core.gsplat import GSplatConfig  # noqa: PLC0415 - core.gsplat pulls in torch
 
     cam, T_odom_base, T_odom_cam, frame, img = setup
     m = TraversabilityMapper(make_cost_volume("gsplat", GSplatConfig(max_iterations=2, update_budget_s=60.0)),
@@ -122,8 +120,6 @@ def test_gsplat_update_reports_why_the_optimisation_stopped(setup):
 
 
 def test_cost_opening_removes_specks_and_keeps_objects_and_unknown():
-    from splatblox_ros.core.traversability.pipeline import open_cost_image
-
     img = np.full((40, 60), 0.5, np.float32)
     img[10, 10] = 1.0  # one-pixel speck
     img[20:22, 30] = 1.0  # a 2 x 1 speck

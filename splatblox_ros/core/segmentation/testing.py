@@ -15,8 +15,8 @@ import torch
 
 def byte_level_tokenizer():
     """A ``CLIPTokenizer`` with 514 tokens: ``<|startoftext|>`` 0, ``<|endoftext|>`` 1, then bytes."""
-    from tokenizers.pre_tokenizers import ByteLevel
-    from transformers import CLIPTokenizer
+    from tokenizers.pre_tokenizers import ByteLevel  # noqa: PLC0415 - transformers / tokenizers only when a tiny model is built
+    from transformers import CLIPTokenizer  # noqa: PLC0415 - transformers / tokenizers only when a tiny model is built
 
     chars = sorted(ByteLevel.alphabet())
     vocab = {"<|startoftext|>": 0, "<|endoftext|>": 1}
@@ -33,7 +33,7 @@ def tiny_config(image_size: int = 64, patch_size: int = 16, **overrides):
     """A few-layer ``CLIPSegConfig`` (hidden size 32) that builds and runs in tens of ms.
 
     ``overrides``: further ``CLIPSegConfig`` arguments (e.g. ``conditional_layer``)."""
-    from transformers import CLIPSegConfig
+    from transformers import CLIPSegConfig  # noqa: PLC0415 - transformers only when a tiny model is built
 
     return CLIPSegConfig(
         text_config=dict(hidden_size=32, intermediate_size=64, num_hidden_layers=2, num_attention_heads=2,
@@ -49,7 +49,7 @@ def full_config(refined: bool = False):
     """The default ``CLIPSegConfig`` (rd64, ViT-B/32 vision encoder, ~150 M parameters) with our
     tokenizer's ids; ``refined``: the published ``CIDAS/clipseg-rd64-refined`` architecture
     instead (ViT-B/16 patches, i.e. 4x the tokens, and the complex transposed convolution)."""
-    from transformers import CLIPSegConfig
+    from transformers import CLIPSegConfig  # noqa: PLC0415 - transformers only when a tiny model is built
 
     cfg = (
         CLIPSegConfig(vision_config={"patch_size": 16}, use_complex_transposed_convolution=True)
@@ -63,7 +63,7 @@ def full_config(refined: bool = False):
 
 def random_model(config, seed: int = 0):
     """``CLIPSegForImageSegmentation(config)`` with seeded random weights, in eval mode."""
-    from transformers import CLIPSegForImageSegmentation
+    from transformers import CLIPSegForImageSegmentation  # noqa: PLC0415 - transformers only when a tiny model is built
 
     torch.manual_seed(seed)
     return CLIPSegForImageSegmentation(config).eval()
@@ -96,8 +96,8 @@ def prompt_sensitive(model, seed: int = 0):
 
 def processor(size: int = 352):
     """A ``CLIPSegProcessor`` (PIL image processor, ImageNet statistics) around :func:`byte_level_tokenizer`."""
-    from transformers import CLIPSegProcessor
-    from transformers.models.vit import ViTImageProcessorPil
+    from transformers import CLIPSegProcessor  # noqa: PLC0415 - transformers only when a tiny model is built
+    from transformers.models.vit import ViTImageProcessorPil  # noqa: PLC0415 - transformers only when a tiny model is built
 
     ip = ViTImageProcessorPil(
         size={"height": size, "width": size}, image_mean=[0.485, 0.456, 0.406], image_std=[0.229, 0.224, 0.225]

@@ -7,6 +7,7 @@ offers them again and record stores what it saw. An infinite duration is stored 
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 from rclpy.duration import Duration
@@ -26,7 +27,7 @@ from rosbags.interfaces import (
     QosTime,
 )
 
-__all__ = ["as_qos", "qos_from_rclpy", "qos_to_rclpy"]
+__all__ = ["as_qos", "playback_qos", "qos_from_rclpy", "qos_to_rclpy", "subscription_qos"]
 
 # rosbag2 writes an infinite QoS duration as this (sec, nsec) pair; treat anything this large as "infinite".
 _INFINITE_NS = 2**63 - 1
@@ -85,3 +86,28 @@ def qos_to_rclpy(qos: Qos) -> QoSProfile:
 def as_qos(p: Qos | QoSProfile) -> Qos:
     """A stored profile as rosbags ``Qos`` (rclpy profiles are converted)."""
     return p if isinstance(p, Qos) else qos_from_rclpy(p)
+
+
+def _keep_last(depth: int, reliable: bool, latched: bool) -> QoSProfile:
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=depth,
+        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
+    )
+
+
+def subscription_qos(offered: Sequence[QoSProfile], depth: int) -> QoSProfile:
+    """Recording: a subscription QoS compatible with every offered publisher profile (rosbag2's rule):
+    reliable / transient-local only when every publisher offers it."""
+    reliable = bool(offered) and all(q.reliability == ReliabilityPolicy.RELIABLE for q in offered)
+    latched = bool(offered) and all(q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offered)
+    return _keep_last(depth, reliable, latched)
+
+
+def playback_qos(offered: Sequence[Qos], min_depth: int) -> QoSProfile:
+    """Replay: the publisher QoS for a recorded topic from its stored profiles (rosbag2's rule;
+    reliable + volatile when nothing was recorded), depth at least ``min_depth``."""
+    reliable = all(q.reliability == QosReliability.RELIABLE for q in offered)
+    latched = bool(offered) and all(q.durability == QosDurability.TRANSIENT_LOCAL for q in offered)
+    return _keep_last(max([min_depth] + [int(q.depth) for q in offered]), reliable, latched)

@@ -35,16 +35,15 @@ from typing import Any, TextIO
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from splatblox_ros.bag.messages import message_class
 from splatblox_ros.bag.model import BagError, absolute_topic
-from splatblox_ros.bag.qos import qos_from_rclpy
+from splatblox_ros.bag.qos import qos_from_rclpy, subscription_qos
 from splatblox_ros.bag.writer import BagWriter
 from splatblox_ros.ros.main import signal_stop
 from splatblox_ros.tools.replay import Progress, split_ros_args
 
-__all__ = ["RecordOptions", "RecordStats", "Recording", "main", "record", "subscription_qos"]
+__all__ = ["RecordOptions", "RecordStats", "Recording", "main", "record"]
 
 NODE_NAME = "splatblox_record"
 #: Topics that ``--all`` leaves out (graph bookkeeping, not data).
@@ -111,18 +110,6 @@ class RecordStats:
     @property
     def total(self) -> int:
         return sum(self.received.values())
-
-
-def subscription_qos(offered: Sequence[QoSProfile], depth: int) -> QoSProfile:
-    """A subscription QoS compatible with every offered publisher profile (rosbag2's rule)."""
-    reliable = bool(offered) and all(q.reliability == ReliabilityPolicy.RELIABLE for q in offered)
-    latched = bool(offered) and all(q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offered)
-    return QoSProfile(
-        history=HistoryPolicy.KEEP_LAST,
-        depth=depth,
-        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
-        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
-    )
 
 
 class _Recorder:

@@ -37,16 +37,16 @@ from typing import Any, TextIO
 
 import rclpy
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rosbags.interfaces import Qos, QosDurability, QosReliability
+from rclpy.qos import ReliabilityPolicy
 
 from splatblox_ros.bag.messages import message_class
 from splatblox_ros.bag.model import BagError, BagInfo, absolute_topic
+from splatblox_ros.bag.qos import playback_qos
 from splatblox_ros.bag.reader import bag_info, read_bag
 from splatblox_ros.ros.main import signal_stop
 from splatblox_ros.ros.qos import CLOCK_QOS
 
-__all__ = ["Progress", "ReplayOptions", "ReplayStats", "adapt_qos", "main", "parse_remap", "replay"]
+__all__ = ["Progress", "ReplayOptions", "ReplayStats", "main", "parse_remap", "replay"]
 
 NODE_NAME = "splatblox_replay"
 #: Node names of the recorders that replay waits for (splatblox-record, rosbag2's recorder).
@@ -150,19 +150,6 @@ def parse_remap(text: str) -> tuple[str, str]:
     return absolute_topic(src), absolute_topic(dst)
 
 
-def adapt_qos(offered: Sequence[Qos], min_depth: int) -> QoSProfile:
-    """The publisher QoS for a recorded topic (rosbag2's rule; reliable + volatile when nothing was recorded)."""
-    reliable = all(q.reliability == QosReliability.RELIABLE for q in offered)
-    latched = bool(offered) and all(q.durability == QosDurability.TRANSIENT_LOCAL for q in offered)
-    depth = max([min_depth] + [int(q.depth) for q in offered])
-    return QoSProfile(
-        history=HistoryPolicy.KEEP_LAST,
-        depth=depth,
-        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
-        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
-    )
-
-
 class Progress:
     """A progress line on a text stream: bag time, percent and per-topic message rates.
 
@@ -238,7 +225,7 @@ def _make_publishers(node: Node, info: BagInfo, opts: ReplayOptions, stream: Tex
                 raise BagError(info.path, f"cannot publish {topic}: {exc}") from exc
             stream.write(f"[replay] skipping {topic}: {exc}\n")
             continue
-        pubs[topic] = node.create_publisher(cls, opts.remaps.get(topic, topic), adapt_qos(t.qos, opts.qos_depth))
+        pubs[topic] = node.create_publisher(cls, opts.remaps.get(topic, topic), playback_qos(t.qos, opts.qos_depth))
     return pubs
 
 

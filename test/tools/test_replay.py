@@ -18,12 +18,13 @@ from rosgraph_msgs.msg import Clock
 from std_msgs.msg import String
 
 from splatblox_ros.bag.messages import message_class
+from splatblox_ros.bag.qos import playback_qos
 from splatblox_ros.bag.reader import bag_info, read_bag
 from splatblox_ros.bag.writer import write_bag
 from splatblox_ros.tools import record as record_tool
 from splatblox_ros.tools import replay as replay_tool
-from splatblox_ros.tools.record import Recording, RecordOptions, record
-from splatblox_ros.tools.replay import ReplayOptions, adapt_qos, parse_remap, replay
+from splatblox_ros.tools.record import Recording, RecordOptions, build_parser, record
+from splatblox_ros.tools.replay import ReplayOptions, parse_remap, replay
 
 from .conftest import RELIABLE, SAMPLE_TOPICS, T0_NS, run_tool, start_tool
 
@@ -180,9 +181,9 @@ def test_qos_follows_the_recording():
     be = QoSProfile(depth=5, reliability=ReliabilityPolicy.BEST_EFFORT)
     from splatblox_ros.bag.qos import qos_from_rclpy  # noqa: PLC0415
 
-    assert adapt_qos([qos_from_rclpy(RELIABLE)], 100).reliability == ReliabilityPolicy.RELIABLE
-    assert adapt_qos([qos_from_rclpy(RELIABLE), qos_from_rclpy(be)], 1).reliability == ReliabilityPolicy.BEST_EFFORT
-    assert adapt_qos([qos_from_rclpy(be)], 1).depth == 5 and adapt_qos([], 100).depth == 100
+    assert playback_qos([qos_from_rclpy(RELIABLE)], 100).reliability == ReliabilityPolicy.RELIABLE
+    assert playback_qos([qos_from_rclpy(RELIABLE), qos_from_rclpy(be)], 1).reliability == ReliabilityPolicy.BEST_EFFORT
+    assert playback_qos([qos_from_rclpy(be)], 1).depth == 5 and playback_qos([], 100).depth == 100
     assert parse_remap("a:=/b") == ("/a", "/b")
     with pytest.raises(ValueError, match="from:=/to"):
         parse_remap("/a/b")
@@ -258,8 +259,6 @@ def test_truncated_bag_plays_up_to_the_fault_then_exits_nonzero(sample_bag: Path
 
 
 def test_record_compression_option_is_passed_to_the_writer(tmp_path):
-    from splatblox_ros.tools.record import RecordOptions, build_parser
-
     a = build_parser().parse_args([str(tmp_path / "out"), "--topics", "/a", "--compression", "lz4"])
     assert a.compression == "lz4"
     assert RecordOptions(topics=("/a",), compression="none").compression == "none"

@@ -278,21 +278,13 @@ def write_ply(path: str | Path, xyz: np.ndarray, binary: bool = True, **fields: 
     cols = [xyz[:, 0], xyz[:, 1], xyz[:, 2], *fields.values()]
     header = ["ply", f"format {'binary_little_endian' if binary else 'ascii'} 1.0", f"element vertex {len(xyz)}"]
     header += [f"property float {n}" for n in names] + ["end_header", ""]
-    table = np.stack([np.asarray(c, dtype=np.float32) for c in cols], axis=1)
-    with path.open("wb") as f:
-        f.write("\n".join(header).encode("ascii"))
-        if binary:
-            f.write(table.astype("<f4").tobytes())
-        else:
-            np.savetxt(f, table, fmt="%.6f")
-    return path
+    return _write_table(path, header, cols, binary)
 
 
 def write_pcd(path: str | Path, xyz: np.ndarray, binary: bool = True, **fields: np.ndarray) -> Path:
     """Write points [N, 3] (+ extra [N] float32 fields) as a PCD v0.7 file (binary or ASCII)."""
     path = Path(path)
     names = ["x", "y", "z", *fields]
-    table = np.stack([np.asarray(c, dtype=np.float32) for c in [xyz[:, 0], xyz[:, 1], xyz[:, 2], *fields.values()]], axis=1)
     k = len(names)
     header = [
         "# .PCD v0.7 - Point Cloud Data file format", "VERSION 0.7", f"FIELDS {' '.join(names)}",
@@ -300,6 +292,12 @@ def write_pcd(path: str | Path, xyz: np.ndarray, binary: bool = True, **fields: 
         f"WIDTH {len(xyz)}", "HEIGHT 1", "VIEWPOINT 0 0 0 1 0 0 0", f"POINTS {len(xyz)}",
         f"DATA {'binary' if binary else 'ascii'}", "",
     ]
+    return _write_table(path, header, [xyz[:, 0], xyz[:, 1], xyz[:, 2], *fields.values()], binary)
+
+
+def _write_table(path: Path, header: list[str], cols: list, binary: bool) -> Path:
+    """The ASCII header lines, then the float32 columns as little-endian binary or ``%.6f`` text."""
+    table = np.stack([np.asarray(c, dtype=np.float32) for c in cols], axis=1)
     with path.open("wb") as f:
         f.write("\n".join(header).encode("ascii"))
         if binary:

@@ -3,17 +3,18 @@
 
 A thin shell over ``core.pipeline.FusionStep``, the step navbench and ``splatblox-frame`` run too.
 
-Runs once per LiDAR ESDF (its rate), with the robot pose at that ESDF's stamp. When time goes
-backwards (a looped bag: ``ros.tf``) the GSplat ESDF and a waiting LiDAR ESDF of the old timeline
-are forgotten; a GSplat ESDF from the future is stale anyway (``fusion.max_gsplat_lead``).
+Runs once per LiDAR ESDF (its rate), with the robot pose at that ESDF's stamp; a LiDAR ESDF newer
+than the odometry waits for it (``ros.pending``: the newest one, ``pending_timeout_s``). When time
+goes backwards (a looped bag: ``ros.tf``) the GSplat ESDF and a waiting LiDAR ESDF of the old
+timeline are forgotten; a GSplat ESDF from the future is stale anyway (``fusion.max_gsplat_lead``).
 """
 
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 
 from nav_msgs.msg import OccupancyGrid
-from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import PointCloud2
 
@@ -29,8 +30,18 @@ from splatblox_ros.ros.diagnostics import OK, WARN, Diagnostics
 from splatblox_ros.ros.log import Throttled
 from splatblox_ros.ros.main import run_node
 from splatblox_ros.ros.params import declare_config, declare_float, declare_inflation, declare_robot
+from splatblox_ros.ros.pending import PendingPose
 from splatblox_ros.ros.qos import MAP_QOS
 from splatblox_ros.ros.tf import RosTfBuffer
+
+
+@dataclass
+class _LidarEsdf:
+    """A converted LiDAR ESDF waiting for (or getting) the robot pose at its stamp."""
+
+    grid: Grid2D  # [rows, cols] float32 m, odom
+    stamp_ns: int
+    frame: str  # its header's frame (the output's)
 
 
 class EsdfFusionNode(Node):
@@ -39,18 +50,17 @@ class EsdfFusionNode(Node):
     def __init__(self, **kwargs) -> None:
         super().__init__(self.NODE_NAME, **kwargs)
         self._robot = declare_robot(self)
-        self._fusion = FusionStep(declare_config(self, FusionConfig, "fusion"), declare_inflation(self, self._robot))
+        self.step = FusionStep(declare_config(self, FusionConfig, "fusion"), declare_inflation(self, self._robot))
         self._tf = RosTfBuffer(self, self._robot)
-        self._tf.add_listener(self._retry)
         self._tf.add_reset_listener(self._on_time_reset)
-        self._pending_timeout_s = declare_float(self, "pending_timeout_s", 0.5, 0.0, 10.0, "s")
+        pending_timeout_s = declare_float(self, "pending_timeout_s", 0.5, 0.0, 10.0, "s")
         lidar_timeout_s = declare_float(self, "lidar_timeout_s", 1.0, 0.05, 3600.0, "s")
-        self._pending: tuple[PointCloud2, float] | None = None  # newest LiDAR ESDF waiting for its pose
-        # wall clock: a frozen /clock must not keep a waiting ESDF (timeouts are wall time too)
-        self._expire_timer = self.create_timer(0.1, self._expire, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._log = Throttled(self.get_logger())
         self._diag = Diagnostics(self, self.NODE_NAME)
         self._diag.add_source(self._tf.diagnostics)
+        # never queue stale work: the newest LiDAR ESDF replaces one still waiting (capacity 1)
+        self._pending = PendingPose(self, self._tf, self._diag, self._log, self._fuse, pending_timeout_s,
+                                    capacity=1, what="lidar_esdf/esdf", period_s=0.1)
         self._diag.expect("lidar_esdf", lidar_timeout_s, "LiDAR ESDF (nothing is published without one)")
         self._gsplat: Grid2D | None = None
         self._gsplat_stamp: int | None = None
@@ -58,7 +68,7 @@ class EsdfFusionNode(Node):
         self._pub_costmap = self.create_publisher(OccupancyGrid, "fused_costmap", MAP_QOS)
         self._sub_gsplat = self.create_subscription(PointCloud2, "gsplat/esdf", self._on_gsplat, MAP_QOS)
         self._sub_lidar = self.create_subscription(PointCloud2, "lidar_esdf/esdf", self._on_lidar, MAP_QOS)
-        cfg = self._fusion.cfg
+        cfg = self.step.cfg
         self.get_logger().info(
             f"fusing gsplat/esdf (front {cfg.front_depth} x {cfg.front_width} m) with lidar_esdf/esdf, "
             f"window {cfg.window_size} m at {cfg.resolution} m, robot '{self._robot.name}'"
@@ -76,41 +86,31 @@ class EsdfFusionNode(Node):
 
     def _on_time_reset(self) -> None:
         self._gsplat = self._gsplat_stamp = None
-        self._pending = None
 
     def _on_lidar(self, msg: PointCloud2) -> None:
         self._diag.tick("lidar_esdf")
-        self._pending = None  # never queue stale work: the newest ESDF replaces one still waiting
-        self._process(msg, time.monotonic())
-
-    def _retry(self) -> None:
-        if self._pending is not None:
-            msg, received = self._pending
-            self._pending = None
-            self._process(msg, received)
-
-    def _expire(self) -> None:
-        """Drop (and report) a waiting ESDF whose pose did not arrive in time."""
-        if self._pending is not None and time.monotonic() - self._pending[1] >= self._pending_timeout_s:
-            self._retry()
-
-    def _process(self, msg: PointCloud2, received: float) -> None:
-        t0 = time.perf_counter()
         stamp = stamp_to_ns(msg.header.stamp)
         try:
-            lidar = esdf_from_cloud(msg)
-            T_odom_base = self._tf.lookup(self._tf.fixed_frame, self._tf.base_frame, stamp)
-        except (ConversionError, TransformError) as exc:
-            if isinstance(exc, ExtrapolationError) and self._tf.is_ahead(stamp) and time.monotonic() - received < self._pending_timeout_s:
-                self._pending = (msg, received)  # its odometry is still on the way: retry when it lands
-                return
-            cause = type(exc).__name__
-            self._log.warn(cause, f"dropping lidar_esdf/esdf at {stamp} ns: {exc}")
-            self._diag.drop(cause)
+            lidar = _LidarEsdf(esdf_from_cloud(msg), stamp, msg.header.frame_id or self._tf.fixed_frame)
+        except ConversionError as exc:
+            self._drop("ConversionError", f"dropping lidar_esdf/esdf at {stamp} ns: {exc}")
             return
-        fused = self._fusion(lidar, stamp, self._gsplat, self._gsplat_stamp, T_odom_base)
+        self._pending.offer(lidar, stamp)
+
+    def _fuse(self, lidar: _LidarEsdf) -> bool:
+        """Fuse and publish (True); False: dropped. ``ExtrapolationError``: the pose is not there (yet)."""
+        t0 = time.perf_counter()
+        stamp = lidar.stamp_ns
+        try:
+            T_odom_base = self._tf.lookup(self._tf.fixed_frame, self._tf.base_frame, stamp)
+        except ExtrapolationError:
+            raise  # the pending queue decides: wait for the odometry or drop
+        except TransformError as exc:
+            self._drop(type(exc).__name__, f"dropping lidar_esdf/esdf at {stamp} ns: {exc}")
+            return False
+        fused = self.step(lidar.grid, stamp, self._gsplat, self._gsplat_stamp, T_odom_base)
         res = fused.fusion
-        header = make_header(msg.header.frame_id or self._tf.fixed_frame, stamp)
+        header = make_header(lidar.frame, stamp)
         self._pub_esdf.publish(esdf_to_cloud(res.esdf, header))
         self._pub_costmap.publish(costmap_to_occupancy(fused.costmap, header))
         self._diag.timing("fuse", (time.perf_counter() - t0) * 1e3)
@@ -122,6 +122,11 @@ class EsdfFusionNode(Node):
             self._diag.status(WARN, f"LiDAR fallback: {res.reason}")
         else:
             self._diag.status(OK, "fusing GSplat and LiDAR ESDFs")
+        return True
+
+    def _drop(self, cause: str, message: str) -> None:
+        self._log.warn(cause, message)
+        self._diag.drop(cause)
 
 
 def main(args=None) -> int:

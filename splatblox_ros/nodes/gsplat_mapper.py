@@ -12,8 +12,11 @@ Publishes:
     ``/diagnostics``.
 
 Each cost image is paired with the LiDAR scan closest in time (``core.sync``); the newest pair is
-processed, older ones are never queued. Poses come from odometry at each message's own stamp.
-The algorithm is ``core.traversability.TraversabilityMapper``; this file only converts and publishes.
+processed on the node's timer, older ones are never queued. Poses come from odometry at each
+message's own stamp; a pair newer than the odometry waits for it (``ros.pending``: the newest one,
+``pose_wait_s``). The algorithm is ``core.pipeline.make_traversability_mapper``'s
+``TraversabilityMapper``, with the scan in odom as ``core.pipeline.scan_in_odom`` gives it; this
+file only converts and publishes.
 """
 
 from __future__ import annotations
@@ -35,17 +38,18 @@ from splatblox_ros.convert.time import make_header, stamp_to_ns
 from splatblox_ros.core.camera import CameraModel
 from splatblox_ros.core.esdf.ground import GroundConfig
 from splatblox_ros.core.gsplat.config import GSplatConfig
+from splatblox_ros.core.pipeline import LocalMapConfig, make_traversability_mapper, scan_in_odom
 from splatblox_ros.core.robot import load_robot
 from splatblox_ros.core.sync import NearestScanSync, Pair, SyncConfig
 from splatblox_ros.core.tf import ExtrapolationError, TransformError
-from splatblox_ros.core.transforms import apply
 from splatblox_ros.core.traversability import TraversabilityConfig
-from splatblox_ros.core.traversability.pipeline import MapperConfig, TraversabilityMapper
-from splatblox_ros.core.traversability.volume import ProjectedVolumeConfig, make_cost_volume
+from splatblox_ros.core.traversability.pipeline import MapperConfig
+from splatblox_ros.core.traversability.volume import ProjectedVolumeConfig
 from splatblox_ros.ros.diagnostics import OK, WARN, Diagnostics
 from splatblox_ros.ros.log import Throttled
 from splatblox_ros.ros.main import run_node
 from splatblox_ros.ros.params import ParameterError, check_device, declare_config
+from splatblox_ros.ros.pending import PendingPose
 from splatblox_ros.ros.qos import MAP_QOS, SENSOR_BUFFER_QOS, SENSOR_PUB_QOS, SENSOR_QOS
 from splatblox_ros.ros.tf import RosTfBuffer
 
@@ -113,16 +117,18 @@ class GSplatMapperNode(Node):
             raise ParameterError(f"parameter 'robot': {exc}") from exc
         self._tf = RosTfBuffer(self, robot)
         self._tf.add_reset_listener(self._on_time_reset)
-        self._mapper = TraversabilityMapper(make_cost_volume(mapper_cfg.backend, gsplat_cfg, projected_cfg),
-                                            mapper_cfg, trav_cfg, ground_cfg)
+        self.mapper = make_traversability_mapper(LocalMapConfig(mapper=mapper_cfg, gsplat=gsplat_cfg, traversability=trav_cfg,
+                                                                ground=ground_cfg, projected=projected_cfg))
         self._log = Throttled(self.get_logger())
         self._diag = Diagnostics(self, self.NODE_NAME)
         self._diag.add_source(self._tf.diagnostics)
         self._sync: NearestScanSync[Image, PointCloud2] = NearestScanSync(sync_cfg, on_drop=self._on_sync_drop)
         self._camera: CameraModel | None = None
         self._camera_key: tuple | None = None
-        self._ready: Pair[Image, PointCloud2] | None = None
-        self._ready_since = 0.0
+        # the newest pair, tried on this node's timer only (an update takes hundreds of ms: never in a callback)
+        self._pending: PendingPose[Pair[Image, PointCloud2]] = PendingPose(
+            self, self._tf, self._diag, self._log, self._try_pair, self.io.pose_wait_s, capacity=1, what="cost image",
+            period_s=None, deferred=True)
         self._waiting_since = 0.0
         self._last_image_wall: float | None = None
         self._start_wall = time.monotonic()
@@ -169,9 +175,9 @@ class GSplatMapperNode(Node):
             self._waiting_since = time.monotonic()
 
     def _on_time_reset(self) -> None:
-        """Time went backwards (``ros.tf``): the scans, the waiting image and the ready pair are of the old timeline."""
+        """Time went backwards (``ros.tf``): the scans and the waiting image are of the old timeline (the
+        pending pair is dropped by ``ros.pending``)."""
         self._sync.reset()
-        self._ready = None
 
     def _on_confidence(self, msg: Image) -> None:
         self._confidence[stamp_to_ns(msg.header.stamp)] = msg
@@ -185,17 +191,14 @@ class GSplatMapperNode(Node):
                                    f"{self._sync.cfg.tolerance} s: dropped")
 
     def _offer(self, pair: Pair | None) -> None:
-        if pair is None:
-            return
-        if self._ready is not None:
-            self._diag.drop("superseded_while_busy")
-        self._ready, self._ready_since = pair, time.monotonic()
+        if pair is not None:
+            self._pending.offer(pair, max(pair.scan_stamp_ns, pair.image_stamp_ns))
 
     def _waited_s(self, since: float, now: float) -> float:
         """How long something has waited while this node was free to take its inputs.
 
-        During an update no subscription callback runs (one executor thread), so a scan or pose that
-        arrived meanwhile is still queued: waiting time counts from the end of the last update.
+        During an update no subscription callback runs (one executor thread), so a scan that arrived
+        meanwhile is still queued: waiting time counts from the end of the last update.
         """
         return now - max(since, self._free_since)
 
@@ -204,19 +207,17 @@ class GSplatMapperNode(Node):
         if self._sync.waiting and self._waited_s(self._waiting_since, now) > self.io.flush_after_s:
             self._offer(self._sync.flush())
         self._check_camera(now)
-        if self._ready is None:
-            return
-        pair = self._ready
+        self._pending.poll()
+
+    def _try_pair(self, pair: Pair[Image, PointCloud2]) -> bool:
+        """One update (True); False: dropped. ``ExtrapolationError``: a pose is not there (yet)."""
         try:
             self._process(pair)
-            self._ready = None
         except _Drop as drop:
-            if drop.reason == "waiting_for_pose" and self._waited_s(self._ready_since, now) <= self.io.pose_wait_s:
-                return  # odometry for the stamp has not arrived yet: retry on the next tick
-            self._ready = None
-            reason = "pose_gap" if drop.reason == "waiting_for_pose" else drop.reason
-            self._diag.drop(reason)
-            self._log.warn(reason, f"dropping cost image at {pair.image_stamp_ns * 1e-9:.3f} s: {drop}")
+            self._diag.drop(drop.reason)
+            self._log.warn(drop.reason, f"dropping cost image at {pair.image_stamp_ns * 1e-9:.3f} s: {drop}")
+            return False
+        return True
 
     def _check_camera(self, now: float) -> None:
         last = self._last_image_wall if self._last_image_wall is not None else self._start_wall
@@ -227,10 +228,8 @@ class GSplatMapperNode(Node):
     def _pose(self, target: str, source: str, stamp_ns: int) -> np.ndarray:
         try:
             return self._tf.lookup(target, source, stamp_ns)
-        except ExtrapolationError as exc:
-            newest = self._tf.buffer.latest_stamp_ns
-            reason = "waiting_for_pose" if newest is None or stamp_ns > newest else "pose_gap"
-            raise _Drop(reason, str(exc)) from exc
+        except ExtrapolationError:
+            raise  # the pending pair waits for the odometry, or is dropped (ros.pending)
         except TransformError as exc:
             raise _Drop("unknown_frame", str(exc)) from exc
 
@@ -254,8 +253,7 @@ class GSplatMapperNode(Node):
         T_odom_lidar = self._pose(fixed, scan.header.frame_id, pair.scan_stamp_ns)
         T_odom_base = self._pose(fixed, self._tf.base_frame, pair.scan_stamp_ns)
         T_odom_cam = self._pose(fixed, image.header.frame_id, pair.image_stamp_ns)
-        points_odom = apply(T_odom_lidar, points_lidar).astype(np.float32)
-        return points_odom, np.ascontiguousarray(cost, dtype=np.float32), camera, T_odom_base, T_odom_cam
+        return scan_in_odom(points_lidar, T_odom_lidar), np.ascontiguousarray(cost, dtype=np.float32), camera, T_odom_base, T_odom_cam
 
     def _confidence_for(self, stamp_ns: int, shape: tuple[int, int]) -> np.ndarray | None:
         """The confidence image with the cost image's stamp ([H, W] float32), or None (every pixel counts fully)."""
@@ -277,7 +275,7 @@ class GSplatMapperNode(Node):
         confidence = self._confidence_for(pair.image_stamp_ns, cost.shape)
         self._diag.set("confidence_weighted", confidence is not None)
         try:
-            up = self._mapper.update(points_odom, pair.scan_stamp_ns, T_odom_base, cost, camera, T_odom_cam,
+            up = self.mapper.update(points_odom, pair.scan_stamp_ns, T_odom_base, cost, camera, T_odom_cam,
                                      confidence_image=confidence)
         except (ValueError, RuntimeError) as exc:  # torch raises RuntimeError on bad shapes/devices
             raise _Drop("update_failed", str(exc)) from exc
@@ -292,7 +290,7 @@ class GSplatMapperNode(Node):
                 self._pub_cloud.publish(xyz_to_cloud(up.xyz[::stride], header, cost=up.cost[::stride],
                                                      opacity=up.opacity[::stride]))
             if self._pub_render.get_subscription_count() > 0:
-                rendered = self._mapper.volume.render_cost(camera, T_odom_cam)
+                rendered = self.mapper.volume.render_cost(camera, T_odom_cam)
                 if rendered is not None:
                     self._pub_render.publish(array_to_image(np.ascontiguousarray(rendered, dtype=np.float32), "32FC1",
                                                             pair.image.header))

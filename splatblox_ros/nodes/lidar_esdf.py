@@ -1,24 +1,23 @@
 """Node ``lidar_esdf``: LiDAR scans + odometry -> a rolling 360-degree ESDF (``lidar_esdf/esdf``,
 the ESDF slice PointCloud2 of DESIGN.md) and its Nav2-convention costmap (``lidar_esdf/costmap``).
 
-A thin shell over :class:`splatblox_ros.core.esdf.LidarEsdfMapper`: convert the cloud, look up the
-sensor pose at the scan stamp (and across the scan when it carries a per-point ``t``), integrate,
-publish. Every scan is integrated; the ESDF and the costmap are computed only while someone
-subscribes. Bad input never stops the node: clouds without x/y/z or without one finite point are
-dropped (throttled warning); a scan whose stamp has no pose yet waits up to
-``pending_timeout_s`` and is retried; a scan older than the last one resets the map (logged), and
-so does time going backwards (``ros.tf``: a looped bag), which also drops the scans waiting.
+A thin shell over ``core.pipeline.LidarStep`` (the step navbench and ``splatblox-frame`` run too):
+convert the cloud, look up the sensor pose at the scan stamp (and across the scan when it carries
+a per-point ``t``), integrate, publish the robot-centred window and its costmap. Every scan is
+integrated; the ESDF and the costmap are computed only while someone subscribes. Bad input never
+stops the node: clouds without x/y/z or without one finite point are dropped (throttled warning);
+a scan whose stamp has no pose yet waits (``ros.pending``: up to 4 scans, ``pending_timeout_s``)
+and is retried; a scan older than the last one resets the map (logged), and so does time going
+backwards (``ros.tf``: a looped bag), which also drops the scans waiting.
 """
 
 from __future__ import annotations
 
 import time
-from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
 from nav_msgs.msg import OccupancyGrid
-from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import PointCloud2
 
@@ -27,13 +26,14 @@ from splatblox_ros.convert.esdf import esdf_to_cloud
 from splatblox_ros.convert.occupancy import costmap_to_occupancy
 from splatblox_ros.convert.pointcloud import cloud_fields, cloud_to_array, xyz_from_cloud
 from splatblox_ros.convert.time import make_header, stamp_to_ns
-from splatblox_ros.core.costmap import costmap_from_esdf
-from splatblox_ros.core.esdf import LidarEsdfConfig, LidarEsdfMapper, knot_times
+from splatblox_ros.core.esdf import LidarEsdfConfig, knot_times
+from splatblox_ros.core.pipeline import LidarStep
 from splatblox_ros.core.tf import ExtrapolationError, TransformError
 from splatblox_ros.ros.diagnostics import OK, WARN, Diagnostics
 from splatblox_ros.ros.log import Throttled
 from splatblox_ros.ros.main import run_node
 from splatblox_ros.ros.params import declare_config, declare_float, declare_inflation, declare_robot
+from splatblox_ros.ros.pending import PendingPose
 from splatblox_ros.ros.qos import MAP_QOS, SENSOR_QOS
 from splatblox_ros.ros.tf import RosTfBuffer
 
@@ -46,7 +46,11 @@ class _Scan:
     times_ns: np.ndarray | None  # [N] int64 absolute point times, or None
     stamp_ns: int
     frame: str
-    received: float  # time.monotonic() at arrival
+
+    @property
+    def newest_ns(self) -> int:
+        """The newest stamp it needs a pose for (the end of the sweep when it is deskewed)."""
+        return self.stamp_ns if self.times_ns is None else max(self.stamp_ns, int(self.times_ns.max()))
 
 
 class LidarEsdfNode(Node):
@@ -56,25 +60,23 @@ class LidarEsdfNode(Node):
         super().__init__(self.NODE_NAME, **kwargs)
         self._robot = declare_robot(self)
         cfg = declare_config(self, LidarEsdfConfig, "esdf")
-        self._inflation = declare_inflation(self, self._robot)
-        self._pending_timeout_s = declare_float(self, "pending_timeout_s", 0.5, 0.0, 10.0, "s")
-        self._publish_size = declare_float(self, "publish_size", 20.0, 0.0, 1000.0, "m (0: the whole map)")
+        inflation = declare_inflation(self, self._robot)
+        pending_timeout_s = declare_float(self, "pending_timeout_s", 0.5, 0.0, 10.0, "s")
+        publish_size = declare_float(self, "publish_size", 20.0, 0.0, 1000.0, "m (0: the whole map)")
         scan_timeout_s = declare_float(self, "scan_timeout_s", 1.0, 0.05, 3600.0, "s")
-        self._mapper = LidarEsdfMapper(cfg, robot_height=self._robot.height)
+        self.step = LidarStep(cfg, self._robot.height, publish_size, inflation)
         self._tf = RosTfBuffer(self, self._robot)
-        self._tf.add_reset_listener(self._on_time_reset)
+        self._tf.add_reset_listener(self.step.mapper.reset)
         self._log = Throttled(self.get_logger())
         self._diag = Diagnostics(self, self.NODE_NAME)
         self._diag.add_source(self._tf.diagnostics)
         self._diag.expect("points", scan_timeout_s, "LiDAR scan")
-        self._pending: deque[_Scan] = deque(maxlen=4)
-        self._last_integrated_at = float("-inf")  # arrival time of the last integrated scan
+        self._pending = PendingPose(self, self._tf, self._diag, self._log, self._integrate, pending_timeout_s,
+                                    capacity=4, what="scan", period_s=0.02)
         self._pub_esdf = self.create_publisher(PointCloud2, "lidar_esdf/esdf", MAP_QOS)
         self._pub_costmap = self.create_publisher(OccupancyGrid, "lidar_esdf/costmap", MAP_QOS)
         self._sub_points = self.create_subscription(PointCloud2, "ouster/points", self._on_points, SENSOR_QOS)
-        # wall clock: the pose timeout is wall time, and a frozen /clock must not stop the retries
-        self._timer = self.create_timer(0.02, self._on_retry, clock=Clock(clock_type=ClockType.STEADY_TIME))
-        c = self._mapper.cfg
+        c = self.step.mapper.cfg
         self.get_logger().info(
             f"LiDAR ESDF {c.size_x} x {c.size_y} m at {c.resolution} m, obstacle band "
             f"{c.min_obstacle_height}..{c.max_obstacle_height:.2f} m above local ground, robot '{self._robot.name}'"
@@ -96,38 +98,15 @@ class LidarEsdfNode(Node):
         if not finite.any():
             self._drop("empty_cloud", f"dropping cloud at {stamp} ns: no finite point among {len(xyz)}")
             return
-        last = self._mapper.last_stamp_ns
+        last = self.step.mapper.last_stamp_ns
         if last is not None and stamp < last:
             self._pending.clear()  # time went backwards: what waits belongs to the old timeline
-        scan = _Scan(xyz, times, stamp, msg.header.frame_id or self._tf.lidar_frame, time.monotonic())
-        if not self._try_integrate(scan):
-            self._pending.append(scan)
+        scan = _Scan(xyz, times, stamp, msg.header.frame_id or self._tf.lidar_frame)
+        self._pending.offer(scan, scan.newest_ns)
 
-    def _on_time_reset(self) -> None:
-        """Time went backwards: scans waiting for a pose and the map belong to the old timeline."""
-        self._pending.clear()
-        self._mapper.reset()
-        self._last_integrated_at = float("-inf")
-
-    def _on_retry(self) -> None:
-        while self._pending:
-            scan = self._pending[0]
-            if self._try_integrate(scan):
-                self._pending.popleft()
-                continue
-            if time.monotonic() - scan.received > self._pending_timeout_s:
-                self._pending.popleft()
-                self._drop("no_pose", f"dropping scan at {scan.stamp_ns} ns: no odometry for its stamp within "
-                           f"{self._pending_timeout_s} s")
-                continue
-            break
-
-    def _try_integrate(self, scan: _Scan) -> bool:
-        """Integrate and publish; False when the pose is not available yet (retry later)."""
-        last = self._mapper.last_stamp_ns
-        if last is not None and scan.stamp_ns < last and scan.received < self._last_integrated_at:
-            self._drop("stale", f"dropping scan at {scan.stamp_ns} ns: a newer scan was integrated first")
-            return True
+    def _integrate(self, scan: _Scan) -> bool:
+        """Integrate and publish (True); False: dropped. ``ExtrapolationError``: its pose is not there (yet)."""
+        last = self.step.mapper.last_stamp_ns
         t0 = time.perf_counter()
         fixed = self._tf.fixed_frame
         try:
@@ -139,21 +118,18 @@ class LidarEsdfNode(Node):
             if scan.times_ns is not None:
                 t_lo, t_hi = int(scan.times_ns.min()), int(scan.times_ns.max())
                 if t_hi > t_lo:
-                    knots = knot_times(t_lo, t_hi, self._mapper.cfg.deskew_knots)
+                    knots = knot_times(t_lo, t_hi, self.step.mapper.cfg.deskew_knots)
                     T_knots = np.stack([self._tf.lookup(fixed, scan.frame, int(t)) for t in knots])  # K lookups
         except ExtrapolationError:
-            return False
+            raise  # the pending queue decides: wait for the odometry or drop
         except TransformError as exc:
             self._drop(type(exc).__name__, f"dropping scan at {scan.stamp_ns} ns: {exc}")
-            return True
+            return False
         try:
-            stats = self._mapper.integrate(scan.points, T, scan.stamp_ns, scan.times_ns, knots, T_knots)
+            stats = self.step.integrate(scan.points, T, scan.stamp_ns, scan.times_ns, knots, T_knots)
         except ValueError as exc:
             self._drop("bad_scan", f"dropping scan at {scan.stamp_ns} ns: {exc}")
-            return True
-        self._last_integrated_at = scan.received
-        while self._pending and self._pending[0].stamp_ns < scan.stamp_ns and self._pending[0] is not scan:
-            self._pending.popleft()  # older scans still waiting are stale now
+            return False
         if stats.reset:
             self.get_logger().warning(
                 f"scan stamp {scan.stamp_ns} ns is {(last - scan.stamp_ns) / 1e9:.3f} s before the previous scan "
@@ -175,18 +151,16 @@ class LidarEsdfNode(Node):
         if not (want_esdf or want_cost):
             return
         t0 = time.perf_counter()
-        esdf = self._mapper.esdf()
+        # the map stays 360 deg and large; what goes on the wire is the robot-centred window that
+        # consumers (fusion, follower) use: a 40 m map is 10 MB per slice, the 20 m window 2.5 MB
+        esdf = self.step.esdf(centre)
         self._diag.timing("esdf", (time.perf_counter() - t0) * 1e3)
-        if self._publish_size > 0:
-            # the map stays 360 deg and large; what goes on the wire is the robot-centred window that
-            # consumers (fusion, follower) use: a 40 m map is 10 MB per slice, the 20 m window 2.5 MB
-            esdf = esdf.crop(centre, self._publish_size, self._publish_size)
         header = make_header(self._tf.fixed_frame, stamp_ns)
         if want_esdf:
             self._pub_esdf.publish(esdf_to_cloud(esdf, header))
             self._diag.tick("esdf")
         if want_cost:
-            self._pub_costmap.publish(costmap_to_occupancy(costmap_from_esdf(esdf, self._inflation), header))
+            self._pub_costmap.publish(costmap_to_occupancy(self.step.costmap(esdf), header))
             self._diag.tick("costmap")
 
     def _drop(self, cause: str, message: str) -> None:

@@ -7,8 +7,10 @@ The frame: the first LiDAR scan and camera image of a simulator scenario, with t
 optimisation fixed to a few iterations (no wall-clock budget, so every path runs the same ones).
 
 - graph: the ``lidar_esdf``, ``gsplat_mapper`` and ``esdf_fusion`` nodes built from those params
-  files; the LiDAR ESDF as the lidar_esdf node publishes it (over loopback DDS), the GSplat ESDF
-  from the gsplat_mapper node's mapper through the wire format, the fusion node's own step.
+  files; the LiDAR ESDF as the lidar_esdf node publishes it for a scan and odometry sent to it
+  (over loopback DDS), the GSplat ESDF from the gsplat_mapper node's mapper (``node.mapper``) on
+  the scan as the node puts it in odom (``scan_in_odom``), through the wire format, the fusion
+  node's own step (``node.step``).
 - navbench: ``make_method("ours_all")`` on the same config folder, its stage functions called directly.
 - frame tool: ``run_frame`` with ``load_pipeline_config`` of the same params files.
 """
@@ -118,40 +120,49 @@ def _frame_tool(shipped_dir, robot, camera, points, cost, confidence):
 
 def _graph(ros, shipped_dir, robot, camera, points, cost, confidence):
     """The three nodes' own objects, built from the params files; messages in the wire formats."""
+    from nav_msgs.msg import Odometry
     from sensor_msgs.msg import PointCloud2
 
     from splatblox_ros.convert.esdf import esdf_from_cloud, esdf_to_cloud
+    from splatblox_ros.convert.geometry import odometry_from_transform
     from splatblox_ros.convert.pointcloud import xyz_from_cloud, xyz_to_cloud
     from splatblox_ros.convert.time import make_header
-    from splatblox_ros.core.transforms import apply
+    from splatblox_ros.core.pipeline import LidarStep
+    from splatblox_ros.core.traversability.pipeline import TraversabilityMapper
     from splatblox_ros.nodes.esdf_fusion import EsdfFusionNode
     from splatblox_ros.nodes.gsplat_mapper import GSplatMapperNode
     from splatblox_ros.nodes.lidar_esdf import LidarEsdfNode
-    from splatblox_ros.ros.qos import MAP_QOS
+    from splatblox_ros.ros.qos import MAP_QOS, ODOMETRY_QOS, SENSOR_PUB_QOS
 
     def params(node):
         return ["--ros-args", "--params-file", str(shipped_dir / f"{node}.yaml")]
 
     T_odom_base, T_odom_lidar, _, T_odom_cam = _poses(robot)
     header = make_header("odom", 0)
-    scan = xyz_from_cloud(xyz_to_cloud(points, make_header("lidar_link", 0)))  # what the nodes read off the wire
-    # lidar_esdf: integrate, then its own publishing (window, conversion) to a subscriber
+    cloud = xyz_to_cloud(points, make_header(robot.frame("lidar"), 0))
+    scan = xyz_from_cloud(cloud)  # what the gsplat_mapper node reads off the wire
+    # lidar_esdf: the scan and the odometry (the base at odom's origin) in, its ESDF window out
     lidar_node = ros.make(LidarEsdfNode, cli_args=params("lidar_esdf"))
+    assert isinstance(lidar_node.step, LidarStep)
     got = ros.subscribe(PointCloud2, "/lidar_esdf/esdf", MAP_QOS)
+    pub_odom = ros.publisher(Odometry, "/lio_sam/mapping/odometry", ODOMETRY_QOS)
+    pub_scan = ros.publisher(PointCloud2, "/ouster/points", SENSOR_PUB_QOS)
+    assert ros.wait_for_subscribers(pub_odom) and ros.wait_for_subscribers(pub_scan)
     assert ros.wait_for(lambda: lidar_node._pub_esdf.get_subscription_count() > 0)
-    lidar_node._mapper.integrate(scan, T_odom_lidar, 0)
-    lidar_node._publish(0, T_odom_base[:2, 3])
-    assert ros.wait_for(lambda: got, timeout=20.0), "lidar_esdf published nothing"
+    pub_odom.publish(odometry_from_transform(T_odom_base, header, robot.frame("base")))
+    pub_scan.publish(cloud)  # should it overtake the odometry, it waits for it (ros.pending)
+    assert ros.wait_for(lambda: got, timeout=20.0), f"lidar_esdf published nothing: {dict(lidar_node._diag.drops)}"
     lidar = esdf_from_cloud(got[-1][1])
     # gsplat_mapper: its mapper on the (scan, cost image) pair, its ESDF through the wire format
     gs_node = ros.make(GSplatMapperNode, cli_args=params("gsplat_mapper"))
-    points_odom = apply(T_odom_lidar, scan).astype(np.float32)  # GSplatMapperNode._inputs
-    up = gs_node._mapper.update(points_odom, 0, T_odom_base, cost, camera, T_odom_cam, confidence_image=confidence)
+    assert isinstance(gs_node.mapper, TraversabilityMapper)
+    up = gs_node.mapper.update(scan_in_odom(scan, T_odom_lidar), 0, T_odom_base, cost, camera, T_odom_cam,
+                               confidence_image=confidence)
     gsplat = esdf_from_cloud(esdf_to_cloud(up.grids.esdf, header))
     # esdf_fusion: the node's step
     fusion_node = ros.make(EsdfFusionNode, cli_args=params("esdf_fusion"))
-    assert isinstance(fusion_node._fusion, FusionStep)
-    return fusion_node._fusion(lidar, 0, gsplat, 0, T_odom_base)
+    assert isinstance(fusion_node.step, FusionStep)
+    return fusion_node.step(lidar, 0, gsplat, 0, T_odom_base)
 
 
 @pytest.mark.ros
@@ -182,3 +193,75 @@ def test_one_sim_frame_gives_the_same_fused_esdf_and_costmap_on_all_three_paths(
         assert _equal(fused[name].from_gsplat, ref.from_gsplat), name
         assert _equal(costs[name], costs["graph"]), f"{name}: costmap differs from the graph's"
     assert _equal(frame.costmap.data, occupancy_from_costs(costs["graph"]))  # costmap.npz: the published OccupancyGrid
+
+
+class _Wire:
+    """A publisher stand-in that always has a subscriber and keeps what was published."""
+
+    def __init__(self) -> None:
+        self.sent = []
+
+    def get_subscription_count(self) -> int:
+        return 1
+
+    def publish(self, msg) -> None:
+        self.sent.append(msg)
+
+
+@pytest.mark.ros
+def test_the_lidar_esdf_node_gives_its_step_the_scans_in_order_whether_or_not_they_wait_for_odometry(ros, sim_frame):
+    # the node (not spun: the test plays the executor) on six scans, the odd ones sent before their
+    # odometry (held by ros.pending, integrated when it lands); a LidarStep fed the same scans with
+    # the node's poses must give the same published ESDFs and costmaps, bit for bit
+    from rclpy.parameter import Parameter
+
+    from splatblox_ros.convert.esdf import esdf_from_cloud, esdf_to_cloud
+    from splatblox_ros.convert.geometry import odometry_from_transform
+    from splatblox_ros.convert.occupancy import occupancy_to_grid
+    from splatblox_ros.convert.pointcloud import xyz_from_cloud, xyz_to_cloud
+    from splatblox_ros.convert.time import make_header
+    from splatblox_ros.core.pipeline import LidarStep
+    from splatblox_ros.core.transforms import pose2d
+    from splatblox_ros.nodes.lidar_esdf import LidarEsdfNode
+
+    points, _ = sim_frame
+    params = {"esdf.size_x": 12.0, "esdf.size_y": 12.0, "publish_size": 8.0}
+    node = LidarEsdfNode(context=ros.context, parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])
+    try:
+        node._pub_esdf, node._pub_costmap = _Wire(), _Wire()
+        lidar, base = node._tf.lidar_frame, node._tf.base_frame
+        stamps = [1_000_000_000 + k * 100_000_000 for k in range(6)]
+        rng = np.random.default_rng(7)
+        clouds = []
+        for k, t in enumerate(stamps):
+            odom = odometry_from_transform(pose2d(0.3 * k, 0.05 * k, 0.1 * k), make_header("odom", t), base)
+            jitter = rng.normal(0.0, 0.02, points.shape).astype(np.float32)  # a different scan each time
+            cloud = xyz_to_cloud(points + jitter, make_header(lidar, t))
+            clouds.append(cloud)
+            if k % 2:
+                node._on_points(cloud)
+                assert len(node._pending) == 1 and not node._pub_esdf.sent[k:]
+                node._tf._on_odometry(odom)  # the listener retries: integrated now
+            else:
+                node._tf._on_odometry(odom)
+                node._on_points(cloud)
+            assert len(node._pub_esdf.sent) == k + 1 and not node._pending, dict(node._diag.drops)
+        assert not node._diag.drops, dict(node._diag.drops)
+        ref = LidarStep(node.step.mapper.cfg, node._robot.height, 8.0, node.step.inflation)
+        for k, (t, cloud) in enumerate(zip(stamps, clouds, strict=True)):
+            T_odom_lidar = node._tf.lookup("odom", lidar, t)
+            ref.integrate(xyz_from_cloud(cloud, skip_nans=False), T_odom_lidar, t)
+            esdf = ref.esdf(node._tf.lookup("odom", base, t)[:2, 3])
+            got, want = (esdf_from_cloud(m) for m in (node._pub_esdf.sent[k], esdf_to_cloud(esdf, make_header("odom", t))))
+            assert got.origin == want.origin and _equal(got.data, want.data) and _equal(got.data, esdf.data), k
+            assert _equal(occupancy_to_grid(node._pub_costmap.sent[k]).data,
+                          occupancy_to_grid(_occupancy(ref.costmap(esdf))).data), k
+    finally:
+        node.destroy_node()
+
+
+def _occupancy(grid):
+    from splatblox_ros.convert.occupancy import costmap_to_occupancy
+    from splatblox_ros.convert.time import make_header
+
+    return costmap_to_occupancy(grid, make_header("odom", 0))

@@ -45,5 +45,5 @@ def test_node_starts_with_the_yaml(ros) -> None:
     from splatblox_ros.nodes.lidar_esdf import LidarEsdfNode
 
     node = ros.make(LidarEsdfNode, _params())
-    assert node._mapper.cfg.max_obstacle_height == pytest.approx(0.65 + 0.5)  # ghost height + margin
-    assert node._mapper.shape == (800, 800)
+    assert node.step.mapper.cfg.max_obstacle_height == pytest.approx(0.65 + 0.5)  # ghost height + margin
+    assert node.step.mapper.shape == (800, 800)

@@ -101,8 +101,8 @@ def test_scan_before_its_pose_waits_and_is_retried(ros) -> None:
 def test_scan_without_pose_is_dropped_after_the_timeout(ros) -> None:
     rig = Rig(ros, {"pending_timeout_s": 0.2})
     rig.scan.publish(rig.os1_cloud(T0, with_time=False))
-    assert ros.wait_for(lambda: rig.node._diag.drops.get("no_pose", 0) == 1, 5.0)
-    assert not rig.node._pending and rig.node._mapper.last_stamp_ns is None
+    assert ros.wait_for(lambda: rig.node._diag.drops.get("pose_timeout", 0) == 1, 5.0)
+    assert not rig.node._pending and rig.node.step.mapper.last_stamp_ns is None
 
 
 def test_bad_clouds_are_dropped_and_the_node_keeps_working(ros) -> None:
@@ -144,7 +144,7 @@ def test_time_going_backwards_resets_the_map(ros) -> None:
     assert ros.wait_for(lambda: rig.node._tf.resets >= 1, 10.0)
     rig.scan.publish(rig.os1_cloud(t2))
     assert ros.wait_for(lambda: t2 in rig.stamps(rig.esdf), 10.0)
-    assert rig.node._mapper.last_stamp_ns == t2
+    assert rig.node.step.mapper.last_stamp_ns == t2
     assert rig.node._tf.resets >= 1
 
 
@@ -155,7 +155,7 @@ def test_no_subscriber_no_esdf(ros) -> None:
     rig.odometry(t + 120 * MS)
     rig.scan.publish(rig.os1_cloud(t))
     assert ros.wait_for(lambda: "time/total median [ms]" in rig.node._diag.summary(), 10.0)
-    assert rig.node._mapper.last_stamp_ns == t
+    assert rig.node.step.mapper.last_stamp_ns == t
     summary = rig.node._diag.summary()
     assert "time/esdf median [ms]" not in summary and "rate/esdf [Hz]" not in summary
 

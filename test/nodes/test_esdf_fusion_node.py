@@ -79,7 +79,7 @@ def test_bad_messages_are_dropped_and_the_node_keeps_running(ros):
     ros.wait_for(lambda: len(node._tf.buffer) >= 3, timeout=5.0)
     pub_lidar.publish(esdf_to_cloud(_disc_esdf((1, 1), 0.2), make_header("odom", 1_100_000_000)))
     assert ros.wait_for(lambda: fused, timeout=10.0), dict(node._diag.drops)
-    assert set(node._diag.drops) == {"ConversionError", "ExtrapolationError"}, dict(node._diag.drops)
+    assert set(node._diag.drops) == {"ConversionError", "pose_timeout"}, dict(node._diag.drops)
 
 
 def test_bad_parameter_fails_at_start_up_naming_it(ros):

@@ -269,7 +269,7 @@ def test_esdf_fusion_callbacks(nodes, msg, with_pose):
         _odometry_feed(node, msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec)
     node._on_gsplat(msg)
     node._on_lidar(msg)
-    node._expire()
+    node._pending.poll()
 
 
 @FUZZ
@@ -279,7 +279,7 @@ def test_lidar_esdf_callbacks(nodes, msg, with_pose):
     if with_pose:
         _odometry_feed(node, msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec)
     node._on_points(msg)
-    node._on_retry()
+    node._pending.poll()
 
 
 @FUZZ
@@ -353,5 +353,5 @@ def test_found_a_cloud_already_in_odom_waits_for_the_robot_pose(nodes):
     node._tf.reset("test: a fresh timeline")
     pts = np.array([[2.0, 0.0, 0.5], [2.0, 0.1, 0.6]], np.float32)
     node._on_points(xyz_to_cloud(pts, make_header("odom", 5_000_000_000)))
-    assert node._pending and node._pending[-1].stamp_ns == 5_000_000_000
+    assert node._pending and node._pending.items[-1].stamp_ns == 5_000_000_000
     node._pending.clear()

@@ -139,11 +139,11 @@ def test_bad_pairs_are_dropped_and_the_node_keeps_running(ros):
     feed.send_image(t - 2_000 * MS + 300 * MS)
     feed.send_image(t + 150 * MS)  # 50 ms from both neighbours with a 40 ms tolerance below
     assert ros.wait_for(lambda: node._diag.drops.get("no_scan_within_tolerance", 0) >= 1, timeout=5.0), dict(node._diag.drops)
-    # 4. A pose gap: a scan and image far past the odometry (no odometry arrives for them).
+    # 4. No pose: a scan and image far past the odometry (no odometry arrives for them: pose_timeout).
     feed.send_scan(t + 5_000 * MS)
     time.sleep(0.2)
     feed.send_image(t + 5_000 * MS)
-    assert ros.wait_for(lambda: node._diag.drops.get("pose_gap", 0) >= 1, timeout=5.0), dict(node._diag.drops)
+    assert ros.wait_for(lambda: node._diag.drops.get("pose_timeout", 0) >= 1, timeout=5.0), dict(node._diag.drops)
     assert not esdf
     # Then good data still produces an ESDF.
     feed.run(1.0, image_every=2)
@@ -185,9 +185,9 @@ def test_an_image_waiting_for_its_scan_is_not_flushed_while_an_update_held_the_n
         node._on_timer()
         assert node._sync.waiting and not node._diag.drops, dict(node._diag.drops)
         node._on_points(scan(s0 + 100 * MS))  # the scan queued during the update: an exact pair
-        assert not node._sync.waiting and node._ready is not None and node._ready.dt_ns == 0
+        assert not node._sync.waiting and len(node._pending) == 1 and node._pending.items[0].dt_ns == 0
         # A node that was free all along decides after flush_after_s with the scans it has.
-        node._ready = None
+        node._pending.clear()
         node._on_cost(array_to_image(np.zeros((4, 4), np.float32), "32FC1", make_header("camera_optical_frame", s0 + 250 * MS)))
         node._waiting_since = node._free_since = time.monotonic() - 2 * flush_s
         node._on_timer()

@@ -10,6 +10,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from splatblox_ros.core.checks import check_choice, check_range
+
 DISTORTION_MODELS = ("none", "plumb_bob", "rational_polynomial", "equidistant")
 
 
@@ -36,14 +38,11 @@ class CameraModel:
         D = np.asarray(self.D, dtype=np.float64).ravel()
         object.__setattr__(self, "K", K)
         object.__setattr__(self, "D", D)
-        if self.width <= 0 or self.height <= 0:
-            raise ValueError(f"camera size must be positive, got {self.width}x{self.height}")
-        if K[0, 0] <= 0 or K[1, 1] <= 0:
-            raise ValueError(f"focal lengths must be positive, got fx={K[0, 0]}, fy={K[1, 1]}")
-        if self.distortion_model not in DISTORTION_MODELS:
-            raise ValueError(
-                f"distortion_model '{self.distortion_model}' not supported (one of {DISTORTION_MODELS})"
-            )
+        check_range("width", self.width, 0, lo_open=True, unit="px", hint="camera size")
+        check_range("height", self.height, 0, lo_open=True, unit="px", hint="camera size")
+        check_range("fx", K[0, 0], 0, lo_open=True, unit="px", hint="focal length, K[0, 0]")
+        check_range("fy", K[1, 1], 0, lo_open=True, unit="px", hint="focal length, K[1, 1]")
+        check_choice("distortion_model", self.distortion_model, DISTORTION_MODELS)
 
     @classmethod
     def from_fov(cls, width: int, height: int, hfov_deg: float, D=(0.0, 0.0, 0.0, 0.0, 0.0)) -> CameraModel:

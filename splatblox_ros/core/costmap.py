@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from splatblox_ros.core.checks import check_range
 from splatblox_ros.core.grid import Grid2D
 
 LETHAL = 254
@@ -37,14 +38,10 @@ class InflationConfig:
     cost_scaling_factor: float = 3.0
 
     def __post_init__(self) -> None:
-        if not self.inflation_radius > 0:
-            raise ValueError(f"inflation_radius must be > 0 m, got {self.inflation_radius}")
-        if not 0 <= self.inscribed_radius <= self.inflation_radius:
-            raise ValueError(
-                f"inscribed_radius must be in [0, inflation_radius={self.inflation_radius}] m, got {self.inscribed_radius}"
-            )
-        if not self.cost_scaling_factor > 0:
-            raise ValueError(f"cost_scaling_factor must be > 0, got {self.cost_scaling_factor}")
+        check_range("inflation_radius", self.inflation_radius, 0, lo_open=True, unit="m")
+        check_range("inscribed_radius", self.inscribed_radius, 0, self.inflation_radius, unit="m",
+                    hint="at most inflation_radius")
+        check_range("cost_scaling_factor", self.cost_scaling_factor, 0, lo_open=True, unit="1/m")
 
 
 def costs_from_distance(distance: np.ndarray, cfg: InflationConfig, semantic: np.ndarray | None = None) -> np.ndarray:

@@ -10,6 +10,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from splatblox_ros.core.checks import check_range
+
 
 @dataclass
 class Grid2D:
@@ -30,8 +32,7 @@ class Grid2D:
     def __post_init__(self) -> None:
         if self.data.ndim != 2:
             raise ValueError(f"grid data must be 2D, got shape {self.data.shape}")
-        if not self.resolution > 0:
-            raise ValueError(f"grid resolution must be > 0, got {self.resolution}")
+        check_range("resolution", self.resolution, 0, lo_open=True, unit="m", hint="grid cell size")
         self.origin = (float(self.origin[0]), float(self.origin[1]))
 
     @classmethod

@@ -10,6 +10,7 @@ import numpy as np
 import yaml
 
 from splatblox_ros.core.camera import CameraModel
+from splatblox_ros.core.checks import check_choice, check_range
 from splatblox_ros.core.transforms import make_transform
 
 PACKAGE = "splatblox_ros"
@@ -171,8 +172,7 @@ def load_robot(name_or_path: str) -> RobotConfig:
     d = yaml.safe_load(p.read_text())
     try:
         mm = d["motion_model"]
-        if mm not in MOTION_MODELS:
-            raise ValueError(f"robot '{p}': motion_model '{mm}' not one of {MOTION_MODELS}")
+        check_choice("motion_model", mm, MOTION_MODELS, hint=f"robot preset {p}")
         fp = d["footprint"]
         robot = RobotConfig(
             name=d["name"],
@@ -189,6 +189,6 @@ def load_robot(name_or_path: str) -> RobotConfig:
         )
     except KeyError as exc:
         raise ValueError(f"robot preset {p} lacks key {exc}") from exc
-    if robot.length <= 0 or robot.width <= 0 or robot.height <= 0:
-        raise ValueError(f"robot preset {p}: footprint and height must be > 0")
+    for name in ("length", "width", "height"):
+        check_range(name, getattr(robot, name), 0, lo_open=True, unit="m", hint=f"robot preset {p}")
     return robot

@@ -17,11 +17,12 @@ Rules, with ``tolerance`` the largest accepted |t_image - t_scan|:
 
 from __future__ import annotations
 
-import math
 from collections import Counter, deque
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Generic, TypeVar
+
+from splatblox_ros.core.checks import check_range
 
 ScanT = TypeVar("ScanT")
 ImageT = TypeVar("ImageT")
@@ -44,12 +45,9 @@ class SyncConfig:
     max_scans: int = 40
 
     def __post_init__(self) -> None:
-        for name, lo, hi in (("tolerance", 0.0, 10.0), ("history", 1e-3, 60.0)):
-            v = getattr(self, name)
-            if not (isinstance(v, int | float) and math.isfinite(v) and lo <= v <= hi):
-                raise ValueError(f"{name} must be in [{lo}, {hi}] s, got {v!r}")
-        if not (isinstance(self.max_scans, int) and 1 <= self.max_scans <= 1000):
-            raise ValueError(f"max_scans must be an integer in [1, 1000], got {self.max_scans!r}")
+        check_range("tolerance", self.tolerance, 0.0, 10.0, unit="s")
+        check_range("history", self.history, 1e-3, 60.0, unit="s")
+        check_range("max_scans", self.max_scans, 1, 1000, integer=True)
 
     @property
     def tolerance_ns(self) -> int:

@@ -22,6 +22,7 @@ from collections import Counter, deque
 
 import numpy as np
 
+from splatblox_ros.core.checks import check_range
 from splatblox_ros.core.transforms import interpolate, invert
 
 
@@ -75,10 +76,10 @@ class OdometryTfBuffer:
         jump_samples: int = 3,
         jump_min_ns: int = 1_000_000_000,
     ) -> None:
-        if window_ns <= 0 or tolerance_ns < 0:
-            raise ValueError("window_ns must be > 0 and tolerance_ns >= 0")
-        if jump_samples < 1 or jump_min_ns < 0:
-            raise ValueError("jump_samples must be >= 1 and jump_min_ns >= 0")
+        check_range("window_ns", window_ns, 0, lo_open=True, unit="ns")
+        check_range("tolerance_ns", tolerance_ns, 0, unit="ns")
+        check_range("jump_samples", jump_samples, 1)
+        check_range("jump_min_ns", jump_min_ns, 0, unit="ns")
         self.jump_samples = int(jump_samples)
         self.jump_min_ns = int(jump_min_ns)
         self._behind: list[tuple[int, np.ndarray]] = []  # a run of backward samples: a new timeline?

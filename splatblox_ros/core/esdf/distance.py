@@ -29,6 +29,8 @@ from functools import lru_cache
 import edt as _edt
 import numpy as np
 
+from splatblox_ros.core.checks import check_range
+
 _INSIDE_ROUNDS = (2, 16, 64, 256)  # [cells^2] squared lengths of the offsets searched per round
 
 
@@ -49,8 +51,7 @@ def signed_distance(
     occ = np.ascontiguousarray(occupied, dtype=bool)
     if occ.ndim != 2:
         raise ValueError(f"occupied must be 2D, got shape {occ.shape}")
-    if not resolution > 0:
-        raise ValueError(f"resolution must be > 0 m, got {resolution}")
+    check_range("resolution", resolution, 0, lo_open=True, unit="m")
     rows, cols = occ.shape
     if not occ.any():
         out = np.full(occ.shape, np.inf, dtype=np.float32)

@@ -123,9 +123,7 @@ class LidarEsdfConfig:
         check_range("clear_margin", self.clear_margin, 0.0, 10.0)
         check_range("clear_max_range", self.clear_max_range, 0.0, 10000.0)
         check_range("log_odds_hit", self.log_odds_hit, 0.0, 20.0, lo_open=True)
-        check_range("log_odds_miss", self.log_odds_miss, -20.0, 0.0)
-        if self.log_odds_miss >= 0:
-            raise ValueError(f"log_odds_miss must be in [-20.0, 0.0), got {self.log_odds_miss}")
+        check_range("log_odds_miss", self.log_odds_miss, -20.0, 0.0, hi_open=True)
         check_range("log_odds_max", self.log_odds_max, 0.0, 100.0, lo_open=True)
         check_range("log_odds_min", self.log_odds_min, -100.0, 0.0)
         check_range("occupied_threshold", self.occupied_threshold, self.log_odds_min, self.log_odds_max)

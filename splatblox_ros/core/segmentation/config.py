@@ -14,7 +14,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from splatblox_ros.core.checks import check_range
+from splatblox_ros.core.checks import check_choice, check_range
 
 #: Class id of "no prompt / rule fits" in class images.
 UNKNOWN_CLASS = 255
@@ -176,12 +176,9 @@ class ClipSegConfig:
             raise ValueError(f"device must be one of {DEVICES} (or cuda:N), got {self.device!r}")
         if self.half and dev != "cuda":
             raise ValueError(f"half must be false on device '{self.device}': float16 needs cuda")
-        if not (isinstance(self.input_size, int) and 16 <= self.input_size <= 2048):
-            raise ValueError(f"input_size must be an integer in [16, 2048] px, got {self.input_size!r}")
-        if not (isinstance(self.num_threads, int) and 0 <= self.num_threads <= 256):
-            raise ValueError(f"num_threads must be an integer in [0, 256], got {self.num_threads!r}")
-        if self.runtime not in RUNTIMES:
-            raise ValueError(f"runtime must be one of {RUNTIMES}, got {self.runtime!r}")
+        check_range("input_size", self.input_size, 16, 2048, unit="px", integer=True)
+        check_range("num_threads", self.num_threads, 0, 256, integer=True)
+        check_choice("runtime", self.runtime, RUNTIMES)
         if self.runtime in ("onnx", "onnx_int8") and dev != "cpu":
             raise ValueError(f"runtime '{self.runtime}' runs on the CPU only; use eager or auto on device '{self.device}'")
 
@@ -288,8 +285,10 @@ class ColorConfig:
             for i, (a, b) in enumerate(zip(lo, hi)):
                 if a > b:
                     raise ValueError(f"{lo_name}_min must be <= {lo_name}_max, rule {self.rule_names[i]}: {a} > {b}")
-        if not (isinstance(self.texture_window, int) and 1 <= self.texture_window <= 63 and self.texture_window % 2):
-            raise ValueError(f"texture_window must be an odd integer in [1, 63] px, got {self.texture_window!r}")
+        check_range("texture_window", self.texture_window, 1, 63, unit="px", integer=True,
+                    hint="odd: a window centred on the pixel")
+        if not self.texture_window % 2:
+            raise ValueError(f"texture_window must be odd (a window centred on the pixel), got {self.texture_window!r}")
         if not isinstance(self.default_class, str) or not self.default_class:
             raise ValueError(f"default_class must be a class name or '{UNKNOWN_NAME}', got {self.default_class!r}")
         for name, hi in (("margin_hue", 180.0), ("margin_sat", 1.0), ("margin_val", 1.0), ("margin_exg", 3.0),
@@ -323,12 +322,9 @@ class SegmentationConfig:
     color: ColorConfig = field(default_factory=ColorConfig)
 
     def __post_init__(self) -> None:
-        if self.backend not in BACKENDS:
-            raise ValueError(f"backend must be one of {BACKENDS}, got {self.backend!r}")
-        if self.prompt_set not in PROMPT_SETS:
-            raise ValueError(f"prompt_set must be one of {PROMPT_SETS}, got {self.prompt_set!r}")
-        if not (isinstance(self.min_score, (int, float)) and 0.0 <= self.min_score < 1.0):
-            raise ValueError(f"min_score must be in [0, 1), got {self.min_score!r}")
+        check_choice("backend", self.backend, BACKENDS)
+        check_choice("prompt_set", self.prompt_set, PROMPT_SETS)
+        check_range("min_score", self.min_score, 0, 1, hi_open=True)
         for set_name in PROMPT_SETS:
             for c in getattr(self, set_name).classes:
                 if c not in self.classes.names:

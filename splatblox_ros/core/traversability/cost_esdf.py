@@ -55,7 +55,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
-from splatblox_ros.core.checks import check_range
+from splatblox_ros.core.checks import check_choice, check_range
 from splatblox_ros.core.esdf.distance import signed_distance
 from splatblox_ros.core.grid import Grid2D
 from splatblox_ros.core.traversability.ground import GroundModel
@@ -174,8 +174,7 @@ class TraversabilityConfig:
         check_range("lethal_support_radius", self.lethal_support_radius, 0.0, 2.0, unit="m")
         check_range("raised_height", self.raised_height, 0.0, 2.0, unit="m")
         check_range("pliable_min_cost", self.pliable_min_cost, 0.0, 1.0)
-        if self.edt_backend not in ("edt", "scipy"):
-            raise ValueError(f"edt_backend must be one of ['edt', 'scipy'], got {self.edt_backend!r}")
+        check_choice("edt_backend", self.edt_backend, ("edt", "scipy"))
 
     @property
     def region(self) -> FrontRegion:

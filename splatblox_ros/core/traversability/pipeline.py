@@ -14,6 +14,7 @@ import numpy as np
 from scipy import ndimage
 
 from splatblox_ros.core.camera import CameraModel
+from splatblox_ros.core.checks import check_choice, check_range
 from splatblox_ros.core.esdf.ground import GroundConfig, estimate_ground
 from splatblox_ros.core.grid import Grid2D
 from splatblox_ros.core.transforms import apply, invert
@@ -58,20 +59,13 @@ class MapperConfig:
     scan_memory: int = 10
 
     def __post_init__(self) -> None:
-        if self.backend not in BACKENDS:
-            raise ValueError(f"backend must be one of {list(BACKENDS)}, got {self.backend!r}")
-        if not (np.isfinite(self.sample_fraction) and 0.0 <= self.sample_fraction <= 1.0):
-            raise ValueError(f"sample_fraction must be in [0, 1], got {self.sample_fraction}")
-        if not (np.isfinite(self.ground_margin) and 0.0 <= self.ground_margin <= 20.0):
-            raise ValueError(f"ground_margin must be in [0, 20] m, got {self.ground_margin}")
-        if not (np.isfinite(self.occlusion_cell_deg) and 0.05 <= self.occlusion_cell_deg <= 20.0):
-            raise ValueError(f"occlusion_cell_deg must be in [0.05, 20] deg, got {self.occlusion_cell_deg}")
-        if not (np.isfinite(self.occlusion_margin) and 0.0 <= self.occlusion_margin <= 10.0):
-            raise ValueError(f"occlusion_margin must be in [0, 10] m, got {self.occlusion_margin}")
-        if not (isinstance(self.cost_opening_px, (int, np.integer)) and 0 <= self.cost_opening_px <= 15):
-            raise ValueError(f"cost_opening_px must be an integer in [0, 15] px, got {self.cost_opening_px!r}")
-        if not (isinstance(self.scan_memory, (int, np.integer)) and 1 <= self.scan_memory <= 100):
-            raise ValueError(f"scan_memory must be an integer in [1, 100], got {self.scan_memory!r}")
+        check_choice("backend", self.backend, BACKENDS)
+        check_range("sample_fraction", self.sample_fraction, 0, 1)
+        check_range("ground_margin", self.ground_margin, 0, 20, unit="m")
+        check_range("occlusion_cell_deg", self.occlusion_cell_deg, 0.05, 20, unit="deg")
+        check_range("occlusion_margin", self.occlusion_margin, 0, 10, unit="m")
+        check_range("cost_opening_px", self.cost_opening_px, 0, 15, unit="px", integer=True)
+        check_range("scan_memory", self.scan_memory, 1, 100, integer=True)
 
 
 @dataclass

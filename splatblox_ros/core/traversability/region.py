@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from splatblox_ros.core.checks import check_range
 from splatblox_ros.core.grid import Grid2D
 from splatblox_ros.core.transforms import yaw_of
 
@@ -42,12 +43,9 @@ class FrontRegion:
     rear: float = 0.0
 
     def __post_init__(self) -> None:
-        for name in ("width", "depth"):
-            v = getattr(self, name)
-            if not (np.isfinite(v) and 0.0 < v <= 100.0):
-                raise ValueError(f"{name} must be in (0, 100] m, got {v}")
-        if not (np.isfinite(self.rear) and 0.0 <= self.rear <= 10.0):
-            raise ValueError(f"rear must be in [0, 10] m, got {self.rear}")
+        check_range("width", self.width, 0, 100, lo_open=True, unit="m")
+        check_range("depth", self.depth, 0, 100, lo_open=True, unit="m")
+        check_range("rear", self.rear, 0, 10, unit="m")
 
     def to_base(self, xy_odom: np.ndarray, T_odom_base: np.ndarray) -> np.ndarray:
         """Planar robot-frame coordinates of odom points.
@@ -97,8 +95,7 @@ class FrontRegion:
         Returns:
             Grid2D filled with ``fill``: rows ~ +y, cols ~ +x, odom frame.
         """
-        if not resolution > 0:
-            raise ValueError(f"resolution must be > 0 m, got {resolution}")
+        check_range("resolution", resolution, 0, lo_open=True, unit="m")
         c = self.corners(T_odom_base)
         lo = c.min(axis=0) - margin
         hi = c.max(axis=0) + margin

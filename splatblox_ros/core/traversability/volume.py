@@ -20,6 +20,7 @@ from typing import Protocol
 import numpy as np
 
 from splatblox_ros.core.camera import CameraModel
+from splatblox_ros.core.checks import check_choice, check_range
 from splatblox_ros.core.transforms import apply, invert
 
 BACKENDS = ("gsplat", "projected")
@@ -125,10 +126,8 @@ class ProjectedVolumeConfig:
     max_points: int = 400_000
 
     def __post_init__(self) -> None:
-        if not (np.isfinite(self.voxel_size) and 0.01 <= self.voxel_size <= 1.0):
-            raise ValueError(f"voxel_size must be in [0.01, 1] m, got {self.voxel_size}")
-        if not (isinstance(self.max_points, int) and 1000 <= self.max_points <= 10_000_000):
-            raise ValueError(f"max_points must be an integer in [1000, 10000000], got {self.max_points!r}")
+        check_range("voxel_size", self.voxel_size, 0.01, 1, unit="m")
+        check_range("max_points", self.max_points, 1000, 10_000_000, integer=True)
 
 
 class ProjectedVolume:
@@ -189,10 +188,9 @@ class ProjectedVolume:
 
 def make_cost_volume(backend: str, gsplat_cfg=None, projected_cfg: ProjectedVolumeConfig | None = None) -> CostVolume:
     """Build a cost volume by name (``BACKENDS``)."""
+    check_choice("backend", backend, BACKENDS)
     if backend == "projected":
         return ProjectedVolume(projected_cfg or ProjectedVolumeConfig())
-    if backend == "gsplat":
-        from splatblox_ros.core.traversability.gsplat_volume import GSplatVolume  # torch only when asked for
+    from splatblox_ros.core.traversability.gsplat_volume import GSplatVolume  # torch only when asked for
 
-        return GSplatVolume(gsplat_cfg)
-    raise ValueError(f"backend must be one of {list(BACKENDS)}, got {backend!r}")
+    return GSplatVolume(gsplat_cfg)

@@ -265,3 +265,120 @@ def _occupancy(grid):
     from splatblox_ros.convert.time import make_header
 
     return costmap_to_occupancy(grid, make_header("odom", 0))
+
+
+@pytest.mark.ros
+def test_the_esdf_fusion_node_gives_its_step_each_lidar_esdf_whether_or_not_it_waits_for_odometry(ros):
+    # the node (not spun) on four LiDAR ESDFs with a GSplat ESDF, the odd ones sent before their
+    # odometry (held by ros.pending, fused when it lands): what it publishes is FusionStep's output
+    # on the same grids with the node's poses, bit for bit
+    from rclpy.parameter import Parameter
+
+    from splatblox_ros.convert.esdf import esdf_from_cloud, esdf_to_cloud
+    from splatblox_ros.convert.geometry import odometry_from_transform
+    from splatblox_ros.convert.occupancy import occupancy_to_grid
+    from splatblox_ros.convert.time import make_header
+    from splatblox_ros.core.transforms import pose2d
+    from splatblox_ros.nodes.esdf_fusion import EsdfFusionNode
+
+    node = EsdfFusionNode(context=ros.context, parameter_overrides=[Parameter("fusion.window_size", value=10.0)])
+    try:
+        node._pub_esdf, node._pub_costmap = _Wire(), _Wire()
+        rng = np.random.default_rng(11)
+
+        def grid(cx):
+            g = Grid2D.centred((cx, 0.0), 16.0, 16.0, 0.05)
+            g.data[:] = rng.uniform(-0.3, 2.0, g.data.shape).astype(np.float32)
+            g.data[rng.random(g.data.shape) < 0.05] = np.nan
+            return esdf_to_cloud(g, make_header("odom", 0))
+
+        stamps = [2_000_000_000 + k * 100_000_000 for k in range(4)]
+        gs = grid(1.0)
+        gs.header = make_header("odom", stamps[0])
+        node._on_gsplat(gs)
+        lidar_msgs = []
+        for k, t in enumerate(stamps):
+            odom = odometry_from_transform(pose2d(0.2 * k, -0.1 * k, 0.2 * k), make_header("odom", t), node._tf.base_frame)
+            msg = grid(0.2 * k)
+            msg.header = make_header("odom", t)
+            lidar_msgs.append(msg)
+            if k % 2:
+                node._on_lidar(msg)
+                assert len(node._pending) == 1
+                node._tf._on_odometry(odom)
+            else:
+                node._tf._on_odometry(odom)
+                node._on_lidar(msg)
+            assert len(node._pub_esdf.sent) == k + 1 and not node._pending, dict(node._diag.drops)
+        assert not node._diag.drops, dict(node._diag.drops)
+        step = FusionStep(node.step.cfg, node.step.inflation)
+        for k, (t, msg) in enumerate(zip(stamps, lidar_msgs, strict=True)):
+            T_odom_base = node._tf.lookup("odom", node._tf.base_frame, t)
+            want = step(esdf_from_cloud(msg), t, esdf_from_cloud(gs), stamps[0], T_odom_base)
+            got = esdf_from_cloud(node._pub_esdf.sent[k])
+            wire = esdf_from_cloud(esdf_to_cloud(want.fusion.esdf, make_header("odom", t)))
+            assert got.origin == wire.origin and _equal(got.data, want.fusion.esdf.data), k
+            assert _equal(occupancy_to_grid(node._pub_costmap.sent[k]).data,
+                          occupancy_to_grid(_occupancy(want.costmap)).data), k
+        assert want.fusion.gsplat_used  # the GSplat ESDF took part
+    finally:
+        node.destroy_node()
+
+
+@pytest.mark.ros
+def test_the_gsplat_mapper_node_gives_its_mapper_each_pair_whether_or_not_it_waits_for_odometry(ros, sim_frame):
+    # the node (not spun, the projected backend) on three (scan, cost image) pairs, the second sent
+    # before its odometry (held by ros.pending, updated on the timer tick after it lands): each
+    # published ESDF is what a second node's mapper gives on the same inputs called directly
+    from rclpy.parameter import Parameter
+
+    from splatblox_ros.convert.camera_info import info_from_camera
+    from splatblox_ros.convert.esdf import esdf_from_cloud, esdf_to_cloud
+    from splatblox_ros.convert.geometry import odometry_from_transform
+    from splatblox_ros.convert.image import array_to_image
+    from splatblox_ros.convert.pointcloud import xyz_from_cloud, xyz_to_cloud
+    from splatblox_ros.convert.time import make_header
+    from splatblox_ros.core.transforms import pose2d
+    from splatblox_ros.nodes.gsplat_mapper import GSplatMapperNode
+
+    points, _ = sim_frame
+    robot = load_robot("ghost")
+    camera = robot.camera_model()
+    params = [Parameter(k, value=v) for k, v in {"mapper.backend": "projected", "robot": "ghost"}.items()]
+    node = GSplatMapperNode(context=ros.context, parameter_overrides=params)
+    twin = GSplatMapperNode(context=ros.context, parameter_overrides=params)
+    ref = twin.mapper
+    try:
+        node._pub_esdf = _Wire()
+        rng = np.random.default_rng(5)
+        lidar, base, cam = (robot.frame(f) for f in ("lidar", "base", "camera"))
+        inputs = []
+        for k in range(3):
+            t = 3_000_000_000 + k * 100_000_000
+            odom = odometry_from_transform(pose2d(0.1 * k, 0.0, 0.05 * k), make_header("odom", t), base)
+            scan = xyz_to_cloud(points + rng.normal(0, 0.02, points.shape).astype(np.float32), make_header(lidar, t))
+            cost = rng.uniform(0.0, 1.0, (camera.height, camera.width)).astype(np.float32)
+            inputs.append((t, scan, cost))
+            if k != 1:
+                node._tf._on_odometry(odom)
+            node._on_info(info_from_camera(camera, make_header(cam, t)))
+            node._on_points(scan)
+            node._on_cost(array_to_image(cost, "32FC1", make_header(cam, t)))
+            node._on_timer()
+            if k == 1:
+                assert len(node._pending) == 1 and len(node._pub_esdf.sent) == 1
+                node._tf._on_odometry(odom)  # deferred: no update inside the odometry callback
+                assert len(node._pub_esdf.sent) == 1
+                node._on_timer()
+            assert len(node._pub_esdf.sent) == k + 1 and not node._pending, dict(node._diag.drops)
+        assert not node._diag.drops, dict(node._diag.drops)
+        for k, (t, scan, cost) in enumerate(inputs):
+            look = lambda f, t=t: node._tf.lookup("odom", f, t)  # noqa: E731
+            up = ref.update(scan_in_odom(xyz_from_cloud(scan), look(lidar)), t, look(base), cost, camera, look(cam))
+            want = esdf_from_cloud(esdf_to_cloud(up.grids.esdf, make_header("odom", t)))
+            got = esdf_from_cloud(node._pub_esdf.sent[k])
+            assert got.origin == want.origin and _equal(got.data, want.data), k
+        assert np.isfinite(got.data).any()
+    finally:
+        node.destroy_node()
+        twin.destroy_node()

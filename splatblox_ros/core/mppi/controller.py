@@ -258,20 +258,46 @@ class MppiController:
         return np.zeros(3)
 
     def _compute(self, state: RobotState, now: int, dt_s: float, info: ControlInfo) -> np.ndarray:
+        """One cycle: inputs fresh, then the mission (waypoints passed, final goal reached), the
+        guide path, freeze detection and recovery, and else the MPPI command."""
         if self.state in (FollowerState.IDLE, FollowerState.REACHED, FollowerState.FAILED):
             return self._zero(info, {"idle": "no goal", "reached": "goal reached", "failed": "mission failed"}[self.state.value])
-        if self._costmap_grid is None:
-            return self._safety_stop(now, state, info, "no costmap received yet")
-        if info.costmap_age_s > self.cfg.costmap_timeout_s:
-            return self._safety_stop(now, state, info, f"costmap stale ({info.costmap_age_s:.2f} s > {self.cfg.costmap_timeout_s} s)")
-        if info.costmap_age_s < -self.cfg.costmap_timeout_s:  # stamped after now: from before a clock jump
-            return self._safety_stop(now, state, info, f"costmap stale (stamped {-info.costmap_age_s:.2f} s in the future: clock jump?)")
-        if info.odom_age_s > self.cfg.odom_timeout_s:
-            return self._safety_stop(now, state, info, f"odometry stale ({info.odom_age_s:.2f} s > {self.cfg.odom_timeout_s} s)")
+        stale = self._stale_inputs(info)
+        if stale:
+            return self._safety_stop(now, state, info, stale)
         if self._stop_reason:  # inputs are fresh again: restart the freeze clock
             self._stop_reason = ""
             self.freeze.reset(now, (state.x, state.y), math.inf)
         pose = state.pose
+        goal, d_goal = self._current_target(state, now, info)
+        if self.mission.is_final and (self._xy_reached or d_goal < self.cfg.xy_goal_tolerance):
+            return self._at_goal(state, now, dt_s, info, goal)
+        if self._replan_due(now):
+            self._replan(pose, goal, now)
+        remaining = self._remaining(state)
+        info.remaining = remaining
+        cmd = self._check_freeze(state, pose, now, remaining, info)
+        if cmd is None and self.state == FollowerState.RECOVERING:
+            cmd = self._recover(state, pose, now, dt_s, info, goal, remaining)
+        if cmd is not None:
+            return cmd
+        return self._mppi_command(state, pose, dt_s, info, goal, d_goal)
+
+    def _stale_inputs(self, info: ControlInfo) -> str:
+        """Why the inputs cannot be used now (no costmap yet, costmap or odometry too old), or ""."""
+        if self._costmap_grid is None:
+            return "no costmap received yet"
+        if info.costmap_age_s > self.cfg.costmap_timeout_s:
+            return f"costmap stale ({info.costmap_age_s:.2f} s > {self.cfg.costmap_timeout_s} s)"
+        if info.costmap_age_s < -self.cfg.costmap_timeout_s:  # stamped after now: from before a clock jump
+            return f"costmap stale (stamped {-info.costmap_age_s:.2f} s in the future: clock jump?)"
+        if info.odom_age_s > self.cfg.odom_timeout_s:
+            return f"odometry stale ({info.odom_age_s:.2f} s > {self.cfg.odom_timeout_s} s)"
+        return ""
+
+    def _current_target(self, state: RobotState, now: int, info: ControlInfo) -> tuple[Goal, float]:
+        """The mission's current target and the distance [m] to it; an intermediate waypoint
+        within ``waypoint_tolerance`` counts as visited first (new plan, fresh recoveries)."""
         mission = self.mission
         goal = mission.current
         d_goal = math.hypot(goal.x - state.x, goal.y - state.y)
@@ -285,37 +311,54 @@ class MppiController:
             d_goal = math.hypot(goal.x - state.x, goal.y - state.y)
         info.waypoint_index = mission.index
         info.dist_to_goal = d_goal
-        if mission.is_final and (self._xy_reached or d_goal < self.cfg.xy_goal_tolerance):
-            return self._at_goal(state, now, dt_s, info, goal)
-        if self._plan_due or self._plan_stamp_ns is None or (now - self._plan_stamp_ns) / NS >= 1.0 / self.cfg.planner.replan_rate_hz:
-            self._replan(pose, goal, now)
-        remaining = self._remaining(state)
-        info.remaining = remaining
-        if self.state == FollowerState.FOLLOWING:
-            why = self.freeze.update(now, (state.x, state.y), remaining)
-            if why:
-                self._freeze_reason = why
-                self.events.append(Event(now, "freeze", f"{why}: no progress for {self.cfg.freeze.freeze_time_s} s"))
-                if self._recoveries >= self.cfg.freeze.max_recoveries:
-                    self.state = FollowerState.FAILED
-                    self.events.append(Event(now, "failed", f"frozen ({why}) after {self._recoveries} recoveries"))
-                    return self._zero(info, f"failed: frozen ({why}) after {self._recoveries} recoveries")
-                self._recoveries += 1
-                self.state = FollowerState.RECOVERING
-                self.recovery.start(now, pose, self.costmap)
-        if self.state == FollowerState.RECOVERING:
-            cmd = self.recovery.step(now, pose, self._plan_heading(state), self.costmap, self.cfg.model_dt)
-            if cmd is not None:
-                info.reason = f"recovery {self._recoveries}/{self.cfg.freeze.max_recoveries}: {self.recovery.phase}"
-                return self._ramp(cmd, state, dt_s)
-            self.events.append(Event(now, "recovery_done", f"recovery {self._recoveries}"))
-            self.state = FollowerState.FOLLOWING
-            self.optimizer.reset()
-            self.freeze.reset(now, (state.x, state.y), remaining)
-            self._plan_due = True
-            self._replan(pose, goal, now)
+        return goal, d_goal
+
+    def _replan_due(self, now: int) -> bool:
+        """A new plan is asked for (goal, waypoint, recovery) or the last one is ``1 / replan_rate_hz`` old."""
+        return (self._plan_due or self._plan_stamp_ns is None
+                or (now - self._plan_stamp_ns) / NS >= 1.0 / self.cfg.planner.replan_rate_hz)
+
+    def _check_freeze(self, state: RobotState, pose: np.ndarray, now: int, remaining: float,
+                      info: ControlInfo) -> np.ndarray | None:
+        """While following: a freeze starts a recovery (state recovering, None returned), or fails
+        the mission with a zero command once this goal's ``max_recoveries`` are used up."""
+        if self.state != FollowerState.FOLLOWING:
+            return None
+        why = self.freeze.update(now, (state.x, state.y), remaining)
+        if not why:
+            return None
+        self._freeze_reason = why
+        self.events.append(Event(now, "freeze", f"{why}: no progress for {self.cfg.freeze.freeze_time_s} s"))
+        if self._recoveries >= self.cfg.freeze.max_recoveries:
+            self.state = FollowerState.FAILED
+            self.events.append(Event(now, "failed", f"frozen ({why}) after {self._recoveries} recoveries"))
+            return self._zero(info, f"failed: frozen ({why}) after {self._recoveries} recoveries")
+        self._recoveries += 1
+        self.state = FollowerState.RECOVERING
+        self.recovery.start(now, pose, self.costmap)
+        return None
+
+    def _recover(self, state: RobotState, pose: np.ndarray, now: int, dt_s: float, info: ControlInfo, goal: Goal,
+                 remaining: float) -> np.ndarray | None:
+        """While recovering: the recovery's (ramped) command; once it ends, back to following on a
+        fresh plan and a reset solution (None: the MPPI command follows)."""
+        cmd = self.recovery.step(now, pose, self._plan_heading(state), self.costmap, self.cfg.model_dt)
+        if cmd is not None:
+            info.reason = f"recovery {self._recoveries}/{self.cfg.freeze.max_recoveries}: {self.recovery.phase}"
+            return self._ramp(cmd, state, dt_s)
+        self.events.append(Event(now, "recovery_done", f"recovery {self._recoveries}"))
+        self.state = FollowerState.FOLLOWING
+        self.optimizer.reset()
+        self.freeze.reset(now, (state.x, state.y), remaining)
+        self._plan_due = True
+        self._replan(pose, goal, now)
+        return None
+
+    def _mppi_command(self, state: RobotState, pose: np.ndarray, dt_s: float, info: ControlInfo, goal: Goal,
+                      d_goal: float) -> np.ndarray:
+        """One MPPI cycle toward ``goal`` (the solution shifted by the elapsed time first)."""
         self.optimizer.shift(int(round(dt_s / self.cfg.model_dt)))
-        final = mission.is_final
+        final = self.mission.is_final
         res = self.optimizer.optimize(pose, state.velocity, self.costmap, self.path, goal.as_tuple(), final,
                                       d_goal if final else math.inf, self.cfg.xy_goal_tolerance)
         self.last_result = res

@@ -7,8 +7,10 @@ colour rules, a degraded mode). ``transformers`` is imported only when the clips
 
 from __future__ import annotations
 
+from splatblox_ros.core.checks import check_choice
 from splatblox_ros.core.segmentation.base import CostTable, Segmentation, Segmenter, check_rgb, class_colors, overlay
 from splatblox_ros.core.segmentation.config import (
+    BACKENDS,
     DEFAULT_PROMPTS,
     FAST_PROMPTS,
     UNKNOWN_CLASS,
@@ -29,15 +31,14 @@ def make_segmenter(cfg: SegmentationConfig) -> Segmenter:
     Raises FileNotFoundError (naming the folder and how to get the weights) when the clipseg
     model folder is missing, ValueError for a configuration the backend rejects.
     """
+    check_choice("backend", cfg.backend, BACKENDS)
     if cfg.backend == "clipseg":
         from splatblox_ros.core.segmentation.clipseg import ClipSegSegmenter
 
         return ClipSegSegmenter.from_config(cfg)
-    if cfg.backend == "color":
-        from splatblox_ros.core.segmentation.color import ColorSegmenter
+    from splatblox_ros.core.segmentation.color import ColorSegmenter
 
-        return ColorSegmenter(cfg)
-    raise ValueError(f"backend must be one of ('clipseg', 'color'), got {cfg.backend!r}")
+    return ColorSegmenter(cfg)
 
 
 __all__ = [

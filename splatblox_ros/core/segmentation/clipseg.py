@@ -35,6 +35,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from splatblox_ros.core.checks import check_choice
 from splatblox_ros.core.segmentation.base import CostTable, Segmentation, check_rgb
 from splatblox_ros.core.segmentation.config import UNKNOWN_CLASS, ClipSegConfig, PromptSet, SegmentationConfig
 
@@ -102,8 +103,7 @@ def _resolve_runtime(runtime: str, device: torch.device, half: bool) -> str:
     without onnxruntime), else ``eager``; ValueError for an ONNX runtime on CUDA or in half."""
     from splatblox_ros.core.segmentation.config import RUNTIMES, resolve_runtime
 
-    if runtime not in RUNTIMES:
-        raise ValueError(f"runtime must be one of {RUNTIMES}, got {runtime!r}")
+    check_choice("runtime", runtime, RUNTIMES)
     resolved = "eager" if runtime == "auto" and half else resolve_runtime(runtime, device.type)
     if resolved != "eager" and (device.type != "cpu" or half):
         raise ValueError(f"runtime '{runtime}' runs float32 on the CPU only; use runtime 'eager' for {device} / half")

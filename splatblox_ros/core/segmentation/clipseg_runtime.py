@@ -37,6 +37,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from splatblox_ros.core.checks import check_choice
+
 #: Bump when the export or quantisation recipe changes: old cached graphs are then re-exported.
 EXPORT_VERSION = 1
 ONNX_OPSET = 17
@@ -172,8 +174,7 @@ def _quantize_int8(src: Path, dst: Path) -> None:
 
 def export(graph: _FrameGraph, runtime: str, cache_dir: Path, projection_dim: int) -> Path:
     """The cached graph for ``runtime`` (exported, and quantised, on first use; atomic writes)."""
-    if runtime not in ONNX_RUNTIMES:
-        raise ValueError(f"runtime must be one of {ONNX_RUNTIMES}, got {runtime!r}")
+    check_choice("runtime", runtime, ONNX_RUNTIMES)
     cache_dir = Path(cache_dir)
     cache_dir.mkdir(parents=True, exist_ok=True)
     key = fingerprint(graph, runtime)

@@ -768,3 +768,31 @@ def test_adam_step_and_constraints_unchanged(one_thread, sim_frames, sim_mapper)
         for k in maps[0]:
             assert torch.equal(_bits(maps[0][k]) if maps[0][k].is_floating_point() else maps[0][k],
                                _bits(maps[1][k]) if maps[1][k].is_floating_point() else maps[1][k]), k
+
+
+def _ref_point_costs(pts, image, camera, T_cam_odom):
+    from splatblox_ros.core.transforms import apply
+
+    uv, in_image = camera.project(apply(T_cam_odom, pts))
+    uv = np.where(in_image[:, None], uv, 0.0)
+    ui = np.clip(np.rint(uv[:, 0]), 0, camera.width - 1).astype(np.int64)
+    vi = np.clip(np.rint(uv[:, 1]), 0, camera.height - 1).astype(np.int64)
+    return image[vi, ui], in_image
+
+
+def test_one_projection_serves_cost_and_weight_images(sim_frames):
+    """integrate projects a scan once for its cost and weight images (was once per image): the same values."""
+    from splatblox_ros.core.gsplat.mapper import _point_pixels
+
+    rng = np.random.default_rng(4)
+    for pts, cost, cam, T in sim_frames:
+        T_cam_odom = np.linalg.inv(T)
+        p = pts.astype(np.float64)
+        p = np.concatenate([p, rng.normal(0.0, 30.0, (2000, 3)) + p[:1]])  # points behind and beside the camera too
+        weight = rng.uniform(-0.2, 1.2, cost.shape).astype(np.float32)
+        weight[rng.random(cost.shape) < 0.1] = np.nan
+        pixel, inside = _point_pixels(p, cam, T_cam_odom)
+        for img in (cost, weight):
+            ref, ref_inside = _ref_point_costs(p, img, cam, T_cam_odom)
+            assert np.array_equal(inside, ref_inside) and inside.any() and not inside.all()
+            assert np.array_equal(img.reshape(-1)[pixel], ref, equal_nan=True)

@@ -97,14 +97,15 @@ class IterationCost:
             self.s_proj *= RATE_DECAY
 
 
-def _point_costs(pts: np.ndarray, image: np.ndarray, camera: CameraModel, T_cam_odom: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``(values [N], in_image [N] bool)``: the nearest pixel of ``image`` [H, W] under each point [N, 3]
-    (odom) seen by ``camera`` (with its distortion); values of points outside the image are meaningless."""
+def _point_pixels(pts: np.ndarray, camera: CameraModel, T_cam_odom: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(pixel [N] int64, in_image [N] bool)``: the flat index ``v * width + u`` of the nearest pixel under
+    each point [N, 3] (odom) seen by ``camera`` (with its distortion); pixels of points outside the image
+    are meaningless. One projection serves every image of the camera (``image.reshape(-1)[pixel]``)."""
     uv, in_image = camera.project(apply(T_cam_odom, pts))
     uv = np.where(in_image[:, None], uv, 0.0)
     ui = np.clip(np.rint(uv[:, 0]), 0, camera.width - 1).astype(np.int64)
     vi = np.clip(np.rint(uv[:, 1]), 0, camera.height - 1).astype(np.int64)
-    return image[vi, ui], in_image
+    return vi * camera.width + ui, in_image
 
 
 def _first_of_stable_sort(values: Tensor, k: int, descending: bool = False) -> Tensor:
@@ -240,14 +241,15 @@ class GaussianMapper:
         T_cam_odom = invert(T_odom_cam)
         intr = render_intrinsics(camera, cfg.render_width, cfg.render_height)
 
-        point_cost, in_image = _point_costs(pts, cost_image, camera, T_cam_odom)
+        pixel, in_image = _point_pixels(pts, camera, T_cam_odom)
+        point_cost = cost_image.reshape(-1)[pixel]
         with_cost = in_image & np.isfinite(point_cost)
         point_weight = None
         if weight_image is not None:
             weight_image = np.asarray(weight_image, dtype=np.float32)
             if weight_image.shape != cost_image.shape:
                 raise ValueError(f"weight_image shape {weight_image.shape} does not match the cost image {cost_image.shape}")
-            point_weight = np.clip(np.nan_to_num(_point_costs(pts, weight_image, camera, T_cam_odom)[0], nan=0.0), 0.0, 1.0)
+            point_weight = np.clip(np.nan_to_num(weight_image.reshape(-1)[pixel], nan=0.0), 0.0, 1.0)
             with_cost &= point_weight > 0.0
 
         n_spawned = n_updated = n_evicted = 0
@@ -495,7 +497,8 @@ class GaussianMapper:
         if points_odom is not None:
             pts = np.asarray(points_odom, dtype=np.float64).reshape(-1, 3)
             T_cam_odom = invert(np.asarray(T_odom_cam, dtype=np.float64))
-            point_cost, inside = _point_costs(pts, np.asarray(cost_image, dtype=np.float32), camera, T_cam_odom)
+            pixel, inside = _point_pixels(pts, camera, T_cam_odom)
+            point_cost = np.asarray(cost_image, dtype=np.float32)[pixel // camera.width, pixel % camera.width]
             known = inside & np.isfinite(point_cost)
             support = lidar_support(apply(T_cam_odom, pts[known]), intr, self.cfg.render_width, self.cfg.render_height,
                                     self.cfg.near_plane)

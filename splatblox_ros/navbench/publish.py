@@ -8,7 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
-from splatblox_ros.navbench.config import LONG_RANGE, METHODS, SHORT_RANGE
+from splatblox_ros.core.robot import load_robot
+from splatblox_ros.navbench.config import DEV_SEEDS, LONG_RANGE, METHODS, SHORT_RANGE, TEST_SEEDS, TEST_SEEDS_LONG
 from splatblox_ros.navbench.metrics import TrialResult
 from splatblox_ros.navbench.report import (
     NOT_AVAILABLE,
@@ -21,6 +22,8 @@ from splatblox_ros.navbench.report import (
     variant_table,
     write_json,
 )
+from splatblox_ros.navbench.shipped import load_shipped
+from splatblox_ros.sim.scenarios import make_scenario
 
 SEGMENTATION_NOTE = """\
 **Read this first: what the segmentation is.** "Ours" segments the camera with the shipped weight-free
@@ -55,9 +58,6 @@ How the simulation models the real system (docs/navbench.md has the details):
 
 def model_notes(cfg, seeds: list[int]) -> str:
     """The "how it is modelled" paragraph for a run with ``cfg`` over ``seeds``."""
-    from splatblox_ros.core.robot import load_robot  # noqa: PLC0415
-    from splatblox_ros.navbench.config import DEV_SEEDS, TEST_SEEDS, TEST_SEEDS_LONG  # noqa: PLC0415
-    from splatblox_ros.navbench.shipped import load_shipped  # noqa: PLC0415
 
     t, m, od = cfg.timing, cfg.method, cfg.odometry
     sh = load_shipped(m.config_dir)
@@ -182,9 +182,6 @@ def write_outputs(out: Path, pairs, meta: dict, figures: bool = True, docs: bool
     md += ["## Cost of a trial", "", "Wall time of one short-range trial and the simulated-to-wall time ratio (one process, shared CPU):", "",
            _timing_table(results), ""]
     if figures:
-        from splatblox_ros.core.robot import load_robot  # noqa: PLC0415
-        from splatblox_ros.sim.scenarios import make_scenario  # noqa: PLC0415
-
         fig_dir.mkdir(exist_ok=True)
         robot = load_robot(meta["robot"])
         md += ["## Trajectories (first seed of each scenario)", ""]

@@ -137,12 +137,12 @@ def write_json(path: Path, tables: dict[str, list[Summary]], meta: dict, results
 
 def trajectory_figure(path: Path, scenario, results: list[TrialResult], title: str = "") -> None:
     """Top view: objects by class (rigid dark, pliable light green), start, goal, each method's path."""
-    import matplotlib  # noqa: PLC0415
+    import matplotlib  # noqa: PLC0415 - matplotlib only when a figure is drawn
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt  # noqa: PLC0415
-    from matplotlib.colors import ListedColormap  # noqa: PLC0415
-    from matplotlib.lines import Line2D  # noqa: PLC0415
+    import matplotlib.pyplot as plt  # noqa: PLC0415 - matplotlib only when a figure is drawn
+    from matplotlib.colors import ListedColormap  # noqa: PLC0415 - matplotlib only when a figure is drawn
+    from matplotlib.lines import Line2D  # noqa: PLC0415 - matplotlib only when a figure is drawn
 
     world = scenario.world
     res = scenario.grid_resolution
@@ -182,10 +182,10 @@ def trajectory_figure(path: Path, scenario, results: list[TrialResult], title: s
 
 def ablation_figure(path: Path, fraction: list[Summary], depth: list[Summary]) -> None:
     """SR vs sample fraction (left) and vs front grid depth (right), as the paper's Fig. 6."""
-    import matplotlib  # noqa: PLC0415
+    import matplotlib  # noqa: PLC0415 - matplotlib only when a figure is drawn
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt  # noqa: PLC0415
+    import matplotlib.pyplot as plt  # noqa: PLC0415 - matplotlib only when a figure is drawn
 
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.4))
     for ax, sums, xlabel, key in ((axes[0], fraction, "sample fraction per Gaussian", "sample fraction"),

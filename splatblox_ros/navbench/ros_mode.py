@@ -23,9 +23,12 @@ from pathlib import Path
 
 import numpy as np
 
+from splatblox_ros.core.robot import config_dir, load_robot
 from splatblox_ros.core.units import NS
 from splatblox_ros.navbench.config import BenchConfig
 from splatblox_ros.navbench.metrics import FreezeMonitor, TrialResult
+from splatblox_ros.ros.graph import Graph, node_command
+from splatblox_ros.sim.scenarios import make_scenario
 
 ROS_METHODS = ("lidar_esdf", "ours_means", "ours_all")
 
@@ -71,9 +74,6 @@ def sim_params(scenario: str, seed: int, cfg: BenchConfig) -> tuple[str, ...]:
 
 
 def _command(g: GraphNode, robot: str) -> list[str]:
-    from splatblox_ros.core.robot import config_dir  # noqa: PLC0415
-    from splatblox_ros.ros.graph import node_command  # noqa: PLC0415
-
     cmd = node_command(g.node, robot, config_dir(), g.node != "sim", list(g.params))
     for r in g.remaps:
         cmd += ["-r", r]
@@ -84,13 +84,13 @@ class _Monitor:
     """What the judge sees over DDS: true poses (sim time), the sim's collision count."""
 
     def __init__(self, context) -> None:
-        from diagnostic_msgs.msg import DiagnosticArray  # noqa: PLC0415
-        from nav_msgs.msg import Odometry  # noqa: PLC0415
-        from nav_msgs.msg import Path as PathMsg  # noqa: PLC0415
-        from rclpy.executors import SingleThreadedExecutor  # noqa: PLC0415
-        from rclpy.node import Node  # noqa: PLC0415
+        from diagnostic_msgs.msg import DiagnosticArray  # noqa: PLC0415 - ROS only when a --ros trial runs
+        from nav_msgs.msg import Odometry  # noqa: PLC0415 - ROS only when a --ros trial runs
+        from nav_msgs.msg import Path as PathMsg  # noqa: PLC0415 - ROS only when a --ros trial runs
+        from rclpy.executors import SingleThreadedExecutor  # noqa: PLC0415 - ROS only when a --ros trial runs
+        from rclpy.node import Node  # noqa: PLC0415 - ROS only when a --ros trial runs
 
-        from splatblox_ros.ros.qos import GOAL_QOS, MAP_QOS, ODOMETRY_QOS  # noqa: PLC0415
+        from splatblox_ros.ros.qos import GOAL_QOS, MAP_QOS, ODOMETRY_QOS  # noqa: PLC0415 - ROS only when a --ros trial runs
 
         self.lock = threading.Lock()
         self.poses: list[tuple[int, float, float, float]] = []  # (stamp ns, x, y, yaw)
@@ -113,7 +113,7 @@ class _Monitor:
             self.executor.spin_once(timeout_sec=0.05)
 
     def _on_odom(self, msg) -> None:
-        from splatblox_ros.convert.time import stamp_to_ns  # noqa: PLC0415
+        from splatblox_ros.convert.time import stamp_to_ns  # noqa: PLC0415 - ROS only when a --ros trial runs
 
         p, q = msg.pose.pose.position, msg.pose.pose.orientation
         yaw = math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
@@ -137,8 +137,8 @@ class _Monitor:
     def send_waypoints(self, waypoints: np.ndarray, stamp_ns: int) -> None:
         """The scenario's waypoints to the follower (the sim's latched copy reaches only subscribers
         matched before it was published; the follower subscribes volatile, like RViz's goal tool)."""
-        from splatblox_ros.convert.navigation import path_msg  # noqa: PLC0415
-        from splatblox_ros.convert.time import make_header  # noqa: PLC0415
+        from splatblox_ros.convert.navigation import path_msg  # noqa: PLC0415 - ROS only when a --ros trial runs
+        from splatblox_ros.convert.time import make_header  # noqa: PLC0415 - ROS only when a --ros trial runs
 
         self.waypoints.publish(path_msg(np.asarray(waypoints, np.float64)[:, :2], make_header("odom", stamp_ns)))
 
@@ -157,11 +157,7 @@ def run_ros_trial(scenario: str, seed: int, method: str, cfg: BenchConfig, log_d
     advance at all. Raises RuntimeError naming the process and its log tail when a node dies, or
     when the nodes or the sim's clock do not come within that time.
     """
-    import rclpy  # noqa: PLC0415
-
-    from splatblox_ros.core.robot import load_robot  # noqa: PLC0415
-    from splatblox_ros.ros.graph import Graph  # noqa: PLC0415
-    from splatblox_ros.sim.scenarios import make_scenario  # noqa: PLC0415
+    import rclpy  # noqa: PLC0415 - ROS only when a --ros trial runs
 
     t_wall = time.perf_counter()
     robot = load_robot(cfg.robot)

@@ -18,9 +18,11 @@ A :class:`Job` is one trial's recipe (plain data, so it can go to a worker proce
 
 from __future__ import annotations
 
+import multiprocessing as mp
 import os
 import time
 from collections.abc import Callable, Iterable, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, replace
 
 from splatblox_ros.navbench.config import (
@@ -107,7 +109,7 @@ def run_job(job: Job) -> tuple[Job, TrialResult]:
     import torch  # noqa: PLC0415 - only where a trial runs
 
     torch.set_num_threads(1)
-    from splatblox_ros.navbench.runner import make_trial, run_trial  # noqa: PLC0415
+    from splatblox_ros.navbench.runner import make_trial, run_trial  # noqa: PLC0415 - after torch.set_num_threads(1), and only where a trial runs
 
     trial = make_trial(job.scenario, job.seed, job.method, job.cfg, variant=job.variant)
     try:
@@ -129,8 +131,6 @@ def run_jobs(jobs: list[Job], jobs_in_parallel: int = 1,
             if on_result:
                 on_result(*pair)
         return done
-    import multiprocessing as mp  # noqa: PLC0415
-    from concurrent.futures import ProcessPoolExecutor, as_completed  # noqa: PLC0415
 
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     with ProcessPoolExecutor(jobs_in_parallel, mp_context=mp.get_context("spawn")) as pool:

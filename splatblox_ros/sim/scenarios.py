@@ -109,7 +109,7 @@ class Scenario:
             if any(leg is None for leg in legs):
                 self._routes[key] = None
             else:
-                from splatblox_ros.sim.planning import Route  # noqa: PLC0415
+                from splatblox_ros.sim.planning import Route  # noqa: PLC0415 - scipy only when planning
 
                 self._routes[key] = Route(np.vstack([leg.path for leg in legs]), sum(leg.length for leg in legs),
                                           np.vstack([leg.cells for leg in legs]))

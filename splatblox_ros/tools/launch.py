@@ -29,6 +29,7 @@ from pathlib import Path
 
 from splatblox_ros.core.robot import config_dir
 from splatblox_ros.ros.graph import DEFAULT_NODES, GRAPH, Graph, RespawnPolicy, bag_node_params, node_command
+from splatblox_ros.tools.mission import Mission, sim_seed
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -91,8 +92,6 @@ def main(argv=None) -> int:
     sim_cmd = node_command("sim", a.robot, cfg_dir, False, [f"scenario:={a.sim}", f"seed:={a.seed}", *per_node.get("sim", [])])
     mission = None
     if a.sim and "mppi_follower" in nodes:  # a judged closed-loop mission
-        from splatblox_ros.tools.mission import Mission, sim_seed  # noqa: PLC0415
-
         mission = Mission(a.sim, sim_seed(per_node.get("sim", []), a.seed), a.robot, nodes, graph.log_dir, a.goal)
     elif a.sim:
         print("[splatblox-launch] no follower: the sim runs but nothing drives (add --follower for a mission)", flush=True)

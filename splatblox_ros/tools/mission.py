@@ -24,10 +24,13 @@ from pathlib import Path
 
 import numpy as np
 
+from splatblox_ros.core.robot import load_robot
 from splatblox_ros.core.units import NS
 from splatblox_ros.navbench.config import TrialConfig
 from splatblox_ros.navbench.judge import TrialJudge
 from splatblox_ros.navbench.metrics import TrialResult
+from splatblox_ros.navbench.report import trajectory_figure
+from splatblox_ros.sim.scenarios import make_scenario
 
 EXIT_CODES = {"reached": 0, "error": 1, "collision": 3, "frozen": 4, "timeout": 5, "interrupted": 130}
 PREFIX = "[splatblox-launch]"
@@ -51,11 +54,9 @@ class Mission:
     def __init__(self, scenario: str, seed: int, robot: str, nodes: list[str], log_dir: Path,
                  goal: tuple[float, float] | None = None, trial: TrialConfig | None = None,
                  progress_s: float = 3.0, start_timeout_s: float = 90.0) -> None:
-        import rclpy  # noqa: PLC0415
+        import rclpy  # noqa: PLC0415 - rclpy only when a mission runs
 
-        from splatblox_ros.core.robot import load_robot  # noqa: PLC0415
         from splatblox_ros.navbench.ros_mode import _Monitor  # noqa: PLC0415 - the --ros judge's DDS side
-        from splatblox_ros.sim.scenarios import make_scenario  # noqa: PLC0415
 
         self.robot = load_robot(robot)
         sc = make_scenario(scenario, seed, self.robot)  # the sim node builds the same scene from (name, seed, robot)
@@ -69,7 +70,7 @@ class Mission:
         self.judge = TrialJudge(sc.start[:2], sc.goal[:2], self.trial)
         self.progress_s = progress_s
         self.start_timeout_s = start_timeout_s
-        from rclpy.signals import SignalHandlerOptions  # noqa: PLC0415
+        from rclpy.signals import SignalHandlerOptions  # noqa: PLC0415 - rclpy only when a mission runs
 
         self._context = rclpy.Context()
         rclpy.init(context=self._context, signal_handler_options=SignalHandlerOptions.NO)  # the launcher handles Ctrl-C
@@ -150,8 +151,6 @@ class Mission:
             result = self.result()
             png, rec = self.log_dir / "mission.png", self.log_dir / "mission.json"
             try:
-                from splatblox_ros.navbench.report import trajectory_figure  # noqa: PLC0415
-
                 trajectory_figure(png, sc, [result], title=f"splatblox-launch --sim {sc.name} (seed {sc.seed}, "
                                   f"{self.robot.name}): {outcome}" + (f" - {detail}" if detail else ""))
             except Exception as exc:  # noqa: BLE001 - the outcome matters more than the figure
@@ -172,7 +171,7 @@ class Mission:
                            np.asarray([(0.0, *j.start), *j.trajectory], np.float64), {}, {}, "launch")
 
     def close(self) -> None:
-        import rclpy  # noqa: PLC0415
+        import rclpy  # noqa: PLC0415 - rclpy only when a mission runs
 
         self._dds.close()
         rclpy.try_shutdown(context=self._context)

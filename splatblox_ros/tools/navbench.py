@@ -26,6 +26,7 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
+from splatblox_ros.core.robot import load_robot
 from splatblox_ros.navbench.config import (
     DEV_SEEDS,
     EXTRA_SCENARIOS,
@@ -36,10 +37,13 @@ from splatblox_ros.navbench.config import (
     TEST_SEEDS,
     TEST_SEEDS_LONG,
     BenchConfig,
+    MethodConfig,
     TimingConfig,
     TrialConfig,
 )
-from splatblox_ros.navbench.suite import CORRUPTIONS, TABLES, Progress, jobs_for, run_jobs
+from splatblox_ros.navbench.ros_mode import ROS_METHODS, comparison_markdown, records_json, run_ros_trial
+from splatblox_ros.navbench.shipped import load_shipped
+from splatblox_ros.navbench.suite import CORRUPTIONS, TABLES, Job, Progress, jobs_for, run_job, run_jobs
 from splatblox_ros.sim.odometry import OdometryConfig
 
 #: --reduced-sensors: OS1 512 columns, camera 160 x 120 (below the presets' 1024 / 640 x 480)
@@ -155,10 +159,6 @@ def main(argv: list[str] | None = None) -> int:
             print(f"splatblox-navbench: --{name.replace('_', '-')} must be >= 1, got {v}", file=sys.stderr)
             return 2
     try:
-        from splatblox_ros.core.robot import load_robot  # noqa: PLC0415
-        from splatblox_ros.navbench.config import MethodConfig  # noqa: PLC0415
-        from splatblox_ros.navbench.shipped import load_shipped  # noqa: PLC0415
-
         load_robot(args.robot)
         config_dir = "" if args.config_dir is None else str(args.config_dir.resolve())
         load_shipped(config_dir)  # a broken params file fails here, naming it
@@ -219,10 +219,6 @@ def main(argv: list[str] | None = None) -> int:
 
 def _ros(args, cfg: BenchConfig, argv) -> int:
     """``--ros``: each trial through the node graph and in process; a comparison table."""
-    import json  # noqa: PLC0415
-
-    from splatblox_ros.navbench.ros_mode import ROS_METHODS, comparison_markdown, records_json, run_ros_trial  # noqa: PLC0415
-    from splatblox_ros.navbench.suite import Job, run_job  # noqa: PLC0415
 
     methods = args.methods or ["lidar_esdf", "ours_all"]
     bad = [m for m in methods if m not in ROS_METHODS]

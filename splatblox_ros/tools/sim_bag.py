@@ -69,9 +69,9 @@ def main(argv=None) -> int:
     if not 0 < a.speed <= 2.0:
         p.error(f"--speed must be in (0, 2] m/s, got {a.speed}")
     # imports that need ROS message packages come after argument parsing (fast --help)
-    from splatblox_ros.bag.model import BagError  # noqa: PLC0415
-    from splatblox_ros.bag.writer import write_bag  # noqa: PLC0415
-    from splatblox_ros.convert.sim import SimMessages  # noqa: PLC0415
+    from splatblox_ros.bag.model import BagError  # noqa: PLC0415 - ROS (message types, the bag writer) only when a bag is written
+    from splatblox_ros.bag.writer import write_bag  # noqa: PLC0415 - ROS (message types, the bag writer) only when a bag is written
+    from splatblox_ros.convert.sim import SimMessages  # noqa: PLC0415 - ROS (message types, the bag writer) only when a bag is written
 
     try:
         sim = Simulator(SimConfig(scenario=a.scenario, seed=a.seed, robot=a.robot, lidar_columns=a.lidar_columns))

@@ -9,9 +9,9 @@ import pytest
 
 pytest.importorskip("rclpy")
 
-from splatblox_ros.bag.messages import deserialize  # noqa: E402
-from splatblox_ros.bag.reader import read_bag  # noqa: E402
-from splatblox_ros.tools.sim_bag import main  # noqa: E402
+from splatblox_ros.bag.messages import deserialize
+from splatblox_ros.bag.reader import read_bag
+from splatblox_ros.tools.sim_bag import main
 
 ARGS = ["--scenario", "S3", "--seed", "1", "--duration", "0.4", "--lidar-columns", "512", "--start-along", "3.0"]
 

@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import OccupancyGrid, Odometry
 from rosgraph_msgs.msg import Clock
@@ -18,6 +21,8 @@ from splatblox_ros.convert.time import stamp_to_ns
 from splatblox_ros.nodes.sim import SimNode
 from splatblox_ros.ros.params import ParameterError
 from splatblox_ros.ros.qos import CLOCK_QOS, COMMAND_QOS, GOAL_QOS, ODOMETRY_QOS, SENSOR_QOS
+from splatblox_ros.sim.odometry import OdometryConfig
+from splatblox_ros.sim.runner import SimConfig
 from test.rosutil import RosHarness
 
 pytestmark = pytest.mark.ros
@@ -85,17 +90,9 @@ def test_sim_node_rejects_bad_parameters(ros):
 
 
 def test_yaml_mirrors_the_parameters():
-    import dataclasses  # noqa: PLC0415
-    from pathlib import Path  # noqa: PLC0415
-
-    import yaml  # noqa: PLC0415
-
-    from splatblox_ros.sim.runner import SimConfig  # noqa: PLC0415
-
     p = yaml.safe_load((Path(__file__).resolve().parents[2] / "config" / "sim.yaml").read_text())["sim"]["ros__parameters"]
     fields = {f.name for f in dataclasses.fields(SimConfig)}
     assert fields <= set(p)
-    from splatblox_ros.sim.odometry import OdometryConfig  # noqa: PLC0415
 
     assert set(p["odometry"]) == {f.name for f in dataclasses.fields(OdometryConfig)}
     cfg = SimConfig(**{k: v for k, v in p.items() if k in fields and k != "odometry"})

@@ -31,6 +31,9 @@ import tempfile
 import time
 from pathlib import Path
 
+from splatblox_ros.bag.reader import bag_info, read_bag
+from splatblox_ros.ros.dds import dds_env
+
 REPO = Path(__file__).resolve().parents[2]
 SUBNET = "10.213.7"
 
@@ -109,8 +112,6 @@ def _stop(p: subprocess.Popen, grace_s: float = 20.0) -> None:
 
 
 def _counts(bag: Path) -> dict[str, int]:
-    from splatblox_ros.bag.reader import bag_info  # noqa: PLC0415
-
     if not bag.exists():
         return {}
     return {t: i.count for t, i in bag_info(bag).topics.items()}
@@ -119,10 +120,8 @@ def _counts(bag: Path) -> dict[str, int]:
 def _peak_rates(bag: Path) -> dict[str, float]:
     """Per node and input, the highest ``rate/<input> [Hz]`` its /diagnostics reported during the run,
     as the robot-side recorder received them (the laptop's nodes' diagnostics cross the link too)."""
-    from diagnostic_msgs.msg import DiagnosticArray  # noqa: PLC0415
-    from rclpy.serialization import deserialize_message  # noqa: PLC0415
-
-    from splatblox_ros.bag.reader import read_bag  # noqa: PLC0415
+    from diagnostic_msgs.msg import DiagnosticArray  # noqa: PLC0415 - rclpy only in the role that reads the robot's topics
+    from rclpy.serialization import deserialize_message  # noqa: PLC0415 - rclpy only in the role that reads the robot's topics
 
     peak: dict[str, float] = {}
     if bag.exists():
@@ -139,12 +138,10 @@ def _peak_rates(bag: Path) -> dict[str, float]:
 def run(bag: Path, out: Path, domain: int = 42, record_s: float = 75.0, together: bool = False) -> dict:
     """Run the split once; the figures (counts, link bytes, wall time) as a dict. ``together``: the
     laptop's processes run in the robot's namespace too (one host: the reference for the figures)."""
-    from splatblox_ros.bag.reader import bag_info  # noqa: PLC0415
 
     out.mkdir(parents=True, exist_ok=True)
     env = {k: v for k, v in os.environ.items() if k != "ROS_AUTOMATIC_DISCOVERY_RANGE"}  # LOCALHOST would stay in each ns
     env.update(ROS_DOMAIN_ID=str(domain), RMW_IMPLEMENTATION="rmw_fastrtps_cpp")
-    from splatblox_ros.ros.dds import dds_env  # noqa: PLC0415
 
     env = dds_env(env)  # the recorders get the launcher's large-data profile too
     bin_ = Path(sys.executable).parent

@@ -52,7 +52,8 @@ gsplat_mapper:
     traversability.pliable_min_cost: 0.6 # [0, 1] lowest cost of pliable vegetation (segmentation classes: ground <= 0.5, high_resistance 0.75)
     traversability.edt_backend: edt      # edt (the `edt` package) | scipy
 
-    # Local ground: the LiDAR ESDF core's estimator (core/esdf/ground.py), same settings as lidar_esdf
+    # Local ground over F: core/esdf/ground.py's estimate_ground on one scan. Not the same settings as
+    # lidar_esdf's esdf.ground.* (its coarse whole-map variant: min_points 1, wall and multipath rejection)
     ground.cell_size: 0.5                # [m] coarse ground lattice spacing
     ground.max_slope_deg: 30.0           # [deg] steepest slope still followed as ground
     ground.low_quantile: 0.05            # [0, 0.5] quantile of a cell's heights taken as its first ground guess

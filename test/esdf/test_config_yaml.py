@@ -42,7 +42,7 @@ def test_yaml_mirrors_the_config_fields_and_defaults() -> None:
 
 @pytest.mark.ros
 def test_node_starts_with_the_yaml(ros) -> None:
-    from splatblox_ros.nodes.lidar_esdf import LidarEsdfNode
+    from splatblox_ros.nodes.lidar_esdf import LidarEsdfNode  # noqa: PLC0415 - the node (rclpy) only in this test; the rest needs no ROS
 
     node = ros.make(LidarEsdfNode, _params())
     assert node.step.mapper.cfg.max_obstacle_height == pytest.approx(0.65 + 0.5)  # ghost height + margin

@@ -8,8 +8,10 @@ from __future__ import annotations
 
 import math
 
+import cv2
 import numpy as np
 import pytest
+import rclpy
 from geometry_msgs.msg import PoseStamped, Twist
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -20,17 +22,26 @@ from sensor_msgs.msg import CameraInfo, CompressedImage, Image, PointCloud2, Poi
 from splatblox_ros.convert import ConversionError
 from splatblox_ros.convert.camera_info import camera_from_info
 from splatblox_ros.convert.esdf import esdf_from_cloud
-from splatblox_ros.convert.geometry import transform_from_odometry, transform_from_pose, twist_from_odometry
+from splatblox_ros.convert.geometry import (
+    odometry_from_transform,
+    transform_from_odometry,
+    transform_from_pose,
+    twist_from_odometry,
+)
 from splatblox_ros.convert.image import compressed_to_rgb, image_to_array, rgb_from_image
+from splatblox_ros.convert.image import compressed_to_rgb as dec_c
+from splatblox_ros.convert.image import rgb_from_image as dec_i
 from splatblox_ros.convert.navigation import (
     cmd_from_twist,
     goal_from_pose_stamped,
     poses_from_path,
     twist_from_odometry_msg,
 )
-from splatblox_ros.convert.occupancy import occupancy_to_grid
-from splatblox_ros.convert.pointcloud import cloud_fields, cloud_to_array, xyz_from_cloud
+from splatblox_ros.convert.occupancy import costmap_to_occupancy, occupancy_to_grid
+from splatblox_ros.convert.pointcloud import cloud_fields, cloud_to_array, xyz_from_cloud, xyz_to_cloud
 from splatblox_ros.convert.time import make_header
+from splatblox_ros.core.grid import Grid2D
+from splatblox_ros.core.transforms import pose2d
 
 pytestmark = pytest.mark.ros
 FUZZ = settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow,
@@ -97,8 +108,6 @@ def compressed(draw) -> CompressedImage:
     msg.header = make_header("camera_optical_frame", draw(stamps))
     msg.format = draw(st.sampled_from(["jpeg", "png", "rgb8; jpeg compressed bgr8", "", "tiff"]))
     if draw(st.booleans()):
-        import cv2
-
         ok, buf = cv2.imencode(".png", np.zeros((draw(st.integers(1, 8)), draw(st.integers(1, 8)), 3), np.uint8))
         data = bytearray(buf.tobytes())
         for i in draw(st.lists(st.integers(0, len(data) - 1), max_size=4)):  # a few corrupted bytes
@@ -231,13 +240,12 @@ def test_geometry_and_navigation_converters(odom, goal, path, twist):
 def nodes():
     """One of each node in a context of its own, not spun: the test calls the callbacks itself (so
     no executor thread races it), timers included."""
-    import rclpy
 
-    from splatblox_ros.nodes.esdf_fusion import EsdfFusionNode
-    from splatblox_ros.nodes.gsplat_mapper import GSplatMapperNode
-    from splatblox_ros.nodes.lidar_esdf import LidarEsdfNode
-    from splatblox_ros.nodes.mppi_follower import MppiFollowerNode
-    from splatblox_ros.nodes.segmentation import SegmentationNode
+    from splatblox_ros.nodes.esdf_fusion import EsdfFusionNode  # noqa: PLC0415 - the node modules (torch, transformers) only for the node test
+    from splatblox_ros.nodes.gsplat_mapper import GSplatMapperNode  # noqa: PLC0415 - the node modules (torch, transformers) only for the node test
+    from splatblox_ros.nodes.lidar_esdf import LidarEsdfNode  # noqa: PLC0415 - the node modules (torch, transformers) only for the node test
+    from splatblox_ros.nodes.mppi_follower import MppiFollowerNode  # noqa: PLC0415 - the node modules (torch, transformers) only for the node test
+    from splatblox_ros.nodes.segmentation import SegmentationNode  # noqa: PLC0415 - the node modules (torch, transformers) only for the node test
 
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
@@ -255,8 +263,6 @@ def nodes():
 
 def _odometry_feed(node, stamp_ns):
     """A valid odometry sample so that callbacks get past the pose lookup sometimes."""
-    from splatblox_ros.convert.geometry import odometry_from_transform
-    from splatblox_ros.core.transforms import pose2d
 
     node._tf._on_odometry(odometry_from_transform(pose2d(0, 0, 0), make_header("odom", stamp_ns), "base_link"))
 
@@ -307,9 +313,6 @@ def test_mppi_follower_callbacks(nodes, costmap, goal, path, odom):
 @FUZZ
 @given(images(), compressed())
 def test_segmentation_callbacks(nodes, image, comp):
-    from splatblox_ros.convert.image import compressed_to_rgb as dec_c
-    from splatblox_ros.convert.image import rgb_from_image as dec_i
-
     node = nodes["segmentation"]
     node._on_image(image, "raw", dec_i)  # the first frame fixes the transport to "raw" ...
     node._on_image(comp, node._using, dec_c)  # ... so the compressed decoder is fed under its name
@@ -324,8 +327,6 @@ def test_odometry_callback_of_every_node(nodes, msg):
 
 # ------------------------------------------------------------------------------------ what the fuzzer found
 def test_found_an_empty_cloud_with_skip_nans_is_empty_not_a_value_error():
-    from splatblox_ros.convert.pointcloud import xyz_to_cloud
-
     msg = xyz_to_cloud(np.zeros((0, 3), np.float32), make_header("odom", 0))
     assert cloud_to_array(msg, skip_nans=True).shape == (0,)
 
@@ -333,8 +334,6 @@ def test_found_an_empty_cloud_with_skip_nans_is_empty_not_a_value_error():
 @pytest.mark.parametrize("field, value", [("resolution", math.inf), ("resolution", 1e30), ("x", math.nan), ("x", 1e300)])
 def test_found_an_absurd_occupancy_grid_is_refused(field, value):
     # an infinite or 1e30 m cell size reached the follower's global costmap (a 876 TiB allocation)
-    from splatblox_ros.convert.occupancy import costmap_to_occupancy
-    from splatblox_ros.core.grid import Grid2D
 
     msg = costmap_to_occupancy(Grid2D.centred((0.0, 0.0), 2.0, 2.0, 0.1, fill=0, dtype=np.uint8), make_header("odom", 0))
     if field == "resolution":
@@ -347,7 +346,6 @@ def test_found_an_absurd_occupancy_grid_is_refused(field, value):
 
 def test_found_a_cloud_already_in_odom_waits_for_the_robot_pose(nodes):
     # it needed no pose to integrate, but its publish window did: ExtrapolationError escaped the callback
-    from splatblox_ros.convert.pointcloud import xyz_to_cloud
 
     node = nodes["lidar_esdf"]
     node._tf.reset("test: a fresh timeline")

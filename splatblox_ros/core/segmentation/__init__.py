@@ -33,10 +33,10 @@ def make_segmenter(cfg: SegmentationConfig) -> Segmenter:
     """
     check_choice("backend", cfg.backend, BACKENDS)
     if cfg.backend == "clipseg":
-        from splatblox_ros.core.segmentation.clipseg import ClipSegSegmenter
+        from splatblox_ros.core.segmentation.clipseg import ClipSegSegmenter  # noqa: PLC0415 - each backend's dependencies (torch, transformers) load only when it is chosen
 
         return ClipSegSegmenter.from_config(cfg)
-    from splatblox_ros.core.segmentation.color import ColorSegmenter
+    from splatblox_ros.core.segmentation.color import ColorSegmenter  # noqa: PLC0415 - each backend's dependencies (cv2) load only when it is chosen
 
     return ColorSegmenter(cfg)
 

@@ -36,8 +36,17 @@ import torch
 import torch.nn.functional as F
 
 from splatblox_ros.core.checks import check_choice
+from splatblox_ros.core.segmentation import clipseg_runtime
 from splatblox_ros.core.segmentation.base import CostTable, Segmentation, check_rgb
-from splatblox_ros.core.segmentation.config import UNKNOWN_CLASS, ClipSegConfig, PromptSet, SegmentationConfig
+from splatblox_ros.core.segmentation.clipseg_runtime import default_cache_dir
+from splatblox_ros.core.segmentation.config import (
+    RUNTIMES,
+    UNKNOWN_CLASS,
+    ClipSegConfig,
+    PromptSet,
+    SegmentationConfig,
+    resolve_runtime,
+)
 
 #: How to get the weights, in every "model not found" message.
 WEIGHTS_HINT = (
@@ -77,7 +86,7 @@ def resolve_model_path(model_path: str) -> str:
 
 def load_clipseg(cfg: ClipSegConfig):
     """(model, processor) from ``cfg.model_path``; FileNotFoundError with the weights hint on failure."""
-    from transformers import CLIPSegForImageSegmentation, CLIPSegProcessor
+    from transformers import CLIPSegForImageSegmentation, CLIPSegProcessor  # noqa: PLC0415 - transformers only when a model loads
 
     path = resolve_model_path(cfg.model_path)
     try:
@@ -92,7 +101,6 @@ def load_clipseg(cfg: ClipSegConfig):
 
 def clipseg_runtime_cache_dir(cfg: ClipSegConfig) -> Path:
     """Where the ONNX exports of ``cfg.model_path`` are cached (see ``clipseg_runtime.default_cache_dir``)."""
-    from splatblox_ros.core.segmentation.clipseg_runtime import default_cache_dir
 
     path = os.path.expanduser(cfg.model_path)
     return default_cache_dir(path if os.path.isdir(path) else None)
@@ -101,15 +109,12 @@ def clipseg_runtime_cache_dir(cfg: ClipSegConfig) -> Path:
 def _resolve_runtime(runtime: str, device: torch.device, half: bool) -> str:
     """The runtime that runs: ``auto`` -> ``AUTO_CPU_RUNTIME`` on the CPU in float32 (``eager``
     without onnxruntime), else ``eager``; ValueError for an ONNX runtime on CUDA or in half."""
-    from splatblox_ros.core.segmentation.config import RUNTIMES, resolve_runtime
 
     check_choice("runtime", runtime, RUNTIMES)
     resolved = "eager" if runtime == "auto" and half else resolve_runtime(runtime, device.type)
     if resolved != "eager" and (device.type != "cpu" or half):
         raise ValueError(f"runtime '{runtime}' runs float32 on the CPU only; use runtime 'eager' for {device} / half")
     if resolved != "eager":
-        from splatblox_ros.core.segmentation import clipseg_runtime
-
         why = clipseg_runtime.available()
         if why and runtime == "auto":
             warnings.warn(f"clipseg.runtime auto: {why}; running the eager torch model instead", stacklevel=3)
@@ -191,8 +196,6 @@ class ClipSegSegmenter:
         self.text_embeddings = text.pooler_output.to(self.dtype)  # [P, projection_dim]
         self._fast = None
         if self.runtime != "eager":
-            from splatblox_ros.core.segmentation import clipseg_runtime
-
             self._fast = clipseg_runtime.build(
                 vision, self._decoder, self._extract, self.input_size, self.runtime, cache_dir,
                 int(model.config.projection_dim), num_threads,

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import logging
 import os
 import tempfile
 import warnings
@@ -93,8 +94,8 @@ class _FrameGraph(torch.nn.Module):
 def available() -> str | None:
     """None when ONNX Runtime and ``onnx`` import, else why not (the message to show)."""
     try:
-        import onnx  # noqa: F401
-        import onnxruntime  # noqa: F401
+        import onnx  # noqa: F401, PLC0415 - probes the optional onnx packages
+        import onnxruntime  # noqa: F401, PLC0415 - probes the optional onnx packages
     except ImportError as exc:
         return f"the onnx runtimes need the onnxruntime and onnx packages (requirements.txt): {exc}"
     return None
@@ -102,8 +103,8 @@ def available() -> str | None:
 
 def fingerprint(graph: torch.nn.Module, runtime: str) -> str:
     """SHA-256 (hex) of everything an exported graph depends on (see the module doc)."""
-    import onnxruntime
-    import transformers
+    import onnxruntime  # noqa: PLC0415 - optional onnxruntime / transformers, only for the export fingerprint
+    import transformers  # noqa: PLC0415 - optional onnxruntime / transformers, only for the export fingerprint
 
     h = hashlib.sha256()
     meta = {
@@ -149,10 +150,8 @@ def _export_fp32(graph: _FrameGraph, path: Path, projection_dim: int) -> None:
 
 
 def _quantize_int8(src: Path, dst: Path) -> None:
-    import logging
-
-    import onnx
-    from onnxruntime.quantization import QuantType, quantize_dynamic
+    import onnx  # noqa: PLC0415 - optional onnx, only when exporting
+    from onnxruntime.quantization import QuantType, quantize_dynamic  # noqa: PLC0415 - optional onnx, only when exporting
 
     exclude = []
     if INT8_SETTINGS["scope"] == "vision":  # the decoder (prompt-conditioned, 64 wide) stays float32
@@ -199,7 +198,7 @@ class OnnxFrameRunner:
     """Runs a cached graph: ``__call__(pixel_values [1, 3, S, S], text [P, D]) -> logits [P, S, S]``."""
 
     def __init__(self, path: Path, num_threads: int = 0) -> None:
-        import onnxruntime as ort
+        import onnxruntime as ort  # noqa: PLC0415 - optional onnxruntime, only for an ONNX runtime
 
         so = ort.SessionOptions()
         so.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL

@@ -8,6 +8,7 @@ from scipy.ndimage import distance_transform_edt
 from splatblox_ros.core.costmap import LETHAL, InflationConfig, costs_from_distance
 from splatblox_ros.core.grid import Grid2D
 from splatblox_ros.core.mppi.costmap_view import points_in_convex_polygon
+from splatblox_ros.sim import CLASS_TABLE, RIGID, GroundMap, Heightfield, ObjectsBuilder, World
 
 
 def costmap_from_lethal(lethal: np.ndarray, grid: Grid2D, inscribed: float, unknown: np.ndarray | None = None) -> Grid2D:
@@ -69,7 +70,6 @@ def box_world(boxes, bounds, robot, start):
     """A flat simulator world (``splatblox_ros.sim.World``) of rigid boxes ``[(class, (cx, cy),
     (hx, hy)), ...]`` [m] 1.5 m tall, a fence round ``bounds`` = (xmin, xmax, ymin, ymax) [m], the
     robot placed at ``start`` = (x, y, yaw)."""
-    from splatblox_ros.sim import CLASS_TABLE, GroundMap, Heightfield, ObjectsBuilder, World  # noqa: PLC0415
 
     b = ObjectsBuilder()
     xmin, xmax, ymin, ymax = bounds
@@ -84,7 +84,6 @@ def box_world(boxes, bounds, robot, start):
 
 def world_costmap(world, robot, resolution=0.05) -> Grid2D:
     """Nav2 costs of the world's rigid objects (0.8 m inflation): what perfect perception gives."""
-    from splatblox_ros.sim import RIGID  # noqa: PLC0415
 
     trav = world.traversability_grid(resolution)
     return costmap_from_lethal(trav.data == RIGID, trav, robot.inscribed_radius)

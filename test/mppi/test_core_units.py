@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 
 from splatblox_ros.core.costmap import LETHAL, UNKNOWN
 from splatblox_ros.core.grid import Grid2D
-from splatblox_ros.core.mppi import MppiConfig, replace_nested
+from splatblox_ros.core.mppi import MppiConfig, MppiController, replace_nested
 from splatblox_ros.core.mppi.config import CostCriticConfig, PlannerConfig
 from splatblox_ros.core.mppi.costmap_view import CostmapView
 from splatblox_ros.core.mppi.critics import CRITICS, CriticData, make_critics
@@ -194,7 +194,6 @@ def test_plan_avoids_a_gap_too_tight_for_the_footprint_in_every_orientation(pena
     # 0.8 m: the Ghost's centre passes (0.4 m > its 0.27 m inscribed radius), but its 0.54 m wide
     # footprint touches inscribed costs in every orientation, which the cost critic charges as near
     # collision: the plan must go round the wall unless the penalty is off.
-    from splatblox_ros.core.mppi import MppiController  # noqa: PLC0415
 
     g = _wall_with_gap(0.8)
     ctrl = MppiController(replace_nested(MppiConfig(robot="ghost"), planner__near_collision_penalty=penalty), GHOST)
@@ -207,8 +206,6 @@ def test_plan_avoids_a_gap_too_tight_for_the_footprint_in_every_orientation(pena
 
 
 def test_plan_keeps_a_gap_the_footprint_fits_through():
-    from splatblox_ros.core.mppi import MppiController  # noqa: PLC0415
-
     ctrl = MppiController(MppiConfig(robot="ghost"), GHOST)
     ctrl.set_costmap(_wall_with_gap(1.4), 0)  # 0.43 m each side of the 0.54 m wide body when aligned
     r = ctrl.plan_route((-2.0, 0.2), (2.0, 0.0))

@@ -13,7 +13,10 @@ import pytest
 
 from splatblox_ros.core.costmap import UNKNOWN
 from splatblox_ros.core.grid import Grid2D
+from splatblox_ros.core.mppi import ALL_CRITICS, Goal, MppiConfig, MppiController, RobotState, replace_nested
 from splatblox_ros.core.mppi.costmap_view import CostmapView, _bin_kernels
+from splatblox_ros.core.mppi.critics import CRITICS, CriticData
+from splatblox_ros.core.mppi.models import make_motion_model
 from splatblox_ros.core.robot import load_robot
 from test.mppi import scenes
 
@@ -147,8 +150,6 @@ def sampled_controls(seed: int, T: int, B: int, dtype=np.float32) -> np.ndarray:
 @pytest.mark.parametrize("dtype", [np.float32, np.float64])
 @pytest.mark.parametrize("T,B", [(56, 2000), (1, 7), (13, 1)])
 def test_motion_model_constrain_and_integrate_equal_reference(robot, dtype, T, B):
-    from splatblox_ros.core.mppi.models import make_motion_model  # noqa: PLC0415
-
     for name in ("diff_drive", "omni"):
         model = make_motion_model(name, robot.limits)
         v = sampled_controls(T * B + len(name), T, B, dtype)
@@ -190,10 +191,6 @@ def constraint_score_reference(critic, data) -> np.ndarray:
 
 @pytest.mark.parametrize("robot", [JACKAL, GHOST])
 def test_constraint_critic_equals_reference(robot):
-    from splatblox_ros.core.mppi import MppiConfig  # noqa: PLC0415
-    from splatblox_ros.core.mppi.critics import CRITICS, CriticData  # noqa: PLC0415
-    from splatblox_ros.core.mppi.models import make_motion_model  # noqa: PLC0415
-
     cfg = MppiConfig()
     critic = CRITICS["constraint"](cfg.critic_config("constraint"), robot)
     view = CostmapView(random_costmap(4), robot.footprint_polygon(), 200, 16)
@@ -213,7 +210,6 @@ def _reference_controller(cfg, robot):
     """An ``MppiController`` whose speed-up sites run the references above: the motion model's
     constrain/integrate, the footprint lookups (cv2.dilate per bin, integer-remainder yaw bins) and
     the constraint critic."""
-    from splatblox_ros.core.mppi import MppiController  # noqa: PLC0415
 
     class Reference(MppiController):
         @property
@@ -242,7 +238,6 @@ def test_controller_closed_loop_equals_reference(robot):
     """The same seeded MPPI follower, as shipped and with the reference implementations, driven in
     lock-step through a simulator box world with a fresh occluded costmap every other step: every
     command, near-collision mask and optimizer output is bit-identical (same noise, same float ops)."""
-    from splatblox_ros.core.mppi import ALL_CRITICS, Goal, MppiConfig, MppiController, RobotState, replace_nested  # noqa: PLC0415
 
     cfg = replace_nested(MppiConfig(robot=robot.name), batch_size=300, critics=ALL_CRITICS)
     boxes = [("tree_trunk", (2.0, 0.4), (0.3, 0.3)), ("rock", (4.0, -1.2), (0.6, 0.2)), ("wall", (6.5, 1.2), (0.1, 1.5))]

@@ -26,6 +26,7 @@ from splatblox_ros.bag.model import BagError
 from splatblox_ros.bag.qos import qos_from_rclpy, qos_to_rclpy
 from splatblox_ros.bag.reader import bag_info, read_bag
 from splatblox_ros.bag.writer import BagWriter, write_bag
+from splatblox_ros.tools.replay import Progress
 
 from .conftest import RELIABLE as RELIABLE_10
 from .conftest import SAMPLE_TOPICS, T0_NS, sample_messages
@@ -477,8 +478,6 @@ class _FakeTty(io.StringIO):
 
 
 def test_progress_line_redraws_on_a_tty_and_prints_lines_otherwise():
-    from splatblox_ros.tools.replay import Progress  # noqa: PLC0415
-
     tty, pipe = _FakeTty(), io.StringIO()
     for stream in (tty, pipe):
         p = Progress(stream, "replay", 10.0, interval_s=0.01)

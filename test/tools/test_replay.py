@@ -18,7 +18,7 @@ from rosgraph_msgs.msg import Clock
 from std_msgs.msg import String
 
 from splatblox_ros.bag.messages import message_class
-from splatblox_ros.bag.qos import playback_qos
+from splatblox_ros.bag.qos import playback_qos, qos_from_rclpy
 from splatblox_ros.bag.reader import bag_info, read_bag
 from splatblox_ros.bag.writer import write_bag
 from splatblox_ros.tools import record as record_tool
@@ -179,7 +179,6 @@ def test_start_duration_and_loop(ctx, tick_bag: Path):
 
 def test_qos_follows_the_recording():
     be = QoSProfile(depth=5, reliability=ReliabilityPolicy.BEST_EFFORT)
-    from splatblox_ros.bag.qos import qos_from_rclpy  # noqa: PLC0415
 
     assert playback_qos([qos_from_rclpy(RELIABLE)], 100).reliability == ReliabilityPolicy.RELIABLE
     assert playback_qos([qos_from_rclpy(RELIABLE), qos_from_rclpy(be)], 1).reliability == ReliabilityPolicy.BEST_EFFORT

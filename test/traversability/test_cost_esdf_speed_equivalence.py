@@ -11,8 +11,13 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
+from splatblox_ros.core import fusion
+from splatblox_ros.core.esdf.distance import signed_distance
+from splatblox_ros.core.fusion import FusionResult, gsplat_stale_reason, resample
+from splatblox_ros.core.grid import Grid2D
 from splatblox_ros.core.traversability import FlatGround, TraversabilityConfig, cost_esdf
 from splatblox_ros.core.traversability.cost_esdf import cost_volume_esdf, disk_maximum_filter
+from splatblox_ros.core.traversability.region import FrontRegion
 
 
 # ------------------------------------------------------------------------------------ references
@@ -153,8 +158,6 @@ def test_cost_volume_esdf_and_fill_equal_reference(seed, cfg_i, with_scan, monke
 def test_front_region_grid_mask_equals_the_whole_grid_test(seed):
     """``FrontRegion.grid_mask`` (tested on F's bounding box only) equals ``contains`` on every cell
     centre of the grid, at random and axis-aligned headings (cells exactly on F's edges)."""
-    from splatblox_ros.core.grid import Grid2D  # noqa: PLC0415
-    from splatblox_ros.core.traversability.region import FrontRegion  # noqa: PLC0415
 
     rng = np.random.default_rng(seed)
     for k in range(12):
@@ -176,9 +179,6 @@ def test_front_region_grid_mask_equals_the_whole_grid_test(seed):
 def fuse_reference(lidar, lidar_stamp_ns, gsplat, gsplat_stamp_ns, T_odom_base, cfg):
     """``core.fusion.fuse`` before its speed-ups: F's mask tested on every cell of the window and
     the signed EDT of the whole window."""
-    from splatblox_ros.core.esdf.distance import signed_distance  # noqa: PLC0415
-    from splatblox_ros.core.fusion import FusionResult, gsplat_stale_reason, resample  # noqa: PLC0415
-    from splatblox_ros.core.grid import Grid2D  # noqa: PLC0415
 
     out = Grid2D.centred(T_odom_base[:2, 3], cfg.window_size, cfg.window_size, cfg.resolution, z=lidar.z)
     d_lidar = resample(lidar, out)
@@ -203,8 +203,6 @@ def fuse_reference(lidar, lidar_stamp_ns, gsplat, gsplat_stamp_ns, T_odom_base, 
 
 def lidar_esdf(rng, centre, size=24.0, res=0.05, obstacle_frac=0.003, known="disc"):
     """A LiDAR ESDF slice: random obstacles, observed within a range (or everywhere / nowhere)."""
-    from splatblox_ros.core.esdf.distance import signed_distance  # noqa: PLC0415
-    from splatblox_ros.core.grid import Grid2D  # noqa: PLC0415
 
     g = Grid2D.centred(centre, size, size, res)
     X, Y = g.cell_centres()
@@ -219,7 +217,6 @@ def lidar_esdf(rng, centre, size=24.0, res=0.05, obstacle_frac=0.003, known="dis
 def test_fuse_equals_reference(seed):
     """``fuse`` vs the copy of the old code, on LiDAR ESDFs of random obstacles observed in a disc,
     everywhere, nowhere or in patches, with a GSplat ESDF from a random scene (fresh or stale)."""
-    from splatblox_ros.core import fusion  # noqa: PLC0415
 
     xyz, cost, opacity, scan, T = random_scene(seed)
     gs = cost_volume_esdf(xyz, cost, opacity, T, FlatGround(0.0), TraversabilityConfig(), scan_xyz=scan).esdf

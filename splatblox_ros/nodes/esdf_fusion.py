@@ -22,6 +22,7 @@ from splatblox_ros.convert import ConversionError
 from splatblox_ros.convert.esdf import esdf_from_cloud, esdf_to_cloud
 from splatblox_ros.convert.occupancy import costmap_to_occupancy
 from splatblox_ros.convert.time import make_header, stamp_to_ns
+from splatblox_ros.core.checks import check_range
 from splatblox_ros.core.fusion import FusionConfig
 from splatblox_ros.core.grid import Grid2D
 from splatblox_ros.core.pipeline import FusionStep
@@ -29,7 +30,7 @@ from splatblox_ros.core.tf import ExtrapolationError, TransformError
 from splatblox_ros.ros.diagnostics import OK, WARN, Diagnostics
 from splatblox_ros.ros.log import Throttled
 from splatblox_ros.ros.main import run_node
-from splatblox_ros.ros.params import declare_config, declare_float, declare_inflation, declare_robot
+from splatblox_ros.ros.params import declare_config, declare_inflation, declare_robot
 from splatblox_ros.ros.pending import PendingPose
 from splatblox_ros.ros.qos import MAP_QOS
 from splatblox_ros.ros.tf import RosTfBuffer
@@ -44,6 +45,23 @@ class _LidarEsdf:
     frame: str  # its header's frame (the output's)
 
 
+@dataclass(frozen=True)
+class FusionIoConfig:
+    """Node plumbing.
+
+    Attributes:
+        pending_timeout_s: how long a LiDAR ESDF waits for odometry at its stamp [s], [0, 10].
+        lidar_timeout_s: no LiDAR ESDF for this long -> ``/diagnostics`` warns [s], [0.05, 3600].
+    """
+
+    pending_timeout_s: float = 0.5
+    lidar_timeout_s: float = 1.0
+
+    def __post_init__(self) -> None:
+        check_range("pending_timeout_s", self.pending_timeout_s, 0.0, 10.0, unit="s")
+        check_range("lidar_timeout_s", self.lidar_timeout_s, 0.05, 3600.0, unit="s")
+
+
 class EsdfFusionNode(Node):
     NODE_NAME = "esdf_fusion"
 
@@ -53,8 +71,8 @@ class EsdfFusionNode(Node):
         self.step = FusionStep(declare_config(self, FusionConfig, "fusion"), declare_inflation(self, self._robot))
         self._tf = RosTfBuffer(self, self._robot)
         self._tf.add_reset_listener(self._on_time_reset)
-        pending_timeout_s = declare_float(self, "pending_timeout_s", 0.5, 0.0, 10.0, "s")
-        lidar_timeout_s = declare_float(self, "lidar_timeout_s", 1.0, 0.05, 3600.0, "s")
+        io = declare_config(self, FusionIoConfig)
+        pending_timeout_s, lidar_timeout_s = io.pending_timeout_s, io.lidar_timeout_s
         self._log = Throttled(self.get_logger())
         self._diag = Diagnostics(self, self.NODE_NAME)
         self._diag.add_source(self._tf.diagnostics)

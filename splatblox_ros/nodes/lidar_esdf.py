@@ -26,13 +26,14 @@ from splatblox_ros.convert.esdf import esdf_to_cloud
 from splatblox_ros.convert.occupancy import costmap_to_occupancy
 from splatblox_ros.convert.pointcloud import cloud_fields, cloud_to_array, xyz_from_cloud
 from splatblox_ros.convert.time import make_header, stamp_to_ns
+from splatblox_ros.core.checks import check_range
 from splatblox_ros.core.esdf import LidarEsdfConfig, knot_times
 from splatblox_ros.core.pipeline import LidarStep
 from splatblox_ros.core.tf import ExtrapolationError, TransformError
 from splatblox_ros.ros.diagnostics import OK, WARN, Diagnostics
 from splatblox_ros.ros.log import Throttled
 from splatblox_ros.ros.main import run_node
-from splatblox_ros.ros.params import declare_config, declare_float, declare_inflation, declare_robot
+from splatblox_ros.ros.params import declare_config, declare_inflation, declare_robot
 from splatblox_ros.ros.pending import PendingPose
 from splatblox_ros.ros.qos import MAP_QOS, SENSOR_QOS
 from splatblox_ros.ros.tf import RosTfBuffer
@@ -53,6 +54,27 @@ class _Scan:
         return self.stamp_ns if self.times_ns is None else max(self.stamp_ns, int(self.times_ns.max()))
 
 
+@dataclass(frozen=True)
+class LidarEsdfIoConfig:
+    """Node plumbing.
+
+    Attributes:
+        pending_timeout_s: how long a scan waits for odometry at its stamp [s], [0, 10].
+        publish_size: side of the robot-centred window published on ``lidar_esdf/esdf`` [m], [0, 1000]
+            (0: the whole map).
+        scan_timeout_s: no scan for this long -> ``/diagnostics`` warns [s], [0.05, 3600].
+    """
+
+    pending_timeout_s: float = 0.5
+    publish_size: float = 20.0
+    scan_timeout_s: float = 1.0
+
+    def __post_init__(self) -> None:
+        check_range("pending_timeout_s", self.pending_timeout_s, 0.0, 10.0, unit="s")
+        check_range("publish_size", self.publish_size, 0.0, 1000.0, unit="m", hint="0: the whole map")
+        check_range("scan_timeout_s", self.scan_timeout_s, 0.05, 3600.0, unit="s")
+
+
 class LidarEsdfNode(Node):
     NODE_NAME = "lidar_esdf"
 
@@ -61,10 +83,9 @@ class LidarEsdfNode(Node):
         self._robot = declare_robot(self)
         cfg = declare_config(self, LidarEsdfConfig, "esdf")
         inflation = declare_inflation(self, self._robot)
-        pending_timeout_s = declare_float(self, "pending_timeout_s", 0.5, 0.0, 10.0, "s")
-        publish_size = declare_float(self, "publish_size", 20.0, 0.0, 1000.0, "m (0: the whole map)")
-        scan_timeout_s = declare_float(self, "scan_timeout_s", 1.0, 0.05, 3600.0, "s")
-        self.step = LidarStep(cfg, self._robot.height, publish_size, inflation)
+        io = declare_config(self, LidarEsdfIoConfig)
+        pending_timeout_s, scan_timeout_s = io.pending_timeout_s, io.scan_timeout_s
+        self.step = LidarStep(cfg, self._robot.height, io.publish_size, inflation)
         self._tf = RosTfBuffer(self, self._robot)
         self._tf.add_reset_listener(self.step.mapper.reset)
         self._log = Throttled(self.get_logger())

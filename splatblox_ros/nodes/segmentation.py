@@ -20,17 +20,19 @@ from __future__ import annotations
 
 import re
 import time
+from dataclasses import dataclass
 
 from rclpy.node import Node
 from sensor_msgs.msg import CompressedImage, Image
 
 from splatblox_ros.convert import ConversionError
 from splatblox_ros.convert.image import array_to_image, compressed_to_rgb, rgb_from_image
+from splatblox_ros.core.checks import check_choice, check_range
 from splatblox_ros.core.segmentation import SegmentationConfig, make_segmenter, overlay
 from splatblox_ros.ros.diagnostics import OK, Diagnostics
 from splatblox_ros.ros.log import Throttled
 from splatblox_ros.ros.main import run_node
-from splatblox_ros.ros.params import ParameterError, check_device, declare_config
+from splatblox_ros.ros.params import check_device, declare_config
 from splatblox_ros.ros.qos import SENSOR_PUB_QOS, SENSOR_QOS
 
 #: image_transport -> the topics it subscribes to, their message type and decoder
@@ -44,17 +46,31 @@ def drop_cause(exc: Exception) -> str:
     return f"{type(exc).__name__}: " + re.sub(r"\d+", "#", str(exc))
 
 
+@dataclass(frozen=True)
+class SegmentationIoConfig:
+    """Node plumbing.
+
+    Attributes:
+        image_transport: which camera topic to subscribe to: ``raw``, ``compressed`` or ``auto`` (both,
+            then the first to deliver).
+        overlay_alpha: weight of the cost colours in ``traversability/overlay`` [1], [0, 1].
+    """
+
+    image_transport: str = "auto"
+    overlay_alpha: float = 0.5
+
+    def __post_init__(self) -> None:
+        check_choice("image_transport", self.image_transport, TRANSPORT_CHOICES)
+        check_range("overlay_alpha", self.overlay_alpha, 0.0, 1.0)
+
+
 class SegmentationNode(Node):
     NODE_NAME = "segmentation"
 
     def __init__(self, **kwargs) -> None:
         super().__init__(self.NODE_NAME, **kwargs)
-        transport = str(self.declare_parameter("image_transport", "auto").value)
-        if transport not in TRANSPORT_CHOICES:
-            raise ParameterError(f"parameter 'image_transport' must be one of {TRANSPORT_CHOICES}, got {transport!r}")
-        self._alpha = float(self.declare_parameter("overlay_alpha", 0.5).value)
-        if not 0.0 <= self._alpha <= 1.0:
-            raise ParameterError(f"parameter 'overlay_alpha' must be in [0, 1], got {self._alpha}")
+        io = declare_config(self, SegmentationIoConfig)
+        transport, self._alpha = io.image_transport, io.overlay_alpha
         self._cfg = declare_config(self, SegmentationConfig)
         if self._cfg.backend == "clipseg":
             check_device("clipseg.device", self._cfg.clipseg.device)

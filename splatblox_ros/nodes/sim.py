@@ -21,6 +21,7 @@ parameters above; see ``config/sim.yaml`` and ``docs/sim.md``.
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 
 from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
 from nav_msgs.msg import OccupancyGrid, Odometry, Path
@@ -32,10 +33,11 @@ from std_msgs.msg import String
 from splatblox_ros.convert import ConversionError
 from splatblox_ros.convert.navigation import cmd_from_twist
 from splatblox_ros.convert.sim import TOPICS, SimMessages, clock_msg
+from splatblox_ros.core.checks import check_choice, check_range
 from splatblox_ros.ros.diagnostics import OK, WARN, Diagnostics
 from splatblox_ros.ros.log import Throttled
 from splatblox_ros.ros.main import run_node
-from splatblox_ros.ros.params import ParameterError, declare_config
+from splatblox_ros.ros.params import declare_config
 from splatblox_ros.ros.qos import CLOCK_QOS, COMMAND_QOS, GOAL_QOS, ODOMETRY_QOS, SENSOR_PUB_QOS
 from splatblox_ros.sim.runner import SimConfig, Simulator
 
@@ -48,24 +50,42 @@ _TYPES = {
 }
 
 
+@dataclass(frozen=True)
+class SimIoConfig:
+    """Node plumbing (the simulation itself is ``SimConfig``).
+
+    Attributes:
+        real_time_factor: simulated seconds per wall second [1], [0, 100] (0: as fast as possible).
+        cmd_timeout_s: a command older than this is replaced by zero velocity [s], > 0.
+        cmd_vel_stamped: subscribe to TwistStamped instead of Twist.
+        compressed_images: publish the camera as jpeg (``camera/image_raw/compressed``).
+        odometry_pose_frame: ``base`` or ``lidar``: whose pose the odometry reports (``lidar``, as LIO-SAM).
+        publish_ground_truth: also publish the ground-truth odometry and class image.
+    """
+
+    real_time_factor: float = 1.0
+    cmd_timeout_s: float = 0.5
+    cmd_vel_stamped: bool = False
+    compressed_images: bool = False
+    odometry_pose_frame: str = "base"
+    publish_ground_truth: bool = True
+
+    def __post_init__(self) -> None:
+        check_range("real_time_factor", self.real_time_factor, 0.0, 100.0, hint="0 = as fast as possible")
+        check_range("cmd_timeout_s", self.cmd_timeout_s, 0.0, None, lo_open=True, unit="s")
+        check_choice("odometry_pose_frame", self.odometry_pose_frame, ("base", "lidar"))
+
+
 class SimNode(Node):
     NODE_NAME = "sim"
 
     def __init__(self, **kwargs) -> None:
         super().__init__(self.NODE_NAME, **kwargs)
         self._cfg = declare_config(self, SimConfig)
-        rtf = float(self.declare_parameter("real_time_factor", 1.0).value)
-        if not 0.0 <= rtf <= 100.0:
-            raise ParameterError(f"parameter 'real_time_factor' must be in [0, 100] (0 = as fast as possible), got {rtf}")
-        self._cmd_timeout_ns = int(float(self.declare_parameter("cmd_timeout_s", 0.5).value) * 1e9)
-        if self._cmd_timeout_ns <= 0:
-            raise ParameterError("parameter 'cmd_timeout_s' must be > 0 s")
-        stamped = bool(self.declare_parameter("cmd_vel_stamped", False).value)
-        compressed = bool(self.declare_parameter("compressed_images", False).value)
-        pose_frame = str(self.declare_parameter("odometry_pose_frame", "base").value)
-        if pose_frame not in ("base", "lidar"):
-            raise ParameterError(f"parameter 'odometry_pose_frame' must be 'base' or 'lidar', got {pose_frame!r}")
-        self._gt = bool(self.declare_parameter("publish_ground_truth", True).value)
+        io = declare_config(self, SimIoConfig)
+        rtf, stamped, compressed, pose_frame = io.real_time_factor, io.cmd_vel_stamped, io.compressed_images, io.odometry_pose_frame
+        self._cmd_timeout_ns = int(io.cmd_timeout_s * 1e9)
+        self._gt = io.publish_ground_truth
         self._sim = Simulator(self._cfg)
         self._msgs = SimMessages(self._sim, compressed=compressed, odometry_pose_frame=pose_frame)
         self._log = Throttled(self.get_logger())

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import typing
+from dataclasses import dataclass
 
 from rclpy.node import Node
 
@@ -105,18 +106,26 @@ def check_device(name: str, device: str) -> None:
         raise ParameterError(f"parameter '{name}' is '{device}' but this machine has {torch.cuda.device_count()} CUDA device(s)")
 
 
-def declare_float(node: Node, name: str, default: float, lo: float, hi: float, unit: str = "") -> float:
-    """A float parameter that must lie in [lo, hi]; otherwise ParameterError naming it and the range."""
-    value = float(node.declare_parameter(name, float(default)).value)
-    if not lo <= value <= hi:
-        raise ParameterError(f"parameter '{name}' must be in [{lo}, {hi}]{' ' + unit if unit else ''}, got {value}")
-    return value
+@dataclass(frozen=True)
+class RobotParams:
+    """The graph-wide ``robot`` parameter: a preset name (ghost, jackal) or a preset YAML path."""
+
+    robot: str = "ghost"
+
+
+@dataclass(frozen=True)
+class InflationParams:
+    """Nav2 inflation: ``inflation_radius`` [m] and ``cost_scaling_factor`` [1/m] (checked with the
+    robot's inscribed radius by ``InflationConfig``)."""
+
+    inflation_radius: float = 0.8
+    cost_scaling_factor: float = 3.0
 
 
 def declare_robot(node: Node, default: str = "ghost"):
     """The ``robot`` parameter (a preset name or YAML path) loaded as a RobotConfig."""
 
-    name = node.declare_parameter("robot", default).value
+    name = declare_config(node, RobotParams, defaults=RobotParams(default)).robot
     try:
         return load_robot(name)
     except (FileNotFoundError, ValueError) as exc:
@@ -127,10 +136,9 @@ def declare_inflation(node: Node, robot):
     """Nav2 inflation parameters ``inflation_radius`` [m] and ``cost_scaling_factor`` [1/m], with the
     inscribed radius from the robot preset."""
 
-    infl = float(node.declare_parameter("inflation_radius", 0.8).value)
-    k = float(node.declare_parameter("cost_scaling_factor", 3.0).value)
+    p = declare_config(node, InflationParams)
     try:
-        return InflationConfig(infl, robot.inscribed_radius, k)
+        return InflationConfig(p.inflation_radius, robot.inscribed_radius, p.cost_scaling_factor)
     except ValueError as exc:
         raise config_error(exc) from exc
 

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import time
 from collections import Counter
+from dataclasses import dataclass
 
 import numpy as np
 from nav_msgs.msg import Odometry
@@ -24,13 +25,31 @@ from rclpy.node import Node
 from splatblox_ros.convert import ConversionError
 from splatblox_ros.convert.geometry import transform_from_odometry
 from splatblox_ros.convert.time import stamp_to_ns
+from splatblox_ros.core.checks import check_choice, check_range
 from splatblox_ros.core.robot import RobotConfig
 from splatblox_ros.core.tf import RESET, OdometryTfBuffer
 from splatblox_ros.ros.log import Throttled
-from splatblox_ros.ros.params import ParameterError
+from splatblox_ros.ros.params import declare_config
 from splatblox_ros.ros.qos import ODOMETRY_QOS
 
 POSE_FRAMES = ("base", "lidar")
+
+
+@dataclass(frozen=True)
+class OdometryParams:
+    """The odometry parameters every node's :class:`RosTfBuffer` declares (see there)."""
+
+    odometry_topic: str = "/lio_sam/mapping/odometry"
+    odometry_pose_frame: str = "base"
+    tf_window_s: float = 10.0
+    tf_tolerance_s: float = 0.06
+    odometry_timeout_s: float = 1.0
+
+    def __post_init__(self) -> None:
+        check_choice("odometry_pose_frame", self.odometry_pose_frame, POSE_FRAMES)
+        check_range("tf_window_s", self.tf_window_s, 0.5, 600.0, unit="s")
+        check_range("tf_tolerance_s", self.tf_tolerance_s, 0.0, 1.0, unit="s")
+        check_range("odometry_timeout_s", self.odometry_timeout_s, 0.05, 3600.0, unit="s")
 
 
 class RosTfBuffer:
@@ -50,19 +69,9 @@ class RosTfBuffer:
     CLOCK_JUMP_S = 1.0
 
     def __init__(self, node: Node, robot: RobotConfig, odometry_topic: str = "/lio_sam/mapping/odometry") -> None:
-        topic = node.declare_parameter("odometry_topic", odometry_topic).value
-        pose_frame = node.declare_parameter("odometry_pose_frame", "base").value
-        window_s = float(node.declare_parameter("tf_window_s", 10.0).value)
-        tol_s = float(node.declare_parameter("tf_tolerance_s", 0.06).value)
-        self.timeout_s = float(node.declare_parameter("odometry_timeout_s", 1.0).value)
-        if pose_frame not in POSE_FRAMES:
-            raise ParameterError(f"parameter 'odometry_pose_frame' must be one of {POSE_FRAMES}, got '{pose_frame}'")
-        if not 0.5 <= window_s <= 600:
-            raise ParameterError(f"parameter 'tf_window_s' must be in [0.5, 600] s, got {window_s}")
-        if not 0 <= tol_s <= 1:
-            raise ParameterError(f"parameter 'tf_tolerance_s' must be in [0, 1] s, got {tol_s}")
-        if not 0.05 <= self.timeout_s <= 3600:
-            raise ParameterError(f"parameter 'odometry_timeout_s' must be in [0.05, 3600] s, got {self.timeout_s}")
+        p = declare_config(node, OdometryParams, defaults=OdometryParams(odometry_topic=odometry_topic))
+        topic, pose_frame, window_s, tol_s = p.odometry_topic, p.odometry_pose_frame, p.tf_window_s, p.tf_tolerance_s
+        self.timeout_s = p.odometry_timeout_s
         self.robot = robot
         self.fixed_frame = "odom"
         self.base_frame = robot.frame("base")

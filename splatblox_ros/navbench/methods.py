@@ -1,6 +1,6 @@
 """The compared navigation methods, each built from the same cores the nodes run.
 
-- ``dwa``: the dynamic window approach (``core.dwa``) on a laser scan made from the LiDAR's
+- ``dwa``: the dynamic window approach (``navbench.dwa``) on a laser scan made from the LiDAR's
   obstacle band (points 0.15-1.0 m above the ground, in base_link; base_link sits on the ground).
 - ``lidar_esdf``: the LiDAR ESDF core's map (cropped to the published window) -> Nav2 costmap ->
   MPPI follower (the paper's "Nvblox with LiDAR"; what the ``lidar_esdf`` + ``mppi_follower`` nodes do).

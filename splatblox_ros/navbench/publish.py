@@ -50,7 +50,7 @@ How the simulation models the real system (docs/navbench.md has the details):
   ({latency}): LiDAR ESDF {l_esdf:.0f} ms, fusion {l_fus:.0f} ms, segmentation + GSplat {l_gs:.0f} ms =
   1 / 2.09 Hz (the paper's whole-system rate).
 - Same MPPI follower (shipped `mppi_follower.yaml`, batch {batch}) and the same {infl} m inflation for the
-  LiDAR-only baseline and both "ours" variants; DWA is the classic laser-scan baseline (core/dwa.py).
+  LiDAR-only baseline and both "ours" variants; DWA is the classic laser-scan baseline (navbench/dwa.py).
 - Seeds: {seeds}.
 - {na}
 """

@@ -191,6 +191,6 @@ def make_cost_volume(backend: str, gsplat_cfg=None, projected_cfg: ProjectedVolu
     check_choice("backend", backend, BACKENDS)
     if backend == "projected":
         return ProjectedVolume(projected_cfg or ProjectedVolumeConfig())
-    from splatblox_ros.core.traversability.gsplat_volume import GSplatVolume  # torch only when asked for
+    from splatblox_ros.core.traversability.gsplat_volume import GSplatVolume  # noqa: PLC0415 - torch only when asked for
 
     return GSplatVolume(gsplat_cfg)

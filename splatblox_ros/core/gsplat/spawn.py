@@ -75,16 +75,17 @@ class VoxelStats:
         keys = self.keys
         V = keys.numel()
         cols = torch.tensor(NEIGHBOUR_OFFSETS[::3], dtype=torch.int64, device=keys.device)  # [9] (dx, dy) offsets, dz = -1
-        q = keys[voxels][:, None] + cols[None, :]  # [K, 9]
+        q = keys.index_select(0, voxels)[:, None] + cols[None, :]  # [K, 9]
         p = torch.searchsorted(keys, q)  # [K, 9] unclamped: V where every key is smaller
-        out = []
-        for _ in range(3):  # dz = -1, 0, +1
-            pc = p.clamp_max(V - 1)
-            found = keys[pc] == q
-            out.append(torch.where(found, pc, V))
-            p = p + found  # the next key's position: one further when this one is present
-            q = q + 1
-        return torch.stack(out, dim=2).reshape(-1, 27)
+        out = torch.empty(q.shape[0], 9, 3, dtype=torch.int64, device=keys.device)
+        pc = torch.empty_like(p)
+        for dz in range(3):  # dz = -1, 0, +1 (in place: fewer [K, 9] temporaries, the same integers)
+            torch.clamp_max(p, V - 1, out=pc)
+            found = keys.index_select(0, pc.view(-1)).view_as(pc) == q
+            out[:, :, dz] = pc.masked_fill_(~found, V)
+            p += found  # the next key's position: one further when this one is present
+            q += 1
+        return out.reshape(-1, 27)
 
     def neighbourhood(self, voxels: Tensor) -> tuple[Tensor, Tensor]:
         """Point count [K] and covariance [K, 3, 3] (m^2, float64) over the 3x3x3 neighbourhood of voxels [K] (indices)."""

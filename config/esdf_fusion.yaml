@@ -7,9 +7,8 @@ esdf_fusion:
     odometry_timeout_s: 1.0            # [s] no odometry for this long (wall time): "odometry lost" in /diagnostics
     fusion.window_size: 20.0           # [m] side of the robot-centred output window
     fusion.resolution: 0.05            # [m] output cell size
-    fusion.front_width: 8.0            # [m] front region F width (same as the mapper's)
-    fusion.front_depth: 4.0            # [m] front region F depth ahead of base_link
-    fusion.front_rear: 1.0             # [m] F behind base_link (same as the mapper's; 0: the paper's region; 1 m covers the footprint)
+    # The front region F (fusion.front_*) is the robot preset's front_region (config/robots/),
+    # shared with gsplat_mapper: one setting for both nodes.
     fusion.max_gsplat_age: 1.5         # [s] older GSplat ESDFs are ignored (LiDAR fallback, in /diagnostics)
     fusion.max_gsplat_lead: 0.5        # [s] a GSplat ESDF this much newer than the LiDAR ESDF is from before a clock jump: ignored too
     pending_timeout_s: 0.5             # [s] how long a LiDAR ESDF newer than the odometry waits for its pose

@@ -32,9 +32,8 @@ gsplat_mapper:
     mapper.scan_memory: 10               # [count] recent scans the ESDF's standing-return checks use (traversability.raised_height)
 
     # Cost volume -> front-region ESDF (core/traversability/cost_esdf.py)
-    traversability.front_width: 8.0      # [m] front region F width (the paper's 8 m; the fusion uses the same)
-    traversability.front_depth: 4.0      # [m] front region F depth ahead of base_link (2 m is the paper's minimum)
-    traversability.front_rear: 1.0       # [m] F behind base_link (0: the paper's region; 1 m covers the footprint + inscribed radius; = fusion.front_rear)
+    # The front region F (traversability.front_*) is the robot preset's front_region (config/robots/),
+    # shared with esdf_fusion: one setting for both nodes.
     traversability.resolution: 0.05      # [m] grid cell (the paper's 5 cm)
     traversability.height_min: -0.15     # [m] lowest counted point above the local ground (< 0 keeps the ground itself)
     traversability.height_max: 1.5       # [m] highest counted point above the local ground (tree canopy above is ignored)

@@ -17,3 +17,6 @@ extrinsics:
   T_base_camera: {xyz: [0.22, 0.0, 0.30], rpy: [-1.5707963267948966, 0.0, -1.5707963267948966]}
 camera: {width: 640, height: 480, hfov_deg: 100.0, D: [-0.08, 0.012, 0.0, 0.0, 0.0], rate_hz: 10.0}
 lidar: {beams: 32, columns: 1024, vfov_deg: 45.0, rate_hz: 10.0, min_range: 0.3, max_range: 60.0}
+# The front region F (robot frame) the GSplat mapper decides and the fusion takes from it, one setting
+# for both nodes: width across, depth ahead of base_link, rear behind it (covers the footprint) [m].
+front_region: {width: 8.0, depth: 4.0, rear: 1.0}

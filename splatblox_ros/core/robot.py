@@ -75,6 +75,26 @@ class Limits:
     az_max: float
 
 
+#: The front region's fields in the mapper's and the fusion's configs (set by the robot preset only).
+FRONT_REGION_FIELDS = ("front_width", "front_depth", "front_rear")
+
+
+@dataclass(frozen=True)
+class FrontRegionSize:
+    """The front region F (robot frame) that the GSplat mapper decides and the fusion takes from it,
+    defined once per robot preset (``front_region: {width, depth, rear}``) [m]: ``width`` across,
+    ``depth`` ahead of base_link, ``rear`` behind it (0: the paper's region; the default 1 m covers the
+    Ghost's footprint plus its inscribed radius). Checked where it is used (``FrontRegion``)."""
+
+    width: float = 8.0
+    depth: float = 4.0
+    rear: float = 1.0
+
+    def fields(self) -> dict[str, float]:
+        """As the ``front_width`` / ``front_depth`` / ``front_rear`` fields of the mapper's and the fusion's configs."""
+        return dict(zip(FRONT_REGION_FIELDS, (self.width, self.depth, self.rear), strict=True))
+
+
 @dataclass(frozen=True)
 class RobotConfig:
     """A robot preset. Lengths in metres; ``T_base_lidar`` and ``T_base_camera`` are 4x4 with
@@ -91,6 +111,7 @@ class RobotConfig:
     frames: dict = field(default_factory=dict)
     camera: dict = field(default_factory=dict)
     lidar: dict = field(default_factory=dict)
+    front_region: FrontRegionSize = field(default_factory=FrontRegionSize)
 
     @property
     def inscribed_radius(self) -> float:
@@ -186,9 +207,12 @@ def load_robot(name_or_path: str) -> RobotConfig:
             frames=dict(d.get("frames", {})),
             camera=dict(d.get("camera", {})),
             lidar=dict(d.get("lidar", {})),
+            front_region=FrontRegionSize(**{k: float(v) for k, v in d.get("front_region", {}).items()}),
         )
     except KeyError as exc:
         raise ValueError(f"robot preset {p} lacks key {exc}") from exc
+    except TypeError as exc:  # an unknown front_region key
+        raise ValueError(f"robot preset {p}: front_region: {exc}") from exc
     for name in ("length", "width", "height"):
         check_range(name, getattr(robot, name), 0, lo_open=True, unit="m", hint=f"robot preset {p}")
     return robot

@@ -24,7 +24,7 @@ from splatblox_ros.core.esdf import GroundConfig, LidarEsdfConfig
 from splatblox_ros.core.fusion import FusionConfig, FusionResult, resample
 from splatblox_ros.core.grid import Grid2D
 from splatblox_ros.core.pipeline import LocalMapConfig, LocalMapPipeline, scan_in_odom
-from splatblox_ros.core.robot import RobotConfig
+from splatblox_ros.core.robot import FrontRegionSize, RobotConfig
 from splatblox_ros.core.segmentation.config import SegmentationConfig
 from splatblox_ros.core.transforms import apply, invert
 from splatblox_ros.core.traversability import TraversabilityConfig
@@ -158,12 +158,16 @@ def override_fields(obj: Any, values: dict, where: str) -> Any:
 
 def load_pipeline_config(path: str | Path | None = None, front_depth: float | None = None,
                          front_width: float | None = None, needs_gsplat: bool = True,
-                         inscribed_radius: float | None = None) -> PipelineConfig:
-    """The defaults, then the YAML's sections, then the front-region overrides.
+                         inscribed_radius: float | None = None, front_region: FrontRegionSize | None = None) -> PipelineConfig:
+    """The defaults (with the robot preset's ``front_region`` when given, as the nodes take it), then
+    the YAML's sections, then the front-region overrides.
 
     The fusion's front region always follows the traversability one (they must agree). An
     ``inflation`` section starts from ``inscribed_radius`` (the robot's) when it is given."""
     cfg = PipelineConfig()
+    if front_region is not None:
+        cfg = dataclasses.replace(cfg, traversability=dataclasses.replace(cfg.traversability, **front_region.fields()),
+                                  fusion=dataclasses.replace(cfg.fusion, **front_region.fields()))
     sections: dict = {}
     if path is not None:
         p = Path(path)

@@ -211,7 +211,7 @@ class MethodConfig:
         sample_fraction: Gaussian samples for "ours" (0 = means only); set per method by ``make_method``
             (ours_means 0, ours_all the shipped ``mapper.sample_fraction``); the fraction ablation sets it.
         front_depth: [m] depth of the front region F in the mapper and the fusion alike; 0 = the shipped
-            ``traversability.front_depth`` (= ``fusion.front_depth``); the depth ablation sets it, [0.25, 10].
+            robot preset's ``front_region.depth``; the depth ablation sets it, [0.25, 10].
         optimisation: the GSplat keyframe optimisation at the shipped settings (``gsplat.max_iterations``,
             ``keyframes_per_iteration``); False = the "optimisation off" ablation (0 iterations).
         gsplat_budget: how the shipped wall-clock budget ``gsplat.update_budget_s`` applies:

@@ -146,11 +146,12 @@ class LidarEsdfMethod(Method):
         self.costmap: Grid2D | None = None
 
     def _local_map_config(self) -> LocalMapConfig:
-        """The shipped local map (every node's YAML) with the scenario's robot footprint."""
-        sh, r = self.shipped, self.robot.inscribed_radius
+        """The shipped local map (every node's YAML) with the scenario's robot footprint and front region."""
+        sh, r, front = self.shipped, self.robot.inscribed_radius, self.robot.front_region.fields()
         return LocalMapConfig(lidar_esdf=sh.lidar_esdf, lidar_publish_size=sh.lidar_publish_size,
                               lidar_inflation=sh.inflation("lidar_esdf", r), mapper=sh.mapper, gsplat=sh.gsplat,
-                              traversability=sh.traversability, ground=sh.ground, fusion=sh.fusion,
+                              traversability=replace(sh.traversability, **front), ground=sh.ground,
+                              fusion=replace(sh.fusion, **front),
                               fusion_inflation=sh.inflation("esdf_fusion", r))
 
     @property

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import yaml
 
 from splatblox_ros.core.robot import config_dir, load_robot
 from splatblox_ros.core.units import NS
@@ -44,8 +45,9 @@ class GraphNode:
 
 def graph_for(method: str, cfg: BenchConfig) -> list[GraphNode]:
     """The processes of ``method``'s graph. Every node runs its shipped params file; the only
-    parameters added are the method's own (``ours_means``: sample fraction 0) and the ablation
-    knobs of ``cfg.method`` that are set (front depth, optimisation off), as the in-process trials."""
+    parameters added are the method's own (``ours_means``: sample fraction 0) and the optimisation
+    knob of ``cfg.method`` (off), as the in-process trials; the front depth is the robot preset's
+    (:func:`robot_argument`)."""
     if method not in ROS_METHODS:
         raise ValueError(f"--ros runs one of {ROS_METHODS}, got {method!r} (DWA has no node)")
     m = cfg.method
@@ -54,14 +56,24 @@ def graph_for(method: str, cfg: BenchConfig) -> list[GraphNode]:
     if method == "lidar_esdf":
         return [lidar, follower]
     mapper = ["mapper.sample_fraction:=0.0"] if method == "ours_means" else []
-    fusion = []
-    if m.front_depth:
-        mapper.append(f"traversability.front_depth:={m.front_depth}")
-        fusion.append(f"fusion.front_depth:={m.front_depth}")
     if not m.optimisation:
         mapper.append("gsplat.max_iterations:=0")
-    return [GraphNode("segmentation"), lidar, GraphNode("gsplat_mapper", tuple(mapper)), GraphNode("esdf_fusion", tuple(fusion)),
-            follower]
+    return [GraphNode("segmentation"), lidar, GraphNode("gsplat_mapper", tuple(mapper)), GraphNode("esdf_fusion"), follower]
+
+
+def robot_argument(cfg: BenchConfig, out_dir: Path) -> str:
+    """The ``robot`` parameter of a trial's nodes: the preset's name, or, for the front-depth ablation,
+    a copy of the preset with that ``front_region.depth`` written to ``out_dir`` (the front region is
+    the robot preset's setting, shared by the mapper and the fusion)."""
+    if not cfg.method.front_depth:
+        return load_robot(cfg.robot).name
+    src = Path(cfg.robot) if Path(cfg.robot).suffix else config_dir() / "robots" / f"{cfg.robot}.yaml"
+    preset = yaml.safe_load(src.read_text())
+    preset["front_region"] = {**preset.get("front_region", {}), "depth": float(cfg.method.front_depth)}
+    out = Path(out_dir) / f"{preset['name']}_front_depth_{cfg.method.front_depth:g}.yaml"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(yaml.safe_dump(preset, sort_keys=False))
+    return str(out)
 
 
 def sim_params(scenario: str, seed: int, cfg: BenchConfig) -> tuple[str, ...]:
@@ -173,8 +185,9 @@ def run_ros_trial(scenario: str, seed: int, method: str, cfg: BenchConfig, log_d
     outcome, detail, t_end_ns = "timeout", f"time limit {limit_ns / NS:.0f} s", 0
     try:
         nodes = graph_for(method, cfg)
+        robot_arg = robot_argument(cfg, log_dir)
         for g in nodes:
-            graph.start(g.node, _command(g, robot.name))
+            graph.start(g.node, _command(g, robot_arg))
         # the sim's clock starts with it: start it once every node is up (torch imports take seconds)
         wall_deadline = time.monotonic() + start_timeout_s
         while not {g.node for g in nodes} <= set(judge.node.get_node_names()):
@@ -185,7 +198,7 @@ def run_ros_trial(scenario: str, seed: int, method: str, cfg: BenchConfig, log_d
             time.sleep(0.2)
         time.sleep(2.0)  # node names appear at construction; let subscriptions match
         sim = GraphNode("sim", sim_params(scenario, seed, cfg))
-        graph.start("sim", _command(sim, robot.name))
+        graph.start("sim", _command(sim, robot_arg))
         freeze = FreezeMonitor(tr.freeze_time_s, tr.stuck_radius, tr.oscillation_ratio)
         t0_ns, length, seen, prev = None, 0.0, 0, start
         last_pose_wall = time.monotonic()

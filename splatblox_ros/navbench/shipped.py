@@ -24,6 +24,7 @@ from splatblox_ros.core.costmap import InflationConfig
 from splatblox_ros.core.esdf import GroundConfig, LidarEsdfConfig
 from splatblox_ros.core.fusion import FusionConfig
 from splatblox_ros.core.mppi import MppiConfig
+from splatblox_ros.core.robot import FRONT_REGION_FIELDS
 from splatblox_ros.core.robot import config_dir as package_config_dir
 from splatblox_ros.core.segmentation.config import SegmentationConfig
 from splatblox_ros.core.traversability import TraversabilityConfig
@@ -130,6 +131,10 @@ def load_shipped(config_dir: str = "") -> ShippedConfig:
             cur = start[section]
             if "" in table and table[""] == section:  # unprefixed: node I/O keys are not core fields
                 values = {k: v for k, v in values.items() if k in _fields(type(cur))}
+            front = sorted(set(values) & set(FRONT_REGION_FIELDS)) if section in ("traversability", "fusion") else []
+            if front:  # as the node rejects it: the robot preset's front_region sets F for both nodes
+                raise ValueError(f"{path}: {section}.{front[0]} is not a parameter: the front region is the robot "
+                                 f"preset's front_region (config/robots/)")
             start[section] = override_fields(cur, values, f"{path}: {section}")
     le, fu = extras["lidar_esdf"], extras["esdf_fusion"]
     return ShippedConfig(

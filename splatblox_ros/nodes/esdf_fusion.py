@@ -30,7 +30,7 @@ from splatblox_ros.core.tf import ExtrapolationError, TransformError
 from splatblox_ros.ros.diagnostics import OK, WARN, Diagnostics
 from splatblox_ros.ros.log import Throttled
 from splatblox_ros.ros.main import run_node
-from splatblox_ros.ros.params import declare_config, declare_inflation, declare_robot
+from splatblox_ros.ros.params import declare_config, declare_front_config, declare_inflation, declare_robot
 from splatblox_ros.ros.pending import PendingPose
 from splatblox_ros.ros.qos import MAP_QOS
 from splatblox_ros.ros.tf import RosTfBuffer
@@ -68,7 +68,8 @@ class EsdfFusionNode(Node):
     def __init__(self, **kwargs) -> None:
         super().__init__(self.NODE_NAME, **kwargs)
         self._robot = declare_robot(self)
-        self.step = FusionStep(declare_config(self, FusionConfig, "fusion"), declare_inflation(self, self._robot))
+        self.step = FusionStep(declare_front_config(self, FusionConfig, "fusion", self._robot),
+                               declare_inflation(self, self._robot))
         self._tf = RosTfBuffer(self, self._robot)
         self._tf.add_reset_listener(self._on_time_reset)
         io = declare_config(self, FusionIoConfig)

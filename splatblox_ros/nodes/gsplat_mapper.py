@@ -39,7 +39,6 @@ from splatblox_ros.core.camera import CameraModel
 from splatblox_ros.core.esdf.ground import GroundConfig
 from splatblox_ros.core.gsplat.config import GSplatConfig
 from splatblox_ros.core.pipeline import LocalMapConfig, make_traversability_mapper, scan_in_odom
-from splatblox_ros.core.robot import load_robot
 from splatblox_ros.core.sync import NearestScanSync, Pair, SyncConfig
 from splatblox_ros.core.tf import ExtrapolationError, TransformError
 from splatblox_ros.core.traversability import TraversabilityConfig
@@ -48,7 +47,7 @@ from splatblox_ros.core.traversability.volume import ProjectedVolumeConfig
 from splatblox_ros.ros.diagnostics import OK, WARN, Diagnostics
 from splatblox_ros.ros.log import Throttled
 from splatblox_ros.ros.main import run_node
-from splatblox_ros.ros.params import ParameterError, check_device, declare_config
+from splatblox_ros.ros.params import check_device, declare_config, declare_front_config, declare_robot
 from splatblox_ros.ros.pending import PendingPose
 from splatblox_ros.ros.qos import MAP_QOS, SENSOR_BUFFER_QOS, SENSOR_PUB_QOS, SENSOR_QOS
 from splatblox_ros.ros.tf import RosTfBuffer
@@ -65,7 +64,6 @@ class MapperIoConfig:
     """Node plumbing.
 
     Attributes:
-        robot: robot preset name or YAML path (frames, extrinsics).
         cost_cloud_max_points: most points in one ``gsplat/cost_cloud`` message (evenly strided), [1, 10^7].
         camera_timeout_s: no cost image for this long -> ``/diagnostics`` warns [s], (0, 3600].
         pose_wait_s: how long a pair waits for odometry at its stamps [s], [0, 10].
@@ -73,7 +71,6 @@ class MapperIoConfig:
         poll_period_s: period of the processing timer [s], [0.001, 1].
     """
 
-    robot: str = "ghost"
     cost_cloud_max_points: int = 200_000
     camera_timeout_s: float = 2.0
     pose_wait_s: float = 0.5
@@ -107,14 +104,11 @@ class GSplatMapperNode(Node):
         mapper_cfg = declare_config(self, MapperConfig, "mapper")
         gsplat_cfg = declare_config(self, GSplatConfig, "gsplat")
         check_device("gsplat.device", gsplat_cfg.device)
-        trav_cfg = declare_config(self, TraversabilityConfig, "traversability")
+        robot = declare_robot(self)
+        trav_cfg = declare_front_config(self, TraversabilityConfig, "traversability", robot)
         ground_cfg = declare_config(self, GroundConfig, "ground")
         projected_cfg = declare_config(self, ProjectedVolumeConfig, "projected")
         sync_cfg = declare_config(self, SyncConfig, "sync")
-        try:
-            robot = load_robot(self.io.robot)
-        except (FileNotFoundError, KeyError, ValueError) as exc:
-            raise ParameterError(f"parameter 'robot': {exc}") from exc
         self._tf = RosTfBuffer(self, robot)
         self._tf.add_reset_listener(self._on_time_reset)
         self.mapper = make_traversability_mapper(LocalMapConfig(mapper=mapper_cfg, gsplat=gsplat_cfg, traversability=trav_cfg,

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from rclpy.node import Node
 
 from splatblox_ros.core.costmap import InflationConfig
-from splatblox_ros.core.robot import load_robot
+from splatblox_ros.core.robot import FRONT_REGION_FIELDS, load_robot
 
 
 class ParameterError(ValueError):
@@ -36,12 +36,15 @@ def _to_param(v):
     return v
 
 
-def declare_config(node: Node, cls, prefix: str = "", overrides: dict | None = None, defaults=None):
+def declare_config(node: Node, cls, prefix: str = "", overrides: dict | None = None, defaults=None,
+                   exclude: tuple[str, ...] = ()):
     """Declare and read parameters for every field of the dataclass ``cls``; return an instance.
 
     Defaults come from ``defaults`` (an instance) when given, else from the class; a nested
     dataclass field takes its defaults from its own default instance (``default_factory``
     included), so ``field(default_factory=lambda: Sub(gain=2.0))`` declares ``sub.gain: 2.0``.
+    Fields named in ``exclude`` are not parameters: they keep their default (a setting defined
+    elsewhere, e.g. the robot preset's front region).
     """
     hints = typing.get_type_hints(cls)
     values = {}
@@ -50,6 +53,9 @@ def declare_config(node: Node, cls, prefix: str = "", overrides: dict | None = N
             continue
         name = f"{prefix}.{f.name}" if prefix else f.name
         default = getattr(defaults, f.name) if defaults is not None else _default(f)
+        if f.name in exclude:
+            values[f.name] = default
+            continue
         if dataclasses.is_dataclass(default):
             values[f.name] = declare_config(node, type(default), name, overrides, defaults=default)
             continue
@@ -130,6 +136,13 @@ def declare_robot(node: Node, default: str = "ghost"):
         return load_robot(name)
     except (FileNotFoundError, ValueError) as exc:
         raise ParameterError(f"parameter 'robot': {exc}") from exc
+
+
+def declare_front_config(node: Node, cls, prefix: str, robot):
+    """``declare_config`` of a config with a front region (``TraversabilityConfig``, ``FusionConfig``):
+    its ``front_*`` fields come from the robot preset's ``front_region``, every other field is a parameter."""
+    return declare_config(node, cls, prefix, defaults=dataclasses.replace(cls(), **robot.front_region.fields()),
+                          exclude=FRONT_REGION_FIELDS)
 
 
 def declare_inflation(node: Node, robot):

@@ -94,7 +94,7 @@ def run_cli(args: argparse.Namespace) -> tuple[FrameResult, float]:
     with tick("config"):  # the gsplat sections import torch: that is most of this stage
         robot = load_robot(args.robot)
         cfg = load_pipeline_config(args.config, args.front_depth, args.front_width,
-                                   inscribed_radius=robot.inscribed_radius)
+                                   inscribed_radius=robot.inscribed_radius, front_region=robot.front_region)
         if args.backend:
             cfg = dataclasses.replace(cfg, segmentation=dataclasses.replace(cfg.segmentation, backend=args.backend))
     with tick("read"):

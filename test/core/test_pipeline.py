@@ -114,7 +114,8 @@ def _frame_tool(shipped_dir, robot, camera, points, cost, confidence):
 
     _, _, T_cam_lidar, _ = _poses(robot)
     calib = FrameCalib(camera, T_cam_lidar, robot.T_base_lidar, None)
-    cfg = load_pipeline_config(shipped_dir / "all_nodes.yaml", inscribed_radius=robot.inscribed_radius)
+    cfg = load_pipeline_config(shipped_dir / "all_nodes.yaml", inscribed_radius=robot.inscribed_radius,
+                               front_region=robot.front_region)
     return run_frame(points, cost, calib, robot, cfg, confidence_image=confidence)
 
 

@@ -10,10 +10,12 @@ from __future__ import annotations
 import json
 from dataclasses import replace
 
+import numpy as np
 import pytest
 
+from splatblox_ros.core.robot import load_robot
 from splatblox_ros.navbench.config import BenchConfig
-from splatblox_ros.navbench.ros_mode import graph_for, sim_params
+from splatblox_ros.navbench.ros_mode import graph_for, robot_argument, sim_params
 from splatblox_ros.tools.navbench import main
 
 
@@ -27,8 +29,8 @@ def test_each_method_maps_to_its_node_graph_with_the_shipped_settings():
     assert all(not g.params for g in graph_for("ours_all", cfg))
     assert not ours["mppi_follower"].remaps
     abl = {g.node: g for g in graph_for("ours_all", replace(cfg, method=replace(cfg.method, front_depth=2.0, optimisation=False)))}
-    assert set(abl["gsplat_mapper"].params) == {"traversability.front_depth:=2.0", "gsplat.max_iterations:=0"}
-    assert abl["esdf_fusion"].params == ("fusion.front_depth:=2.0",)
+    assert set(abl["gsplat_mapper"].params) == {"gsplat.max_iterations:=0"}
+    assert abl["esdf_fusion"].params == ()
     sim = sim_params("S2", 1003, cfg)
     assert "seed:=1003" in sim and f"odometry.scale_std:={cfg.odometry.scale_std}" in sim
     assert graph_for("lidar_esdf", cfg)[-1].remaps == ("fused_costmap:=/lidar_esdf/costmap",)
@@ -53,3 +55,13 @@ def test_the_node_graph_reaches_the_s1_goal_like_the_in_process_trial(tmp_path):
     assert abs(ros["time_s"] - local["time_s"]) < 0.35 * local["time_s"], (local, ros)
     assert abs(ros["path_length"] - local["path_length"]) < 0.25 * local["path_length"], (local, ros)
     assert "Outcomes agree in 1 of 1" in (tmp_path / "ros_report.md").read_text()
+
+
+def test_the_front_depth_ablation_runs_a_copy_of_the_robot_preset(tmp_path):
+    cfg = BenchConfig()
+    assert robot_argument(cfg, tmp_path) == "ghost" and not list(tmp_path.iterdir())
+    path = robot_argument(replace(cfg, method=replace(cfg.method, front_depth=2.0)), tmp_path)
+    ablated, shipped = load_robot(path), load_robot("ghost")
+    assert ablated.front_region == replace(shipped.front_region, depth=2.0)
+    assert ablated.name == shipped.name and ablated.footprint_polygon().tolist() == shipped.footprint_polygon().tolist()
+    assert np.array_equal(ablated.T_base_camera, shipped.T_base_camera) and ablated.limits == shipped.limits

@@ -10,7 +10,7 @@ import sys
 import pytest
 import yaml
 
-from splatblox_ros.core.robot import config_dir
+from splatblox_ros.core.robot import config_dir, load_robot
 from splatblox_ros.nodes.esdf_fusion import EsdfFusionNode
 from splatblox_ros.ros.params import ParameterError, check_unknown_parameters, unknown_parameters
 from test.ros.reliability_log import record
@@ -58,3 +58,22 @@ def test_the_follower_with_an_unknown_parameter_exits_2_naming_it():
            p.returncode == 2 and "'inflation_radius'" in p.stderr)
     assert p.returncode == 2, p.stderr[-2000:]
     assert "unknown parameter(s) 'inflation_radius'" in p.stderr and "Traceback" not in p.stderr
+
+
+def test_the_front_region_is_the_robot_presets_not_a_node_parameter(ros, tmp_path):
+    """One setting for the mapper and the fusion: ``front_region`` in the robot preset. The old
+    per-node keys are rejected by name, and a preset's front region reaches both nodes' configs."""
+    from splatblox_ros.nodes.gsplat_mapper import GSplatMapperNode  # noqa: PLC0415 - imports torch: only this test
+
+    with pytest.raises(ParameterError, match="'fusion.front_depth'"):
+        check_unknown_parameters(ros.make(EsdfFusionNode, {"fusion.front_depth": 3.0}))
+    with pytest.raises(ParameterError, match="'traversability.front_width'"):
+        check_unknown_parameters(ros.make(GSplatMapperNode, {"mapper.backend": "projected", "traversability.front_width": 6.0}))
+    text = (config_dir() / "robots" / "ghost.yaml").read_text()
+    preset = tmp_path / "ghost_f.yaml"
+    preset.write_text(text.replace("front_region: {width: 8.0, depth: 4.0, rear: 1.0}", "front_region: {width: 6.0, depth: 3.0, rear: 0.5}"))
+    assert load_robot(str(preset)).front_region.depth == 3.0
+    fusion = ros.make(EsdfFusionNode, {"robot": str(preset)})
+    mapper = ros.make(GSplatMapperNode, {"mapper.backend": "projected", "robot": str(preset)})
+    for region in (fusion.step.cfg.region, mapper.mapper.trav.region):
+        assert (region.width, region.depth, region.rear) == (6.0, 3.0, 0.5)

@@ -10,6 +10,7 @@ import yaml
 
 from splatblox_ros.core.esdf.ground import GroundConfig
 from splatblox_ros.core.gsplat.config import GSplatConfig
+from splatblox_ros.core.robot import FRONT_REGION_FIELDS
 from splatblox_ros.core.sync import SyncConfig
 from splatblox_ros.core.traversability import TraversabilityConfig
 from splatblox_ros.core.traversability.pipeline import MapperConfig
@@ -21,6 +22,7 @@ REQUIRED = {"mapper": MapperConfig, "traversability": TraversabilityConfig, "pro
             "sync": SyncConfig}
 OPTIONAL = {"gsplat": GSplatConfig, "ground": GroundConfig}
 TF_PARAMS = {"odometry_topic", "odometry_pose_frame", "tf_window_s", "tf_tolerance_s", "odometry_timeout_s"}
+GRAPH_PARAMS = {"robot"}  # ros.params.RobotParams
 
 
 @pytest.fixture(scope="module")
@@ -43,11 +45,11 @@ def test_every_key_is_a_config_field_and_valid(params):
         else:
             top[key] = value
     io_fields = {f.name for f in dataclasses.fields(MapperIoConfig)}
-    assert set(top) <= io_fields | TF_PARAMS, set(top) - io_fields - TF_PARAMS
+    assert set(top) <= io_fields | TF_PARAMS | GRAPH_PARAMS, set(top) - io_fields - TF_PARAMS - GRAPH_PARAMS
     assert io_fields <= set(top), io_fields - set(top)
     MapperIoConfig(**{k: v for k, v in top.items() if k in io_fields})
     for prefix, cls in {**REQUIRED, **OPTIONAL}.items():
-        fields = {f.name for f in dataclasses.fields(cls)}
+        fields = {f.name for f in dataclasses.fields(cls)} - set(FRONT_REGION_FIELDS)  # the robot preset's
         given = groups.pop(prefix, {})
         assert set(given) <= fields, f"{prefix}: unknown {set(given) - fields}"
         if prefix in REQUIRED:

@@ -27,7 +27,7 @@ from test.traversability.scene import GRASS, PILLAR, cost_image, scene_points
 pytestmark = pytest.mark.ros
 MS = 1_000_000
 
-PARAMS = {"mapper.backend": "projected", "traversability.front_depth": 4.0, "robot": "ghost", "sync.tolerance": 0.04}
+PARAMS = {"mapper.backend": "projected", "robot": "ghost", "sync.tolerance": 0.04}
 
 
 class Feeder:

@@ -137,8 +137,8 @@ class LidarEsdfMethod(Method):
         sh = self.shipped
         self.local_map = LocalMapPipeline(self._local_map_config(), robot.height)
         self.lidar = self.local_map.lidar  # built now, not in the first scan's (timed) stage
-        # the scenario's robot and control rate; every other follower setting as shipped
-        mppi = replace(sh.mppi, robot=robot.name, controller_frequency=cfg.timing.control_rate_hz)
+        # the scenario's robot; every other follower setting as shipped (the runner sets the control rate)
+        mppi = replace(sh.mppi, robot=robot.name)
         self.ctrl = MppiController(mppi, robot)
         t = cfg.timing
         self.lidar_stage = Stage("lidar_esdf", self._integrate, t.lidar_esdf_latency_s, t.measured_latency)

@@ -7,6 +7,8 @@ A thin shell: messages are converted (``splatblox_ros.convert``), the ROS-free
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
 from nav_msgs.msg import OccupancyGrid, Odometry, Path
@@ -24,6 +26,7 @@ from splatblox_ros.convert.navigation import (
 )
 from splatblox_ros.convert.occupancy import costmap_to_occupancy, occupancy_to_grid
 from splatblox_ros.convert.time import make_header, stamp_to_ns
+from splatblox_ros.core.checks import check_range
 from splatblox_ros.core.costmap import costs_from_occupancy
 from splatblox_ros.core.grid import Grid2D
 from splatblox_ros.core.mppi import FollowerState, Goal, GoalRejected, MppiConfig, MppiController, RobotState
@@ -50,12 +53,33 @@ _LEVEL = {
 }
 
 
+@dataclass(frozen=True)
+class FollowerNodeConfig:
+    """The node's own parameters (ROS I/O: the controller core never sees them).
+
+    Attributes:
+        controller_frequency: [Hz] rate of the control timer and of ``cmd_vel`` (Nav2's
+            controller_server default 20); the controller measures the elapsed time from the stamps.
+        use_twist_stamped: publish geometry_msgs/TwistStamped (frame base_link) instead of Twist.
+        visualize_rollouts: candidate rollouts on ``mppi/rollouts`` (when subscribed); 0 = none.
+    """
+
+    controller_frequency: float = 20.0
+    use_twist_stamped: bool = False
+    visualize_rollouts: int = 50
+
+    def __post_init__(self) -> None:
+        check_range("controller_frequency", self.controller_frequency, 0.0, 1000.0, lo_open=True)
+        check_range("visualize_rollouts", self.visualize_rollouts, 0, 100000)
+
+
 class MppiFollowerNode(Node):
     NODE_NAME = "mppi_follower"
 
     def __init__(self, **kwargs) -> None:
         super().__init__(self.NODE_NAME, **kwargs)
         self._cfg = declare_config(self, MppiConfig)
+        self._node_cfg = declare_config(self, FollowerNodeConfig)
         try:
             robot = load_robot(self._cfg.robot)
         except (FileNotFoundError, ValueError) as exc:
@@ -70,7 +94,7 @@ class MppiFollowerNode(Node):
         self._twist = np.zeros(3)
         self._n_events = 0
         self._unchecked: list[Goal] = []  # goals no costmap covered yet: checked when one does
-        cmd_type = TwistStamped if self._cfg.use_twist_stamped else Twist
+        cmd_type = TwistStamped if self._node_cfg.use_twist_stamped else Twist
         self._pub_cmd = self.create_publisher(cmd_type, "cmd_vel", COMMAND_QOS)
         self._pub_plan = self.create_publisher(Path, "mppi/plan", MAP_QOS)
         self._pub_optimal = self.create_publisher(Path, "mppi/optimal_path", MAP_QOS)
@@ -83,10 +107,10 @@ class MppiFollowerNode(Node):
         self._sub_waypoints = self.create_subscription(Path, "waypoints", self._on_waypoints, GOAL_SUB_QOS)
         odom_topic = self.get_parameter("odometry_topic").value
         self._sub_twist = self.create_subscription(Odometry, odom_topic, self._on_odometry, ODOMETRY_QOS)
-        self._timer = self.create_timer(1.0 / self._cfg.controller_frequency, self._on_timer)
+        self._timer = self.create_timer(1.0 / self._node_cfg.controller_frequency, self._on_timer)
         self.get_logger().info(
             f"MPPI {self._cfg.batch_size} x {self._cfg.time_steps} rollouts, model '{self._ctrl.model.name}', robot "
-            f"'{robot.name}', critics {list(self._cfg.critics)}, {self._cfg.controller_frequency} Hz"
+            f"'{robot.name}', critics {list(self._cfg.critics)}, {self._node_cfg.controller_frequency} Hz"
         )
 
     # ------------------------------------------------------------------------------ inputs
@@ -231,7 +255,7 @@ class MppiFollowerNode(Node):
         self._n_events = len(self._ctrl.events)
 
     def _publish_cmd(self, cmd: np.ndarray, now: int) -> None:
-        header = make_header(self._tf.base_frame, now) if self._cfg.use_twist_stamped else None
+        header = make_header(self._tf.base_frame, now) if self._node_cfg.use_twist_stamped else None
         self._pub_cmd.publish(twist_msg(cmd, header))
 
     def _on_global_timer(self) -> None:
@@ -246,8 +270,8 @@ class MppiFollowerNode(Node):
             self._pub_plan.publish(path_msg(info.plan, header))
         if info.optimal_path is not None and self._pub_optimal.get_subscription_count():
             self._pub_optimal.publish(path_msg(info.optimal_path, header))
-        if info.rollouts is not None and self._pub_rollouts.get_subscription_count():
-            self._pub_rollouts.publish(rollout_markers(info.rollouts, header))
+        if info.result is not None and self._node_cfg.visualize_rollouts and self._pub_rollouts.get_subscription_count():
+            self._pub_rollouts.publish(rollout_markers(info.result.rollout_sample(self._node_cfg.visualize_rollouts), header))
 
 
 def main(args=None) -> int:

@@ -9,7 +9,8 @@ import yaml
 from splatblox_ros.core.mppi import MppiConfig
 from splatblox_ros.core.robot import config_dir
 
-NODE_ONLY = {"odometry_topic", "odometry_pose_frame", "tf_window_s", "tf_tolerance_s", "odometry_timeout_s"}
+NODE_ONLY = {"odometry_topic", "odometry_pose_frame", "tf_window_s", "tf_tolerance_s", "odometry_timeout_s",
+             "controller_frequency", "use_twist_stamped", "visualize_rollouts"}  # + the node's FollowerNodeConfig
 
 
 def _flat(cfg, prefix=""):

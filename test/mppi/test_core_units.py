@@ -13,9 +13,10 @@ from hypothesis import strategies as st
 from splatblox_ros.core.costmap import LETHAL, UNKNOWN
 from splatblox_ros.core.grid import Grid2D
 from splatblox_ros.core.mppi import MppiConfig, MppiController, replace_nested
-from splatblox_ros.core.mppi.config import CostCriticConfig, PlannerConfig
+from splatblox_ros.core.mppi.config import PlannerConfig
 from splatblox_ros.core.mppi.costmap_view import CostmapView
 from splatblox_ros.core.mppi.critics import CRITICS, CriticData, make_critics
+from splatblox_ros.core.mppi.critics.cost import CostCriticConfig
 from splatblox_ros.core.mppi.models import DiffDrive, Omni, make_motion_model
 from splatblox_ros.core.mppi.path import PathView, path_length, resample_path
 from splatblox_ros.core.mppi.planner import GuidePlanner

@@ -66,7 +66,7 @@ def test_a_changed_params_file_reaches_the_methods(tmp_path):
     # the shipped package values by default, and the scenario's robot, not the file's
     shipped = load_shipped()
     default = make_method("ours_all", robot, BenchConfig())
-    assert default.ctrl.cfg == replace(shipped.mppi, robot="ghost", controller_frequency=20.0)
+    assert default.ctrl.cfg == replace(shipped.mppi, robot="ghost")
     assert default.fusion_cfg == shipped.fusion and default.gsplat_cfg.max_iterations == shipped.gsplat.max_iterations
     off = make_method("ours_all", robot, replace(cfg, method=replace(cfg.method, optimisation=False)))
     assert off.gsplat_cfg.max_iterations == 0  # the ablation row

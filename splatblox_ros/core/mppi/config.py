@@ -18,7 +18,6 @@ from dataclasses import dataclass, field, fields, is_dataclass
 
 from splatblox_ros.core.checks import check_range
 from splatblox_ros.core.mppi.critics import CRITICS
-from splatblox_ros.core.mppi.critics.cost import CostCriticConfig  # noqa: F401 - transitional: test_core_units imports it from here
 
 #: Every critic of the package, in registration order (critic modules by file name).
 ALL_CRITICS = tuple(CRITICS)
@@ -182,12 +181,13 @@ def _with_critic_sections(cls):
 @dataclass(frozen=True)
 @_with_critic_sections
 class MppiConfig:
-    """The follower's whole configuration (one ROS parameter per field; sections nest).
+    """The follower's whole configuration (one ROS parameter per field; sections nest). The node's
+    own I/O knobs (control rate, message type, visualisation) are not here: they are the node's
+    (``nodes/mppi_follower.py``, ``FollowerNodeConfig``); the controller takes time from its stamps.
 
     Attributes:
         robot: robot preset name or YAML path (footprint, limits, motion model).
         motion_model: "" = the preset's; else "diff_drive" or "omni".
-        controller_frequency: [Hz] control rate of the node (Nav2's controller_server default 20).
         time_steps: rollout length [steps]; horizon = time_steps * model_dt.
         model_dt: [s] rollout step.
         batch_size: rollouts per iteration.
@@ -204,8 +204,6 @@ class MppiConfig:
         waypoint_tolerance: [m] an intermediate waypoint counts as visited this close.
         costmap_timeout_s: [s] an older costmap gives a zero command.
         odom_timeout_s: [s] older odometry gives a zero command.
-        use_twist_stamped: publish geometry_msgs/TwistStamped instead of Twist.
-        visualize_rollouts: candidate rollouts published as markers (when subscribed); 0 = none.
         <critic>: one section per registered critic (``constraint``, ``cost``, ``goal``...), its
             config class (``core/mppi/critics/<critic>.py``); added by ``_with_critic_sections``.
         planner, global_costmap, freeze: the guide path, its global costmap, freeze/recovery.
@@ -213,7 +211,6 @@ class MppiConfig:
 
     robot: str = "jackal"
     motion_model: str = ""
-    controller_frequency: float = 20.0
     time_steps: int = 56
     model_dt: float = 0.05
     batch_size: int = 2000
@@ -232,8 +229,6 @@ class MppiConfig:
     waypoint_tolerance: float = 0.5
     costmap_timeout_s: float = 1.0
     odom_timeout_s: float = 0.5
-    use_twist_stamped: bool = False
-    visualize_rollouts: int = 50
     planner: PlannerConfig = field(default_factory=PlannerConfig)
     global_costmap: GlobalCostmapConfig = field(default_factory=GlobalCostmapConfig)
     freeze: FreezeConfig = field(default_factory=FreezeConfig)
@@ -241,7 +236,6 @@ class MppiConfig:
     def __post_init__(self) -> None:
         if self.motion_model not in ("", "diff_drive", "omni"):
             raise ValueError(f"motion_model must be one of '', 'diff_drive', 'omni', got {self.motion_model!r}")
-        check_range("controller_frequency", self.controller_frequency, 0.0, 1000.0, lo_open=True)
         check_range("time_steps", self.time_steps, 2, 1000)
         check_range("model_dt", self.model_dt, 0.0, 1.0, lo_open=True)
         check_range("batch_size", self.batch_size, 1, 100000)
@@ -260,7 +254,6 @@ class MppiConfig:
         check_range("waypoint_tolerance", self.waypoint_tolerance, 0.0, lo_open=True)
         check_range("costmap_timeout_s", self.costmap_timeout_s, 0.0, lo_open=True)
         check_range("odom_timeout_s", self.odom_timeout_s, 0.0, lo_open=True)
-        check_range("visualize_rollouts", self.visualize_rollouts, 0, 100000)
 
     def critic_config(self, name: str):
         """The config section of critic ``name``; a critic registered after this class was defined

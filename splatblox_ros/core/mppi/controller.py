@@ -70,7 +70,8 @@ class ControlInfo:
         cmd: [3] the command (vx, vy, wz).
         plan: [P, 2] guide path or None.
         optimal_path: [T, 3] (x, y, yaw) of the optimal sequence, or None.
-        rollouts: [K, T, 2] a subset of candidate rollouts (x, y), or None.
+        result: this cycle's optimizer output (its rollouts, costs, weights), or None when MPPI
+            did not run (stopped, at the goal, recovering).
         loop_ms: [ms] time of the call; optimizer_ms: of the MPPI cycle.
         costmap_age_s, odom_age_s: [s].
         dist_to_goal: [m] to the current target; remaining: [m] along the plan to the final goal.
@@ -82,7 +83,7 @@ class ControlInfo:
     cmd: np.ndarray = field(default_factory=lambda: np.zeros(3))
     plan: np.ndarray | None = None
     optimal_path: np.ndarray | None = None
-    rollouts: np.ndarray | None = None
+    result: OptimizerResult | None = None
     loop_ms: float = 0.0
     optimizer_ms: float = 0.0
     costmap_age_s: float = math.nan
@@ -364,10 +365,7 @@ class MppiController:
         self.last_result = res
         info.optimizer_ms = res.total_ms
         info.optimal_path = res.optimal_path(self.model, pose, self.cfg.model_dt)
-        k = min(self.cfg.visualize_rollouts, res.x.shape[1])
-        if k:
-            idx = np.linspace(0, res.x.shape[1] - 1, k).astype(int)
-            info.rollouts = np.stack([res.x[:, idx].T, res.y[:, idx].T], axis=2)
+        info.result = res
         info.reason = "all rollouts collide" if res.all_collide else "following"
         return res.cmd.astype(np.float64)
 

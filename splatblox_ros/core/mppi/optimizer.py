@@ -46,6 +46,15 @@ class OptimizerResult:
     critic_ms: dict
     total_ms: float
 
+    def rollout_sample(self, k: int) -> np.ndarray | None:
+        """[k, T, 2] (x, y) of ``k`` candidate rollouts spread evenly over the batch (all of them
+        when ``k`` exceeds it), or None for ``k`` = 0."""
+        k = min(k, self.x.shape[1])
+        if not k:
+            return None
+        idx = np.linspace(0, self.x.shape[1] - 1, k).astype(int)
+        return np.stack([self.x[:, idx].T, self.y[:, idx].T], axis=2)
+
     def optimal_path(self, model: MotionModel, pose, dt: float) -> np.ndarray:
         """[T, 3] (x, y, yaw) of the optimal sequence rolled out from ``pose``."""
         x, y, yaw = model.integrate(pose[0], pose[1], pose[2], self.sequence[:, :, None].astype(np.float32), dt)

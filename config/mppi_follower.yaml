@@ -1,5 +1,6 @@
 # mppi_follower node parameters (ROS 2 params file). Units: metres, seconds, radians.
-# Every key except the odometry/tf ones mirrors a field of splatblox_ros.core.mppi.MppiConfig
+# Every key except the odometry/tf ones and the node's own (controller_frequency, use_twist_stamped,
+# visualize_rollouts: FollowerNodeConfig in nodes/mppi_follower.py) mirrors a field of splatblox_ros.core.mppi.MppiConfig
 # (defaults shown); names and defaults follow Nav2's MPPI controller where it has the parameter.
 # Velocity and acceleration limits come from the robot preset (config/robots/<robot>.yaml).
 mppi_follower:

@@ -39,7 +39,7 @@ def _nodes(context):
 
 def _dds_profile():
     """The large-data Fast DDS profile (docs/dds.md) for every process, by the rule of ``ros/dds.py``."""
-    from splatblox_ros.ros.dds import PROFILE_VARS, dds_env
+    from splatblox_ros.ros.dds import PROFILE_VARS, dds_env  # noqa: PLC0415 - the package only when the description is generated
 
     env = dds_env()
     return [SetEnvironmentVariable(v, env[v]) for v in PROFILE_VARS if env.get(v) != os.environ.get(v)]

@@ -9,12 +9,14 @@ bits (``torch.equal`` / ``np.array_equal``) unless a comment says why a toleranc
 from __future__ import annotations
 
 import importlib
+import time
 
 import numpy as np
 import pytest
 import torch
 from torch import Tensor
 
+import splatblox_ros.core.gsplat.mapper as mapper_mod
 from splatblox_ros.core.gsplat import GaussianMapper, GSplatConfig
 from splatblox_ros.core.gsplat.geometry import quat_to_rotmat
 from splatblox_ros.core.gsplat.rasterize import (
@@ -796,3 +798,128 @@ def test_one_projection_serves_cost_and_weight_images(sim_frames):
             ref, ref_inside = _ref_point_costs(p, img, cam, T_cam_odom)
             assert np.array_equal(inside, ref_inside) and inside.any() and not inside.all()
             assert np.array_equal(img.reshape(-1)[pixel], ref, equal_nan=True)
+
+# ------------------------------------------------------- GaussianMapper.optimise split (issue #21)
+def _ref_optimise(self, budget_s: float | None = None):
+    """``GaussianMapper.optimise`` in one piece, as before it was split into _iteration_batch,
+    _plan_iteration, _no_plan and _step (the statements are the same, in the same order)."""
+    cfg = self.cfg
+    budget = cfg.update_budget_s if budget_s is None else float(budget_s)
+    t0 = time.perf_counter()
+    nan = float("nan")
+    if not self.keyframes:
+        return mapper_mod.OptimiseStats(0, nan, nan, 0, 0.0, stop="no_keyframes")
+    if len(self.map) == 0:
+        return mapper_mod.OptimiseStats(0, nan, nan, 0, 0.0, stop="empty_map")
+    if budget <= 0:
+        return mapper_mod.OptimiseStats(0, nan, nan, 0, 0.0, stop="no_budget")
+    lrs = {
+        "means": cfg.lr_means, "log_scales": cfg.lr_log_scales, "quats": cfg.lr_quats,
+        "opacity_logits": cfg.lr_opacity, "costs": cfg.lr_cost,
+    }
+    losses: list[float] = []
+    updated = torch.zeros(len(self.map), dtype=torch.bool, device=self.device)
+    tables: dict[int, tuple[Tensor, Tensor]] = {}  # keyframe id -> its work table (once per call)
+    n_map = len(self.map)
+    predicted_s, pixels, full_views = 0.0, 0, 0
+    stop, next_ms = "max_iterations", nan
+    full_px = cfg.render_width * cfg.render_height
+    while len(losses) < cfg.max_iterations:
+        ti = time.perf_counter()
+        batch = [self.keyframes[-1]]
+        older = len(self.keyframes) - 1
+        k = min(cfg.keyframes_per_iteration - 1, older)
+        if k > 0:
+            batch += [self.keyframes[i] for i in self._rng.choice(older, size=k, replace=False)]
+        plan: list = []
+        pairs = 0.0
+        predicted = 0.0
+        if self.cost_model.s_pair is None:
+            # Nothing timed yet: a probe to measure the rates, the newest keyframe's largest
+            # window with at most one projection's worth of pairs (or its smallest).
+            kf = batch[0]
+            tables[id(kf)] = self._work_table(kf)
+            choice = self._choose_window(tables[id(kf)], float(max(n_map, 1)))
+            choice = choice or self._choose_window(tables[id(kf)], float("inf"), smallest_only=True)
+            if choice is None:
+                stop = "nothing_in_view"  # no Gaussian covers a valid pixel of the newest keyframe
+                break
+            plan.append((kf, choice[0], choice[1]))
+            pairs = choice[1]
+        else:
+            # Plan the iteration: a window per keyframe that fits its share of the time left;
+            # if none fits, the newest keyframe alone with all of it.
+            plan, pairs, predicted = self._plan(batch, tables, budget - (ti - t0), n_map)
+            if not plan and len(batch) > 1:
+                plan, pairs, predicted = self._plan(batch[:1], tables, budget - (time.perf_counter() - t0), n_map)
+        if not plan:
+            seen = [tables[id(kf)] for kf in batch if id(kf) in tables]
+            if seen and len(seen) == len(batch) and all(t[1].numel() == 0 for t in seen):
+                stop = "nothing_in_view"  # no Gaussian covers a valid pixel of these keyframes
+                break
+            stop = "budget"
+            cm = self.cost_model
+            if not losses and cm.s_pair is not None:
+                smallest = self._window_sizes()[-1]
+                min_pairs = float(seen[0][0][-1, -1]) * smallest[0] * smallest[1] / full_px if seen else 0.0
+                next_ms = 1e3 * ((not seen) * cm.pass_s(n_map) + cm.render_s(n_map) + cm.s_pair * min_pairs)
+                cm.decay()
+            break
+        tr = time.perf_counter()  # the footprint passes are timed on their own
+        self.map.zero_grad()
+        visible = torch.zeros(n_map, dtype=torch.bool, device=self.device)
+        total = 0.0
+        for kf, window, _ in plan:  # a handful of keyframes per iteration
+            out = self._render(kf.T_cam_odom, kf.intrinsics, window)
+            if window is None:
+                target, valid, support = kf.target, kf.valid, kf.support
+                full_views += 1
+            else:
+                u0, v0, w, h = window
+                target, valid, support = (im[v0 : v0 + h, u0 : u0 + w] for im in (kf.target, kf.valid, kf.support))
+            pixels += int(valid.numel())
+            loss, _, _, _ = self._loss(out, target, valid, support)
+            (loss / len(plan)).backward()
+            visible |= out.visible
+            total += float(loss.detach()) / len(plan)
+        rows = torch.nonzero(visible).squeeze(1)
+        self.map.adam_step_rows(rows, lrs, cfg.adam_beta1, cfg.adam_beta2, cfg.adam_eps)
+        self._constrain(rows)
+        if self.device.type == "cuda":
+            torch.cuda.synchronize(self.device)
+        updated |= visible
+        losses.append(total)
+        predicted_s += predicted
+        self.cost_model.iteration_timed(time.perf_counter() - tr, len(plan), pairs, n_map, max(p for *_, p in plan))
+    return mapper_mod.OptimiseStats(
+        len(losses),
+        losses[0] if losses else nan,
+        losses[-1] if losses else nan,
+        int(updated.sum()),
+        1e3 * (time.perf_counter() - t0),
+        predicted_ms=1e3 * predicted_s,
+        pixels=pixels,
+        full_views=full_views,
+        stop=stop,
+        next_ms=next_ms,
+    )
+
+
+@pytest.mark.parametrize("budget_s", [3600.0, 1e-6])
+def test_split_optimise_equals_the_one_piece_version(one_thread, sim_mapper, budget_s):
+    """Two copies of a simulator map, the same keyframes and random state: the split ``optimise``
+    and the one-piece one give the same parameters, Adam state, statistics and next random draws
+    (a huge budget: every iteration runs, deterministically; a tiny one: the budget stop)."""
+    import copy
+
+    new, old = copy.deepcopy(sim_mapper), copy.deepcopy(sim_mapper)
+    for _ in range(2):  # the first call probes (no rate yet), the second plans from the cost model
+        got = new.optimise(budget_s)
+        exp = _ref_optimise(old, budget_s)
+        for f in ("iterations", "loss_first", "loss_last", "n_updated", "pixels", "full_views", "stop"):
+            a, b = getattr(got, f), getattr(exp, f)
+            assert a == b or (a != a and b != b), (f, a, b)  # NaN == NaN here
+    assert got.stop == ("max_iterations" if budget_s > 1 else "budget")
+    for k in ("means", "log_scales", "quats", "opacity_logits", "costs"):
+        assert torch.equal(getattr(new.map, k), getattr(old.map, k)), k
+    assert new._rng.random() == old._rng.random()

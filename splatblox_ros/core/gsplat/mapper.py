@@ -599,70 +599,20 @@ class GaussianMapper:
         n_map = len(self.map)
         predicted_s, pixels, full_views = 0.0, 0, 0
         stop, next_ms = "max_iterations", nan
-        full_px = cfg.render_width * cfg.render_height
         while len(losses) < cfg.max_iterations:
             ti = time.perf_counter()
-            batch = [self.keyframes[-1]]
-            older = len(self.keyframes) - 1
-            k = min(cfg.keyframes_per_iteration - 1, older)
-            if k > 0:
-                batch += [self.keyframes[i] for i in self._rng.choice(older, size=k, replace=False)]
-            plan: list[tuple[Keyframe, tuple[int, int, int, int] | None, float]] = []
-            pairs = 0.0
-            predicted = 0.0
-            if self.cost_model.s_pair is None:
-                # Nothing timed yet: a probe to measure the rates, the newest keyframe's largest
-                # window with at most one projection's worth of pairs (or its smallest).
-                kf = batch[0]
-                tables[id(kf)] = self._work_table(kf)
-                choice = self._choose_window(tables[id(kf)], float(max(n_map, 1)))
-                choice = choice or self._choose_window(tables[id(kf)], float("inf"), smallest_only=True)
-                if choice is None:
-                    stop = "nothing_in_view"  # no Gaussian covers a valid pixel of the newest keyframe
-                    break
-                plan.append((kf, choice[0], choice[1]))
-                pairs = choice[1]
-            else:
-                # Plan the iteration: a window per keyframe that fits its share of the time left;
-                # if none fits, the newest keyframe alone with all of it.
-                plan, pairs, predicted = self._plan(batch, tables, budget - (ti - t0), n_map)
-                if not plan and len(batch) > 1:
-                    plan, pairs, predicted = self._plan(batch[:1], tables, budget - (time.perf_counter() - t0), n_map)
+            batch = self._iteration_batch()
+            plan, pairs, predicted, stop_now = self._plan_iteration(batch, tables, budget, t0, ti, n_map)
+            if stop_now == "nothing_in_view":
+                stop = stop_now
+                break
             if not plan:
-                seen = [tables[id(kf)] for kf in batch if id(kf) in tables]
-                if seen and len(seen) == len(batch) and all(t[1].numel() == 0 for t in seen):
-                    stop = "nothing_in_view"  # no Gaussian covers a valid pixel of these keyframes
-                    break
-                stop = "budget"
-                cm = self.cost_model
-                if not losses and cm.s_pair is not None:
-                    smallest = self._window_sizes()[-1]
-                    min_pairs = float(seen[0][0][-1, -1]) * smallest[0] * smallest[1] / full_px if seen else 0.0
-                    next_ms = 1e3 * ((not seen) * cm.pass_s(n_map) + cm.render_s(n_map) + cm.s_pair * min_pairs)
-                    cm.decay()
+                stop, next_ms = self._no_plan(batch, tables, n_map, first=not losses)
                 break
             tr = time.perf_counter()  # the footprint passes are timed on their own
-            self.map.zero_grad()
-            visible = torch.zeros(n_map, dtype=torch.bool, device=self.device)
-            total = 0.0
-            for kf, window, _ in plan:  # a handful of keyframes per iteration
-                out = self._render(kf.T_cam_odom, kf.intrinsics, window)
-                if window is None:
-                    target, valid, support = kf.target, kf.valid, kf.support
-                    full_views += 1
-                else:
-                    u0, v0, w, h = window
-                    target, valid, support = (im[v0 : v0 + h, u0 : u0 + w] for im in (kf.target, kf.valid, kf.support))
-                pixels += int(valid.numel())
-                loss, _, _, _ = self._loss(out, target, valid, support)
-                (loss / len(plan)).backward()
-                visible |= out.visible
-                total += float(loss.detach()) / len(plan)
-            rows = torch.nonzero(visible).squeeze(1)
-            self.map.adam_step_rows(rows, lrs, cfg.adam_beta1, cfg.adam_beta2, cfg.adam_eps)
-            self._constrain(rows)
-            if self.device.type == "cuda":
-                torch.cuda.synchronize(self.device)
+            total, visible, n_px, n_full = self._step(plan, lrs, n_map)
+            pixels += n_px
+            full_views += n_full
             updated |= visible
             losses.append(total)
             predicted_s += predicted
@@ -679,6 +629,83 @@ class GaussianMapper:
             stop=stop,
             next_ms=next_ms,
         )
+
+    def _iteration_batch(self) -> list[Keyframe]:
+        """The keyframes of one iteration: the newest and ``keyframes_per_iteration - 1`` random older ones."""
+        batch = [self.keyframes[-1]]
+        older = len(self.keyframes) - 1
+        k = min(self.cfg.keyframes_per_iteration - 1, older)
+        if k > 0:
+            batch += [self.keyframes[i] for i in self._rng.choice(older, size=k, replace=False)]
+        return batch
+
+    def _plan_iteration(self, batch: list[Keyframe], tables: dict, budget: float, t0: float, ti: float,
+                        n_map: int) -> tuple[list, float, float, str]:
+        """(plan [(keyframe, window or None, pairs)], pairs, predicted [s], "nothing_in_view" or "") of one
+        iteration: the probe while nothing is timed, else a window per keyframe that fits its share of
+        the time left, or the newest keyframe alone with all of it (``optimise``'s docstring)."""
+        plan: list[tuple[Keyframe, tuple[int, int, int, int] | None, float]] = []
+        pairs = 0.0
+        predicted = 0.0
+        if self.cost_model.s_pair is None:
+            # Nothing timed yet: a probe to measure the rates, the newest keyframe's largest
+            # window with at most one projection's worth of pairs (or its smallest).
+            kf = batch[0]
+            tables[id(kf)] = self._work_table(kf)
+            choice = self._choose_window(tables[id(kf)], float(max(n_map, 1)))
+            choice = choice or self._choose_window(tables[id(kf)], float("inf"), smallest_only=True)
+            if choice is None:
+                return plan, pairs, predicted, "nothing_in_view"  # no Gaussian covers a valid pixel of the newest keyframe
+            plan.append((kf, choice[0], choice[1]))
+            pairs = choice[1]
+        else:
+            plan, pairs, predicted = self._plan(batch, tables, budget - (ti - t0), n_map)
+            if not plan and len(batch) > 1:
+                plan, pairs, predicted = self._plan(batch[:1], tables, budget - (time.perf_counter() - t0), n_map)
+        return plan, pairs, predicted, ""
+
+    def _no_plan(self, batch: list[Keyframe], tables: dict, n_map: int, first: bool) -> tuple[str, float]:
+        """(stop reason, next_ms) when no window fits: nothing in view, or the budget (then, in a call
+        that ran nothing, what the smallest iteration would need, and the cost model decays)."""
+        seen = [tables[id(kf)] for kf in batch if id(kf) in tables]
+        if seen and len(seen) == len(batch) and all(t[1].numel() == 0 for t in seen):
+            return "nothing_in_view", float("nan")  # no Gaussian covers a valid pixel of these keyframes
+        next_ms = float("nan")
+        cm = self.cost_model
+        if first and cm.s_pair is not None:
+            full_px = self.cfg.render_width * self.cfg.render_height
+            smallest = self._window_sizes()[-1]
+            min_pairs = float(seen[0][0][-1, -1]) * smallest[0] * smallest[1] / full_px if seen else 0.0
+            next_ms = 1e3 * ((not seen) * cm.pass_s(n_map) + cm.render_s(n_map) + cm.s_pair * min_pairs)
+            cm.decay()
+        return "budget", next_ms
+
+    def _step(self, plan: list, lrs: dict, n_map: int) -> tuple[float, Tensor, int, int]:
+        """Render the plan's windows, back-propagate their mean loss and take one masked Adam step on the
+        Gaussians they saw: (loss, visible [N] bool, valid pixels, full views)."""
+        cfg = self.cfg
+        self.map.zero_grad()
+        visible = torch.zeros(n_map, dtype=torch.bool, device=self.device)
+        total, pixels, full_views = 0.0, 0, 0
+        for kf, window, _ in plan:  # a handful of keyframes per iteration
+            out = self._render(kf.T_cam_odom, kf.intrinsics, window)
+            if window is None:
+                target, valid, support = kf.target, kf.valid, kf.support
+                full_views += 1
+            else:
+                u0, v0, w, h = window
+                target, valid, support = (im[v0 : v0 + h, u0 : u0 + w] for im in (kf.target, kf.valid, kf.support))
+            pixels += int(valid.numel())
+            loss, _, _, _ = self._loss(out, target, valid, support)
+            (loss / len(plan)).backward()
+            visible |= out.visible
+            total += float(loss.detach()) / len(plan)
+        rows = torch.nonzero(visible).squeeze(1)
+        self.map.adam_step_rows(rows, lrs, cfg.adam_beta1, cfg.adam_beta2, cfg.adam_eps)
+        self._constrain(rows)
+        if self.device.type == "cuda":
+            torch.cuda.synchronize(self.device)
+        return total, visible, pixels, full_views
 
     @torch.no_grad()
     def _constrain(self, rows: Tensor) -> None:

@@ -245,25 +245,27 @@ def cover_front_region(fusion: FusionConfig, lidar_esdf: LidarEsdfConfig) -> tup
 
 
 # ------------------------------------------------------------------------------------------ inputs
-def read_image(path: str | Path) -> np.ndarray:
-    """[H, W, 3] uint8 RGB of a png / jpg."""
+def _imread(path: str | Path, flag: int, what: str, expected: str) -> np.ndarray:
+    """``cv2.imread`` with the tool's errors: FileNotFoundError naming ``what``, FrameError if undecodable."""
     path = Path(path)
     if not path.is_file():
-        raise FileNotFoundError(f"image file not found: {path}")
-    bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
-    if bgr is None:
-        raise FrameError(f"{path}: cannot decode as an image (png or jpg expected)")
+        raise FileNotFoundError(f"{what} not found: {path}")
+    img = cv2.imread(str(path), flag)
+    if img is None:
+        raise FrameError(f"{path}: cannot decode as an image ({expected})")
+    return img
+
+
+def read_image(path: str | Path) -> np.ndarray:
+    """[H, W, 3] uint8 RGB of a png / jpg."""
+    bgr = _imread(path, cv2.IMREAD_COLOR, "image file", "png or jpg expected")
     return np.ascontiguousarray(bgr[:, :, ::-1])
 
 
 def read_label_image(path: str | Path, size: tuple[int, int]) -> np.ndarray:
     """[H, W] int64 label ids of a one-channel (8 or 16 bit) png; ``size`` = the image's (width, height)."""
     path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"label image not found: {path}")
-    lab = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-    if lab is None:
-        raise FrameError(f"{path}: cannot decode as an image (a one-channel png of label ids expected)")
+    lab = _imread(path, cv2.IMREAD_UNCHANGED, "label image", "a one-channel png of label ids expected")
     if lab.ndim == 3:
         if not (np.all(lab[..., 0] == lab[..., 1]) and np.all(lab[..., 0] == lab[..., 2])):
             raise FrameError(f"{path}: a colour label image; label ids must be a one-channel (grey) png")

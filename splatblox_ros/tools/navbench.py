@@ -8,7 +8,7 @@ Examples::
 
     splatblox-navbench                                  # Table I: S1-S4 x 4 methods x 20 test seeds
     splatblox-navbench --tables short,long,fraction,depth,optimisation,robustness,thin --jobs 2 --docs
-    splatblox-navbench --smoke                          # CI: S2, S3 x 1 test seed, ordering check
+    splatblox-navbench --smoke                          # CI: S2, S3 x 3 test seeds, ordering check
     splatblox-navbench --scenarios S3 --methods lidar_esdf,ours_all --seeds dev --trials 2 --robot jackal
 
 Writes ``<out>/report.md``, ``<out>/results.json`` and figures; exit code 1 when ``--check`` (on by
@@ -49,9 +49,12 @@ from splatblox_ros.sim.odometry import OdometryConfig
 #: --reduced-sensors: OS1 512 columns, camera 160 x 120 (below the presets' 1024 / 640 x 480)
 REDUCED_SENSORS = {"lidar_columns": 512, "camera_width": 160, "camera_height": 120}
 #: --smoke: what CI runs. S2 and S3 are the scenarios without a geometric route, where the ordering
-#: is decided by the method, not by a detour; one test seed, reduced sensors and a 45 s time limit
-#: bound its time (the shipped GSplat optimisation costs about 4.5 s CPU per update on this CPU).
-SMOKE_SEEDS = (1000,)
+#: is decided by the method, not by a detour; reduced sensors and a 45 s time limit bound its time.
+#: Three test seeds, not one: at the shipped wall-clock GSplat budget a trial is not repeatable (the
+#: iterations per update follow the CPU's load), and ours_all fails about one S3 trial in four
+#: (2026-12-17, this smoke's settings: seed 1000 2 of 15 trials, seeds 1001-1004 3 of 8), so one
+#: trial decided the ordering by chance (a CI run failed so); three fail it together about 2 % of runs.
+SMOKE_SEEDS = (1000, 1001, 1002)
 SMOKE_SCENARIOS = ("S2", "S3")
 
 
@@ -116,7 +119,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="shipped (default): the shipped wall-clock gsplat.update_budget_s, as the node applies it on this "
                         "machine; iterations: each GSplat update runs the shipped max_iterations (deterministic, ~4x slower)")
     p.add_argument("--smoke", action="store_true",
-                   help="CI smoke run: S2 and S3 (no geometric route), 1 test seed, dwa, lidar_esdf, ours_all, shipped "
+                   help="CI smoke run: S2 and S3 (no geometric route), 3 test seeds, dwa, lidar_esdf, ours_all, shipped "
                         "configuration, reduced sensors, 45 s time limit, ordering check")
     p.add_argument("--ros", action="store_true",
                    help="run the node graph against the sim node over DDS (real time) for --scenarios x --methods x --trials "

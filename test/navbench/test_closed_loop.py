@@ -46,16 +46,16 @@ def test_dwa_reaches_a_goal_in_open_space_of_s4_detour_corridor():
 
 
 def test_smoke_ordering_holds(tmp_path):
-    """The CI smoke run: S2 and S3 (no geometric route), 1 test seed, dwa, lidar_esdf, ours_all (45 s
+    """The CI smoke run: S2 and S3 (no geometric route), 3 test seeds, dwa, lidar_esdf, ours_all (45 s
     time limit) on the shipped configuration (config/*.yaml, optimisation on, the odometry error; reduced
     sensors, said in the report); ``splatblox-navbench --smoke`` exits 1 when ours_all is worse than a
     baseline anywhere."""
 
     rc = main(["--smoke", "--out", str(tmp_path), "--no-figures", "--quiet"])
     doc = json.loads((tmp_path / "results.json").read_text())
-    assert len(doc["trials"]) == 6 and {r["method"] for r in doc["records"]} == {"dwa", "lidar_esdf", "ours_all"}
+    assert len(doc["trials"]) == 18 and {r["method"] for r in doc["records"]} == {"dwa", "lidar_esdf", "ours_all"}
     assert {r["scenario"] for r in doc["trials"]} == {"S2", "S3"}
-    assert {r["seed"] for r in doc["trials"]} == {1000}  # a test seed, not a tuning one
+    assert {r["seed"] for r in doc["trials"]} == {1000, 1001, 1002}  # test seeds, not tuning ones
     partial = [json.loads(line) for line in (tmp_path / "trials.jsonl").read_text().splitlines()]  # as each finished
     assert sorted((r["scenario"], r["method"], r["outcome"]) for r in partial) == \
         sorted((r["scenario"], r["method"], r["outcome"]) for r in doc["trials"])

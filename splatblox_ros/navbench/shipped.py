@@ -111,6 +111,20 @@ def _fields(cls) -> set[str]:
     return {f.name for f in dataclasses.fields(cls)}
 
 
+def _core_only(values: dict, cfg) -> dict:
+    """The keys of an unprefixed node section that are fields of the core config ``cfg``, nested
+    sections included (the follower's own ``global_costmap.publish_rate_hz`` sits beside the core's
+    ``global_costmap.*``); what is left are the node's own parameters, which the node itself checks
+    (an unknown one fails its start-up: test/ros/test_unknown_params.py)."""
+    out = {}
+    for k, v in values.items():
+        if k not in _fields(type(cfg)):
+            continue
+        sub = getattr(cfg, k)
+        out[k] = _core_only(v, sub) if isinstance(v, dict) and dataclasses.is_dataclass(sub) else v
+    return out
+
+
 @lru_cache(maxsize=8)
 def load_shipped(config_dir: str = "") -> ShippedConfig:
     """Read the nodes' params files in ``config_dir`` ("" = the package's config/); cached per folder."""
@@ -130,7 +144,7 @@ def load_shipped(config_dir: str = "") -> ShippedConfig:
         for section, values in _sections(node, params, table).items():
             cur = start[section]
             if "" in table and table[""] == section:  # unprefixed: node I/O keys are not core fields
-                values = {k: v for k, v in values.items() if k in _fields(type(cur))}
+                values = _core_only(values, cur)
             front = sorted(set(values) & set(FRONT_REGION_FIELDS)) if section in ("traversability", "fusion") else []
             if front:  # as the node rejects it: the robot preset's front_region sets F for both nodes
                 raise ValueError(f"{path}: {section}.{front[0]} is not a parameter: the front region is the robot "

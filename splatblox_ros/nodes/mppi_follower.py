@@ -73,6 +73,20 @@ class FollowerNodeConfig:
         check_range("visualize_rollouts", self.visualize_rollouts, 0, 100000)
 
 
+@dataclass(frozen=True)
+class GlobalCostmapIoConfig:
+    """The node's own ``global_costmap.*`` parameter beside the core's (``GlobalCostmapConfig``).
+
+    Attributes:
+        publish_rate_hz: [Hz] rate of ``mppi/global_costmap`` while someone subscribes.
+    """
+
+    publish_rate_hz: float = 1.0
+
+    def __post_init__(self) -> None:
+        check_range("publish_rate_hz", self.publish_rate_hz, 0.0, 100.0, lo_open=True)
+
+
 class MppiFollowerNode(Node):
     NODE_NAME = "mppi_follower"
 
@@ -80,6 +94,7 @@ class MppiFollowerNode(Node):
         super().__init__(self.NODE_NAME, **kwargs)
         self._cfg = declare_config(self, MppiConfig)
         self._node_cfg = declare_config(self, FollowerNodeConfig)
+        global_io = declare_config(self, GlobalCostmapIoConfig, "global_costmap")
         try:
             robot = load_robot(self._cfg.robot)
         except (FileNotFoundError, ValueError) as exc:
@@ -101,7 +116,7 @@ class MppiFollowerNode(Node):
         self._pub_rollouts = self.create_publisher(MarkerArray, "mppi/rollouts", MAP_QOS)
         self._pub_global = self.create_publisher(OccupancyGrid, "mppi/global_costmap", MAP_QOS)
         if self._cfg.global_costmap.enabled:
-            self._global_timer = self.create_timer(1.0 / self._cfg.global_costmap.publish_rate_hz, self._on_global_timer)
+            self._global_timer = self.create_timer(1.0 / global_io.publish_rate_hz, self._on_global_timer)
         self._sub_costmap = self.create_subscription(OccupancyGrid, "fused_costmap", self._on_costmap, MAP_QOS)
         self._sub_goal = self.create_subscription(PoseStamped, "goal_pose", self._on_goal, GOAL_SUB_QOS)
         self._sub_waypoints = self.create_subscription(Path, "waypoints", self._on_waypoints, GOAL_SUB_QOS)

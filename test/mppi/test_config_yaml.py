@@ -10,7 +10,8 @@ from splatblox_ros.core.mppi import MppiConfig
 from splatblox_ros.core.robot import config_dir
 
 NODE_ONLY = {"odometry_topic", "odometry_pose_frame", "tf_window_s", "tf_tolerance_s", "odometry_timeout_s",
-             "controller_frequency", "use_twist_stamped", "visualize_rollouts"}  # + the node's FollowerNodeConfig
+             "controller_frequency", "use_twist_stamped", "visualize_rollouts",  # + the node's FollowerNodeConfig
+             "global_costmap.publish_rate_hz"}  # and its GlobalCostmapIoConfig
 
 
 def _flat(cfg, prefix=""):

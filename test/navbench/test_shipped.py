@@ -19,7 +19,10 @@ def _params(node: str) -> dict:
 
 
 def _get(obj, dotted: str):
+    """The core field at ``dotted``, or None where it names none (a node's own key in a core section)."""
     for part in dotted.split("."):
+        if not hasattr(obj, part):
+            return None
         obj = getattr(obj, part)
     return obj
 
@@ -38,6 +41,8 @@ def test_every_core_key_of_the_shipped_files_is_what_the_loader_returns():
                 continue  # node I/O keys (topics, timeouts) have no core field
             if isinstance(val, dict):
                 continue  # nested mappings are checked key by key below their own names
+            if got is None and (node, key) == ("mppi_follower", "global_costmap.publish_rate_hz"):
+                continue  # the follower node's own knob beside the core's global_costmap.*
             assert (list(got) if isinstance(got, tuple) else got) == val, (node, key, got, val)
             checked += 1
     assert checked > 150  # the mapper, fusion, follower, LiDAR ESDF and segmentation sections all read

@@ -95,7 +95,6 @@ class GlobalCostmapConfig:
         coarse_replan_distance: [m] the coarse search (cost to go beyond the local window) is
             reused until the local window has moved this far (or the goal or the map moved):
             what changed since lies inside the window, which the fine search sees exactly.
-        publish_rate_hz: [Hz] rate of ``mppi/global_costmap`` while someone subscribes (node only).
     """
 
     enabled: bool = True
@@ -104,7 +103,6 @@ class GlobalCostmapConfig:
     coarse_resolution: float = 0.5
     recentre_margin: float = 5.0
     coarse_replan_distance: float = 1.0
-    publish_rate_hz: float = 1.0
 
     def __post_init__(self) -> None:
         check_range("size", self.size, 10.0, 2000.0)
@@ -116,7 +114,6 @@ class GlobalCostmapConfig:
                              f"got {self.coarse_resolution}")
         check_range("recentre_margin", self.recentre_margin, 0.0, 0.25 * self.size)
         check_range("coarse_replan_distance", self.coarse_replan_distance, 0.0, 0.25 * self.size)
-        check_range("publish_rate_hz", self.publish_rate_hz, 0.0, 100.0, lo_open=True)
 
     @property
     def coarse_factor(self) -> int:

@@ -310,3 +310,21 @@ def _write_table(path: Path, header: list[str], cols: list, binary: bool) -> Pat
 def natural_key(p: Path) -> tuple:
     """Sort key that orders ``2.bin`` before ``10.bin``."""
     return tuple(int(t) if t.isdigit() else t for t in re.split(r"(\d+)", p.name))
+
+
+def numbered_scans(folder: Path, expected: str) -> tuple[list[Path], np.ndarray]:
+    """The ``NNNNNN.bin`` scans of a dataset's scan folder in scan order, and their numbers.
+
+    ``expected`` names the layout for the error (e.g. "a SemanticKITTI sequence folder"): a missing
+    folder is FileNotFoundError naming the sequence, an empty one names the folder, a file stem
+    that is not a number is PointFileError."""
+    if not folder.is_dir():
+        raise FileNotFoundError(f"{folder.parent}: no {folder.name}/ folder (expected {expected})")
+    files = sorted(folder.glob("*.bin"), key=natural_key)
+    if not files:
+        raise FileNotFoundError(f"{folder}: no .bin scans")
+    try:
+        ids = np.array([int(f.stem) for f in files])
+    except ValueError as exc:
+        raise PointFileError(f"{folder}: scan names must be numbers (000000.bin), {exc}") from exc
+    return files, ids

@@ -35,7 +35,7 @@ import yaml
 from splatblox_ros.core.camera import CameraModel
 from splatblox_ros.core.transforms import invert, transform_from_quat
 from splatblox_ros.datasets.kitti import odometry_lidar_poses, read_calib, read_poses
-from splatblox_ros.datasets.pointfiles import PointFileError, natural_key
+from splatblox_ros.datasets.pointfiles import PointFileError, natural_key, numbered_scans
 from splatblox_ros.datasets.semantickitti import LabelledScans
 
 #: plumb_bob coefficients of RELLIS-3D's pylon camera (k1, k2, p1, p2, k3).
@@ -114,16 +114,7 @@ class Rellis3dSequence(LabelledScans):
     @classmethod
     def open(cls, root: str | Path) -> Rellis3dSequence:
         root = Path(root)
-        scan_dir = root / "os1_cloud_node_kitti_bin"
-        if not scan_dir.is_dir():
-            raise FileNotFoundError(f"{root}: no os1_cloud_node_kitti_bin/ folder (expected a RELLIS-3D sequence folder)")
-        scans = sorted(scan_dir.glob("*.bin"), key=natural_key)
-        if not scans:
-            raise FileNotFoundError(f"{scan_dir}: no .bin scans")
-        try:
-            scan_ids = np.array([int(f.stem) for f in scans])
-        except ValueError as exc:
-            raise PointFileError(f"{scan_dir}: scan names must be numbers (000000.bin), {exc}") from exc
+        scans, scan_ids = numbered_scans(root / "os1_cloud_node_kitti_bin", "a RELLIS-3D sequence folder")
         img_dir = root / "pylon_camera_node"
         images = sorted([*img_dir.glob("frame*.jpg"), *img_dir.glob("frame*.png")], key=natural_key) if img_dir.is_dir() else []
         parsed = [parse_image_name(p) for p in images]

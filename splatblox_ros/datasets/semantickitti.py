@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from splatblox_ros.datasets.kitti import odometry_lidar_poses, read_calib, read_poses
-from splatblox_ros.datasets.pointfiles import PointFile, PointFileError, natural_key, read_bin
+from splatblox_ros.datasets.pointfiles import PointFile, PointFileError, numbered_scans, read_bin
 
 #: SemanticKITTI classes on which a robot can drive (road, parking, sidewalk, other-ground,
 #: lane-marking, terrain).
@@ -87,16 +87,7 @@ class SemanticKittiSequence(LabelledScans):
     def open(cls, root: str | Path) -> SemanticKittiSequence:
         """Read a sequence folder; FileNotFoundError / PointFileError name what is missing or wrong."""
         root = Path(root)
-        vel = root / "velodyne"
-        if not vel.is_dir():
-            raise FileNotFoundError(f"{root}: no velodyne/ folder (expected a SemanticKITTI sequence folder)")
-        files = sorted(vel.glob("*.bin"), key=natural_key)
-        if not files:
-            raise FileNotFoundError(f"{vel}: no .bin scans")
-        try:
-            ids = np.array([int(f.stem) for f in files])
-        except ValueError as exc:
-            raise PointFileError(f"{vel}: scan names must be numbers (000000.bin), {exc}") from exc
+        files, ids = numbered_scans(root / "velodyne", "a SemanticKITTI sequence folder")
         Tr = np.eye(4)
         calib_path = root / "calib.txt"
         if calib_path.is_file():

@@ -7,6 +7,7 @@ import pytest
 
 from splatblox_ros.datasets.pointfiles import (
     PointFileError,
+    numbered_scans,
     read_points,
     write_pcd,
     write_ply,
@@ -133,3 +134,18 @@ def test_malformed_files_name_the_problem(tmp_path, name, content, match):
 def test_missing_file(tmp_path):
     with pytest.raises(FileNotFoundError, match="not found"):
         read_points(tmp_path / "nope.bin")
+
+
+def test_numbered_scans_orders_by_number_and_names_what_is_wrong(tmp_path):
+    with pytest.raises(FileNotFoundError, match=r"no velodyne/ folder \(expected a KITTI folder\)"):
+        numbered_scans(tmp_path / "velodyne", "a KITTI folder")
+    (tmp_path / "velodyne").mkdir()
+    with pytest.raises(FileNotFoundError, match="no .bin scans"):
+        numbered_scans(tmp_path / "velodyne", "a KITTI folder")
+    for name in ("10.bin", "2.bin", "000001.bin"):
+        (tmp_path / "velodyne" / name).write_bytes(b"")
+    files, ids = numbered_scans(tmp_path / "velodyne", "a KITTI folder")
+    assert [f.name for f in files] == ["000001.bin", "2.bin", "10.bin"] and ids.tolist() == [1, 2, 10]
+    (tmp_path / "velodyne" / "x.bin").write_bytes(b"")
+    with pytest.raises(PointFileError, match="scan names must be numbers"):
+        numbered_scans(tmp_path / "velodyne", "a KITTI folder")

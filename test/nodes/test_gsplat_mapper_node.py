@@ -22,7 +22,7 @@ from splatblox_ros.core.traversability import TraversabilityConfig
 from splatblox_ros.nodes.gsplat_mapper import GSplatMapperNode
 from splatblox_ros.ros.params import ParameterError
 from splatblox_ros.ros.qos import MAP_QOS, ODOMETRY_QOS, SENSOR_PUB_QOS, SENSOR_QOS
-from test.traversability.scene import GRASS, PILLAR, cost_image, scene_points
+from test.core.traversability.scene import GRASS, PILLAR, cost_image, scene_points
 
 pytestmark = pytest.mark.ros
 MS = 1_000_000

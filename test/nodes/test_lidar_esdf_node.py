@@ -16,7 +16,7 @@ from splatblox_ros.core.robot import load_robot
 from splatblox_ros.nodes.lidar_esdf import LidarEsdfNode
 from splatblox_ros.ros.params import ParameterError
 from splatblox_ros.ros.qos import MAP_QOS, ODOMETRY_QOS, SENSOR_PUB_QOS
-from test.esdf.scene import Scene, os1_scan, pose
+from test.core.esdf.scene import Scene, os1_scan, pose
 
 pytestmark = pytest.mark.ros
 MS = 1_000_000

@@ -21,7 +21,7 @@ from splatblox_ros.core.transforms import pose2d
 from splatblox_ros.nodes.mppi_follower import GOAL_SUB_QOS, FollowerNodeConfig, MppiFollowerNode
 from splatblox_ros.ros.params import ParameterError
 from splatblox_ros.ros.qos import MAP_QOS, ODOMETRY_QOS
-from test.mppi import scenes
+from test.core.mppi import scenes
 
 NODE_KNOBS = {"controller_frequency": 20.0, "use_twist_stamped": False, "visualize_rollouts": 50}
 

@@ -7,7 +7,7 @@ import pytest
 
 from splatblox_ros.core.esdf import GroundConfig, bilinear, deskew, estimate_ground, knot_times, slope_cone
 from splatblox_ros.core.grid import Grid2D
-from test.esdf.scene import pose
+from test.core.esdf.scene import pose
 
 
 def _terrain(x, y):

@@ -24,7 +24,7 @@ from splatblox_ros.core.mppi import (
 )
 from splatblox_ros.core.mppi.loop import run_kinematic
 from splatblox_ros.core.robot import load_robot
-from test.mppi import scenes
+from test.core.mppi import scenes
 
 JACKAL = load_robot("jackal")
 GHOST = load_robot("ghost")

@@ -16,7 +16,7 @@ from splatblox_ros.core.traversability import TraversabilityConfig
 from splatblox_ros.core.traversability.pipeline import MapperConfig
 from splatblox_ros.core.traversability.volume import ProjectedVolumeConfig
 
-YAML = Path(__file__).resolve().parents[2] / "config" / "gsplat_mapper.yaml"
+YAML = Path(__file__).resolve().parents[3] / "config" / "gsplat_mapper.yaml"
 # Our own configs must be complete in the YAML; other areas' (gsplat, ground) may list a subset.
 REQUIRED = {"mapper": MapperConfig, "traversability": TraversabilityConfig, "projected": ProjectedVolumeConfig,
             "sync": SyncConfig}

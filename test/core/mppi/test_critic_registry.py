@@ -13,7 +13,7 @@ from splatblox_ros.core.checks import check_range
 from splatblox_ros.core.mppi import Goal, MppiConfig, MppiController, RobotState, replace_nested
 from splatblox_ros.core.mppi.critics import CRITICS, Critic, CriticConfig, CriticData, register_critic
 from splatblox_ros.core.robot import load_robot
-from test.mppi import scenes
+from test.core.mppi import scenes
 
 
 @pytest.fixture

@@ -21,7 +21,7 @@ from splatblox_ros.core.mppi.models import DiffDrive, Omni, make_motion_model
 from splatblox_ros.core.mppi.path import PathView, path_length, resample_path
 from splatblox_ros.core.mppi.planner import GuidePlanner
 from splatblox_ros.core.robot import load_robot
-from test.mppi import scenes
+from test.core.mppi import scenes
 
 JACKAL = load_robot("jackal")
 GHOST = load_robot("ghost")

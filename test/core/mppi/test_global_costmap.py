@@ -13,7 +13,7 @@ from splatblox_ros.core.mppi.global_costmap import GlobalCostmap
 from splatblox_ros.core.mppi.path import resample_path
 from splatblox_ros.core.mppi.planner import path_cost
 from splatblox_ros.core.robot import load_robot
-from test.mppi import scenes
+from test.core.mppi import scenes
 
 GHOST = load_robot("ghost")
 CFG = replace_nested(MppiConfig(robot="ghost"), batch_size=200)

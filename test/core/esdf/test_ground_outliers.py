@@ -16,7 +16,7 @@ import pytest
 from splatblox_ros.core.esdf import GroundConfig, LidarEsdfConfig, LidarEsdfMapper, estimate_ground
 from splatblox_ros.core.esdf.ground import coarse_lattice_for, estimate_ground_coarse
 from splatblox_ros.core.grid import Grid2D
-from test.esdf.scene import Scene, os1_scan, pose
+from test.core.esdf.scene import Scene, os1_scan, pose
 
 
 def _multipath(points: np.ndarray, hit_ground: np.ndarray, rng: np.random.Generator, n_single: int,

@@ -12,7 +12,7 @@ from splatblox_ros.core.costmap import LETHAL
 from splatblox_ros.core.mppi import FollowerState, Goal, MppiConfig, MppiController, RobotState, replace_nested
 from splatblox_ros.core.mppi.path import resample_path
 from splatblox_ros.core.robot import load_robot
-from test.mppi import scenes
+from test.core.mppi import scenes
 
 GHOST = load_robot("ghost")
 JACKAL = load_robot("jackal")

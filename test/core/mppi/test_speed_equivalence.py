@@ -18,7 +18,7 @@ from splatblox_ros.core.mppi.costmap_view import CostmapView, _bin_kernels
 from splatblox_ros.core.mppi.critics import CRITICS, CriticData
 from splatblox_ros.core.mppi.models import make_motion_model
 from splatblox_ros.core.robot import load_robot
-from test.mppi import scenes
+from test.core.mppi import scenes
 
 JACKAL = load_robot("jackal")
 GHOST = load_robot("ghost")

@@ -28,7 +28,7 @@ from splatblox_ros.core.mppi.config import PlannerConfig
 from splatblox_ros.core.mppi.path import path_length
 from splatblox_ros.core.mppi.planner import CostToGo, GuidePlanner, PlanResult, max_pool
 from splatblox_ros.core.robot import load_robot
-from test.mppi import scenes
+from test.core.mppi import scenes
 
 _PARTIAL_COST_WEIGHT = 0.5
 _NEIGHBOURS = np.array([(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)])

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from splatblox_ros.core.esdf import LidarEsdfConfig, LidarEsdfMapper, signed_distance
-from test.esdf.scene import Scene, os1_scan, pose
+from test.core.esdf.scene import Scene, os1_scan, pose
 
 NOISE = 0.01  # [m] range noise of the synthetic scans
 ROBOT_HEIGHT = 0.65  # ghost preset

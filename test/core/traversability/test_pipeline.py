@@ -12,7 +12,7 @@ from splatblox_ros.core.transforms import pose2d
 from splatblox_ros.core.traversability import TraversabilityConfig
 from splatblox_ros.core.traversability.pipeline import MapperConfig, TraversabilityMapper, open_cost_image
 from splatblox_ros.core.traversability.volume import ProjectedVolume, make_cost_volume, occluded_in_view
-from test.traversability.scene import GRASS, PILLAR, cost_image, scene_points
+from test.core.traversability.scene import GRASS, PILLAR, cost_image, scene_points
 
 
 @pytest.fixture(scope="module")

@@ -50,6 +50,9 @@ class GSplatConfig:
     min_alpha: float = 1.0 / 255.0  # alpha below this is skipped when compositing
     max_alpha: float = 0.99  # alpha is clamped to this
     min_transmittance: float = 1e-4  # compositing stops at a pixel once transmittance would fall below this
+    # Compositing of CPU renders: "numba" (the numba kernels, core/gsplat/rasterize_cpu.py), "torch"
+    # (the pure-torch pairs, as on CUDA), "auto" (numba where it imports, else torch). CUDA renders use torch.
+    rasterizer: str = "torch"
 
     # --- keyframes and optimisation
     keyframe_translation: float = 0.5  # [m] camera motion since the last keyframe that makes a new one
@@ -108,6 +111,8 @@ class GSplatConfig:
         check_range("min_alpha", self.min_alpha, 0.0, 0.5)
         check_range("max_alpha", self.max_alpha, 0.5, 1.0, hi_open=True)
         check_range("min_transmittance", self.min_transmittance, 0.0, 0.5)
+        if self.rasterizer not in ("auto", "torch", "numba"):
+            raise ValueError(f"rasterizer must be 'auto', 'torch' or 'numba', got {self.rasterizer!r}")
         check_range("keyframe_translation", self.keyframe_translation, 0.0, 1e3)
         check_range("keyframe_rotation_deg", self.keyframe_rotation_deg, 0.0, 180.0)
         check_range("max_keyframes", self.max_keyframes, 1, 10_000)

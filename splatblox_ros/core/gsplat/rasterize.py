@@ -1,6 +1,7 @@
 """Differentiable cost rasterizer: 3D Gaussians -> cost, accumulated alpha and depth images.
 
-Pure torch, vectorised, the same code on CPU and CUDA; gradients through torch autograd.
+Vectorised torch, the same code on CPU and CUDA, gradients through torch autograd; on CPU the
+compositing can run in numba kernels instead (``RasterSettings.rasterizer``, ``rasterize_cpu.py``).
 
 Camera: an undistorted pinhole ``(fx, fy, cx, cy)`` at the render resolution (pixel centres at
 integer coordinates, the top-left pixel's centre at (0, 0), as in ``core.camera``); skew is
@@ -24,7 +25,10 @@ pair inside each footprint's bounding box with Gaussians in depth order, drop pa
 ellipse or below ``min_alpha``, stable-sort the pairs by pixel (so each pixel's list stays in
 depth order), get transmittance from a per-pixel exclusive cumulative sum of ``log(1 - alpha)``,
 apply early termination, then recompute alpha with gradients on the surviving pairs only and
-scatter-add the weights into the images. ``rasterize_reference`` is the slow dense twin (every
+scatter-add the weights into the images. With the numba compositing (CPU tensors, ``rasterizer``
+"numba", or "auto" where numba imports) the same depth-sorted footprints go instead to the forward
+and backward kernels of ``rasterize_cpu`` (per pixel front to back, and back to front for the
+gradients); the projection stays in torch. ``rasterize_reference`` is the slow dense twin (every
 Gaussian against every pixel, explicit matrices, ``torch.cumprod``) that the tests compare against.
 """
 
@@ -42,6 +46,7 @@ from .geometry import covariances, quat_to_rotmat, rotmat_entries
 # half-angle tangents (as in 3DGS): Gaussians far outside the view would otherwise get huge,
 # meaningless 2D footprints.
 JACOBIAN_CLAMP = 1.3
+RASTERIZERS = ("auto", "torch", "numba")
 
 
 @dataclass(frozen=True)
@@ -57,13 +62,18 @@ class RasterSettings:
     min_alpha: float = 1.0 / 255.0
     max_alpha: float = 0.99
     min_transmittance: float = 1e-4
+    rasterizer: str = "torch"  # compositing of CPU tensors (see ``GSplatConfig.rasterizer``): auto | torch | numba
+
+    def __post_init__(self) -> None:
+        if self.rasterizer not in RASTERIZERS:
+            raise ValueError(f"rasterizer must be one of {RASTERIZERS}, got {self.rasterizer!r}")
 
     @classmethod
     def from_config(cls, cfg) -> RasterSettings:
-        """The settings of a ``GSplatConfig`` (render resolution and compositing constants)."""
+        """The settings of a ``GSplatConfig`` (render resolution, compositing constants and the rasterizer)."""
         return cls(
             cfg.render_width, cfg.render_height, cfg.near_plane, cfg.far_plane, cfg.sigma_cutoff,
-            cfg.screen_dilation, cfg.min_alpha, cfg.max_alpha, cfg.min_transmittance,
+            cfg.screen_dilation, cfg.min_alpha, cfg.max_alpha, cfg.min_transmittance, cfg.rasterizer,
         )
 
 
@@ -99,6 +109,30 @@ def _tangent_limits(intrinsics, width: int, height: int) -> tuple[float, float, 
     """x/z and y/z of the outer image edges (left, right, top, bottom)."""
     fx, fy, cx, cy = (float(v) for v in intrinsics)
     return -(cx + 0.5) / fx, (width - 0.5 - cx) / fx, -(cy + 0.5) / fy, (height - 0.5 - cy) / fy
+
+
+_NUMBA_MODULE = []  # [rasterize_cpu module or None] once imported
+
+
+def _numba_kernels(settings: RasterSettings, like: Tensor):
+    """The numba compositing module (``rasterize_cpu``) when it composites ``like``'s tensors, else None.
+
+    CPU float32/float64 tensors go to numba under ``rasterizer`` "auto" (when numba imports) and
+    "numba" (numba required); CUDA tensors and ``rasterizer`` "torch" use the torch compositing.
+    """
+    if settings.rasterizer == "torch" or like.device.type != "cpu" or like.dtype not in (torch.float32, torch.float64):
+        return None
+    if not _NUMBA_MODULE:
+        try:
+            from . import rasterize_cpu  # noqa: PLC0415 - numba (~0.5 s to import) only for a CPU render
+        except ImportError:
+            if settings.rasterizer == "numba":
+                raise
+            rasterize_cpu = None
+        _NUMBA_MODULE.append(rasterize_cpu)
+    if _NUMBA_MODULE[0] is None and settings.rasterizer == "numba":
+        raise ImportError("rasterizer 'numba' asks for numba, which did not import")
+    return _NUMBA_MODULE[0]
 
 
 def _segment_exclusive_cumsum(values: Tensor, pix: Tensor, n_pix: int) -> Tensor:
@@ -281,6 +315,20 @@ def rasterize(
         sel = torch.nonzero(ok).squeeze(1)
         # (index_select: the gathers of indexing, faster)
         sel = sel.index_select(0, torch.argsort(z.index_select(0, sel)))  # front to back
+    numba_kernels = _numba_kernels(settings, means)
+    if numba_kernels is not None:
+        # The same footprints in the same order, composited by the numba kernels (rasterize_cpu.py).
+        # (index_select: one gather per input; its backward adds each footprint's gradient once)
+        cost_img, cost_alpha, alpha_img, depth_img, hit_sel, n_pairs, n_cand = numba_kernels.composite(
+            *(v.index_select(0, sel) for v in (mu_u, mu_v, con_a, con_b, con_c, op)),
+            costs.index_select(0, idx.index_select(0, sel)), z.index_select(0, sel), r2.index_select(0, sel),
+            (v0.index_select(0, sel), v1.index_select(0, sel)), W, H, settings, opacity_in_cost,
+        )
+        visible = torch.zeros(N, dtype=torch.bool, device=dev)
+        visible[idx.index_select(0, sel)[hit_sel]] = True
+        return RenderOutput(cost_img, alpha_img, depth_img, visible, n_pairs, n_cand,
+                            cost_alpha if not opacity_in_cost else alpha_img)
+    with torch.no_grad():
         v0s = v0.index_select(0, sel).clamp(0, H - 1)
         bh = (v1.index_select(0, sel).clamp(0, H - 1) - v0s).long() + 1
         # Scanlines: one row per (Gaussian, image row) inside its ellipse, Gaussians in depth order.

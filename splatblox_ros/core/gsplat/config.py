@@ -52,7 +52,7 @@ class GSplatConfig:
     min_transmittance: float = 1e-4  # compositing stops at a pixel once transmittance would fall below this
     # Compositing of CPU renders: "numba" (the numba kernels, core/gsplat/rasterize_cpu.py), "torch"
     # (the pure-torch pairs, as on CUDA), "auto" (numba where it imports, else torch). CUDA renders use torch.
-    rasterizer: str = "torch"
+    rasterizer: str = "auto"
 
     # --- keyframes and optimisation
     keyframe_translation: float = 0.5  # [m] camera motion since the last keyframe that makes a new one

@@ -62,7 +62,7 @@ class RasterSettings:
     min_alpha: float = 1.0 / 255.0
     max_alpha: float = 0.99
     min_transmittance: float = 1e-4
-    rasterizer: str = "torch"  # compositing of CPU tensors (see ``GSplatConfig.rasterizer``): auto | torch | numba
+    rasterizer: str = "auto"  # compositing of CPU tensors (see ``GSplatConfig.rasterizer``): auto | torch | numba
 
     def __post_init__(self) -> None:
         if self.rasterizer not in RASTERIZERS:

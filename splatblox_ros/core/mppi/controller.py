@@ -75,6 +75,8 @@ class ControlInfo:
         loop_ms: [ms] time of the call; optimizer_ms: of the MPPI cycle.
         costmap_age_s, odom_age_s: [s].
         dist_to_goal: [m] to the current target; remaining: [m] along the plan to the final goal.
+        footprint_cleared: cells under the footprint this cycle's MPPI treated as free (the robot
+            stood in collision by the costmap: ``CostmapView.cleared_under``), 0 normally.
         waypoint_index: current waypoint; recoveries: tried for it; freeze_reason: last freeze.
     """
 
@@ -93,6 +95,7 @@ class ControlInfo:
     waypoint_index: int = 0
     recoveries: int = 0
     freeze_reason: str = ""
+    footprint_cleared: int = 0
 
 
 class MppiController:
@@ -360,13 +363,17 @@ class MppiController:
         """One MPPI cycle toward ``goal`` (the solution shifted by the elapsed time first)."""
         self.optimizer.shift(int(round(dt_s / self.cfg.model_dt)))
         final = self.mission.is_final
-        res = self.optimizer.optimize(pose, state.velocity, self.costmap, self.path, goal.as_tuple(), final,
+        view, cleared = self.costmap.cleared_under(state.x, state.y, state.yaw)
+        res = self.optimizer.optimize(pose, state.velocity, view, self.path, goal.as_tuple(), final,
                                       d_goal if final else math.inf, self.cfg.xy_goal_tolerance)
         self.last_result = res
         info.optimizer_ms = res.total_ms
         info.optimal_path = res.optimal_path(self.model, pose, self.cfg.model_dt)
         info.result = res
+        info.footprint_cleared = cleared
         info.reason = "all rollouts collide" if res.all_collide else "following"
+        if cleared:
+            info.reason += f" ({cleared} lethal or inscribed cells under the footprint cleared)"
         return res.cmd.astype(np.float64)
 
     def _safety_stop(self, now: int, state: RobotState, info: ControlInfo, reason: str) -> np.ndarray:

@@ -197,6 +197,42 @@ class CostmapView:
         flat = self.flat_index(xa, ya)
         return self.centre_cost(flat), self.footprint_cost(flat, np.atleast_1d(np.asarray(yaw, np.float32)))
 
+    def footprint_cells(self, x: float, y: float, yaw: float) -> tuple[np.ndarray, np.ndarray]:
+        """(rows, cols) of the grid cells under the footprint at one pose, as ``footprint_cost``
+        sees it there (the pose's yaw-bin kernel at its cell; the centre cell without bins)."""
+        flat = int(self.flat_index(np.array([x], np.float32), np.array([y], np.float32))[0])
+        r0, c0 = divmod(flat, self.cols + 2)  # padded indices
+        if self._fp_flat is None:
+            rr, cc = np.array([r0 - 1]), np.array([c0 - 1])
+        else:
+            k = int(self.yaw_bin(np.array([yaw], np.float32))[0])
+            key = (tuple(self.footprint.ravel()), self.resolution, self.yaw_bins, self._yaw_span)
+            kern = _bin_kernels(*key)[k]
+            m = kern.shape[0] // 2
+            ky, kx = np.nonzero(kern)
+            rr, cc = r0 - 1 + ky - m, c0 - 1 + kx - m
+        inside = (rr >= 0) & (rr < self.rows) & (cc >= 0) & (cc < self.cols)
+        return rr[inside], cc[inside]
+
+    def cleared_under(self, x: float, y: float, yaw: float) -> tuple[CostmapView, int]:
+        """Nav2's footprint clearing, where the robot stands in collision by this map: the view with
+        the lethal and inscribed cells under the footprint at (x, y, yaw) lowered to the highest
+        free cost (252), and how many cells that changed. The robot occupies those cells, so they
+        hold no obstacle at the map's resolution; left as they are, every rollout from the pose
+        "collides" (its first points overlap them) and the controller can only stop. ``self`` and
+        0 where the pose is not in collision."""
+        if not self.in_collision(x, y, yaw)[0]:
+            return self, 0
+        rr, cc = self.footprint_cells(x, y, yaw)
+        data = self.grid.data
+        hit = (data[rr, cc] >= INSCRIBED) & (data[rr, cc] != UNKNOWN)
+        if not hit.any():
+            return self, 0
+        cleared = data.copy()
+        cleared[rr[hit], cc[hit]] = INSCRIBED - 1
+        grid = Grid2D(cleared, self.grid.origin, self.grid.resolution, self.grid.z)
+        return CostmapView(grid, self.footprint, self.unknown_cost, self.yaw_bins), int(hit.sum())
+
     def in_collision(self, x, y, yaw, use_footprint: bool = True) -> np.ndarray:
         """Collision at poses: centre inscribed or lethal, or (``use_footprint``) a lethal cell under
         the footprint."""

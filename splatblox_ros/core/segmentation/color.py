@@ -21,12 +21,20 @@ inside its rule and far from every rival scores 1; a pixel on a boundary scores 
 backend says so, and the fusion falls back to the LiDAR there. Each rule's ``rule_confidence`` caps
 (multiplies) its pixels' confidence: a rule whose evidence is weak everywhere (darkness alone) can
 be kept for its class image and still never decide a cost.
+
+A frame costs two box filters (OpenCV) and one numba kernel (:func:`_segment_pixels`): per block of
+pixels, one pass reads each pixel's row of the per-cell table (bit code, colour confidences, texture
+rules' colour depths) and the others do the texture tests, class, confidence and the unknown rule
+from the cached rows, with the same float32 operations in the same order as the array code it
+replaced (issue #22: 37.5 ms per 640x480 frame before; ``test_color_speed_equivalence`` keeps that
+code and checks class, cost, score and confidence bit for bit).
 """
 
 from __future__ import annotations
 
 import cv2
 import numpy as np
+from numba import njit
 
 from splatblox_ros.core.segmentation.base import CostTable, Segmentation, check_rgb
 from splatblox_ros.core.segmentation.config import UNKNOWN_CLASS, SegmentationConfig
@@ -34,6 +42,137 @@ from splatblox_ros.core.segmentation.config import UNKNOWN_CLASS, SegmentationCo
 #: Bits per channel of the colour look-up table (64^3 cells; colours are judged at cell centres).
 LUT_BITS = 6
 _SHIFT = 8 - LUT_BITS
+
+
+#: float16 bit pattern -> its float32 value (exact): the kernels read the float16 tables as uint16.
+_HALF_TO_FLOAT = np.arange(1 << 16, dtype=np.uint32).astype(np.uint16).view(np.float16).astype(np.float32)
+
+# The kernels below repeat the array code's float32 operations on each pixel, in its order, without
+# branches (a pixel's rules and faces are unpredictable: a mispredicted branch costs more than the
+# arithmetic). NumPy's minimum/maximum return the second operand on a tie, as ``_min``/``_max`` do
+# (minss/maxss): the sign of a zero comes out the same too. Where the array code picks a value with a
+# mask, the kernels take ``_min``/``_max`` against a bound looked up by the mask: +inf (no change) or
+# -inf / 0 (the value itself). error_model="numpy": the divisions by a margin need no zero check.
+_ZERO = np.float32(0.0)
+_ONE = np.float32(1.0)
+_INF = np.float32(np.inf)
+_KERNEL = {"cache": True, "nogil": True, "error_model": "numpy"}
+#: ``_max(x, _FLOOR[m])``: x where m, +inf where not (x is never -inf or NaN).
+_FLOOR = np.array([np.inf, -np.inf], dtype=np.float32)
+#: ``_min(x, _CEIL[m])``: x where m (x finite), +0.0 where not (also for x = -0.0, as ``np.where(~m, 0.0, x)``).
+_CEIL = np.array([0.0, np.inf], dtype=np.float32)
+#: Pixels per block: a block's table rows stay in the L1 cache between the passes over it.
+_BLOCK = 256
+
+
+@njit(**_KERNEL, inline="always")
+def _min(a, b):
+    return a if a < b else b
+
+
+@njit(**_KERNEL, inline="always")
+def _max(a, b):
+    return a if a > b else b
+
+
+@njit(**_KERNEL, inline="always")
+def _cell(rgb, p):
+    """The LUT cell of pixel ``p`` of [P, 3] uint8 RGB."""
+    return (
+        ((np.int64(rgb[p, 0]) >> _SHIFT) << (2 * LUT_BITS))
+        | ((np.int64(rgb[p, 1]) >> _SHIFT) << LUT_BITS)
+        | (np.int64(rgb[p, 2]) >> _SHIFT)
+    )
+
+
+@njit(**_KERNEL)
+def _block_confidence(m, cells, codes, tex, out, work, cell_lut, half, first_rule, prior, own_floor, rival_floor,
+                      tex_lo, tex_hi, tex_margin):  # fmt: skip
+    """Confidence (before ``min_confidence``) of ``m`` pixels: their LUT cells and rule codes [m] int64,
+    texture [m] float32, into ``out`` [m]; ``work``: [1 + 3T, _BLOCK] float32 scratch.
+
+    A gather pass (the table rows, in cache) and one short loop per texture rule (no look-ups:
+    vectorised). The texture depth is the array code's ``where(excess > 0, -excess, inner)`` without
+    the select: outside the range (t < lo, so lo > 0 as t >= 0; or t > hi, so hi < 1 as t <= 1) the
+    inner term is the nearer face's ``(t - lo) / m`` or ``(hi - t) / m``, which is ``-excess`` bit
+    for bit (``fl(a - b) = -fl(b - a)``, ``fl(-x / m) = -fl(x / m)``)."""
+    n = prior.shape[0] - 1
+    n_tex = tex_lo.shape[0]
+    cap = work[0]
+    for j in range(m):
+        cell = cells[j]
+        first = np.int64(first_rule[codes[j]])  # -1: no rule
+        col = first + (n + 1) * np.int64(first < 0)  # column n: no rule
+        out[j] = half[cell_lut[cell, 1 + col]]  # the winner's colour confidence against the non-texture rivals
+        cap[j] = prior[col]
+        for k in range(n_tex):
+            work[1 + k, j] = half[cell_lut[cell, n + 2 + k]]  # texture rule k's colour depth
+            work[1 + n_tex + k, j] = own_floor[col, k]  # -inf: the winner is rule k (its own face)
+            work[1 + 2 * n_tex + k, j] = rival_floor[col, k]  # -inf: rule k is a rival (its box)
+    for k in range(n_tex):
+        lo, hi = tex_lo[k], tex_hi[k]
+        lo_face, hi_face = lo > _ZERO, hi < _ONE
+        colour_depth, own, rival = work[1 + k], work[1 + n_tex + k], work[1 + 2 * n_tex + k]
+        for j in range(m):
+            t = tex[j]
+            depth = _min(colour_depth[j], _min(t - lo if lo_face else _INF, hi - t if hi_face else _INF) / tex_margin)
+            c = _min(out[j], _max(depth, own[j]))
+            out[j] = _min(c, _max(-depth, rival[j]))
+    for j in range(m):  # np.clip(c, 0, 1), which keeps a -0.0 (c <= 1: the table is clipped, the terms lower it)
+        out[j] = _max(_ZERO, out[j]) * cap[j]
+
+
+@njit(**_KERNEL)
+def _segment_pixels(rgb, mean, mean_sq, code_class, tex_bit, min_confidence, unknown, class_out, score_out,
+                    cell_lut, half, first_rule, prior, own_floor, rival_floor, tex_lo, tex_hi,
+                    tex_margin):  # fmt: skip
+    """Class and score of each pixel of [P, 3] uint8 RGB, from the texture's box means [P] (unused
+    without texture rules), into ``class_out`` [P] uint8 and ``score_out`` [P] float32.
+
+    Per block, a first pass reads each pixel's table row (the cache misses: a short loop, many in
+    flight), the others work on the cached rows."""
+    n_tex = tex_lo.shape[0]
+    cells = np.empty(_BLOCK, np.int64)
+    codes = np.empty(_BLOCK, np.int64)
+    tex = np.zeros(_BLOCK, np.float32)
+    conf = np.empty(_BLOCK, np.float32)
+    work = np.empty((1 + 3 * n_tex, _BLOCK), np.float32)
+    for start in range(0, rgb.shape[0], _BLOCK):
+        m = min(_BLOCK, rgb.shape[0] - start)
+        for j in range(m):
+            cells[j] = _cell(rgb, start + j)
+            codes[j] = cell_lut[cells[j], 0]
+        if n_tex > 0:
+            for j in range(m):
+                p = start + j
+                tex[j] = np.sqrt(_max(mean_sq[p] - mean[p] * mean[p], _ZERO))
+        for k in range(n_tex):  # cv2.inRange's 255 where lo <= t <= hi, masked by the rule's bit
+            lo, hi, bit = tex_lo[k], tex_hi[k], tex_bit[k]
+            for j in range(m):
+                keep = (255 * np.int64(_max(lo - tex[j], tex[j] - hi) <= _ZERO)) & bit
+                codes[j] &= keep | (0xFFFF ^ bit)
+        _block_confidence(m, cells, codes, tex, conf, work, cell_lut, half, first_rule, prior, own_floor, rival_floor,
+                          tex_lo, tex_hi, tex_margin)  # fmt: skip
+        for j in range(m):
+            c = conf[j]
+            cls = np.int64(code_class[codes[j]])
+            cls += np.int64(c < min_confidence) * (unknown - cls)
+            class_out[start + j] = cls
+            score_out[start + j] = _min(c, _CEIL[np.int64(cls != unknown)])
+
+
+@njit(**_KERNEL)
+def _confidence_pixels(rgb, code, tex, out, cell_lut, half, first_rule, prior, own_floor, rival_floor, tex_lo, tex_hi,
+                       tex_margin):  # fmt: skip
+    """Confidence of each pixel of [P, 3] uint8 RGB with rule codes [P] int64 and texture [P] into ``out`` [P]."""
+    cells = np.empty(_BLOCK, np.int64)
+    work = np.empty((1 + 3 * tex_lo.shape[0], _BLOCK), np.float32)
+    for start in range(0, rgb.shape[0], _BLOCK):
+        stop = min(start + _BLOCK, rgb.shape[0])
+        for j in range(stop - start):
+            cells[j] = _cell(rgb, start + j)
+        _block_confidence(stop - start, cells, code[start:stop], tex[start:stop], out[start:stop], work, cell_lut,
+                          half, first_rule, prior, own_floor, rival_floor, tex_lo, tex_hi, tex_margin)  # fmt: skip
 
 
 def colour_features(rgb: np.ndarray) -> np.ndarray:
@@ -54,8 +193,8 @@ class ColorSegmenter:
 
     The hue/saturation/value/ExG tests depend on the colour alone, so they are evaluated once,
     at start-up, for the centre of every cell of a 6-bit-per-channel RGB cube, and stored as a
-    bit code per cell (bit r: rule r's colour test holds). A frame then costs one table look-up
-    per pixel, two box filters for texture, and one look-up from bit code to class.
+    bit code per cell (bit r: rule r's colour test holds), with the colour part of the confidence.
+    A frame then costs one table row per pixel, two box filters for texture, and small look-ups.
     :meth:`rule_masks_exact` evaluates the same rules on the exact colours (the reference twin).
     """
 
@@ -104,18 +243,42 @@ class ColorSegmenter:
         cube_features = colour_features(cube)
         self._code_lut = self._colour_bits(cube_features)  # [64^3] uint16
         self._depth_lut = self._colour_depth(cube_features)  # [64^3, R] float32
-        # The fast path's tables: per cell and winner (column R: no rule), the confidence from the
-        # colour tests and the rivals without a texture range; the texture rules' colour depth apart.
+        # The fast path's table, one row per cell (64 bytes or less, aligned so that no row straddles two
+        # cache lines): [bit code, the colour confidence per winner (column R: no rule) against the rivals
+        # without a texture range, the colour depth of each texture rule], float16 values as their bits.
+        tex_rules = np.array([bit.bit_length() - 1 for bit, _, _ in self._texture_rules], dtype=np.int64)  # [T]
         tex_rule = np.zeros(n, bool)
-        tex_rule[[bit.bit_length() - 1 for bit, _, _ in self._texture_rules]] = True
+        tex_rule[tex_rules] = True
         inside = np.concatenate([self._depth_lut, np.full((len(self._depth_lut), 1), np.inf, np.float32)], axis=1)
         win = np.empty_like(inside)
         for r in range(n + 1):  # a loop over the few rules, each over the whole table
             rivals = self._rivals[r] & ~tex_rule
             rival = (-self._depth_lut[:, rivals]).min(axis=1) if rivals.any() else np.full(len(inside), np.inf, np.float32)
             win[:, r] = np.minimum(inside[:, r], rival)
-        self._win_lut = np.clip(win, 0.0, 1.0).astype(np.float16).ravel()  # [64^3 * (R + 1)]
-        self._tex_depth_lut = {r: self._depth_lut[:, r].astype(np.float16) for r in np.flatnonzero(tex_rule)}
+        columns = [
+            self._code_lut[:, None],
+            np.clip(win, 0.0, 1.0).astype(np.float16).view(np.uint16),  # [64^3, R + 1]
+            self._depth_lut[:, tex_rules].astype(np.float16).view(np.uint16),  # [64^3, T]
+        ]
+        width = 1 << int(np.ceil(np.log2(n + 2 + len(tex_rules))))  # a power of two (default rules: 16)
+        store = np.zeros(len(self._code_lut) * width + 32, np.uint16)
+        start = (-store.ctypes.data // 2) % 32  # 64-byte aligned
+        self._cell_lut = store[start : start + len(self._code_lut) * width].reshape(-1, width)  # [64^3, width]
+        self._cell_lut[:, : n + 2 + len(tex_rules)] = np.concatenate(columns, axis=1)
+        self._tex_bit = np.array([bit for bit, _, _ in self._texture_rules], dtype=np.int64)  # [T]
+        # own_floor[w, k] / rival_floor[w, k]: -inf where texture rule k is winner w / a rival of w, else +inf.
+        rule_of = np.arange(n + 1)[:, None]  # [R + 1, 1] the winner (R: none)
+        self._conf_tables = (
+            self._cell_lut,
+            _HALF_TO_FLOAT,
+            self._first_rule,
+            np.append(self._rule_confidence, np.float32(1.0)),  # [R + 1] the cap per winner (none: 1)
+            _FLOOR[(rule_of == tex_rules[None, :]).astype(np.int64)],  # [R + 1, T]
+            _FLOOR[self._rivals[:, tex_rules].astype(np.int64)],  # [R + 1, T]
+            np.array([lo for _, lo, _ in self._texture_rules], dtype=np.float32),  # [T] (cv2.inRange: float32)
+            np.array([hi for _, _, hi in self._texture_rules], dtype=np.float32),
+            np.float32(self._tex_margin),  # NumPy divides float32 by the Python float in float32
+        )
 
     def _colour_bits(self, feats: np.ndarray) -> np.ndarray:
         """[...] uint16 bit code of the rules whose colour tests hold for features [..., 4]."""
@@ -153,12 +316,15 @@ class ColorSegmenter:
 
     def texture(self, rgb: np.ndarray) -> np.ndarray:
         """[H, W] float32 standard deviation of the value channel (max of R, G, B, in [0, 1]) over the window."""
+        mean, mean_sq = self._texture_moments(rgb)
+        return np.sqrt(np.maximum(mean_sq - mean * mean, 0.0))
+
+    def _texture_moments(self, rgb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """[H, W] float32 box means of the value channel and of its square (``texture``'s two filters)."""
         r, g, b = cv2.split(rgb)
         v = cv2.max(cv2.max(r, g), b).astype(np.float32) * np.float32(1.0 / 255.0)
         k = (self._window, self._window)
-        mean = cv2.blur(v, k, borderType=cv2.BORDER_REFLECT)
-        mean_sq = cv2.blur(v * v, k, borderType=cv2.BORDER_REFLECT)
-        return np.sqrt(np.maximum(mean_sq - mean * mean, 0.0))
+        return cv2.blur(v, k, borderType=cv2.BORDER_REFLECT), cv2.blur(v * v, k, borderType=cv2.BORDER_REFLECT)
 
     def _apply_texture(self, code: np.ndarray, rgb: np.ndarray, tex: np.ndarray | None = None) -> np.ndarray:
         if self._texture_rules:
@@ -186,38 +352,23 @@ class ColorSegmenter:
         q = rgb >> np.uint8(_SHIFT)
         return (q[..., 0].astype(np.int32) << (2 * LUT_BITS)) | (q[..., 1].astype(np.int32) << LUT_BITS) | q[..., 2]
 
-    def confidence(self, rgb: np.ndarray, code: np.ndarray | None = None, tex: np.ndarray | None = None,
-                   idx: np.ndarray | None = None) -> np.ndarray:
+    def confidence(self, rgb: np.ndarray, code: np.ndarray | None = None, tex: np.ndarray | None = None) -> np.ndarray:
         """[H, W] float32 confidence in [0, 1] of each pixel's class (module docstring), before ``min_confidence``.
 
-        Table look-ups: one for the winner's colour confidence against the rivals without a texture
-        range, one per texture rule for its colour depth, plus the texture terms, evaluated only on
-        the pixels the rule concerns (its winners and the pixels it is a rival of). ``code``, ``tex``,
-        ``idx``: the rule masks, texture and LUT index of ``rgb`` when the caller has them."""
+        Per pixel: one table look-up for the winner's colour confidence against the rivals without
+        a texture range, then, for each texture rule the pixel's winner is or that is a rival of it,
+        that rule's colour depth (a look-up) against its texture terms. ``code``, ``tex``: the rule
+        masks and texture of ``rgb`` when the caller has them."""
         rgb = check_rgb(rgb)
-        if code is None:
-            code = self.rule_masks(rgb)
-        idx = (self._lut_index(rgb) if idx is None else idx).ravel()
-        n = len(self._rule_confidence)
-        first = self._first_rule[code.ravel()]  # int16, -1: no rule
-        col = np.where(first >= 0, first, n)
-        conf = self._win_lut[idx * (n + 1) + col].astype(np.float32)  # [H * W]
+        h, w = rgb.shape[:2]
+        code = (self.rule_masks(rgb) if code is None else np.asarray(code)).astype(np.int64).ravel()
         if self._texture_rules:
-            tex = (self.texture(rgb) if tex is None else tex).ravel()
-            for bit, lo, hi in self._texture_rules:
-                r = bit.bit_length() - 1
-                own = first == r  # the winner's own texture face
-                rival = self._rivals[:, r][col]  # a texture rival's box
-                sel = np.flatnonzero(own | rival)
-                t = tex[sel]
-                t_excess = np.maximum(np.maximum(lo - t, t - hi), 0.0) / self._tex_margin
-                t_inner = np.minimum(t - lo if lo > 0 else np.inf, hi - t if hi < 1 else np.inf) / self._tex_margin
-                depth = np.minimum(self._tex_depth_lut[r][idx[sel]].astype(np.float32), np.where(t_excess > 0, -t_excess, t_inner))
-                c = conf[sel]
-                c = np.where(own[sel], np.minimum(c, depth), c)
-                conf[sel] = np.where(rival[sel], np.minimum(c, -depth), c)
-        prior = np.where(first >= 0, self._rule_confidence[np.maximum(first, 0)], np.float32(1.0))
-        return (np.clip(conf, 0.0, 1.0) * prior).astype(np.float32).reshape(rgb.shape[:2])
+            tex = (self.texture(rgb) if tex is None else np.asarray(tex)).astype(np.float32).ravel()
+        else:
+            tex = np.zeros(h * w, np.float32)
+        out = np.empty(h * w, np.float32)
+        _confidence_pixels(rgb.reshape(-1, 3), code, tex, out, *self._conf_tables)
+        return out.reshape(h, w)
 
     def confidence_reference(self, rgb: np.ndarray, code: np.ndarray | None = None) -> np.ndarray:
         """:meth:`confidence` from the full [H, W, R] depth table (slower; the reference in tests)."""
@@ -242,14 +393,16 @@ class ColorSegmenter:
 
     def segment(self, rgb: np.ndarray) -> Segmentation:
         """Classes, costs and confidence ([H, W]) of an RGB frame ([H, W, 3] uint8); unknown where the
-        confidence is below ``min_confidence`` (score 0 there)."""
+        confidence is below ``min_confidence`` (score 0 there). One kernel pass after the texture filters."""
         rgb = check_rgb(rgb)
-        tex = self.texture(rgb) if self._texture_rules else None
-        idx = self._lut_index(rgb)
-        code = self._apply_texture(self._code_lut[idx], rgb, tex)
-        class_image = self._code_class[code]
-        score = self.confidence(rgb, code, tex, idx)
-        unsure = score < self._min_confidence
-        class_image = np.where(unsure, np.uint8(UNKNOWN_CLASS), class_image).astype(np.uint8)
-        score = np.where(class_image == UNKNOWN_CLASS, np.float32(0.0), score).astype(np.float32)
-        return self.table.result(class_image, score)
+        h, w = rgb.shape[:2]
+        if self._texture_rules:
+            mean, mean_sq = (m.ravel() for m in self._texture_moments(rgb))
+        else:
+            mean = mean_sq = np.zeros(0, np.float32)
+        class_image = np.empty(h * w, np.uint8)
+        score = np.empty(h * w, np.float32)
+        _segment_pixels(rgb.reshape(-1, 3), mean, mean_sq, self._code_class, self._tex_bit,
+                        np.float32(self._min_confidence), UNKNOWN_CLASS, class_image, score,
+                        *self._conf_tables)  # fmt: skip
+        return self.table.result(class_image.reshape(h, w), score.reshape(h, w))

@@ -7,13 +7,14 @@ enumeration, sort, segmented cumulative sums and scatter-adds by two single-thre
 1. Forward (``_forward``): the footprints in depth order (front to back), each footprint row by
    row over the pixels inside its ``sigma_cutoff`` ellipse (the same float arithmetic as the torch
    path's scanline enumeration, so the same pixels), ``alpha = min(max_alpha, o g)`` from the
-   same per-row polynomial, pairs below ``min_alpha`` skipped. Each pixel keeps its log
-   transmittance (float64, as the torch path's cumulative sums) and stops before the Gaussian that
-   would take it below ``min_transmittance``; cost, alpha and depth accumulate ``alpha T`` weights
-   in the render dtype in front-to-back order, as the torch path's ``index_add`` does.
+   same per-row polynomial, pairs below ``min_alpha`` skipped. Each pixel keeps its transmittance
+   as a float64 product of ``1 - alpha`` (the torch path sums ``log(1 - alpha)`` in float64: the
+   same to ~1e-15, without a log and an exp per pair) and stops before the Gaussian that would take
+   it below ``min_transmittance``; cost, alpha and depth accumulate ``alpha T`` weights (``T``
+   rounded to the render dtype) in front-to-back order, as the torch path's ``index_add`` does.
 2. Backward (``_backward``), as in 3DGS: the footprints back to front; each pixel starts from its
-   saved final log transmittance and the index of the Gaussian that terminated it, recovers
-   ``T_i`` by removing ``log(1 - alpha_i)``, and carries the sum of the weighted output gradients of
+   saved final transmittance and the index of the Gaussian that terminated it, recovers ``T_i`` by
+   dividing by ``1 - alpha_i`` (float64), and carries the sum of the weighted output gradients of
    the Gaussians behind, which gives ``dL/dalpha_i = T_i f_i - S_i / (1 - alpha_i)``. The kernel
    returns the gradients w.r.t. the per-Gaussian 2D inputs (mean, conic, opacity, cost, depth);
    torch autograd carries them through the projection to the parameters.
@@ -51,11 +52,11 @@ def _row_span(j, r, coords, mu_u, mu_v, con_a, con_b, con_c, log_op, r2, half_c,
 
 @njit(cache=True, nogil=True)
 def _forward(mu_u, mu_v, con_a, con_b, con_c, log_op, r2, row0, row1, cost, z, coords, W, H,
-             min_alpha, max_alpha, log_min_t, half_c, zero,
-             cost_img, alpha_img, depth_img, log_t, n_end, hit):
+             min_alpha, max_alpha, min_t, half_c, zero,
+             cost_img, alpha_img, depth_img, trans, n_end, hit):
     """Composite the footprints (front to back, [n]) into the [H * W] images; returns (pairs, candidates).
 
-    ``log_t`` [H * W] float64 (zeros in) ends as each pixel's final log transmittance, ``n_end``
+    ``trans`` [H * W] float64 (ones in) ends as each pixel's final transmittance, ``n_end``
     [H * W] (``n`` in) as the index of the Gaussian that terminated it, ``hit`` [n] marks the
     Gaussians with a composited pair.
     """
@@ -85,17 +86,17 @@ def _forward(mu_u, mu_v, con_a, con_b, con_c, log_op, r2, row0, row1, cost, z, c
                 alpha = min(np.exp(q0 + dx * (q1 + dx * q2)), max_alpha)
                 if alpha < min_alpha:
                     continue
-                l1m = np.log1p(-np.float64(alpha))
-                lt = log_t[p]
-                if lt + l1m < log_min_t:
+                t = trans[p]
+                t_next = t * (1.0 - np.float64(alpha))
+                if t_next < min_t:
                     n_end[p] = j
                     continue
-                t_buf[0] = np.exp(lt)
+                t_buf[0] = t
                 w = alpha * t_buf[0]
                 cost_img[p] += w * c_j
                 alpha_img[p] += w
                 depth_img[p] += w * z_j
-                log_t[p] = lt + l1m
+                trans[p] = t_next
                 hit[j] = True
                 n_pairs += 1
     return n_pairs, n_cand
@@ -103,11 +104,11 @@ def _forward(mu_u, mu_v, con_a, con_b, con_c, log_op, r2, row0, row1, cost, z, c
 
 @njit(cache=True, nogil=True)
 def _backward(mu_u, mu_v, con_a, con_b, con_c, log_op, r2, row0, row1, cost, z, coords, W, H,
-              min_alpha, max_alpha, half_c, zero, op, log_t, n_end, opacity_in_cost,
+              min_alpha, max_alpha, half_c, zero, op, trans, n_end, opacity_in_cost,
               g_cost, g_cost_alpha, g_alpha, g_depth, grads):
     """Gradients of the images' loss w.r.t. the footprints' inputs, back to front.
 
-    ``log_t`` (consumed) and ``n_end`` are ``_forward``'s; ``g_*`` [H * W] the images' gradients
+    ``trans`` (consumed) and ``n_end`` are ``_forward``'s; ``g_*`` [H * W] the images' gradients
     (``g_cost_alpha``: of the cost's alpha image, composited with the opacities detached when
     ``opacity_in_cost`` is False). ``grads`` [8, n] float64 (zeros in) gets d/d (mu_u, mu_v, con_a,
     con_b, con_c, opacity, cost, z).
@@ -142,9 +143,8 @@ def _backward(mu_u, mu_v, con_a, con_b, con_c, log_op, r2, row0, row1, cost, z, 
                 if alpha < min_alpha:
                     continue
                 a64 = np.float64(alpha)
-                lt = log_t[p] - np.log1p(-a64)  # log transmittance in front of j
-                log_t[p] = lt
-                t = np.exp(lt)
+                t = trans[p] / (1.0 - a64)  # transmittance in front of j
+                trans[p] = t
                 t_buf[0] = t
                 w = a64 * np.float64(t_buf[0])  # the forward's weight (transmittance rounded to the dtype)
                 gc, gd = np.float64(g_cost[p]), np.float64(g_depth[p])
@@ -196,21 +196,20 @@ class _Composite(torch.autograd.Function):
         half_c, zero = np_dt(0.5), np_dt(0.0)
         n_pix, n = W * H, mu_u.shape[0]
         imgs = [np.zeros(n_pix, dtype=np_dt) for _ in range(3)]
-        log_t = np.zeros(n_pix)
+        trans = np.ones(n_pix)
         n_end = np.full(n_pix, n, dtype=np.int64)
         hit = np.zeros(n, dtype=np.bool_)
-        log_min_t = float(np.log(s.min_transmittance)) if s.min_transmittance > 0 else -np.inf
-        n_pairs, n_cand = _forward(*arrays, W, H, *consts, log_min_t, half_c, zero,
-                                   imgs[0], imgs[1], imgs[2], log_t, n_end, hit)
+        n_pairs, n_cand = _forward(*arrays, W, H, *consts, float(s.min_transmittance), half_c, zero,
+                                   imgs[0], imgs[1], imgs[2], trans, n_end, hit)
         aux["hit"], aux["n_pairs"], aux["n_candidates"] = torch.from_numpy(hit), int(n_pairs), int(n_cand)
         op_np = np.ascontiguousarray(op.detach().numpy())
-        ctx.state = (arrays, consts, half_c, zero, op_np, log_t, n_end, W, H, bool(aux["opacity_in_cost"]))
+        ctx.state = (arrays, consts, half_c, zero, op_np, trans, n_end, W, H, bool(aux["opacity_in_cost"]))
         cost_img, alpha_img, depth_img = (torch.from_numpy(imgs[k]).reshape(H, W) for k in range(3))
         return cost_img, alpha_img.clone(), alpha_img, depth_img
 
     @staticmethod
     def backward(ctx, g_cost, g_cost_alpha, g_alpha, g_depth):  # noqa: D102
-        arrays, consts, half_c, zero, op_np, log_t, n_end, W, H, opacity_in_cost = ctx.state
+        arrays, consts, half_c, zero, op_np, trans, n_end, W, H, opacity_in_cost = ctx.state
         n = arrays[0].shape[0]
         dt = arrays[0].dtype
 
@@ -220,7 +219,7 @@ class _Composite(torch.autograd.Function):
             return np.ascontiguousarray(g.detach().reshape(-1).numpy())
 
         grads = np.zeros((8, n))
-        _backward(*arrays, W, H, *consts, half_c, zero, op_np, log_t.copy(), n_end, opacity_in_cost,
+        _backward(*arrays, W, H, *consts, half_c, zero, op_np, trans.copy(), n_end, opacity_in_cost,
                   flat(g_cost), flat(g_cost_alpha), flat(g_alpha), flat(g_depth), grads)
         out = torch.from_numpy(grads.astype(dt))
         return (*out.unbind(0), None)

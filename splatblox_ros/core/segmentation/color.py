@@ -86,10 +86,10 @@ def _cell(rgb, p):
 
 
 @njit(**_KERNEL)
-def _block_confidence(m, cells, codes, tex, out, work, cell_lut, half, first_rule, prior, own_floor, rival_floor,
-                      tex_lo, tex_hi, tex_margin):  # fmt: skip
+def _block_confidence(m, cells, codes, tex, out, work, winner, cell_lut, half, first_rule, prior, tex_rule,
+                      rival_bits, tex_lo, tex_hi, tex_margin):  # fmt: skip
     """Confidence (before ``min_confidence``) of ``m`` pixels: their LUT cells and rule codes [m] int64,
-    texture [m] float32, into ``out`` [m]; ``work``: [1 + 3T, _BLOCK] float32 scratch.
+    texture [m] float32, into ``out`` [m]; ``work``: [1 + T, _BLOCK] float32, ``winner``: [_BLOCK] int64 scratch.
 
     A gather pass (the table rows, in cache) and one short loop per texture rule (no look-ups:
     vectorised). The texture depth is the array code's ``where(excess > 0, -excess, inner)`` without
@@ -105,27 +105,27 @@ def _block_confidence(m, cells, codes, tex, out, work, cell_lut, half, first_rul
         col = first + (n + 1) * np.int64(first < 0)  # column n: no rule
         out[j] = half[cell_lut[cell, 1 + col]]  # the winner's colour confidence against the non-texture rivals
         cap[j] = prior[col]
+        winner[j] = col
         for k in range(n_tex):
             work[1 + k, j] = half[cell_lut[cell, n + 2 + k]]  # texture rule k's colour depth
-            work[1 + n_tex + k, j] = own_floor[col, k]  # -inf: the winner is rule k (its own face)
-            work[1 + 2 * n_tex + k, j] = rival_floor[col, k]  # -inf: rule k is a rival (its box)
     for k in range(n_tex):
+        r, rivals = tex_rule[k], rival_bits[k]  # bit w of rivals: rule k is a rival of winner w
         lo, hi = tex_lo[k], tex_hi[k]
         lo_face, hi_face = lo > _ZERO, hi < _ONE
-        colour_depth, own, rival = work[1 + k], work[1 + n_tex + k], work[1 + 2 * n_tex + k]
+        colour_depth = work[1 + k]
         for j in range(m):
             t = tex[j]
+            col = winner[j]
             depth = _min(colour_depth[j], _min(t - lo if lo_face else _INF, hi - t if hi_face else _INF) / tex_margin)
-            c = _min(out[j], _max(depth, own[j]))
-            out[j] = _min(c, _max(-depth, rival[j]))
+            c = _min(out[j], _max(depth, _FLOOR[1] if col == r else _FLOOR[0]))  # the winner's own face
+            out[j] = _min(c, _max(-depth, _FLOOR[1] if (rivals >> col) & 1 else _FLOOR[0]))  # a rival's box
     for j in range(m):  # np.clip(c, 0, 1), which keeps a -0.0 (c <= 1: the table is clipped, the terms lower it)
         out[j] = _max(_ZERO, out[j]) * cap[j]
 
 
 @njit(**_KERNEL)
 def _segment_pixels(rgb, mean, mean_sq, code_class, tex_bit, min_confidence, unknown, class_out, score_out,
-                    cell_lut, half, first_rule, prior, own_floor, rival_floor, tex_lo, tex_hi,
-                    tex_margin):  # fmt: skip
+                    cell_lut, half, first_rule, prior, tex_rule, rival_bits, tex_lo, tex_hi, tex_margin):  # fmt: skip
     """Class and score of each pixel of [P, 3] uint8 RGB, from the texture's box means [P] (unused
     without texture rules), into ``class_out`` [P] uint8 and ``score_out`` [P] float32.
 
@@ -136,7 +136,8 @@ def _segment_pixels(rgb, mean, mean_sq, code_class, tex_bit, min_confidence, unk
     codes = np.empty(_BLOCK, np.int64)
     tex = np.zeros(_BLOCK, np.float32)
     conf = np.empty(_BLOCK, np.float32)
-    work = np.empty((1 + 3 * n_tex, _BLOCK), np.float32)
+    work = np.empty((1 + n_tex, _BLOCK), np.float32)
+    winner = np.empty(_BLOCK, np.int64)
     for start in range(0, rgb.shape[0], _BLOCK):
         m = min(_BLOCK, rgb.shape[0] - start)
         for j in range(m):
@@ -151,8 +152,8 @@ def _segment_pixels(rgb, mean, mean_sq, code_class, tex_bit, min_confidence, unk
             for j in range(m):
                 keep = (255 * np.int64(_max(lo - tex[j], tex[j] - hi) <= _ZERO)) & bit
                 codes[j] &= keep | (0xFFFF ^ bit)
-        _block_confidence(m, cells, codes, tex, conf, work, cell_lut, half, first_rule, prior, own_floor, rival_floor,
-                          tex_lo, tex_hi, tex_margin)  # fmt: skip
+        _block_confidence(m, cells, codes, tex, conf, work, winner, cell_lut, half, first_rule, prior, tex_rule,
+                          rival_bits, tex_lo, tex_hi, tex_margin)  # fmt: skip
         for j in range(m):
             c = conf[j]
             cls = np.int64(code_class[codes[j]])
@@ -162,17 +163,19 @@ def _segment_pixels(rgb, mean, mean_sq, code_class, tex_bit, min_confidence, unk
 
 
 @njit(**_KERNEL)
-def _confidence_pixels(rgb, code, tex, out, cell_lut, half, first_rule, prior, own_floor, rival_floor, tex_lo, tex_hi,
+def _confidence_pixels(rgb, code, tex, out, cell_lut, half, first_rule, prior, tex_rule, rival_bits, tex_lo, tex_hi,
                        tex_margin):  # fmt: skip
     """Confidence of each pixel of [P, 3] uint8 RGB with rule codes [P] int64 and texture [P] into ``out`` [P]."""
     cells = np.empty(_BLOCK, np.int64)
-    work = np.empty((1 + 3 * tex_lo.shape[0], _BLOCK), np.float32)
+    work = np.empty((1 + tex_lo.shape[0], _BLOCK), np.float32)
+    winner = np.empty(_BLOCK, np.int64)
     for start in range(0, rgb.shape[0], _BLOCK):
         stop = min(start + _BLOCK, rgb.shape[0])
         for j in range(stop - start):
             cells[j] = _cell(rgb, start + j)
-        _block_confidence(stop - start, cells, code[start:stop], tex[start:stop], out[start:stop], work, cell_lut,
-                          half, first_rule, prior, own_floor, rival_floor, tex_lo, tex_hi, tex_margin)  # fmt: skip
+        _block_confidence(stop - start, cells, code[start:stop], tex[start:stop], out[start:stop], work, winner,
+                          cell_lut, half, first_rule, prior, tex_rule, rival_bits, tex_lo, tex_hi,
+                          tex_margin)  # fmt: skip
 
 
 def colour_features(rgb: np.ndarray) -> np.ndarray:
@@ -266,15 +269,13 @@ class ColorSegmenter:
         self._cell_lut = store[start : start + len(self._code_lut) * width].reshape(-1, width)  # [64^3, width]
         self._cell_lut[:, : n + 2 + len(tex_rules)] = np.concatenate(columns, axis=1)
         self._tex_bit = np.array([bit for bit, _, _ in self._texture_rules], dtype=np.int64)  # [T]
-        # own_floor[w, k] / rival_floor[w, k]: -inf where texture rule k is winner w / a rival of w, else +inf.
-        rule_of = np.arange(n + 1)[:, None]  # [R + 1, 1] the winner (R: none)
         self._conf_tables = (
             self._cell_lut,
             _HALF_TO_FLOAT,
             self._first_rule,
             np.append(self._rule_confidence, np.float32(1.0)),  # [R + 1] the cap per winner (none: 1)
-            _FLOOR[(rule_of == tex_rules[None, :]).astype(np.int64)],  # [R + 1, T]
-            _FLOOR[self._rivals[:, tex_rules].astype(np.int64)],  # [R + 1, T]
+            tex_rules,
+            (self._rivals[:, tex_rules].astype(np.int64) << np.arange(n + 1)[:, None]).sum(axis=0),  # [T] bit masks
             np.array([lo for _, lo, _ in self._texture_rules], dtype=np.float32),  # [T] (cv2.inRange: float32)
             np.array([hi for _, _, hi in self._texture_rules], dtype=np.float32),
             np.float32(self._tex_margin),  # NumPy divides float32 by the Python float in float32

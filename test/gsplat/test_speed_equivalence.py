@@ -579,6 +579,120 @@ def test_voxel_stats_and_neighbourhood_unchanged(one_thread, sim_frames, resolut
                 assert torch.equal(a, b)
 
 
+def _torch_path(monkeypatch) -> None:
+    """Switch spawn_cpu's numba kernels off: CPU tensors take the device-generic torch code (as CUDA ones do)."""
+    from splatblox_ros.core.gsplat import spawn_cpu
+
+    monkeypatch.setattr(spawn_cpu, "ENABLED", False)
+
+
+@pytest.mark.parametrize("resolution", [0.1, 0.03])
+def test_numba_voxel_stats_and_neighbourhood_equal_the_torch_path(one_thread, monkeypatch, sim_frames, resolution):
+    """spawn_cpu's voxel statistics and neighbour blocks against the torch code that CUDA tensors take, on the sim
+    scans (also shuffled: voxels in another point order), the far, edge and single-point clouds; neighbourhoods of
+    all voxels, every third, a shuffled subset (unsorted voxels take the binary searches) and none."""
+    from splatblox_ros.core.gsplat.spawn import voxel_stats
+
+    clouds = _clouds(sim_frames)
+    clouds.append(clouds[0][np.random.default_rng(2).permutation(len(clouds[0]))])
+    g = torch.Generator().manual_seed(13)
+    for pts in clouds:
+        p = torch.from_numpy(pts)
+        new = voxel_stats(p, resolution)
+        V = new.keys.numel()
+        subsets = [torch.arange(V), torch.arange(0, V, 3), torch.randperm(V, generator=g)[: max(1, V // 2)],
+                   torch.zeros(0, dtype=torch.int64)]
+        nbs = [new.neighbourhood(v) for v in subsets]
+        with monkeypatch.context() as mp:
+            _torch_path(mp)
+            ref = voxel_stats(p, resolution)
+            ref_nbs = [ref.neighbourhood(v) for v in subsets]
+        for name in ("keys", "inverse", "count", "centroid", "s1", "s2"):
+            a, b = getattr(new, name), getattr(ref, name)
+            assert a.dtype == b.dtype and torch.equal(_bits(a) if a.is_floating_point() else a,
+                                                      _bits(b) if b.is_floating_point() else b), name
+        for (n, cov), (n_ref, cov_ref) in zip(nbs, ref_nbs):
+            assert torch.equal(n, n_ref) and torch.equal(_bits(cov), _bits(cov_ref))
+
+
+@pytest.mark.parametrize("fraction", [0.5, 1.0])
+def test_numba_sample_points_equal_the_torch_path(one_thread, monkeypatch, sim_mapper, fraction):
+    """The numba sampling kernel and the blocked torch code (CUDA's path), the same random draw: the same bits,
+    on the sim map and on a random map of more than one SAMPLE_BLOCK."""
+    m = GaussianMapper(GSplatConfig())
+    _random_map(m, 2 * mapper_mod.SAMPLE_BLOCK + 17, seed=31)
+    for mm in (sim_mapper, m):
+        state = mm._gen.get_state()
+        new = mm.sample_points(fraction)
+        mm._gen.set_state(state)
+        with monkeypatch.context() as mp:
+            _torch_path(mp)
+            ref = mm.sample_points(fraction)
+        for a, b in zip(new, ref):
+            assert a.dtype == b.dtype and np.array_equal(a.view(np.int32), b.view(np.int32))
+
+
+def _pca_cases(sim_frames) -> list[tuple[Tensor, Tensor]]:
+    """(covariance [V, 3, 3] float64, neighbourhood count [V]): sim and random-cloud neighbourhoods, random
+    ill-conditioned, zero, identity and NaN covariances, small batches (torch's sqrt is exact on small tensors)."""
+    from splatblox_ros.core.gsplat.spawn import voxel_stats
+
+    cases = []
+    for pts in _clouds(sim_frames)[:4]:
+        vs = voxel_stats(torch.from_numpy(pts), 0.1)
+        n, cov = vs.neighbourhood(torch.arange(vs.keys.numel()))
+        cases.append((cov, n))
+    g = torch.Generator().manual_seed(8)
+    A = torch.randn(20_000, 3, 3, generator=g, dtype=torch.float64) * 10.0 ** torch.randint(-4, 2, (20_000, 1, 3), generator=g)
+    cov = A @ A.transpose(1, 2)
+    cov[:100] = 0.0
+    cov[100:200] = torch.eye(3, dtype=torch.float64)
+    cov[100, 0, 0] = cov[101, 1, 2] = cov[101, 2, 1] = float("nan")
+    n = torch.randint(0, 30, (20_000,), generator=g)
+    n[100:102] = 10
+    cases += [(cov, n), (cov[:1], n[:1]), (cov[95:105], n[95:105]), (cov[:300], n[:300]), (cov[:0], n[:0])]
+    return cases
+
+
+def test_numba_pca_equals_the_torch_path(monkeypatch, sim_frames):
+    """spawn_cpu's PCA shapes and rotations against the torch code (CUDA's path): the same bits, NaN included."""
+    from splatblox_ros.core.gsplat.spawn import pca_gaussians
+
+    for cov, n in _pca_cases(sim_frames):
+        for min_points in (4, 7):
+            new = pca_gaussians(cov, n, 0.01, 0.3, min_points, 0.05)
+            with monkeypatch.context() as mp:
+                _torch_path(mp)
+                ref = pca_gaussians(cov, n, 0.01, 0.3, min_points, 0.05)
+            for a, b in zip(new, ref):
+                assert a.dtype == b.dtype and torch.equal(_bits(a), _bits(b))
+
+
+def test_sorted_keys_merged_on_replace_equal_the_sort(one_thread):
+    """After replace (evict-and-spawn), the spatial hash merged on CPU equals a sort of all keys; a key that
+    repeats leaves it to the sort (the cache is dropped)."""
+    m = GaussianMapper(GSplatConfig())
+    _random_map(m, 30_000, seed=17)
+    g, gen = m.map, torch.Generator().manual_seed(18)
+    merged = 0
+    for step in range(12):
+        g.sorted_keys()
+        k = int(torch.randint(1, 5000, (1,), generator=gen))
+        slots = torch.randperm(len(g), generator=gen)[:k]
+        keys = torch.randint(-10**9, 10**9, (k,), generator=gen) * 977 + 10 * len(g)  # fresh keys, far from the others
+        if step % 4 == 3:
+            keys[0] = g.voxel_keys[int(slots[-1]) if step % 8 == 3 else int(torch.randint(0, len(g), (1,), generator=gen))]
+        rows = {name: getattr(g, name).detach().index_select(0, slots).clone() for name in
+                ("means", "log_scales", "quats", "opacity_logits", "costs", "anchors", "cost_anchors", "created_ns",
+                 "last_seen_ns", "obs_count")}
+        g.replace(slots, voxel_keys=keys, **rows)
+        merged += g._sorted_keys is not None
+        got = g.sorted_keys()
+        ref = torch.sort(g.voxel_keys)
+        assert torch.equal(got[0], ref.values) and torch.equal(got[1], ref.indices)
+    assert 6 <= merged < 12
+
+
 @pytest.mark.parametrize("descending", [False, True])
 def test_first_of_stable_sort_is_the_full_sort(descending):
     from splatblox_ros.core.gsplat.mapper import _first_of_stable_sort

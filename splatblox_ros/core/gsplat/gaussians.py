@@ -5,6 +5,8 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
+from .spawn_cpu import replace_sorted_keys_cpu, use_numba
+
 # Optimised parameters (leaf tensors with gradients) and their activations:
 #   means [N, 3] odom frame (m); log_scales [N, 3] log standard deviations (log m);
 #   quats [N, 4] xyzw, unnormalised; opacity_logits [N] (opacity = sigmoid); costs [N] in [0, 1].
@@ -102,7 +104,12 @@ class GaussianMap:
         for k in PARAMS:
             self.exp_avg[k].index_fill_(0, slots, 0.0)
             self.exp_avg_sq[k].index_fill_(0, slots, 0.0)
-        self._sorted_keys = None
+        if self._sorted_keys is not None and use_numba(self.voxel_keys):
+            # The spatial hash updated by a merge (spawn_cpu) instead of a sort of all N keys on the next
+            # lookup: the same arrays while keys are distinct (a repeated key leaves it to the sort).
+            self._sorted_keys = replace_sorted_keys_cpu(self._sorted_keys, slots.to(torch.int64), self.voxel_keys.index_select(0, slots))
+        else:
+            self._sorted_keys = None
 
     def _fill_optional(self, rows: dict, m: int) -> None:
         for k, v in OPTIONAL.items():

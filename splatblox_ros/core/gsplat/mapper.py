@@ -756,26 +756,31 @@ class GaussianMapper:
         if k == 0:
             xyz = means
         else:
-            # x = mean + M eps with M = R S: per output axis c, ((M_c0 e_0 + M_c1 e_1) + M_c2 e_2) + mean_c
-            # on contiguous [n, k] planes (the same float operations in the same order as on the
-            # [N, k, 3] layout, without its 3-long broadcast loops), SAMPLE_BLOCK Gaussians at a
-            # time so that the planes stay in cache.
+            # x = mean + M eps with M = R S: per output axis c, ((M_c0 e_0 + M_c1 e_1) + M_c2 e_2) + mean_c,
+            # on CPU by spawn_cpu's numba loop over the samples, elsewhere on contiguous [n, k] planes
+            # (the same float operations in the same order as on the [N, k, 3] layout, without its
+            # 3-long broadcast loops), SAMPLE_BLOCK Gaussians at a time so that the planes stay in cache.
+            from .spawn_cpu import sample_affine_cpu, use_numba  # noqa: PLC0415 (issue #22 edits this method only)
+
             R = rotmat_entries(g.quats.detach())  # 9 x [N], row-major
             s = g.log_scales.detach().exp()  # [N, 3]
-            Mc = [(R[j] * s[:, j % 3])[:, None] for j in range(9)]  # 9 x [N, 1]: M = R S, row-major
             eps = torch.randn(len(g), k, 3, generator=self._gen, device=self.device, dtype=means.dtype)
-            xyz = torch.empty_like(eps)  # [N, k, 3]
-            B = max(1, min(SAMPLE_BLOCK, len(g)))
-            e, acc, tmp = torch.empty(3, B, k, dtype=eps.dtype, device=eps.device), eps.new_empty(B, k), eps.new_empty(B, k)
-            for a in range(0, len(g), B):
-                b = min(a + B, len(g))
-                eb, ab, tb = e[:, : b - a], acc[: b - a], tmp[: b - a]
-                eb.copy_(eps[a:b].permute(2, 0, 1))
-                for c in range(3):
-                    torch.mul(eb[0], Mc[3 * c][a:b], out=ab)
-                    for i in (1, 2):
-                        ab += torch.mul(eb[i], Mc[3 * c + i][a:b], out=tb)
-                    torch.add(means[a:b, c : c + 1], ab, out=xyz[a:b, :, c])
+            if use_numba(eps):
+                xyz = sample_affine_cpu(eps, R, s, means)
+            else:
+                Mc = [(R[j] * s[:, j % 3])[:, None] for j in range(9)]  # 9 x [N, 1]: M = R S, row-major
+                xyz = torch.empty_like(eps)  # [N, k, 3]
+                B = max(1, min(SAMPLE_BLOCK, len(g)))
+                e, acc, tmp = torch.empty(3, B, k, dtype=eps.dtype, device=eps.device), eps.new_empty(B, k), eps.new_empty(B, k)
+                for a in range(0, len(g), B):
+                    b = min(a + B, len(g))
+                    eb, ab, tb = e[:, : b - a], acc[: b - a], tmp[: b - a]
+                    eb.copy_(eps[a:b].permute(2, 0, 1))
+                    for c in range(3):
+                        torch.mul(eb[0], Mc[3 * c][a:b], out=ab)
+                        for i in (1, 2):
+                            ab += torch.mul(eb[i], Mc[3 * c + i][a:b], out=tb)
+                        torch.add(means[a:b, c : c + 1], ab, out=xyz[a:b, :, c])
             xyz = xyz.reshape(-1, 3)
             costs = costs[:, None].expand(-1, k).reshape(-1)  # repeat_interleave(k) as one copy
             opac = opac[:, None].expand(-1, k).reshape(-1)

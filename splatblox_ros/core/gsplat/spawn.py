@@ -8,6 +8,7 @@ import torch
 from torch import Tensor
 
 from .geometry import rotmat_to_quat
+from .spawn_cpu import neighbour_blocks_cpu, pca_shapes_cpu, use_numba, voxel_stats_cpu
 
 # Voxel keys pack three signed 21-bit voxel indices into one int64 (+-2^20 voxels per axis: about
 # +-105 km at 0.1 m). Packing is linear, so a neighbour's key is the key plus a constant.
@@ -91,15 +92,19 @@ class VoxelStats:
         """Point count [K] and covariance [K, 3, 3] (m^2, float64) over the 3x3x3 neighbourhood of voxels [K] (indices)."""
         dev = self.keys.device
         K = voxels.numel()
-        pos = self._neighbour_rows(voxels).reshape(-1)  # [K * 27], missing -> V (the zero row)
-        # The neighbours' moments as float64 [K, 27, ...] blocks, each gathered from its own table
-        # (contiguous, as converting strided slices of one [K, 27, 10] gather gave them).
-        zero = self.s1.new_zeros(1, 1)
-        n27, s1_27, s2_27 = (
-            torch.cat([t.reshape(t.shape[0], -1).to(self.s1.dtype), zero.expand(1, w)]).double().index_select(0, pos).reshape(K, 27, w)
-            for t, w in ((self.count, 1), (self.s1, 3), (self.s2, 6))
-        )
-        n27 = n27.reshape(K, 27)
+        if use_numba(self.keys):  # the same blocks from one loop (searches and gathers)
+            n27, s1_27, s2_27 = neighbour_blocks_cpu(self.keys, voxels, NEIGHBOUR_OFFSETS[::3], self.count, self.s1, self.s2)
+        else:
+            pos = self._neighbour_rows(voxels).reshape(-1)  # [K * 27], missing -> V (the zero row)
+            # The neighbours' moments as float64 [K, 27, ...] blocks, each gathered from its own table
+            # (contiguous, as converting strided slices of one [K, 27, 10] gather gave them).
+            zero = self.s1.new_zeros(1, 1)
+            n27, s1_27, s2_27 = (
+                torch.cat([t.reshape(t.shape[0], -1).to(self.s1.dtype), zero.expand(1, w)]).double().index_select(0, pos)
+                .reshape(K, 27, w)
+                for t, w in ((self.count, 1), (self.s1, 3), (self.s2, 6))
+            )
+            n27 = n27.reshape(K, 27)
         delta = torch.tensor(
             [[dx, dy, dz] for dx in (-1, 0, 1) for dy in (-1, 0, 1) for dz in (-1, 0, 1)], dtype=torch.float64, device=dev
         ) * self.resolution  # [27, 3]
@@ -117,6 +122,9 @@ class VoxelStats:
 
 def voxel_stats(points: Tensor, resolution: float) -> VoxelStats:
     """Voxelise points [N, 3] (odom, m): keys, counts, centroids and moments per voxel."""
+    if use_numba(points) and points.dtype == torch.float64:  # one pass over the points (spawn_cpu), the same values
+        keys, inverse, count, centroid, s1, s2 = voxel_stats_cpu(points, resolution, _OFFSET, _BITS, _STRIDE_X, _STRIDE_Y)
+        return VoxelStats(keys, inverse, count, centroid, s1, s2, float(resolution))
     keys_all = voxel_keys(points, resolution)
     keys, inverse = torch.unique(keys_all, return_inverse=True)
     V = keys.numel()
@@ -152,6 +160,10 @@ def pca_gaussians(
     # Neighbourhoods with too few points take the identity, whose decomposition LAPACK gives exactly
     # (eigenvalues 1, eigenvectors I, to the bit: test_speed_equivalence): only the others go to eigh.
     many = torch.nonzero(~few).squeeze(1)
+    if use_numba(cov) and cov.dtype == torch.float64:  # the shapes and rotations below in one loop (spawn_cpu)
+        c = cov.index_select(0, many)
+        e, v = torch.linalg.eigh(0.5 * (c + c.transpose(1, 2)))
+        return pca_shapes_cpu(few, e, v, min_scale, max_scale, isotropic_scale)
     evals = torch.ones(V, 3, dtype=cov.dtype, device=cov.device)
     evecs = torch.eye(3, dtype=cov.dtype, device=cov.device).repeat(V, 1, 1)
     if many.numel():

@@ -169,8 +169,12 @@ class _Projected:
 
 
 def _project(means: Tensor, quats: Tensor, scales: Tensor, opacities: Tensor, T_cam_world, intrinsics,
-             settings: RasterSettings, window: tuple[int, int, int, int] | None) -> _Projected:
-    """Cull, project and bound the footprints of the Gaussians (see ``rasterize``)."""
+             settings: RasterSettings, window: tuple[int, int, int, int] | None, entrywise: bool = False) -> _Projected:
+    """Cull, project and bound the footprints of the Gaussians (see ``rasterize``).
+
+    ``entrywise``: the entry-by-entry formulas on [n] vectors also when gradients are needed (the
+    same values; the gradients add up in another order than the batched 3x3 products' do).
+    """
     W_full, H_full = settings.width, settings.height
     wu0, wv0, W, H = (0, 0, W_full, H_full) if window is None else (int(v) for v in window)
     if not (0 <= wu0 and 0 <= wv0 and W >= 1 and H >= 1 and wu0 + W <= W_full and wv0 + H <= H_full):
@@ -185,7 +189,7 @@ def _project(means: Tensor, quats: Tensor, scales: Tensor, opacities: Tensor, T_
     cx, cy = cx - wu0, cy - wv0
     lo_x, hi_x, lo_y, hi_y = _tangent_limits((fx, fy, cx, cy), W, H)
 
-    grad = torch.is_grad_enabled() and any(v.requires_grad for v in (means, quats, scales))
+    grad = not entrywise and torch.is_grad_enabled() and any(v.requires_grad for v in (means, quats, scales))
     if grad:
         p_all = means @ R.T + t  # [N, 3] camera frame
         x, y, z = p_all.detach().unbind(1)
@@ -301,7 +305,11 @@ def rasterize(
     the full rendering (same projection and Jacobian clamp; only the Gaussians whose footprint
     reaches the window are composited), at a cost that scales with the window's candidate pairs.
     """
-    pr = _project(means, quats, scales, opacities, T_cam_world, intrinsics, settings, window)
+    numba_kernels = _numba_kernels(settings, means)
+    # (the numba compositing is tested to a tolerance, not to the bit: it takes the projection's
+    # entry-by-entry formulas with gradients, whose backward is about twice as fast)
+    pr = _project(means, quats, scales, opacities, T_cam_world, intrinsics, settings, window,
+                  entrywise=numba_kernels is not None)
     W, H = pr.width, pr.height
     n_pix = W * H
     dtype, dev = means.dtype, means.device
@@ -315,7 +323,6 @@ def rasterize(
         sel = torch.nonzero(ok).squeeze(1)
         # (index_select: the gathers of indexing, faster)
         sel = sel.index_select(0, torch.argsort(z.index_select(0, sel)))  # front to back
-    numba_kernels = _numba_kernels(settings, means)
     if numba_kernels is not None:
         # The same footprints in the same order, composited by the numba kernels (rasterize_cpu.py).
         # (index_select: one gather per input; its backward adds each footprint's gradient once)

@@ -85,11 +85,18 @@ def _cell(rgb, p):
     )
 
 
+@njit(**_KERNEL, inline="always")
+def _u(i):
+    """An index as uint64: numba adds no negative-index wrap-around for unsigned ones (all ours are >= 0)."""
+    return np.uint64(i)
+
+
 @njit(**_KERNEL)
-def _block_confidence(m, cells, codes, tex, out, work, winner, cell_lut, half, first_rule, prior, tex_rule,
+def _block_confidence(m, rows, codes, tex, out, work, winner, cell_lut, width, half, winner_of, prior, tex_rule,
                       rival_bits, tex_lo, tex_hi, tex_margin):  # fmt: skip
-    """Confidence (before ``min_confidence``) of ``m`` pixels: their LUT cells and rule codes [m] int64,
-    texture [m] float32, into ``out`` [m]; ``work``: [1 + T, _BLOCK] float32, ``winner``: [_BLOCK] int64 scratch.
+    """Confidence (before ``min_confidence``) of ``m`` pixels: the offsets of their table rows in the
+    flat ``cell_lut`` and their rule codes [m] int64, texture [m] float32, into ``out`` [m];
+    ``work``: [(1 + T) * _BLOCK] float32, ``winner``: [_BLOCK] int64 scratch.
 
     A gather pass (the table rows, in cache) and one short loop per texture rule (no look-ups:
     vectorised). The texture depth is the array code's ``where(excess > 0, -excess, inner)`` without
@@ -98,21 +105,19 @@ def _block_confidence(m, cells, codes, tex, out, work, winner, cell_lut, half, f
     for bit (``fl(a - b) = -fl(b - a)``, ``fl(-x / m) = -fl(x / m)``)."""
     n = prior.shape[0] - 1
     n_tex = tex_lo.shape[0]
-    cap = work[0]
     for j in range(m):
-        cell = cells[j]
-        first = np.int64(first_rule[codes[j]])  # -1: no rule
-        col = first + (n + 1) * np.int64(first < 0)  # column n: no rule
-        out[j] = half[cell_lut[cell, 1 + col]]  # the winner's colour confidence against the non-texture rivals
-        cap[j] = prior[col]
+        row = rows[j]
+        col = winner_of[_u(codes[j])]  # the first rule that holds, n: none
+        out[j] = half[cell_lut[_u(row + 1 + col)]]  # the winner's colour confidence against the non-texture rivals
+        work[j] = prior[_u(col)]
         winner[j] = col
         for k in range(n_tex):
-            work[1 + k, j] = half[cell_lut[cell, n + 2 + k]]  # texture rule k's colour depth
+            work[_u((1 + k) * _BLOCK + j)] = half[cell_lut[_u(row + n + 2 + k)]]  # texture rule k's colour depth
     for k in range(n_tex):
         r, rivals = tex_rule[k], rival_bits[k]  # bit w of rivals: rule k is a rival of winner w
         lo, hi = tex_lo[k], tex_hi[k]
         lo_face, hi_face = lo > _ZERO, hi < _ONE
-        colour_depth = work[1 + k]
+        colour_depth = work[(1 + k) * _BLOCK : (2 + k) * _BLOCK]
         for j in range(m):
             t = tex[j]
             col = winner[j]
@@ -120,29 +125,30 @@ def _block_confidence(m, cells, codes, tex, out, work, winner, cell_lut, half, f
             c = _min(out[j], _max(depth, _FLOOR[1] if col == r else _FLOOR[0]))  # the winner's own face
             out[j] = _min(c, _max(-depth, _FLOOR[1] if (rivals >> col) & 1 else _FLOOR[0]))  # a rival's box
     for j in range(m):  # np.clip(c, 0, 1), which keeps a -0.0 (c <= 1: the table is clipped, the terms lower it)
-        out[j] = _max(_ZERO, out[j]) * cap[j]
+        out[j] = _max(_ZERO, out[j]) * work[j]
 
 
 @njit(**_KERNEL)
 def _segment_pixels(rgb, mean, mean_sq, code_class, tex_bit, min_confidence, unknown, class_out, score_out,
-                    cell_lut, half, first_rule, prior, tex_rule, rival_bits, tex_lo, tex_hi, tex_margin):  # fmt: skip
+                    cell_lut, width, half, winner_of, prior, tex_rule, rival_bits, tex_lo, tex_hi,
+                    tex_margin):  # fmt: skip
     """Class and score of each pixel of [P, 3] uint8 RGB, from the texture's box means [P] (unused
     without texture rules), into ``class_out`` [P] uint8 and ``score_out`` [P] float32.
 
     Per block, a first pass reads each pixel's table row (the cache misses: a short loop, many in
     flight), the others work on the cached rows."""
     n_tex = tex_lo.shape[0]
-    cells = np.empty(_BLOCK, np.int64)
+    rows = np.empty(_BLOCK, np.int64)
     codes = np.empty(_BLOCK, np.int64)
     tex = np.zeros(_BLOCK, np.float32)
     conf = np.empty(_BLOCK, np.float32)
-    work = np.empty((1 + n_tex, _BLOCK), np.float32)
+    work = np.empty((1 + n_tex) * _BLOCK, np.float32)
     winner = np.empty(_BLOCK, np.int64)
     for start in range(0, rgb.shape[0], _BLOCK):
         m = min(_BLOCK, rgb.shape[0] - start)
         for j in range(m):
-            cells[j] = _cell(rgb, start + j)
-            codes[j] = cell_lut[cells[j], 0]
+            rows[j] = _cell(rgb, _u(start + j)) * width
+            codes[j] = cell_lut[_u(rows[j])]
         if n_tex > 0:
             for j in range(m):
                 p = start + j
@@ -152,29 +158,29 @@ def _segment_pixels(rgb, mean, mean_sq, code_class, tex_bit, min_confidence, unk
             for j in range(m):
                 keep = (255 * np.int64(_max(lo - tex[j], tex[j] - hi) <= _ZERO)) & bit
                 codes[j] &= keep | (0xFFFF ^ bit)
-        _block_confidence(m, cells, codes, tex, conf, work, winner, cell_lut, half, first_rule, prior, tex_rule,
+        _block_confidence(m, rows, codes, tex, conf, work, winner, cell_lut, width, half, winner_of, prior, tex_rule,
                           rival_bits, tex_lo, tex_hi, tex_margin)  # fmt: skip
         for j in range(m):
             c = conf[j]
-            cls = np.int64(code_class[codes[j]])
+            cls = np.int64(code_class[_u(codes[j])])
             cls += np.int64(c < min_confidence) * (unknown - cls)
             class_out[start + j] = cls
             score_out[start + j] = _min(c, _CEIL[np.int64(cls != unknown)])
 
 
 @njit(**_KERNEL)
-def _confidence_pixels(rgb, code, tex, out, cell_lut, half, first_rule, prior, tex_rule, rival_bits, tex_lo, tex_hi,
-                       tex_margin):  # fmt: skip
+def _confidence_pixels(rgb, code, tex, out, cell_lut, width, half, winner_of, prior, tex_rule, rival_bits, tex_lo,
+                       tex_hi, tex_margin):  # fmt: skip
     """Confidence of each pixel of [P, 3] uint8 RGB with rule codes [P] int64 and texture [P] into ``out`` [P]."""
-    cells = np.empty(_BLOCK, np.int64)
-    work = np.empty((1 + tex_lo.shape[0], _BLOCK), np.float32)
+    rows = np.empty(_BLOCK, np.int64)
+    work = np.empty((1 + tex_lo.shape[0]) * _BLOCK, np.float32)
     winner = np.empty(_BLOCK, np.int64)
     for start in range(0, rgb.shape[0], _BLOCK):
         stop = min(start + _BLOCK, rgb.shape[0])
         for j in range(stop - start):
-            cells[j] = _cell(rgb, start + j)
-        _block_confidence(stop - start, cells, code[start:stop], tex[start:stop], out[start:stop], work, winner,
-                          cell_lut, half, first_rule, prior, tex_rule, rival_bits, tex_lo, tex_hi,
+            rows[j] = _cell(rgb, start + j) * width
+        _block_confidence(stop - start, rows, code[start:stop], tex[start:stop], out[start:stop], work, winner,
+                          cell_lut, width, half, winner_of, prior, tex_rule, rival_bits, tex_lo, tex_hi,
                           tex_margin)  # fmt: skip
 
 
@@ -270,9 +276,10 @@ class ColorSegmenter:
         self._cell_lut[:, : n + 2 + len(tex_rules)] = np.concatenate(columns, axis=1)
         self._tex_bit = np.array([bit for bit, _, _ in self._texture_rules], dtype=np.int64)  # [T]
         self._conf_tables = (
-            self._cell_lut,
+            self._cell_lut.ravel(),  # the kernels index the flat table: row offset cell * width
+            width,
             _HALF_TO_FLOAT,
-            self._first_rule,
+            np.where(self._first_rule >= 0, self._first_rule, n).astype(np.int64),  # [2^R] the winner (n: none)
             np.append(self._rule_confidence, np.float32(1.0)),  # [R + 1] the cap per winner (none: 1)
             tex_rules,
             (self._rivals[:, tex_rules].astype(np.int64) << np.arange(n + 1)[:, None]).sum(axis=0),  # [T] bit masks

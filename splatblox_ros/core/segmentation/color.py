@@ -129,11 +129,12 @@ def _block_confidence(m, rows, codes, tex, out, work, winner, cell_lut, width, h
 
 
 @njit(**_KERNEL)
-def _segment_pixels(rgb, mean, mean_sq, code_class, tex_bit, min_confidence, unknown, class_out, score_out,
-                    cell_lut, width, half, winner_of, prior, tex_rule, rival_bits, tex_lo, tex_hi,
+def _segment_pixels(rgb, mean, mean_sq, code_class, tex_bit, min_confidence, unknown, cost_of, class_out, cost_out,
+                    score_out, cell_lut, width, half, winner_of, prior, tex_rule, rival_bits, tex_lo, tex_hi,
                     tex_margin):  # fmt: skip
     """Class and score of each pixel of [P, 3] uint8 RGB, from the texture's box means [P] (unused
-    without texture rules), into ``class_out`` [P] uint8 and ``score_out`` [P] float32.
+    without texture rules), into ``class_out`` [P] uint8, ``cost_out`` [P] float32 (``cost_of`` [256]:
+    the cost table's cost per class id) and ``score_out`` [P] float32.
 
     Per block, a first pass reads each pixel's table row (the cache misses: a short loop, many in
     flight), the others work on the cached rows."""
@@ -165,6 +166,7 @@ def _segment_pixels(rgb, mean, mean_sq, code_class, tex_bit, min_confidence, unk
             cls = np.int64(code_class[_u(codes[j])])
             cls += np.int64(c < min_confidence) * (unknown - cls)
             class_out[start + j] = cls
+            cost_out[start + j] = cost_of[_u(cls)]
             score_out[start + j] = _min(c, _CEIL[np.int64(cls != unknown)])
 
 
@@ -213,6 +215,7 @@ class ColorSegmenter:
         if n > 16:
             raise ValueError(f"color.rule_names must hold at most 16 rules, got {n}")
         self.table = CostTable(cfg.classes)
+        self._cost_of = self.table.cost_of(np.arange(256, dtype=np.uint8))  # [256] per class id, as table.result
         self.rule_names = c.rule_names
         self._window = int(c.texture_window)
         self._lo = np.stack([c.hue_min, c.sat_min, c.val_min, c.exg_min], axis=1).astype(np.float32)  # [R, 4]
@@ -401,16 +404,17 @@ class ColorSegmenter:
 
     def segment(self, rgb: np.ndarray) -> Segmentation:
         """Classes, costs and confidence ([H, W]) of an RGB frame ([H, W, 3] uint8); unknown where the
-        confidence is below ``min_confidence`` (score 0 there). One kernel pass after the texture filters."""
+        confidence is below ``min_confidence`` (score 0 there). One kernel after the texture filters."""
         rgb = check_rgb(rgb)
         h, w = rgb.shape[:2]
         if self._texture_rules:
             mean, mean_sq = (m.ravel() for m in self._texture_moments(rgb))
         else:
             mean = mean_sq = np.zeros(0, np.float32)
-        class_image = np.empty(h * w, np.uint8)
-        score = np.empty(h * w, np.float32)
+        class_image = np.empty((h, w), np.uint8)
+        cost_image = np.empty((h, w), np.float32)
+        score = np.empty((h, w), np.float32)
         _segment_pixels(rgb.reshape(-1, 3), mean, mean_sq, self._code_class, self._tex_bit,
-                        np.float32(self._min_confidence), UNKNOWN_CLASS, class_image, score,
-                        *self._conf_tables)  # fmt: skip
-        return self.table.result(class_image.reshape(h, w), score.reshape(h, w))
+                        np.float32(self._min_confidence), UNKNOWN_CLASS, self._cost_of, class_image.ravel(),
+                        cost_image.ravel(), score.ravel(), *self._conf_tables)  # fmt: skip
+        return Segmentation(class_image=class_image, cost_image=cost_image, score=score)

@@ -308,8 +308,10 @@ def rasterize(
     numba_kernels = _numba_kernels(settings, means)
     # (the numba compositing is tested to a tolerance, not to the bit: it takes the projection's
     # entry-by-entry formulas with gradients, whose backward is about twice as fast)
-    pr = _project(means, quats, scales, opacities, T_cam_world, intrinsics, settings, window,
-                  entrywise=numba_kernels is not None)
+    if numba_kernels is None:
+        pr = _project(means, quats, scales, opacities, T_cam_world, intrinsics, settings, window)
+    else:
+        pr = _project(means, quats, scales, opacities, T_cam_world, intrinsics, settings, window, entrywise=True)
     W, H = pr.width, pr.height
     n_pix = W * H
     dtype, dev = means.dtype, means.device

@@ -68,6 +68,7 @@ gsplat_mapper:
     # Gaussian splat core (core/gsplat/config.py): the ones the paper and the issue name
     gsplat.device: cpu                   # torch device: cpu | cuda | cuda:0
     gsplat.num_threads: 1                # [count] torch intra-op threads (0: torch's default); 1 leaves the other cores to the other nodes
+    gsplat.rasterizer: auto              # auto | numba | torch: CPU compositing in numba kernels where numba imports (auto), else torch; CUDA always torch (docs/gsplat.md)
     gsplat.max_gaussians: 100000         # [count] active Gaussians at most (the paper's budget)
     gsplat.spawn_resolution: 0.1         # [m] at most one Gaussian spawned per voxel of this size
     gsplat.render_width: 160             # [px] width of rendered and keyframe cost images

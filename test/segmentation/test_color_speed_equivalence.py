@@ -194,3 +194,14 @@ def test_a_texture_rule_at_bit_8_or_above_bit_identical():
         texture_min=(0.0,) * 8 + (0.01, 0.0), texture_max=(1.0,) * 9 + (0.05,), rule_confidence=(1.0,) * 10,
         default_class="stable"))  # fmt: skip
     assert_same(*_pair(cfg), _noise(6))
+
+
+def test_confidence_rejects_codes_and_textures_that_do_not_fit(default_pair):
+    new, _ = default_pair
+    rgb = _noise(7, (8, 10))
+    with pytest.raises(ValueError, match="like rgb"):
+        new.confidence(rgb, np.zeros((8, 9), np.uint16))
+    with pytest.raises(ValueError, match="like rgb"):
+        new.confidence(rgb, tex=np.zeros((4, 10), np.float32))
+    with pytest.raises(ValueError, match="rule bit codes"):
+        new.confidence(rgb, np.full((8, 10), 1 << len(new.rule_names), np.int64))

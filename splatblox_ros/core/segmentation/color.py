@@ -255,8 +255,8 @@ class ColorSegmenter:
         cube_features = colour_features(cube)
         self._code_lut = self._colour_bits(cube_features)  # [64^3] uint16
         self._depth_lut = self._colour_depth(cube_features)  # [64^3, R] float32
-        # The fast path's table, one row per cell (64 bytes or less, aligned so that no row straddles two
-        # cache lines): [bit code, the colour confidence per winner (column R: no rule) against the rivals
+        # The fast path's table, one row per cell (a power-of-two width, 32 bytes for the default rules;
+        # 64-byte aligned, so that a pixel's row lies in as few cache lines as it can): [bit code, the colour confidence per winner (column R: no rule) against the rivals
         # without a texture range, the colour depth of each texture rule], float16 values as their bits.
         tex_rules = np.array([bit.bit_length() - 1 for bit, _, _ in self._texture_rules], dtype=np.int64)  # [T]
         tex_rule = np.zeros(n, bool)
@@ -337,9 +337,9 @@ class ColorSegmenter:
         k = (self._window, self._window)
         return cv2.blur(v, k, borderType=cv2.BORDER_REFLECT), cv2.blur(v * v, k, borderType=cv2.BORDER_REFLECT)
 
-    def _apply_texture(self, code: np.ndarray, rgb: np.ndarray, tex: np.ndarray | None = None) -> np.ndarray:
+    def _apply_texture(self, code: np.ndarray, rgb: np.ndarray) -> np.ndarray:
         if self._texture_rules:
-            tex = self.texture(rgb) if tex is None else tex
+            tex = self.texture(rgb)
             for bit, lo, hi in self._texture_rules:  # a loop over the few texture rules, each vectorised
                 keep = cv2.inRange(tex, lo, hi).astype(np.uint16) & np.uint16(bit)  # bit where it holds
                 code &= keep | np.uint16(0xFFFF ^ bit)
@@ -377,6 +377,10 @@ class ColorSegmenter:
             tex = (self.texture(rgb) if tex is None else np.asarray(tex)).astype(np.float32).ravel()
         else:
             tex = np.zeros(h * w, np.float32)
+        if code.size != h * w or tex.size != h * w:  # the kernel does not check its indices
+            raise ValueError(f"code and tex must be [{h}, {w}] like rgb, got {code.size} and {tex.size} values")
+        if code.min() < 0 or code.max() >= len(self._first_rule):
+            raise ValueError(f"code must hold rule bit codes in [0, {len(self._first_rule)})")
         out = np.empty(h * w, np.float32)
         _confidence_pixels(rgb.reshape(-1, 3), code, tex, out, *self._conf_tables)
         return out.reshape(h, w)

@@ -693,6 +693,43 @@ def test_sorted_keys_merged_on_replace_equal_the_sort(one_thread):
     assert 6 <= merged < 12
 
 
+def test_numba_replace_equals_the_torch_path(one_thread, monkeypatch, sim_mapper):
+    """Row replacement by spawn_cpu's loops and by index_copy_ / index_fill_ (CUDA's path) on two copies of the sim
+    map: the same bits in every tensor and Adam moment; autograd's version counters move; bad slots write nothing."""
+    import copy
+
+    g = torch.Generator().manual_seed(23)
+    new, ref = copy.deepcopy(sim_mapper), copy.deepcopy(sim_mapper)
+    n = len(new)
+    donor = GaussianMapper(GSplatConfig())
+    _random_map(donor, 700, seed=24)
+    rows = {k: getattr(donor.map, k).detach() for k in ("means", "log_scales", "quats", "opacity_logits", "costs",
+                                                         "anchors", "cost_anchors", "voxel_keys", "created_ns",
+                                                         "last_seen_ns", "obs_count", "votes", "vote_sums")}
+    for m in (new, ref):  # non-zero moments, so that zeroing the replaced rows shows
+        for k in m.map.exp_avg:
+            m.map.exp_avg[k].uniform_(0.5, 1.0, generator=torch.Generator().manual_seed(25))
+            m.map.exp_avg_sq[k].uniform_(0.5, 1.0, generator=torch.Generator().manual_seed(26))
+    slots = torch.randperm(n, generator=g)[:700]
+    version = new.map.means._version
+    new.map.replace(slots, **rows)
+    with monkeypatch.context() as mp:
+        _torch_path(mp)
+        ref.map.replace(slots, **rows)
+    assert new.map.means._version > version
+    ns, rs = _map_state(new), _map_state(ref)
+    for k in rs:
+        a, b = ns[k], rs[k]
+        assert torch.equal(_bits(a) if a.is_floating_point() else a, _bits(b) if b.is_floating_point() else b), k
+    before = _map_state(new)
+    bad = slots[:700].clone()
+    bad[-1] = n
+    with pytest.raises(IndexError):
+        new.map.replace(bad, **rows)
+    after = _map_state(new)
+    assert all(torch.equal(before[k], after[k]) for k in before)
+
+
 @pytest.mark.parametrize("descending", [False, True])
 def test_first_of_stable_sort_is_the_full_sort(descending):
     from splatblox_ros.core.gsplat.mapper import _first_of_stable_sort

@@ -5,7 +5,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
-from .spawn_cpu import replace_sorted_keys_cpu, use_numba
+from .spawn_cpu import copy_rows_cpu, replace_sorted_keys_cpu, use_numba
 
 # Optimised parameters (leaf tensors with gradients) and their activations:
 #   means [N, 3] odom frame (m); log_scales [N, 3] log standard deviations (log m);
@@ -98,16 +98,27 @@ class GaussianMap:
         rows = dict(rows)
         rows["adam_step"] = torch.zeros(slots.numel(), dtype=torch.int64, device=self.device)
         self._fill_optional(rows, slots.numel())
+        cpu = use_numba(self.means) and slots.dtype == torch.int64  # spawn_cpu's row loops: the same writes
+        if cpu and slots.numel() and not (0 <= int(slots.min()) and int(slots.max()) < len(self)):
+            raise IndexError(f"replace: slots out of range for {len(self)} rows")  # (as index_copy_, before any write)
         for k in PARAMS + BOOK:  # index_copy_: what t[slots] = ... writes (slots are distinct), without its index machinery
             t = getattr(self, k)
-            t.index_copy_(0, slots, rows[k].to(t.dtype).to(self.device))
+            src = rows[k].to(t.dtype).to(self.device)
+            if cpu:
+                copy_rows_cpu(t, slots, src)
+            else:
+                t.index_copy_(0, slots, src)
         for k in PARAMS:
-            self.exp_avg[k].index_fill_(0, slots, 0.0)
-            self.exp_avg_sq[k].index_fill_(0, slots, 0.0)
+            for t in (self.exp_avg[k], self.exp_avg_sq[k]):
+                if cpu:
+                    copy_rows_cpu(t, slots, None)
+                else:
+                    t.index_fill_(0, slots, 0.0)
         if self._sorted_keys is not None and use_numba(self.voxel_keys):
             # The spatial hash updated by a merge (spawn_cpu) instead of a sort of all N keys on the next
             # lookup: the same arrays while keys are distinct (a repeated key leaves it to the sort).
-            self._sorted_keys = replace_sorted_keys_cpu(self._sorted_keys, slots.to(torch.int64), self.voxel_keys.index_select(0, slots))
+            self._sorted_keys = replace_sorted_keys_cpu(self._sorted_keys, slots.to(torch.int64),
+                                                        self.voxel_keys.index_select(0, slots))
         else:
             self._sorted_keys = None
 

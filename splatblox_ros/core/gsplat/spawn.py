@@ -8,7 +8,7 @@ import torch
 from torch import Tensor
 
 from .geometry import rotmat_to_quat
-from .spawn_cpu import neighbour_blocks_cpu, pca_shapes_cpu, use_numba, voxel_stats_cpu
+from .spawn_cpu import neighbour_blocks_cpu, neighbour_moments_cpu, pca_shapes_cpu, use_numba, voxel_stats_cpu
 
 # Voxel keys pack three signed 21-bit voxel indices into one int64 (+-2^20 voxels per axis: about
 # +-105 km at 0.1 m). Packing is linear, so a neighbour's key is the key plus a constant.
@@ -92,8 +92,16 @@ class VoxelStats:
         """Point count [K] and covariance [K, 3, 3] (m^2, float64) over the 3x3x3 neighbourhood of voxels [K] (indices)."""
         dev = self.keys.device
         K = voxels.numel()
-        if use_numba(self.keys):  # the same blocks from one loop (searches and gathers)
+        delta = torch.tensor(
+            [[dx, dy, dz] for dx in (-1, 0, 1) for dy in (-1, 0, 1) for dz in (-1, 0, 1)], dtype=torch.float64, device=dev
+        ) * self.resolution  # [27, 3]
+        dd = (delta[:, :, None] * delta[:, None, :]).reshape(27, 9)
+        if use_numba(self.keys):
+            # The same blocks from one loop (searches and gathers), the same sums and products in torch (their
+            # summation order is torch's and MKL's), the element-wise rest in numba.
             n27, s1_27, s2_27 = neighbour_blocks_cpu(self.keys, voxels, NEIGHBOUR_OFFSETS[::3], self.count, self.s1, self.s2)
+            return neighbour_moments_cpu(n27.sum(1), s1_27.sum(1), n27 @ delta, s2_27.sum(1), s1_27.transpose(1, 2) @ delta,
+                                         n27 @ dd, _SYM_FULL)
         else:
             pos = self._neighbour_rows(voxels).reshape(-1)  # [K * 27], missing -> V (the zero row)
             # The neighbours' moments as float64 [K, 27, ...] blocks, each gathered from its own table
@@ -105,13 +113,9 @@ class VoxelStats:
                 for t, w in ((self.count, 1), (self.s1, 3), (self.s2, 6))
             )
             n27 = n27.reshape(K, 27)
-        delta = torch.tensor(
-            [[dx, dy, dz] for dx in (-1, 0, 1) for dy in (-1, 0, 1) for dz in (-1, 0, 1)], dtype=torch.float64, device=dev
-        ) * self.resolution  # [27, 3]
         n = n27.sum(1)
         s1 = s1_27.sum(1) + n27 @ delta
         A = s1_27.transpose(1, 2) @ delta  # [K, 3, 3]: sum of s1 delta^T
-        dd = (delta[:, :, None] * delta[:, None, :]).reshape(27, 9)
         s2 = s2_27.sum(1).index_select(1, torch.tensor(_SYM_FULL, device=dev)).reshape(K, 3, 3)
         s2 = s2 + A + A.transpose(1, 2) + (n27 @ dd).reshape(K, 3, 3)
         nn = n.clamp_min(1)

@@ -175,11 +175,38 @@ def _neighbour_blocks(keys, voxels, cols, count, s1, s2):
 
 
 def neighbour_blocks_cpu(keys: Tensor, voxels: Tensor, cols: list[int], count: Tensor, s1: Tensor, s2: Tensor):
-    """``(n27 [K, 27], s1_27 [K, 27, 3], s2_27 [K, 27, 6])`` float64: the moments of the 27 neighbours of voxels [K]
-    (``cols``: the 9 (dx, dy) key offsets at dz = -1), zeros where a neighbour holds no point."""
+    """``(n27 [K, 27], s1_27 [K, 27, 3], s2_27 [K, 27, 6])`` float64: the moments of the 27 neighbours of voxels
+    [K] (``cols``: the 9 (dx, dy) key offsets at dz = -1), zeros where a neighbour holds no point."""
     out = _neighbour_blocks(keys.numpy(), voxels.numpy().astype(np.int64, copy=False), np.asarray(cols, dtype=np.int64),
                             count.numpy(), s1.numpy(), s2.numpy())
     return tuple(torch.from_numpy(a) for a in out)
+
+
+@njit(cache=True, nogil=True)
+def _neighbour_moments(n, s1_sum, n_delta, s2_sum, A, n_dd, sym_full):
+    K = n.shape[0]
+    count = np.empty(K, dtype=np.int64)
+    cov = np.empty((K, 3, 3), dtype=np.float64)
+    mean = np.empty(3, dtype=np.float64)
+    for k in range(K):
+        nn = n[k] if not n[k] < 1.0 else 1.0  # clamp_min(1)
+        count[k] = np.int64(n[k])
+        for a in range(3):
+            mean[a] = (s1_sum[k, a] + n_delta[k, a]) / nn
+        for a in range(3):
+            for b in range(3):
+                s2 = ((s2_sum[k, sym_full[3 * a + b]] + A[k, a, b]) + A[k, b, a]) + n_dd[k, 3 * a + b]
+                cov[k, a, b] = s2 / nn - mean[a] * mean[b]
+    return count, cov
+
+
+def neighbour_moments_cpu(n: Tensor, s1_sum: Tensor, n_delta: Tensor, s2_sum: Tensor, A: Tensor, n_dd: Tensor,
+                          sym_full: tuple[int, ...]) -> tuple[Tensor, Tensor]:
+    """``VoxelStats.neighbourhood``'s element-wise end, (count [K] int64, covariance [K, 3, 3] float64), from the
+    torch sums and products over the 27 neighbours (their summation order stays torch's and MKL's)."""
+    out = _neighbour_moments(n.numpy(), s1_sum.numpy(), n_delta.numpy(), s2_sum.numpy(), A.numpy(), n_dd.numpy(),
+                             np.asarray(sym_full, dtype=np.int64))
+    return torch.from_numpy(out[0]), torch.from_numpy(out[1])
 
 
 # ------------------------------------------------------------------ sampling
@@ -341,3 +368,44 @@ def pca_shapes_cpu(few: Tensor, evals: Tensor, evecs: Tensor, min_scale: float, 
     root_ev, root_tb = torch.from_numpy(ev).sqrt(), torch.from_numpy(tb).sqrt()
     out = _pca_finish(f, root_ev.numpy(), cand, root_tb.numpy(), float(min_scale), float(max_scale), float(isotropic_scale))
     return torch.from_numpy(out[0]), torch.from_numpy(out[1])
+
+
+# ------------------------------------------------------------------ row replacement
+@njit(cache=True, nogil=True)
+def _copy_rows(dst, slots, src):
+    N, w = dst.shape
+    for i in range(slots.shape[0]):
+        r = slots[i]
+        if r < 0 or r >= N:
+            raise IndexError("copy_rows_cpu: row index out of range")
+        for a in range(w):
+            dst[r, a] = src[i, a]
+
+
+@njit(cache=True, nogil=True)
+def _zero_rows(dst, slots):
+    N, w = dst.shape
+    for i in range(slots.shape[0]):
+        r = slots[i]
+        if r < 0 or r >= N:
+            raise IndexError("copy_rows_cpu: row index out of range")
+        for a in range(w):
+            dst[r, a] = 0
+
+
+def copy_rows_cpu(dst: Tensor, slots: Tensor, src: Tensor | None) -> None:
+    """``dst.index_copy_(0, slots, src)`` for rows ``slots`` [M] int64 (distinct) and ``src`` [M, ...] of ``dst``'s
+    dtype, or ``dst.index_fill_(0, slots, 0)`` for ``src`` None, on a contiguous CPU tensor ``dst``: written
+    through numpy, so autograd's version counter is bumped here (as an in-place torch op bumps it)."""
+    d = dst.detach()
+    if not d.is_contiguous():
+        raise ValueError("copy_rows_cpu: the destination must be contiguous")
+    width = int(np.prod(d.shape[1:]))
+    rows = slots.numpy()
+    if src is None:
+        _zero_rows(d.numpy().reshape(d.shape[0], width), rows)
+    else:
+        if src.dtype != d.dtype or tuple(src.shape) != (slots.numel(),) + tuple(d.shape[1:]):
+            raise ValueError(f"copy_rows_cpu: {tuple(src.shape)} {src.dtype} rows into {tuple(d.shape)} {d.dtype}")
+        _copy_rows(d.numpy().reshape(d.shape[0], width), rows, src.detach().contiguous().numpy().reshape(slots.numel(), width))
+    torch.autograd.graph.increment_version(dst)

@@ -21,7 +21,7 @@ from splatblox_ros.core.segmentation import ColorConfig, Segmentation, Segmentat
 from splatblox_ros.core.segmentation.color import ColorSegmenter
 from splatblox_ros.core.segmentation.config import UNKNOWN_CLASS
 from splatblox_ros.sim.scenarios import make_scenario
-from test.conftest import SHARED_DATA
+from test.conftest import shared_data
 
 
 class ArrayColorSegmenter(ColorSegmenter):
@@ -142,9 +142,7 @@ def test_sim_renders_bit_identical(default_pair, name, seed, frac):
 @pytest.mark.data
 @pytest.mark.parametrize("image", ["000000", "000001"])
 def test_kitti_bit_identical(default_pair, image):
-    path = SHARED_DATA / "kitti_object" / "image_2" / f"{image}.png"
-    if not path.exists():
-        pytest.skip(f"real data not available: {path} is missing (clone with ../shared/data to run this test)")
+    path = shared_data("kitti_object", "image_2", f"{image}.png")  # skips with the reason when absent
     rgb = cv2.imread(str(path), cv2.IMREAD_COLOR)[:, :, ::-1]  # a negative-stride view, as the node may get
     assert_same(*default_pair, rgb)
 

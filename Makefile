@@ -12,6 +12,7 @@ $(STAMP): requirements.txt setup.py
 	$(BIN)/python -m pip install --quiet --upgrade "pip>=24"
 	$(BIN)/python -m pip install --quiet -r requirements.txt
 	$(BIN)/python -m pip install --quiet --no-deps --no-build-isolation -e .
+	$(BIN)/python -m splatblox_ros.tools.compile_kernels  # numba's cache, so no node's first scan is a compile
 	touch $(STAMP)
 
 setup: $(STAMP)

@@ -21,7 +21,8 @@ class Segmentation:
         class_image: [H, W] uint8 class id (index into the cost classes), 255 unknown.
         cost_image: [H, W] float32 cost in [0, 1], NaN where the class is unknown.
         score: [H, W] float32 confidence of the chosen class in [0, 1] (CLIPSeg: the winning
-            prompt's probability; color: 1 where a rule fired, 0 elsewhere).
+            prompt's probability; color: the winning rule's confidence against its rivals,
+            ``ColorSegmenter.confidence``, 0 where it is below ``min_confidence`` and the class unknown).
     """
 
     class_image: np.ndarray

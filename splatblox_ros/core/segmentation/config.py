@@ -27,7 +27,7 @@ DEVICES = ("cpu", "cuda")
 #: ``clipseg.runtime`` values: ``auto`` picks :data:`AUTO_CPU_RUNTIME` on the CPU, ``eager`` on CUDA.
 RUNTIMES = ("auto", "eager", "onnx", "onnx_int8")
 #: What ``auto`` runs on the CPU: the fastest runtime that passes the agreement test
-#: (test/segmentation/test_clipseg_runtime.py; docs/segmentation.md gives its figures).
+#: (test/core/segmentation/test_clipseg_runtime.py; docs/segmentation.md gives its figures).
 AUTO_CPU_RUNTIME = "onnx"
 
 

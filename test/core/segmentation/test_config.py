@@ -19,7 +19,7 @@ from splatblox_ros.core.segmentation import (
 )
 
 _N = len(ColorConfig().rule_names)  # rules in the default colour table
-YAML = Path(__file__).resolve().parents[2] / "config" / "segmentation.yaml"
+YAML = Path(__file__).resolve().parents[3] / "config" / "segmentation.yaml"
 
 
 def test_defaults_are_the_papers_prompt_sets():

@@ -615,6 +615,29 @@ def test_numba_voxel_stats_and_neighbourhood_equal_the_torch_path(one_thread, mo
             assert torch.equal(n, n_ref) and torch.equal(_bits(cov), _bits(cov_ref))
 
 
+def test_numba_sum27_is_torchs_summation_order(one_thread):
+    """The neighbour kernel sums the 27 neighbours' moments in the order of torch's reduction of a [K, 27, w]
+    float64 block over dim 1 (w = 3, 6): random values over 16 decades, so that any other order shows."""
+    from numba import njit
+
+    from splatblox_ros.core.gsplat.spawn_cpu import _sum27
+
+    @njit
+    def sums(x):
+        out = np.empty((x.shape[0], x.shape[2]))
+        for k in range(x.shape[0]):
+            for a in range(x.shape[2]):
+                out[k, a] = _sum27(np.ascontiguousarray(x[k, :, a]))
+        return out
+
+    g = torch.Generator().manual_seed(27)
+    for K in (1, 2, 7, 4186):
+        for w in (3, 6):
+            x = torch.randn(K, 27, w, generator=g, dtype=torch.float64) * 10.0 ** torch.randint(-8, 8, (K, 27, w), generator=g)
+            x[x.abs() < 1e-6] = 0.0  # zeros, as empty neighbours give
+            assert np.array_equal(sums(x.numpy()).view(np.int64), x.sum(1).numpy().view(np.int64))
+
+
 @pytest.mark.parametrize("fraction", [0.5, 1.0])
 def test_numba_sample_points_equal_the_torch_path(one_thread, monkeypatch, sim_mapper, fraction):
     """The numba sampling kernel and the blocked torch code (CUDA's path), the same random draw: the same bits,

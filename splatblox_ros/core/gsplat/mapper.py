@@ -762,12 +762,12 @@ class GaussianMapper:
             # 3-long broadcast loops), SAMPLE_BLOCK Gaussians at a time so that the planes stay in cache.
             from .spawn_cpu import sample_affine_cpu, use_numba  # noqa: PLC0415 (issue #22 edits this method only)
 
-            R = rotmat_entries(g.quats.detach())  # 9 x [N], row-major
             s = g.log_scales.detach().exp()  # [N, 3]
             eps = torch.randn(len(g), k, 3, generator=self._gen, device=self.device, dtype=means.dtype)
-            if use_numba(eps):
-                xyz = sample_affine_cpu(eps, R, s, means)
+            if use_numba(eps) and eps.dtype == torch.float32:
+                xyz = sample_affine_cpu(eps, g.quats.detach(), s, means)
             else:
+                R = rotmat_entries(g.quats.detach())  # 9 x [N], row-major
                 Mc = [(R[j] * s[:, j % 3])[:, None] for j in range(9)]  # 9 x [N, 1]: M = R S, row-major
                 xyz = torch.empty_like(eps)  # [N, k, 3]
                 B = max(1, min(SAMPLE_BLOCK, len(g)))

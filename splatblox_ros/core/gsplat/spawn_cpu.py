@@ -7,10 +7,15 @@ its passes over the points, its binary searches and gathers, and its temporaries
 - :func:`voxel_stats_cpu`: voxel keys, the sorted unique keys, each point's voxel, counts and the
   float32 moment sums in point order (as ``index_add_`` adds them), the voxel centres and centroids.
 - :func:`neighbour_blocks_cpu`: each new voxel's 27 neighbours (the positions ``searchsorted`` finds,
-  V where a neighbour is empty) and their moments gathered as float64 [K, 27, w] blocks; the sums
-  and products over the 27 stay in torch, so their summation order is unchanged.
-- :func:`sample_affine_cpu`: ``mean + R S eps`` per sample, ``((M_c0 e_0 + M_c1 e_1) + M_c2 e_2) + mean_c``
-  in float32, operation by operation as the torch path (no fused multiply-adds: numba does not
+  V where a neighbour is empty), their counts and first moments gathered as float64 [K, 27, w]
+  blocks for torch's (MKL's) products with the offsets, and the sums over the 27 in the order of
+  torch's reduction (``_sum27``); :func:`neighbour_moments_cpu` the element-wise rest.
+- :func:`pca_shapes_cpu`: the scales and quaternions from ``eigh``'s output (``eigh`` and the square
+  roots stay torch's); :func:`replace_sorted_keys_cpu` and :func:`copy_rows_cpu`: the map's
+  evict-and-spawn row replacement and its spatial hash.
+- :func:`sample_affine_cpu`: ``mean + R S eps`` per sample, R from the quaternion as
+  ``geometry.rotmat_entries`` computes it, then ``((M_c0 e_0 + M_c1 e_1) + M_c2 e_2) + mean_c``, in
+  float32 operation by operation as the torch path (no fused multiply-adds: numba does not
   contract them without ``fastmath``).
 
 ``ENABLED`` switches them off (the tests run the torch path on CPU that way).
@@ -140,19 +145,39 @@ def voxel_stats_cpu(points: Tensor, resolution: float, offset: int, bits: int, s
 
 
 # ------------------------------------------------------------------ neighbourhoods
+@njit(cache=True, nogil=True, inline="always")
+def _sum27(x):
+    """torch's sum of 27 float64 values over a non-innermost dimension (``row_sum``: four interleaved
+    accumulators over the first 24, the last 3 into the first, then ((a0 + a1) + a2) + a3)."""
+    a0 = a1 = a2 = a3 = 0.0
+    for i in range(6):
+        a0 += x[4 * i]
+        a1 += x[4 * i + 1]
+        a2 += x[4 * i + 2]
+        a3 += x[4 * i + 3]
+    for i in range(24, 27):
+        a0 += x[i]
+    return ((a0 + a1) + a2) + a3
+
+
 @njit(cache=True, nogil=True)
 def _neighbour_blocks(keys, voxels, cols, count, s1, s2):
     V = keys.shape[0]
     K = voxels.shape[0]
     n27 = np.zeros((K, 27), dtype=np.float64)
     s1_27 = np.zeros((K, 27, 3), dtype=np.float64)
-    s2_27 = np.zeros((K, 27, 6), dtype=np.float64)
+    n = np.empty(K, dtype=np.float64)
+    s1_sum = np.empty((K, 3), dtype=np.float64)
+    s2_sum = np.empty((K, 6), dtype=np.float64)
+    col = np.empty((9, 27), dtype=np.float64)  # one voxel's neighbours: s1 (3) and s2 (6) entries, zeros where empty
     ascending = True
     for k in range(1, K):
         ascending &= voxels[k] > voxels[k - 1]
     start = np.zeros(9, dtype=np.int64)  # per column: the position of the last query's key (ascending voxels)
     for k in range(K):
         base = keys[voxels[k]]
+        col[:] = 0.0
+        total = 0.0
         for c in range(9):
             q = base + cols[c]  # the dz = -1 key of this (dx, dy) column; dz = 0, +1 follow it
             if ascending:  # the queries of a column ascend with the voxels: walk on from the last one
@@ -166,17 +191,24 @@ def _neighbour_blocks(keys, voxels, cols, count, s1, s2):
                 if p < V and keys[p] == q + dz:
                     j = 3 * c + dz
                     n27[k, j] = np.float64(np.float32(count[p]))  # count -> float32 -> float64, as the torch gather
+                    total += n27[k, j]  # integers: exact in any order
                     for a in range(3):
-                        s1_27[k, j, a] = np.float64(s1[p, a])
+                        s1_27[k, j, a] = col[a, j] = np.float64(s1[p, a])
                     for a in range(6):
-                        s2_27[k, j, a] = np.float64(s2[p, a])
+                        col[3 + a, j] = np.float64(s2[p, a])
                     p += 1
-    return n27, s1_27, s2_27
+        n[k] = total
+        for a in range(3):
+            s1_sum[k, a] = _sum27(col[a])
+        for a in range(6):
+            s2_sum[k, a] = _sum27(col[3 + a])
+    return n27, s1_27, n, s1_sum, s2_sum
 
 
 def neighbour_blocks_cpu(keys: Tensor, voxels: Tensor, cols: list[int], count: Tensor, s1: Tensor, s2: Tensor):
-    """``(n27 [K, 27], s1_27 [K, 27, 3], s2_27 [K, 27, 6])`` float64: the moments of the 27 neighbours of voxels
-    [K] (``cols``: the 9 (dx, dy) key offsets at dz = -1), zeros where a neighbour holds no point."""
+    """The moments of the 27 neighbours of voxels [K] (``cols``: the 9 (dx, dy) key offsets at dz = -1), float64,
+    zeros where a neighbour holds no point: ``(n27 [K, 27], s1_27 [K, 27, 3])`` and their sums over the 27 with
+    the second moments' ``(n [K], s1 [K, 3], s2 [K, 6])`` in torch's summation order (``_sum27``)."""
     out = _neighbour_blocks(keys.numpy(), voxels.numpy().astype(np.int64, copy=False), np.asarray(cols, dtype=np.int64),
                             count.numpy(), s1.numpy(), s2.numpy())
     return tuple(torch.from_numpy(a) for a in out)
@@ -211,12 +243,21 @@ def neighbour_moments_cpu(n: Tensor, s1_sum: Tensor, n_delta: Tensor, s2_sum: Te
 
 # ------------------------------------------------------------------ sampling
 @njit(cache=True, nogil=True)
-def _sample_affine(eps, R, s, means, out):
+def _sample_affine(eps, quats, s, means, out):
     N, k = eps.shape[0], eps.shape[1]
+    one, two, tiny = np.float32(1.0), np.float32(2.0), np.float32(1e-12)
     for n in range(N):
-        m00, m01, m02 = R[0, n] * s[n, 0], R[1, n] * s[n, 1], R[2, n] * s[n, 2]
-        m10, m11, m12 = R[3, n] * s[n, 0], R[4, n] * s[n, 1], R[5, n] * s[n, 2]
-        m20, m21, m22 = R[6, n] * s[n, 0], R[7, n] * s[n, 1], R[8, n] * s[n, 2]
+        # geometry.rotmat_entries: the quaternion normalised (torch's norm sums the squares in order), R row-major.
+        qx, qy, qz, qw = quats[n, 0], quats[n, 1], quats[n, 2], quats[n, 3]
+        nrm = np.sqrt(((qx * qx + qy * qy) + qz * qz) + qw * qw)
+        nrm = nrm if not nrm < tiny else tiny
+        x, y, z, w = qx / nrm, qy / nrm, qz / nrm, qw / nrm
+        r0, r1, r2 = one - two * (y * y + z * z), two * (x * y - z * w), two * (x * z + y * w)
+        r3, r4, r5 = two * (x * y + z * w), one - two * (x * x + z * z), two * (y * z - x * w)
+        r6, r7, r8 = two * (x * z - y * w), two * (y * z + x * w), one - two * (x * x + y * y)
+        m00, m01, m02 = r0 * s[n, 0], r1 * s[n, 1], r2 * s[n, 2]  # M = R S
+        m10, m11, m12 = r3 * s[n, 0], r4 * s[n, 1], r5 * s[n, 2]
+        m20, m21, m22 = r6 * s[n, 0], r7 * s[n, 1], r8 * s[n, 2]
         mx, my, mz = means[n, 0], means[n, 1], means[n, 2]
         for j in range(k):
             e0, e1, e2 = eps[n, j, 0], eps[n, j, 1], eps[n, j, 2]
@@ -225,11 +266,14 @@ def _sample_affine(eps, R, s, means, out):
             out[n, j, 2] = mz + ((m20 * e0 + m21 * e1) + m22 * e2)
 
 
-def sample_affine_cpu(eps: Tensor, R: list[Tensor], s: Tensor, means: Tensor) -> Tensor:
-    """[N, k, 3]: ``means + (R S) eps`` per sample for eps [N, k, 3], the 9 row-major rotation entries
-    ``R`` (each [N]), standard deviations ``s`` [N, 3] and means [N, 3] (CPU, one dtype)."""
+def sample_affine_cpu(eps: Tensor, quats: Tensor, s: Tensor, means: Tensor) -> Tensor:
+    """[N, k, 3] float32: ``means + R S eps`` per sample for eps [N, k, 3], quaternions [N, 4] xyzw (any norm > 0;
+    R as ``geometry.rotmat_entries`` makes it), standard deviations ``s`` [N, 3] and means [N, 3] (float32, CPU)."""
+    if not all(t.dtype == torch.float32 for t in (eps, quats, s, means)):
+        raise ValueError("sample_affine_cpu: float32 tensors only (the kernel's constants are float32)")
     out = torch.empty_like(eps)
-    _sample_affine(eps.numpy(), torch.stack(R).numpy(), s.contiguous().numpy(), means.contiguous().numpy(), out.numpy())
+    _sample_affine(eps.contiguous().numpy(), quats.contiguous().numpy(), s.contiguous().numpy(), means.contiguous().numpy(),
+                   out.numpy())
     return out
 
 

@@ -638,6 +638,30 @@ def test_numba_sum27_is_torchs_summation_order(one_thread):
             assert np.array_equal(sums(x.numpy()).view(np.int64), x.sum(1).numpy().view(np.int64))
 
 
+def test_numba_neighbour_product_is_torchs_bmm(one_thread):
+    """The neighbour kernel's ``s1_27^T @ delta`` is torch's batched product to the bit (products added in order, no
+    fused multiply-adds): random first moments over 8 decades, the neighbour offsets at two resolutions."""
+    from splatblox_ros.core.gsplat.spawn import NEIGHBOUR_OFFSETS
+    from splatblox_ros.core.gsplat.spawn_cpu import neighbour_blocks_cpu
+
+    g = torch.Generator().manual_seed(28)
+    cols = NEIGHBOUR_OFFSETS[::3]
+    for res in (0.1, 0.03):
+        delta = torch.tensor([[dx, dy, dz] for dx in (-1, 0, 1) for dy in (-1, 0, 1) for dz in (-1, 0, 1)],
+                             dtype=torch.float64) * res
+        for K in (1, 3, 4186):
+            # K voxels whose 27 neighbours are all present and distinct: key k's block of 27, spaced apart
+            base = torch.arange(K, dtype=torch.int64) * (1 << 50) + (1 << 43) + (1 << 22) + 1
+            keys = torch.sort((base[:, None] + torch.tensor(NEIGHBOUR_OFFSETS)[None, :]).reshape(-1)).values
+            s1 = (torch.randn(keys.numel(), 3, generator=g) * 10.0 ** torch.randint(-6, 2, (keys.numel(), 3), generator=g))
+            voxels = torch.searchsorted(keys, base)
+            s2 = torch.zeros(keys.numel(), 6)
+            _, _, _, _, A = neighbour_blocks_cpu(keys, voxels, cols, torch.ones(keys.numel(), dtype=torch.int64), s1, s2, delta)
+            pos = torch.searchsorted(keys, (base[:, None] + torch.tensor(NEIGHBOUR_OFFSETS)[None, :]).reshape(-1))
+            s1_27 = s1.double()[pos].reshape(K, 27, 3)
+            assert np.array_equal(A.numpy().view(np.int64), (s1_27.transpose(1, 2) @ delta).numpy().view(np.int64))
+
+
 @pytest.mark.parametrize("fraction", [0.5, 1.0])
 def test_numba_sample_points_equal_the_torch_path(one_thread, monkeypatch, sim_mapper, fraction):
     """The numba sampling kernel and the blocked torch code (CUDA's path), the same random draw: the same bits,

@@ -97,11 +97,11 @@ class VoxelStats:
         ) * self.resolution  # [27, 3]
         dd = (delta[:, :, None] * delta[:, None, :]).reshape(27, 9)
         if use_numba(self.keys):
-            # One loop for the searches, the gathers and the sums over the 27 (in torch's order); the products
-            # with the offsets stay torch's (MKL's order); the element-wise rest in numba.
-            n27, s1_27, n, s1_sum, s2_sum = neighbour_blocks_cpu(self.keys, voxels, NEIGHBOUR_OFFSETS[::3], self.count, self.s1,
-                                                                 self.s2)
-            return neighbour_moments_cpu(n, s1_sum, n27 @ delta, s2_sum, s1_27.transpose(1, 2) @ delta, n27 @ dd, _SYM_FULL)
+            # One loop for the searches, the gathers, the sums over the 27 and s1_27^T @ delta (in torch's
+            # orders); the counts' products with the offsets stay torch's (MKL's order); the element-wise rest.
+            n27, n, s1_sum, s2_sum, A = neighbour_blocks_cpu(self.keys, voxels, NEIGHBOUR_OFFSETS[::3], self.count, self.s1,
+                                                             self.s2, delta)
+            return neighbour_moments_cpu(n, s1_sum, n27 @ delta, s2_sum, A, n27 @ dd, _SYM_FULL)
         else:
             pos = self._neighbour_rows(voxels).reshape(-1)  # [K * 27], missing -> V (the zero row)
             # The neighbours' moments as float64 [K, 27, ...] blocks, each gathered from its own table

@@ -7,9 +7,10 @@ its passes over the points, its binary searches and gathers, and its temporaries
 - :func:`voxel_stats_cpu`: voxel keys, the sorted unique keys, each point's voxel, counts and the
   float32 moment sums in point order (as ``index_add_`` adds them), the voxel centres and centroids.
 - :func:`neighbour_blocks_cpu`: each new voxel's 27 neighbours (the positions ``searchsorted`` finds,
-  V where a neighbour is empty), their counts and first moments gathered as float64 [K, 27, w]
-  blocks for torch's (MKL's) products with the offsets, and the sums over the 27 in the order of
-  torch's reduction (``_sum27``); :func:`neighbour_moments_cpu` the element-wise rest.
+  V where a neighbour is empty), their counts as a float64 [K, 27] block for torch's (MKL's)
+  products with the offsets, the sums over the 27 in the order of torch's reduction (``_sum27``)
+  and the batched product ``s1_27^T @ delta`` in the order of torch's ``bmm``;
+  :func:`neighbour_moments_cpu` the element-wise rest.
 - :func:`pca_shapes_cpu`: the scales and quaternions from ``eigh``'s output (``eigh`` and the square
   roots stay torch's); :func:`replace_sorted_keys_cpu` and :func:`copy_rows_cpu`: the map's
   evict-and-spawn row replacement and its spatial hash.
@@ -161,11 +162,11 @@ def _sum27(x):
 
 
 @njit(cache=True, nogil=True)
-def _neighbour_blocks(keys, voxels, cols, count, s1, s2):
+def _neighbour_blocks(keys, voxels, cols, count, s1, s2, delta):
     V = keys.shape[0]
     K = voxels.shape[0]
     n27 = np.zeros((K, 27), dtype=np.float64)
-    s1_27 = np.zeros((K, 27, 3), dtype=np.float64)
+    A = np.empty((K, 3, 3), dtype=np.float64)
     n = np.empty(K, dtype=np.float64)
     s1_sum = np.empty((K, 3), dtype=np.float64)
     s2_sum = np.empty((K, 6), dtype=np.float64)
@@ -193,7 +194,7 @@ def _neighbour_blocks(keys, voxels, cols, count, s1, s2):
                     n27[k, j] = np.float64(np.float32(count[p]))  # count -> float32 -> float64, as the torch gather
                     total += n27[k, j]  # integers: exact in any order
                     for a in range(3):
-                        s1_27[k, j, a] = col[a, j] = np.float64(s1[p, a])
+                        col[a, j] = np.float64(s1[p, a])
                     for a in range(6):
                         col[3 + a, j] = np.float64(s2[p, a])
                     p += 1
@@ -202,15 +203,23 @@ def _neighbour_blocks(keys, voxels, cols, count, s1, s2):
             s1_sum[k, a] = _sum27(col[a])
         for a in range(6):
             s2_sum[k, a] = _sum27(col[3 + a])
-    return n27, s1_27, n, s1_sum, s2_sum
+        for a in range(3):  # torch's batched s1_27^T @ delta: products added in order, no fused multiply-adds
+            for b in range(3):
+                acc = 0.0
+                for j in range(27):
+                    acc += col[a, j] * delta[j, b]
+                A[k, a, b] = acc
+    return n27, n, s1_sum, s2_sum, A
 
 
-def neighbour_blocks_cpu(keys: Tensor, voxels: Tensor, cols: list[int], count: Tensor, s1: Tensor, s2: Tensor):
+def neighbour_blocks_cpu(keys: Tensor, voxels: Tensor, cols: list[int], count: Tensor, s1: Tensor, s2: Tensor,
+                         delta: Tensor):
     """The moments of the 27 neighbours of voxels [K] (``cols``: the 9 (dx, dy) key offsets at dz = -1), float64,
-    zeros where a neighbour holds no point: ``(n27 [K, 27], s1_27 [K, 27, 3])`` and their sums over the 27 with
-    the second moments' ``(n [K], s1 [K, 3], s2 [K, 6])`` in torch's summation order (``_sum27``)."""
+    zeros where a neighbour holds no point: ``(n27 [K, 27], n [K], s1 [K, 3], s2 [K, 6], A [K, 3, 3])``, the
+    counts, the sums over the 27 in torch's summation order (``_sum27``) and ``A = s1_27^T @ delta`` (delta
+    [27, 3] the neighbours' offsets, m) as torch's batched product computes it."""
     out = _neighbour_blocks(keys.numpy(), voxels.numpy().astype(np.int64, copy=False), np.asarray(cols, dtype=np.int64),
-                            count.numpy(), s1.numpy(), s2.numpy())
+                            count.numpy(), s1.numpy(), s2.numpy(), delta.numpy())
     return tuple(torch.from_numpy(a) for a in out)
 
 

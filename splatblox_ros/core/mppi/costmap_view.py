@@ -198,29 +198,33 @@ class CostmapView:
         return self.centre_cost(flat), self.footprint_cost(flat, np.atleast_1d(np.asarray(yaw, np.float32)))
 
     def footprint_cells(self, x: float, y: float, yaw: float) -> tuple[np.ndarray, np.ndarray]:
-        """(rows, cols) of the grid cells under the footprint at one pose, as ``footprint_cost``
-        sees it there (the pose's yaw-bin kernel at its cell; the centre cell without bins)."""
-        flat = int(self.flat_index(np.array([x], np.float32), np.array([y], np.float32))[0])
-        r0, c0 = divmod(flat, self.cols + 2)  # padded indices
-        if self._fp_flat is None:
-            rr, cc = np.array([r0 - 1]), np.array([c0 - 1])
-        else:
-            k = int(self.yaw_bin(np.array([yaw], np.float32))[0])
-            key = (tuple(self.footprint.ravel()), self.resolution, self.yaw_bins, self._yaw_span)
-            kern = _bin_kernels(*key)[k]
-            m = kern.shape[0] // 2
-            ky, kx = np.nonzero(kern)
-            rr, cc = r0 - 1 + ky - m, c0 - 1 + kx - m
-        inside = (rr >= 0) & (rr < self.rows) & (cc >= 0) & (cc < self.cols)
+        """(rows, cols) of the grid cells whose centre lies inside the footprint polygon at one
+        pose (the exact footprint; the collision check's yaw-bin kernels cover a little more)."""
+        c, s = np.cos(yaw), np.sin(yaw)
+        poly = self.footprint @ np.array([[c, s], [-s, c]]) + np.array([x, y])
+        lo, hi = poly.min(axis=0), poly.max(axis=0)
+        ox, oy = self.grid.origin
+        c0, c1 = int(np.ceil((lo[0] - ox) / self.resolution)), int(np.floor((hi[0] - ox) / self.resolution))
+        r0, r1 = int(np.ceil((lo[1] - oy) / self.resolution)), int(np.floor((hi[1] - oy) / self.resolution))
+        c0, r0 = max(c0, 0), max(r0, 0)
+        c1, r1 = min(c1, self.cols - 1), min(r1, self.rows - 1)
+        if c1 < c0 or r1 < r0:
+            return np.zeros(0, np.intp), np.zeros(0, np.intp)
+        rr, cc = np.meshgrid(np.arange(r0, r1 + 1), np.arange(c0, c1 + 1), indexing="ij")
+        rr, cc = rr.ravel(), cc.ravel()
+        pts = np.stack([ox + cc * self.resolution, oy + rr * self.resolution], axis=1)
+        inside = points_in_convex_polygon(pts, poly)
         return rr[inside], cc[inside]
 
     def cleared_under(self, x: float, y: float, yaw: float) -> tuple[CostmapView, int]:
         """Nav2's footprint clearing, where the robot stands in collision by this map: the view with
-        the lethal and inscribed cells under the footprint at (x, y, yaw) lowered to the highest
-        free cost (252), and how many cells that changed. The robot occupies those cells, so they
-        hold no obstacle at the map's resolution; left as they are, every rollout from the pose
-        "collides" (its first points overlap them) and the controller can only stop. ``self`` and
-        0 where the pose is not in collision."""
+        the lethal and inscribed cells whose centre lies inside the footprint at (x, y, yaw) lowered
+        to the highest free cost (252), and how many cells that changed. The robot occupies those
+        cells, so they hold no obstacle at the map's resolution; left as they are, every rollout
+        from the pose "collides" (its first points overlap them) and the controller can only stop.
+        Cells the collision check's yaw-bin kernel covers beyond the exact footprint stay as they
+        are (a wall the robot grazes is not pushed back). ``self`` and 0 where the pose is not in
+        collision."""
         if not self.in_collision(x, y, yaw)[0]:
             return self, 0
         rr, cc = self.footprint_cells(x, y, yaw)

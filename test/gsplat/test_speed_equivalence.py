@@ -664,19 +664,22 @@ def test_numba_neighbour_product_is_torchs_bmm(one_thread):
 
 @pytest.mark.parametrize("fraction", [0.5, 1.0])
 def test_numba_sample_points_equal_the_torch_path(one_thread, monkeypatch, sim_mapper, fraction):
-    """The numba sampling kernel and the blocked torch code (CUDA's path), the same random draw: the same bits,
-    on the sim map and on a random map of more than one SAMPLE_BLOCK."""
+    """The numba sampling kernel (its draws into a buffer kept between calls) and the blocked torch code (CUDA's
+    path, a fresh randn), the same random state: the same bits over two consecutive calls (the buffer reused), on
+    the sim map and on a random map of more than one SAMPLE_BLOCK."""
     m = GaussianMapper(GSplatConfig())
     _random_map(m, 2 * mapper_mod.SAMPLE_BLOCK + 17, seed=31)
     for mm in (sim_mapper, m):
         state = mm._gen.get_state()
-        new = mm.sample_points(fraction)
+        new = [mm.sample_points(fraction) for _ in range(2)]
         mm._gen.set_state(state)
         with monkeypatch.context() as mp:
             _torch_path(mp)
-            ref = mm.sample_points(fraction)
-        for a, b in zip(new, ref):
-            assert a.dtype == b.dtype and np.array_equal(a.view(np.int32), b.view(np.int32))
+            ref = [mm.sample_points(fraction) for _ in range(2)]
+        assert not np.array_equal(new[0][0], new[1][0])  # two draws
+        for got, exp in zip(new, ref):
+            for a, b in zip(got, exp):
+                assert a.dtype == b.dtype and np.array_equal(a.view(np.int32), b.view(np.int32))
 
 
 def _pca_cases(sim_frames) -> list[tuple[Tensor, Tensor]]:

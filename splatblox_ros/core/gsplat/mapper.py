@@ -763,7 +763,15 @@ class GaussianMapper:
             from .spawn_cpu import sample_affine_cpu, use_numba  # noqa: PLC0415 (issue #22 edits this method only)
 
             s = g.log_scales.detach().exp()  # [N, 3]
-            eps = torch.randn(len(g), k, 3, generator=self._gen, device=self.device, dtype=means.dtype)
+            if use_numba(means):
+                # The draws go into a buffer kept between calls (randn is empty + normal_: the same stream), so a
+                # 100k-Gaussian map does not fault in ~10 MB of fresh pages per call after the heap was trimmed.
+                buf = getattr(self, "_sample_eps", None)
+                if buf is None or buf.shape != (len(g), k, 3) or buf.dtype != means.dtype:
+                    buf = self._sample_eps = torch.empty(len(g), k, 3, dtype=means.dtype)
+                eps = buf.normal_(0.0, 1.0, generator=self._gen)
+            else:
+                eps = torch.randn(len(g), k, 3, generator=self._gen, device=self.device, dtype=means.dtype)
             if use_numba(eps) and eps.dtype == torch.float32:
                 xyz = sample_affine_cpu(eps, g.quats.detach(), s, means)
             else:

@@ -78,7 +78,9 @@ def _random_map(m: GaussianMapper, n: int, seed: int) -> None:
 @pytest.fixture(scope="module")
 def sim_mapper(sim_frames):
     """A mapper with the S4 frames integrated (the shipped spawn) and one optimisation call."""
-    m = GaussianMapper(GSplatConfig(max_gaussians=6000, spawn_resolution=0.1, max_iterations=2))
+    # rasterizer "torch": the renders here are compared bit for bit with the replaced torch code (the numba
+    # compositing agrees with it within test_rasterize_cpu's tolerances, not to the bit)
+    m = GaussianMapper(GSplatConfig(max_gaussians=6000, spawn_resolution=0.1, max_iterations=2, rasterizer="torch"))
     for k, (pts, cost, cam, T) in enumerate(sim_frames):
         m.integrate(pts, k, cost, cam, T)
     m.optimise(budget_s=1e9)
@@ -842,7 +844,8 @@ def test_evict_order_unchanged(one_thread, sim_frames, sim_mapper):
 @pytest.mark.parametrize("estimator", ["votes", "mean"])
 def test_integrate_and_optimise_unchanged(one_thread, monkeypatch, sim_frames, estimator):
     """The whole spawn (with eviction at the cap, weights, both estimators) and optimisation, shipped vs replaced code."""
-    cfg = GSplatConfig(max_gaussians=5000, spawn_resolution=0.08, cost_estimator=estimator, max_iterations=2)
+    cfg = GSplatConfig(max_gaussians=5000, spawn_resolution=0.08, cost_estimator=estimator, max_iterations=2,
+                       rasterizer="torch")  # (the optimisation's renders bit for bit: the torch compositing)
     weights = np.random.default_rng(3).uniform(0.0, 1.0, sim_frames[0][1].shape).astype(np.float32)
 
     def run():

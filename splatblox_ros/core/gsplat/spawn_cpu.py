@@ -24,6 +24,8 @@ its passes over the points, its binary searches and gathers, and its temporaries
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import torch
 from numba import njit
@@ -453,7 +455,7 @@ def copy_rows_cpu(dst: Tensor, slots: Tensor, src: Tensor | None) -> None:
     d = dst.detach()
     if not d.is_contiguous():
         raise ValueError("copy_rows_cpu: the destination must be contiguous")
-    width = int(np.prod(d.shape[1:]))
+    width = math.prod(d.shape[1:])
     rows = slots.numpy()
     if src is None:
         _zero_rows(d.numpy().reshape(d.shape[0], width), rows)

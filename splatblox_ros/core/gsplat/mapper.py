@@ -31,6 +31,7 @@ from .keyframes import CostImageResampler, Keyframe, lidar_support, make_keyfram
 from .loss import cost_loss, coverage_loss
 from .rasterize import RasterSettings, RenderOutput, footprint_density, rasterize
 from .spawn import lookup, pca_gaussians, voxel_stats
+from .spawn_cpu import sample_affine_cpu, use_numba
 
 MIN_WINDOW = 16  # [px] smallest side of an optimisation window (at least the 11 px SSIM window)
 RATE_RISE, RATE_FALL = 0.5, 0.2  # update weights of a slower / faster measurement (quick to grow, slow to trust speed-ups)
@@ -194,6 +195,7 @@ class GaussianMapper:
         self._rng = np.random.default_rng(self.cfg.seed)
         self._gen = torch.Generator(device=self.device)
         self._gen.manual_seed(self.cfg.seed)
+        self._sample_eps: torch.Tensor | None = None  # sample_points' normal draws on CPU, kept between calls
         self.cost_model = IterationCost()  # time of optimisation work, learnt as it runs
 
     def __len__(self) -> int:
@@ -760,13 +762,11 @@ class GaussianMapper:
             # on CPU by spawn_cpu's numba loop over the samples, elsewhere on contiguous [n, k] planes
             # (the same float operations in the same order as on the [N, k, 3] layout, without its
             # 3-long broadcast loops), SAMPLE_BLOCK Gaussians at a time so that the planes stay in cache.
-            from .spawn_cpu import sample_affine_cpu, use_numba  # noqa: PLC0415 (issue #22 edits this method only)
-
             s = g.log_scales.detach().exp()  # [N, 3]
             if use_numba(means):
                 # The draws go into a buffer kept between calls (randn is empty + normal_: the same stream), so a
                 # 100k-Gaussian map does not fault in ~10 MB of fresh pages per call after the heap was trimmed.
-                buf = getattr(self, "_sample_eps", None)
+                buf = self._sample_eps
                 if buf is None or buf.shape != (len(g), k, 3) or buf.dtype != means.dtype:
                     buf = self._sample_eps = torch.empty(len(g), k, 3, dtype=means.dtype)
                 eps = buf.normal_(0.0, 1.0, generator=self._gen)

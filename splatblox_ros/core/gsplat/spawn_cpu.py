@@ -443,7 +443,7 @@ def _zero_rows(dst, slots):
     for i in range(slots.shape[0]):
         r = slots[i]
         if r < 0 or r >= N:
-            raise IndexError("copy_rows_cpu: row index out of range")
+            raise IndexError("zero_rows_cpu: row index out of range")
         for a in range(w):
             dst[r, a] = 0
 

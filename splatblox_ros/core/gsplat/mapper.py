@@ -14,7 +14,7 @@ Typical use (the gsplat mapper node does exactly this)::
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import torch
@@ -96,6 +96,28 @@ class IterationCost:
             self.s_pair *= RATE_DECAY
         if self.s_proj is not None:
             self.s_proj *= RATE_DECAY
+
+
+_WARM_RASTERIZERS: set[tuple[str, str]] = set()  # (rasterizer, device) whose kernels this process has run
+
+
+def warm_up_rasterizer(settings: RasterSettings, device: torch.device) -> None:
+    """Run one tiny render and its backward (two Gaussians, 8 x 8 pixels) once per process and
+    rasterizer, so the numba compositing kernels are loaded from numba's cache (or compiled) before
+    ``optimise`` times anything: the first call takes about a second with the cache (7 s without),
+    and an iteration timed with it would teach ``IterationCost`` that no iteration fits the budget
+    for many updates (the node's bag test saw 16 of 60 updates without an iteration so)."""
+    key = (settings.rasterizer, str(device))
+    if device.type != "cpu" or key in _WARM_RASTERIZERS:
+        return
+    _WARM_RASTERIZERS.add(key)
+    g = dict(dtype=torch.float32, device=device)
+    params = [torch.tensor([[0.0, 0.0, 2.0], [0.1, 0.0, 3.0]], **g), torch.tensor([[0.0, 0.0, 0.0, 1.0]] * 2, **g),
+              torch.full((2, 3), 0.2, **g), torch.full((2,), 0.5, **g), torch.full((2,), 0.5, **g)]
+    for p in params:
+        p.requires_grad_(True)
+    out = rasterize(*params, torch.eye(4, **g), (8.0, 8.0, 3.5, 3.5), replace(settings, width=8, height=8))
+    (out.cost.sum() + out.alpha.sum() + out.depth.sum()).backward()
 
 
 def _point_pixels(pts: np.ndarray, camera: CameraModel, T_cam_odom: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -191,6 +213,7 @@ class GaussianMapper:
         self.map = GaussianMap(self.device, self.cfg.cost_bins)
         self.keyframes: list[Keyframe] = []
         self.raster = RasterSettings.from_config(self.cfg)
+        warm_up_rasterizer(self.raster, self.device)
         self._resampler = CostImageResampler(self.cfg.render_width, self.cfg.render_height)
         self._rng = np.random.default_rng(self.cfg.seed)
         self._gen = torch.Generator(device=self.device)

@@ -12,6 +12,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from splatblox_ros.core.camera import CameraModel
+from splatblox_ros.core.robot import load_robot
+from splatblox_ros.core.transforms import apply
+from splatblox_ros.sim import CLASS_TABLE, SKY_ID
+from splatblox_ros.sim.scenarios import make_scenario
 
 # Axis-aligned boxes: (min corner, max corner, cost).
 DEFAULT_BOXES = (
@@ -113,3 +117,24 @@ class Scene:
         T_ob = self.robot_pose(x, y, yaw)
         T_oc = self.T_odom_cam(T_ob)
         return self.lidar_scan(T_ob, noise), stamp_ns, self.cost_image(T_oc), self.camera, T_oc
+
+
+def s4_frames(count: int, seed: int) -> list[tuple[np.ndarray, np.ndarray, CameraModel, np.ndarray]]:
+    """``count`` simulator S4 frames (seed 0) at poses round the start drawn with ``seed``:
+    (scan points in odom [N, 3] float32, ground-truth cost image with NaN sky, camera, T_odom_cam)."""
+    robot = load_robot("ghost")
+    sc = make_scenario("S4", 0, robot)
+    w, cam = sc.world, robot.camera_model()
+    x0, y0, _ = sc.start
+    rng = np.random.default_rng(seed)
+    frames = []
+    for k in range(count):
+        w.place_robot(robot, x0 + 0.6 * k, y0 + rng.uniform(-1.0, 1.0), rng.uniform(-0.6, 0.6))
+        scan = w.lidar_scan(w.T_odom_lidar, k * 100_000_000)
+        pts = np.stack([scan["x"], scan["y"], scan["z"]], -1).reshape(-1, 3)
+        pts = apply(w.T_odom_lidar, pts[np.isfinite(pts).all(axis=1)]).astype(np.float32)
+        fr = w.render(cam, w.T_odom_camera, k * 100_000_000)
+        cost = CLASS_TABLE.cost[fr.class_id].astype(np.float32)
+        cost[fr.class_id == SKY_ID] = np.nan
+        frames.append((pts, cost, cam, w.T_odom_camera.copy()))
+    return frames

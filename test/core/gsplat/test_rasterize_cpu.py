@@ -29,10 +29,8 @@ from splatblox_ros.benchmarks.gsplat import _camera_and_cost, _filled_mapper, _T
 from splatblox_ros.core.gsplat import GaussianMapper, GSplatConfig, RasterSettings, rasterize
 from splatblox_ros.core.gsplat.keyframes import make_keyframe, render_intrinsics
 from splatblox_ros.core.gsplat.rasterize import _numba_kernels
-from splatblox_ros.core.robot import load_robot
-from splatblox_ros.core.transforms import apply, invert
-from splatblox_ros.sim import CLASS_TABLE, SKY_ID
-from splatblox_ros.sim.scenarios import make_scenario
+from splatblox_ros.core.transforms import invert
+from test.core.gsplat.synthetic import s4_frames
 
 pytest.importorskip("numba")
 
@@ -43,22 +41,7 @@ F32, F64 = torch.float32, torch.float64
 @pytest.fixture(scope="module")
 def sim_scene():
     """A mapper with four S4 frames integrated (the shipped spawn) and the frames' (camera, T_odom_cam)."""
-    robot = load_robot("ghost")
-    sc = make_scenario("S4", 0, robot)
-    w, cam = sc.world, robot.camera_model()
-    x0, y0, _ = sc.start
-    rng = np.random.default_rng(3)
-    frames = []
-    for k in range(4):
-        w.place_robot(robot, x0 + 0.6 * k, y0 + rng.uniform(-1.0, 1.0), rng.uniform(-0.6, 0.6))
-        scan = w.lidar_scan(w.T_odom_lidar, k * 100_000_000)
-        pts = np.stack([scan["x"], scan["y"], scan["z"]], -1).reshape(-1, 3)
-        pts = apply(w.T_odom_lidar, pts[np.isfinite(pts).all(axis=1)]).astype(np.float32)
-        fr = w.render(cam, w.T_odom_camera, k * 100_000_000)
-        cost = CLASS_TABLE.cost[fr.class_id].astype(np.float32)
-        cost[fr.class_id == SKY_ID] = np.nan
-        frames.append((pts, cost, cam, w.T_odom_camera.copy()))
-    return frames
+    return s4_frames(4, seed=3)
 
 
 def _sim_mapper(frames, **overrides) -> GaussianMapper:

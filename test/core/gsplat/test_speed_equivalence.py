@@ -30,6 +30,7 @@ from splatblox_ros.core.gsplat.rasterize import (
     footprint_density,
     rasterize,
 )
+from test.core.gsplat.synthetic import s4_frames
 
 rasterize_module = importlib.import_module("splatblox_ros.core.gsplat.rasterize")  # the package exports a function of that name
 
@@ -38,27 +39,7 @@ rasterize_module = importlib.import_module("splatblox_ros.core.gsplat.rasterize"
 @pytest.fixture(scope="module")
 def sim_frames():
     """Five S4 frames at poses around the start: (points_odom [N, 3] float32, cost image, camera, T_odom_cam)."""
-    from splatblox_ros.core.robot import load_robot
-    from splatblox_ros.core.transforms import apply
-    from splatblox_ros.sim import CLASS_TABLE, SKY_ID
-    from splatblox_ros.sim.scenarios import make_scenario
-
-    robot = load_robot("ghost")
-    sc = make_scenario("S4", 0, robot)
-    w, cam = sc.world, robot.camera_model()
-    x0, y0, _ = sc.start
-    rng = np.random.default_rng(7)
-    frames = []
-    for k in range(5):
-        w.place_robot(robot, x0 + 0.6 * k, y0 + rng.uniform(-1.0, 1.0), rng.uniform(-0.6, 0.6))
-        scan = w.lidar_scan(w.T_odom_lidar, k * 100_000_000)
-        pts = np.stack([scan["x"], scan["y"], scan["z"]], -1).reshape(-1, 3)
-        pts = apply(w.T_odom_lidar, pts[np.isfinite(pts).all(axis=1)]).astype(np.float32)
-        fr = w.render(cam, w.T_odom_camera, k * 100_000_000)
-        cost = CLASS_TABLE.cost[fr.class_id].astype(np.float32)
-        cost[fr.class_id == SKY_ID] = np.nan
-        frames.append((pts, cost, cam, w.T_odom_camera.copy()))
-    return frames
+    return s4_frames(5, seed=7)
 
 
 def _random_map(m: GaussianMapper, n: int, seed: int) -> None:

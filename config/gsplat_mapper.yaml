@@ -28,7 +28,7 @@ gsplat_mapper:
     mapper.occlusion_check: true         # scan points hidden from the camera behind other scan points get no cost
     mapper.occlusion_cell_deg: 1.5       # [deg] coarse image cell of the occlusion test (about the LiDAR beam spacing)
     mapper.occlusion_margin: 0.5         # [m] depth tolerance of the occlusion test (at least 50 % of the depth)
-    mapper.cost_opening_px: 3            # [px] grey-scale opening of the cost image before painting (0/1: off; removes high-cost specks smaller than it)
+    mapper.cost_median_px: 3             # [px] median filter of the cost image before painting (0/1: off, else odd): removes specks of a wrong cost (high or low) smaller than about half the square; robust to per-pixel class noise, unlike an opening (docs/gsplat_mapper.md)
     mapper.scan_memory: 10               # [count] recent scans the ESDF's standing-return checks use (traversability.raised_height)
 
     # Cost volume -> front-region ESDF (core/traversability/cost_esdf.py)

@@ -96,7 +96,7 @@ def _score(grid, world, lethal: float, acc: dict) -> None:
 
 
 def run(scenarios=("S1", "S3"), seeds=(0,), frames: int = 16, step: float = 0.4, iterations: int = 10, warmup: int = 3,
-        corruptions=tuple(CORRUPTIONS), render: tuple[int, int] | None = None, opening_px: int | None = None,
+        corruptions=tuple(CORRUPTIONS), render: tuple[int, int] | None = None, median_px: int | None = None,
         variants=VARIANTS, log=print) -> dict:
     """``{(corruption, estimator, optimised): {class: [observed cells, lethal cells, abs error sum]}}``."""
     import torch
@@ -121,7 +121,7 @@ def run(scenarios=("S1", "S3"), seeds=(0,), frames: int = 16, step: float = 0.4,
                 data, world = _sensor_frames(scenario, seed, robot, method.camera, step, frames)
                 costs = [method._segment(rgb, stamp, T_oc, T_ob) for stamp, _, T_ob, T_oc, rgb in data]
                 t_sense = time.perf_counter() - t0
-                mapper_cfg = sh.mapper if opening_px is None else replace(sh.mapper, cost_opening_px=opening_px)
+                mapper_cfg = sh.mapper if median_px is None else replace(sh.mapper, cost_median_px=median_px)
                 for estimator, optimised in variants:
                     gs = replace(method.gsplat_cfg, cost_estimator=estimator, max_iterations=iterations if optimised else 0,
                                  update_budget_s=3600.0, num_threads=1, seed=seed)
@@ -175,15 +175,15 @@ def main(argv=None) -> int:
     ap.add_argument("--corruptions", nargs="+", default=list(CORRUPTIONS), choices=list(CORRUPTIONS))
     ap.add_argument("--render", nargs=2, type=int, metavar=("W", "H"), default=None,
                     help="render / keyframe size [px] instead of the shipped gsplat.render_width x height")
-    ap.add_argument("--opening", type=int, default=None, metavar="PX",
-                    help="mapper.cost_opening_px instead of the shipped one (the cost image's grey opening)")
+    ap.add_argument("--median", type=int, default=None, metavar="PX",
+                    help="mapper.cost_median_px instead of the shipped one (the cost image's median filter)")
     ap.add_argument("--variants", nargs="+", default=None, metavar="EST:OPT",
                     help="e.g. mean:off votes:on (default: all four)")
     a = ap.parse_args(argv)
     variants = VARIANTS if not a.variants else tuple((v.split(":")[0], v.split(":")[1] == "on") for v in a.variants)
     t0 = time.perf_counter()
     res = run(a.scenarios, a.seeds, a.frames, a.step, a.iterations, a.warmup, a.corruptions,
-              tuple(a.render) if a.render else None, a.opening, variants, log=lambda m: print(m, flush=True))
+              tuple(a.render) if a.render else None, a.median, variants, log=lambda m: print(m, flush=True))
     print(table(res))
     print(f"\n{a.scenarios} seeds {a.seeds}, {a.frames} poses every {a.step} m, {a.iterations} iterations when on; "
           f"{time.perf_counter() - t0:.0f} s")

@@ -10,6 +10,7 @@ import time
 from collections import deque
 from dataclasses import dataclass, field
 
+import cv2
 import numpy as np
 from scipy import ndimage
 
@@ -42,10 +43,16 @@ class MapperConfig:
         scan_memory: how many recent scans the standing-return checks of the ESDF use [count], [1, 100]
             (``TraversabilityConfig.raised_height``): the volume remembers obstacles the latest scan
             misses between its beams, so one scan alone would mark them unknown.
-        cost_opening_px: grey-scale opening of the cost image with a square of this many pixels before
-            it is painted on the scan [px], [0, 15] (0 or 1: off): removes high-cost specks smaller
-            than the square (a weight-free segmenter's isolated "obstacle" pixels on gravel, which the
-            cell maximum would turn into lethal cells) and keeps larger objects' costs and outlines.
+        cost_median_px: median filter of the cost image over a square of this many pixels before it
+            is painted on the scan [px], 0, 1 (off) or odd in [3, 15]: removes specks of a wrong
+            cost smaller than about half the square, high ones (a weight-free segmenter's isolated
+            "obstacle" pixels on gravel, which the cell maximum would turn into lethal cells) and low
+            ones alike, and keeps larger objects' costs and straight outlines (corners are rounded by
+            a pixel). A median rather than a grey opening: under per-pixel class noise an opening's
+            erosion takes each square's lowest cost, so a shrub or a rock with 30 % of its pixels
+            wrong comes out mostly ground-cost (docs/gsplat_mapper.md has the figures). Unknown
+            pixels (NaN) stay unknown and take no part: inside the filter they count as the mean of
+            the known pixels round them.
     """
 
     backend: str = "gsplat"
@@ -55,7 +62,7 @@ class MapperConfig:
     occlusion_check: bool = True
     occlusion_cell_deg: float = 1.5
     occlusion_margin: float = 0.5
-    cost_opening_px: int = 3
+    cost_median_px: int = 3
     scan_memory: int = 10
 
     def __post_init__(self) -> None:
@@ -64,7 +71,9 @@ class MapperConfig:
         check_range("ground_margin", self.ground_margin, 0, 20, unit="m")
         check_range("occlusion_cell_deg", self.occlusion_cell_deg, 0.05, 20, unit="deg")
         check_range("occlusion_margin", self.occlusion_margin, 0, 10, unit="m")
-        check_range("cost_opening_px", self.cost_opening_px, 0, 15, unit="px", integer=True)
+        check_range("cost_median_px", self.cost_median_px, 0, 15, unit="px", integer=True)
+        if self.cost_median_px > 1 and self.cost_median_px % 2 == 0:
+            raise ValueError(f"cost_median_px must be 0, 1 or odd (a centred square), got {self.cost_median_px}")
         check_range("scan_memory", self.scan_memory, 1, 100, integer=True)
 
 
@@ -92,25 +101,33 @@ class MapperUpdate:
     optimise_stop: str = ""
 
 
-def open_cost_image(cost_image: np.ndarray, size_px: int) -> np.ndarray:
-    """Grey-scale opening (erosion, then dilation) of a cost image with a ``size_px`` square.
-
-    High-cost features narrower than the square take their surroundings' cost; everything else is
-    unchanged (an opening never raises a value). Unknown pixels (NaN) count as cost 2 inside the
-    filter, so an object's outline next to the sky keeps its cost, and stay NaN.
+def median_cost_image(cost_image: np.ndarray, size_px: int) -> np.ndarray:
+    """Median filter of a cost image over a ``size_px`` square (``MapperConfig.cost_median_px``).
 
     Args:
         cost_image: [H, W] float32 cost in [0, 1], NaN unknown.
-        size_px: square side [px]; <= 1 returns the image unchanged.
+        size_px: odd square side [px]; <= 1 returns the image unchanged.
     Returns:
-        [H, W] float32.
+        [H, W] float32; NaN where ``cost_image`` is NaN. Inside the filter an unknown pixel counts as
+        the mean of the known pixels of its own square, so known pixels next to the sky or an unsure
+        region are judged by known costs only (as NaN the sky would count as the highest or lowest
+        cost and move the median).
     """
     if size_px <= 1:
         return cost_image
     img = np.asarray(cost_image, dtype=np.float32)
     unknown = np.isnan(img)
-    opened = ndimage.grey_opening(np.where(unknown, np.float32(2.0), img), size=(size_px, size_px), mode="nearest")
-    return np.where(unknown, np.float32(np.nan), np.minimum(opened, img)).astype(np.float32)
+    x = img
+    if unknown.any():
+        known = (~unknown).astype(np.float32)
+        total = cv2.blur(np.where(unknown, np.float32(0.0), img), (size_px, size_px), borderType=cv2.BORDER_REPLICATE)
+        count = cv2.blur(known, (size_px, size_px), borderType=cv2.BORDER_REPLICATE)
+        x = np.where(unknown, total / np.maximum(count, np.float32(1e-6)), img).astype(np.float32)
+    if size_px <= 5:  # cv2's float32 median supports 3 and 5 (border: replicate)
+        med = cv2.medianBlur(np.ascontiguousarray(x), size_px)
+    else:
+        med = ndimage.median_filter(x, size=size_px, mode="nearest")
+    return np.where(unknown, np.float32(np.nan), med).astype(np.float32)
 
 
 class TraversabilityMapper:
@@ -172,7 +189,7 @@ class TraversabilityMapper:
         t0 = time.perf_counter()
         timings: dict[str, float] = {}
         points_paint = np.asarray(points_odom, dtype=np.float32).reshape(-1, 3)
-        cost_image = open_cost_image(cost_image, self.cfg.cost_opening_px)
+        cost_image = median_cost_image(cost_image, self.cfg.cost_median_px)
         if self.cfg.occlusion_check:
             hidden = occluded_in_view(apply(invert(T_odom_cam), points_paint), camera, self.cfg.occlusion_cell_deg,
                                       self.cfg.occlusion_margin)

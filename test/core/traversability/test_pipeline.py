@@ -10,8 +10,10 @@ from splatblox_ros.core.esdf.ground import GroundConfig
 from splatblox_ros.core.robot import load_robot
 from splatblox_ros.core.transforms import pose2d
 from splatblox_ros.core.traversability import TraversabilityConfig
-from splatblox_ros.core.traversability.pipeline import MapperConfig, TraversabilityMapper, open_cost_image
+from splatblox_ros.core.traversability.pipeline import MapperConfig, TraversabilityMapper, median_cost_image
 from splatblox_ros.core.traversability.volume import ProjectedVolume, make_cost_volume, occluded_in_view
+from splatblox_ros.navbench.config import CorruptionConfig
+from splatblox_ros.navbench.corruption import corrupt_classes
 from test.core.traversability.scene import GRASS, PILLAR, cost_image, scene_points
 
 
@@ -119,21 +121,47 @@ def test_gsplat_update_reports_why_the_optimisation_stopped(setup):
     assert projected.update(frame.points_odom, 1_000, T_odom_base, img, cam, T_odom_cam).optimise_stop == ""
 
 
-def test_cost_opening_removes_specks_and_keeps_objects_and_unknown():
+def test_cost_median_removes_specks_and_keeps_objects_and_unknown():
     img = np.full((40, 60), 0.5, np.float32)
     img[10, 10] = 1.0  # one-pixel speck
     img[20:22, 30] = 1.0  # a 2 x 1 speck
+    img[30, 20] = 0.0  # a low speck
     img[5:25, 40:50] = 1.0  # an object
     img[0:5, :] = np.nan  # sky above the object's top edge
     img[5:8, 5:8] = 0.75  # a pliable patch 3 px wide
-    out = open_cost_image(img, 3)
-    assert out[10, 10] == 0.5 and (out[20:22, 30] == 0.5).all()
-    np.testing.assert_array_equal(out[5:25, 40:50], img[5:25, 40:50])  # incl. the edge next to the sky
-    np.testing.assert_array_equal(out[5:8, 5:8], img[5:8, 5:8])
-    assert np.isnan(out[0:5]).all() and (out[5:] <= img[5:]).all()
-    assert open_cost_image(img, 1) is img
-    with pytest.raises(ValueError, match="cost_opening_px"):
-        MapperConfig(cost_opening_px=-1)
+    img[12:16, 52:55] = np.nan  # an unsure patch beside the object's right edge...
+    img[12:16, 50:52] = 0.0  # ...with ground between them
+    out = median_cost_image(img, 3)
+    assert out[10, 10] == 0.5 and (out[20:22, 30] == 0.5).all() and out[30, 20] == 0.5
+    np.testing.assert_array_equal(out[5:24, 40:50], img[5:24, 40:50])  # incl. the edge next to the sky
+    assert (out[24, 41:49] == 1.0).all() and out[24, 40] == out[24, 49] == 0.5  # bottom corners rounded
+    assert (out[5:7, 5:8] == 0.75).all() and out[7, 6] == 0.75  # the patch keeps all but its lower corners
+    assert np.isnan(out[0:5]).all() and np.isnan(out[12:16, 52:55]).all() and not np.isnan(out[5:12]).any()
+    assert (out[13:15, 51] == 0.0).all()  # the unknown beside it does not count as a high (or low) cost
+    assert median_cost_image(img, 1) is img
+    np.testing.assert_array_equal(median_cost_image(img, 7)[15, 45], 1.0)  # the scipy path (> 5 px)
+    for bad in (-1, 2, 16):
+        with pytest.raises(ValueError, match="cost_median_px"):
+            MapperConfig(cost_median_px=bad)
+
+
+def test_cost_median_keeps_classes_under_pixel_flips():
+    """Per-pixel class noise (the robustness table's flips, navbench.corruption): a grey opening took
+    each square's lowest cost, so 30 % flipped pixels left a shrub mostly ground-cost (below
+    pliable_min_cost: its standing returns went unknown, the LiDAR's lethal) and a rock below lethal;
+    the median keeps both, and still removes the flips' high specks on the ground."""
+    costs = np.array([0.0, 0.25, 0.5, 0.75, 1.0], np.float32)
+    classes = np.full((120, 160), 3, np.uint8)  # shrub (high_resistance)
+    classes[:, :50] = 0  # ground
+    classes[30:90, 100:130] = 4  # a rock
+    cost = costs[corrupt_classes(classes, 5, CorruptionConfig(flip_fraction=0.3), np.random.default_rng(4))]
+    out = median_cost_image(cost, 3)
+    inner = np.zeros_like(classes, bool)
+    inner[2:-2, 2:-2] = True
+    shrub, rock, ground = inner & (classes == 3), inner & (classes == 4), inner & (classes == 0)
+    assert (cost[shrub] >= 0.6).mean() < 0.8 and (out[shrub] >= 0.6).mean() > 0.9
+    assert (cost[rock] >= 0.9).mean() < 0.75 and (out[rock] >= 0.9).mean() > 0.75
+    assert (cost[ground] >= 0.9).mean() > 0.05 and (out[ground] >= 0.9).mean() < 0.005
 
 
 def test_the_confidence_image_weighs_the_evidence(setup):

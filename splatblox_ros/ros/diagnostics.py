@@ -4,6 +4,12 @@ The publish timer runs on the steady (wall) clock, also under ``use_sim_time``: 
 stopped ``/clock`` is exactly when the drop counters and "input lost" messages must still go out.
 Sources (:meth:`Diagnostics.add_source`, e.g. the odometry buffer's) add values and, when they see
 a problem, raise the level to WARN with their message in front of the node's own.
+
+A subscriber does not wait a period for its first status: when one matches, a status goes out at
+once and twice more ``REPEAT_S`` apart (Fast DDS may report the match a moment before the
+subscriber takes samples). So a (re)started node is seen as soon as it is up and discovered, not
+up to ``period_s`` later (the launcher's respawn check, issue #20); otherwise statuses come every
+``period_s``.
 """
 
 from __future__ import annotations
@@ -14,7 +20,12 @@ from collections.abc import Callable
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock, ClockType
+from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.node import Node
+
+#: [s] between the statuses sent when a subscriber matches (see the module docstring)
+REPEAT_S = 0.1
+REPEATS = 2
 
 OK, WARN, ERROR, STALE = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR, DiagnosticStatus.STALE
 
@@ -30,14 +41,19 @@ class Diagnostics:
     def __init__(self, node: Node, name: str, period_s: float = 1.0, window: int = 50) -> None:
         self._node = node
         self._name = name
-        self._pub = node.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self._pub = node.create_publisher(DiagnosticArray, "/diagnostics", 10,
+                                          event_callbacks=PublisherEventCallbacks(matched=self._on_matched))
         self._ticks: dict[str, deque] = defaultdict(lambda: deque(maxlen=window))
         self._timings: dict[str, deque] = defaultdict(lambda: deque(maxlen=window))
         self.drops: dict[str, int] = defaultdict(int)
         self._values: dict[str, str] = {}
         self._level, self._message = OK, "ok"
         self._sources: list[Callable[[], tuple[dict[str, str], str]]] = []
-        self._timer = node.create_timer(period_s, self.publish, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._timer = node.create_timer(period_s, self.publish, clock=self._steady)
+        self._repeat_timer = node.create_timer(REPEAT_S, self._on_repeat, clock=self._steady)  # after a match
+        self._repeat_timer.cancel()
+        self._repeats_left = 0
 
     def expect(self, key: str, timeout_s: float, what: str) -> None:
         """Say "no <what> for N s" (WARN) when ``tick(key)`` has not come for ``timeout_s`` (wall
@@ -107,6 +123,21 @@ class Diagnostics:
             level = max(level, WARN, key=_rank)
             message = "; ".join([*problems, message])
         return level, message, values
+
+    def _on_matched(self, info) -> None:
+        """A ``/diagnostics`` subscriber matched (or left): it gets a status now and ``REPEATS`` more."""
+        if info.current_count_change <= 0:
+            return
+        self.publish()
+        self._repeats_left = REPEATS
+        self._repeat_timer.reset()
+
+    def _on_repeat(self) -> None:
+        if self._repeats_left > 0:
+            self._repeats_left -= 1
+            self.publish()
+        if self._repeats_left == 0:
+            self._repeat_timer.cancel()
 
     def publish(self) -> None:
         level, message, values = self.current()

@@ -102,8 +102,8 @@ _WARM_RASTERIZERS: set[tuple[str, str]] = set()  # (rasterizer, device) whose ke
 
 
 def warm_up_rasterizer(settings: RasterSettings, device: torch.device) -> None:
-    """Run one tiny render and its backward (two Gaussians, 8 x 8 pixels) once per process and
-    rasterizer, so the numba compositing kernels are loaded from numba's cache (or compiled) before
+    """Run one tiny render, its backward and a footprint pass (two Gaussians, 8 x 8 pixels) once per
+    process and rasterizer, so the numba projection and compositing kernels are loaded from numba's cache (or compiled) before
     ``optimise`` times anything: the first call takes about a second with the cache (7 s without),
     and an iteration timed with it would teach ``IterationCost`` that no iteration fits the budget
     for many updates (the node's bag test saw 16 of 60 updates without an iteration so)."""
@@ -116,8 +116,11 @@ def warm_up_rasterizer(settings: RasterSettings, device: torch.device) -> None:
               torch.full((2, 3), 0.2, **g), torch.full((2,), 0.5, **g), torch.full((2,), 0.5, **g)]
     for p in params:
         p.requires_grad_(True)
-    out = rasterize(*params, torch.eye(4, **g), (8.0, 8.0, 3.5, 3.5), replace(settings, width=8, height=8))
+    tiny = replace(settings, width=8, height=8)
+    out = rasterize(*params, torch.eye(4, **g), (8.0, 8.0, 3.5, 3.5), tiny)
     (out.cost.sum() + out.alpha.sum() + out.depth.sum()).backward()
+    with torch.no_grad():  # and the footprint pass's kernel
+        footprint_density(*(p.detach() for p in params[:4]), torch.eye(4, **g), (8.0, 8.0, 3.5, 3.5), tiny)
 
 
 def _point_pixels(pts: np.ndarray, camera: CameraModel, T_cam_odom: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -28,7 +28,8 @@ apply early termination, then recompute alpha with gradients on the surviving pa
 scatter-add the weights into the images. With the numba compositing (CPU tensors, ``rasterizer``
 "numba", or "auto" where numba imports) the same depth-sorted footprints go instead to the forward
 and backward kernels of ``rasterize_cpu`` (per pixel front to back, and back to front for the
-gradients); the projection stays in torch. ``rasterize_reference`` is the slow dense twin (every
+gradients), and the culling and projection run in its loops too (the torch formulas' values, a
+hand-written backward), as does ``footprint_density``; torch autograd joins them. ``rasterize_reference`` is the slow dense twin (every
 Gaussian against every pixel, explicit matrices, ``torch.cumprod``) that the tests compare against.
 """
 
@@ -169,11 +170,15 @@ class _Projected:
 
 
 def _project(means: Tensor, quats: Tensor, scales: Tensor, opacities: Tensor, T_cam_world, intrinsics,
-             settings: RasterSettings, window: tuple[int, int, int, int] | None, entrywise: bool = False) -> _Projected:
+             settings: RasterSettings, window: tuple[int, int, int, int] | None, entrywise: bool = False,
+             kernels=None) -> _Projected:
     """Cull, project and bound the footprints of the Gaussians (see ``rasterize``).
 
     ``entrywise``: the entry-by-entry formulas on [n] vectors also when gradients are needed (the
     same values; the gradients add up in another order than the batched 3x3 products' do).
+    ``kernels`` (``rasterize_cpu``, CPU tensors): the culling and the entry-by-entry projection run in
+    its numba loops (``rasterize_cpu.project``: the same values, so the same Gaussians and footprints),
+    with a numba backward; no pass of the whole map in torch, with or without gradients.
     """
     W_full, H_full = settings.width, settings.height
     wu0, wv0, W, H = (0, 0, W_full, H_full) if window is None else (int(v) for v in window)
@@ -189,25 +194,31 @@ def _project(means: Tensor, quats: Tensor, scales: Tensor, opacities: Tensor, T_
     cx, cy = cx - wu0, cy - wv0
     lo_x, hi_x, lo_y, hi_y = _tangent_limits((fx, fy, cx, cy), W, H)
 
-    grad = not entrywise and torch.is_grad_enabled() and any(v.requires_grad for v in (means, quats, scales))
-    if grad:
-        p_all = means @ R.T + t  # [N, 3] camera frame
-        x, y, z = p_all.detach().unbind(1)
+    grad = not entrywise and kernels is None and torch.is_grad_enabled() and any(
+        v.requires_grad for v in (means, quats, scales))
+    if kernels is not None:
+        idx, z, mu_u, mu_v, cov_a, cov_b, cov_c = kernels.project(
+            means, quats, scales, T, _cull_constants(settings, fx, fy, lo_x, hi_x, lo_y, hi_y),
+            _projection_constants(settings, fx, fy, cx, cy, clo_x, chi_x, clo_y, chi_y))
     else:
-        # The same sums, the translation added column by column into contiguous columns.
-        x, y, z = (means @ R.T).unbind(1)
-        x, y, z = x + t[0], y + t[1], z + t[2]
-    with torch.no_grad():
-        # Conservative frustum culling of each Gaussian's cutoff sphere (doubled for the affine
-        # approximation's error, plus the dilation's footprint at that depth). (amax: max(dim=1)'s values
-        # without its indices, faster.)
-        r = 2.0 * cutoff * scales.amax(dim=1) + (cutoff * settings.screen_dilation**0.5 + 1.0) * z.abs() / min(fx, fy)
-        cand = (z > settings.near_plane) & (z < settings.far_plane)
-        cand &= (x - hi_x * z) <= r * (1 + hi_x**2) ** 0.5
-        cand &= (lo_x * z - x) <= r * (1 + lo_x**2) ** 0.5
-        cand &= (y - hi_y * z) <= r * (1 + hi_y**2) ** 0.5
-        cand &= (lo_y * z - y) <= r * (1 + lo_y**2) ** 0.5
-        idx = torch.nonzero(cand).squeeze(1)
+        if grad:
+            p_all = means @ R.T + t  # [N, 3] camera frame
+            x, y, z = p_all.detach().unbind(1)
+        else:
+            # The same sums, the translation added column by column into contiguous columns.
+            x, y, z = (means @ R.T).unbind(1)
+            x, y, z = x + t[0], y + t[1], z + t[2]
+        with torch.no_grad():
+            # Conservative frustum culling of each Gaussian's cutoff sphere (doubled for the affine
+            # approximation's error, plus the dilation's footprint at that depth). (amax: max(dim=1)'s values
+            # without its indices, faster.) ``_cull_constants`` lists these constants for the numba loop.
+            r = 2.0 * cutoff * scales.amax(dim=1) + (cutoff * settings.screen_dilation**0.5 + 1.0) * z.abs() / min(fx, fy)
+            cand = (z > settings.near_plane) & (z < settings.far_plane)
+            cand &= (x - hi_x * z) <= r * (1 + hi_x**2) ** 0.5
+            cand &= (lo_x * z - x) <= r * (1 + lo_x**2) ** 0.5
+            cand &= (y - hi_y * z) <= r * (1 + hi_y**2) ** 0.5
+            cand &= (lo_y * z - y) <= r * (1 + lo_y**2) ** 0.5
+            idx = torch.nonzero(cand).squeeze(1)
 
     # (index_select: the gathers of indexing, faster; the same gradients, each row gathered once)
     if grad:
@@ -220,7 +231,7 @@ def _project(means: Tensor, quats: Tensor, scales: Tensor, opacities: Tensor, T_
         cov_a = (A0 * A0).sum(1) + settings.screen_dilation
         cov_b = (A0 * A1).sum(1)
         cov_c = (A1 * A1).sum(1) + settings.screen_dilation
-    else:
+    elif kernels is None:
         # Without gradients (footprint passes, plain renders): the same values entry by entry on
         # contiguous [n] vectors (the 3x3 products summed left to right, as the batched products
         # above do), without their 3-long inner loops. The graph above is kept for gradients:
@@ -240,9 +251,10 @@ def _project(means: Tensor, quats: Tensor, scales: Tensor, opacities: Tensor, T_
         cov_a = ((A0[0] * A0[0] + A0[1] * A0[1]) + A0[2] * A0[2]) + settings.screen_dilation
         cov_b = (A0[0] * A1[0] + A0[1] * A1[1]) + A0[2] * A1[2]
         cov_c = ((A1[0] * A1[0] + A1[1] * A1[1]) + A1[2] * A1[2]) + settings.screen_dilation
+    if kernels is None:
+        mu_u = fx * x / z + cx
+        mu_v = fy * y / z + cy
     det = cov_a * cov_c - cov_b * cov_b
-    mu_u = fx * x / z + cx
-    mu_v = fy * y / z + cy
 
     op = opacities.index_select(0, idx)
     with torch.no_grad():
@@ -258,6 +270,23 @@ def _project(means: Tensor, quats: Tensor, scales: Tensor, opacities: Tensor, T_
     return _Projected(W, H, idx, z, mu_u, mu_v, cov_a, cov_b, cov_c, det, op, r2, (u0, u1, v0, v1), ok)
 
 
+def _cull_constants(settings: RasterSettings, fx: float, fy: float, lo_x: float, hi_x: float, lo_y: float,
+                    hi_y: float) -> list[float]:
+    """The constants of ``_project``'s culling, as the numba loop takes them (``rasterize_cpu._in_frustum``):
+    near, far, hi_x, lo_x, hi_y, lo_y, the four ``(1 + tan^2) ** 0.5``, the radius's two factors, min(fx, fy)."""
+    c = settings.sigma_cutoff
+    return [settings.near_plane, settings.far_plane, hi_x, lo_x, hi_y, lo_y, (1 + hi_x**2) ** 0.5, (1 + lo_x**2) ** 0.5,
+            (1 + hi_y**2) ** 0.5, (1 + lo_y**2) ** 0.5, 2.0 * c, c * settings.screen_dilation**0.5 + 1.0, min(fx, fy)]
+
+
+def _projection_constants(settings: RasterSettings, fx: float, fy: float, cx: float, cy: float, clo_x: float,
+                          chi_x: float, clo_y: float, chi_y: float) -> list[float]:
+    """The constants of ``_project``'s entry-by-entry formulas, as ``rasterize_cpu._project_one`` takes them:
+    fx, fy, cx, cy (of the window), the Jacobian clamp's tangents, dilation, cutoff^2, min_alpha, 1e-30, 1e-12, 2, 1."""
+    return [fx, fy, cx, cy] + [JACOBIAN_CLAMP * v for v in (clo_x, chi_x, clo_y, chi_y)] + [
+        settings.screen_dilation, settings.sigma_cutoff**2, settings.min_alpha, 1e-30, 1e-12, 2.0, 1.0]
+
+
 def footprint_density(
     means: Tensor, quats: Tensor, scales: Tensor, opacities: Tensor, T_cam_world, intrinsics, settings: RasterSettings,
 ) -> Tensor:
@@ -267,6 +296,15 @@ def footprint_density(
     footprint ellipse lies inside its box), so a window's sum predicts its rendering work. Costs one
     projection of the Gaussians (no compositing, no gradients).
     """
+    kernels = _numba_kernels(settings, means)
+    if kernels is not None:  # the same boxes from rasterize_cpu's loop over the map (one pass, no temporaries)
+        W, H = settings.width, settings.height
+        fx, fy, cx, cy = (float(v) for v in intrinsics)
+        lo_x, hi_x, lo_y, hi_y = _tangent_limits(intrinsics, W, H)
+        diff = kernels.density(means, quats, scales, opacities, _as_tensor(T_cam_world, means),
+                               _cull_constants(settings, fx, fy, lo_x, hi_x, lo_y, hi_y),
+                               _projection_constants(settings, fx, fy, cx, cy, lo_x, hi_x, lo_y, hi_y), W, H)
+        return diff.reshape(H + 1, W + 1).cumsum(0).cumsum(1)[:H, :W]
     with torch.no_grad():
         pr = _project(means, quats, scales, opacities, T_cam_world, intrinsics, settings, None)
         W, H = pr.width, pr.height
@@ -311,7 +349,8 @@ def rasterize(
     if numba_kernels is None:
         pr = _project(means, quats, scales, opacities, T_cam_world, intrinsics, settings, window)
     else:
-        pr = _project(means, quats, scales, opacities, T_cam_world, intrinsics, settings, window, entrywise=True)
+        pr = _project(means, quats, scales, opacities, T_cam_world, intrinsics, settings, window, entrywise=True,
+                      kernels=numba_kernels)
     W, H = pr.width, pr.height
     n_pix = W * H
     dtype, dev = means.dtype, means.device

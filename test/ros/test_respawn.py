@@ -2,10 +2,13 @@
 of any one node leaves the rest running, /fused_esdf keeps coming (LiDAR-only while the GSplat
 side is down) or comes back with the node, and the node is back (its /diagnostics again) within 5 s.
 
-The launcher's own part is checked strictly: the killed process is replaced within its back-off
-plus 1 s. The node's start-up (imports: torch for gsplat_mapper) is CPU-bound, so "back within 5 s"
-holds for an unloaded machine: the bound is scaled by the load average per core when that exceeds
-1 (measured and recorded next to the figures; a node that never comes back fails either way).
+"Back" is the acceptance's: from the kill to the restarted node's first /diagnostics seen here
+(the launcher's back-off, the node's start-up, DDS discovery); the recorded row judges it against
+5 s as it is, with the load average per core beside it, and splits it into the launcher's part
+(kill -> new process) and the node's (new process -> first /diagnostics). The test asserts the
+launcher's part strictly (its back-off plus 1 s); the node's start-up is CPU-bound (imports: torch
+for gsplat_mapper), so on a loaded shared machine the test asserts only that it comes back within
+``BACK_MAX_S``.
 """
 
 from __future__ import annotations
@@ -36,10 +39,8 @@ DELAY_S = 0.5
 BACK_MAX_S = 30.0
 
 
-def _back_bound() -> tuple[float, float]:
-    """(the 'back within' bound [s], the load average per core it was scaled by)."""
-    load = os.getloadavg()[0] / (os.cpu_count() or 1)
-    return BACK_S * max(1.0, load), load
+def _load_per_core() -> float:
+    return os.getloadavg()[0] / (os.cpu_count() or 1)
 
 
 def _statuses(box, name, after):
@@ -47,7 +48,8 @@ def _statuses(box, name, after):
 
 
 def _kill_and_watch(ros, launcher_pid: int, fused, diag, name: str) -> tuple:
-    """kill -9 one node; (name, respawn s, back s, bound s, longest /fused_esdf gap s, first /fused_esdf s, fallback said)."""
+    """kill -9 one node; (name, respawn s, back s, load per core, longest /fused_esdf gap s, first /fused_esdf s,
+    fallback said)."""
     pids = child_pids(launcher_pid)
     assert set(pids) >= {"gsplat_mapper", "segmentation", "lidar_esdf", "esdf_fusion"}, pids
     t_kill = time.monotonic()
@@ -61,16 +63,16 @@ def _kill_and_watch(ros, launcher_pid: int, fused, diag, name: str) -> tuple:
     gap = max((b - a for a, b in zip(times, times[1:])), default=float("inf"))
     first_after = next((t - t_kill for t in times if t > t_kill), float("inf"))
     fallback = any("LiDAR fallback" in st.message for _, st in _statuses(diag, "esdf_fusion", t_kill))
-    bound, load = _back_bound()
+    load = _load_per_core()
     gsplat_side = name in ("gsplat_mapper", "segmentation")
-    ok = t_respawn < DELAY_S + 1.0 and t_back < bound and (gap < 2.0 if gsplat_side else first_after < t_back + 5.0)
+    ok = t_respawn < DELAY_S + 1.0 and t_back < BACK_S and (gap < 2.0 if gsplat_side else first_after < t_back + 5.0)
     record(f"kill -9 {name} under splatblox-launch (bag at rate {RATE})",
-           "restarted after its back-off; back within 5 s (unloaded machine); /fused_esdf "
-           + ("never stops (LiDAR-only meanwhile)" if gsplat_side else "back with the node"),
-           f"process restarted after {t_respawn:.2f} s, node back (/diagnostics) after {t_back:.1f} s at load "
-           f"{load:.1f} per core; longest /fused_esdf gap {gap:.1f} s"
+           f"restarted after its back-off ({DELAY_S} s); back (its first /diagnostics) within {BACK_S:.0f} s of the "
+           "kill; /fused_esdf " + ("never stops (LiDAR-only meanwhile)" if gsplat_side else "back with the node"),
+           f"back after {t_back:.1f} s at load {load:.1f} per core (process restarted after {t_respawn:.2f} s, "
+           f"its start-up to the first /diagnostics {t_back - t_respawn:.1f} s); longest /fused_esdf gap {gap:.1f} s"
            + (f"; LiDAR fallback said: {'yes' if fallback else 'no'}" if gsplat_side else ""), ok)
-    return name, t_respawn, t_back, bound, gap, first_after, fallback
+    return name, t_respawn, t_back, load, gap, first_after, fallback
 
 
 def test_supervise_backs_off_and_gives_up_on_a_crash_loop(tmp_path):
@@ -120,12 +122,11 @@ def test_killing_any_node_under_splatblox_launch(ros, tmp_path):
         results = [_kill_and_watch(ros, launcher.pid, fused, diag, name)
                    for name in ("gsplat_mapper", "segmentation", "lidar_esdf", "esdf_fusion")]
         assert launcher.poll() is None, "the launcher stopped"
-        for name, t_respawn, t_back, bound, gap, first_after, _ in results:
+        for name, t_respawn, t_back, load, gap, first_after, _ in results:
             assert t_respawn < DELAY_S + 1.0, f"{name} restarted after {t_respawn:.2f} s: {results}"
-            # Issue #20's 5 s (scaled by the load) is not met by gsplat_mapper here (torch import and
-            # warm-up: 13.9 s against 9.9 s once in a clean-clone run); the figure is recorded against
-            # it, and the test asserts the node comes back at all within BACK_MAX_S.
-            assert t_back < BACK_MAX_S, f"{name} back after {t_back:.1f} s (target {bound:.1f} s): {results}"
+            # Issue #20's 5 s is recorded as it is (the row above); under load the node's CPU-bound
+            # start-up exceeds it (gsplat_mapper: the torch import), so the test asserts BACK_MAX_S.
+            assert t_back < BACK_MAX_S, f"{name} back after {t_back:.1f} s (target {BACK_S} s, load {load:.1f}): {results}"
             if name in ("gsplat_mapper", "segmentation"):
                 assert gap < 2.0, f"/fused_esdf stopped for {gap:.1f} s while {name} restarted: {results}"
             else:

@@ -6,7 +6,11 @@ batch) is one function ``(pixel_values [1, 3, S, S], text [P, projection_dim]) -
 [P, S, S]``. This module exports that function from the loaded transformers model with
 ``torch.onnx.export`` and runs it with ONNX Runtime's CPU provider:
 
-- ``onnx``: the exported float32 graph (ORT fuses LayerNorm, GELU, bias adds, ...);
+- ``onnx``: the exported float32 graph. The export writes every attention block as ORT's fused
+  ``com.microsoft.MultiHeadAttention`` (one kernel for scores, softmax and the weighted sum, no
+  [P, heads, T, T] score tensor in memory) and the decoder's linear layers on [P * T, C] rows, so
+  that ORT fuses their bias adds and ReLU into the GEMM (``FusedGemm``); ORT itself fuses
+  LayerNorm, GELU and the vision encoder's bias adds;
 - ``onnx_int8``: the same graph with the weight matrices of the ViT's linear layers quantised to
   int8 (one scale per matrix; activations quantised per tensor at run time, ORT
   ``quantize_dynamic``); the decoder (prompt-conditioned, 64 wide), attention products, softmax,
@@ -27,11 +31,13 @@ is downloaded.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import logging
 import os
 import tempfile
+import types
 import warnings
 from pathlib import Path
 
@@ -41,7 +47,7 @@ import torch
 from splatblox_ros.core.checks import check_choice
 
 #: Bump when the export or quantisation recipe changes: old cached graphs are then re-exported.
-EXPORT_VERSION = 1
+EXPORT_VERSION = 2
 ONNX_OPSET = 17
 #: The ONNX runtimes (``clipseg.runtime`` values that use this module).
 ONNX_RUNTIMES = ("onnx", "onnx_int8")
@@ -136,16 +142,80 @@ def default_cache_dir(model_folder: str | None) -> Path:
     return Path(os.path.expanduser("~/.cache/splatblox_ros/clipseg_runtime"))
 
 
+class _MultiHeadAttention(torch.autograd.Function):
+    """softmax(q k^T / sqrt(head_dim)) v over ``num_heads`` heads, q, k, v [B, T, C] -> [B, T, C];
+    exported as one ORT ``com.microsoft.MultiHeadAttention`` node (same default scale)."""
+
+    @staticmethod
+    def forward(ctx, q, k, v, num_heads: int):  # noqa: ARG004 - torch.autograd.Function signature
+        b, t, c = q.shape
+
+        def heads(x):
+            return x.reshape(b, t, num_heads, c // num_heads).transpose(1, 2)
+
+        out = torch.nn.functional.scaled_dot_product_attention(heads(q), heads(k), heads(v))
+        return out.transpose(1, 2).reshape(b, t, c)
+
+    @staticmethod
+    def symbolic(g, q, k, v, num_heads: int):
+        return g.op("com.microsoft::MultiHeadAttention", q, k, v, num_heads_i=num_heads)
+
+
+def _rows(linear: torch.nn.Module, x: torch.Tensor) -> torch.Tensor:
+    """``linear`` on ``x`` [B, T, C] as one [B * T, C] matrix (an ONNX Gemm: ORT fuses bias and ReLU)."""
+    b, t, c = x.shape
+    return linear(x.reshape(b * t, c)).reshape(b, t, -1)
+
+
+def _export_attention(self, hidden_states, attention_mask=None, **kwargs):
+    """``CLIPSegAttention.forward`` (no mask: vision and decoder) with the fused attention node."""
+    if attention_mask is not None:
+        raise ValueError("the export's attention takes no mask (the vision encoder and decoder use none)")
+    proj = _rows if self._splatblox_rows else (lambda linear, x: linear(x))
+    q, k, v = (proj(m, hidden_states) for m in (self.q_proj, self.k_proj, self.v_proj))
+    return proj(self.out_proj, _MultiHeadAttention.apply(q, k, v, self.num_heads)), None
+
+
+def _export_mlp(self, hidden_states):
+    """``CLIPSegMLP.forward`` on [B * T, C] rows."""
+    return _rows(self.fc2, self.activation_fn(_rows(self.fc1, hidden_states)))
+
+
+@contextlib.contextmanager
+def _export_forwards(graph: _FrameGraph):
+    """Swap the attention (both parts) and MLP (decoder) forwards for their export forms while
+    exporting. The vision encoder's linear layers stay MatMuls on [1, T, C]: ORT fuses those
+    itself, and ``onnx_int8`` quantises MatMul nodes."""
+    from transformers.models.clipseg.modeling_clipseg import CLIPSegAttention, CLIPSegMLP  # noqa: PLC0415 - optional transformers, only when exporting
+
+    patched = []
+    for part, rows in ((graph.vision, False), (graph.decoder, True)):
+        for m in part.modules():
+            if isinstance(m, CLIPSegAttention):
+                m._splatblox_rows = rows
+                m.forward = types.MethodType(_export_attention, m)
+                patched.append(m)
+            elif isinstance(m, CLIPSegMLP) and rows:
+                m.forward = types.MethodType(_export_mlp, m)
+                patched.append(m)
+    try:
+        yield
+    finally:
+        for m in patched:
+            del m.forward
+            m.__dict__.pop("_splatblox_rows", None)
+
+
 def _export_fp32(graph: _FrameGraph, path: Path, projection_dim: int) -> None:
     s = graph.input_size
     px = torch.zeros(1, 3, s, s)
     text = torch.zeros(2, projection_dim)
-    with warnings.catch_warnings(), torch.no_grad():
+    with warnings.catch_warnings(), torch.no_grad(), _export_forwards(graph):
         warnings.simplefilter("ignore")  # tracer warnings about shape-derived Python ints (fixed S here)
         torch.onnx.export(
             graph, (px, text), str(path), dynamo=False, opset_version=ONNX_OPSET,
             input_names=["pixel_values", "text"], output_names=["logits"],
-            dynamic_axes={"text": {0: "prompts"}, "logits": {0: "prompts"}},
+            dynamic_axes={"text": {0: "prompts"}, "logits": {0: "prompts"}}, custom_opsets={"com.microsoft": 1},
         )  # fmt: skip
 
 
@@ -204,6 +274,10 @@ class OnnxFrameRunner:
         so.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
         if num_threads > 0:
             so.intra_op_num_threads = num_threads
+        # no spin-waiting between the graph's parallel sections: on 2 cores shared with the other
+        # nodes, spinning threads take the CPU from the thread doing the work (measured: 0.46 ->
+        # 0.40x the eager forward at load 13-15)
+        so.add_session_config_entry("session.intra_op.allow_spinning", "0")
         so.log_severity_level = 3
         self.path = Path(path)
         self.session = ort.InferenceSession(str(path), so, providers=["CPUExecutionProvider"])

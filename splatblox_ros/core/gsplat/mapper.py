@@ -31,7 +31,7 @@ from .keyframes import CostImageResampler, Keyframe, lidar_support, make_keyfram
 from .loss import cost_loss, coverage_loss
 from .rasterize import RasterSettings, RenderOutput, footprint_density, rasterize
 from .spawn import lookup, pca_gaussians, voxel_stats
-from .spawn_cpu import sample_affine_cpu, use_numba
+from .spawn_cpu import in_view_cpu, sample_affine_cpu, use_numba
 
 MIN_WINDOW = 16  # [px] smallest side of an optimisation window (at least the 11 px SSIM window)
 RATE_RISE, RATE_FALL = 0.5, 0.2  # update weights of a slower / faster measurement (quick to grow, slow to trust speed-ups)
@@ -401,16 +401,20 @@ class GaussianMapper:
         """[N] bool: Gaussian means inside the render view enlarged by ``view_margin``, up to ``view_max_depth``."""
         cfg = self.cfg
         T = torch.from_numpy(np.asarray(T_cam_odom, dtype=np.float32)).to(self.device)
+        fx, fy, cx, cy = intrinsics
+        mw, mh = cfg.view_margin * cfg.render_width, cfg.view_margin * cfg.render_height
+        if use_numba(self.map.means) and self.map.means.dtype == torch.float32:  # the same test in one loop (spawn_cpu)
+            return in_view_cpu(self.map.means, T, [cfg.near_plane, cfg.view_max_depth, fx, fy, cx, cy, -0.5 - mw,
+                                                   cfg.render_width - 0.5 + mw, -0.5 - mh, cfg.render_height - 0.5 + mh,
+                                                   1e-6])
         with torch.no_grad():
             # means @ R^T + t, the translation added column by column: the same sums, into
             # contiguous columns (without the [N, 3] + [3] broadcast and its strided columns).
             x, y, z = (self.map.means.detach() @ T[:3, :3].T).unbind(1)
             x, y, z = x + T[0, 3], y + T[1, 3], z + T[2, 3]
-        fx, fy, cx, cy = intrinsics
         zs = z.clamp_min(1e-6)
         u = fx * x / zs + cx
         v = fy * y / zs + cy
-        mw, mh = cfg.view_margin * cfg.render_width, cfg.view_margin * cfg.render_height
         return (
             (z > cfg.near_plane) & (z < cfg.view_max_depth)
             & (u >= -0.5 - mw) & (u <= cfg.render_width - 0.5 + mw)

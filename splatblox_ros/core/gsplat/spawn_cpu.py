@@ -464,3 +464,32 @@ def copy_rows_cpu(dst: Tensor, slots: Tensor, src: Tensor | None) -> None:
             raise ValueError(f"copy_rows_cpu: {tuple(src.shape)} {src.dtype} rows into {tuple(d.shape)} {d.dtype}")
         _copy_rows(d.numpy().reshape(d.shape[0], width), rows, src.detach().contiguous().numpy().reshape(slots.numel(), width))
     torch.autograd.graph.increment_version(dst)
+
+
+# ------------------------------------------------------------------ eviction's view test
+@njit(cache=True, nogil=True)
+def _in_view(means, rw, vc, view):
+    """``GaussianMapper.in_view`` per Gaussian into ``view`` [N] bool, operation by operation in float32:
+    ``means @ R^T`` (summed left to right, as torch's matmul) ``+ t`` (``rw`` [12]: R row-major, t),
+    then the pixel of the mean (depth clamped to ``vc[10]``) against the enlarged image and the depths.
+
+    ``vc``: near, max depth, fx, fy, cx, cy, u low, u high, v low, v high, 1e-6.
+    """
+    for i in range(means.shape[0]):
+        mx, my, mz = means[i, 0], means[i, 1], means[i, 2]
+        x = ((mx * rw[0] + my * rw[1]) + mz * rw[2]) + rw[9]
+        y = ((mx * rw[3] + my * rw[4]) + mz * rw[5]) + rw[10]
+        z = ((mx * rw[6] + my * rw[7]) + mz * rw[8]) + rw[11]
+        zs = max(z, vc[10])
+        u = vc[2] * x / zs + vc[4]
+        v = vc[3] * y / zs + vc[5]
+        view[i] = (z > vc[0]) and (z < vc[1]) and (u >= vc[6]) and (u <= vc[7]) and (v >= vc[8]) and (v <= vc[9])
+
+
+def in_view_cpu(means: Tensor, T_cam_odom: Tensor, consts: list[float]) -> Tensor:
+    """[N] bool: ``GaussianMapper.in_view`` of the float32 means [N, 3] from ``T_cam_odom`` [4, 4] float32
+    (``consts``: ``_in_view``'s ``vc``), in one loop over the map (the same bits as the torch code)."""
+    rw = np.concatenate([T_cam_odom[:3, :3].reshape(-1).numpy(), T_cam_odom[:3, 3].numpy()]).astype(np.float32)
+    view = np.empty(means.shape[0], dtype=np.bool_)
+    _in_view(np.ascontiguousarray(means.detach().numpy()), rw, np.asarray(consts, dtype=np.float32), view)
+    return torch.from_numpy(view)

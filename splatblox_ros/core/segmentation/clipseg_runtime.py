@@ -177,8 +177,10 @@ def _export_attention(self, hidden_states, attention_mask=None, **kwargs):
 
 
 def _export_mlp(self, hidden_states):
-    """``CLIPSegMLP.forward`` on [B * T, C] rows."""
-    return _rows(self.fc2, self.activation_fn(_rows(self.fc1, hidden_states)))
+    """``CLIPSegMLP.forward`` on [B * T, C] rows (no reshape between fc1 and its activation, so
+    that ORT fuses the two)."""
+    b, t, c = hidden_states.shape
+    return self.fc2(self.activation_fn(self.fc1(hidden_states.reshape(b * t, c)))).reshape(b, t, c)
 
 
 @contextlib.contextmanager

@@ -102,9 +102,11 @@ _WARM_RASTERIZERS: set[tuple[str, str]] = set()  # (rasterizer, device) whose ke
 
 
 def warm_up_rasterizer(settings: RasterSettings, device: torch.device) -> None:
-    """Run one tiny render, its backward and a footprint pass (two Gaussians, 8 x 8 pixels) once per
-    process and rasterizer, so the numba projection and compositing kernels are loaded from numba's cache (or compiled) before
-    ``optimise`` times anything: the first call takes about a second with the cache (7 s without),
+    """Run one tiny render, its backward, a footprint pass (two Gaussians, 8 x 8 pixels) and the
+    eviction's view test once per process and rasterizer, so the numba projection, compositing and
+    view kernels are loaded from numba's cache (or compiled) before ``optimise`` times anything: the
+    first call takes about a second with the cache (some 40 s of compilation without, on a loaded
+    2-core machine; ``make setup`` fills the cache),
     and an iteration timed with it would teach ``IterationCost`` that no iteration fits the budget
     for many updates (the node's bag test saw 16 of 60 updates without an iteration so)."""
     key = (settings.rasterizer, str(device))
@@ -119,8 +121,10 @@ def warm_up_rasterizer(settings: RasterSettings, device: torch.device) -> None:
     tiny = replace(settings, width=8, height=8)
     out = rasterize(*params, torch.eye(4, **g), (8.0, 8.0, 3.5, 3.5), tiny)
     (out.cost.sum() + out.alpha.sum() + out.depth.sum()).backward()
-    with torch.no_grad():  # and the footprint pass's kernel
+    with torch.no_grad():  # and the footprint pass's kernel, and the eviction's view test (spawn_cpu)
         footprint_density(*(p.detach() for p in params[:4]), torch.eye(4, **g), (8.0, 8.0, 3.5, 3.5), tiny)
+        if use_numba(params[0]):
+            in_view_cpu(params[0].detach(), torch.eye(4, **g), [0.1, 30.0, 8.0, 8.0, 3.5, 3.5, -2.0, 9.5, -2.0, 9.5, 1e-6])
 
 
 def _point_pixels(pts: np.ndarray, camera: CameraModel, T_cam_odom: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

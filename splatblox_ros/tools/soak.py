@@ -18,6 +18,10 @@ resident memory (``/proc/<pid>/status`` VmRSS). Checks (each printed with its fi
 3. latency (sim time at receipt minus the scan stamp), p95 per bucket: reported;
 4. restarts (the launcher's) = 0; drops: the nodes' ``dropped/*`` counters at the end, reported.
 
+Beside each RSS sample the heap and stack part (``RssAnon``) and the shared-memory part (``RssShmem``:
+the Fast DDS segments' pages the node has touched) are kept: their floors after the warm-up and at
+the end tell a heap step from a shared-memory one (docs/reliability.md: lidar_esdf's RSS steps).
+
 Writes ``soak.json`` (every figure, the machine and the commit) and ``soak.md`` into ``--out``;
 exit code 0 when every check passed, 1 otherwise.
 """
@@ -71,6 +75,31 @@ def rss_mb(pid: int) -> float | None:
     except OSError:
         return None
     return None
+
+
+def rss_parts_mb(pid: int) -> tuple[float, float] | None:
+    """(RssAnon, RssShmem) of ``pid`` [MB]: heap and stacks, and the shared-memory pages it touched."""
+    try:
+        fields = dict(line.split(":", 1) for line in Path(f"/proc/{pid}/status").read_text().splitlines() if ":" in line)
+        return int(fields["RssAnon"].split()[0]) / 1024.0, int(fields["RssShmem"].split()[0]) / 1024.0
+    except (OSError, KeyError, ValueError, IndexError):
+        return None
+
+
+def parts_floors(parts: dict[str, list[tuple[float, float, float]]], t0: float, duration_s: float, warmup_s: float,
+                 bucket_s: float) -> dict:
+    """node -> the floors (lowest samples) of RssAnon and RssShmem [MB] in the first bucket after the
+    warm-up and in the last bucket, with every sample ``[t - t0, anon, shm]``."""
+    out = {}
+    for node, samples in sorted(parts.items()):
+        first = [(a, sh) for t, a, sh in samples if warmup_s <= t - t0 < warmup_s + bucket_s]
+        last = [(a, sh) for t, a, sh in samples if t - t0 >= duration_s - bucket_s]
+        if not first or not last:
+            continue
+        out[node] = {"anon_mb": [round(min(a for a, _ in first), 2), round(min(a for a, _ in last), 2)],
+                     "shm_mb": [round(min(sh for _, sh in first), 2), round(min(sh for _, sh in last), 2)],
+                     "samples": [[round(t - t0, 1), round(a, 2), round(sh, 2)] for t, a, sh in samples]}
+    return out
 
 
 def p95(values: list[float]) -> float:
@@ -204,6 +233,10 @@ def markdown(res: dict) -> str:
     for node, r in res["rss"].items():
         g = "n/a" if r["growth"] is None else f"{100 * r['growth']:+.2f} %"
         lines.append(f"| {node} | {r['start_mb']} | {r['end_mb']} | {g} | {r.get('max_mb')} |")
+    if res.get("rss_parts"):
+        lines += ["", "Floors of the first and the last judged bucket [MB]: "
+                  + "; ".join(f"{n} heap {p['anon_mb'][0]} -> {p['anon_mb'][1]}, shared memory {p['shm_mb'][0]} -> "
+                              f"{p['shm_mb'][1]}" for n, p in res["rss_parts"].items()) + "."]
     lines += ["", "| bucket start [s] | /fused_esdf [Hz] | latency p95 [s] | latency median [s] |", "|---|---|---|---|"]
     for b in res["buckets"]:
         lines.append(f"| {b['start_s']:g} | {b['rate_hz']} | {b['latency_p95_s']} | {b['latency_median_s']} |")
@@ -249,6 +282,7 @@ def main(argv=None) -> int:
         stdout=open(a.out / "launch.log", "w"), stderr=subprocess.STDOUT, env=env, start_new_session=True)  # noqa: SIM115
     listener = Listener()
     rss: dict[str, list[tuple[float, float]]] = defaultdict(list)
+    parts: dict[str, list[tuple[float, float, float]]] = defaultdict(list)  # (t, RssAnon, RssShmem)
     stopped = {"now": False}
     signal.signal(signal.SIGINT, lambda *_: stopped.update(now=True))
     try:
@@ -267,6 +301,9 @@ def main(argv=None) -> int:
                 mb = rss_mb(pid)
                 if mb is not None:
                     rss[node].append((now, mb))
+                anon_shm = rss_parts_mb(pid)
+                if anon_shm is not None:
+                    parts[node].append((now, *anon_shm))
             if now >= next_report:
                 n = sum(1 for t, _ in listener.fused if t > now - 60.0)
                 print(f"[splatblox-soak] {(now - t0) / 60:.0f} min: /fused_esdf {n / 60.0:.1f} Hz over the last minute", flush=True)
@@ -289,7 +326,8 @@ def main(argv=None) -> int:
                    a.max_rss_growth)
     res.update(minutes=a.minutes, warmup_min=a.warmup_min, bucket_s=a.bucket_s, rate=a.rate, bag=str(bag), commit=_commit(),
                machine=f"{platform.node()} {platform.machine()}, {os.cpu_count()} CPUs",
-               loadavg=" ".join(f"{x:.1f}" for x in os.getloadavg()), completed=elapsed >= duration_s - 1.0)
+               loadavg=" ".join(f"{x:.1f}" for x in os.getloadavg()), completed=elapsed >= duration_s - 1.0,
+               rss_parts=parts_floors(parts, t0, min(duration_s, elapsed), warmup_s, a.bucket_s))
     res["passed"] = res["passed"] and res["completed"]
     (a.out / "soak.json").write_text(json.dumps(res, indent=1))
     md = markdown(res)

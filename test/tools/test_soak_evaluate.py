@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from splatblox_ros.tools.soak import evaluate
+from splatblox_ros.tools.soak import evaluate, markdown, parts_floors
 
 
 def test_rss_growth_is_the_floor_trend_after_the_warm_up_not_two_short_medians():
@@ -42,3 +42,21 @@ def test_a_map_that_swings_up_and_down_is_not_a_leak_but_its_floor_rising_is():
     assert abs(res["rss"]["swing"]["growth"]) < 0.05, res["rss"]["swing"]["floors_mb"]
     assert res["rss"]["rising"]["growth"] > 0.05, res["rss"]["rising"]["floors_mb"]
     assert not res["checks"]["rss_growth_below_limit"]
+
+
+def test_the_heap_and_shared_memory_floors_tell_a_heap_step_from_a_shared_memory_one():
+    """lidar_esdf's RSS floor moves in steps (docs/reliability.md): one of the heap (RssAnon), one of
+    the Fast DDS segments' pages (RssShmem); the soak keeps both floors per node and says them."""
+    t0 = 100.0
+    ts = t0 + np.arange(0.0, 240.0, 5.0)
+    anon = np.where(ts - t0 < 150.0, 96.0, 98.45) + 0.5 * (np.arange(len(ts)) % 3 == 0)  # a 2.45 MB heap step
+    shm = np.full(len(ts), 19.23)
+    out = parts_floors({"lidar_esdf": [(float(t), float(a), float(s)) for t, a, s in zip(ts, anon, shm)]},
+                       t0, 240.0, 60.0, 60.0)
+    assert out["lidar_esdf"]["anon_mb"] == [96.0, 98.45] and out["lidar_esdf"]["shm_mb"] == [19.23, 19.23]
+    assert len(out["lidar_esdf"]["samples"]) == len(ts)
+    res = evaluate({"lidar_esdf": [(float(t), float(a + s + 56.0)) for t, a, s in zip(ts, anon, shm)]},
+                   [(float(t), 0.1) for t in ts], t0, 240.0, 60.0, 60.0, 0, {})
+    res.update(minutes=4, warmup_min=1, bucket_s=60.0, rate=1.0, bag="bag", commit="c", machine="m", loadavg="0",
+               rss_parts=out)
+    assert "lidar_esdf heap 96.0 -> 98.45, shared memory 19.23 -> 19.23" in markdown(res)

@@ -9,7 +9,7 @@ A subscriber does not wait a period for its first status: when one matches, a st
 once and twice more ``REPEAT_S`` apart (Fast DDS may report the match a moment before the
 subscriber takes samples). So a (re)started node is seen as soon as it is up and discovered, not
 up to ``period_s`` later (the launcher's respawn check, issue #20); otherwise statuses come every
-``period_s``.
+``period_s`` (also, from the start, with an RMW that has no match events).
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ from collections.abc import Callable
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock, ClockType
-from rclpy.event_handler import PublisherEventCallbacks
+from rclpy.event_handler import PublisherEventCallbacks, UnsupportedEventTypeError
 from rclpy.node import Node
 
 #: [s] between the statuses sent when a subscriber matches (see the module docstring)
@@ -41,8 +41,11 @@ class Diagnostics:
     def __init__(self, node: Node, name: str, period_s: float = 1.0, window: int = 50) -> None:
         self._node = node
         self._name = name
-        self._pub = node.create_publisher(DiagnosticArray, "/diagnostics", 10,
-                                          event_callbacks=PublisherEventCallbacks(matched=self._on_matched))
+        try:
+            self._pub = node.create_publisher(DiagnosticArray, "/diagnostics", 10,
+                                              event_callbacks=PublisherEventCallbacks(matched=self._on_matched))
+        except UnsupportedEventTypeError:  # an RMW without match events: the first status comes with the timer
+            self._pub = node.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self._ticks: dict[str, deque] = defaultdict(lambda: deque(maxlen=window))
         self._timings: dict[str, deque] = defaultdict(lambda: deque(maxlen=window))
         self.drops: dict[str, int] = defaultdict(int)

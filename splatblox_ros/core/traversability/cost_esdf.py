@@ -58,6 +58,7 @@ from scipy import ndimage
 from splatblox_ros.core.checks import check_choice, check_range
 from splatblox_ros.core.esdf.distance import signed_distance
 from splatblox_ros.core.grid import Grid2D
+from splatblox_ros.core.traversability import kernels
 from splatblox_ros.core.traversability.ground import GroundModel
 from splatblox_ros.core.traversability.region import FrontRegion
 
@@ -510,35 +511,29 @@ def cost_volume_esdf(xyz_odom: np.ndarray, cost: np.ndarray, opacity: np.ndarray
     if not np.isfinite(z_slice):  # no ground known under the robot: the slice at the base height
         z_slice = float(np.asarray(T_odom_base)[2, 3])
 
-    # Bin in float32 with one combined mask and one compaction (the volume holds ~10^6 points).
+    # One pass over the points (numba): grid, opacity, finite cost, height band; the ground once per
+    # cell (at its centre), not per point: a few thousand lookups instead of ~10^6.
     res = cfg.resolution
     x0, y0 = grid.origin[0] - 0.5 * res, grid.origin[1] - 0.5 * res
-    colf = (xyz[:, 0] - np.float32(x0)) * np.float32(1.0 / res)
-    rowf = (xyz[:, 1] - np.float32(y0)) * np.float32(1.0 / res)
-    keep = (colf >= 0) & (colf < grid.cols) & (rowf >= 0) & (rowf < grid.rows)  # NaN compares False
-    keep &= (opacity >= cfg.min_opacity) & np.isfinite(cost)
-    idx = np.flatnonzero(keep)
-    flat = rowf[idx].astype(np.intp) * grid.cols + colf[idx].astype(np.intp)
-    # Ground once per cell (at its centre), not per point: a few thousand lookups instead of ~10^6.
     X, Y = grid.cell_centres()
     ground_cells = ground.height_at(np.stack([X.ravel(), Y.ravel()], axis=1)).astype(np.float32)
-    h = xyz[idx, 2] - ground_cells[flat]
-    band = (h >= cfg.height_min) & (h <= cfg.height_max)  # NaN ground or z drops the point
-    flat, idx, h = flat[band], idx[band], h[band]
-    w = opacity_weight(np.clip(opacity[idx], 0.0, 1.0), cfg.full_opacity)
-    wc = np.clip(cost[idx], 0.0, 1.0) * w
+    flat, h, wc, pcost = kernels.bin_band(
+        np.ascontiguousarray(xyz), np.ascontiguousarray(cost), np.ascontiguousarray(opacity), np.float32(x0),
+        np.float32(y0), np.float32(1.0 / res), grid.rows, grid.cols, np.float32(cfg.min_opacity), ground_cells,
+        np.float32(cfg.height_min), np.float32(cfg.height_max), float(cfg.full_opacity))
     if cfg.lethal_min_height > 0:
         ok = supported_lethal(flat, h, wc, grid.shape, cfg.lethal_threshold, cfg.lethal_min_height,
                               int(round(cfg.lethal_support_radius / res)))
-        flat, idx, wc, h = flat[ok], idx[ok], wc[ok], h[ok]
-    c_cell = _cell_costs_flat(flat, wc, grid.shape)
-    n_used = len(idx)
+        if not ok.all():
+            flat, wc, h, pcost = flat[ok], wc[ok], h[ok], pcost[ok]
+    c_cell = kernels.cell_max(flat, wc, grid.rows * grid.cols).reshape(grid.shape)
+    n_used = len(flat)
     c_cell = fill_holes(c_cell, int(round(cfg.fill_holes / cfg.resolution)))
     scan = None if scan_xyz is None else _scan_heights(scan_xyz, grid, ground_cells)  # binned once for both rules
     if scan is not None and cfg.raised_height > 0:  # before fill_unknown, whose own rule may give a vetoed cell a pliable neighbour's cost
-        c_cell = _unexplained_returns_unknown(c_cell, *scan, flat, h, cost[idx], cfg)
+        c_cell = _unexplained_returns_unknown(c_cell, *scan, flat, h, pcost, cfg)
     if cfg.fill_unknown > 0:  # into F only (the grid's corners outside F keep their own evidence)
-        c_cell = np.where(in_region, fill_vegetation_interior(c_cell, scan, flat, h, cost[idx], cfg), c_cell)
+        c_cell = np.where(in_region, fill_vegetation_interior(c_cell, scan, flat, h, pcost, cfg), c_cell)
     c_cell = drop_lethal_specks(c_cell, cfg.lethal_threshold, int(round(cfg.lethal_min_size / cfg.resolution)))
     lethal = c_cell >= cfg.lethal_threshold  # NaN compares False: unknown is never an obstacle
     d_geo = signed_distance_to_lethal(lethal, cfg.resolution, cfg.edt_backend)

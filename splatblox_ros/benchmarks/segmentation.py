@@ -9,10 +9,11 @@ looks at the image at least once must pay. The paper's per-prompt batching runs 
 once per prompt; the backend runs it once per frame (cut after the deepest layer the decoder
 reads) plus one batched decoder pass.
 
-``*_refined_fast`` (issue #22): the shipped CPU runtime (``ClipSegConfig().resolved_runtime``,
-ONNX Runtime with the ViT's linear layers in int8) against the eager float32 transformers forward
-of the same model (same weights, same 352x352 input, same 14 prompts), timed alternately in the
-same run; the set-up first checks that the two agree (``clipseg_runtime.agrees``) and fails the
+``*_refined_fast`` (issue #22): the shipped CPU runtime (``ClipSegConfig().resolved_runtime``:
+``onnx``, the float32 graph in ONNX Runtime) against the eager float32 transformers forward of
+the same model (same weights, same 352x352 input, same 14 prompts), timed alternately in the same
+run, on the same number of threads (torch's default and ONNX Runtime's default are both one per
+core: 2 here); the set-up first checks that the two agree (``clipseg_runtime.agrees``) and fails the
 benchmark if not, so a faster but wrong runtime cannot pass. The decoder is re-initialised
 prompt-sensitive (``testing.prompt_sensitive``) so that this check means something; the
 compute is the same. ``*_refined_int8``: the opt-in ``onnx_int8`` the same way, not gated.

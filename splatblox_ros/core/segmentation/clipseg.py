@@ -158,7 +158,7 @@ class ClipSegSegmenter:
         input_size: [px] side of the square model input, a multiple of the patch size.
         image_mean, image_std: per-channel normalisation of [0, 1] RGB (the processor's).
         runtime: ``auto``, ``eager``, ``onnx`` or ``onnx_int8`` (``clipseg.runtime``); ``auto`` is
-            ``onnx_int8`` on the CPU and ``eager`` on CUDA. Without onnxruntime installed, ``auto``
+            ``onnx`` on the CPU and ``eager`` on CUDA. Without onnxruntime installed, ``auto``
             falls back to ``eager`` with a warning.
         cache_dir: where the ONNX runtimes keep their export (None: a temporary folder, export
             on every construction).

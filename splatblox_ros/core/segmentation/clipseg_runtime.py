@@ -7,12 +7,11 @@ batch) is one function ``(pixel_values [1, 3, S, S], text [P, projection_dim]) -
 ``torch.onnx.export`` and runs it with ONNX Runtime's CPU provider:
 
 - ``onnx``: the exported float32 graph. The export writes every attention block as ORT's fused
-  ``com.microsoft.MultiHeadAttention`` (one kernel for scores, softmax and the weighted sum, no
-  [P, heads, T, T] score tensor in memory) and the decoder's linear layers on [P * T, C] rows, so
+  ``com.microsoft.MultiHeadAttention`` (one kernel for scores, softmax and the weighted sum) and the decoder's linear layers on [P * T, C] rows, so
   that ORT fuses their bias adds and ReLU into the GEMM (``FusedGemm``); ORT itself fuses
   LayerNorm, GELU and the vision encoder's bias adds;
-- ``onnx_int8``: the same graph with the weight matrices of the ViT's linear layers quantised to
-  int8 (one scale per matrix; activations quantised per tensor at run time, ORT
+- ``onnx_int8``: the plain export (transformers' own forwards) with the weight matrices of the
+  ViT's linear layers quantised to int8 (one scale per matrix; activations quantised per tensor at run time, ORT
   ``quantize_dynamic``); the decoder (prompt-conditioned, 64 wide), attention products, softmax,
   norms and convolutions stay float32. Per-channel scales and 7-bit ranges (``reduce_range``)
   were measured too and agreed less with float32 on this code's test models (AVX2's
@@ -208,11 +207,16 @@ def _export_forwards(graph: _FrameGraph):
             m.__dict__.pop("_splatblox_rows", None)
 
 
-def _export_fp32(graph: _FrameGraph, path: Path, projection_dim: int) -> None:
+def _export_fp32(graph: _FrameGraph, path: Path, projection_dim: int, fused: bool = True) -> None:
+    """The float32 graph; ``fused``: with :func:`_export_forwards` (``onnx``), else the plain
+    transformers forwards (``onnx_int8``'s input: quantised from the fused graph, the same
+    quantisation agreed less with float32, 92.5 % instead of 96.0 % class agreement on random
+    rd64-refined weights)."""
     s = graph.input_size
     px = torch.zeros(1, 3, s, s)
     text = torch.zeros(2, projection_dim)
-    with warnings.catch_warnings(), torch.no_grad(), _export_forwards(graph):
+    forwards = _export_forwards(graph) if fused else contextlib.nullcontext()
+    with warnings.catch_warnings(), torch.no_grad(), forwards:
         warnings.simplefilter("ignore")  # tracer warnings about shape-derived Python ints (fixed S here)
         torch.onnx.export(
             graph, (px, text), str(path), dynamo=False, opset_version=ONNX_OPSET,
@@ -254,7 +258,7 @@ def export(graph: _FrameGraph, runtime: str, cache_dir: Path, projection_dim: in
         return path
     with tempfile.TemporaryDirectory(dir=cache_dir, prefix=".export-") as tmp:
         fp32 = Path(tmp) / "fp32.onnx"
-        _export_fp32(graph, fp32, projection_dim)
+        _export_fp32(graph, fp32, projection_dim, runtime == "onnx")
         out = fp32
         if runtime == "onnx_int8":
             out = Path(tmp) / "int8.onnx"

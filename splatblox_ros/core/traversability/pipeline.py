@@ -51,8 +51,8 @@ class MapperConfig:
             a pixel). A median rather than a grey opening: under per-pixel class noise an opening's
             erosion takes each square's lowest cost, so a shrub or a rock with 30 % of its pixels
             wrong comes out mostly ground-cost (docs/gsplat_mapper.md has the figures). Unknown
-            pixels (NaN) stay unknown and take no part: inside the filter they count as the mean of
-            the known pixels round them.
+            pixels (NaN) stay unknown; inside the filter they count as the highest cost, so they
+            never lower a known pixel next to them (see ``median_cost_image``).
     """
 
     backend: str = "gsplat"
@@ -108,26 +108,22 @@ def median_cost_image(cost_image: np.ndarray, size_px: int) -> np.ndarray:
         cost_image: [H, W] float32 cost in [0, 1], NaN unknown.
         size_px: odd square side [px]; <= 1 returns the image unchanged.
     Returns:
-        [H, W] float32; NaN where ``cost_image`` is NaN. Inside the filter an unknown pixel counts as
-        the mean of the known pixels of its own square, so known pixels next to the sky or an unsure
-        region are judged by known costs only (as NaN the sky would count as the highest or lowest
-        cost and move the median).
+        [H, W] float32; NaN where ``cost_image`` is NaN. Inside the filter an unknown pixel counts
+        as a cost above every known one, so a known pixel next to the sky or an unsure region is
+        not lowered by it (an object's outline keeps its cost); where the median lands on unknown
+        (most of the square is), the pixel keeps its own cost.
     """
     if size_px <= 1:
         return cost_image
     img = np.asarray(cost_image, dtype=np.float32)
     unknown = np.isnan(img)
-    x = img
-    if unknown.any():
-        known = (~unknown).astype(np.float32)
-        total = cv2.blur(np.where(unknown, np.float32(0.0), img), (size_px, size_px), borderType=cv2.BORDER_REPLICATE)
-        count = cv2.blur(known, (size_px, size_px), borderType=cv2.BORDER_REPLICATE)
-        x = np.where(unknown, total / np.maximum(count, np.float32(1e-6)), img).astype(np.float32)
+    x = np.where(unknown, np.float32(2.0), img)
     if size_px <= 5:  # cv2's float32 median supports 3 and 5 (border: replicate)
-        med = cv2.medianBlur(np.ascontiguousarray(x), size_px)
+        med = cv2.medianBlur(x, size_px)
     else:
         med = ndimage.median_filter(x, size=size_px, mode="nearest")
-    return np.where(unknown, np.float32(np.nan), med).astype(np.float32)
+    out = np.where(med > 1.0, img, med)
+    return np.where(unknown, np.float32(np.nan), out).astype(np.float32)
 
 
 class TraversabilityMapper:

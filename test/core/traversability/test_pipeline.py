@@ -129,7 +129,7 @@ def test_cost_median_removes_specks_and_keeps_objects_and_unknown():
     img[5:25, 40:50] = 1.0  # an object
     img[0:5, :] = np.nan  # sky above the object's top edge
     img[5:8, 5:8] = 0.75  # a pliable patch 3 px wide
-    img[12:16, 52:55] = np.nan  # an unsure patch beside the object's right edge...
+    img[12:16, 52:55] = np.nan  # an unsure patch two pixels right of the object...
     img[12:16, 50:52] = 0.0  # ...with ground between them
     out = median_cost_image(img, 3)
     assert out[10, 10] == 0.5 and (out[20:22, 30] == 0.5).all() and out[30, 20] == 0.5
@@ -137,7 +137,13 @@ def test_cost_median_removes_specks_and_keeps_objects_and_unknown():
     assert (out[24, 41:49] == 1.0).all() and out[24, 40] == out[24, 49] == 0.5  # bottom corners rounded
     assert (out[5:7, 5:8] == 0.75).all() and out[7, 6] == 0.75  # the patch keeps all but its lower corners
     assert np.isnan(out[0:5]).all() and np.isnan(out[12:16, 52:55]).all() and not np.isnan(out[5:12]).any()
-    assert (out[13:15, 51] == 0.0).all()  # the unknown beside it does not count as a high (or low) cost
+    # unknown counts high, so it never lowers a pixel next to it (the object's edge column 49 keeps
+    # 1.0) and raises one only where, with it, high costs are most of the square: the two ground
+    # columns between keep 0.0 (3 unknown + 6 ground, 3 object + 6 ground)
+    assert (out[13:15, 50:52] == 0.0).all() and (out[12:16, 49] == 1.0).all()
+    sky_only = np.full((5, 5), np.nan, np.float32)
+    sky_only[2, 2] = 0.25  # a known pixel alone in the unknown keeps its cost
+    assert median_cost_image(sky_only, 3)[2, 2] == 0.25
     assert median_cost_image(img, 1) is img
     np.testing.assert_array_equal(median_cost_image(img, 7)[15, 45], 1.0)  # the scipy path (> 5 px)
     for bad in (-1, 2, 16):

@@ -331,8 +331,7 @@ def drop_lethal_specks(cost: np.ndarray, threshold: float, size_cells: int) -> n
     return np.where(speck & np.isfinite(filled), filled, cost).astype(np.float32)
 
 
-def _unexplained_returns_unknown(c_cell: np.ndarray, cells: np.ndarray, h: np.ndarray,
-                                 flat: np.ndarray, height: np.ndarray, point_cost: np.ndarray,
+def _unexplained_returns_unknown(c_cell: np.ndarray, cells: np.ndarray, h: np.ndarray, pliable: np.ndarray,
                                  cfg: TraversabilityConfig) -> np.ndarray:
     """``c_cell`` with the non-lethal cells that hold a raised scan return but no raised pliable
     evidence set unknown (``TraversabilityConfig.raised_height``).
@@ -340,15 +339,14 @@ def _unexplained_returns_unknown(c_cell: np.ndarray, cells: np.ndarray, h: np.nd
     Args:
         c_cell: [rows, cols] float32 cell costs (NaN unknown).
         cells, h: [K] the scan returns' flat cell indices and heights above the ground (:func:`_scan_heights`).
-        flat, height, point_cost: [M] the counted volume points' cells, heights above ground and costs.
+        pliable: [rows * cols] bool, cells with a counted volume point higher than ``raised_height``
+            whose cost reaches ``pliable_min_cost`` (``kernels.band_points``).
     """
     in_band = h <= cfg.height_max
     standing = np.zeros(c_cell.size, bool)
     standing[cells[(h > cfg.raised_height) & in_band]] = True
     raised = np.zeros(c_cell.size, bool)
     raised[cells[(h > cfg.lethal_min_height) & in_band]] = True
-    pliable = np.zeros(c_cell.size, bool)
-    pliable[flat[(height > cfg.raised_height) & (point_cost >= cfg.pliable_min_cost)]] = True
     with np.errstate(invalid="ignore"):
         lethal = c_cell >= cfg.lethal_threshold
     veto = ((standing & ~pliable).reshape(c_cell.shape) & ~lethal) | (lethal & ~raised.reshape(c_cell.shape))
@@ -401,7 +399,8 @@ def fill_vegetation_interior(c_cell: np.ndarray, scan: tuple[np.ndarray, np.ndar
         c_cell: [rows, cols] float32 cell costs (NaN unknown).
         scan: (cells, h) of the scan returns (:func:`_scan_heights`); None: no height check (only the
             nearest-cell rule).
-        flat, height, point_cost: [M] the counted volume points' cells, heights above ground and costs.
+        flat, height, point_cost: [M] the counted volume points' cells, heights above ground and costs
+            (only the pliable ones, cost in [``pliable_min_cost``, ``lethal_threshold``), are read).
     Returns:
         [rows, cols] float32.
     """
@@ -433,35 +432,6 @@ def fill_vegetation_interior(c_cell: np.ndarray, scan: tuple[np.ndarray, np.ndar
     out = c_cell.copy()
     out[take] = c_cell[ri[take], ci[take]]
     return out
-
-
-def supported_lethal(flat: np.ndarray, height: np.ndarray, weighted_cost: np.ndarray, shape: tuple[int, int],
-                     threshold: float, min_height: float, radius_cells: int) -> np.ndarray:
-    """[M] bool: points to keep under the rule of ``TraversabilityConfig.lethal_min_height``.
-
-    A point is dropped when its weighted cost is lethal, it lies at most ``min_height`` above the
-    ground, and no lethal point higher than ``min_height`` falls in a cell within ``radius_cells``
-    (Euclidean, centre to centre) of its own.
-
-    Args:
-        flat: [M] flat cell indices into a grid of ``shape``.
-        height: [M] height above the local ground [m].
-        weighted_cost: [M] opacity-weighted costs.
-    """
-    lethal = weighted_cost >= threshold
-    low = lethal & (height <= min_height)
-    if not low.any():
-        return np.ones(len(flat), bool)
-    raised = np.zeros(shape[0] * shape[1], bool)
-    raised[flat[lethal & ~low]] = True
-    raised = raised.reshape(shape)
-    if not raised.any():
-        return ~low
-    if radius_cells > 0:
-        near = ndimage.distance_transform_edt(~raised) <= radius_cells + 1e-6
-    else:
-        near = raised
-    return ~low | near.ravel()[flat]
 
 
 def _scan_heights(scan_xyz: np.ndarray, grid: Grid2D, ground_cells: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -511,27 +481,34 @@ def cost_volume_esdf(xyz_odom: np.ndarray, cost: np.ndarray, opacity: np.ndarray
     if not np.isfinite(z_slice):  # no ground known under the robot: the slice at the base height
         z_slice = float(np.asarray(T_odom_base)[2, 3])
 
-    # One pass over the points (numba): grid, opacity, finite cost, height band; the ground once per
+    # Two passes over the points (numba): grid, opacity, finite cost, height band; the ground once per
     # cell (at its centre), not per point: a few thousand lookups instead of ~10^6.
     res = cfg.resolution
     x0, y0 = grid.origin[0] - 0.5 * res, grid.origin[1] - 0.5 * res
     X, Y = grid.cell_centres()
     ground_cells = ground.height_at(np.stack([X.ravel(), Y.ravel()], axis=1)).astype(np.float32)
-    flat, h, wc, pcost = kernels.bin_band(
-        np.ascontiguousarray(xyz), np.ascontiguousarray(cost), np.ascontiguousarray(opacity), np.float32(x0),
-        np.float32(y0), np.float32(1.0 / res), grid.rows, grid.cols, np.float32(cfg.min_opacity), ground_cells,
-        np.float32(cfg.height_min), np.float32(cfg.height_max), float(cfg.full_opacity))
+    pts = (np.ascontiguousarray(xyz), np.ascontiguousarray(cost), np.ascontiguousarray(opacity), np.float32(x0),
+           np.float32(y0), np.float32(1.0 / res), grid.rows, grid.cols, np.float32(cfg.min_opacity), ground_cells,
+           np.float32(cfg.height_min), np.float32(cfg.height_max), float(cfg.full_opacity))
+    lethal_rule = (float(cfg.lethal_threshold), np.float32(cfg.lethal_min_height))
+    # The lethal_min_height rule: a lethal point at most that high counts only within
+    # lethal_support_radius (Euclidean, centre to centre) of a cell holding a higher lethal point.
+    drop_low, near = False, np.zeros(grid.rows * grid.cols, bool)
     if cfg.lethal_min_height > 0:
-        ok = supported_lethal(flat, h, wc, grid.shape, cfg.lethal_threshold, cfg.lethal_min_height,
-                              int(round(cfg.lethal_support_radius / res)))
-        if not ok.all():
-            flat, wc, h, pcost = flat[ok], wc[ok], h[ok], pcost[ok]
-    c_cell = kernels.cell_max(flat, wc, grid.rows * grid.cols).reshape(grid.shape)
-    n_used = len(flat)
+        raised, drop_low = kernels.raised_lethal_cells(*pts, *lethal_rule)
+        radius_cells = int(round(cfg.lethal_support_radius / res))
+        if drop_low and raised.any():
+            near = (ndimage.distance_transform_edt(~raised.reshape(grid.shape)) <= radius_cells + 1e-6).ravel() \
+                if radius_cells > 0 else raised
+    # flat, h, pcost: the counted points that are pliable vegetation (all that fill_vegetation_interior reads)
+    n_used, flat, h, pcost, c_cell, pliable = kernels.band_points(
+        *pts, *lethal_rule, drop_low, near, np.float32(cfg.raised_height), np.float32(cfg.pliable_min_cost),
+        np.float32(cfg.lethal_threshold))
+    c_cell = c_cell.reshape(grid.shape)
     c_cell = fill_holes(c_cell, int(round(cfg.fill_holes / cfg.resolution)))
     scan = None if scan_xyz is None else _scan_heights(scan_xyz, grid, ground_cells)  # binned once for both rules
     if scan is not None and cfg.raised_height > 0:  # before fill_unknown, whose own rule may give a vetoed cell a pliable neighbour's cost
-        c_cell = _unexplained_returns_unknown(c_cell, *scan, flat, h, pcost, cfg)
+        c_cell = _unexplained_returns_unknown(c_cell, *scan, pliable, cfg)
     if cfg.fill_unknown > 0:  # into F only (the grid's corners outside F keep their own evidence)
         c_cell = np.where(in_region, fill_vegetation_interior(c_cell, scan, flat, h, pcost, cfg), c_cell)
     c_cell = drop_lethal_specks(c_cell, cfg.lethal_threshold, int(round(cfg.lethal_min_size / cfg.resolution)))

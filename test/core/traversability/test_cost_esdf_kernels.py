@@ -1,7 +1,8 @@
 """The numba binning of ``cost_volume_esdf`` (core/traversability/kernels.py) gives every grid of
 the numpy code it replaced, bit for bit.
 
-The reference below is a copy of ``cost_volume_esdf`` before the kernels (kept here only). Inputs
+The references below are copies of ``cost_volume_esdf`` and the helpers the kernels replaced, before
+the kernels (kept here only). Inputs
 the code did not make: GSplat samples of simulator S4 frames with the LiDAR ground estimate (NaN
 where unknown), seeded random scenes, and random clouds with NaN, inf, out-of-range opacities and
 costs, points outside the grid and empty clouds.
@@ -11,6 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy import ndimage
 
 from splatblox_ros.core.grid import Grid2D
 from splatblox_ros.core.traversability import FlatGround, TraversabilityConfig
@@ -20,7 +22,60 @@ from splatblox_ros.core.traversability.ground import GridGround, GroundModel
 from test.core.traversability.test_cost_esdf_speed_equivalence import CONFIGS, random_scene
 
 
-# ------------------------------------------------------------------------------------- reference
+# ------------------------------------------------------------------------------------ references
+def supported_lethal_reference(flat: np.ndarray, height: np.ndarray, weighted_cost: np.ndarray, shape: tuple[int, int],
+                     threshold: float, min_height: float, radius_cells: int) -> np.ndarray:
+    """[M] bool: points to keep under the rule of ``TraversabilityConfig.lethal_min_height``.
+
+    A point is dropped when its weighted cost is lethal, it lies at most ``min_height`` above the
+    ground, and no lethal point higher than ``min_height`` falls in a cell within ``radius_cells``
+    (Euclidean, centre to centre) of its own.
+
+    Args:
+        flat: [M] flat cell indices into a grid of ``shape``.
+        height: [M] height above the local ground [m].
+        weighted_cost: [M] opacity-weighted costs.
+    """
+    lethal = weighted_cost >= threshold
+    low = lethal & (height <= min_height)
+    if not low.any():
+        return np.ones(len(flat), bool)
+    raised = np.zeros(shape[0] * shape[1], bool)
+    raised[flat[lethal & ~low]] = True
+    raised = raised.reshape(shape)
+    if not raised.any():
+        return ~low
+    if radius_cells > 0:
+        near = ndimage.distance_transform_edt(~raised) <= radius_cells + 1e-6
+    else:
+        near = raised
+    return ~low | near.ravel()[flat]
+
+
+def unexplained_returns_unknown_reference(c_cell: np.ndarray, cells: np.ndarray, h: np.ndarray,
+                                 flat: np.ndarray, height: np.ndarray, point_cost: np.ndarray,
+                                 cfg: TraversabilityConfig) -> np.ndarray:
+    """``c_cell`` with the non-lethal cells that hold a raised scan return but no raised pliable
+    evidence set unknown (``TraversabilityConfig.raised_height``).
+
+    Args:
+        c_cell: [rows, cols] float32 cell costs (NaN unknown).
+        cells, h: [K] the scan returns' flat cell indices and heights above the ground (:func:`_scan_heights`).
+        flat, height, point_cost: [M] the counted volume points' cells, heights above ground and costs.
+    """
+    in_band = h <= cfg.height_max
+    standing = np.zeros(c_cell.size, bool)
+    standing[cells[(h > cfg.raised_height) & in_band]] = True
+    raised = np.zeros(c_cell.size, bool)
+    raised[cells[(h > cfg.lethal_min_height) & in_band]] = True
+    pliable = np.zeros(c_cell.size, bool)
+    pliable[flat[(height > cfg.raised_height) & (point_cost >= cfg.pliable_min_cost)]] = True
+    with np.errstate(invalid="ignore"):
+        lethal = c_cell >= cfg.lethal_threshold
+    veto = ((standing & ~pliable).reshape(c_cell.shape) & ~lethal) | (lethal & ~raised.reshape(c_cell.shape))
+    return np.where(veto, np.float32(np.nan), c_cell).astype(np.float32)
+
+
 def cost_volume_esdf_reference(xyz_odom: np.ndarray, cost: np.ndarray, opacity: np.ndarray, T_odom_base: np.ndarray,
                      ground: GroundModel, cfg: TraversabilityConfig,
                      scan_xyz: np.ndarray | None = None) -> TraversabilityGrids:
@@ -56,7 +111,7 @@ def cost_volume_esdf_reference(xyz_odom: np.ndarray, cost: np.ndarray, opacity: 
     w = ce.opacity_weight(np.clip(opacity[idx], 0.0, 1.0), cfg.full_opacity)
     wc = np.clip(cost[idx], 0.0, 1.0) * w
     if cfg.lethal_min_height > 0:
-        ok = ce.supported_lethal(flat, h, wc, grid.shape, cfg.lethal_threshold, cfg.lethal_min_height,
+        ok = supported_lethal_reference(flat, h, wc, grid.shape, cfg.lethal_threshold, cfg.lethal_min_height,
                               int(round(cfg.lethal_support_radius / res)))
         flat, idx, wc, h = flat[ok], idx[ok], wc[ok], h[ok]
     c_cell = ce._cell_costs_flat(flat, wc, grid.shape)
@@ -64,7 +119,7 @@ def cost_volume_esdf_reference(xyz_odom: np.ndarray, cost: np.ndarray, opacity: 
     c_cell = ce.fill_holes(c_cell, int(round(cfg.fill_holes / cfg.resolution)))
     scan = None if scan_xyz is None else ce._scan_heights(scan_xyz, grid, ground_cells)  # binned once for both rules
     if scan is not None and cfg.raised_height > 0:  # before fill_unknown, whose own rule may give a vetoed cell a pliable neighbour's cost
-        c_cell = ce._unexplained_returns_unknown(c_cell, *scan, flat, h, cost[idx], cfg)
+        c_cell = unexplained_returns_unknown_reference(c_cell, *scan, flat, h, cost[idx], cfg)
     if cfg.fill_unknown > 0:  # into F only (the grid's corners outside F keep their own evidence)
         c_cell = np.where(in_region, ce.fill_vegetation_interior(c_cell, scan, flat, h, cost[idx], cfg), c_cell)
     c_cell = ce.drop_lethal_specks(c_cell, cfg.lethal_threshold, int(round(cfg.lethal_min_size / cfg.resolution)))
@@ -169,3 +224,22 @@ def test_simulator_gsplat_samples_identical():
             ground = m.estimate_ground(pts, T_base)
             for cfg in (m.trav, CONFIGS[1]):
                 both(xyz, c, o, T_base, ground, cfg, scan_xyz=pts)
+
+
+@pytest.mark.parametrize("support_radius", [0.0, 0.3])
+@pytest.mark.parametrize("raised_post", [False, True])
+def test_low_lethal_patch_rule_identical(support_radius, raised_post):
+    """A lethal-coloured ground patch alone (no raised lethal point: every low one dropped), and with a
+    post beside it, at a support radius of 0 and 0.3 m."""
+    rng = np.random.default_rng(7)
+    n = 20_000
+    xyz = np.column_stack([rng.uniform(0, 3, n), rng.uniform(-2, 2, n), rng.normal(0, 0.04, n)]).astype(np.float32)
+    cost = np.where(np.hypot(xyz[:, 0] - 1.5, xyz[:, 1]) < 0.6, 1.0, 0.2).astype(np.float32)
+    opacity = rng.uniform(0.3, 1.0, n).astype(np.float32)
+    if raised_post:
+        post = np.column_stack([rng.normal(2.0, 0.03, 500), rng.normal(0.2, 0.03, 500), rng.uniform(0, 1, 500)])
+        xyz = np.concatenate([xyz, post.astype(np.float32)])
+        cost = np.concatenate([cost, np.ones(500, np.float32)])
+        opacity = np.concatenate([opacity, np.full(500, 0.9, np.float32)])
+    cfg = TraversabilityConfig(lethal_support_radius=support_radius)
+    both(xyz, cost, opacity, np.eye(4), FlatGround(0.0), cfg, scan_xyz=xyz[::7])

@@ -436,19 +436,11 @@ def fill_vegetation_interior(c_cell: np.ndarray, scan: tuple[np.ndarray, np.ndar
 
 def _scan_heights(scan_xyz: np.ndarray, grid: Grid2D, ground_cells: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """([K] flat cell indices, [K] heights above the local ground [m]) of the scan returns inside the grid."""
-    scan = np.asarray(scan_xyz, dtype=np.float32).reshape(-1, 3)
-    idx, cells = _bin(scan, grid)
-    return cells, scan[idx, 2] - ground_cells[cells]
-
-
-def _bin(xyz: np.ndarray, grid: Grid2D) -> tuple[np.ndarray, np.ndarray]:
-    """(indices into ``xyz`` [K] of the points inside the grid, their flat cell indices [K])."""
+    scan = np.ascontiguousarray(np.asarray(scan_xyz, dtype=np.float32).reshape(-1, 3))
     res = grid.resolution
     x0, y0 = grid.origin[0] - 0.5 * res, grid.origin[1] - 0.5 * res
-    colf = (xyz[:, 0] - np.float32(x0)) * np.float32(1.0 / res)
-    rowf = (xyz[:, 1] - np.float32(y0)) * np.float32(1.0 / res)
-    idx = np.flatnonzero((colf >= 0) & (colf < grid.cols) & (rowf >= 0) & (rowf < grid.rows))  # NaN compares False
-    return idx, rowf[idx].astype(np.intp) * grid.cols + colf[idx].astype(np.intp)
+    return kernels.scan_heights(scan, np.float32(x0), np.float32(y0), np.float32(1.0 / res), grid.rows, grid.cols,
+                                ground_cells)
 
 
 def cost_volume_esdf(xyz_odom: np.ndarray, cost: np.ndarray, opacity: np.ndarray, T_odom_base: np.ndarray,

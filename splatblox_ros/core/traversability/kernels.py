@@ -118,3 +118,23 @@ def band_points(xyz, cost, opacity, x0, y0, inv_res, rows, cols, min_opacity, gr
         if hh > raised_height and c >= pliable_min_cost:
             pliable[f] = True
     return n_used, flat[:k], h[:k], pc[:k], peak, pliable
+
+
+@njit(cache=True, nogil=True)
+def scan_heights(scan, x0, y0, inv_res, rows, cols, ground_cells):
+    """(cells [K] int64, h [K] float32) of the scan returns ([N, 3] float32) inside the grid, in input
+    order: flat cell index and height above ``ground_cells`` (NaN where the ground is unknown)."""
+    m = scan.shape[0]
+    cells = np.empty(m, np.int64)
+    h = np.empty(m, np.float32)
+    k = 0
+    for i in range(m):
+        cf = (scan[i, 0] - x0) * inv_res
+        rf = (scan[i, 1] - y0) * inv_res
+        if not (cf >= 0 and cf < cols and rf >= 0 and rf < rows):  # NaN compares False
+            continue
+        f = np.int64(rf) * cols + np.int64(cf)
+        cells[k] = f
+        h[k] = scan[i, 2] - ground_cells[f]
+        k += 1
+    return cells[:k], h[:k]

@@ -76,6 +76,23 @@ def unexplained_returns_unknown_reference(c_cell: np.ndarray, cells: np.ndarray,
     return np.where(veto, np.float32(np.nan), c_cell).astype(np.float32)
 
 
+def scan_heights_reference(scan_xyz: np.ndarray, grid: Grid2D, ground_cells: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """([K] flat cell indices, [K] heights above the local ground [m]) of the scan returns inside the grid."""
+    scan = np.asarray(scan_xyz, dtype=np.float32).reshape(-1, 3)
+    idx, cells = bin_reference(scan, grid)
+    return cells, scan[idx, 2] - ground_cells[cells]
+
+
+def bin_reference(xyz: np.ndarray, grid: Grid2D) -> tuple[np.ndarray, np.ndarray]:
+    """(indices into ``xyz`` [K] of the points inside the grid, their flat cell indices [K])."""
+    res = grid.resolution
+    x0, y0 = grid.origin[0] - 0.5 * res, grid.origin[1] - 0.5 * res
+    colf = (xyz[:, 0] - np.float32(x0)) * np.float32(1.0 / res)
+    rowf = (xyz[:, 1] - np.float32(y0)) * np.float32(1.0 / res)
+    idx = np.flatnonzero((colf >= 0) & (colf < grid.cols) & (rowf >= 0) & (rowf < grid.rows))  # NaN compares False
+    return idx, rowf[idx].astype(np.intp) * grid.cols + colf[idx].astype(np.intp)
+
+
 def cost_volume_esdf_reference(xyz_odom: np.ndarray, cost: np.ndarray, opacity: np.ndarray, T_odom_base: np.ndarray,
                      ground: GroundModel, cfg: TraversabilityConfig,
                      scan_xyz: np.ndarray | None = None) -> TraversabilityGrids:
@@ -117,7 +134,7 @@ def cost_volume_esdf_reference(xyz_odom: np.ndarray, cost: np.ndarray, opacity: 
     c_cell = ce._cell_costs_flat(flat, wc, grid.shape)
     n_used = len(idx)
     c_cell = ce.fill_holes(c_cell, int(round(cfg.fill_holes / cfg.resolution)))
-    scan = None if scan_xyz is None else ce._scan_heights(scan_xyz, grid, ground_cells)  # binned once for both rules
+    scan = None if scan_xyz is None else scan_heights_reference(scan_xyz, grid, ground_cells)  # binned once for both rules
     if scan is not None and cfg.raised_height > 0:  # before fill_unknown, whose own rule may give a vetoed cell a pliable neighbour's cost
         c_cell = unexplained_returns_unknown_reference(c_cell, *scan, flat, h, cost[idx], cfg)
     if cfg.fill_unknown > 0:  # into F only (the grid's corners outside F keep their own evidence)
@@ -188,6 +205,8 @@ def test_random_clouds_with_bad_values_identical(seed):
         arr[rng.random(n) < 0.005] = np.inf
         arr[rng.random(n) < 0.005] = -np.inf
     scan = np.column_stack([rng.uniform(-7, 7, (n // 4, 2)) + T[:2, 3], rng.uniform(-0.3, 2.0, n // 4)]).astype(np.float32)
+    scan[rng.random(len(scan)) < 0.02] = np.nan  # whole NaN returns, and NaN heights alone
+    scan[rng.random(len(scan)) < 0.02, 2] = np.nan
     cfg = [TraversabilityConfig(), TraversabilityConfig(min_opacity=0.0, full_opacity=1.0, lethal_min_height=0.0),
            TraversabilityConfig(height_min=-0.5, height_max=0.3, resolution=0.07, lethal_min_size=0.2)][seed % 3]
     both(xyz, cost, opacity, T, _sloped_ground(T, rng, 0.3), cfg, scan_xyz=scan)

@@ -58,7 +58,6 @@ from scipy import ndimage
 from splatblox_ros.core.checks import check_choice, check_range
 from splatblox_ros.core.esdf.distance import signed_distance
 from splatblox_ros.core.grid import Grid2D
-from splatblox_ros.core.traversability import kernels
 from splatblox_ros.core.traversability.ground import GroundModel
 from splatblox_ros.core.traversability.region import FrontRegion
 
@@ -436,6 +435,8 @@ def fill_vegetation_interior(c_cell: np.ndarray, scan: tuple[np.ndarray, np.ndar
 
 def _scan_heights(scan_xyz: np.ndarray, grid: Grid2D, ground_cells: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """([K] flat cell indices, [K] heights above the local ground [m]) of the scan returns inside the grid."""
+    from splatblox_ros.core.traversability import kernels  # noqa: PLC0415 - numba only where the ESDF is built (the fusion imports this package)
+
     scan = np.ascontiguousarray(np.asarray(scan_xyz, dtype=np.float32).reshape(-1, 3))
     res = grid.resolution
     x0, y0 = grid.origin[0] - 0.5 * res, grid.origin[1] - 0.5 * res
@@ -460,6 +461,8 @@ def cost_volume_esdf(xyz_odom: np.ndarray, cost: np.ndarray, opacity: np.ndarray
     Returns:
         :class:`TraversabilityGrids` on an axis-aligned odom grid covering F.
     """
+    from splatblox_ros.core.traversability import kernels  # noqa: PLC0415 - numba only where the ESDF is built (the fusion imports this package)
+
     xyz = np.asarray(xyz_odom, dtype=np.float32).reshape(-1, 3)
     cost = np.asarray(cost, dtype=np.float32).reshape(-1)
     opacity = np.asarray(opacity, dtype=np.float32).reshape(-1)

@@ -476,7 +476,7 @@ def cost_volume_esdf(xyz_odom: np.ndarray, cost: np.ndarray, opacity: np.ndarray
     if not np.isfinite(z_slice):  # no ground known under the robot: the slice at the base height
         z_slice = float(np.asarray(T_odom_base)[2, 3])
 
-    # Two passes over the points (numba): grid, opacity, finite cost, height band; the ground once per
+    # One pass over the points (numba): grid, opacity, finite cost, height band; the ground once per
     # cell (at its centre), not per point: a few thousand lookups instead of ~10^6.
     res = cfg.resolution
     x0, y0 = grid.origin[0] - 0.5 * res, grid.origin[1] - 0.5 * res
@@ -485,20 +485,25 @@ def cost_volume_esdf(xyz_odom: np.ndarray, cost: np.ndarray, opacity: np.ndarray
     pts = (np.ascontiguousarray(xyz), np.ascontiguousarray(cost), np.ascontiguousarray(opacity), np.float32(x0),
            np.float32(y0), np.float32(1.0 / res), grid.rows, grid.cols, np.float32(cfg.min_opacity), ground_cells,
            np.float32(cfg.height_min), np.float32(cfg.height_max), float(cfg.full_opacity))
-    lethal_rule = (float(cfg.lethal_threshold), np.float32(cfg.lethal_min_height))
-    # The lethal_min_height rule: a lethal point at most that high counts only within
-    # lethal_support_radius (Euclidean, centre to centre) of a cell holding a higher lethal point.
-    drop_low, near = False, np.zeros(grid.rows * grid.cols, bool)
-    if cfg.lethal_min_height > 0:
-        raised, drop_low = kernels.raised_lethal_cells(*pts, *lethal_rule)
-        radius_cells = int(round(cfg.lethal_support_radius / res))
-        if drop_low and raised.any():
-            near = (ndimage.distance_transform_edt(~raised.reshape(grid.shape)) <= radius_cells + 1e-6).ravel() \
-                if radius_cells > 0 else raised
     # flat, h, pcost: the counted points that are pliable vegetation (all that fill_vegetation_interior reads)
-    n_used, flat, h, pcost, c_cell, pliable = kernels.band_points(
-        *pts, *lethal_rule, drop_low, near, np.float32(cfg.raised_height), np.float32(cfg.pliable_min_cost),
-        np.float32(cfg.lethal_threshold))
+    split_low = cfg.lethal_min_height > 0
+    n_used, flat, h, pcost, c_cell, pliable, raised, n_low, peak_low, pliable_low = kernels.band_points(
+        *pts, float(cfg.lethal_threshold), np.float32(cfg.lethal_min_height), split_low, np.float32(cfg.raised_height),
+        np.float32(cfg.pliable_min_cost), np.float32(cfg.lethal_threshold))
+    if split_low and n_low.any():
+        # The lethal_min_height rule: a lethal point at most that high counts only within
+        # lethal_support_radius (Euclidean, centre to centre) of a cell holding a higher lethal point.
+        radius_cells = int(round(cfg.lethal_support_radius / res))
+        if not raised.any():
+            near = raised
+        elif radius_cells > 0:
+            near = (ndimage.distance_transform_edt(~raised.reshape(grid.shape)) <= radius_cells + 1e-6).ravel()
+        else:
+            near = raised
+        add = near & (n_low > 0)
+        n_used += int(n_low[add].sum())
+        c_cell = np.where(add, np.fmax(c_cell, peak_low), c_cell)
+        pliable = pliable | (pliable_low & add)
     c_cell = c_cell.reshape(grid.shape)
     c_cell = fill_holes(c_cell, int(round(cfg.fill_holes / cfg.resolution)))
     scan = None if scan_xyz is None else _scan_heights(scan_xyz, grid, ground_cells)  # binned once for both rules

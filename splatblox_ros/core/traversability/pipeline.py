@@ -10,9 +10,7 @@ import time
 from collections import deque
 from dataclasses import dataclass, field
 
-import cv2
 import numpy as np
-from scipy import ndimage
 
 from splatblox_ros.core.camera import CameraModel
 from splatblox_ros.core.checks import check_choice, check_range
@@ -51,8 +49,8 @@ class MapperConfig:
             a pixel). A median rather than a grey opening: under per-pixel class noise an opening's
             erosion takes each square's lowest cost, so a shrub or a rock with 30 % of its pixels
             wrong comes out mostly ground-cost (docs/gsplat_mapper.md has the figures). Unknown
-            pixels (NaN) stay unknown; inside the filter they count as the highest cost, so they
-            never lower a known pixel next to them (see ``median_cost_image``).
+            pixels (NaN) stay unknown and take no part: a known pixel takes the median of the known
+            costs of its square (``cost_filter.median_cost_image``).
     """
 
     backend: str = "gsplat"
@@ -99,31 +97,6 @@ class MapperUpdate:
     iterations: int = 0
     size: int = 0
     optimise_stop: str = ""
-
-
-def median_cost_image(cost_image: np.ndarray, size_px: int) -> np.ndarray:
-    """Median filter of a cost image over a ``size_px`` square (``MapperConfig.cost_median_px``).
-
-    Args:
-        cost_image: [H, W] float32 cost in [0, 1], NaN unknown.
-        size_px: odd square side [px]; <= 1 returns the image unchanged.
-    Returns:
-        [H, W] float32; NaN where ``cost_image`` is NaN. Inside the filter an unknown pixel counts
-        as a cost above every known one, so a known pixel next to the sky or an unsure region is
-        not lowered by it (an object's outline keeps its cost); where the median lands on unknown
-        (most of the square is), the pixel keeps its own cost.
-    """
-    if size_px <= 1:
-        return cost_image
-    img = np.asarray(cost_image, dtype=np.float32)
-    unknown = np.isnan(img)
-    x = np.where(unknown, np.float32(2.0), img)
-    if size_px <= 5:  # cv2's float32 median supports 3 and 5 (border: replicate)
-        med = cv2.medianBlur(x, size_px)
-    else:
-        med = ndimage.median_filter(x, size=size_px, mode="nearest")
-    out = np.where(med > 1.0, img, med)
-    return np.where(unknown, np.float32(np.nan), out).astype(np.float32)
 
 
 class TraversabilityMapper:
@@ -185,7 +158,10 @@ class TraversabilityMapper:
         t0 = time.perf_counter()
         timings: dict[str, float] = {}
         points_paint = np.asarray(points_odom, dtype=np.float32).reshape(-1, 3)
-        cost_image = median_cost_image(cost_image, self.cfg.cost_median_px)
+        if self.cfg.cost_median_px > 1:
+            from splatblox_ros.core.traversability.cost_filter import median_cost_image  # noqa: PLC0415 - numba
+
+            cost_image = median_cost_image(cost_image, self.cfg.cost_median_px)
         if self.cfg.occlusion_check:
             hidden = occluded_in_view(apply(invert(T_odom_cam), points_paint), camera, self.cfg.occlusion_cell_deg,
                                       self.cfg.occlusion_margin)

@@ -10,7 +10,8 @@ from splatblox_ros.core.esdf.ground import GroundConfig
 from splatblox_ros.core.robot import load_robot
 from splatblox_ros.core.transforms import pose2d
 from splatblox_ros.core.traversability import TraversabilityConfig
-from splatblox_ros.core.traversability.pipeline import MapperConfig, TraversabilityMapper, median_cost_image
+from splatblox_ros.core.traversability.cost_filter import median_cost_image
+from splatblox_ros.core.traversability.pipeline import MapperConfig, TraversabilityMapper
 from splatblox_ros.core.traversability.volume import ProjectedVolume, make_cost_volume, occluded_in_view
 from splatblox_ros.navbench.config import CorruptionConfig
 from splatblox_ros.navbench.corruption import corrupt_classes
@@ -137,13 +138,13 @@ def test_cost_median_removes_specks_and_keeps_objects_and_unknown():
     assert (out[24, 41:49] == 1.0).all() and out[24, 40] == out[24, 49] == 0.5  # bottom corners rounded
     assert (out[5:7, 5:8] == 0.75).all() and out[7, 6] == 0.75  # the patch keeps all but its lower corners
     assert np.isnan(out[0:5]).all() and np.isnan(out[12:16, 52:55]).all() and not np.isnan(out[5:12]).any()
-    # unknown counts high, so it never lowers a pixel next to it (the object's edge column 49 keeps
-    # 1.0) and raises one only where, with it, high costs are most of the square: the two ground
-    # columns between keep 0.0 (3 unknown + 6 ground, 3 object + 6 ground)
+    # unknown takes no part: the object's edge column 49 keeps 1.0, the two ground columns between
+    # keep 0.0 (6 ground of 6 known; 6 ground of 9)
     assert (out[13:15, 50:52] == 0.0).all() and (out[12:16, 49] == 1.0).all()
     sky_only = np.full((5, 5), np.nan, np.float32)
     sky_only[2, 2] = 0.25  # a known pixel alone in the unknown keeps its cost
-    assert median_cost_image(sky_only, 3)[2, 2] == 0.25
+    sky_only[2, 3] = 1.0  # ... and with one known neighbour too (the tie goes to its own)
+    np.testing.assert_array_equal(median_cost_image(sky_only, 3)[2, 2:4], [0.25, 1.0])
     assert median_cost_image(img, 1) is img
     np.testing.assert_array_equal(median_cost_image(img, 7)[15, 45], 1.0)  # the scipy path (> 5 px)
     for bad in (-1, 2, 16):
@@ -168,6 +169,59 @@ def test_cost_median_keeps_classes_under_pixel_flips():
     assert (cost[shrub] >= 0.6).mean() < 0.8 and (out[shrub] >= 0.6).mean() > 0.9
     assert (cost[rock] >= 0.9).mean() < 0.75 and (out[rock] >= 0.9).mean() > 0.75
     assert (cost[ground] >= 0.9).mean() > 0.05 and (out[ground] >= 0.9).mean() < 0.005
+
+
+def _known_median_reference(img: np.ndarray, size: int) -> np.ndarray:
+    """Per pixel, in plain numpy: the median of the known pixels of its square (edges replicated),
+    its own cost added once when their count is even."""
+    r = size // 2
+    h, w = img.shape
+    pad = np.pad(img, r, mode="edge")
+    out = img.copy()
+    for v in range(h):
+        for u in range(w):
+            if np.isnan(img[v, u]):
+                continue
+            win = pad[v : v + size, u : u + size].ravel()
+            known = win[~np.isnan(win)]
+            if known.size % 2 == 0:
+                known = np.append(known, img[v, u])
+            out[v, u] = np.sort(known)[known.size // 2]
+    return out
+
+
+@pytest.mark.parametrize("size", [3, 5, 7])
+def test_cost_median_equals_the_known_pixel_median(size):
+    rng = np.random.default_rng(size)
+    img = rng.choice(np.array([0.0, 0.25, 0.5, 0.75, 1.0], np.float32), (37, 53))
+    img[rng.random(img.shape) < 0.15] = np.nan  # scattered unknown
+    img[5:15, 20:35] = np.nan  # an unknown region
+    img[:, 0] = np.nan  # along the border
+    got = median_cost_image(img, size)
+    np.testing.assert_array_equal(got, _known_median_reference(img, size))
+    assert got.dtype == np.float32 and got.shape == img.shape
+    clean = np.nan_to_num(img, nan=0.5)
+    np.testing.assert_array_equal(median_cost_image(clean, size), _known_median_reference(clean, size))
+
+
+def test_unsure_pixels_do_not_turn_a_shrub_into_an_obstacle():
+    """A shrub seen close up: the colour backend leaves a fifth of it unknown in clusters, and 30 %
+    flips put obstacle specks among them. Counting unknown as the highest cost (a first version of
+    the median) made a speck plus four unknown neighbours an obstacle pixel (1-2 % of the shrub in
+    simulator frames: lethal specks inside the S3 opening, and the robot froze); the known-pixel
+    median leaves almost none, and keeps the shrub pliable."""
+    rng = np.random.default_rng(7)
+    classes = np.full((120, 160), 3, np.uint8)  # shrub (high_resistance, 0.75)
+    classes[np.asarray(rng.random((30, 40)) < 0.25).repeat(4, 0).repeat(4, 1)] = 255  # unsure, in 4 px clusters
+    flipped = corrupt_classes(classes, 5, CorruptionConfig(flip_fraction=0.3), rng)
+    costs = np.array([0.0, 0.25, 0.5, 0.75, 1.0], np.float32)
+    img = np.where(flipped < 5, costs[np.minimum(flipped, 4)], np.float32(np.nan)).astype(np.float32)
+    out = median_cost_image(img, 3)
+    known = ~np.isnan(img)
+    assert (img[known] >= 0.9).mean() > 0.05  # the specks
+    assert (out[known] >= 0.9).mean() < 0.003
+    shrub = classes == 3
+    assert (img[shrub] >= 0.6).mean() < 0.8 and (out[shrub] >= 0.6).mean() > 0.9
 
 
 def test_the_confidence_image_weighs_the_evidence(setup):

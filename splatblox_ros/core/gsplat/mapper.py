@@ -36,6 +36,11 @@ from .spawn_cpu import in_view_cpu, sample_affine_cpu, use_numba
 MIN_WINDOW = 16  # [px] smallest side of an optimisation window (at least the 11 px SSIM window)
 RATE_RISE, RATE_FALL = 0.5, 0.2  # update weights of a slower / faster measurement (quick to grow, slow to trust speed-ups)
 RATE_DECAY = 0.7  # a call in which not even the smallest iteration fits scales the cost model by this
+#: one measurement raises a rate at most this many times: a one-off stall (a kernel compiled or loaded
+#: from numba's cache on first use, a preempted process) must not teach the model that nothing fits
+#: for the next dozen updates (RATE_DECAY per call is all that brings it back), while a real slowdown
+#: is still followed within a few updates
+MAX_RISE = 2.0
 PAIRS_GROWTH = 2.0  # a render may enumerate at most this times the most pairs of any render timed so far
 SAMPLE_BLOCK = 16384  # [Gaussians] sample_points works through the map in blocks of this many (cache-sized planes)
 
@@ -70,6 +75,8 @@ class IterationCost:
 
     def pass_timed(self, dt: float, n_map: int) -> None:
         r = dt / max(n_map, 1)
+        if self.s_proj is not None:
+            r = min(r, MAX_RISE * self.s_proj)
         self.s_proj = r if self.s_proj is None else self.s_proj + (RATE_RISE if r > self.s_proj else RATE_FALL) * (r - self.s_proj)
 
     def iteration_timed(self, dt: float, renders: int, pairs: float, n_map: int, max_render_pairs: float) -> None:
@@ -83,7 +90,7 @@ class IterationCost:
         total = fixed + paired
         if total <= 0.0 or dt <= 0.0:
             return
-        ratio = dt / total
+        ratio = min(dt / total, MAX_RISE)
         a = RATE_RISE if ratio > 1.0 else RATE_FALL
         if fixed > 0.0:
             self.kappa *= ratio ** (a * fixed / total)

@@ -111,6 +111,20 @@ class TraversabilityMapper:
         self._ground_prior: Grid2D | None = None
         self._recent: deque[np.ndarray] = deque(maxlen=self.cfg.scan_memory)  # recent scans near F, odom
         self.last_ground: GroundModel | None = None  # the ground model of the latest update
+        self._warm_up()
+
+    def _warm_up(self) -> None:
+        """Load the numba kernels of one update (the cost image's median, ``cost_volume_esdf``'s
+        point and scan passes) now, from numba's cache, rather than inside the first update: a
+        first update that also loads them stalls for up to a second, and a node restarted beside a
+        running graph would spend it while the graph is using both cores."""
+        if self.cfg.cost_median_px > 1:
+            from splatblox_ros.core.traversability.cost_filter import median_cost_image  # noqa: PLC0415 - numba
+
+            median_cost_image(np.array([[0.5, np.nan], [0.5, 1.0]], np.float32), self.cfg.cost_median_px)
+        xyz = np.array([[0.5, 0.0, 0.5], [1.0, 0.0, 0.05], [1.5, 0.0, 0.3]], np.float32)
+        c = np.array([1.0, 0.2, 0.75], np.float32)
+        cost_volume_esdf(xyz, c, np.ones(3, np.float32), np.eye(4), FlatGround(0.0), self.trav, scan_xyz=xyz)
 
     def estimate_ground(self, points_odom: np.ndarray, T_odom_base: np.ndarray) -> GroundModel:
         """Local ground over the front region (+ margin) from a scan (odom), with the previous estimate as prior.

@@ -42,6 +42,9 @@ def occupancy_values_to_msg(grid: Grid2D, values: np.ndarray, header: Header) ->
 #: Sanity limits of a received OccupancyGrid (beyond them it is malformed, not a map): cell size [m],
 #: side [m] and origin coordinates [m].
 MAX_RESOLUTION = 100.0
+#: [m] finer than this is not a navigation costmap: the follower's footprint kernel alone would need
+#: (0.5 m / resolution)^2 cells (test_fuzz found 1e-19 m: an allocation error escaped the callback)
+MIN_RESOLUTION = 1e-3
 MAX_EXTENT = 100_000.0
 MAX_COORDINATE = 1e7
 
@@ -52,8 +55,9 @@ def occupancy_to_grid(msg: OccupancyGrid) -> Grid2D:
     rows, cols = int(info.height), int(info.width)
     if rows == 0 or cols == 0:
         raise ConversionError(f"OccupancyGrid has zero size ({cols}x{rows})")
-    if not 0 < info.resolution <= MAX_RESOLUTION:
-        raise ConversionError(f"OccupancyGrid info.resolution must be in (0, {MAX_RESOLUTION}] m, got {info.resolution}")
+    if not MIN_RESOLUTION <= info.resolution <= MAX_RESOLUTION:
+        raise ConversionError(f"OccupancyGrid info.resolution must be in [{MIN_RESOLUTION}, {MAX_RESOLUTION}] m, "
+                              f"got {info.resolution}")
     if max(rows, cols) * info.resolution > MAX_EXTENT:
         raise ConversionError(f"OccupancyGrid is {cols * info.resolution:.0f} x {rows * info.resolution:.0f} m: "
                               f"more than {MAX_EXTENT:.0f} m is no costmap")

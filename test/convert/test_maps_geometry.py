@@ -81,3 +81,16 @@ def test_stamps():
     assert stamp_to_ns(ns_to_stamp(1_700_000_000_123_456_789)) == 1_700_000_000_123_456_789
     with pytest.raises(ValueError):
         ns_to_stamp(-1)
+
+
+@pytest.mark.parametrize("resolution", [1e-19, 5e-4, 0.0, -0.05, 101.0])
+def test_an_occupancy_grid_finer_than_a_millimetre_or_coarser_than_100_m_is_refused(resolution):
+    """test_fuzz found a 1 x 1 costmap at 1e-19 m: the follower's footprint kernel for it could not
+    be allocated and the error escaped the callback; the converter refuses it by name."""
+    g = Grid2D(np.zeros((20, 20), np.uint8), (0.0, 0.0), 0.05)
+    msg = costmap_to_occupancy(g, make_header("odom", 1))
+    msg.info.resolution = resolution
+    with pytest.raises(ConversionError, match="info.resolution"):
+        occupancy_to_grid(msg)
+    msg.info.resolution = 0.05
+    assert occupancy_to_grid(msg).resolution == pytest.approx(0.05)

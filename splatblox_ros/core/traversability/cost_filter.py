@@ -15,6 +15,17 @@ from scipy import ndimage
 
 
 @njit(cache=True, nogil=True)
+def _insert(buf: np.ndarray, n: int, x: np.float32) -> int:
+    """Insert ``x`` into the sorted ``buf[0:n]``; returns the new length."""
+    k = n
+    while k > 0 and buf[k - 1] > x:
+        buf[k] = buf[k - 1]
+        k -= 1
+    buf[k] = x
+    return n + 1
+
+
+@njit(cache=True, nogil=True)
 def _known_median_at(img: np.ndarray, size: int, vs: np.ndarray, us: np.ndarray, out: np.ndarray) -> None:
     """``out[v, u]`` for each (vs[i], us[i]): the median of the known pixels of its square (border
     replicated), its own cost counted once more when their number is even (a tie goes to it)."""
@@ -29,20 +40,10 @@ def _known_median_at(img: np.ndarray, size: int, vs: np.ndarray, us: np.ndarray,
             vv = min(max(v + dv, 0), h - 1)
             for du in range(-r, r + 1):
                 x = img[vv, min(max(u + du, 0), w - 1)]
-                if x == x:  # known: insert into the sorted buf[0:n]
-                    k = n
-                    while k > 0 and buf[k - 1] > x:
-                        buf[k] = buf[k - 1]
-                        k -= 1
-                    buf[k] = x
-                    n += 1
+                if x == x:  # known
+                    n = _insert(buf, n, x)
         if n % 2 == 0:
-            k = n
-            while k > 0 and buf[k - 1] > own:
-                buf[k] = buf[k - 1]
-                k -= 1
-            buf[k] = own
-            n += 1
+            n = _insert(buf, n, own)
         out[v, u] = buf[n // 2]
 
 

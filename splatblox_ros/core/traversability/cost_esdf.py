@@ -389,7 +389,7 @@ def disk_maximum_filter(a: np.ndarray, radius: int) -> np.ndarray:
 
 def fill_vegetation_interior(c_cell: np.ndarray, scan: tuple[np.ndarray, np.ndarray] | None,
                              flat: np.ndarray, height: np.ndarray, point_cost: np.ndarray,
-                             cfg: TraversabilityConfig) -> np.ndarray:
+                             cfg: TraversabilityConfig, rigid_unseen: np.ndarray | None = None) -> np.ndarray:
     """``c_cell`` with the unknown cells inside vegetation given the cost of the nearest observed cell
     within ``cfg.fill_unknown`` where that cell is pliable and the scan shows nothing in the unknown
     cell taller than its vegetation (``TraversabilityConfig.fill_unknown``, ``fill_height_margin``).
@@ -400,10 +400,16 @@ def fill_vegetation_interior(c_cell: np.ndarray, scan: tuple[np.ndarray, np.ndar
             nearest-cell rule).
         flat, height, point_cost: [M] the counted volume points' cells, heights above ground and costs
             (only the pliable ones, cost in [``pliable_min_cost``, ``lethal_threshold``), are read).
+        rigid_unseen: [rows, cols] bool, unknown cells that the volume calls lethal but the scan does
+            not confirm (``raised_height``'s rule): they stay unknown and count as observed, so the
+            cells nearer to them than to vegetation stay unknown too. A hedge seen from outside stays
+            the LiDAR's while the robot inside the shrubs beside it blinds the scan. None: none.
     Returns:
         [rows, cols] float32.
     """
     unknown = np.isnan(c_cell)
+    if rigid_unseen is not None:
+        unknown &= ~rigid_unseen
     if not unknown.any():
         return c_cell
     with np.errstate(invalid="ignore"):
@@ -507,10 +513,14 @@ def cost_volume_esdf(xyz_odom: np.ndarray, cost: np.ndarray, opacity: np.ndarray
     c_cell = c_cell.reshape(grid.shape)
     c_cell = fill_holes(c_cell, int(round(cfg.fill_holes / cfg.resolution)))
     scan = None if scan_xyz is None else _scan_heights(scan_xyz, grid, ground_cells)  # binned once for both rules
+    rigid_unseen = None
     if scan is not None and cfg.raised_height > 0:  # before fill_unknown, whose own rule may give a vetoed cell a pliable neighbour's cost
-        c_cell = _unexplained_returns_unknown(c_cell, *scan, pliable, cfg)
+        vetoed = _unexplained_returns_unknown(c_cell, *scan, pliable, cfg)
+        with np.errstate(invalid="ignore"):
+            rigid_unseen = (c_cell >= cfg.lethal_threshold) & np.isnan(vetoed)
+        c_cell = vetoed
     if cfg.fill_unknown > 0:  # into F only (the grid's corners outside F keep their own evidence)
-        c_cell = np.where(in_region, fill_vegetation_interior(c_cell, scan, flat, h, pcost, cfg), c_cell)
+        c_cell = np.where(in_region, fill_vegetation_interior(c_cell, scan, flat, h, pcost, cfg, rigid_unseen), c_cell)
     c_cell = drop_lethal_specks(c_cell, cfg.lethal_threshold, int(round(cfg.lethal_min_size / cfg.resolution)))
     lethal = c_cell >= cfg.lethal_threshold  # NaN compares False: unknown is never an obstacle
     d_geo = signed_distance_to_lethal(lethal, cfg.resolution, cfg.edt_backend)

@@ -262,6 +262,41 @@ def test_fill_unknown_never_hides_a_post_taller_than_the_grass_in_front_of_it():
     assert loose.cost.sample(post_xy)[0] == pytest.approx(0.75)
 
 
+def test_fill_unknown_never_gives_a_hedge_the_scan_cannot_see_now_the_shrubs_cost():
+    """The robot inside the shrubs of a hedge opening: the scan's returns end in the foliage round it,
+    so the hedge beside the opening, which the camera saw (lethal faces in the volume), holds no return
+    now. Its lethal cells go unknown (the LiDAR decides), and neither they nor the unseen hedge behind
+    them may take the shrubs' cost from the fill; the shrubs' own unseen interior still does."""
+    rng = np.random.default_rng(5)
+
+    def box(lo, hi, n, cost):
+        return rng.uniform(lo, hi, (n, 3)), np.full(n, cost), np.full(n, 0.95)
+
+    ground = box((0, -4, -0.01), (1.2, 4, 0.01), 60_000, 0.1)
+    shrub = box((1.2, -1.0, 0.0), (3.2, 0.9, 0.9), 200_000, 0.75)
+    hedge = box((1.2, 0.9, 0.0), (3.2, 2.6, 1.3), 200_000, 1.0)
+    xyz, cost, opac = stack(ground, shrub, hedge)
+    seen = (xyz[:, 0] < 1.35) | (np.abs(xyz[:, 1] - 0.9) < 0.1)  # the faces toward the robot and the opening
+    xyz, cost, opac = xyz[seen], cost[seen], opac[seen]
+    scan = np.column_stack([rng.uniform(1.2, 1.5, 3000), rng.uniform(-0.8, 0.6, 3000),
+                            rng.uniform(0.2, 0.9, 3000)]).astype(np.float32)  # the foliage in front of the robot only
+    cfg = TraversabilityConfig()
+    assert cfg.fill_unknown > 0 and cfg.raised_height > 0  # the shipped rules
+    out = cost_volume_esdf(xyz, cost, opac, np.eye(4), FlatGround(0.0), cfg, scan_xyz=scan)
+
+    def at(x, y):
+        return out.cost.sample(np.array([[x, y]]))[0]
+
+    assert at(2.0, 0.0) == pytest.approx(0.75) and at(2.2, 0.7) == pytest.approx(0.75)  # the shrubs' interior
+    for x, y in ((1.3, 1.5), (2.2, 0.95), (2.2, 1.1), (2.0, 1.5)):  # the hedge's seen faces and its interior
+        assert np.isnan(at(x, y)), (x, y)
+    # The same volume with the scan seeing the hedge: its faces are lethal again.
+    hedge_returns = np.column_stack([rng.uniform(1.2, 3.2, 3000), rng.uniform(0.9, 1.0, 3000),
+                                     rng.uniform(0.2, 1.3, 3000)]).astype(np.float32)
+    seeing = cost_volume_esdf(xyz, cost, opac, np.eye(4), FlatGround(0.0), cfg, scan_xyz=np.vstack([scan, hedge_returns]))
+    assert seeing.cost.sample(np.array([[2.2, 0.95]]))[0] >= cfg.lethal_threshold
+
+
 def test_fill_nearest_copies_the_nearest_source_within_the_radius_only():
     c = np.full((1, 12), np.nan, np.float32)
     c[0, 0], c[0, 11] = 0.5, 1.0

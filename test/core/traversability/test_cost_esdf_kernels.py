@@ -135,10 +135,14 @@ def cost_volume_esdf_reference(xyz_odom: np.ndarray, cost: np.ndarray, opacity: 
     n_used = len(idx)
     c_cell = ce.fill_holes(c_cell, int(round(cfg.fill_holes / cfg.resolution)))
     scan = None if scan_xyz is None else scan_heights_reference(scan_xyz, grid, ground_cells)  # binned once for both rules
+    rigid_unseen = None
     if scan is not None and cfg.raised_height > 0:  # before fill_unknown, whose own rule may give a vetoed cell a pliable neighbour's cost
-        c_cell = unexplained_returns_unknown_reference(c_cell, *scan, flat, h, cost[idx], cfg)
+        vetoed = unexplained_returns_unknown_reference(c_cell, *scan, flat, h, cost[idx], cfg)
+        with np.errstate(invalid="ignore"):
+            rigid_unseen = (c_cell >= cfg.lethal_threshold) & np.isnan(vetoed)
+        c_cell = vetoed
     if cfg.fill_unknown > 0:  # into F only (the grid's corners outside F keep their own evidence)
-        c_cell = np.where(in_region, ce.fill_vegetation_interior(c_cell, scan, flat, h, cost[idx], cfg), c_cell)
+        c_cell = np.where(in_region, ce.fill_vegetation_interior(c_cell, scan, flat, h, cost[idx], cfg, rigid_unseen), c_cell)
     c_cell = ce.drop_lethal_specks(c_cell, cfg.lethal_threshold, int(round(cfg.lethal_min_size / cfg.resolution)))
     lethal = c_cell >= cfg.lethal_threshold  # NaN compares False: unknown is never an obstacle
     d_geo = ce.signed_distance_to_lethal(lethal, cfg.resolution, cfg.edt_backend)

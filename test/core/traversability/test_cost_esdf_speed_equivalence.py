@@ -21,9 +21,11 @@ from splatblox_ros.core.traversability.region import FrontRegion
 
 
 # ------------------------------------------------------------------------------------ references
-def fill_vegetation_interior_reference(c_cell, scan, flat, height, point_cost, cfg):
+def fill_vegetation_interior_reference(c_cell, scan, flat, height, point_cost, cfg, rigid_unseen=None):
     """``fill_vegetation_interior`` before the row-run disk filter (scipy's footprint filter)."""
     unknown = np.isnan(c_cell)
+    if rigid_unseen is not None:
+        unknown &= ~rigid_unseen
     if not unknown.any():
         return c_cell
     with np.errstate(invalid="ignore"):

@@ -17,12 +17,18 @@ enumeration, sort, segmented cumulative sums and scatter-adds by two single-thre
    same to ~1e-15, without a log and an exp per pair) and stops before the Gaussian that would take
    it below ``min_transmittance``; cost, alpha and depth accumulate ``alpha T`` weights (``T``
    rounded to the render dtype) in front-to-back order, as the torch path's ``index_add`` does.
-2. Backward (``_backward``), as in 3DGS: the footprints back to front; each pixel starts from its
-   saved final transmittance and the index of the Gaussian that terminated it, recovers ``T_i`` by
-   dividing by ``1 - alpha_i`` (float64), and carries the sum of the weighted output gradients of
-   the Gaussians behind, which gives ``dL/dalpha_i = T_i f_i - S_i / (1 - alpha_i)``. The kernel
-   returns the gradients w.r.t. the per-Gaussian 2D inputs (mean, conic, opacity, cost, depth);
-   torch autograd carries them through the projection to the parameters.
+   A terminated pixel is skipped through a per-row skip list (most of a full view's candidate
+   pixels lie behind terminated ones), and when gradients are wanted each composited pair is
+   recorded (pixel, unclamped ``o g``) in order.
+2. Backward (``_backward``), as in 3DGS: the recorded pairs in reverse (footprints back to front,
+   rows bottom up, pixels right to left: what re-enumerating the footprints back to front visited,
+   without their terminated pixels and exps); each pixel starts from its saved final
+   transmittance, recovers ``T_i`` by dividing by ``1 - alpha_i`` (float64), and carries the sum
+   of the weighted output gradients of the Gaussians behind, which gives
+   ``dL/dalpha_i = T_i f_i - S_i / (1 - alpha_i)``. The kernel returns the gradients w.r.t. the
+   per-Gaussian 2D inputs (mean, conic, opacity, cost, depth); torch autograd carries them through
+   the projection to the parameters. (Before the pair record the backward enumerated every
+   footprint's pixels again; the same bits, test_composite_pairs.py.)
 
 Values equal the torch path's up to float rounding: exp comes from another library (1 ulp), the
 transmittance sums and the gradient sums run in another order (per pixel and per Gaussian in
@@ -55,22 +61,38 @@ def _row_span(j, r, coords, mu_u, mu_v, con_a, con_b, con_c, log_op, r2, half_c,
     return ru0, ru1, log_op[j] - half_c * cc * dy * dy, -cb * dy, -half_c * ca, dy
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _alive(nxt, q):
+    """The first pixel at or after slot ``q`` of its row that is not terminated (``nxt``: a skip list over
+    the rows' slots, ``W + 1`` per row, the last a sentinel that never terminates), halving the path."""
+    while nxt[q] != q:
+        nxt[q] = nxt[nxt[q]]
+        q = nxt[q]
+    return q
+
+
 @njit(cache=True, nogil=True)
 def _forward(mu_u, mu_v, con_a, con_b, con_c, log_op, r2, row0, row1, cost, z, coords, W, H,
              min_alpha, max_alpha, min_t, half_c, zero,
-             cost_img, alpha_img, depth_img, trans, n_end, hit):
+             cost_img, alpha_img, depth_img, trans, n_end, hit, nxt, pair_u, pair_v, pair_raw, start):
     """Composite the footprints (front to back, [n]) into the [H * W] images; returns (pairs, candidates).
 
     ``trans`` [H * W] float64 (ones in) ends as each pixel's final transmittance, ``n_end``
     [H * W] (``n`` in) as the index of the Gaussian that terminated it, ``hit`` [n] marks the
-    Gaussians with a composited pair.
+    Gaussians with a composited pair. ``nxt`` [H * (W + 1)] (``arange`` in) skips the terminated
+    pixels of a row (they take no pair, so visiting only the others composites the same pairs in
+    the same order). The first ``len(pair_u)`` composited pairs are recorded for ``_backward``, in
+    order: pixel column and row, and the unclamped ``o g`` of the pair; ``start`` [n + 1] gets the
+    index of each footprint's first pair (the pairs of footprint j are ``start[j]:start[j + 1]``).
     """
     n = mu_u.shape[0]
     wm1 = coords[W - 1]
     t_buf = np.empty_like(coords[:1])  # rounds a float64 transmittance to the render dtype
+    cap = pair_u.shape[0]
     n_pairs = 0
     n_cand = 0
     for j in range(n):
+        start[j] = n_pairs
         c_j, z_j = cost[j], z[j]
         r_lo = int(max(row0[j], zero))
         r_hi = int(min(row1[j], coords[H - 1]))
@@ -83,97 +105,97 @@ def _forward(mu_u, mu_v, con_a, con_b, con_c, log_op, r2, row0, row1, cost, z, c
             n_cand += u_hi - u_lo + 1
             mu = mu_u[j]
             base = r * W
-            for iu in range(u_lo, u_hi + 1):
+            slot0 = r * (W + 1)
+            iu = _alive(nxt, slot0 + u_lo) - slot0
+            while iu <= u_hi:
                 p = base + iu
-                if n_end[p] < n:
-                    continue  # terminated
                 dx = coords[iu] - mu
-                alpha = min(np.exp(q0 + dx * (q1 + dx * q2)), max_alpha)
-                if alpha < min_alpha:
-                    continue
-                t = trans[p]
-                t_next = t * (1.0 - np.float64(alpha))
-                if t_next < min_t:
-                    n_end[p] = j
-                    continue
-                t_buf[0] = t
-                w = alpha * t_buf[0]
-                cost_img[p] += w * c_j
-                alpha_img[p] += w
-                depth_img[p] += w * z_j
-                trans[p] = t_next
-                hit[j] = True
-                n_pairs += 1
+                raw = np.exp(q0 + dx * (q1 + dx * q2))
+                alpha = min(raw, max_alpha)
+                if alpha >= min_alpha:
+                    t = trans[p]
+                    t_next = t * (1.0 - np.float64(alpha))
+                    if t_next < min_t:
+                        n_end[p] = j
+                        nxt[slot0 + iu] = slot0 + iu + 1  # terminated: skipped from now on
+                    else:
+                        t_buf[0] = t
+                        w = alpha * t_buf[0]
+                        cost_img[p] += w * c_j
+                        alpha_img[p] += w
+                        depth_img[p] += w * z_j
+                        trans[p] = t_next
+                        hit[j] = True
+                        if n_pairs < cap:
+                            pair_u[n_pairs] = iu
+                            pair_v[n_pairs] = r
+                            pair_raw[n_pairs] = raw
+                        n_pairs += 1
+                iu = _alive(nxt, slot0 + iu + 1) - slot0
+    start[n] = n_pairs
     return n_pairs, n_cand
 
 
 @njit(cache=True, nogil=True)
-def _backward(mu_u, mu_v, con_a, con_b, con_c, log_op, r2, row0, row1, cost, z, coords, W, H,
-              min_alpha, max_alpha, half_c, zero, op, trans, n_end, opacity_in_cost,
-              g_cost, g_cost_alpha, g_alpha, g_depth, grads):
+def _backward(mu_u, mu_v, con_a, con_b, con_c, cost, z, coords, W, H, max_alpha, op, trans, opacity_in_cost,
+              pair_u, pair_v, pair_raw, start, g_cost, g_cost_alpha, g_alpha, g_depth, grads):
     """Gradients of the images' loss w.r.t. the footprints' inputs, back to front.
 
-    ``trans`` (consumed) and ``n_end`` are ``_forward``'s; ``g_*`` [H * W] the images' gradients
-    (``g_cost_alpha``: of the cost's alpha image, composited with the opacities detached when
-    ``opacity_in_cost`` is False). ``grads`` [8, n] float64 (zeros in) gets d/d (mu_u, mu_v, con_a,
-    con_b, con_c, opacity, cost, z).
+    ``trans`` (consumed) is ``_forward``'s, ``pair_*`` and ``start`` the pairs it composited
+    (all of them), which are walked in reverse: footprints back to front, each one's rows bottom
+    up and pixels right to left, each pixel's pairs back to front (the pairs behind the one that
+    terminated a pixel, and those below ``min_alpha``, were never composited, so they are not
+    there). ``g_*`` [H * W] the images' gradients (``g_cost_alpha``: of the cost's alpha image,
+    composited with the opacities detached when ``opacity_in_cost`` is False). ``grads`` [8, n]
+    float64 (zeros in) gets d/d (mu_u, mu_v, con_a, con_b, con_c, opacity, cost, z).
     """
     n = mu_u.shape[0]
     n_pix = W * H
-    wm1 = coords[W - 1]
     s_a = np.zeros(n_pix)  # per pixel: sum over the pairs behind of weight * (output gradient), opacity-carrying
     s_c = np.zeros(n_pix)  # the same for the outputs composited with detached opacities
     t_buf = np.empty_like(coords[:1])
     for j in range(n - 1, -1, -1):
+        k0, k1 = start[j], start[j + 1]
+        if k1 == k0:
+            continue  # no pair: zero gradients
         c_j, z_j = cost[j], z[j]
         op_j = np.float64(op[j])
         ca, cb, cc = con_a[j], con_b[j], con_c[j]
-        r_lo = int(max(row0[j], zero))
-        r_hi = int(min(row1[j], coords[H - 1]))
+        mu, mv = mu_u[j], mu_v[j]
         d_mu_u = d_mu_v = d_ca = d_cb = d_cc = d_op = d_c = d_z = 0.0
-        for r in range(r_hi, r_lo - 1, -1):
-            ru0, ru1, q0, q1, q2, dy = _row_span(j, r, coords, mu_u, mu_v, con_a, con_b, con_c, log_op, r2, half_c,
-                                                 zero, wm1)
-            if not ru1 >= ru0:
-                continue
-            mu = mu_u[j]
-            base = r * W
-            for iu in range(int(ru1), int(ru0) - 1, -1):
-                p = base + iu
-                if n_end[p] <= j:
-                    continue  # at or behind the Gaussian that terminated the pixel
-                dx = coords[iu] - mu
-                raw = np.exp(q0 + dx * (q1 + dx * q2))
-                alpha = min(raw, max_alpha)
-                if alpha < min_alpha:
-                    continue
-                a64 = np.float64(alpha)
-                t = trans[p] / (1.0 - a64)  # transmittance in front of j
-                trans[p] = t
-                t_buf[0] = t
-                w = a64 * np.float64(t_buf[0])  # the forward's weight (transmittance rounded to the dtype)
-                gc, gd = np.float64(g_cost[p]), np.float64(g_depth[p])
-                f_c = gc * c_j + g_cost_alpha[p]
-                f_a = g_alpha[p] + gd * z_j
-                if opacity_in_cost:
-                    f_a += f_c
-                    f_c = 0.0
-                da_a = t * f_a - s_a[p] / (1.0 - a64)
-                da_c = t * f_c - s_c[p] / (1.0 - a64)
-                s_a[p] += w * f_a
-                s_c[p] += w * f_c
-                d_c += w * gc
-                d_z += w * gd
-                if raw <= max_alpha:  # the clamp passes no gradient above max_alpha
-                    raw64 = np.float64(raw)
-                    d_op += da_a * raw64 / op_j
-                    d_pow = (da_a + da_c) * raw64
-                    dx64, dy64 = np.float64(dx), np.float64(dy)
-                    d_mu_u += d_pow * (ca * dx64 + cb * dy64)
-                    d_mu_v += d_pow * (cc * dy64 + cb * dx64)
-                    d_ca -= 0.5 * d_pow * dx64 * dx64
-                    d_cb -= d_pow * dx64 * dy64
-                    d_cc -= 0.5 * d_pow * dy64 * dy64
+        for k in range(k1 - 1, k0 - 1, -1):
+            iu, r = np.int64(pair_u[k]), np.int64(pair_v[k])
+            p = r * W + iu
+            dx = coords[iu] - mu
+            dy = coords[r] - mv
+            raw = pair_raw[k]
+            a64 = np.float64(min(raw, max_alpha))
+            t = trans[p] / (1.0 - a64)  # transmittance in front of j
+            trans[p] = t
+            t_buf[0] = t
+            w = a64 * np.float64(t_buf[0])  # the forward's weight (transmittance rounded to the dtype)
+            gc, gd = np.float64(g_cost[p]), np.float64(g_depth[p])
+            f_c = gc * c_j + g_cost_alpha[p]
+            f_a = g_alpha[p] + gd * z_j
+            if opacity_in_cost:
+                f_a += f_c
+                f_c = 0.0
+            da_a = t * f_a - s_a[p] / (1.0 - a64)
+            da_c = t * f_c - s_c[p] / (1.0 - a64)
+            s_a[p] += w * f_a
+            s_c[p] += w * f_c
+            d_c += w * gc
+            d_z += w * gd
+            if raw <= max_alpha:  # the clamp passes no gradient above max_alpha
+                raw64 = np.float64(raw)
+                d_op += da_a * raw64 / op_j
+                d_pow = (da_a + da_c) * raw64
+                dx64, dy64 = np.float64(dx), np.float64(dy)
+                d_mu_u += d_pow * (ca * dx64 + cb * dy64)
+                d_mu_v += d_pow * (cc * dy64 + cb * dx64)
+                d_ca -= 0.5 * d_pow * dx64 * dx64
+                d_cb -= d_pow * dx64 * dy64
+                d_cc -= 0.5 * d_pow * dy64 * dy64
         grads[0, j] = d_mu_u
         grads[1, j] = d_mu_v
         grads[2, j] = d_ca
@@ -182,6 +204,36 @@ def _backward(mu_u, mu_v, con_a, con_b, con_c, log_op, r2, row0, row1, cost, z, 
         grads[5, j] = d_op
         grads[6, j] = d_c
         grads[7, j] = d_z
+
+
+#: pairs a recording forward makes room for: the most any render of this process composited (x 1.25), at
+#: least this many to start with; a render with more runs its forward once more with room for them all
+_PAIR_CAPACITY = [1 << 20]
+
+
+def _run_forward(arrays, W: int, H: int, consts, min_t: float, half_c, zero, n: int, record: bool):
+    """``_forward`` on fresh images: (images [3], trans, n_end, hit, start, pairs (u, v, raw) or None, n_pairs, n_cand).
+
+    With ``record`` every composited pair is kept for the backward (the buffers are sized from
+    ``_PAIR_CAPACITY``; a render that composites more runs again, with room for all of them).
+    """
+    np_dt = arrays[0].dtype
+    n_pix = W * H
+    coord_dt = np.int16 if max(W, H) <= np.iinfo(np.int16).max else np.int32
+    while True:
+        cap = _PAIR_CAPACITY[0] if record else 0
+        pairs = (np.empty(cap, dtype=coord_dt), np.empty(cap, dtype=coord_dt), np.empty(cap, dtype=np_dt))
+        imgs = [np.zeros(n_pix, dtype=np_dt) for _ in range(3)]
+        trans = np.ones(n_pix)
+        n_end = np.full(n_pix, n, dtype=np.int64)
+        hit = np.zeros(n, dtype=np.bool_)
+        nxt = np.arange(H * (W + 1), dtype=np.int64)
+        start = np.empty(n + 1, dtype=np.int64)
+        n_pairs, n_cand = _forward(*arrays, W, H, *consts, min_t, half_c, zero, imgs[0], imgs[1], imgs[2], trans,
+                                   n_end, hit, nxt, *pairs, start)
+        if not record or n_pairs <= cap:
+            return imgs, trans, n_end, hit, start, (pairs if record else None), int(n_pairs), int(n_cand)
+        _PAIR_CAPACITY[0] = int(1.25 * n_pairs) + 1024
 
 
 class _Composite(torch.autograd.Function):
@@ -199,24 +251,22 @@ class _Composite(torch.autograd.Function):
         )
         consts = (np_dt(s.min_alpha), np_dt(s.max_alpha))
         half_c, zero = np_dt(0.5), np_dt(0.0)
-        n_pix, n = W * H, mu_u.shape[0]
-        imgs = [np.zeros(n_pix, dtype=np_dt) for _ in range(3)]
-        trans = np.ones(n_pix)
-        n_end = np.full(n_pix, n, dtype=np.int64)
-        hit = np.zeros(n, dtype=np.bool_)
-        n_pairs, n_cand = _forward(*arrays, W, H, *consts, float(s.min_transmittance), half_c, zero,
-                                   imgs[0], imgs[1], imgs[2], trans, n_end, hit)
-        aux["hit"], aux["n_pairs"], aux["n_candidates"] = torch.from_numpy(hit), int(n_pairs), int(n_cand)
-        op_np = np.ascontiguousarray(op.detach().numpy())
-        ctx.state = (arrays, consts, half_c, zero, op_np, trans, n_end, W, H, bool(aux["opacity_in_cost"]))
+        n = mu_u.shape[0]
+        imgs, trans, _, hit, start, pairs, n_pairs, n_cand = _run_forward(
+            arrays, W, H, consts, float(s.min_transmittance), half_c, zero, n, bool(aux["record"]))
+        aux["hit"], aux["n_pairs"], aux["n_candidates"] = torch.from_numpy(hit), n_pairs, n_cand
+        if pairs is not None:
+            op_np = np.ascontiguousarray(op.detach().numpy())
+            ctx.state = (arrays, consts[1], op_np, trans, pairs, start, W, H, bool(aux["opacity_in_cost"]))
         cost_img, alpha_img, depth_img = (torch.from_numpy(imgs[k]).reshape(H, W) for k in range(3))
         return cost_img, alpha_img.clone(), alpha_img, depth_img
 
     @staticmethod
     def backward(ctx, g_cost, g_cost_alpha, g_alpha, g_depth):  # noqa: D102
-        arrays, consts, half_c, zero, op_np, trans, n_end, W, H, opacity_in_cost = ctx.state
-        n = arrays[0].shape[0]
-        dt = arrays[0].dtype
+        arrays, max_alpha, op_np, trans, pairs, start, W, H, opacity_in_cost = ctx.state
+        mu_u, mu_v, con_a, con_b, con_c, cost, z, coords = (arrays[k] for k in (0, 1, 2, 3, 4, 9, 10, 11))
+        n = mu_u.shape[0]
+        dt = mu_u.dtype
 
         def flat(g):
             if g is None:
@@ -224,8 +274,8 @@ class _Composite(torch.autograd.Function):
             return np.ascontiguousarray(g.detach().reshape(-1).numpy())
 
         grads = np.zeros((8, n))
-        _backward(*arrays, W, H, *consts, half_c, zero, op_np, trans.copy(), n_end, opacity_in_cost,
-                  flat(g_cost), flat(g_cost_alpha), flat(g_alpha), flat(g_depth), grads)
+        _backward(mu_u, mu_v, con_a, con_b, con_c, cost, z, coords, W, H, max_alpha, op_np, trans.copy(),
+                  opacity_in_cost, *pairs, start, flat(g_cost), flat(g_cost_alpha), flat(g_alpha), flat(g_depth), grads)
         out = torch.from_numpy(grads.astype(dt))
         return (*out.unbind(0), None)
 
@@ -254,8 +304,10 @@ def composite(
     with torch.no_grad():
         log_op = torch.log(op)  # as the torch path takes it (the same rounding)
     dt = mu_u.dtype
+    record = torch.is_grad_enabled() and any(t.requires_grad for t in (mu_u, mu_v, con_a, con_b, con_c, op, cost, z))
     aux = {
         "width": int(width), "height": int(height), "settings": settings, "opacity_in_cost": opacity_in_cost,
+        "record": record,  # keep the composited pairs for the backward
         "log_op": np.ascontiguousarray(log_op.detach().numpy()),
         "r2": np.ascontiguousarray(r2.detach().to(dt).numpy()),
         "row0": np.ascontiguousarray(rows[0].detach().to(dt).numpy()),

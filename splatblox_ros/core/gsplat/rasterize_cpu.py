@@ -428,7 +428,7 @@ def _density(means, quats, scales, opac, rw, cc, pc, W, H, diff):
         diff[iv1 * (W + 1) + iu1] += 1.0
 
 
-@njit(cache=True, nogil=True, error_model="numpy")  # IEEE division (no zero-divisor check: the culled z > near > 0)
+@njit(cache=True, nogil=True)
 def _project_rows(means, quats, scales, rw, pc, idx, z, mu_u, mu_v, cov_a, cov_b, cov_c):
     """``_project_one`` for the Gaussians ``idx`` [n] into the [n] outputs."""
     for k in range(idx.shape[0]):

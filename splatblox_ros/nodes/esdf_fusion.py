@@ -23,9 +23,7 @@ from splatblox_ros.convert.esdf import esdf_from_cloud, esdf_to_cloud
 from splatblox_ros.convert.occupancy import costmap_to_occupancy
 from splatblox_ros.convert.time import make_header, stamp_to_ns
 from splatblox_ros.core.checks import check_range
-from splatblox_ros.core.fusion import FusionConfig
 from splatblox_ros.core.grid import Grid2D
-from splatblox_ros.core.pipeline import FusionStep
 from splatblox_ros.core.tf import ExtrapolationError, TransformError
 from splatblox_ros.ros.diagnostics import OK, WARN, Diagnostics
 from splatblox_ros.ros.log import Throttled
@@ -67,6 +65,14 @@ class EsdfFusionNode(Node):
 
     def __init__(self, **kwargs) -> None:
         super().__init__(self.NODE_NAME, **kwargs)
+        # The DDS participant exists from here, and /diagnostics gets its publisher before the cores
+        # are imported (scipy, edt: about a second of CPU on a loaded machine): a restarted node is
+        # discovered meanwhile instead of after (issue #20's "back within 5 s"). Nothing is published
+        # before rclpy.spin, that is before the node is complete.
+        self._diag = Diagnostics(self, self.NODE_NAME)
+        from splatblox_ros.core.fusion import FusionConfig  # noqa: PLC0415 - the cores: after the participant
+        from splatblox_ros.core.pipeline import FusionStep  # noqa: PLC0415 - the cores: after the participant
+
         self._robot = declare_robot(self)
         self.step = FusionStep(declare_front_config(self, FusionConfig, "fusion", self._robot),
                                declare_inflation(self, self._robot))
@@ -75,7 +81,6 @@ class EsdfFusionNode(Node):
         io = declare_config(self, FusionIoConfig)
         pending_timeout_s, lidar_timeout_s = io.pending_timeout_s, io.lidar_timeout_s
         self._log = Throttled(self.get_logger())
-        self._diag = Diagnostics(self, self.NODE_NAME)
         self._diag.add_source(self._tf.diagnostics)
         # never queue stale work: the newest LiDAR ESDF replaces one still waiting (capacity 1)
         self._pending = PendingPose(self, self._tf, self._diag, self._log, self._fuse, pending_timeout_s,

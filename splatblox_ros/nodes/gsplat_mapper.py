@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from rclpy.clock import Clock, ClockType
@@ -35,15 +36,8 @@ from splatblox_ros.convert.esdf import esdf_to_cloud
 from splatblox_ros.convert.image import array_to_image, image_to_array
 from splatblox_ros.convert.pointcloud import xyz_from_cloud, xyz_to_cloud
 from splatblox_ros.convert.time import make_header, stamp_to_ns
-from splatblox_ros.core.camera import CameraModel
-from splatblox_ros.core.esdf.ground import GroundConfig
-from splatblox_ros.core.gsplat.config import GSplatConfig
-from splatblox_ros.core.pipeline import LocalMapConfig, make_traversability_mapper, scan_in_odom
 from splatblox_ros.core.sync import NearestScanSync, Pair, SyncConfig
 from splatblox_ros.core.tf import ExtrapolationError, TransformError
-from splatblox_ros.core.traversability import TraversabilityConfig
-from splatblox_ros.core.traversability.pipeline import MapperConfig
-from splatblox_ros.core.traversability.volume import ProjectedVolumeConfig
 from splatblox_ros.ros.diagnostics import OK, WARN, Diagnostics
 from splatblox_ros.ros.log import Throttled
 from splatblox_ros.ros.main import run_node
@@ -51,6 +45,9 @@ from splatblox_ros.ros.params import check_device, declare_config, declare_front
 from splatblox_ros.ros.pending import PendingPose
 from splatblox_ros.ros.qos import MAP_QOS, SENSOR_BUFFER_QOS, SENSOR_PUB_QOS, SENSOR_QOS
 from splatblox_ros.ros.tf import RosTfBuffer
+
+if TYPE_CHECKING:
+    from splatblox_ros.core.camera import CameraModel
 
 #: Confidence images kept by stamp for pairing with their cost image (the segmentation publishes both together).
 CONFIDENCE_KEPT = 8
@@ -100,6 +97,19 @@ class GSplatMapperNode(Node):
 
     def __init__(self, **kwargs) -> None:
         super().__init__(self.NODE_NAME, **kwargs)
+        # The DDS participant exists from here, and /diagnostics gets its publisher before the cores
+        # are imported and built (torch, numba, scipy, the kernels' warm-up: seconds of CPU on a loaded
+        # machine): a restarted node is discovered meanwhile instead of after (issue #20's "back within
+        # 5 s"). Nothing is published before rclpy.spin, that is before the node is complete.
+        self._diag = Diagnostics(self, self.NODE_NAME)
+        # the cores, imported after the participant exists (see above)
+        from splatblox_ros.core.esdf.ground import GroundConfig  # noqa: PLC0415 - scipy: after the participant
+        from splatblox_ros.core.gsplat.config import GSplatConfig  # noqa: PLC0415 - torch, numba: after the participant
+        from splatblox_ros.core.pipeline import LocalMapConfig, make_traversability_mapper  # noqa: PLC0415 - the cores: after the participant
+        from splatblox_ros.core.traversability import TraversabilityConfig  # noqa: PLC0415 - scipy: after the participant
+        from splatblox_ros.core.traversability.pipeline import MapperConfig  # noqa: PLC0415 - the cores: after the participant
+        from splatblox_ros.core.traversability.volume import ProjectedVolumeConfig  # noqa: PLC0415 - the cores: after the participant
+
         self.io = declare_config(self, MapperIoConfig)
         mapper_cfg = declare_config(self, MapperConfig, "mapper")
         gsplat_cfg = declare_config(self, GSplatConfig, "gsplat")
@@ -114,7 +124,6 @@ class GSplatMapperNode(Node):
         self.mapper = make_traversability_mapper(LocalMapConfig(mapper=mapper_cfg, gsplat=gsplat_cfg, traversability=trav_cfg,
                                                                 ground=ground_cfg, projected=projected_cfg))
         self._log = Throttled(self.get_logger())
-        self._diag = Diagnostics(self, self.NODE_NAME)
         self._diag.add_source(self._tf.diagnostics)
         self._sync: NearestScanSync[Image, PointCloud2] = NearestScanSync(sync_cfg, on_drop=self._on_sync_drop)
         self._camera: CameraModel | None = None
@@ -247,6 +256,8 @@ class GSplatMapperNode(Node):
         T_odom_lidar = self._pose(fixed, scan.header.frame_id, pair.scan_stamp_ns)
         T_odom_base = self._pose(fixed, self._tf.base_frame, pair.scan_stamp_ns)
         T_odom_cam = self._pose(fixed, image.header.frame_id, pair.image_stamp_ns)
+        from splatblox_ros.core.pipeline import scan_in_odom  # noqa: PLC0415 - imported by __init__ already (after the participant)
+
         return scan_in_odom(points_lidar, T_odom_lidar), np.ascontiguousarray(cost, dtype=np.float32), camera, T_odom_base, T_odom_cam
 
     def _confidence_for(self, stamp_ns: int, shape: tuple[int, int]) -> np.ndarray | None:

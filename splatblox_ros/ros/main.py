@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import signal
 import sys
 import threading
@@ -24,7 +25,8 @@ def run_node(node_cls, args=None, **kwargs) -> int:
     node = None
     try:
         try:
-            node = node_cls(**kwargs)
+            with _no_cyclic_gc():
+                node = node_cls(**kwargs)
             check_unknown_parameters(node)
         except (ParameterError, FileNotFoundError, ValueError) as exc:
             name = getattr(node_cls, "NODE_NAME", node_cls.__name__)
@@ -38,6 +40,24 @@ def run_node(node_cls, args=None, **kwargs) -> int:
             node.destroy_node()
         rclpy.try_shutdown()
     return 0
+
+
+@contextmanager
+def _no_cyclic_gc():
+    """The cyclic garbage collector off while a node is built, as it was before afterwards.
+
+    A node's construction imports its cores (``gsplat_mapper``: torch, numba, scipy) and builds
+    hundreds of thousands of long-lived objects; each gen-2 collection meanwhile walks all of them
+    again (0.4 s of the mapper's 3 s of start-up CPU, issue #20's "back within 5 s"). Garbage made
+    meanwhile is collected by the first collection after it.
+    """
+    was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was_enabled:
+            gc.enable()
 
 
 @contextmanager

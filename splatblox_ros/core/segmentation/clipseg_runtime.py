@@ -6,9 +6,13 @@ batch) is one function ``(pixel_values [1, 3, S, S], text [P, projection_dim]) -
 [P, S, S]``. This module exports that function from the loaded transformers model with
 ``torch.onnx.export`` and runs it with ONNX Runtime's CPU provider:
 
-- ``onnx``: the exported float32 graph. The export writes every attention block as ORT's fused
-  ``com.microsoft.MultiHeadAttention`` (one kernel for scores, softmax and the weighted sum) and the decoder's linear layers on [P * T, C] rows, so
-  that ORT fuses their bias adds and ReLU into the GEMM (``FusedGemm``); ORT itself fuses
+- ``onnx``: the exported float32 graph (:func:`_fused_logits`). The export writes every attention
+  block as ORT's fused ``com.microsoft.MultiHeadAttention`` (one kernel for scores, softmax and
+  the weighted sum) and the decoder's linear layers on [P * T, C] rows, so that ORT fuses their
+  bias adds and ReLU into the GEMM (``FusedGemm``); the decoder MLP runs on blocks of
+  :data:`MLP_TOKENS` tokens (its 2048-wide intermediate stays in the cache); the deepest
+  extracted layer's MLP output projection is folded into the decoder's first reduction; the
+  upsampler's transposed convolutions (stride = kernel) run as GEMMs. ORT itself fuses
   LayerNorm, GELU and the vision encoder's bias adds;
 - ``onnx_int8``: the plain export (transformers' own forwards) with the weight matrices of the
   ViT's linear layers quantised to int8 (one scale per matrix; activations quantised per tensor at run time, ORT
@@ -34,6 +38,7 @@ import contextlib
 import hashlib
 import json
 import logging
+import math
 import os
 import tempfile
 import types
@@ -42,11 +47,14 @@ from pathlib import Path
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 
 from splatblox_ros.core.checks import check_choice
 
 #: Bump when the export or quantisation recipe changes: old cached graphs are then re-exported.
-EXPORT_VERSION = 2
+EXPORT_VERSION = 3
+#: Tokens per block of the decoder MLP in the ``onnx`` export (:func:`_export_mlp`).
+MLP_TOKENS = 6
 ONNX_OPSET = 17
 #: The ONNX runtimes (``clipseg.runtime`` values that use this module).
 ONNX_RUNTIMES = ("onnx", "onnx_int8")
@@ -81,19 +89,148 @@ def agrees(fast: torch.Tensor, eager: torch.Tensor, class_of_prompt) -> bool:
 
 
 class _FrameGraph(torch.nn.Module):
-    """``(pixel_values, text) -> logits [P, S, S]``: the cut vision encoder, then the decoder."""
+    """``(pixel_values, text) -> logits [P, S, S]``: the cut vision encoder, then the decoder.
 
-    def __init__(self, vision, decoder, extract: list[int], input_size: int) -> None:
+    ``fused`` (the ``onnx`` export, inside :func:`_export_forwards`): :func:`_fused_logits`
+    instead of transformers' vision and decoder forwards."""
+
+    def __init__(self, vision, decoder, extract: list[int], input_size: int, fused: bool = False) -> None:
         super().__init__()
         self.vision = vision
         self.decoder = decoder
         self.extract = list(extract)
         self.input_size = int(input_size)
+        self.fused = bool(fused)
+        self.constants: dict | None = None  # set by _export_fp32 for the fused export
 
     def forward(self, pixel_values: torch.Tensor, text: torch.Tensor) -> torch.Tensor:
-        hidden = self.vision(pixel_values=pixel_values, output_hidden_states=True).hidden_states
-        logits = self.decoder([hidden[i] for i in self.extract], text).logits
+        if self.fused:
+            logits = _fused_logits(self.vision, self.decoder, self.extract, self.constants, pixel_values, text)
+        else:
+            hidden = self.vision(pixel_values=pixel_values, output_hidden_states=True).hidden_states
+            logits = self.decoder([hidden[i] for i in self.extract], text).logits
         return logits.reshape(-1, self.input_size, self.input_size)
+
+
+def _fused_logits(vision, decoder, extract: list[int], constants: dict, pixel_values, text) -> torch.Tensor:
+    """The same function as transformers' vision encoder and ``CLIPSegDecoder.forward``, written for
+    the export (the attention and MLP forwards are :func:`_export_forwards`'s):
+
+    - the deepest extracted layer's output feeds only the decoder's first reduction (a linear map
+      to ``reduce_dim``), so that layer's MLP output projection is folded into it: ``reduces[0](h +
+      fc2(a)) = reduces[0](h) + (W_r W_fc2) a + W_r b_fc2``, a [intermediate, reduce_dim] matrix
+      (64 wide) instead of [intermediate, hidden] (768) (the product in float64, then float32);
+    - the FiLM conditioning on [P, T, C] directly (transformers permutes to [T, P, C] and back);
+    - the upsampler as :func:`_upsample`.
+
+    ``constants`` (:func:`_export_constants`) holds the matrices derived from the weights, computed
+    before tracing so that they enter the graph as constants.
+    """
+    layers = vision.encoder.layers
+    fold = "fold" in constants
+    if fold:
+        last = layers[-1]
+        vision.encoder.layers = layers[:-1]
+        try:
+            hidden = vision(pixel_values=pixel_values, output_hidden_states=True).hidden_states
+        finally:
+            vision.encoder.layers = layers
+        h = hidden[-1]
+        h = h + last.self_attn(hidden_states=last.layer_norm1(h))[0]
+        a = last.mlp.activation_fn(last.mlp.fc1(last.layer_norm2(h)))
+        w, b = constants["fold"]
+        activations = [hidden[i] for i in extract[:-1]] + [F.linear(h, decoder.reduces[0].weight) + F.linear(a, w, b)]
+    else:
+        hidden = vision(pixel_values=pixel_values, output_hidden_states=True).hidden_states
+        activations = [hidden[i] for i in extract]
+
+    out = None
+    for i, (activation, layer) in enumerate(zip(activations[::-1], decoder.layers, strict=True)):
+        reduced = activation if fold and i == 0 else decoder.reduces[i](activation)
+        out = reduced if out is None else reduced + out
+        if i == decoder.conditional_layer:  # FiLM: [P, 1, C] against [1, T, C]
+            out = decoder.film_mul(text)[:, None, :] * out + decoder.film_add(text)[:, None, :]
+        out = layer(out, attention_mask=None)
+    out = out[:, 1:, :].transpose(1, 2)  # drop the class token -> [P, C, T - 1]
+    side = math.isqrt(int(out.shape[2]))
+    out = out.reshape(-1, int(out.shape[1]), side, side)
+    return _upsample(decoder.transposed_convolution, constants["upsample"], out).squeeze(1)
+
+
+def _export_constants(graph: _FrameGraph) -> dict:
+    """The matrices :func:`_fused_logits` derives from the weights (float64 products, stored float32):
+    ``fold``: (W_r W_fc2, W_r b_fc2 + b_r) when the deepest extracted layer is the last one run and
+    only ``reduces[0]`` reads it; ``upsample``: :func:`_upsample_blocks` of the upsampler."""
+    extract, decoder = graph.extract, graph.decoder
+    layers = graph.vision.encoder.layers
+    out = {"upsample": _upsample_blocks(decoder.transposed_convolution)}
+    if extract[-1] == len(layers) and len(layers) not in extract[:-1]:  # reduces[0] reads extract[-1]
+        r, fc2 = decoder.reduces[0], layers[-1].mlp.fc2
+        with torch.no_grad():
+            w = r.weight.double() @ fc2.weight.double()
+            b = r.weight.double() @ fc2.bias.double() + r.bias.double()
+        out["fold"] = (w.float(), b.float())
+    return out
+
+
+def _upsample_blocks(module: torch.nn.Module):
+    """(index of the first block-wise layer, [(kh, kw, weight [(kh, kw, out), C], bias) or None for a
+    ReLU]) when ``module``'s trailing layers are transposed convolutions whose stride equals their
+    kernel and ReLUs; None otherwise (see :func:`_upsample`)."""
+    mods = list(module) if isinstance(module, torch.nn.Sequential) else [module]
+    first = next((i for i, m in enumerate(mods) if isinstance(m, torch.nn.ConvTranspose2d)), len(mods))
+
+    def blockwise(m):
+        return isinstance(m, torch.nn.ReLU) or (
+            isinstance(m, torch.nn.ConvTranspose2d) and tuple(m.stride) == tuple(m.kernel_size)
+            and tuple(m.padding) == (0, 0) and tuple(m.output_padding) == (0, 0)
+            and tuple(m.dilation) == (1, 1) and m.groups == 1 and m.bias is not None
+        )  # fmt: skip
+
+    if first == len(mods) or not all(blockwise(m) for m in mods[first:]):
+        return None
+    blocks = []
+    with torch.no_grad():
+        for m in mods[first:]:
+            if isinstance(m, torch.nn.ReLU):
+                blocks.append(None)
+                continue
+            kh, kw = m.kernel_size
+            weight = m.weight.permute(2, 3, 1, 0).reshape(-1, m.in_channels).clone()  # rows (kh, kw, out)
+            blocks.append((kh, kw, weight, m.bias.repeat(kh * kw)))
+    return first, blocks
+
+
+def _upsample(module: torch.nn.Module, plan, x: torch.Tensor) -> torch.Tensor:
+    """``module(x)`` for the decoder's upsampler (a ``ConvTranspose2d``, or a ``Sequential`` of
+    convolutions and ReLUs), x [P, C, h, w], with ``plan`` = :func:`_upsample_blocks` of it. The
+    trailing transposed convolutions whose stride equals their kernel (each input pixel writes its
+    own output block: a linear map per pixel) run as GEMMs on [pixels, C] rows with the ReLUs fused
+    in, and one transpose at the end puts the blocks in place; without a plan it runs as it is."""
+    if plan is None:
+        return module(x)
+    first, blocks = plan
+    mods = list(module) if isinstance(module, torch.nn.Sequential) else [module]
+    for m in mods[:first]:
+        x = m(x)
+    _, c, h, w = (int(d) for d in x.shape)
+    rows = x.permute(0, 2, 3, 1).reshape(-1, c)  # [P * h * w, C]
+    kernels = []
+    for block in blocks:
+        if block is None:
+            rows = torch.relu(rows)
+            continue
+        kh, kw, weight, bias = block
+        rows = F.linear(rows.reshape(-1, c), weight, bias)
+        c = weight.shape[0] // (kh * kw)
+        kernels.append((kh, kw))
+    n = len(kernels)
+    # rows are (p, i, j, kh1, kw1, ..., khn, kwn, out): out first, each khk after i, each kwk after j
+    out = rows.reshape([-1, h, w, *[k for kk in kernels for k in kk], c])
+    perm = [0, 3 + 2 * n, 1, *range(3, 3 + 2 * n, 2), 2, *range(4, 4 + 2 * n, 2)]
+    sh = h * math.prod(k[0] for k in kernels)
+    sw = w * math.prod(k[1] for k in kernels)
+    return out.permute(perm).reshape(-1, c, sh, sw)
 
 
 def available() -> str | None:
@@ -176,10 +313,18 @@ def _export_attention(self, hidden_states, attention_mask=None, **kwargs):
 
 
 def _export_mlp(self, hidden_states):
-    """``CLIPSegMLP.forward`` on [B * T, C] rows (no reshape between fc1 and its activation, so
-    that ORT fuses the two)."""
-    b, t, c = hidden_states.shape
-    return self.fc2(self.activation_fn(self.fc1(hidden_states.reshape(b * t, c)))).reshape(b, t, c)
+    """``CLIPSegMLP.forward`` (decoder) on blocks of :data:`MLP_TOKENS` tokens of all prompts, each
+    one [P * MLP_TOKENS, C] matrix: fc1 and its ReLU fuse into one ORT ``FusedGemm``, and the
+    [rows, intermediate] block between fc1 and fc2 stays in the cache (the whole [P * T, 2048]
+    intermediate of 14 prompts is 56 MB; measured: 0.6-0.7x the time of one [P * T, C] block)."""
+    t, c = int(hidden_states.shape[1]), int(hidden_states.shape[2])  # fixed by the input size
+    sizes = [MLP_TOKENS] * (t // MLP_TOKENS) + ([t % MLP_TOKENS] if t % MLP_TOKENS else [])
+
+    def mlp(x):  # x [P, n, C] (n and C constants: no shape arithmetic in the graph)
+        n = int(x.shape[1])
+        return self.fc2(self.activation_fn(self.fc1(x.reshape(-1, c)))).reshape(-1, n, c)
+
+    return torch.cat([mlp(x) for x in hidden_states.split(sizes, dim=1)], dim=1)
 
 
 @contextlib.contextmanager
@@ -216,6 +361,8 @@ def _export_fp32(graph: _FrameGraph, path: Path, projection_dim: int, fused: boo
     px = torch.zeros(1, 3, s, s)
     text = torch.zeros(2, projection_dim)
     forwards = _export_forwards(graph) if fused else contextlib.nullcontext()
+    graph.fused = fused
+    graph.constants = _export_constants(graph) if fused else None
     with warnings.catch_warnings(), torch.no_grad(), forwards:
         warnings.simplefilter("ignore")  # tracer warnings about shape-derived Python ints (fixed S here)
         torch.onnx.export(

@@ -121,7 +121,7 @@ def test_int8_runtime_correlates_but_is_below_the_class_bar_on_random_weights(ea
     "node, scale",
     [
         ("/vision/encoder/layers.1/mlp/fc2/MatMul", 0.3),
-        ("/decoder/film_add/Gemm", 0.1),
+        ("/film_add/Gemm", 0.1),
     ],
 )
 def test_a_broken_export_fails_the_agreement_test(eager_and_fast, tmp_path, node, scale):
@@ -134,7 +134,7 @@ def test_a_broken_export_fails_the_agreement_test(eager_and_fast, tmp_path, node
     eager, fast, cop = eager_and_fast
     graph = onnx.load(str(fast["onnx"]._fast.path))
     init = {i.name: i for i in graph.graph.initializer}
-    (target,) = [n for n in graph.graph.node if n.name == node]
+    (target,) = [n for n in graph.graph.node if n.name.endswith(node)]
     w = numpy_helper.to_array(init[target.input[1]])
     noise = np.random.default_rng(7).normal(0.0, scale * w.std(), w.shape).astype(np.float32)
     init[target.input[1]].CopyFrom(numpy_helper.from_array(w + noise, target.input[1]))
@@ -237,6 +237,36 @@ def test_tiny_model_fast_runtimes_match_eager_and_prompts_change_without_export(
     assert onnx4._fast.path == onnx._fast.path
     torch.testing.assert_close(onnx4.logits(rgb), eager4.logits(rgb), rtol=1e-4, atol=1e-4)
     assert onnx4.logits(rgb).shape == (4, TINY, TINY)
+
+
+@pytest.mark.parametrize(
+    "module",
+    [
+        torch.nn.Sequential(
+            torch.nn.Conv2d(8, 8, 3, padding=1),
+            torch.nn.ReLU(),
+            torch.nn.ConvTranspose2d(8, 4, 4, stride=4),
+            torch.nn.ReLU(),
+            torch.nn.ConvTranspose2d(4, 1, 4, stride=4),
+        ),  # the rd64-refined upsampler's layout
+        torch.nn.ConvTranspose2d(8, 1, 16, stride=16),  # rd64's
+        torch.nn.ConvTranspose2d(8, 3, (4, 2), stride=(4, 2)),
+        torch.nn.ConvTranspose2d(8, 1, 8, stride=4),  # overlapping blocks: not block-wise, runs as it is
+    ],
+)
+def test_export_upsampler_as_gemms_equals_the_modules(module):
+    """The export's upsampler (transposed convolutions with stride = kernel as per-pixel GEMMs)
+    gives the modules' output on random inputs (float32; same products, summation order may differ)."""
+    torch.manual_seed(0)
+    x = torch.randn(3, 8, 5, 7)
+    plan = rt._upsample_blocks(module)
+    assert (plan is None) == (
+        module.stride != module.kernel_size if isinstance(module, torch.nn.ConvTranspose2d) else False
+    )
+    with torch.no_grad():
+        ref, out = module(x), rt._upsample(module, plan, x)
+    assert out.shape == ref.shape
+    torch.testing.assert_close(out, ref, rtol=1e-5, atol=1e-6)
 
 
 def test_onnx_runtimes_refuse_cuda_and_half():

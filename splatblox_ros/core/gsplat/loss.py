@@ -12,8 +12,26 @@ SSIM_C2 = 0.03**2
 MIN_COVER = 0.05  # accumulated alpha below this: the pixel counts as uncovered in the cost comparison
 
 
+_BLUR_CACHE: dict[tuple[int, torch.dtype, str], Tensor] = {}  # (n, dtype, device) -> _blur_matrix (a few window sizes)
+_BLUR_CACHE_SIZE = 64
+
+
 def _blur_matrix(n: int, dtype: torch.dtype, device: torch.device) -> Tensor:
-    """[n, n] banded matrix of the normalised Gaussian window with zero padding ('same' size)."""
+    """[n, n] banded matrix of the normalised Gaussian window with zero padding ('same' size).
+
+    Made once per size, dtype and device and kept (read-only: nothing writes into it), since the
+    optimisation renders the same few window sizes over and over.
+    """
+    key = (int(n), dtype, str(device))
+    G = _BLUR_CACHE.get(key)
+    if G is None:
+        if len(_BLUR_CACHE) >= _BLUR_CACHE_SIZE:
+            _BLUR_CACHE.clear()
+        G = _BLUR_CACHE[key] = _make_blur_matrix(int(n), dtype, device)
+    return G
+
+
+def _make_blur_matrix(n: int, dtype: torch.dtype, device: torch.device) -> Tensor:
     x = torch.arange(SSIM_WINDOW, dtype=dtype, device=device) - (SSIM_WINDOW - 1) / 2
     k = torch.exp(-0.5 * (x / SSIM_SIGMA) ** 2)
     k = k / k.sum()

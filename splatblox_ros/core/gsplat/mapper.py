@@ -503,10 +503,11 @@ class GaussianMapper:
         c = int(centres[int(self._rng.integers(centres.numel()))])
         cu, cv = c % W, c // W
         sizes = self._window_sizes()
+        s = sat.numpy()  # (a CPU tensor: _work_table): the same float64 sums as on the tensor, without its indexing
         for w, h in sizes[-1:] if smallest_only else sizes:
-            u0 = int(np.clip(cu - w // 2, 0, W - w))
-            v0 = int(np.clip(cv - h // 2, 0, H - h))
-            pairs = float(sat[v0 + h, u0 + w] - sat[v0, u0 + w] - sat[v0 + h, u0] + sat[v0, u0])
+            u0 = min(max(cu - w // 2, 0), W - w)  # (np.clip of ints: the same int)
+            v0 = min(max(cv - h // 2, 0), H - h)
+            pairs = float(s[v0 + h, u0 + w] - s[v0, u0 + w] - s[v0 + h, u0] + s[v0, u0])
             if pairs <= allowance:
                 return (None if (w, h) == (W, H) else (u0, v0, w, h)), pairs
         return None

@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
 import time
 
 import numpy as np
 import pytest
+from diagnostic_msgs.msg import DiagnosticArray
 from nav_msgs.msg import Odometry
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2
@@ -194,3 +197,30 @@ def test_an_image_waiting_for_its_scan_is_not_flushed_while_an_update_held_the_n
         assert not node._sync.waiting and node._diag.drops["no_scan_within_tolerance"] == 1
     finally:
         node.destroy_node()
+
+
+def test_the_node_module_imports_no_core_before_the_participant():
+    # The node's DDS participant and /diagnostics publisher are made before the cores are imported
+    # (torch, numba, scipy: seconds), so that a restarted node is discovered while they import (#20).
+    code = ("import sys, splatblox_ros.nodes.gsplat_mapper; "
+            "print(sorted(m for m in ('torch', 'numba', 'scipy.ndimage', 'splatblox_ros.core.pipeline') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True).stdout
+    assert out.strip() == "[]", out
+
+
+def test_no_status_before_the_node_is_complete_and_spun(ros):
+    # The /diagnostics publisher exists from the start of the construction (above), but its first
+    # status goes out only when the node spins, i.e. once it is built: "back" is never an early heartbeat.
+    diag = ros.subscribe(DiagnosticArray, "/diagnostics", 10)
+    node = GSplatMapperNode(context=ros.context, parameter_overrides=[Parameter(k, value=v) for k, v in PARAMS.items()])
+    mine = lambda: [st for _, m in list(diag) for st in m.status if st.name == "splatblox/gsplat_mapper"]  # noqa: E731
+    try:
+        assert ros.wait_for(lambda: node._diag._pub.get_subscription_count() >= 1, timeout=10.0)  # matched ...
+        time.sleep(1.5)  # ... and past the 1 s period of its timer
+        assert not mine(), "a status went out before the node spun"
+    except BaseException:
+        node.destroy_node()
+        raise
+    ros.add(node)
+    assert ros.wait_for(lambda: mine(), timeout=5.0), "no status once spun"
+    assert mine()[0].message.endswith("waiting for cost images")

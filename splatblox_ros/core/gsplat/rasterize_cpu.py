@@ -586,6 +586,12 @@ class _ProjectRows(torch.autograd.Function):
             if gk is not None:
                 g[k] = gk.detach().numpy()
         g_means, g_quats, g_scales = np.zeros_like(m), np.zeros_like(q), np.zeros_like(s)
+        # Only the rows with a non-zero output gradient (in a window most culled Gaussians are behind
+        # terminated pixels or outside it): the chain rule of a zero gradient is zero, which the
+        # zeroed outputs already hold (+0.0 where the kernel's products of zeros could give -0.0).
+        live = np.flatnonzero((g != 0.0).any(axis=0))  # (a NaN gradient is kept, as before)
+        if live.shape[0] < idx.shape[0]:
+            idx, g = idx[live], np.ascontiguousarray(g[:, live])
         _project_rows_backward(m, q, s, rw, pc, idx, g, g_means, g_quats, g_scales)
         return torch.from_numpy(g_means), torch.from_numpy(g_quats), torch.from_numpy(g_scales), None
 

@@ -5,6 +5,12 @@
   the matrices made afresh (``_ref_blur_matrix``, the replaced code verbatim), on renders of a map
   spawned from simulator scans (S4, ``splatblox_ros.sim``) at the optimisation's window sizes and on
   random images, float32 and float64.
+- ``rasterize_cpu._ProjectRows.backward`` runs the projection's backward kernel on the rows with a
+  non-zero output gradient only (in a window most culled Gaussians get none): every parameter
+  gradient equals the replaced code's (``_RefProjectRows``, verbatim) in value (``torch.equal``) and
+  bit for bit wherever it is non-zero; a zero is +0.0 where the kernel's products of zeros could
+  give -0.0 (the only difference; Adam steps and the map come out the same, as the mapper tests
+  check).
 - ``GaussianMapper._choose_window`` reads the summed-area table through numpy instead of tensor
   indexing: the same window and pairs as the replaced code (``_ref_choose_window``, verbatim) for
   the same random draws, on the work tables of the simulator keyframes.
@@ -20,6 +26,10 @@ import splatblox_ros.core.gsplat.loss as loss_mod
 from splatblox_ros.core.gsplat import GaussianMapper, GSplatConfig
 from splatblox_ros.core.gsplat.loss import SSIM_SIGMA, SSIM_WINDOW, cost_loss, ssim_map
 from test.core.gsplat.synthetic import s4_frames
+
+pytest.importorskip("numba")
+from splatblox_ros.core.gsplat import rasterize, rasterize_cpu  # noqa: E402
+from splatblox_ros.core.gsplat.rasterize_cpu import _project_rows, _project_rows_backward, _view_arrays  # noqa: E402
 
 
 # ------------------------------------------------------------------ the replaced code (verbatim)
@@ -49,6 +59,32 @@ def _ref_choose_window(self, table, allowance: float, smallest_only: bool = Fals
         if pairs <= allowance:
             return (None if (w, h) == (W, H) else (u0, v0, w, h)), pairs
     return None
+
+
+class _RefProjectRows(torch.autograd.Function):
+    """(z, mu_u, mu_v, cov_a, cov_b, cov_c) [n] of the Gaussians ``idx``: numba forward and backward."""
+
+    @staticmethod
+    def forward(ctx, means, quats, scales, aux: dict):  # noqa: D102
+        m, s, rw, _ = _view_arrays(means, scales, aux["T"], [])
+        q = np.ascontiguousarray(quats.detach().numpy())
+        pc = np.asarray(aux["pc"], dtype=m.dtype)
+        idx = aux["idx"]
+        outs = [np.empty(idx.shape[0], dtype=m.dtype) for _ in range(6)]
+        _project_rows(m, q, s, rw, pc, idx, *outs)
+        ctx.state = (m, q, s, rw, pc, idx)
+        return tuple(torch.from_numpy(o) for o in outs)
+
+    @staticmethod
+    def backward(ctx, *grads):  # noqa: D102
+        m, q, s, rw, pc, idx = ctx.state
+        g = np.zeros((6, idx.shape[0]))
+        for k, gk in enumerate(grads):
+            if gk is not None:
+                g[k] = gk.detach().numpy()
+        g_means, g_quats, g_scales = np.zeros_like(m), np.zeros_like(q), np.zeros_like(s)
+        _project_rows_backward(m, q, s, rw, pc, idx, g, g_means, g_quats, g_scales)
+        return torch.from_numpy(g_means), torch.from_numpy(g_quats), torch.from_numpy(g_scales), None
 
 
 # ------------------------------------------------------------------ inputs
@@ -148,3 +184,34 @@ def test_choose_window_unchanged(one_thread, sim_mapper):
     empty = (torch.zeros(m.cfg.render_height + 1, m.cfg.render_width + 1, dtype=torch.float64),
              torch.zeros(0, dtype=torch.int64))
     assert m._choose_window(empty, float("inf")) is None
+
+
+def _param_grads(m, kf, window, opacity_in_cost):
+    g = m.map
+    prm = [p.detach().clone().requires_grad_(True) for p in (g.means, g.quats, g.log_scales, g.opacity_logits, g.costs)]
+    out = rasterize(prm[0], prm[1], prm[2].exp(), torch.sigmoid(prm[3]), prm[4], kf.T_cam_odom, kf.intrinsics, m.raster,
+                    window, opacity_in_cost=opacity_in_cost)
+    crop = (slice(None), slice(None)) if window is None else (slice(window[1], window[1] + window[3]),
+                                                              slice(window[0], window[0] + window[2]))
+    loss, *_ = m._loss(out, kf.target[crop], kf.valid[crop], kf.support[crop])
+    (loss + 0.01 * out.depth.mean()).backward()
+    return [p.grad for p in prm]
+
+
+@pytest.mark.parametrize("window", [None, (60, 45, 40, 30), (0, 0, 57, 42), (70, 52, 21, 16)])
+@pytest.mark.parametrize("opacity_in_cost", [False, True])
+def test_projection_backward_on_live_rows_only(one_thread, monkeypatch, sim_mapper, window, opacity_in_cost):
+    m = sim_mapper
+    n_live = 0
+    for kf in m.keyframes:
+        new = _param_grads(m, kf, window, opacity_in_cost)
+        with monkeypatch.context() as mp:
+            mp.setattr(rasterize_cpu, "_ProjectRows", _RefProjectRows)
+            ref = _param_grads(m, kf, window, opacity_in_cost)
+        n_live += all(float(b.abs().max()) > 0 for b in ref)
+        for a, b in zip(new, ref):
+            assert torch.equal(a, b)  # the same values
+            ai, bi = a.view(torch.int32), b.view(torch.int32)
+            assert bool(((ai == bi) | (b == 0)).all())  # the same bits wherever non-zero
+            assert bool((ai[a == 0] == 0).all())  # zeros are +0.0
+    assert n_live >= 2  # views with gradients to every parameter

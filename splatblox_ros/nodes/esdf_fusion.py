@@ -65,17 +65,13 @@ class EsdfFusionNode(Node):
 
     def __init__(self, **kwargs) -> None:
         super().__init__(self.NODE_NAME, **kwargs)
-        # The DDS participant exists from here, and /diagnostics gets its publisher before the cores
-        # are imported (scipy, edt: about a second of CPU on a loaded machine): a restarted node is
-        # discovered meanwhile instead of after (issue #20's "back within 5 s"). Nothing is published
-        # before rclpy.spin, that is before the node is complete.
+        # The DDS participant exists from here. /diagnostics and every input and output get their
+        # endpoints before the cores are imported (scipy, edt: about a second of CPU on a loaded
+        # machine), so a restarted node is discovered and matched meanwhile instead of after (issue
+        # #20's "back within 5 s"). Nothing is published, and no input is taken, before rclpy.spin,
+        # that is before the node is complete.
         self._diag = Diagnostics(self, self.NODE_NAME)
-        from splatblox_ros.core.fusion import FusionConfig  # noqa: PLC0415 - the cores: after the participant
-        from splatblox_ros.core.pipeline import FusionStep  # noqa: PLC0415 - the cores: after the participant
-
         self._robot = declare_robot(self)
-        self.step = FusionStep(declare_front_config(self, FusionConfig, "fusion", self._robot),
-                               declare_inflation(self, self._robot))
         self._tf = RosTfBuffer(self, self._robot)
         self._tf.add_reset_listener(self._on_time_reset)
         io = declare_config(self, FusionIoConfig)
@@ -85,13 +81,20 @@ class EsdfFusionNode(Node):
         # never queue stale work: the newest LiDAR ESDF replaces one still waiting (capacity 1)
         self._pending = PendingPose(self, self._tf, self._diag, self._log, self._fuse, pending_timeout_s,
                                     capacity=1, what="lidar_esdf/esdf", period_s=0.1)
-        self._diag.expect("lidar_esdf", lidar_timeout_s, "LiDAR ESDF (nothing is published without one)")
         self._gsplat: Grid2D | None = None
         self._gsplat_stamp: int | None = None
         self._pub_esdf = self.create_publisher(PointCloud2, "fused_esdf", MAP_QOS)
         self._pub_costmap = self.create_publisher(OccupancyGrid, "fused_costmap", MAP_QOS)
         self._sub_gsplat = self.create_subscription(PointCloud2, "gsplat/esdf", self._on_gsplat, MAP_QOS)
         self._sub_lidar = self.create_subscription(PointCloud2, "lidar_esdf/esdf", self._on_lidar, MAP_QOS)
+
+        # the cores, imported once the endpoints exist (see above)
+        from splatblox_ros.core.fusion import FusionConfig  # noqa: PLC0415 - the cores: after the endpoints
+        from splatblox_ros.core.pipeline import FusionStep  # noqa: PLC0415 - the cores: after the endpoints
+
+        self.step = FusionStep(declare_front_config(self, FusionConfig, "fusion", self._robot),
+                               declare_inflation(self, self._robot))
+        self._diag.expect("lidar_esdf", lidar_timeout_s, "LiDAR ESDF (nothing is published without one)")  # from here, complete
         cfg = self.step.cfg
         self.get_logger().info(
             f"fusing gsplat/esdf (front {cfg.front_depth} x {cfg.front_width} m) with lidar_esdf/esdf, "

@@ -97,32 +97,17 @@ class GSplatMapperNode(Node):
 
     def __init__(self, **kwargs) -> None:
         super().__init__(self.NODE_NAME, **kwargs)
-        # The DDS participant exists from here, and /diagnostics gets its publisher before the cores
-        # are imported and built (torch, numba, scipy, the kernels' warm-up: seconds of CPU on a loaded
-        # machine): a restarted node is discovered meanwhile instead of after (issue #20's "back within
-        # 5 s"). Nothing is published before rclpy.spin, that is before the node is complete.
+        # The DDS participant exists from here. /diagnostics and every input and output get their
+        # endpoints before the cores are imported and built (torch, numba, scipy, the kernels' warm-up:
+        # seconds of CPU on a loaded machine), so a restarted node is discovered and matched meanwhile
+        # instead of after (issue #20's "back within 5 s"). Nothing is published, and no input is taken,
+        # before rclpy.spin, that is before the node is complete.
         self._diag = Diagnostics(self, self.NODE_NAME)
-        # the cores, imported after the participant exists (see above)
-        from splatblox_ros.core.esdf.ground import GroundConfig  # noqa: PLC0415 - scipy: after the participant
-        from splatblox_ros.core.gsplat.config import GSplatConfig  # noqa: PLC0415 - torch, numba: after the participant
-        from splatblox_ros.core.pipeline import LocalMapConfig, make_traversability_mapper  # noqa: PLC0415 - the cores: after the participant
-        from splatblox_ros.core.traversability import TraversabilityConfig  # noqa: PLC0415 - scipy: after the participant
-        from splatblox_ros.core.traversability.pipeline import MapperConfig  # noqa: PLC0415 - the cores: after the participant
-        from splatblox_ros.core.traversability.volume import ProjectedVolumeConfig  # noqa: PLC0415 - the cores: after the participant
-
         self.io = declare_config(self, MapperIoConfig)
-        mapper_cfg = declare_config(self, MapperConfig, "mapper")
-        gsplat_cfg = declare_config(self, GSplatConfig, "gsplat")
-        check_device("gsplat.device", gsplat_cfg.device)
         robot = declare_robot(self)
-        trav_cfg = declare_front_config(self, TraversabilityConfig, "traversability", robot)
-        ground_cfg = declare_config(self, GroundConfig, "ground")
-        projected_cfg = declare_config(self, ProjectedVolumeConfig, "projected")
         sync_cfg = declare_config(self, SyncConfig, "sync")
         self._tf = RosTfBuffer(self, robot)
         self._tf.add_reset_listener(self._on_time_reset)
-        self.mapper = make_traversability_mapper(LocalMapConfig(mapper=mapper_cfg, gsplat=gsplat_cfg, traversability=trav_cfg,
-                                                                ground=ground_cfg, projected=projected_cfg))
         self._log = Throttled(self.get_logger())
         self._diag.add_source(self._tf.diagnostics)
         self._sync: NearestScanSync[Image, PointCloud2] = NearestScanSync(sync_cfg, on_drop=self._on_sync_drop)
@@ -134,8 +119,6 @@ class GSplatMapperNode(Node):
             period_s=None, deferred=True)
         self._waiting_since = 0.0
         self._last_image_wall: float | None = None
-        self._start_wall = time.monotonic()
-        self._free_since = self._start_wall  # end of the last update (see _waited_s)
         self._updates = 0
         self._optimised = 0  # updates in which the splat optimisation ran at least one iteration
 
@@ -150,6 +133,25 @@ class GSplatMapperNode(Node):
         self._sub_info = self.create_subscription(CameraInfo, "camera/camera_info", self._on_info, SENSOR_QOS)
         # wall clock: the waits it checks are wall time, and a frozen /clock must not stop processing
         self._timer = self.create_timer(self.io.poll_period_s, self._on_timer, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+        # the cores, imported once the endpoints exist (see above)
+        from splatblox_ros.core.esdf.ground import GroundConfig  # noqa: PLC0415 - scipy: after the endpoints
+        from splatblox_ros.core.gsplat.config import GSplatConfig  # noqa: PLC0415 - torch, numba: after the endpoints
+        from splatblox_ros.core.pipeline import LocalMapConfig, make_traversability_mapper  # noqa: PLC0415 - the cores: after the endpoints
+        from splatblox_ros.core.traversability import TraversabilityConfig  # noqa: PLC0415 - scipy: after the endpoints
+        from splatblox_ros.core.traversability.pipeline import MapperConfig  # noqa: PLC0415 - the cores: after the endpoints
+        from splatblox_ros.core.traversability.volume import ProjectedVolumeConfig  # noqa: PLC0415 - the cores: after the endpoints
+
+        mapper_cfg = declare_config(self, MapperConfig, "mapper")
+        gsplat_cfg = declare_config(self, GSplatConfig, "gsplat")
+        check_device("gsplat.device", gsplat_cfg.device)
+        trav_cfg = declare_front_config(self, TraversabilityConfig, "traversability", robot)
+        ground_cfg = declare_config(self, GroundConfig, "ground")
+        projected_cfg = declare_config(self, ProjectedVolumeConfig, "projected")
+        self.mapper = make_traversability_mapper(LocalMapConfig(mapper=mapper_cfg, gsplat=gsplat_cfg, traversability=trav_cfg,
+                                                                ground=ground_cfg, projected=projected_cfg))
+        self._start_wall = time.monotonic()  # the camera timeout counts from here, the node complete
+        self._free_since = self._start_wall  # end of the last update (see _waited_s)
         self._diag.set("backend", mapper_cfg.backend)
         self._diag.status(WARN, "waiting for cost images")
         self.get_logger().info(

@@ -16,7 +16,8 @@ run, on the same number of threads (torch's default and ONNX Runtime's default a
 core: 2 here); the set-up first checks that the two agree (``clipseg_runtime.agrees``) and fails the
 benchmark if not, so a faster but wrong runtime cannot pass. The decoder is re-initialised
 prompt-sensitive (``testing.prompt_sensitive``) so that this check means something; the
-compute is the same. ``*_refined_int8``: the opt-in ``onnx_int8`` the same way, not gated.
+compute is the same. ``*_refined_int8``: ``onnx_int8`` (the float32 graph with int8 in the ViT's
+attention projections and deepest MLPs) the same way, also gated.
 
 All CLIPSeg cases run the shipped runtime (``clipseg.runtime`` auto); their set-up includes the
 one-off ONNX export (tens of seconds), which is not timed.
@@ -147,8 +148,8 @@ def _clipseg_fourteen_refined_fast():
 
 @benchmark("segmentation.clipseg_14_prompts_352_refined_int8", reference=_REF_EAGER, repeats=5, warmup=1)
 def _clipseg_fourteen_refined_int8():
-    """The opt-in ``onnx_int8`` (below the agreement bar on random weights: not gated, figures on stderr)."""
-    return _fast_vs_eager("onnx_int8", gate=False)
+    """``onnx_int8`` (int8 in the ViT's attention projections and deepest MLPs), gated like ``*_fast``."""
+    return _fast_vs_eager("onnx_int8", gate=True)
 
 
 @benchmark(

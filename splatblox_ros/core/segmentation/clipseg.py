@@ -21,7 +21,8 @@ The result equals ``model(pixel_values=image repeated P times, conditional_embed
 
 Steps 2 and 3 run in the runtime ``clipseg.runtime`` names (``ClipSegConfig.resolved_runtime``):
 ``eager`` (the torch modules, any device), or on the CPU the graph exported to ONNX Runtime
-(``onnx``: float32; ``onnx_int8``: the ViT's linear layers in int8), see ``clipseg_runtime.py``.
+(``onnx``: float32; ``onnx_int8``: the same graph with the ViT's attention projections and
+deepest MLPs in int8), see ``clipseg_runtime.py``.
 """
 
 from __future__ import annotations

@@ -14,11 +14,14 @@ batch) is one function ``(pixel_values [1, 3, S, S], text [P, projection_dim]) -
   extracted layer's MLP output projection is folded into the decoder's first reduction; the
   upsampler's transposed convolutions (stride = kernel) run as GEMMs. ORT itself fuses
   LayerNorm, GELU and the vision encoder's bias adds;
-- ``onnx_int8``: the plain export (transformers' own forwards) with the weight matrices of the
-  ViT's linear layers quantised to int8 (one scale per matrix; activations quantised per tensor at run time, ORT
-  ``quantize_dynamic``); the decoder (prompt-conditioned, 64 wide), attention products, softmax,
-  norms and convolutions stay float32. Per-channel scales and 7-bit ranges (``reduce_range``)
-  were measured too and agreed less with float32 on this code's test models (AVX2's
+- ``onnx_int8``: that float32 graph with the weight matrices of the ViT's attention projections
+  (q, k, v, out; every layer) and of its MLPs in the deepest 30 % of the layers run quantised to
+  int8 (one scale per matrix; activations quantised per tensor at run time, ORT
+  ``quantize_dynamic``), see :func:`_int8_nodes`: those are the matrices whose rounding moves the
+  arg-max class least. The other MLPs, the decoder (prompt-conditioned, 64 wide), attention
+  products, softmax, norms and convolutions stay float32. Int8 in every ViT linear layer (the
+  recipe before ``EXPORT_VERSION`` 3) changed the class of about 4 % of the pixels on random
+  weights; per-channel scales and 7-bit ranges (``reduce_range``) agreed less (AVX2's
   ``vpmaddubsw`` saturates more with per-channel scales).
 
 The text embeddings are a graph input: they are computed once at start-up by the torch text model
@@ -40,6 +43,7 @@ import json
 import logging
 import math
 import os
+import re
 import tempfile
 import types
 import warnings
@@ -58,9 +62,13 @@ MLP_TOKENS = 6
 ONNX_OPSET = 17
 #: The ONNX runtimes (``clipseg.runtime`` values that use this module).
 ONNX_RUNTIMES = ("onnx", "onnx_int8")
-#: ``quantize_dynamic`` settings of ``onnx_int8`` (part of the fingerprint).
+#: ``quantize_dynamic`` settings of ``onnx_int8`` (part of the fingerprint): which MatMuls of the
+#: fused export are int8 (:func:`_int8_nodes`): the vision encoder's attention projections (q, k,
+#: v, out) in every layer, and its MLPs (fc1, fc2) in the layers from ``mlp_from`` x the layers
+#: run (rounded) on; the other MLPs, the decoder and everything else stay float32.
 INT8_SETTINGS = {
-    "weight_type": "QInt8", "per_channel": False, "reduce_range": False, "op_types": ["MatMul"], "scope": "vision",
+    "weight_type": "QInt8", "per_channel": False, "reduce_range": False, "op_types": ["MatMul"],
+    "attention": True, "mlp_from": 0.7,
 }  # fmt: skip
 
 
@@ -89,26 +97,19 @@ def agrees(fast: torch.Tensor, eager: torch.Tensor, class_of_prompt) -> bool:
 
 
 class _FrameGraph(torch.nn.Module):
-    """``(pixel_values, text) -> logits [P, S, S]``: the cut vision encoder, then the decoder.
+    """``(pixel_values, text) -> logits [P, S, S]``: the cut vision encoder, then the decoder, as
+    :func:`_fused_logits` (traced inside :func:`_export_forwards` by :func:`_export_fp32`)."""
 
-    ``fused`` (the ``onnx`` export, inside :func:`_export_forwards`): :func:`_fused_logits`
-    instead of transformers' vision and decoder forwards."""
-
-    def __init__(self, vision, decoder, extract: list[int], input_size: int, fused: bool = False) -> None:
+    def __init__(self, vision, decoder, extract: list[int], input_size: int) -> None:
         super().__init__()
         self.vision = vision
         self.decoder = decoder
         self.extract = list(extract)
         self.input_size = int(input_size)
-        self.fused = bool(fused)
-        self.constants: dict | None = None  # set by _export_fp32 for the fused export
+        self.constants: dict | None = None  # _export_constants, set while exporting
 
     def forward(self, pixel_values: torch.Tensor, text: torch.Tensor) -> torch.Tensor:
-        if self.fused:
-            logits = _fused_logits(self.vision, self.decoder, self.extract, self.constants, pixel_values, text)
-        else:
-            hidden = self.vision(pixel_values=pixel_values, output_hidden_states=True).hidden_states
-            logits = self.decoder([hidden[i] for i in self.extract], text).logits
+        logits = _fused_logits(self.vision, self.decoder, self.extract, self.constants, pixel_values, text)
         return logits.reshape(-1, self.input_size, self.input_size)
 
 
@@ -352,18 +353,13 @@ def _export_forwards(graph: _FrameGraph):
             m.__dict__.pop("_splatblox_rows", None)
 
 
-def _export_fp32(graph: _FrameGraph, path: Path, projection_dim: int, fused: bool = True) -> None:
-    """The float32 graph; ``fused``: with :func:`_export_forwards` (``onnx``), else the plain
-    transformers forwards (``onnx_int8``'s input: quantised from the fused graph, the same
-    quantisation agreed less with float32, 92.5 % instead of 96.0 % class agreement on random
-    rd64-refined weights)."""
+def _export_fp32(graph: _FrameGraph, path: Path, projection_dim: int) -> None:
+    """The float32 graph (``onnx``, and ``onnx_int8`` before quantisation)."""
     s = graph.input_size
     px = torch.zeros(1, 3, s, s)
     text = torch.zeros(2, projection_dim)
-    forwards = _export_forwards(graph) if fused else contextlib.nullcontext()
-    graph.fused = fused
-    graph.constants = _export_constants(graph) if fused else None
-    with warnings.catch_warnings(), torch.no_grad(), forwards:
+    graph.constants = _export_constants(graph)
+    with warnings.catch_warnings(), torch.no_grad(), _export_forwards(graph):
         warnings.simplefilter("ignore")  # tracer warnings about shape-derived Python ints (fixed S here)
         torch.onnx.export(
             graph, (px, text), str(path), dynamo=False, opset_version=ONNX_OPSET,
@@ -372,14 +368,36 @@ def _export_fp32(graph: _FrameGraph, path: Path, projection_dim: int, fused: boo
         )  # fmt: skip
 
 
-def _quantize_int8(src: Path, dst: Path) -> None:
+_VISION_LINEAR = re.compile(r"^/vision/encoder/layers\.(\d+)/(?:self_attn/(\w+)_proj|mlp/(fc\d))/MatMul$")
+_LAST_LINEAR = re.compile(r"^/(?:self_attn/(\w+)_proj|(fc1))/MatMul$")  # the folded last layer (_fused_logits)
+
+
+def _int8_nodes(names: list[str], layers: int) -> list[str]:
+    """The MatMul nodes of the fused export that ``onnx_int8`` quantises (see :data:`INT8_SETTINGS`);
+    ``layers``: vision layers run. Measured (fake int8 in torch, random rd64-refined, one layer
+    kind at a time): q and k move the arg-max class of 0.04 % of the pixels, v and out 0.5 %,
+    fc1 and fc2 1.7-1.9 %, and each layer's six matrices 1.0 % in layers 0-3 but 0.5 % in 7-9."""
+    first_mlp = round(INT8_SETTINGS["mlp_from"] * layers)
+    out = []
+    for name in names:
+        m, last = _VISION_LINEAR.match(name), _LAST_LINEAR.match(name)
+        if m:
+            layer, attn = int(m.group(1)), m.group(2)
+        elif last:
+            layer, attn = layers - 1, last.group(1)
+        else:
+            continue
+        if (INT8_SETTINGS["attention"] and attn is not None) or (attn is None and layer >= first_mlp):
+            out.append(name)
+    return out
+
+
+def _quantize_int8(src: Path, dst: Path, layers: int) -> None:
     import onnx  # noqa: PLC0415 - optional onnx, only when exporting
     from onnxruntime.quantization import QuantType, quantize_dynamic  # noqa: PLC0415 - optional onnx, only when exporting
 
-    exclude = []
-    if INT8_SETTINGS["scope"] == "vision":  # the decoder (prompt-conditioned, 64 wide) stays float32
-        exclude = [n.name for n in onnx.load(str(src), load_external_data=False).graph.node
-                   if n.op_type in INT8_SETTINGS["op_types"] and not n.name.startswith("/vision/")]  # fmt: skip
+    names = [n.name for n in onnx.load(str(src), load_external_data=False).graph.node if n.op_type == "MatMul"]
+    nodes = _int8_nodes(names, layers)
     root = logging.getLogger()
     level = root.level
     root.setLevel(logging.ERROR)  # ORT logs a "consider pre-processing" hint at WARNING on every call
@@ -387,7 +405,7 @@ def _quantize_int8(src: Path, dst: Path) -> None:
         quantize_dynamic(
             str(src), str(dst), weight_type=getattr(QuantType, INT8_SETTINGS["weight_type"]),
             per_channel=INT8_SETTINGS["per_channel"], reduce_range=INT8_SETTINGS["reduce_range"],
-            op_types_to_quantize=INT8_SETTINGS["op_types"], nodes_to_exclude=exclude,
+            op_types_to_quantize=INT8_SETTINGS["op_types"], nodes_to_quantize=nodes,
             extra_options={"DefaultTensorType": onnx.TensorProto.FLOAT},
         )  # fmt: skip
     finally:
@@ -405,11 +423,11 @@ def export(graph: _FrameGraph, runtime: str, cache_dir: Path, projection_dim: in
         return path
     with tempfile.TemporaryDirectory(dir=cache_dir, prefix=".export-") as tmp:
         fp32 = Path(tmp) / "fp32.onnx"
-        _export_fp32(graph, fp32, projection_dim, runtime == "onnx")
+        _export_fp32(graph, fp32, projection_dim)
         out = fp32
         if runtime == "onnx_int8":
             out = Path(tmp) / "int8.onnx"
-            _quantize_int8(fp32, out)
+            _quantize_int8(fp32, out, len(graph.vision.encoder.layers))
         os.replace(out, path)
     for stale in cache_dir.glob(f"{runtime}-*.onnx"):  # exports of other weights / recipes
         if stale != path:

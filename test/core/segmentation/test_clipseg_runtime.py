@@ -103,17 +103,42 @@ def test_default_cpu_runtime_agrees_with_eager_float32_on_random_weights(eager_a
 
 
 @pytest.mark.slow
-def test_int8_runtime_correlates_but_is_below_the_class_bar_on_random_weights(eager_and_fast):
-    """``onnx_int8`` is opt-in: its logits correlate (>= 0.99 per prompt) but on these random weights
-    its arg-max class agrees on fewer than 98 % of the pixels (the prompts' logits lie closer
-    together than in a trained model; docs/segmentation.md gives the figures). Should it ever
-    pass, ``AUTO_CPU_RUNTIME`` may become ``onnx_int8`` (it is faster): this test then says so."""
+def test_int8_runtime_agrees_with_eager_float32_on_random_weights(eager_and_fast):
+    """``onnx_int8`` (int8 only where the measured sensitivity is low, ``clipseg_runtime._int8_nodes``)
+    passes the same bar as ``onnx`` on the fixture's model; more seeds below."""
     eager, fast, cop = eager_and_fast
     rgb = _frame(375, 1242, 1)
     corr, same = rt.agreement(fast["onnx_int8"].logits(rgb), eager.logits(rgb), cop)
     print(f"onnx_int8 on random weights: lowest per-prompt correlation {corr:.5f}, class agreement {same:.4f}")
-    assert corr >= rt.MIN_CORRELATION, corr
-    assert 0.8 < same < rt.MIN_CLASS_AGREEMENT, f"class agreement {same:.4f}: revisit AUTO_CPU_RUNTIME / the docs"
+    assert corr >= rt.MIN_CORRELATION and same >= rt.MIN_CLASS_AGREEMENT, (corr, same)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_int8_runtime_agrees_at_other_seeds_and_frames(seed, tmp_path):
+    """Not one lucky model: other random models (weights and prompt-sensitive decoder) and frames."""
+    model = _agreement_model(seed)
+    eager, cop = _build(copy.deepcopy(model), "eager", 352)
+    int8, _ = _build(copy.deepcopy(model), "onnx_int8", 352, cache_dir=tmp_path)
+    for rgb in (_frame(375, 1242, seed), _frame(480, 640, 10 + seed)):
+        corr, same = rt.agreement(int8.logits(rgb), eager.logits(rgb), cop)
+        print(f"onnx_int8, seed {seed}: lowest per-prompt correlation {corr:.5f}, class agreement {same:.4f}")
+        assert corr >= rt.MIN_CORRELATION and same >= rt.MIN_CLASS_AGREEMENT, (seed, corr, same)
+
+
+def test_int8_quantises_the_attention_projections_and_the_deepest_mlps():
+    """Which MatMuls of the fused export ``onnx_int8`` quantises, for the 10 layers rd64-refined runs."""
+    names = [f"/vision/encoder/layers.{i}/{k}/MatMul" for i in range(9)
+             for k in ("self_attn/q_proj", "self_attn/k_proj", "self_attn/v_proj", "self_attn/out_proj", "mlp/fc1", "mlp/fc2")]  # fmt: skip
+    last = ["/self_attn/q_proj/MatMul", "/self_attn/k_proj/MatMul", "/self_attn/v_proj/MatMul",
+            "/self_attn/out_proj/MatMul", "/fc1/MatMul"]  # fmt: skip
+    decoder = ["/MatMul", "/MatMul_1", "/layers.0/self_attn/q_proj/Gemm"]  # the folded reduction, the decoder
+    picked = rt._int8_nodes(names + last + decoder, 10)
+    assert len(picked) == 9 * 4 + 4 + 4 + 1
+    assert set(last) <= set(picked) and not set(decoder) & set(picked)
+    assert {n for n in picked if "mlp" in n} == {
+        f"/vision/encoder/layers.{i}/mlp/{f}/MatMul" for i in (7, 8) for f in ("fc1", "fc2")
+    }
 
 
 @pytest.mark.slow

@@ -5,7 +5,8 @@ side is down) or comes back with the node, and the node is back (its /diagnostic
 "Back" is the acceptance's: from the kill to the restarted node's first /diagnostics seen here
 (the launcher's back-off, the node's start-up, DDS discovery); the recorded row judges it against
 5 s as it is, with the load average per core beside it, and splits it into the launcher's part
-(kill -> new process) and the node's (new process -> first /diagnostics). The test asserts the
+(kill -> new process) and the node's (new process -> first /diagnostics, with the CPU the new
+process used until then: on the shared cores its wall time is that CPU over its share). The test asserts the
 launcher's part strictly (its back-off plus 1 s); the node's start-up is CPU-bound (imports: torch
 for gsplat_mapper), so on a loaded shared machine the test asserts only that it comes back within
 ``BACK_MAX_S``.
@@ -43,6 +44,16 @@ def _load_per_core() -> float:
     return os.getloadavg()[0] / (os.cpu_count() or 1)
 
 
+def _cpu_s(pid: int | None) -> float:
+    """User + system CPU seconds that process ``pid`` has used so far (NaN if it is gone)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+    except (OSError, TypeError):
+        return float("nan")
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def _statuses(box, name, after):
     return [(t, st) for t, m in list(box) if t > after for st in m.status if st.name == f"splatblox/{name}"]
 
@@ -58,6 +69,7 @@ def _kill_and_watch(ros, launcher_pid: int, fused, diag, name: str) -> tuple:
     t_respawn = time.monotonic() - t_kill if respawned else float("inf")
     back = ros.wait_for(lambda: _statuses(diag, name, t_kill + 0.2), 60.0)
     t_back = _statuses(diag, name, t_kill + 0.2)[0][0] - t_kill if back else float("inf")
+    cpu = _cpu_s(child_pids(launcher_pid).get(name))  # its start-up's CPU: the wall time is this over its share of the cores
     ros.wait_for(lambda: False, timeout=3.0)  # the graph settles with the restarted node
     times = [t for t, _ in list(fused) if t > t_kill - 0.5]
     gap = max((b - a for a, b in zip(times, times[1:])), default=float("inf"))
@@ -70,7 +82,7 @@ def _kill_and_watch(ros, launcher_pid: int, fused, diag, name: str) -> tuple:
            f"restarted after its back-off ({DELAY_S} s); back (its first /diagnostics) within {BACK_S:.0f} s of the "
            "kill; /fused_esdf " + ("never stops (LiDAR-only meanwhile)" if gsplat_side else "back with the node"),
            f"back after {t_back:.1f} s at load {load:.1f} per core (process restarted after {t_respawn:.2f} s, "
-           f"its start-up to the first /diagnostics {t_back - t_respawn:.1f} s); longest /fused_esdf gap {gap:.1f} s"
+           f"its start-up to the first /diagnostics {t_back - t_respawn:.1f} s, {cpu:.1f} s of CPU); longest /fused_esdf gap {gap:.1f} s"
            + (f"; LiDAR fallback said: {'yes' if fallback else 'no'}" if gsplat_side else ""), ok)
     return name, t_respawn, t_back, load, gap, first_after, fallback
 

@@ -87,7 +87,7 @@ def eager_and_fast(tmp_path_factory):
 @pytest.mark.slow
 def test_default_cpu_runtime_agrees_with_eager_float32_on_random_weights(eager_and_fast):
     eager, fast, cop = eager_and_fast
-    assert AUTO_CPU_RUNTIME == "onnx"
+    assert AUTO_CPU_RUNTIME in rt.ONNX_RUNTIMES  # both pass the agreement test (onnx_int8: below)
     rgb = _frame(375, 1242, 1)  # a KITTI-sized frame
     ref, out = eager.logits(rgb), fast["onnx"].logits(rgb)
     assert out.shape == ref.shape == (14, 352, 352) and out.dtype == torch.float32
@@ -197,7 +197,7 @@ def test_fast_runtime_agrees_with_eager_float32_on_real_weights(runtime, tmp_pat
 def test_runtime_parameter_values_and_what_auto_runs():
     assert RUNTIMES == ("auto", "eager", "onnx", "onnx_int8")
     assert ClipSegConfig().runtime == "auto"
-    assert ClipSegConfig().resolved_runtime == AUTO_CPU_RUNTIME == "onnx"
+    assert ClipSegConfig().resolved_runtime == AUTO_CPU_RUNTIME in rt.ONNX_RUNTIMES
     assert ClipSegConfig(device="cuda").resolved_runtime == "eager"
     assert ClipSegConfig(device="cuda:1", half=True).resolved_runtime == "eager"
     with pytest.raises(ValueError, match="runtime must be one of"):

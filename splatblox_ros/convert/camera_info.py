@@ -20,14 +20,17 @@ def camera_from_info(msg: CameraInfo) -> CameraModel:
     if model not in _MODELS:
         raise ConversionError(f"CameraInfo distortion_model '{model}' not supported ({sorted(m for m in _MODELS if m)})")
     K = np.asarray(msg.k, dtype=np.float64)
-    if K.size != 9 or K[0] <= 0 or K[4] <= 0:
-        raise ConversionError(f"CameraInfo k must hold positive focal lengths, got {K.tolist()}")
+    if K.size != 9 or not np.all(np.isfinite(K)) or K[0] <= 0 or K[4] <= 0:
+        raise ConversionError(f"CameraInfo k must be finite with positive focal lengths, got {K.tolist()}")
     D = np.asarray(msg.d, dtype=np.float64)
     if model and model != "none" and D.size < _MODELS[model]:
         raise ConversionError(f"CameraInfo d has {D.size} coefficients, '{model}' needs {_MODELS[model]}")
     if msg.binning_x > 1 or msg.binning_y > 1:
         raise ConversionError(f"CameraInfo binning {msg.binning_x}x{msg.binning_y} not supported")
-    return CameraModel(int(msg.width), int(msg.height), K.reshape(3, 3), D, model if model else "none")
+    try:  # the model's own checks (e.g. distortion coefficients that are not finite)
+        return CameraModel(int(msg.width), int(msg.height), K.reshape(3, 3), D, model if model else "none")
+    except ValueError as e:
+        raise ConversionError(f"CameraInfo rejected: {e}") from e
 
 
 def info_from_camera(cam: CameraModel, header: Header) -> CameraInfo:

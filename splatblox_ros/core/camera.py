@@ -43,6 +43,8 @@ class CameraModel:
         check_range("fx", K[0, 0], 0, lo_open=True, unit="px", hint="focal length, K[0, 0]")
         check_range("fy", K[1, 1], 0, lo_open=True, unit="px", hint="focal length, K[1, 1]")
         check_choice("distortion_model", self.distortion_model, DISTORTION_MODELS)
+        if not (np.all(np.isfinite(K)) and np.all(np.isfinite(D))):
+            raise ValueError(f"camera K and D must be finite, got K {K.ravel().tolist()}, D {D.tolist()}")
 
     @classmethod
     def from_fov(cls, width: int, height: int, hfov_deg: float, D=(0.0, 0.0, 0.0, 0.0, 0.0)) -> CameraModel:

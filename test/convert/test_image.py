@@ -118,3 +118,11 @@ def test_camera_info_round_trip_and_errors():
     msg.distortion_model, msg.width = "plumb_bob", 0
     with pytest.raises(ConversionError, match="zero size"):
         camera_from_info(msg)
+    msg.width = 640
+    msg.k = [400.0, 0.0, 320.0, 0.0, float("inf"), 240.0, 0.0, 0.0, 1.0]  # test_fuzz found it: a ValueError escaped
+    with pytest.raises(ConversionError, match="finite"):
+        camera_from_info(msg)
+    msg.k = [float(x) for x in cam.K.ravel()]
+    msg.d = [float("nan"), 0.0, 0.0, 0.0, 0.0]
+    with pytest.raises(ConversionError, match="CameraInfo rejected"):
+        camera_from_info(msg)

@@ -122,7 +122,7 @@ def main(argv=None) -> int:
     rc = 0
     try:
         while not stop["now"]:
-            time.sleep(0.2)
+            time.sleep(0.05)  # a dead child is seen, and a due restart made, within 50 ms (issue #20: back within 5 s)
             if mission is not None and source is None and mission.sim_may_start():  # the sim's clock starts last
                 source = graph.start("sim", sim_cmd)
                 mission.sim_started()

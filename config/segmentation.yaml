@@ -31,7 +31,7 @@ segmentation:
       half: false                    # float16 inference (cuda only)
       input_size: 352                # [px] side of the square image the model sees (352 for rd64-refined; a multiple of the patch size 16)
       num_threads: 0                 # torch and ONNX Runtime CPU threads; 0 keeps their default
-      runtime: auto                  # auto (onnx on cpu, eager on cuda) | eager (transformers in torch) | onnx (ONNX Runtime float32, cpu) | onnx_int8 (ONNX Runtime, int8 in the ViT's attention projections and deepest MLPs, cpu: the fastest, passes the agreement test on random weights); the onnx runtimes export on first use and cache next to model_path
+      runtime: auto                  # auto (onnx_int8 on cpu, eager on cuda) | eager (transformers in torch) | onnx (ONNX Runtime float32, cpu) | onnx_int8 (ONNX Runtime, int8 in the ViT's attention projections and deepest MLPs, cpu: the fastest, passes the agreement test on random weights); the onnx runtimes export on first use and cache next to model_path
 
     color:                           # ordered rules, the first that holds gives the class; one column per rule
       # tuned on the simulator's palette (splatblox_ros/sim/classes.py); re-tune for a real camera

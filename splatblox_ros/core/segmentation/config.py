@@ -28,7 +28,7 @@ DEVICES = ("cpu", "cuda")
 RUNTIMES = ("auto", "eager", "onnx", "onnx_int8")
 #: What ``auto`` runs on the CPU: the fastest runtime that passes the agreement test
 #: (test/core/segmentation/test_clipseg_runtime.py; docs/segmentation.md gives its figures).
-AUTO_CPU_RUNTIME = "onnx"
+AUTO_CPU_RUNTIME = "onnx_int8"  # 0.85x the CPU time of "onnx", 98.9-99.2 % class agreement on random weights
 
 
 def resolve_runtime(runtime: str, device_type: str) -> str:
@@ -155,8 +155,8 @@ class ClipSegConfig:
         num_threads: torch (and ONNX Runtime) intra-op threads on CPU; 0 keeps their default.
         runtime: how the per-frame model runs: ``eager`` (the transformers modules in torch, any
             device), ``onnx`` (the graph exported to ONNX Runtime, float32, CPU), ``onnx_int8``
-            (the same with the ViT's linear layers in int8, CPU; faster, but below the agreement
-            bar on random weights: opt-in), or ``auto`` (the default:
+            (the same with the ViT's attention projections and its deepest layers' MLPs in int8,
+            CPU; faster, and within the agreement bar), or ``auto`` (the default:
             :data:`AUTO_CPU_RUNTIME` on the CPU, ``eager`` on CUDA). The ONNX runtimes export the
             graph from the loaded weights on first use and cache it next to the weights folder.
     """

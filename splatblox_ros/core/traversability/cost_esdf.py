@@ -24,7 +24,9 @@ Gaussian's traversability cost ``c in [0, 1]`` and opacity ``o in [0, 1]``, in `
    interior is unknown and the fusion falls back to the LiDAR ESDF, which is lethal in foliage (the
    robot stops in front of every hedge opening). A rigid object's face never donates, and the unseen
    cells behind it are nearer to it than to vegetation, so they stay unknown (the LiDAR decides);
-   a trunk or post taller than the grass hiding it is not filled either. A rigid object no taller
+   a trunk or post taller than the grass hiding it is not filled either, nor a lethal cell that the
+   scan does not confirm now (a hedge the robot inside the shrubs beside it cannot see with the
+   LiDAR; it counts as observed, so the unseen hedge behind it stays unknown too). A rigid object no taller
    than the vegetation round it and hidden inside it is seen by neither sensor and takes the
    vegetation's cost.
 4. Distance: ``d_gs = min((1 - c) * d_max, d_geo)`` where ``d_geo`` is the signed Euclidean

@@ -88,6 +88,9 @@ def test_camera_lost_fusion_falls_back_to_lidar_within_max_gsplat_age_and_recove
     clk.run(6.0, until=lambda: (_message(diag, "esdf_fusion") or "").startswith("fusing GSplat"))
     assert (_message(diag, "esdf_fusion") or "").startswith("fusing GSplat"), _message(diag, "esdf_fusion")
     ahead = lambda: float(esdf_from_cloud(fused[-1][1]).sample(np.array([[2.0, 0.0]]))[0])  # noqa: E731
+    # The fused cloud that the status describes may still be in transit when the (small) status
+    # arrives: play on until it is here (a few ticks), then judge it.
+    clk.run(2.0, until=lambda: bool(fused) and ahead() > 0)
     assert ahead() > 0  # the camera says free: the GSplat ESDF decides in front
     clk.on["gsplat"] = False  # camera lost: the mapper publishes nothing new
     t_lost = time.monotonic()
@@ -97,6 +100,7 @@ def test_camera_lost_fusion_falls_back_to_lidar_within_max_gsplat_age_and_recove
            f"after {took:.1f} s: '{msg}'", "LiDAR fallback" in msg and took < 1.5 + 0.15 + 1.0 + 0.5)
     assert "LiDAR fallback" in msg and "old" in msg, msg
     assert took < 1.5 + 0.15 + 1.0 + 0.5  # age limit + the last ESDF's own age + one /diagnostics period + slack
+    clk.run(2.0, until=lambda: ahead() <= 0)  # the fused cloud after the status (see above)
     assert ahead() <= 0  # LiDAR decides: the obstacle is back
     clk.on["gsplat"] = True
     t_back = time.monotonic()
@@ -104,6 +108,7 @@ def test_camera_lost_fusion_falls_back_to_lidar_within_max_gsplat_age_and_recove
     msg = _message(diag, "esdf_fusion", t_back) or ""
     record("camera returns", "fusion uses the GSplat ESDF again on its own", f"after {took:.1f} s: '{msg}'",
            msg.startswith("fusing GSplat"))
+    clk.run(2.0, until=lambda: ahead() > 0)  # the fused cloud after the status (see above)
     assert msg.startswith("fusing GSplat") and ahead() > 0, msg
     assert node._diag.drops == {}
 

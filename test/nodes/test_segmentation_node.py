@@ -17,6 +17,7 @@ from sensor_msgs.msg import CompressedImage, Image
 from splatblox_ros.convert.image import array_to_image, image_to_array, rgb_to_compressed
 from splatblox_ros.convert.time import make_header, stamp_to_ns
 from splatblox_ros.core.segmentation import SegmentationConfig, make_segmenter, testing
+from splatblox_ros.core.segmentation.config import AUTO_CPU_RUNTIME
 from splatblox_ros.nodes.segmentation import SegmentationNode
 from splatblox_ros.ros.log import Throttled
 from splatblox_ros.ros.params import ParameterError
@@ -208,7 +209,7 @@ def test_clipseg_from_a_folder_through_the_node_parameters(ros, tmp_path):
     assert set(np.unique(values[~np.isnan(values)]).tolist()) <= allowed
     assert node._segmenter.encoder_calls >= 1
     assert node._segmenter.prompts == ("concrete", "grass", "bush", "dirt")
-    assert node._segmenter.runtime == "onnx"  # clipseg.runtime auto on the CPU: the ONNX Runtime export
+    assert node._segmenter.runtime == AUTO_CPU_RUNTIME  # clipseg.runtime auto on the CPU: an ONNX Runtime export
 
 
 def test_the_yaml_params_file_loads_through_rcl(tmp_path):

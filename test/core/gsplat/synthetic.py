@@ -10,6 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+import torch
 
 from splatblox_ros.core.camera import CameraModel
 from splatblox_ros.core.robot import load_robot
@@ -138,3 +139,24 @@ def s4_frames(count: int, seed: int) -> list[tuple[np.ndarray, np.ndarray, Camer
         cost[fr.class_id == SKY_ID] = np.nan
         frames.append((pts, cost, cam, w.T_odom_camera.copy()))
     return frames
+
+
+def random_gaussians(n: int, seed: int, dtype, stack: int = 0):
+    """Random Gaussians 2-6 m in front of the camera, plus ``stack`` opaque ones one behind the other on the axis."""
+    g = torch.Generator().manual_seed(seed)
+    means = torch.randn(n, 3, generator=g, dtype=dtype) * torch.tensor([1.2, 0.9, 0.6], dtype=dtype)
+    means[:, 2] += 4.0
+    quats = torch.randn(n, 4, generator=g, dtype=dtype)
+    scales = torch.rand(n, 3, generator=g, dtype=dtype) * 0.3 + 0.03
+    opac = torch.rand(n, generator=g, dtype=dtype) * 0.85 + 0.1
+    costs = torch.rand(n, generator=g, dtype=dtype)
+    if stack:
+        sm = torch.zeros(stack, 3, dtype=dtype)
+        sm[:, :2] = 0.05 * torch.randn(stack, 2, generator=g, dtype=dtype)
+        sm[:, 2] = 1.0 + 0.1 * torch.arange(stack, dtype=dtype)
+        means = torch.cat([means, sm])
+        quats = torch.cat([quats, torch.randn(stack, 4, generator=g, dtype=dtype)])
+        scales = torch.cat([scales, 0.3 + 0.2 * torch.rand(stack, 3, generator=g, dtype=dtype)])
+        opac = torch.cat([opac, 0.9 + 0.099 * torch.rand(stack, generator=g, dtype=dtype)])
+        costs = torch.cat([costs, torch.rand(stack, generator=g, dtype=dtype)])
+    return means, quats, scales, opac, costs

@@ -24,7 +24,7 @@ from splatblox_ros.benchmarks.gsplat import _camera_and_cost, _filled_mapper, _T
 from splatblox_ros.core.gsplat import GaussianMapper, GSplatConfig, RasterSettings, rasterize
 from splatblox_ros.core.gsplat.keyframes import render_intrinsics
 from splatblox_ros.core.transforms import invert
-from test.core.gsplat.synthetic import s4_frames
+from test.core.gsplat.synthetic import random_gaussians, s4_frames
 
 pytest.importorskip("numba")
 from numba import njit  # noqa: E402
@@ -222,27 +222,6 @@ def sim_mapper():
     return m, frames
 
 
-def _random_scene(n: int, seed: int, dtype, stack: int = 0):
-    """Random Gaussians 2-6 m in front of the camera, plus ``stack`` opaque ones one behind the other on the axis."""
-    g = torch.Generator().manual_seed(seed)
-    means = torch.randn(n, 3, generator=g, dtype=dtype) * torch.tensor([1.2, 0.9, 0.6], dtype=dtype)
-    means[:, 2] += 4.0
-    quats = torch.randn(n, 4, generator=g, dtype=dtype)
-    scales = torch.rand(n, 3, generator=g, dtype=dtype) * 0.3 + 0.03
-    opac = torch.rand(n, generator=g, dtype=dtype) * 0.85 + 0.1
-    costs = torch.rand(n, generator=g, dtype=dtype)
-    if stack:
-        sm = torch.zeros(stack, 3, dtype=dtype)
-        sm[:, :2] = 0.05 * torch.randn(stack, 2, generator=g, dtype=dtype)
-        sm[:, 2] = 1.0 + 0.1 * torch.arange(stack, dtype=dtype)
-        means = torch.cat([means, sm])
-        quats = torch.cat([quats, torch.randn(stack, 4, generator=g, dtype=dtype)])
-        scales = torch.cat([scales, 0.3 + 0.2 * torch.rand(stack, 3, generator=g, dtype=dtype)])
-        opac = torch.cat([opac, 0.9 + 0.099 * torch.rand(stack, generator=g, dtype=dtype)])
-        costs = torch.cat([costs, torch.rand(stack, generator=g, dtype=dtype)])
-    return means, quats, scales, opac, costs
-
-
 def _loss(out, seed: int):
     """A random weighting of all four images (so every image gradient of the backward is non-zero)."""
     g = torch.Generator().manual_seed(seed)
@@ -307,7 +286,7 @@ def test_benchmark_map_bit_for_bit(one_thread, monkeypatch):
 @pytest.mark.parametrize("dtype", [F32, F64])
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_random_gaussians_with_early_termination_bit_for_bit(one_thread, monkeypatch, dtype, seed):
-    params = _random_scene(300, seed, dtype, stack=40)
+    params = random_gaussians(300, seed, dtype, stack=40)
     intr = (60.0, 60.0, 31.5, 23.5)
     for s in (RasterSettings(64, 48), RasterSettings(64, 48, min_alpha=0.0), RasterSettings(64, 48, max_alpha=0.6),
               RasterSettings(64, 48, sigma_cutoff=4.0, screen_dilation=0.0, min_transmittance=1e-2)):
@@ -320,7 +299,7 @@ def test_random_gaussians_with_early_termination_bit_for_bit(one_thread, monkeyp
 def test_pair_buffer_growth_and_repeated_backward(one_thread, monkeypatch):
     """A render with more pairs than the buffers hold runs its forward again with room for them (the same
     bits), and the capacity grows; a graph kept for a second backward gives the same gradients twice."""
-    params = _random_scene(300, 4, F32, stack=40)
+    params = random_gaussians(300, 4, F32, stack=40)
     monkeypatch.setattr(rasterize_cpu, "_PAIR_CAPACITY", [64])
     _assert_same(monkeypatch, params, np.eye(4), (60.0, 60.0, 31.5, 23.5), RasterSettings(64, 48), transforms=False,
                  min_pairs=1000)
@@ -335,7 +314,7 @@ def test_pair_buffer_growth_and_repeated_backward(one_thread, monkeypatch):
 
 def test_plain_renders_record_nothing(one_thread, monkeypatch):
     """Without gradients no pair is recorded (and the images are the reference's)."""
-    params = _random_scene(300, 5, F32, stack=40)
+    params = random_gaussians(300, 5, F32, stack=40)
     calls = []
     run = rasterize_cpu._run_forward
 

@@ -30,7 +30,7 @@ from splatblox_ros.core.gsplat import GaussianMapper, GSplatConfig, RasterSettin
 from splatblox_ros.core.gsplat.keyframes import make_keyframe, render_intrinsics
 from splatblox_ros.core.gsplat.rasterize import _numba_kernels
 from splatblox_ros.core.transforms import invert
-from test.core.gsplat.synthetic import s4_frames
+from test.core.gsplat.synthetic import random_gaussians, s4_frames
 
 pytest.importorskip("numba")
 
@@ -49,27 +49,6 @@ def _sim_mapper(frames, **overrides) -> GaussianMapper:
     for k, (pts, cost, cam, T) in enumerate(frames):
         m.integrate(pts, k, cost, cam, T)
     return m
-
-
-def _random_scene(n: int, seed: int, dtype, stack: int = 0):
-    """Random Gaussians 2-6 m in front of the camera, plus ``stack`` opaque ones one behind the other on the axis."""
-    g = torch.Generator().manual_seed(seed)
-    means = torch.randn(n, 3, generator=g, dtype=dtype) * torch.tensor([1.2, 0.9, 0.6], dtype=dtype)
-    means[:, 2] += 4.0
-    quats = torch.randn(n, 4, generator=g, dtype=dtype)
-    scales = torch.rand(n, 3, generator=g, dtype=dtype) * 0.3 + 0.03
-    opac = torch.rand(n, generator=g, dtype=dtype) * 0.85 + 0.1
-    costs = torch.rand(n, generator=g, dtype=dtype)
-    if stack:
-        sm = torch.zeros(stack, 3, dtype=dtype)
-        sm[:, :2] = 0.05 * torch.randn(stack, 2, generator=g, dtype=dtype)
-        sm[:, 2] = 1.0 + 0.1 * torch.arange(stack, dtype=dtype)
-        means = torch.cat([means, sm])
-        quats = torch.cat([quats, torch.randn(stack, 4, generator=g, dtype=dtype)])
-        scales = torch.cat([scales, 0.3 + 0.2 * torch.rand(stack, 3, generator=g, dtype=dtype)])
-        opac = torch.cat([opac, 0.9 + 0.099 * torch.rand(stack, generator=g, dtype=dtype)])
-        costs = torch.cat([costs, torch.rand(stack, generator=g, dtype=dtype)])
-    return means, quats, scales, opac, costs
 
 
 def _loss(out, seed: int):
@@ -158,7 +137,7 @@ def test_benchmark_map_matches_torch(one_thread):
 def test_random_gaussians_with_early_termination_match_torch(one_thread, dtype, seed):
     """Random Gaussians and an opaque stack on the axis: the stack terminates its pixels (fewer pairs than
     without early termination)."""
-    params = _random_scene(300, seed, dtype, stack=40)
+    params = random_gaussians(300, seed, dtype, stack=40)
     intr = (60.0, 60.0, 31.5, 23.5)
     settings = RasterSettings(64, 48)
     T = np.eye(4)
@@ -174,7 +153,7 @@ def test_random_gaussians_with_early_termination_match_torch(one_thread, dtype, 
 @pytest.mark.parametrize("dtype", [F32, F64])
 def test_other_compositing_constants_match_torch(one_thread, dtype):
     """No min_alpha skip; a low max_alpha (most pairs clamped, where no gradient passes); a wider cutoff."""
-    params = _random_scene(120, 5, dtype, stack=10)
+    params = random_gaussians(120, 5, dtype, stack=10)
     intr = (60.0, 60.0, 31.5, 23.5)
     for s in (RasterSettings(64, 48, min_alpha=0.0), RasterSettings(64, 48, max_alpha=0.6),
               RasterSettings(64, 48, sigma_cutoff=4.0, screen_dilation=0.0, min_transmittance=1e-2)):
@@ -182,7 +161,7 @@ def test_other_compositing_constants_match_torch(one_thread, dtype):
 
 
 def test_empty_renders_match_torch(one_thread):
-    params = _random_scene(120, 5, F64)
+    params = random_gaussians(120, 5, F64)
     intr = (60.0, 60.0, 31.5, 23.5)
     behind = np.diag([1.0, 1.0, -1.0, 1.0])  # every Gaussian behind the camera
     res = _render_both(params, behind, intr, RasterSettings(64, 48), grad=False)

@@ -137,7 +137,7 @@ class GSplatMapperNode(Node):
         # the cores, imported once the endpoints exist (see above)
         from splatblox_ros.core.esdf.ground import GroundConfig  # noqa: PLC0415 - scipy: after the endpoints
         from splatblox_ros.core.gsplat.config import GSplatConfig  # noqa: PLC0415 - torch, numba: after the endpoints
-        from splatblox_ros.core.pipeline import LocalMapConfig, make_traversability_mapper  # noqa: PLC0415 - the cores: after the endpoints
+        from splatblox_ros.core.pipeline import LocalMapConfig, make_traversability_mapper, scan_in_odom  # noqa: PLC0415 - the cores: after the endpoints
         from splatblox_ros.core.traversability import TraversabilityConfig  # noqa: PLC0415 - scipy: after the endpoints
         from splatblox_ros.core.traversability.pipeline import MapperConfig  # noqa: PLC0415 - the cores: after the endpoints
         from splatblox_ros.core.traversability.volume import ProjectedVolumeConfig  # noqa: PLC0415 - the cores: after the endpoints
@@ -148,6 +148,7 @@ class GSplatMapperNode(Node):
         trav_cfg = declare_front_config(self, TraversabilityConfig, "traversability", robot)
         ground_cfg = declare_config(self, GroundConfig, "ground")
         projected_cfg = declare_config(self, ProjectedVolumeConfig, "projected")
+        self._scan_in_odom = scan_in_odom  # the callbacks' view of the core imported here
         self.mapper = make_traversability_mapper(LocalMapConfig(mapper=mapper_cfg, gsplat=gsplat_cfg, traversability=trav_cfg,
                                                                 ground=ground_cfg, projected=projected_cfg))
         self._start_wall = time.monotonic()  # the camera timeout counts from here, the node complete
@@ -258,9 +259,7 @@ class GSplatMapperNode(Node):
         T_odom_lidar = self._pose(fixed, scan.header.frame_id, pair.scan_stamp_ns)
         T_odom_base = self._pose(fixed, self._tf.base_frame, pair.scan_stamp_ns)
         T_odom_cam = self._pose(fixed, image.header.frame_id, pair.image_stamp_ns)
-        from splatblox_ros.core.pipeline import scan_in_odom  # noqa: PLC0415 - imported by __init__ already (after the participant)
-
-        return scan_in_odom(points_lidar, T_odom_lidar), np.ascontiguousarray(cost, dtype=np.float32), camera, T_odom_base, T_odom_cam
+        return self._scan_in_odom(points_lidar, T_odom_lidar), np.ascontiguousarray(cost, dtype=np.float32), camera, T_odom_base, T_odom_cam
 
     def _confidence_for(self, stamp_ns: int, shape: tuple[int, int]) -> np.ndarray | None:
         """The confidence image with the cost image's stamp ([H, W] float32), or None (every pixel counts fully)."""

@@ -7,6 +7,8 @@ patches, canopy, spread over 12 m x 12 m so part of it falls outside the front r
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from splatblox_ros.benchmarks import benchmark
@@ -14,6 +16,7 @@ from splatblox_ros.benchmarks.gsplat import UNIT_REFERENCE, machine_unit
 
 N_GAUSSIANS = 100_000
 SAMPLES = 8
+FIXED_WORK_BUDGET_S = 3600.0  # [s] update_budget_s of the fixed-work row: the longest GSplatConfig allows
 
 
 def _volume(seed: int = 0, n: int = N_GAUSSIANS * SAMPLES):
@@ -132,8 +135,10 @@ def _s4_mapper(shipped: bool = False):
     """A TraversabilityMapper on the gsplat backend whose map holds 100k Gaussians (built once per
     process and setting). ``shipped``: the gsplat_mapper node's shipped YAML (config/gsplat_mapper.yaml:
     mapper, gsplat, traversability, ground; its ``max_iterations`` within its ``update_budget_s``),
-    else one optimisation iteration per update (issue #22's measure); both with a finer spawn voxel
-    so a few frames fill the 100k budget."""
+    else issue #22's fixed work (:func:`_pin_full_views`): one optimisation iteration per update whose
+    keyframes each render their full view at the node's default render size (GSplatConfig's
+    160 x 120, as config/gsplat_mapper.yaml), whatever the machine's speed; both with a finer spawn
+    voxel so a few frames fill the 100k budget."""
     key = "mapper_shipped" if shipped else "mapper"
     if key in _S4_CACHE:
         return _S4_CACHE[key]
@@ -152,16 +157,48 @@ def _s4_mapper(shipped: bool = False):
         m = TraversabilityMapper(make_cost_volume("gsplat", gs), replace(sh.mapper, backend="gsplat"), sh.traversability,
                                  sh.ground)
     else:
-        # The node's render size and 0.2 s budget, one iteration.
-        gs = GSplatConfig(max_gaussians=N_GAUSSIANS, spawn_resolution=0.03, update_budget_s=0.2, max_iterations=1)
+        # The node's render size and keyframes per iteration (GSplatConfig defaults), one iteration,
+        # the budget the longest the config allows: the windows are pinned (_pin_full_views), not timed.
+        gs = GSplatConfig(max_gaussians=N_GAUSSIANS, spawn_resolution=0.03, update_budget_s=FIXED_WORK_BUDGET_S,
+                          max_iterations=1)
         m = TraversabilityMapper(make_cost_volume("gsplat", gs), MapperConfig(backend="gsplat"))
     k = 0
     while m.volume.size < N_GAUSSIANS and k < 6 * len(frames):
         pts, cost, T_base, T_cam = frames[k % len(frames)]
         m.volume.integrate(pts + np.float32(0.013 * (k // len(frames))), k, cost, cam, T_cam)  # shift: new voxels
         k += 1
+    if not shipped:
+        _pin_full_views(m)
     _S4_CACHE[key] = m
     return m
+
+
+def _pin_full_views(m) -> None:
+    """Make every later ``m.update`` of the one-iteration mapper ``m`` render the full view of each
+    keyframe of its iteration, whatever the wall time, so the row times fixed work.
+
+    ``GaussianMapper.optimise`` sizes each keyframe's window from its cost model (the time left of
+    ``update_budget_s`` at the rates it has timed) and the model's extrapolation guard (at most
+    ``PAIRS_GROWTH`` times the most pairs a timed render had); the mapper's first iteration is a
+    probe window. Here the budget is ``FIXED_WORK_BUDGET_S`` (the config's longest), the guard is
+    lifted (``cost_model.max_pairs`` infinite) and the probe runs now (one optimise call on the
+    map, before the row times anything), so the plan of every timed iteration is the full view of
+    the newest keyframe and of ``keyframes_per_iteration - 1`` random older ones. :func:`_update_100k`
+    checks that each timed update did exactly that."""
+    gsm = m.volume.mapper
+    gsm.cost_model.max_pairs = math.inf
+    stats = gsm.optimise()
+    if stats.iterations != 1:
+        raise RuntimeError(f"the probe iteration did not run ({stats.stop})")
+
+
+def _check_fixed_work(m) -> None:
+    """Raise unless the latest update of ``m`` ran one iteration of full views (``_pin_full_views``)."""
+    st, cfg = m.volume.last_optimise, m.volume.cfg
+    views = min(cfg.keyframes_per_iteration, len(m.volume.mapper.keyframes))
+    if st.iterations != 1 or st.full_views != views or st.pixels > views * cfg.render_width * cfg.render_height:
+        raise RuntimeError(f"not the fixed work: {st.iterations} iterations, {st.full_views} of {views} full views "
+                           f"({st.pixels} px, stop {st.stop!r})")
 
 
 def _next_frame():
@@ -173,11 +210,21 @@ def _next_frame():
 
 @benchmark("gsplat_mapper.update_100k_gaussians", reference=UNIT_REFERENCE, target_ms=500.0, repeats=5, warmup=1)
 def _update_100k():
+    """Issue #22's figure, fixed work: one whole ``TraversabilityMapper.update`` (gsplat backend) of a
+    simulated S4 frame on a 100k-Gaussian map: spawn (the scan and its 640 x 480 cost image), one
+    keyframe optimisation iteration that renders the full 160 x 120 view (the node's default render
+    size) of the newest keyframe and of one random older one (``keyframes_per_iteration`` 2, the
+    default), with their work tables, loss, backward and one Adam step, then sampling (8 points per
+    Gaussian), the ground estimate and the grid + ESDF. The windows do not depend on wall time
+    (``_pin_full_views``; each update is checked), so the time in machine units measures the code;
+    the node's shipped update (windows within its 0.2 s budget) is ``update_100k_gaussians_shipped``."""
     m = _s4_mapper()
 
-    def run():  # spawn, one optimisation iteration, sampling, ground, grid + ESDF
+    def run():
         (pts, cost, T_base, T_cam), cam = _next_frame()
-        return m.update(pts, 0, T_base, cost, cam, T_cam)
+        out = m.update(pts, 0, T_base, cost, cam, T_cam)
+        _check_fixed_work(m)
+        return out
 
     return run, machine_unit()
 

@@ -1,18 +1,39 @@
-"""The Jazzy ``main()`` pattern shared by every node."""
+"""The Jazzy ``main()`` pattern shared by every node, and a node's standby (``splatblox-launch``).
+
+    python -m splatblox_ros.ros.main splatblox_ros.nodes.<node> [--ros-args ...]
+
+is a node's *standby*: a process that has imported what the node imports but has not called
+``rclpy.init`` (no DDS participant, nothing on the graph) and waits for one line on its stdin: ``go``
+runs the node as ``python -m splatblox_ros.nodes.<node> [--ros-args ...]`` would, without the
+seconds of imports (torch, scipy, numba); the end of its stdin (the launcher is gone) ends it.
+``splatblox-launch`` keeps one per node and restarts a dead node from it (issue #20: back within 5 s).
+"""
 
 from __future__ import annotations
 
 import gc
+import importlib
+import os
 import signal
 import sys
 import threading
 from contextlib import contextmanager
+from pathlib import Path
 
 import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.signals import SignalHandlerOptions
 
 from splatblox_ros.ros.params import ParameterError, check_unknown_parameters
+
+#: A file that :func:`run_node` writes once the node is built: the modules it has imported, in import
+#: order, one a line (``splatblox-launch`` sets it; a standby imports them ahead).
+MODULES_ENV = "SPLATBLOX_MODULES_FILE"
+#: A standby's ``/proc/<pid>/comm`` while it imports and once it is ready; the node's own name
+#: comes back when it is told to start (``tools/soak.py``'s ``child_pids`` tells them apart by it).
+STANDBY_LOADING, STANDBY_READY = "sbx-loading", "sbx-standby"
+#: The nice value of the standby's import thread: the live graph keeps the cores meanwhile.
+STANDBY_NICE = 10
 
 
 def run_node(node_cls, args=None, **kwargs) -> int:
@@ -28,6 +49,7 @@ def run_node(node_cls, args=None, **kwargs) -> int:
             with _no_cyclic_gc():
                 node = node_cls(**kwargs)
             check_unknown_parameters(node)
+            _write_modules()
         except (ParameterError, FileNotFoundError, ValueError) as exc:
             name = getattr(node_cls, "NODE_NAME", node_cls.__name__)
             print(f"[{name}] start-up failed: {exc}", file=sys.stderr)
@@ -40,6 +62,77 @@ def run_node(node_cls, args=None, **kwargs) -> int:
             node.destroy_node()
         rclpy.try_shutdown()
     return 0
+
+
+def _write_modules() -> None:
+    """The imported modules, in import order, into the file named by ``$SPLATBLOX_MODULES_FILE`` (if set)."""
+    path = os.environ.get(MODULES_ENV)
+    if path:
+        try:
+            Path(path).write_text("".join(f"{m}\n" for m in list(sys.modules) if m != "__main__"))
+        except OSError as exc:
+            print(f"[standby] cannot write {path}: {exc}", file=sys.stderr)
+
+
+def _set_comm(name: str) -> None:
+    try:
+        Path("/proc/self/comm").write_text(name[:15])
+    except OSError:
+        pass
+
+
+def _preload(module_name: str, stop: threading.Event) -> None:
+    """Import ``module_name`` and then every module that ``$SPLATBLOX_MODULES_FILE`` lists (those
+    that fail are skipped: the node imports them itself), at nice ``STANDBY_NICE`` (this thread only),
+    until ``stop`` is set."""
+    try:
+        os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), STANDBY_NICE)
+    except OSError:
+        pass
+    importlib.import_module(module_name)
+    path = os.environ.get(MODULES_ENV)
+    try:
+        names = Path(path).read_text().split() if path else []
+    except OSError:
+        names = []
+    for name in names:
+        if stop.is_set():
+            return
+        if name not in sys.modules:
+            try:
+                importlib.import_module(name)
+            except Exception:  # noqa: BLE001, S112 - a module that cannot be imported alone is the node's to import
+                continue
+    _set_comm(STANDBY_READY)
+
+
+def standby(argv: list[str]) -> int:
+    """Run as a node's standby (the module docstring); returns the node's exit code, or 0 when the
+    launcher went away (end of stdin) or a signal ended the wait."""
+    if not argv or not argv[0].startswith("splatblox_ros.nodes."):
+        print("usage: python -m splatblox_ros.ros.main splatblox_ros.nodes.<node> [--ros-args ...]", file=sys.stderr)
+        return 2
+    module_name, rest = argv[0], argv[1:]
+    try:
+        comm = Path("/proc/self/comm").read_text().strip()
+    except OSError:
+        comm = "python"
+    _set_comm(STANDBY_LOADING)
+    stop = threading.Event()
+    loader = threading.Thread(target=_preload, args=(module_name, stop), name="standby-preload", daemon=True)
+    loader.start()
+    try:
+        line = sys.stdin.readline()
+    except KeyboardInterrupt:
+        return 0
+    if line.strip() != "go":
+        return 0
+    stop.set()  # the node imports the rest itself, at full priority
+    loader.join()
+    _set_comm(comm)
+    module = importlib.import_module(module_name)
+    sys.argv = [module.__file__, *rest]
+    return module.main()
 
 
 @contextmanager
@@ -73,3 +166,7 @@ def signal_stop(program: str, ros_args: list[str]):
         for s, h in previous.items():
             signal.signal(s, h)
         rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    sys.exit(standby(sys.argv[1:]))

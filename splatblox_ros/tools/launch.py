@@ -2,6 +2,7 @@
 
     splatblox-launch [--robot ghost|jackal] [--bag PATH [--rate R] | --sim S3 [--seed N]] [--nodes a,b,...]
                      [--follower [--goal X Y]] [--config-dir DIR] [--param node:name=value ...] [--log-dir DIR]
+                     [--no-respawn | --no-standby]
 
 Every node gets its YAML from ``config/<node>.yaml``, ``robot:=<preset>``, and ``use_sim_time:=true``
 when the clock comes from a bag or the simulator. Ctrl-C (SIGINT) or SIGTERM is forwarded to every
@@ -13,6 +14,16 @@ doubled after each death that came within ``STABLE_S`` of its start, up to ``MAX
 the rest of the graph keeps running; more than ``--respawn-max`` restarts of one node within
 ``WINDOW_S`` (a crash loop), a dead bag replay or simulator, or ``--no-respawn`` shut the whole graph
 down instead (exit code 1). A restarted node appends to its log (a ``--- restart N ---`` line).
+
+Standby (default on; ``--no-standby`` turns it off): ``STANDBY_AFTER_S`` after a node is up, the
+launcher starts its *standby*, ``python -m splatblox_ros.ros.main splatblox_ros.nodes.<node> ...``
+(:mod:`splatblox_ros.ros.main`): a process that imports what the node imported (the list the node
+wrote once built; torch, scipy, numba, cv2), at nice 10, without ``rclpy.init`` (no DDS participant),
+and waits. A restart tells it to start instead of starting a new process, which skips the seconds of
+imports; a new standby follows ``STANDBY_AFTER_S`` after the restarted node. A waiting standby's
+``/proc/<pid>/comm`` is ``sbx-loading`` / ``sbx-standby`` (``tools/soak.py``'s ``child_pids`` does
+not count it as the node). It costs memory: one process per node holding its imports (RSS:
+docs/reliability.md). A standby runs the code as it was when it was started.
 With ``--sim`` and the follower the launcher runs a judged mission to the scenario's goal (or
 ``--goal X Y``), with progress lines, the outcome as exit code and ``mission.png`` in the log folder
 (``splatblox_ros/tools/mission.py``). The graph itself (node commands, start/stop, respawn) is the
@@ -22,14 +33,91 @@ library :mod:`splatblox_ros.ros.graph`; this module is only the command line.
 from __future__ import annotations
 
 import argparse
+import os
 import signal
+import subprocess
 import sys
 import time
 from pathlib import Path
 
 from splatblox_ros.core.robot import config_dir
-from splatblox_ros.ros.graph import DEFAULT_NODES, GRAPH, Graph, RespawnPolicy, bag_node_params, node_command
+from splatblox_ros.ros.dds import dds_env
+from splatblox_ros.ros.graph import DEFAULT_NODES, GRAPH, Child, Graph, RespawnPolicy, bag_node_params, node_command
+from splatblox_ros.ros.main import MODULES_ENV
 from splatblox_ros.tools.mission import Mission, sim_seed
+
+#: [s] a node's standby is started this long after the node (once the node has listed its modules),
+#: so that its imports do not compete with the node's own start-up
+STANDBY_AFTER_S = 5.0
+
+
+class StandbyGraph(Graph):
+    """A :class:`Graph` that keeps a standby per respawnable node and restarts a dead node from it
+    (the module docstring); without a standby (not ready yet, or it died) a restart starts a new
+    process as :class:`Graph` does."""
+
+    def __init__(self, log_dir: Path, respawn: RespawnPolicy | None = None, after_s: float = STANDBY_AFTER_S) -> None:
+        super().__init__(log_dir, respawn=respawn)
+        self.after_s = after_s
+        self.standbys: dict[str, subprocess.Popen] = {}
+        self.broken: set[str] = set()  # nodes whose standby died on its own: none again
+
+    def modules_file(self, name: str) -> Path:
+        return self.log_dir / f"{name}.modules"
+
+    def start(self, name: str, cmd: list[str], env: dict | None = None, respawn: bool = False) -> Child:
+        if respawn:
+            self.modules_file(name).unlink(missing_ok=True)
+            env = {**(os.environ if env is None else env), MODULES_ENV: str(self.modules_file(name))}
+        return super().start(name, cmd, env, respawn)
+
+    def tend(self, now: float | None = None) -> None:
+        """Start the standbys that are due; report a standby that died on its own."""
+        now = time.monotonic() if now is None else now
+        for c in self.children:
+            sb = self.standbys.get(c.name)
+            if sb is not None and sb.poll() is not None:
+                print(f"[splatblox-launch] the standby of '{c.name}' exited with code {sb.returncode} (log: {c.log_path}); "
+                      "its restarts start a new process", file=sys.stderr, flush=True)
+                del self.standbys[c.name]
+                self.broken.add(c.name)
+            if (c.respawn and self.policy is not None and c.name not in self.standbys and c.name not in self.broken
+                    and c.proc is not None and c.proc.poll() is None and now - c.started_at >= self.after_s
+                    and self.modules_file(c.name).is_file() and c.cmd[1:3] == ["-m", f"splatblox_ros.nodes.{c.name}"]):
+                with open(c.log_path, "a") as f:
+                    self.standbys[c.name] = subprocess.Popen(
+                        [c.cmd[0], "-m", "splatblox_ros.ros.main", *c.cmd[2:]], stdin=subprocess.PIPE, stdout=f,
+                        stderr=subprocess.STDOUT, env=dds_env(c.env), start_new_session=True)
+
+    def _spawn(self, c: Child, mode: str) -> None:
+        sb = self.standbys.pop(c.name, None) if mode == "a" else None
+        if sb is not None and sb.poll() is None:
+            with open(c.log_path, "a") as f:
+                f.write(f"--- restart {len(c.restarts)} by splatblox-launch, from the standby (pid {sb.pid}) ---\n")
+            try:
+                sb.stdin.write(b"go\n")
+                sb.stdin.flush()
+            except OSError:  # it died meanwhile
+                sb.kill()
+                sb.wait()
+            else:
+                c.proc = sb
+                c.started_at = time.monotonic()
+                print(f"[splatblox-launch] '{c.name}': from its standby (pid {sb.pid})", flush=True)
+                return
+        super()._spawn(c, mode)
+
+    def stop(self) -> None:
+        for sb in self.standbys.values():
+            sb.terminate()
+        super().stop()
+        for sb in self.standbys.values():
+            try:
+                sb.wait(timeout=5.0)
+            except subprocess.TimeoutExpired:
+                sb.kill()
+                sb.wait()
+        self.standbys.clear()
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -50,6 +138,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--log-dir", type=Path, default=Path("log/splatblox"), help="one log file per child")
     ap.add_argument("--duration", type=float, default=None, help="stop after this many seconds (default: bag end / Ctrl-C)")
     ap.add_argument("--no-respawn", action="store_true", help="a node that dies stops the whole graph (default: restart it)")
+    ap.add_argument("--no-standby", action="store_true",
+                    help="restart a dead node as a new process (default: from its standby, a process per node that "
+                         "has imported what the node imports and waits: back in about 1 s instead of seconds of imports)")
     ap.add_argument("--respawn-delay", type=float, default=RespawnPolicy.delay_s, metavar="S",
                     help="first back-off before a dead node is restarted [s] (doubled while it keeps dying quickly)")
     ap.add_argument("--respawn-max", type=int, default=RespawnPolicy.max_restarts, metavar="N",
@@ -88,7 +179,7 @@ def main(argv=None) -> int:
     except ValueError as exc:
         print(f"--respawn-delay / --respawn-max: {exc}", file=sys.stderr)
         return 2
-    graph = Graph(a.log_dir, respawn=policy)
+    graph = Graph(a.log_dir, respawn=policy) if a.no_standby or policy is None else StandbyGraph(a.log_dir, respawn=policy)
     sim_cmd = node_command("sim", a.robot, cfg_dir, False, [f"scenario:={a.sim}", f"seed:={a.seed}", *per_node.get("sim", [])])
     mission = None
     if a.sim and "mppi_follower" in nodes:  # a judged closed-loop mission
@@ -126,6 +217,8 @@ def main(argv=None) -> int:
             if mission is not None and source is None and mission.sim_may_start():  # the sim's clock starts last
                 source = graph.start("sim", sim_cmd)
                 mission.sim_started()
+            if isinstance(graph, StandbyGraph):
+                graph.tend()
             dead = graph.dead()
             if source is not None and source in dead and source.proc.returncode == 0 and a.bag:
                 print("[splatblox-launch] bag finished", flush=True)

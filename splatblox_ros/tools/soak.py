@@ -44,13 +44,25 @@ from pathlib import Path
 import numpy as np
 from scipy import stats
 
+from splatblox_ros.ros.main import STANDBY_LOADING, STANDBY_READY
+
 NODES = ("segmentation", "lidar_esdf", "gsplat_mapper", "esdf_fusion")
 SAMPLE_S = 5.0
 RATE_MIN_FRACTION = 0.8
 
 
 def child_pids(pid: int) -> dict[str, int]:
-    """node name -> pid among the children of ``pid`` (from /proc: only the launcher's own children)."""
+    """node name -> pid among the children of ``pid`` (from /proc: only the launcher's own children);
+    a node's standby (``splatblox-launch``: its ``/proc/<pid>/comm`` says so while it waits) is not the node."""
+    return _node_children(pid, standby=False)
+
+
+def standby_pids(pid: int) -> dict[str, int]:
+    """node name -> pid of its waiting standby among the children of ``pid`` (see :func:`child_pids`)."""
+    return _node_children(pid, standby=True)
+
+
+def _node_children(pid: int, standby: bool) -> dict[str, int]:
     out = {}
     try:
         kids = Path(f"/proc/{pid}/task/{pid}/children").read_text().split()
@@ -59,7 +71,10 @@ def child_pids(pid: int) -> dict[str, int]:
     for k in kids:
         try:
             parts = Path(f"/proc/{k}/cmdline").read_bytes().split(b"\0")
+            comm = Path(f"/proc/{k}/comm").read_text().strip()
         except OSError:
+            continue
+        if (comm in (STANDBY_LOADING, STANDBY_READY)) != standby:
             continue
         for part in parts:
             if part.startswith(b"splatblox_ros.nodes."):

@@ -9,15 +9,17 @@ looks at the image at least once must pay. The paper's per-prompt batching runs 
 once per prompt; the backend runs it once per frame (cut after the deepest layer the decoder
 reads) plus one batched decoder pass.
 
-``*_refined_fast`` (issue #22): the shipped CPU runtime (``ClipSegConfig().resolved_runtime``:
-``onnx``, the float32 graph in ONNX Runtime) against the eager float32 transformers forward of
-the same model (same weights, same 352x352 input, same 14 prompts), timed alternately in the same
-run, on the same number of threads (torch's default and ONNX Runtime's default are both one per
-core: 2 here); the set-up first checks that the two agree (``clipseg_runtime.agrees``) and fails the
-benchmark if not, so a faster but wrong runtime cannot pass. The decoder is re-initialised
-prompt-sensitive (``testing.prompt_sensitive``) so that this check means something; the
-compute is the same. ``*_refined_int8``: ``onnx_int8`` (the float32 graph with int8 in the ViT's
-attention projections and deepest MLPs) the same way, also gated.
+``*_refined_fast`` (issue #22): the shipped CPU runtime (``clipseg.runtime`` auto on the CPU,
+:data:`~splatblox_ros.core.segmentation.config.AUTO_CPU_RUNTIME`) against the eager float32
+transformers forward of the same model (same weights, same 352x352 input, same 14 prompts),
+timed alternately in the same run (the harness: reference, then fast path, 11 rounds after 2
+warm-up rounds, medians), on the same number of threads (torch's default and ONNX Runtime's
+default are both one per core: 2 here). Each other ONNX runtime has one row of its own,
+``*_refined_<runtime>`` (today ``*_refined_onnx``, the float32 graph), timed the same way; the
+shipped runtime has no second row. The set-up first checks that the two agree
+(``clipseg_runtime.agrees``) and fails the benchmark if not, so a faster but wrong runtime cannot
+pass. The decoder is re-initialised prompt-sensitive (``testing.prompt_sensitive``) so that this
+check means something; the compute is the same.
 
 All CLIPSeg cases run the shipped runtime (``clipseg.runtime`` auto); their set-up includes the
 one-off ONNX export (tens of seconds), which is not timed.
@@ -32,6 +34,7 @@ import functools
 import numpy as np
 
 from splatblox_ros.benchmarks import benchmark
+from splatblox_ros.core.segmentation.config import AUTO_CPU_RUNTIME, RUNTIMES
 
 _SIZE = 352
 
@@ -137,19 +140,28 @@ def _fast_vs_eager(runtime: str, gate: bool):
 
 
 _REF_EAGER = "eager float32 transformers forward of the same rd64-refined model (ViT-B/16), 14 prompts, 352x352"
+#: Rounds of the fast-path rows: the eager reference moves by ~20 % between runs of the same code
+#: on this shared machine, so more alternating rounds than the other CLIPSeg rows.
+_FAST_REPEATS, _FAST_WARMUP = 11, 2
 
 
-@benchmark("segmentation.clipseg_14_prompts_352_refined_fast", reference=_REF_EAGER, repeats=5, warmup=1)
+@benchmark("segmentation.clipseg_14_prompts_352_refined_fast", reference=_REF_EAGER, repeats=_FAST_REPEATS,
+           warmup=_FAST_WARMUP)  # fmt: skip
 def _clipseg_fourteen_refined_fast():
-    from splatblox_ros.core.segmentation import ClipSegConfig
+    """The shipped CPU runtime (:data:`AUTO_CPU_RUNTIME`), gated by the agreement test."""
+    return _fast_vs_eager(AUTO_CPU_RUNTIME, gate=True)
 
-    return _fast_vs_eager(ClipSegConfig().resolved_runtime, gate=True)
+
+def _register_other_runtime(runtime: str) -> None:
+    @benchmark(f"segmentation.clipseg_14_prompts_352_refined_{runtime}", reference=_REF_EAGER,
+               repeats=_FAST_REPEATS, warmup=_FAST_WARMUP)  # fmt: skip
+    def _clipseg_fourteen_refined_runtime():
+        return _fast_vs_eager(runtime, gate=True)
 
 
-@benchmark("segmentation.clipseg_14_prompts_352_refined_int8", reference=_REF_EAGER, repeats=5, warmup=1)
-def _clipseg_fourteen_refined_int8():
-    """``onnx_int8`` (int8 in the ViT's attention projections and deepest MLPs), gated like ``*_fast``."""
-    return _fast_vs_eager("onnx_int8", gate=True)
+for _runtime in RUNTIMES:  # one row per ONNX runtime that auto does not pick (that one is *_fast)
+    if _runtime not in ("auto", "eager", AUTO_CPU_RUNTIME):
+        _register_other_runtime(_runtime)
 
 
 @benchmark(

@@ -32,8 +32,6 @@ MODULES_ENV = "SPLATBLOX_MODULES_FILE"
 #: A standby's ``/proc/<pid>/comm`` while it imports and once it is ready; the node's own name
 #: comes back when it is told to start (``tools/soak.py``'s ``child_pids`` tells them apart by it).
 STANDBY_LOADING, STANDBY_READY = "sbx-loading", "sbx-standby"
-#: The nice value of the standby's import thread: the live graph keeps the cores meanwhile.
-STANDBY_NICE = 10
 
 
 def run_node(node_cls, args=None, **kwargs) -> int:
@@ -74,21 +72,18 @@ def _write_modules() -> None:
             print(f"[standby] cannot write {path}: {exc}", file=sys.stderr)
 
 
-def _set_comm(name: str) -> None:
+def _set_comm(name: str, task: str = "self") -> None:
+    """Name this process (``task="self"``: its main thread) or one of its threads (a thread id)."""
+    path = "/proc/self/comm" if task == "self" else f"/proc/self/task/{task}/comm"
     try:
-        Path("/proc/self/comm").write_text(name[:15])
+        Path(path).write_text(name[:15])
     except OSError:
         pass
 
 
-def _preload(module_name: str, stop: threading.Event) -> None:
-    """Import ``module_name`` and then every module that ``$SPLATBLOX_MODULES_FILE`` lists (those
-    that fail are skipped: the node imports them itself), at nice ``STANDBY_NICE`` (this thread only),
-    until ``stop`` is set."""
-    try:
-        os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), STANDBY_NICE)
-    except OSError:
-        pass
+def _preload(module_name: str) -> None:
+    """Import ``module_name`` and then every module that ``$SPLATBLOX_MODULES_FILE`` lists, in that
+    order (one that fails is skipped: the node imports it itself, and says so)."""
     importlib.import_module(module_name)
     path = os.environ.get(MODULES_ENV)
     try:
@@ -96,19 +91,21 @@ def _preload(module_name: str, stop: threading.Event) -> None:
     except OSError:
         names = []
     for name in names:
-        if stop.is_set():
-            return
         if name not in sys.modules:
             try:
                 importlib.import_module(name)
             except Exception:  # noqa: BLE001, S112 - a module that cannot be imported alone is the node's to import
                 continue
-    _set_comm(STANDBY_READY)
 
 
 def standby(argv: list[str]) -> int:
     """Run as a node's standby (the module docstring); returns the node's exit code, or 0 when the
-    launcher went away (end of stdin) or a signal ended the wait."""
+    launcher went away (end of stdin) or a signal ended the wait.
+
+    The imports run in the main thread at the process's own priority, as a node's do: the thread
+    pools that numpy, scipy and cv2 start on import are the node's (a lower priority for them would
+    stay with the node). Threads started meanwhile get the standby's name; it is put back on ``go``.
+    """
     if not argv or not argv[0].startswith("splatblox_ros.nodes."):
         print("usage: python -m splatblox_ros.ros.main splatblox_ros.nodes.<node> [--ros-args ...]", file=sys.stderr)
         return 2
@@ -118,19 +115,21 @@ def standby(argv: list[str]) -> int:
     except OSError:
         comm = "python"
     _set_comm(STANDBY_LOADING)
-    stop = threading.Event()
-    loader = threading.Thread(target=_preload, args=(module_name, stop), name="standby-preload", daemon=True)
-    loader.start()
     try:
+        _preload(module_name)
+        _set_comm(STANDBY_READY)
         line = sys.stdin.readline()
     except KeyboardInterrupt:
         return 0
     if line.strip() != "go":
         return 0
-    stop.set()  # the node imports the rest itself, at full priority
-    loader.join()
-    _set_comm(comm)
-    module = importlib.import_module(module_name)
+    for task in os.listdir("/proc/self/task"):
+        try:
+            if Path(f"/proc/self/task/{task}/comm").read_text().strip() in (STANDBY_LOADING, STANDBY_READY):
+                _set_comm(comm, task)
+        except OSError:
+            continue
+    module = sys.modules[module_name]
     sys.argv = [module.__file__, *rest]
     return module.main()
 

@@ -18,8 +18,8 @@ down instead (exit code 1). A restarted node appends to its log (a ``--- restart
 Standby (default on; ``--no-standby`` turns it off): ``STANDBY_AFTER_S`` after a node is up, the
 launcher starts its *standby*, ``python -m splatblox_ros.ros.main splatblox_ros.nodes.<node> ...``
 (:mod:`splatblox_ros.ros.main`): a process that imports what the node imported (the list the node
-wrote once built; torch, scipy, numba, cv2), at nice 10, without ``rclpy.init`` (no DDS participant),
-and waits. A restart tells it to start instead of starting a new process, which skips the seconds of
+wrote once built; torch, scipy, numba, cv2) without ``rclpy.init`` (no DDS participant), and
+waits. A restart tells it to start instead of starting a new process, which skips the seconds of
 imports; a new standby follows ``STANDBY_AFTER_S`` after the restarted node. A waiting standby's
 ``/proc/<pid>/comm`` is ``sbx-loading`` / ``sbx-standby`` (``tools/soak.py``'s ``child_pids`` does
 not count it as the node). It costs memory: one process per node holding its imports (RSS:

@@ -1,11 +1,19 @@
-"""``splatblox-soak``'s RSS check on synthetic samples: swings of a few MB are not growth, a leak is."""
+"""``splatblox-soak``'s RSS check on synthetic samples: swings of a few MB are not growth, a leak is;
+and how it finds a node's process (a waiting standby is not the node)."""
 
 from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from splatblox_ros.tools.soak import evaluate, markdown, parts_floors
+from splatblox_ros.ros.main import STANDBY_LOADING, STANDBY_READY
+from splatblox_ros.tools.soak import child_pids, evaluate, markdown, parts_floors, standby_pids
 
 
 def test_rss_growth_is_the_floor_trend_after_the_warm_up_not_two_short_medians():
@@ -60,3 +68,40 @@ def test_the_heap_and_shared_memory_floors_tell_a_heap_step_from_a_shared_memory
     res.update(minutes=4, warmup_min=1, bucket_s=60.0, rate=1.0, bag="bag", commit="c", machine="m", loadavg="0",
                rss_parts=out)
     assert "lidar_esdf heap 96.0 -> 98.45, shared memory 19.23 -> 19.23" in markdown(res)
+
+
+def test_child_pids_does_not_count_a_waiting_standby_as_the_node():
+    """Children whose command line names ``splatblox_ros.nodes.<node>`` are that node, unless their
+    ``/proc/<pid>/comm`` says they are a waiting standby (``splatblox-launch``); a standby that is
+    told to start takes the node's name back and is the node from then on."""
+    code = ("import sys, time\n"
+            "name = sys.argv[1]\n"
+            "if name != '-': open('/proc/self/comm', 'w').write(name)\n"
+            "sys.stdin.readline()\n"
+            "open('/proc/self/comm', 'w').write('python')\n"
+            "time.sleep(30)\n")
+    procs = {key: subprocess.Popen([sys.executable, "-c", code, comm, f"splatblox_ros.nodes.{node}"], stdin=subprocess.PIPE)
+             for key, comm, node in [("node", "-", "lidar_esdf"), ("loading", STANDBY_LOADING, "gsplat_mapper"),
+                                     ("ready", STANDBY_READY, "lidar_esdf")]}
+    try:
+        end = time.monotonic() + 20.0
+        while time.monotonic() < end and not all(
+                Path(f"/proc/{procs[k].pid}/comm").read_text().strip() == c for k, c in
+                [("loading", STANDBY_LOADING), ("ready", STANDBY_READY)]):
+            time.sleep(0.02)
+        me = os.getpid()
+        assert child_pids(me) == {"lidar_esdf": procs["node"].pid}
+        assert standby_pids(me) == {"gsplat_mapper": procs["loading"].pid, "lidar_esdf": procs["ready"].pid}
+        procs["node"].kill()  # the node dies, its standby is told to start
+        procs["node"].wait()
+        procs["ready"].stdin.write(b"go\n")
+        procs["ready"].stdin.flush()
+        end = time.monotonic() + 20.0
+        while time.monotonic() < end and child_pids(me) != {"lidar_esdf": procs["ready"].pid}:
+            time.sleep(0.02)
+        assert child_pids(me) == {"lidar_esdf": procs["ready"].pid}
+        assert standby_pids(me) == {"gsplat_mapper": procs["loading"].pid}
+    finally:
+        for p in procs.values():
+            p.kill()
+            p.wait()

@@ -36,7 +36,7 @@ from splatblox_ros.ros.main import STANDBY_READY
 from splatblox_ros.ros.qos import MAP_QOS
 from splatblox_ros.tools.demo import default_bag
 from splatblox_ros.tools.launch import StandbyGraph
-from splatblox_ros.tools.soak import child_pids, standby_pids
+from splatblox_ros.tools.soak import child_pids, rss_mb, standby_pids
 from test.ros.reliability_log import record
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow, pytest.mark.serial]
@@ -89,6 +89,7 @@ def _kill_and_watch(ros, launcher_pid: int, fused, diag, name: str, standby: boo
     pids = child_pids(launcher_pid)
     assert set(pids) >= {"gsplat_mapper", "segmentation", "lidar_esdf", "esdf_fusion"}, pids
     assert sb not in pids.values(), f"the standby {sb} was counted as a node: {pids}"
+    rss = f"; the standby's RSS {rss_mb(sb):.0f} MB, the node's {rss_mb(pids[name]):.0f} MB" if sb is not None else ""
     cpu_before = _cpu_s(sb) if sb is not None else 0.0  # a standby's imports
     t_kill = time.monotonic()
     os.kill(pids[name], signal.SIGKILL)
@@ -114,7 +115,7 @@ def _kill_and_watch(ros, launcher_pid: int, fused, diag, name: str, standby: boo
            f"back after {t_back:.1f} s at load {load:.1f} per core (process "
            + ("told to start" if from_standby else "restarted") + f" after {t_respawn:.2f} s, "
            f"its start-up to the first /diagnostics {t_back - t_respawn:.1f} s, {cpu:.1f} s of CPU); longest /fused_esdf gap {gap:.1f} s"
-           + (f"; LiDAR fallback said: {'yes' if fallback else 'no'}" if gsplat_side else ""), ok)
+           + (f"; LiDAR fallback said: {'yes' if fallback else 'no'}" if gsplat_side else "") + rss, ok)
     return name, t_respawn, t_back, load, gap, first_after, fallback, from_standby
 
 

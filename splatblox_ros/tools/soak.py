@@ -8,7 +8,8 @@ pruned, so 2 minutes of judged samples cannot resolve 2 %; only the long run can
 ``splatblox-launch --bag BAG --loop`` runs the shipped graph (every node its own process, the
 shipped YAML, supervision on); this process listens on DDS and every ``SAMPLE_S`` (at most a fifth of
 a bucket) reads each node's
-resident memory (``/proc/<pid>/status`` VmRSS). Checks (each printed with its figure):
+resident memory (``/proc/<pid>/status`` VmRSS; the launcher's waiting standbys are not the nodes:
+their RSS is reported beside, not judged). Checks (each printed with its figure):
 
 1. RSS per node: growth after the warm-up < ``--max-rss-growth`` (2 %): the Theil-Sen linear
    trend of the RSS floor (the lowest sample of each bucket after the warm-up), across that window, relative to the trend's
@@ -252,6 +253,9 @@ def markdown(res: dict) -> str:
         lines += ["", "Floors of the first and the last judged bucket [MB]: "
                   + "; ".join(f"{n} heap {p['anon_mb'][0]} -> {p['anon_mb'][1]}, shared memory {p['shm_mb'][0]} -> "
                               f"{p['shm_mb'][1]}" for n, p in res["rss_parts"].items()) + "."]
+    if res.get("standby_rss_mb"):
+        lines += ["", "The launcher's standbys (a process per node that waits with its imports done; not judged), RSS "
+                  "median [MB]: " + ", ".join(f"{n} {mb}" for n, mb in res["standby_rss_mb"].items()) + "."]
     lines += ["", "| bucket start [s] | /fused_esdf [Hz] | latency p95 [s] | latency median [s] |", "|---|---|---|---|"]
     for b in res["buckets"]:
         lines.append(f"| {b['start_s']:g} | {b['rate_hz']} | {b['latency_p95_s']} | {b['latency_median_s']} |")
@@ -298,6 +302,7 @@ def main(argv=None) -> int:
     listener = Listener()
     rss: dict[str, list[tuple[float, float]]] = defaultdict(list)
     parts: dict[str, list[tuple[float, float, float]]] = defaultdict(list)  # (t, RssAnon, RssShmem)
+    standby_rss: dict[str, list[float]] = defaultdict(list)  # the launcher's waiting standbys (not judged)
     stopped = {"now": False}
     signal.signal(signal.SIGINT, lambda *_: stopped.update(now=True))
     try:
@@ -319,6 +324,10 @@ def main(argv=None) -> int:
                 anon_shm = rss_parts_mb(pid)
                 if anon_shm is not None:
                     parts[node].append((now, *anon_shm))
+            for node, pid in standby_pids(launcher.pid).items():
+                mb = rss_mb(pid)
+                if mb is not None:
+                    standby_rss[node].append(mb)
             if now >= next_report:
                 n = sum(1 for t, _ in listener.fused if t > now - 60.0)
                 print(f"[splatblox-soak] {(now - t0) / 60:.0f} min: /fused_esdf {n / 60.0:.1f} Hz over the last minute", flush=True)
@@ -342,7 +351,8 @@ def main(argv=None) -> int:
     res.update(minutes=a.minutes, warmup_min=a.warmup_min, bucket_s=a.bucket_s, rate=a.rate, bag=str(bag), commit=_commit(),
                machine=f"{platform.node()} {platform.machine()}, {os.cpu_count()} CPUs",
                loadavg=" ".join(f"{x:.1f}" for x in os.getloadavg()), completed=elapsed >= duration_s - 1.0,
-               rss_parts=parts_floors(parts, t0, min(duration_s, elapsed), warmup_s, a.bucket_s))
+               rss_parts=parts_floors(parts, t0, min(duration_s, elapsed), warmup_s, a.bucket_s),
+               standby_rss_mb={n: round(statistics.median(v), 1) for n, v in sorted(standby_rss.items())})
     res["passed"] = res["passed"] and res["completed"]
     (a.out / "soak.json").write_text(json.dumps(res, indent=1))
     md = markdown(res)

@@ -208,7 +208,7 @@ def _next_frame():
     return frames[i % len(frames)], cam
 
 
-@benchmark("gsplat_mapper.update_100k_gaussians", reference=UNIT_REFERENCE, target_ms=500.0, repeats=5, warmup=1)
+@benchmark("gsplat_mapper.update_100k_gaussians", reference=UNIT_REFERENCE, target_ms=500.0, repeats=9, warmup=1)
 def _update_100k():
     """Issue #22's figure, fixed work: one whole ``TraversabilityMapper.update`` (gsplat backend) of a
     simulated S4 frame on a 100k-Gaussian map: spawn (the scan and its 640 x 480 cost image), one

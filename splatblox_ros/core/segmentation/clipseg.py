@@ -14,7 +14,8 @@ text embedding, so this backend
    not depend on the prompt, and its FiLM conditioning broadcasts the P text embeddings
    against them, so they are computed once instead of P times;
 4. upsamples the logits bilinearly to the input resolution, takes the arg-max prompt per pixel
-   and marks pixels whose best probability is below ``min_score`` as unknown.
+   and marks pixels whose best probability is below ``min_score`` as unknown (on the CPU in one
+   pass over the [P, H, W] logits, :func:`_best_prompt_class`).
 
 The result equals ``model(pixel_values=image repeated P times, conditional_embeddings=...)``
 (the tests check it against the unmodified model).
@@ -35,6 +36,7 @@ from pathlib import Path
 import numpy as np
 import torch
 import torch.nn.functional as F
+from numba import njit
 
 from splatblox_ros.core.checks import check_choice
 from splatblox_ros.core.segmentation import clipseg_runtime
@@ -58,6 +60,51 @@ WEIGHTS_HINT = (
 #: ImageNet statistics, used when a model folder carries no image processor.
 _DEFAULT_MEAN = (0.485, 0.456, 0.406)
 _DEFAULT_STD = (0.229, 0.224, 0.225)
+
+
+@njit(cache=True, nogil=True)
+def _best_prompt_class_kernel(up, class_of_prompt, min_logit, class_image, best):
+    """Per pixel of ``up`` [P, H, W] float32: the largest logit into ``best`` [H, W] float32 and its
+    prompt's class (``class_of_prompt`` [P] uint8) into ``class_image`` [H, W] uint8, or
+    UNKNOWN_CLASS when that logit is not >= ``min_logit`` (float32, so NaN is unknown). The same
+    values as ``up.max(dim=0)``: the first of equal maxima, and a NaN wins (the first NaN)."""
+    p_count, h, w = up.shape
+    for i in range(h):
+        for j in range(w):
+            b = up[0, i, j]
+            k = 0
+            if b == b:
+                for p in range(1, p_count):
+                    v = up[p, i, j]
+                    if v != v:
+                        b = v
+                        k = p
+                        break
+                    if v > b:
+                        b = v
+                        k = p
+            best[i, j] = b
+            class_image[i, j] = class_of_prompt[k] if b >= min_logit else UNKNOWN_CLASS
+
+
+def _best_prompt_class(up: torch.Tensor, class_of_prompt: torch.Tensor, min_logit: float):
+    """(class image [H, W] uint8, best logit [H, W] float32) of the upsampled logits ``up`` [P, H, W]:
+    the arg-max prompt's class where its logit is >= ``min_logit``, else UNKNOWN_CLASS. On the CPU
+    in float32 one pass of :func:`_best_prompt_class_kernel` (torch's ``up.max(dim=0)``, class
+    gather and mask took 40-50 ms of CPU time per 14-prompt frame at 352x352 and 480x640, the
+    kernel a few ms); elsewhere (CUDA) torch. ``class_of_prompt`` [P] int64, on ``up``'s device."""
+    if up.device.type == "cpu" and up.dtype == torch.float32:
+        _, h, w = up.shape
+        class_image = np.empty((h, w), dtype=np.uint8)
+        best = np.empty((h, w), dtype=np.float32)
+        lut = class_of_prompt.to(torch.uint8).cpu().numpy()
+        # float32 like torch's comparison of a float32 tensor with a Python float
+        _best_prompt_class_kernel(up.contiguous().numpy(), lut, np.float32(min_logit), class_image, best)
+        return class_image, torch.from_numpy(best)
+    best, idx = up.max(dim=0)  # [H, W]
+    cls = class_of_prompt[idx]
+    cls = torch.where(best >= min_logit, cls, torch.full_like(cls, UNKNOWN_CLASS))
+    return cls.to(torch.uint8).cpu().numpy(), best
 
 
 def resolve_model_path(model_path: str) -> str:
@@ -257,9 +304,6 @@ class ClipSegSegmenter:
         h, w = rgb.shape[:2]
         logits = self.logits(rgb)  # [P, S, S]
         up = F.interpolate(logits.unsqueeze(0), size=(h, w), mode="bilinear", align_corners=False)[0]  # [P, H, W]
-        best, idx = up.max(dim=0)  # [H, W]
-        cls = self._class_of_prompt[idx]
-        cls = torch.where(best >= self.min_logit, cls, torch.full_like(cls, UNKNOWN_CLASS))
-        class_image = cls.to(torch.uint8).cpu().numpy()
+        class_image, best = _best_prompt_class(up, self._class_of_prompt, self.min_logit)  # [H, W] each
         score = torch.sigmoid(best).cpu().numpy().astype(np.float32)
         return self.table.result(class_image, score)

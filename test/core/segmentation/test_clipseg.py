@@ -211,3 +211,70 @@ def test_half_precision_path_matches_float32(tokenizer):
     assert a.dtype == torch.float32
     assert (a - b).abs().max() < 0.02 * b.abs().max()
     assert (s16.segment(rgb).class_image == s32.segment(rgb).class_image).mean() > 0.9
+
+
+def _best_prompt_class_reference(up, class_of_prompt, min_logit):
+    """``ClipSegSegmenter.segment``'s arg-max step before ``clipseg._best_prompt_class`` (torch)."""
+    best, idx = up.max(dim=0)
+    cls = class_of_prompt[idx]
+    cls = torch.where(best >= min_logit, cls, torch.full_like(cls, UNKNOWN_CLASS))
+    return cls.to(torch.uint8).numpy(), best
+
+
+def _same_bits(a, b):
+    a, b = np.asarray(a), np.asarray(b)
+    return a.dtype == b.dtype and a.shape == b.shape and np.array_equal(a.view(np.uint8), b.view(np.uint8))
+
+
+@pytest.mark.parametrize("size", [(SIZE, SIZE), (37, 91), (480, 640)])
+def test_best_prompt_class_equals_torch_on_model_logits(tokenizer, size):
+    """The one-pass kernel against the torch code it replaced, on a random model's upsampled logits
+    at three frame sizes and three thresholds: class image and best logit bit for bit."""
+    from splatblox_ros.core.segmentation.clipseg import _best_prompt_class  # noqa: PLC0415 - private helper
+
+    seg, _ = _segmenter(tokenizer, min_score=0.0)
+    with torch.inference_mode():
+        logits = seg.logits(_image(*size, seed=size[0]))
+        up = F.interpolate(logits[None], size=size, mode="bilinear", align_corners=False)[0]
+        median = float(up.max(dim=0).values.median())
+        for min_logit in (-float("inf"), seg.min_logit, median):
+            cls, best = _best_prompt_class(up, seg._class_of_prompt, min_logit)
+            ref_cls, ref_best = _best_prompt_class_reference(up, seg._class_of_prompt, min_logit)
+            assert _same_bits(cls, ref_cls) and _same_bits(best.numpy(), ref_best.numpy()), min_logit
+        assert 0 < (cls == UNKNOWN_CLASS).sum() < cls.size  # the median threshold marks about half unknown
+
+
+@pytest.mark.parametrize(
+    "min_logit",
+    [
+        -0.8472978603872037,  # log(0.3 / 0.7), min_score 0.3: rounds up to its float32
+        float(np.float32(-0.85)) + 1e-12,  # rounds down to its float32: a float64 comparison would differ
+        -float("inf"),  # min_score 0
+        0.0,
+    ],
+)
+def test_best_prompt_class_equals_torch_on_ties_nans_zeros_and_the_threshold(min_logit):
+    """Random logits with what the comparisons must get right: equal maxima (the first wins), NaN
+    (it wins, the first one), -0.0 against +0.0, infinities, and logits at the float32 threshold
+    and one ulp either side of it (torch compares a float32 tensor with a float in float32)."""
+    from splatblox_ros.core.segmentation.clipseg import _best_prompt_class  # noqa: PLC0415 - private helper
+
+    rng = np.random.default_rng(5)
+    p, h, w = 14, 61, 77
+    t = np.float32(min_logit) if np.isfinite(min_logit) else np.float32(-0.85)
+    up = rng.normal(0.0, 1.0, (p, h, w)).astype(np.float32)
+    coarse = np.round(up * 2) / 2  # many equal maxima
+    up[:, :20] = coarse[:, :20]
+    specials = np.array([np.nan, np.inf, -np.inf, 0.0, -0.0, t, np.nextafter(t, np.float32(1)),
+                         np.nextafter(t, np.float32(-1))], dtype=np.float32)  # fmt: skip
+    pick = rng.random((p, h, w)) < 0.05
+    up[pick] = rng.choice(specials, pick.sum())
+    up[:, 30, :8] = specials[:, None].T  # one pixel per special value, the same in every prompt
+    up[:, 31, :] = -20.0  # a row of pixels whose best logit is at or next to the threshold
+    up[rng.integers(0, p, w), 31, np.arange(w)] = rng.choice(specials[5:], w)
+    up[:, 32, :] = np.where(rng.random((p, w)) < 0.5, np.float32(0.0), np.float32(-0.0))
+    cop = torch.as_tensor(rng.integers(0, 5, p), dtype=torch.int64)
+    x = torch.from_numpy(up)
+    cls, best = _best_prompt_class(x, cop, min_logit)
+    ref_cls, ref_best = _best_prompt_class_reference(x, cop, min_logit)
+    assert _same_bits(cls, ref_cls) and _same_bits(best.numpy(), ref_best.numpy())

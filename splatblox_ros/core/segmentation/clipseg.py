@@ -242,6 +242,8 @@ class ClipSegSegmenter:
                 input_ids=tokens["input_ids"].to(self.device), attention_mask=tokens["attention_mask"].to(self.device)
             )
         self.text_embeddings = text.pooler_output.to(self.dtype)  # [P, projection_dim]
+        # numba's first call in a process takes ~1 s even from its cache: at start-up, not on the first frame
+        _best_prompt_class(torch.zeros(len(self.prompts), 1, 1, device=self.device), self._class_of_prompt, 0.0)
         self._fast = None
         if self.runtime != "eager":
             self._fast = clipseg_runtime.build(

@@ -101,6 +101,8 @@ def _kill_and_watch(ros, launcher_pid: int, fused, diag, name: str, standby: boo
     from_standby = sb is not None and new_pid == sb
     cpu = _cpu_s(new_pid) - (cpu_before if from_standby else 0.0)  # its start-up's CPU: the wall time is this over its share
     ros.wait_for(lambda: False, timeout=3.0)  # the graph settles with the restarted node
+    if name not in ("gsplat_mapper", "segmentation"):  # /fused_esdf is judged up to 5 s after the node is back
+        ros.wait_for(lambda: any(t > t_kill for t, _ in list(fused)), min(10.0, max(0.0, t_kill + t_back + 5.0 - time.monotonic())))
     times = [t for t, _ in list(fused) if t > t_kill - 0.5]
     gap = max((b - a for a, b in zip(times, times[1:])), default=float("inf"))
     first_after = next((t - t_kill for t in times if t > t_kill), float("inf"))

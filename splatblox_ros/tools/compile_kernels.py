@@ -3,7 +3,7 @@ numba's on-disk cache, so the first scan a node maps is not also a 20-30 s compi
 
 ``make setup`` runs it. It drives one short closed-loop trial (S4, ours_all, reduced sensors, 1.5
 simulated seconds, each GSplat update at its full iteration count) through the colour segmenter, the
-GSplat spawn, sampling and rasterizer kernels; what it prints is the wall time, which is mostly
+GSplat spawn, sampling and rasterizer kernels, then CLIPSeg's arg-max kernel; what it prints is the wall time, which is mostly
 compilation on a fresh checkout and about a second once the cache exists.
 """
 
@@ -28,6 +28,12 @@ def main(argv: list[str] | None = None) -> int:
     if updates == 0:
         print("splatblox compile_kernels: no GSplat update ran: the kernels were not compiled", file=sys.stderr)
         return 1
+    # The CLIPSeg segmenter's arg-max kernel (the trial above runs the colour backend, not CLIPSeg).
+    import torch  # noqa: PLC0415
+
+    from splatblox_ros.core.segmentation.clipseg import _best_prompt_class  # noqa: PLC0415
+
+    _best_prompt_class(torch.zeros((2, 2, 2), dtype=torch.float32), torch.zeros(2, dtype=torch.int64), 0.0)
     print(f"splatblox compile_kernels: {updates} GSplat updates in {time.perf_counter() - t0:.1f} s (numba cache ready)")
     return 0
 

@@ -81,6 +81,7 @@ mppi_follower:
     planner.smoothing_window: 0.0      # [m] moving-average window on the path (0 = none)
     planner.start_escape_radius: 0.3   # [m] free cells this close let a robot in an inscribed band plan out
     planner.switch_ratio: 0.8          # hysteresis: a new route to the same goal replaces the current one only when it costs < this x the current one (or that one is blocked); 1.0 = always replace
+    planner.block_horizon: 3.0         # [m] only a blocking cell this close along the current route blocks it; farther ones cost as unknown (0: the whole route)
     global_costmap.enabled: true       # plan the guide path on a rolling global costmap fed with every fused_costmap (false: on the latest costmap only)
     global_costmap.size: 120.0         # [m] side of the square global costmap (a 100 m mission with margins)
     global_costmap.resolution: 0.1     # [m] its cells (local cells are max-pooled into them)

@@ -49,6 +49,14 @@ class PlannerConfig:
             costs) is below ``switch_ratio`` times the current route's remaining cost, or when the
             current route is blocked (crosses an inscribed, lethal or forbidden unknown cell). 1.0
             takes every new plan (no hysteresis). Applies to plans that reach the goal.
+        block_horizon: [m] only a blocking cell within this distance along the current route blocks
+            it; farther ahead the comparison costs a blocking cell as an unknown one and charges no
+            near-collision penalty (0: the whole route counts).
+            The map far ahead is not decided yet: the GSplat side judges only the front region F
+            (4 m deep), so beyond it the LiDAR's view of pliable vegetation closes a corridor that
+            opens as the robot drives on; re-deciding on those cells made a diff-drive robot turn
+            back and forth between two routes (docs/navbench.md, the Jackal in S4). New plans still
+            avoid every blocking cell.
     """
 
     replan_rate_hz: float = 2.0
@@ -61,6 +69,7 @@ class PlannerConfig:
     smoothing_window: float = 0.0
     start_escape_radius: float = 0.3
     switch_ratio: float = 0.8
+    block_horizon: float = 3.0
 
     def __post_init__(self) -> None:
         check_range("replan_rate_hz", self.replan_rate_hz, 0.0, 100.0, lo_open=True)
@@ -71,6 +80,7 @@ class PlannerConfig:
         check_range("smoothing_window", self.smoothing_window, 0.0, 10.0)
         check_range("start_escape_radius", self.start_escape_radius, 0.0, 5.0)
         check_range("switch_ratio", self.switch_ratio, 0.0, 1.0, lo_open=True)
+        check_range("block_horizon", self.block_horizon, 0.0, 1000.0, unit="m")
 
 
 @dataclass(frozen=True)

@@ -112,8 +112,10 @@ def path_cost(path_xy: np.ndarray, costmap: Grid2D, near: np.ndarray | None, cfg
     Nav2 costs, 255 unknown; ``near``: its optional [rows, cols] bool near-collision cells), costed
     as the planner's edges: length times ``1 + cost_penalty * cost / 252 (+ near_collision_penalty)``,
     sampled every half cell; unknown and off-map samples cost ``unknown_cost``. Blocked: a sample
-    farther than ``start_escape_radius`` along the path lies on an inscribed or lethal cell (or an
-    unknown one when ``allow_unknown`` is false)."""
+    farther than ``start_escape_radius`` and, when ``block_horizon`` > 0, at most ``block_horizon``
+    along the path lies on an inscribed or lethal cell (or an unknown one when ``allow_unknown`` is
+    false). Beyond the horizon the path is costed on its cells' costs alone: a blocking sample
+    there costs as an unknown cell and no near-collision penalty applies."""
     pts = resample_path(np.asarray(path_xy, np.float64).reshape(-1, 2), 0.5 * costmap.resolution)
     if len(pts) < 2:
         return 0.0, False
@@ -122,14 +124,17 @@ def path_cost(path_xy: np.ndarray, costmap: Grid2D, near: np.ndarray | None, cfg
     raw = np.full(len(seg), UNKNOWN, np.uint8)
     raw[inside] = costmap.data[r[inside], c[inside]]
     eff = np.where(raw == UNKNOWN, np.uint8(cfg.unknown_cost if cfg.allow_unknown else LETHAL), raw)
+    arc = np.cumsum(seg)
+    blocking = (eff >= INSCRIBED) & (arc > cfg.start_escape_radius)
+    far = arc > cfg.block_horizon if cfg.block_horizon > 0 else np.zeros(len(seg), bool)
+    eff = np.where(blocking & far, np.uint8(cfg.unknown_cost), eff)
+    blocking &= ~far
     w = 1.0 + (cfg.cost_penalty / 252.0) * eff.astype(np.float64)
     if near is not None and cfg.near_collision_penalty > 0:
         nr = np.zeros(len(seg), bool)
         nr[inside] = np.asarray(near, bool)[r[inside], c[inside]]
-        w += cfg.near_collision_penalty * nr
-    arc = np.cumsum(seg)
-    blocked = bool(np.any((eff >= INSCRIBED) & (arc > cfg.start_escape_radius)))
-    return float(np.sum(seg * w)), blocked
+        w += cfg.near_collision_penalty * (nr & ~far)
+    return float(np.sum(seg * w)), bool(np.any(blocking))
 
 
 def strided_max(a: np.ndarray, k: int, axis: int) -> np.ndarray:

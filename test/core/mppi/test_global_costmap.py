@@ -187,8 +187,13 @@ def test_path_cost_counts_cost_and_blocking_like_the_planner():
     c, b = path_cost(np.array([[-4.0, 0.0], [4.0, 0.0]]), g, None, cfg)
     assert c == pytest.approx(8.0 + 0.1 * 1.5, abs=0.03) and not b
     g.data[:, 100:102] = LETHAL
-    assert path_cost(np.array([[-4.0, 0.0], [4.0, 0.0]]), g, None, cfg)[1]
-    assert not path_cost(np.array([[0.04, 0.0], [4.0, 0.0]]), g, None, cfg)[1]  # the robot's own cell: escape radius
+    whole = PlannerConfig(block_horizon=0.0)  # any blocking cell on the route blocks it
+    assert path_cost(np.array([[-4.0, 0.0], [4.0, 0.0]]), g, None, whole)[1]
+    assert not path_cost(np.array([[0.04, 0.0], [4.0, 0.0]]), g, None, whole)[1]  # the robot's own cell: escape radius
+    # the shipped 3 m horizon: the band 4 m ahead does not block, and costs as unknown (factor 1 + 3 * 150 / 252)
+    c, b = path_cost(np.array([[-4.0, 0.0], [4.0, 0.0]]), g, None, cfg)
+    assert not b and c == pytest.approx(8.0 + 0.1 * 3.0 * 150 / 252, abs=0.03)
+    assert path_cost(np.array([[-2.0, 0.0], [4.0, 0.0]]), g, None, cfg)[1]  # 2 m ahead: blocks
 
 
 # ------------------------------------------------------------------------------- hysteresis
@@ -227,7 +232,8 @@ def _replan_on(ctrl, grid, t_s: float):
     (0.8, 0, True, True),     # blocked: replaced
 ])
 def test_a_new_route_replaces_the_current_one_only_when_clearly_cheaper_or_blocked(ratio, extra, block, switches):
-    ctrl = MppiController(replace_nested(CFG, planner__switch_ratio=ratio), GHOST)
+    # block_horizon 0: a blocking cell anywhere on the route blocks it (the wall is 4 m ahead here)
+    ctrl = MppiController(replace_nested(CFG, planner__switch_ratio=ratio, planner__block_horizon=0.0), GHOST)
     ctrl.set_costmap(_two_gaps(), 0)
     ctrl.set_goal(Goal(4.0, 0.3))
     ctrl.compute(RobotState(-4.0, 0.3, 0.0, stamp_ns=0), 0)
@@ -244,6 +250,34 @@ def test_a_new_route_replaces_the_current_one_only_when_clearly_cheaper_or_block
         assert 0.8 * cost_top < cost_bottom < cost_top
     if block:
         assert "blocked" in ctrl.events[-1].detail
+
+
+def test_a_route_blocked_only_beyond_the_block_horizon_is_kept_until_the_block_comes_within_it():
+    """The shipped block_horizon (3 m): the top gap closes 4 m ahead, the route is kept (it costs the
+    closed cells as unknown); once the robot has driven to 2 m from it, the route is replaced."""
+    cfg = replace_nested(CFG, planner__block_horizon=3.0)
+    ctrl = MppiController(cfg, GHOST)
+    ctrl.set_costmap(_two_gaps(), 0)
+    ctrl.set_goal(Goal(4.0, 0.3))
+    ctrl.compute(RobotState(-4.0, 0.3, 0.0, stamp_ns=0), 0)
+    assert _through_top(ctrl.plan.path)
+    closed = _two_gaps(block_top=True)
+    rest = ctrl.plan.path
+    c_far, blocked_far = path_cost(rest, closed, None, cfg.planner)
+    assert not blocked_far and path_cost(rest, closed, None, PlannerConfig(block_horizon=0.0))[1]
+    assert c_far > path_cost(rest, _two_gaps(), None, cfg.planner)[0]  # the closed cells cost as unknown
+    assert _through_top(_replan_on(ctrl, closed, 0.6))
+    assert "route_switch" not in [e.kind for e in ctrl.events]
+    now = int(1.2e9)  # the robot drove on: the wall is 2 m ahead, inside the horizon
+    ctrl.set_costmap(closed, now)
+    ctrl.compute(RobotState(-2.0, 0.6, 0.3, stamp_ns=now), now)
+    assert not _through_top(ctrl.plan.path)
+    assert ctrl.events[-1].kind == "route_switch" and "blocked" in ctrl.events[-1].detail
+
+
+def test_block_horizon_is_checked():
+    with pytest.raises(ValueError, match="block_horizon"):
+        PlannerConfig(block_horizon=-1.0)
 
 
 def test_the_coarse_search_is_reused_until_the_window_moves_and_the_window_stays_exact():

@@ -101,14 +101,3 @@ def adam_rows_cpu(p: Tensor, grad: Tensor, m: Tensor, v: Tensor, rows: Tensor, b
     _adam_params(_plane(p), m_, idx, bc1.contiguous().numpy(), _plane(q), f(lr), f(eps))
     for t in (p, m, v):
         torch.autograd.graph.increment_version(t)
-
-
-def warm_up() -> None:
-    """Run both kernels once on one row (loaded from numba's cache, or compiled: 1.4 s at load 10 without
-    the cache, 0.04 s with it), so that the first optimisation iteration, which the mapper's cost model
-    times, does not include that."""
-    if not TORCH_FUSES:
-        return
-    t = [torch.zeros(1, 1) for _ in range(4)]
-    one = torch.ones(1)
-    adam_rows_cpu(*t, torch.zeros(1, dtype=torch.int64), one, one, 0.0, 0.9, 0.999, 1e-15)

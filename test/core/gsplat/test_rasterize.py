@@ -10,6 +10,7 @@ import torch
 
 from splatblox_ros.core.gsplat import RasterSettings, rasterize, rasterize_reference
 from splatblox_ros.core.gsplat.rasterize import footprint_density
+from test.core.gsplat.synthetic import random_gaussians
 
 F64 = torch.float64
 
@@ -19,14 +20,7 @@ def _identity_quats(n: int) -> torch.Tensor:
 
 
 def _random_scene(n: int, seed: int, dtype=F64):
-    g = torch.Generator().manual_seed(seed)
-    means = torch.randn(n, 3, generator=g, dtype=dtype) * torch.tensor([1.2, 0.9, 0.6], dtype=dtype)
-    means[:, 2] += 4.0
-    quats = torch.randn(n, 4, generator=g, dtype=dtype)
-    scales = torch.rand(n, 3, generator=g, dtype=dtype) * 0.3 + 0.03
-    opac = torch.rand(n, generator=g, dtype=dtype) * 0.85 + 0.1
-    costs = torch.rand(n, generator=g, dtype=dtype)
-    return means, quats, scales, opac, costs
+    return random_gaussians(n, seed, dtype)
 
 
 @pytest.mark.parametrize("dilation", [0.0, 0.3])

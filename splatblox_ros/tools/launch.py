@@ -140,7 +140,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--no-respawn", action="store_true", help="a node that dies stops the whole graph (default: restart it)")
     ap.add_argument("--no-standby", action="store_true",
                     help="restart a dead node as a new process (default: from its standby, a process per node that "
-                         "has imported what the node imports and waits: back in about 1 s instead of seconds of imports)")
+                         "has imported what the node imports and waits, so a restart skips those imports: "
+                         "kill -> back 1.8-3.5 s against 2.9-6.9 s as medians per node, docs/reliability.md)")
     ap.add_argument("--respawn-delay", type=float, default=RespawnPolicy.delay_s, metavar="S",
                     help="first back-off before a dead node is restarted [s] (doubled while it keeps dying quickly)")
     ap.add_argument("--respawn-max", type=int, default=RespawnPolicy.max_restarts, metavar="N",

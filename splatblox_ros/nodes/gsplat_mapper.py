@@ -121,6 +121,7 @@ class GSplatMapperNode(Node):
         self._last_image_wall: float | None = None
         self._updates = 0
         self._optimised = 0  # updates in which the splat optimisation ran at least one iteration
+        self._stops: dict[str, int] = {}  # updates per reason the optimisation stopped (OptimiseStats.stop)
 
         self._pub_esdf = self.create_publisher(PointCloud2, "gsplat/esdf", MAP_QOS)
         self._pub_cloud = self.create_publisher(PointCloud2, "gsplat/cost_cloud", SENSOR_PUB_QOS)
@@ -308,6 +309,11 @@ class GSplatMapperNode(Node):
     def _record(self, pair: Pair, up, publish_ms: float) -> None:
         self._updates += 1
         self._optimised += up.iterations > 0
+        if up.optimise_stop:
+            self._stops[up.optimise_stop] = self._stops.get(up.optimise_stop, 0) + 1
+        last = getattr(self.mapper.volume, "last_optimise", None)
+        if up.iterations == 0 and last is not None and np.isfinite(last.next_ms):
+            self._diag.timing("optimise_skipped_needed", float(last.next_ms))  # what the smallest iteration was predicted to take
         self._diag.tick("update")
         for stage, ms in up.timings_ms.items():
             self._diag.timing(stage, ms)
@@ -320,6 +326,7 @@ class GSplatMapperNode(Node):
         self._diag.set("optimise_stop", up.optimise_stop)
         self._diag.set("updates", self._updates)
         self._diag.set("updates_optimised", self._optimised)
+        self._diag.set("optimise_stops", " ".join(f"{k}:{v}" for k, v in sorted(self._stops.items())))
         self._diag.set("pair_dt_ms", f"{pair.dt_ns * 1e-6:.1f}")
         self._diag.status(OK, "ok")
 

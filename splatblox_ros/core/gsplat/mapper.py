@@ -586,9 +586,15 @@ class GaussianMapper:
                 tables[id(kf)] = self._work_table(kf)
                 predicted += s_pass
             share = (left - predicted) / (len(batch) - j) - s_render
-            allowance = share / s_pair if s_pair > 0.0 else (float("inf") if share >= 0.0 else -1.0)
-            allowance = min(allowance, PAIRS_GROWTH * max(cm.max_pairs, float(n_map)))
+            by_time = share / s_pair if s_pair > 0.0 else (float("inf") if share >= 0.0 else -1.0)
+            allowance = min(by_time, PAIRS_GROWTH * max(cm.max_pairs, float(n_map)))
             choice = self._choose_window(tables[id(kf)], allowance)
+            if choice is None and by_time > allowance:
+                # The growth cap, not the time, rules out even the smallest window: take that one, so
+                # the model is extrapolated by one smallest window at most and then knows the denser
+                # map (without it a map that outgrew its first timed renders, e.g. 30 pairs per pixel
+                # after a probe of 1000 pairs, ran no iteration for a dozen updates).
+                choice = self._choose_window(tables[id(kf)], by_time, smallest_only=True)
             if choice is None:
                 continue
             plan.append((kf, choice[0], choice[1]))

@@ -199,6 +199,27 @@ def test_optimise_fits_each_iteration_to_the_time_budget(monkeypatch, one_thread
     assert none.iterations == 0 and none.stop == "no_budget"
 
 
+def test_a_map_denser_than_any_timed_render_still_gets_its_smallest_window(one_thread):
+    """The growth cap on a window's pairs (``PAIRS_GROWTH`` x the most pairs any render timed) must not
+    stop the optimisation: a map that outgrew its first timed renders (here: the model has timed only
+    a few pairs, and even the smallest window holds more) still runs its smallest window when the time
+    allows it, and then knows the denser map. Before, such a mapper ran nothing call after call (the
+    bag e2e: 16 of 69 updates)."""
+    # thick Gaussians (min_scale 0.15 m): many pairs per pixel, more than twice the map in a smallest window
+    m, _ = _scene_mapper(max_iterations=3, keyframes_per_iteration=1, render_width=80, render_height=60, min_scale=0.15,
+                         isotropic_scale=0.15)
+    assert m.optimise(budget_s=60.0).iterations == 3  # the probe and two more: the model has rates
+    cm = m.cost_model
+    sat, centres = m._work_table(m.keyframes[-1])
+    w, h = m._window_sizes()[-1]
+    densest = float(sat[-1, -1]) * w * h / (80 * 60)  # the smallest window's pairs at the mean density
+    cm.max_pairs = 1.0
+    assert mapper_module.PAIRS_GROWTH * max(cm.max_pairs, len(m)) < densest  # the cap rules out every window
+    stats = m.optimise(budget_s=60.0)
+    assert stats.iterations == 3 and stats.stop == "max_iterations", stats
+    assert cm.max_pairs > mapper_module.PAIRS_GROWTH * len(m)  # it timed a window above the old cap
+
+
 def test_optimise_says_when_no_gaussian_is_in_view(one_thread):
     rng = np.random.default_rng(3)
     m = GaussianMapper(GSplatConfig(render_width=64, render_height=48))

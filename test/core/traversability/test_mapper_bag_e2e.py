@@ -88,7 +88,10 @@ def test_bag_in_gsplat_esdf_out_at_a_steady_rate(ros, graph):
     # plus scheduling noise; it never stalls the node.
     # (/diagnostics runs on the bag's clock, so its last message is from just before the bag ended)
     updates, optimised = int(d["updates"]), int(d["updates_optimised"])
-    assert updates >= 0.8 * len(esdf) and optimised >= 0.8 * updates, d
+    assert updates >= 0.8 * len(esdf) and optimised >= 0.8 * updates, (
+        f"{optimised} of {updates} updates optimised for {len(esdf)} ESDFs; stops {d.get('optimise_stops')}; "
+        f"optimise median {d.get('time/optimise median [ms]')} ms, total {d.get('time/total median [ms]')} ms; "
+        f"skipped calls' smallest iteration {d.get('time/optimise_skipped_needed median [ms]')} ms predicted")
     opt_ms = float(d["time/optimise median [ms]"])
     assert opt_ms <= 1e3 * budget_s * 1.25, d
     g = esdf_from_cloud(esdf[-1][1])

@@ -78,5 +78,6 @@ gsplat_mapper:
     gsplat.samples_per_gaussian: 8       # [count] points drawn per Gaussian at mapper.sample_fraction 1
     gsplat.max_cost_shift: 0.1           # [0, 1] optimised costs stay within this of the cost the LiDAR points measured (1: unbounded; docs/gsplat.md)
     gsplat.cost_estimator: votes         # votes (median of per-view binned votes, robust to wrong views) | mean (running mean); docs/gsplat.md
+    gsplat.max_unnamed_share: 0.5        # [0, 1] a Gaussian seen on unknown pixels in more than this share of its views gives no cost: the LiDAR decides there (1: off; docs/gsplat.md)
     gsplat.coverage_target: 0.9          # [alpha, (0, 1)] coverage the optimisation asks of pixels the LiDAR hits
     gsplat.coverage_weight: 1.0          # [0, 100] weight of the coverage shortfall in the loss (0: off)

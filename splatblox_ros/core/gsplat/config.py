@@ -39,6 +39,12 @@ class GSplatConfig:
     # running mean of the points' costs (before issue #16).
     cost_estimator: str = "votes"
     cost_bins: int = 20  # [count] cost bins of the votes (width 1 / cost_bins)
+    # A Gaussian whose views saw its LiDAR points on unknown pixels (NaN cost, or weight 0: what the
+    # segmenter could not name) in more than this share of them is "unnamed": its sampled points carry
+    # no cost, so its cells fall back to the LiDAR (1: off). Its few named views are then the suspect
+    # ones: an object the camera cannot name (a fence, a grey rock) gets a cost only from views where
+    # it hid behind vegetation or lay at a silhouette, and would take the vegetation's cost from them.
+    max_unnamed_share: float = 0.5
 
     # --- rendering (undistorted pinhole at the render resolution)
     render_width: int = 160  # [px] width of rendered and keyframe cost images
@@ -102,6 +108,7 @@ class GSplatConfig:
         if self.cost_estimator not in ("votes", "mean"):
             raise ValueError(f"cost_estimator must be 'votes' or 'mean', got {self.cost_estimator!r}")
         check_range("cost_bins", self.cost_bins, 2, 1000)
+        check_range("max_unnamed_share", self.max_unnamed_share, 0.0, 1.0)
         check_range("render_width", self.render_width, 4, 8192)
         check_range("render_height", self.render_height, 4, 8192)
         check_range("near_plane", self.near_plane, 0.0, 100.0, lo_open=True)

@@ -17,10 +17,13 @@ PARAMS = ("means", "log_scales", "quats", "opacity_logits", "costs")
 #   spawn voxel; created_ns, last_seen_ns [N] int64; obs_count [N] int64 LiDAR points that observed
 #   the Gaussian; adam_step [N] int64; votes, vote_sums [N, B] float32 the cost evidence of its
 #   views (``evidence``; zeros: none); cost_lo, cost_hi [N] float32 the band of costs its evidence
-#   allows the optimisation (0 and 1: no bound but max_cost_shift).
+#   allows the optimisation (0 and 1: no bound but max_cost_shift); views_named, views_unnamed [N]
+#   float32 how many of its views saw its points on pixels with a cost and on unknown ones (each view
+#   split between the two by its points, the past capped like the votes; ``GaussianMapper.unnamed``).
 BOOK = ("anchors", "cost_anchors", "voxel_keys", "created_ns", "last_seen_ns", "obs_count", "adam_step", "votes", "vote_sums",
-        "cost_lo", "cost_hi")
-OPTIONAL = {"votes": 0.0, "vote_sums": 0.0, "cost_lo": 0.0, "cost_hi": 1.0}  # rows given without them get these
+        "cost_lo", "cost_hi", "views_named", "views_unnamed")
+OPTIONAL = {"votes": 0.0, "vote_sums": 0.0, "cost_lo": 0.0, "cost_hi": 1.0, "views_named": 0.0,
+            "views_unnamed": 0.0}  # rows given without them get these
 
 
 class GaussianMap:
@@ -47,6 +50,8 @@ class GaussianMap:
         self.vote_sums = torch.zeros(0, self.bins, **f)
         self.cost_lo = torch.zeros(0, **f)
         self.cost_hi = torch.zeros(0, **f)
+        self.views_named = torch.zeros(0, **f)
+        self.views_unnamed = torch.zeros(0, **f)
         # Adam moments per parameter, same shapes as the parameters.
         self.exp_avg = {k: torch.zeros_like(getattr(self, k)) for k in PARAMS}
         self.exp_avg_sq = {k: torch.zeros_like(getattr(self, k)) for k in PARAMS}

@@ -292,8 +292,9 @@ class GaussianMapper:
             with_cost &= point_weight > 0.0
 
         n_spawned = n_updated = n_evicted = 0
-        if with_cost.any():
-            n_spawned, n_updated, n_evicted = self._spawn(pts, point_cost, with_cost, int(stamp_ns), T_cam_odom, intr, point_weight)
+        if with_cost.any():  # a view without any cost says nothing of what the camera can name: not counted
+            n_spawned, n_updated, n_evicted = self._spawn(pts, point_cost, with_cost, int(stamp_ns), T_cam_odom, intr,
+                                                          point_weight, unnamed=in_image & ~with_cost)
 
         keyframe_added = False
         cost_render = self._resampler(cost_image, camera)
@@ -321,7 +322,11 @@ class GaussianMapper:
         )
 
     @torch.no_grad()
-    def _spawn(self, pts, point_cost, with_cost, stamp_ns, T_cam_odom, intr, point_weight=None) -> tuple[int, int, int]:
+    def _spawn(self, pts, point_cost, with_cost, stamp_ns, T_cam_odom, intr, point_weight=None,
+               unnamed=None) -> tuple[int, int, int]:
+        """``unnamed`` [N] bool: the points in the image on pixels without a cost (None: none); with the
+        points that have one (``with_cost``) they split each voxel's view between ``views_named`` and
+        ``views_unnamed`` of its Gaussian."""
         cfg, dev, gmap = self.cfg, self.device, self.map
         p = torch.from_numpy(pts).to(dev)
         vs = voxel_stats(p, cfg.spawn_resolution)
@@ -342,6 +347,16 @@ class GaussianMapper:
 
         old = cand[found]
         rows = rows_sorted[pos[found]]
+        # This view's share of unnamed points per voxel; the Gaussians of voxels seen only on unknown
+        # pixels count an unnamed view too (they spawn nothing: no cost to spawn with).
+        m_unnamed = torch.zeros(V, dtype=torch.int64, device=dev) if unnamed is None else \
+            torch.bincount(vs.inverse[torch.from_numpy(unnamed).to(dev)], minlength=V)
+        f_unnamed = m_unnamed.double() / (m_unnamed + m).clamp_min(1).double()  # [V]
+        only = torch.nonzero((m == 0) & (m_unnamed > 0)).squeeze(1)
+        pos_u, found_u = lookup(keys_sorted, vs.keys[only])
+        rows_u = rows_sorted[pos_u[found_u]]
+        self._count_views(torch.cat([rows, rows_u]), torch.cat([f_unnamed[old], torch.ones(rows_u.numel(),
+                                                                                        dtype=torch.float64, device=dev)]))
         if rows.numel():
             gmap.votes[rows], gmap.vote_sums[rows] = accumulate(gmap.votes[rows], gmap.vote_sums[rows], votes[found],
                                                                 vote_sums[found], float(cfg.cost_count_cap))
@@ -400,6 +415,8 @@ class GaussianMapper:
                 vote_sums=vote_sums[new_slot].float(),
                 cost_lo=lo,
                 cost_hi=hi,
+                views_named=(1.0 - f_unnamed[new]).float(),
+                views_unnamed=f_unnamed[new].float(),
             )
             k = 0 if slots is None else int(slots.numel())
             if k:  # the evicted rows take the first new Gaussians in place (no compaction of 100k rows)
@@ -407,6 +424,24 @@ class GaussianMapper:
             if n_new > k:
                 gmap.append(**{name: v[k:] for name, v in spawned.items()})
         return n_new, int(rows.numel()), n_evict
+
+    def _count_views(self, rows: Tensor, f_unnamed: Tensor) -> None:
+        """Add one view to the Gaussians ``rows`` [K], ``f_unnamed`` [K] of it unnamed; the past is scaled
+        to total at most ``cost_count_cap`` views first (as the votes are)."""
+        if rows.numel() == 0:
+            return
+        gmap, cap = self.map, float(self.cfg.cost_count_cap)
+        named, unnamed = gmap.views_named.index_select(0, rows).double(), gmap.views_unnamed.index_select(0, rows).double()
+        total = named + unnamed
+        scale = torch.where(total > cap, cap / total.clamp_min(1e-12), torch.ones_like(total))
+        gmap.views_named.index_copy_(0, rows, (named * scale + (1.0 - f_unnamed)).float())
+        gmap.views_unnamed.index_copy_(0, rows, (unnamed * scale + f_unnamed).float())
+
+    def unnamed(self) -> Tensor:
+        """[N] bool: Gaussians seen on unknown pixels in more than ``max_unnamed_share`` of their views
+        (``GSplatConfig.max_unnamed_share``): their cost is not evidence (``GSplatVolume.sample_points``)."""
+        g = self.map
+        return g.views_unnamed > self.cfg.max_unnamed_share * (g.views_named + g.views_unnamed)
 
     def in_view(self, T_cam_odom: np.ndarray, intrinsics) -> Tensor:
         """[N] bool: Gaussian means inside the render view enlarged by ``view_margin``, up to ``view_max_depth``."""

@@ -37,8 +37,14 @@ class GSplatVolume:
         return int(self.last_optimise)  # OptimiseStats: int() is the iterations run
 
     def sample_points(self, sample_fraction: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The Gaussians' sampled points (``GaussianMapper.sample_points``); the points of unnamed Gaussians
+        (``GaussianMapper.unnamed``) carry a NaN cost: no evidence, so the cost volume ignores them."""
         xyz, cost, opacity = self.mapper.sample_points(sample_fraction)
-        return _numpy(xyz).reshape(-1, 3), _numpy(cost).reshape(-1), _numpy(opacity).reshape(-1)
+        cost = _numpy(cost).reshape(-1)
+        unnamed = self.mapper.unnamed().cpu().numpy()
+        if unnamed.any():  # the samples are Gaussian-major, the same number per Gaussian
+            cost = np.where(np.repeat(unnamed, len(cost) // len(unnamed)), np.float32(np.nan), cost)
+        return _numpy(xyz).reshape(-1, 3), cost, _numpy(opacity).reshape(-1)
 
     def render_cost(self, camera: CameraModel, T_odom_cam: np.ndarray) -> np.ndarray | None:
         return _numpy(self.mapper.render_cost(camera, T_odom_cam))

@@ -15,7 +15,7 @@ from splatblox_ros.core.traversability.pipeline import MapperConfig, Traversabil
 from splatblox_ros.core.traversability.volume import ProjectedVolume, make_cost_volume, occluded_in_view
 from splatblox_ros.navbench.config import CorruptionConfig
 from splatblox_ros.navbench.corruption import corrupt_classes
-from test.core.traversability.scene import GRASS, PILLAR, cost_image, scene_points
+from test.core.traversability.scene import GRASS, PILLAR, Frame, cost_image, scene_points
 
 
 @pytest.fixture(scope="module")
@@ -246,3 +246,48 @@ def test_the_confidence_image_weighs_the_evidence(setup):
     assert len(out.xyz) < len(full.xyz)
     with pytest.raises(ValueError, match="confidence image is"):
         run(np.ones((3, 4), np.float32))
+
+
+def test_an_object_the_camera_cannot_name_falls_back_to_the_lidar(setup):
+    """The pillar painted once with a vegetation cost (seen through grass, or at a silhouette), then seen
+    on unknown pixels (a fence or a grey rock the segmenter cannot name): with ``max_unnamed_share``
+    its cells become unknown, so the fusion takes the LiDAR's obstacle; off (1.0), the one wrong view
+    keeps it traversable. Nothing else the camera named is lost."""
+    import torch  # noqa: PLC0415
+
+    from splatblox_ros.core.gsplat import GSplatConfig  # noqa: PLC0415 - core.gsplat pulls in torch
+
+    cam, T_odom_base, T_odom_cam, frame, _ = setup
+    pillar = frame.cost_of_point == 1.0
+    wrong = cost_image(Frame(frame.points_odom, np.where(pillar, np.float32(0.75), frame.cost_of_point)), cam, T_odom_cam)
+    unknown = cost_image(Frame(frame.points_odom, np.where(pillar, np.float32(np.nan), frame.cost_of_point)), cam, T_odom_cam)
+    grids = {}
+    for share in (0.5, 1.0):
+        m = TraversabilityMapper(make_cost_volume("gsplat", GSplatConfig(max_iterations=0, max_unnamed_share=share)),
+                                 MapperConfig(backend="gsplat"))
+        first = m.update(frame.points_odom, 1_000, T_odom_base, wrong, cam, T_odom_cam).grids
+        for k in range(2):
+            up = m.update(frame.points_odom, 2_000 + k, T_odom_base, unknown, cam, T_odom_cam)
+        grids[share] = (first, up.grids, m.volume.mapper)
+    X, Y = grids[0.5][1].cost.cell_centres()
+    px, py, pr = PILLAR
+    r = np.hypot(X - px, Y - py)
+    on = r <= pr + 0.05
+    for first, _, _ in grids.values():
+        c = first.cost.data[on]  # one (wrong) view: the pillar is vegetation, free at its face
+        assert np.isfinite(c).mean() > 0.8 and np.nanmax(c) == pytest.approx(0.75, abs=0.01)
+        assert first.esdf.sample(np.array([[px - pr - 0.1, py]]))[0] > 0.5
+    last = grids[0.5][1].cost.data
+    face = np.abs(r - pr) <= 0.025  # the cells of the pillar's returns (a hollow shell of points)
+    assert np.isnan(last[face]).all()  # 2 of its 3 views unnamed: no evidence, the LiDAR decides there
+    assert not (last[on] >= 0.6).any()  # elsewhere on it only the ground Gaussians' spread (cost 0.1)
+    kept = grids[1.0][1].cost.data[on]
+    assert np.isfinite(kept).mean() > 0.8 and np.nanmax(kept) == pytest.approx(0.75, abs=0.01)  # off: still vegetation
+    away = (r > pr + 1.3) & grids[0.5][1].in_region  # beyond the pillar's spread (0.3 m) and its fill (1 m)
+    a, b = grids[0.5][1].cost.data[away], grids[1.0][1].cost.data[away]
+    assert np.isfinite(a).sum() == np.isfinite(b).sum() > 3000  # the named ground and grass the camera sees, all kept
+    assert np.isclose(b, 0.75, atol=0.01).sum() > 100  # the grass among them
+    np.testing.assert_array_equal(a[np.isfinite(a)], b[np.isfinite(b)])
+    on_share, off_share = grids[0.5][2], grids[1.0][2]  # the same views counted; only their use differs
+    assert torch.equal(on_share.map.views_unnamed, off_share.map.views_unnamed)
+    assert on_share.unnamed().sum() > 100 and not off_share.unnamed().any()

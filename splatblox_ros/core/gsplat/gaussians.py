@@ -5,6 +5,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
+from .adam_cpu import adam_rows_cpu, adam_rows_ok
 from .spawn_cpu import copy_rows_cpu, replace_sorted_keys_cpu, use_numba
 
 # Optimised parameters (leaf tensors with gradients) and their activations:
@@ -159,9 +160,16 @@ class GaussianMap:
         self.adam_step.index_copy_(0, rows, step)
         bc1 = 1.0 - beta1 ** step.to(torch.float32)
         bc2 = 1.0 - beta2 ** step.to(torch.float32)
+        cpu = use_numba(self.means) and rows.dtype == torch.int64
+        if cpu and not (0 <= int(rows.min()) and int(rows.max()) < len(self)):
+            raise IndexError(f"adam_step_rows: rows out of range for {len(self)} rows")  # (as index_select, before any write)
         for k in PARAMS:
             p = getattr(self, k)
             if p.grad is None or lrs[k] == 0:
+                continue
+            if cpu and adam_rows_ok(p, p.grad, self.exp_avg[k], self.exp_avg_sq[k]):
+                # the same float32 operations per element in one numba loop, in place (adam_cpu.py)
+                adam_rows_cpu(p, p.grad, self.exp_avg[k], self.exp_avg_sq[k], rows, bc1, bc2, lrs[k], beta1, beta2, eps)
                 continue
             g = p.grad.index_select(0, rows)
             m = self.exp_avg[k].index_select(0, rows).mul_(beta1).add_(g, alpha=1 - beta1)

@@ -23,6 +23,7 @@ from torch import Tensor
 from splatblox_ros.core.camera import CameraModel
 from splatblox_ros.core.transforms import apply, invert
 
+from .adam_cpu import warm_up as warm_up_adam
 from .config import GSplatConfig
 from .evidence import accumulate, estimate, view_votes
 from .gaussians import GaussianMap
@@ -109,11 +110,11 @@ _WARM_RASTERIZERS: set[tuple[str, str]] = set()  # (rasterizer, device) whose ke
 
 
 def warm_up_rasterizer(settings: RasterSettings, device: torch.device) -> None:
-    """Run one tiny render, its backward, a footprint pass (two Gaussians, 8 x 8 pixels) and the
-    eviction's view test once per process and rasterizer, so the numba projection, compositing and
-    view kernels are loaded from numba's cache (or compiled) before ``optimise`` times anything: the
-    first call takes about a second with the cache (some 40 s of compilation without, on a loaded
-    2-core machine; ``make setup`` fills the cache),
+    """Run one tiny render, its backward, a footprint pass (two Gaussians, 8 x 8 pixels), the
+    eviction's view test and the Adam step's kernels once per process and rasterizer, so the numba
+    projection, compositing, view and Adam kernels are loaded from numba's cache (or compiled)
+    before ``optimise`` times anything: the first call takes about a second with the cache (some
+    40 s of compilation without, on a loaded 2-core machine; ``make setup`` fills the cache),
     and an iteration timed with it would teach ``IterationCost`` that no iteration fits the budget
     for many updates (the node's bag test saw 16 of 60 updates without an iteration so)."""
     key = (settings.rasterizer, str(device))
@@ -132,6 +133,7 @@ def warm_up_rasterizer(settings: RasterSettings, device: torch.device) -> None:
         footprint_density(*(p.detach() for p in params[:4]), torch.eye(4, **g), (8.0, 8.0, 3.5, 3.5), tiny)
         if use_numba(params[0]):
             in_view_cpu(params[0].detach(), torch.eye(4, **g), [0.1, 30.0, 8.0, 8.0, 3.5, 3.5, -2.0, 9.5, -2.0, 9.5, 1e-6])
+            warm_up_adam()  # and the masked Adam step's kernels (adam_cpu), which every timed iteration runs
 
 
 def _point_pixels(pts: np.ndarray, camera: CameraModel, T_cam_odom: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -22,6 +22,7 @@ file only converts and publishes.
 from __future__ import annotations
 
 import time
+from collections import Counter
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -121,7 +122,7 @@ class GSplatMapperNode(Node):
         self._last_image_wall: float | None = None
         self._updates = 0
         self._optimised = 0  # updates in which the splat optimisation ran at least one iteration
-        self._stops: dict[str, int] = {}  # updates per reason the optimisation stopped (OptimiseStats.stop)
+        self._stops: Counter[str] = Counter()  # updates per reason the optimisation stopped (OptimiseStats.stop)
 
         self._pub_esdf = self.create_publisher(PointCloud2, "gsplat/esdf", MAP_QOS)
         self._pub_cloud = self.create_publisher(PointCloud2, "gsplat/cost_cloud", SENSOR_PUB_QOS)
@@ -310,10 +311,9 @@ class GSplatMapperNode(Node):
         self._updates += 1
         self._optimised += up.iterations > 0
         if up.optimise_stop:
-            self._stops[up.optimise_stop] = self._stops.get(up.optimise_stop, 0) + 1
-        last = getattr(self.mapper.volume, "last_optimise", None)
-        if up.iterations == 0 and last is not None and np.isfinite(last.next_ms):
-            self._diag.timing("optimise_skipped_needed", float(last.next_ms))  # what the smallest iteration was predicted to take
+            self._stops[up.optimise_stop] += 1
+        if up.iterations == 0 and np.isfinite(up.optimise_next_ms):
+            self._diag.timing("optimise_skipped_needed", up.optimise_next_ms)  # what the smallest iteration was predicted to take
         self._diag.tick("update")
         for stage, ms in up.timings_ms.items():
             self._diag.timing(stage, ms)

@@ -87,6 +87,8 @@ class MapperUpdate:
         size: active primitives after the update.
         optimise_stop: why the optimisation stopped (the gsplat backend's ``OptimiseStats.stop``:
             "max_iterations", "budget", "no_budget", ...; "" for backends without one).
+        optimise_next_ms: in an update that ran no iteration for lack of time, what the smallest one
+            was predicted to need [ms] (``OptimiseStats.next_ms``); NaN otherwise.
     """
 
     grids: TraversabilityGrids
@@ -97,6 +99,7 @@ class MapperUpdate:
     iterations: int = 0
     size: int = 0
     optimise_stop: str = ""
+    optimise_next_ms: float = float("nan")
 
 
 class TraversabilityMapper:
@@ -207,7 +210,7 @@ class TraversabilityMapper:
         timings["total"] = 1e3 * (t5 - t0)
         last = getattr(self.volume, "last_optimise", None)
         return MapperUpdate(grids, xyz, cost, opacity, timings, int(iterations or 0), int(self.volume.size),
-                            getattr(last, "stop", ""))
+                            getattr(last, "stop", ""), float(getattr(last, "next_ms", float("nan"))))
 
 
 __all__ = ["FlatGround", "GroundConfig", "MapperConfig", "MapperUpdate", "TraversabilityMapper"]

@@ -44,6 +44,7 @@ gsplat_mapper:
     traversability.fill_holes: 0.05      # [m] unknown cells this close to observed ones take their highest cost
     traversability.fill_unknown: 1.0     # [m] unseen cells of F this close to an observed pliable cell (their nearest observed cell) take its cost, unless the scan shows something taller than that vegetation there (0: off)
     traversability.fill_height_margin: 0.1 # [m] how far a filled cell's scan returns may rise above the nearby vegetation's top
+    traversability.fill_speck_size: 0.3  # [m] patches of ground-cost cells narrower than this square do not stop fill_unknown behind them (label noise, ground seen through a gap; 0: off)
     traversability.lethal_min_size: 0.0  # [m] lethal specks narrower than this take the nearest non-lethal cost (0: off; thin shells of the projected backend would go too)
     traversability.lethal_min_height: 0.1 # [m] lethal points this low above the ground count only within lethal_support_radius of a higher lethal point: ground-level "obstacle" pixels alone never make a lethal cell (0: off)
     traversability.lethal_support_radius: 0.3 # [m] how far from a higher lethal point a low one still counts (an obstacle's base)

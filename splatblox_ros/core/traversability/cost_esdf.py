@@ -24,6 +24,8 @@ Gaussian's traversability cost ``c in [0, 1]`` and opacity ``o in [0, 1]``, in `
    interior is unknown and the fusion falls back to the LiDAR ESDF, which is lethal in foliage (the
    robot stops in front of every hedge opening). A rigid object's face never donates, and the unseen
    cells behind it are nearer to it than to vegetation, so they stay unknown (the LiDAR decides);
+   a patch of ground cost inside the vegetation narrower than ``fill_speck_size`` (noise, a gap)
+   does not shadow the cells behind it;
    a trunk or post taller than the grass hiding it is not filled either, nor a lethal cell that the
    scan does not confirm now (a hedge the robot inside the shrubs beside it cannot see with the
    LiDAR; it counts as observed, so the unseen hedge behind it stays unknown too). A rigid object no taller
@@ -100,6 +102,14 @@ class TraversabilityConfig:
             cost (the camera cannot see it either).
         fill_height_margin: how far a filled cell's scan returns may rise above the top of the pliable
             vegetation it is filled from [m], [0, 1].
+        fill_speck_size: a patch of observed cells below ``pliable_min_cost`` (ground, or a wrong
+            low cost) narrower than this square does not shadow ``fill_unknown`` [m], [0, 1] (0: every
+            observed cell shadows; a binary opening, rounded to cells). Its cells keep their own cost
+            (a gap between shrubs stays ground); only the unknown cells behind it may take the
+            vegetation's cost. Without it a few cells of wrong or ground cost inside a shrub
+            (segmentation noise, the ground seen through a gap) leave a wedge of its interior
+            unknown, which the LiDAR calls lethal. Ground wider than this still shadows the unknown
+            behind it, and lethal or unconfirmed cells always do (a hedge's seen face is a thin strip).
         lethal_min_size: lethal specks narrower than this are dropped [m], [0, 1] (0: off): lethal
             cells outside every square of lethal cells of this side (a binary opening, rounded to
             cells) take the nearest non-lethal cell's cost. A few lethal cells inside vegetation
@@ -150,6 +160,7 @@ class TraversabilityConfig:
     fill_holes: float = 0.05
     fill_unknown: float = 1.0
     fill_height_margin: float = 0.1
+    fill_speck_size: float = 0.3
     lethal_min_size: float = 0.0
     lethal_min_height: float = 0.1
     lethal_support_radius: float = 0.3
@@ -171,6 +182,7 @@ class TraversabilityConfig:
         check_range("fill_holes", self.fill_holes, 0.0, 1.0, unit="m")
         check_range("fill_unknown", self.fill_unknown, 0.0, 5.0, unit="m")
         check_range("fill_height_margin", self.fill_height_margin, 0.0, 1.0, unit="m")
+        check_range("fill_speck_size", self.fill_speck_size, 0.0, 1.0, unit="m")
         check_range("lethal_min_size", self.lethal_min_size, 0.0, 1.0, unit="m")
         check_range("lethal_min_height", self.lethal_min_height, 0.0, 1.0, unit="m")
         check_range("lethal_support_radius", self.lethal_support_radius, 0.0, 2.0, unit="m")
@@ -418,6 +430,8 @@ def fill_vegetation_interior(c_cell: np.ndarray, scan: tuple[np.ndarray, np.ndar
         source = (c_cell >= cfg.pliable_min_cost) & (c_cell < cfg.lethal_threshold)
     if not source.any():
         return c_cell
+    # the nearest-donor search looks through specks of ground cost
+    unknown = unknown | ground_specks(c_cell, cfg)
     veg = (point_cost >= cfg.pliable_min_cost) & (point_cost < cfg.lethal_threshold)
     top = np.full(c_cell.size, cfg.raised_height, np.float32)  # [cells] top of the pliable points (a return below raised_height never stands)
     np.maximum.at(top, flat[veg], height[veg].astype(np.float32))
@@ -436,9 +450,22 @@ def fill_vegetation_interior(c_cell: np.ndarray, scan: tuple[np.ndarray, np.ndar
         scan_top = np.full(c_cell.size, -np.inf, np.float32)  # [cells] highest scan return above ground
         np.maximum.at(scan_top, cells[in_band], h[in_band].astype(np.float32))
         take = near & (scan_top.reshape(c_cell.shape) <= top[ri, ci] + cfg.fill_height_margin)
+    take &= np.isnan(c_cell)  # the specks keep their own value
     out = c_cell.copy()
     out[take] = c_cell[ri[take], ci[take]]
     return out
+
+
+def ground_specks(c_cell: np.ndarray, cfg: TraversabilityConfig) -> np.ndarray:
+    """[rows, cols] bool: the observed cells below ``cfg.pliable_min_cost`` (ground, or a wrong low
+    cost) outside every ``cfg.fill_speck_size`` square of such cells (a binary opening):
+    ``fill_vegetation_interior`` looks through them (``TraversabilityConfig.fill_speck_size``)."""
+    size = int(round(cfg.fill_speck_size / cfg.resolution))
+    with np.errstate(invalid="ignore"):
+        low = c_cell < cfg.pliable_min_cost  # NaN compares False
+    if size <= 1 or not low.any():
+        return np.zeros(c_cell.shape, bool)
+    return low & ~ndimage.binary_opening(low, structure=np.ones((size, size), bool))
 
 
 def _scan_heights(scan_xyz: np.ndarray, grid: Grid2D, ground_cells: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -262,6 +262,40 @@ def test_fill_unknown_never_hides_a_post_taller_than_the_grass_in_front_of_it():
     assert loose.cost.sample(post_xy)[0] == pytest.approx(0.75)
 
 
+def test_a_speck_of_ground_cost_in_a_shrubs_face_does_not_leave_its_interior_unknown():
+    """The camera saw a shrub's face (cost 0.75, 0.2 m deep) but not its interior. In the face lies a
+    0.2 m patch of ground cost (the ground seen through a gap, or a wrong label): it stays ground, and
+    the unseen interior behind it still takes the shrub's cost (with ``fill_speck_size`` 0 it stays
+    unknown, which the LiDAR calls lethal). A clearing wider than the speck size still shadows."""
+    rng = np.random.default_rng(23)
+    ground = ground_points(rng, (0, 1.2), (-2, 2), 60_000)
+    face = (rng.uniform(1.2, 1.4, 40_000), rng.uniform(-1.5, 1.5, 40_000), rng.uniform(0.0, 0.8, 40_000))
+    face = np.stack(face, 1)
+    in_speck = np.abs(face[:, 1]) < 0.1
+    in_clearing = (face[:, 1] > 0.6) & (face[:, 1] < 1.2)
+    face = face[~(in_speck | in_clearing)]
+    speck = ground_points(rng, (1.2, 1.4), (-0.1, 0.1), 800, cost=0.25)
+    clearing = ground_points(rng, (1.2, 1.8), (0.6, 1.2), 8_000, cost=0.25)
+    xyz, cost, opac = stack(ground, (face, np.full(len(face), 0.75), np.full(len(face), 0.95)), speck, clearing)
+    scan = np.column_stack([rng.uniform(1.2, 1.4, 3000), rng.uniform(-1.5, 1.5, 3000),
+                            rng.uniform(0.2, 0.8, 3000)]).astype(np.float32)
+    scan = scan[(np.abs(scan[:, 1]) > 0.12) & ~((scan[:, 1] > 0.55) & (scan[:, 1] < 1.25))]  # the face's returns, none in the gaps
+
+    def run(**kw):
+        out = cost_volume_esdf(xyz, cost, opac, np.eye(4), FlatGround(0.0), TraversabilityConfig(**kw), scan_xyz=scan)
+        return lambda x, y: out.cost.sample(np.array([[x, y]]))[0]
+
+    shipped, off = run(), run(fill_speck_size=0.0)
+    assert TraversabilityConfig().fill_speck_size >= 0.2  # the shipped rule is on and wider than the speck
+    for at in (shipped, off):
+        assert at(1.3, 0.02) == pytest.approx(0.25)  # the speck keeps its own cost
+        assert at(1.6, -0.8) == pytest.approx(0.75)  # the interior behind the face
+        assert np.isnan(at(1.95, 0.9))  # behind the clearing: unknown, the LiDAR decides
+        assert at(1.5, 0.9) == pytest.approx(0.25)  # the clearing itself
+    assert np.isnan(off(1.47, 0.02)) and np.isnan(off(1.52, 0.02))  # the speck's shadow, before the rule
+    assert shipped(1.47, 0.02) == pytest.approx(0.75) and shipped(1.52, 0.02) == pytest.approx(0.75)
+
+
 def test_fill_unknown_never_gives_a_hedge_the_scan_cannot_see_now_the_shrubs_cost():
     """The robot inside the shrubs of a hedge opening: the scan's returns end in the foliage round it,
     so the hedge beside the opening, which the camera saw (lethal faces in the volume), holds no return

@@ -32,6 +32,7 @@ def fill_vegetation_interior_reference(c_cell, scan, flat, height, point_cost, c
         source = (c_cell >= cfg.pliable_min_cost) & (c_cell < cfg.lethal_threshold)
     if not source.any():
         return c_cell
+    unknown = unknown | cost_esdf.ground_specks(c_cell, cfg)  # not part of the speed-up
     veg = (point_cost >= cfg.pliable_min_cost) & (point_cost < cfg.lethal_threshold)
     top = np.full(c_cell.size, cfg.raised_height, np.float32)
     np.maximum.at(top, flat[veg], height[veg].astype(np.float32))
@@ -49,6 +50,7 @@ def fill_vegetation_interior_reference(c_cell, scan, flat, height, point_cost, c
         scan_top = np.full(c_cell.size, -np.inf, np.float32)
         np.maximum.at(scan_top, cells[in_band], h[in_band].astype(np.float32))
         take = near & (scan_top.reshape(c_cell.shape) <= top[ri, ci] + cfg.fill_height_margin)
+    take &= np.isnan(c_cell)
     out = c_cell.copy()
     out[take] = c_cell[ri[take], ci[take]]
     return out

@@ -106,11 +106,13 @@ def _cfg_dict(cfg) -> dict:
 
 
 def _timing_table(results: list[TrialResult]) -> str:
-    lines = ["| method | trials | mean wall per trial (s) | mean simulated per trial (s) | simulated / wall | "
+    """One row per method and variant (an ablation or robustness run has only variant rows)."""
+    lines = ["| method | variant | trials | mean wall per trial (s) | mean simulated per trial (s) | simulated / wall | "
              "GSplat iterations per update | stage medians (ms wall) |",
-             "|---|---:|---:|---:|---:|---:|---|"]
-    for m in METHODS:
-        rs = [r for r in results if r.method == m and r.scenario in SHORT_RANGE and not r.variant and r.wall_s > 0]
+             "|---|---|---:|---:|---:|---:|---:|---|"]
+    timed = [r for r in results if r.scenario in SHORT_RANGE and r.wall_s > 0]
+    for m, variant in [(m, v) for m in METHODS for v in dict.fromkeys(r.variant for r in timed)]:
+        rs = [r for r in timed if r.method == m and r.variant == variant]
         if not rs:
             continue
         wall = float(np.mean([r.wall_s for r in rs]))
@@ -122,7 +124,7 @@ def _timing_table(results: list[TrialResult]) -> str:
         st = ", ".join(f"{k} {np.median(v):.0f}" for k, v in stages.items())
         its = [r.stage_runs["gsplat_iterations_mean"] for r in rs if "gsplat_iterations_mean" in r.stage_runs]
         it = f"{np.mean(its):.1f}" if its else "-"
-        lines.append(f"| {m} | {len(rs)} | {wall:.1f} | {sim:.1f} | {sim / wall:.2f} | {it} | {st} |")
+        lines.append(f"| {m} | {variant or '-'} | {len(rs)} | {wall:.1f} | {sim:.1f} | {sim / wall:.2f} | {it} | {st} |")
     return "\n".join(lines)
 
 

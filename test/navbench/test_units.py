@@ -285,3 +285,16 @@ def test_the_benchmark_odometry_error_is_of_the_order_lio_sam_shows_outdoors():
     pct100 = 100 * np.mean(_odometry_errors(BENCH_ODOMETRY, 100.0, range(40))) / 100.0
     assert 0.3 < pct20 < 0.8 and 0.6 < pct100 < 1.4, (pct20, pct100)
     assert BenchConfig().odometry == BENCH_ODOMETRY and not BENCH_ODOMETRY.exact
+
+
+def test_cost_table_has_a_row_per_variant_also_without_plain_rows():
+    """A robustness run holds only variant trials: the cost table still shows them, one row per variant."""
+    from splatblox_ros.navbench.publish import _timing_table  # noqa: PLC0415 - the report writer only here
+
+    rs = [_res("S1", "ours_all", "reached", variant="flip 30%"), _res("S2", "ours_all", "frozen", variant="flip 30%"),
+          _res("S1", "ours_all", "reached", 40.0, variant="flip 30%, optimisation off"), _res("S1", "dwa", "reached")]
+    rows = _timing_table(rs).splitlines()[2:]
+    assert rows[0].startswith("| dwa | - | 1 |"), rows
+    assert rows[1].startswith("| ours_all | flip 30% | 2 | 1.0 | 20.0 |"), rows
+    assert rows[2].startswith("| ours_all | flip 30%, optimisation off | 1 | 1.0 | 40.0 |"), rows
+    assert len(rows) == 3

@@ -106,12 +106,14 @@ def _cfg_dict(cfg) -> dict:
 
 
 def _timing_table(results: list[TrialResult]) -> str:
-    """One row per method and variant (an ablation or robustness run has only variant rows)."""
+    """One row per method and variant (an ablation or robustness run has only variant rows), over the
+    short-range and T1 trials (a long-range trial is of another length)."""
     lines = ["| method | variant | trials | mean wall per trial (s) | mean simulated per trial (s) | simulated / wall | "
              "GSplat iterations per update | stage medians (ms wall) |",
              "|---|---|---:|---:|---:|---:|---:|---|"]
-    timed = [r for r in results if r.scenario in SHORT_RANGE and r.wall_s > 0]
-    for m, variant in [(m, v) for m in METHODS for v in dict.fromkeys(r.variant for r in timed)]:
+    timed = [r for r in results if r.scenario not in LONG_RANGE and r.wall_s > 0]
+    methods = sorted(dict.fromkeys(r.method for r in timed), key=lambda m: METHODS.index(m) if m in METHODS else len(METHODS))
+    for m, variant in [(m, v) for m in methods for v in dict.fromkeys(r.variant for r in timed)]:
         rs = [r for r in timed if r.method == m and r.variant == variant]
         if not rs:
             continue

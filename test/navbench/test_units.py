@@ -292,9 +292,11 @@ def test_cost_table_has_a_row_per_variant_also_without_plain_rows():
     from splatblox_ros.navbench.publish import _timing_table  # noqa: PLC0415 - the report writer only here
 
     rs = [_res("S1", "ours_all", "reached", variant="flip 30%"), _res("S2", "ours_all", "frozen", variant="flip 30%"),
-          _res("S1", "ours_all", "reached", 40.0, variant="flip 30%, optimisation off"), _res("S1", "dwa", "reached")]
+          _res("S1", "ours_all", "reached", 40.0, variant="flip 30%, optimisation off"), _res("S1", "dwa", "reached"),
+          _res("T1", "ours", "reached", variant="sample fraction 0"), _res("L1", "dwa", "reached", 200.0)]
     rows = _timing_table(rs).splitlines()[2:]
     assert rows[0].startswith("| dwa | - | 1 |"), rows
     assert rows[1].startswith("| ours_all | flip 30% | 2 | 1.0 | 20.0 |"), rows
     assert rows[2].startswith("| ours_all | flip 30%, optimisation off | 1 | 1.0 | 40.0 |"), rows
-    assert len(rows) == 3
+    assert rows[3].startswith("| ours | sample fraction 0 | 1 |"), rows  # T1 counts; the long-range L1 trial does not
+    assert len(rows) == 4

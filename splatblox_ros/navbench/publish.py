@@ -111,12 +111,12 @@ def _timing_table(results: list[TrialResult]) -> str:
     lines = ["| method | variant | trials | mean wall per trial (s) | mean simulated per trial (s) | simulated / wall | "
              "GSplat iterations per update | stage medians (ms wall) |",
              "|---|---|---:|---:|---:|---:|---:|---|"]
-    timed = [r for r in results if r.scenario not in LONG_RANGE and r.wall_s > 0]
-    methods = sorted(dict.fromkeys(r.method for r in timed), key=lambda m: METHODS.index(m) if m in METHODS else len(METHODS))
-    for m, variant in [(m, v) for m in methods for v in dict.fromkeys(r.variant for r in timed)]:
-        rs = [r for r in timed if r.method == m and r.variant == variant]
-        if not rs:
-            continue
+    groups: dict[tuple[str, str], list[TrialResult]] = {}
+    for r in results:
+        if r.scenario not in LONG_RANGE and r.wall_s > 0:
+            groups.setdefault((r.method, r.variant), []).append(r)
+    rank = {m: i for i, m in enumerate(METHODS)}  # Table I's order, then any other method ("ours")
+    for (m, variant), rs in sorted(groups.items(), key=lambda kv: rank.get(kv[0][0], len(METHODS))):
         wall = float(np.mean([r.wall_s for r in rs]))
         sim = float(np.mean([r.time_s for r in rs]))
         stages = {}

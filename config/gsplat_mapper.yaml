@@ -48,7 +48,7 @@ gsplat_mapper:
     traversability.lethal_min_size: 0.0  # [m] lethal specks narrower than this take the nearest non-lethal cost (0: off; thin shells of the projected backend would go too)
     traversability.lethal_min_height: 0.1 # [m] lethal points this low above the ground count only within lethal_support_radius of a higher lethal point: ground-level "obstacle" pixels alone never make a lethal cell (0: off)
     traversability.lethal_support_radius: 0.3 # [m] how far from a higher lethal point a low one still counts (an obstacle's base)
-    traversability.raised_height: 0.2    # [m] a scan return this high above the ground stands up: only pliable evidence frees its cell, else unknown (LiDAR decides); and a lethal cell needs a return above lethal_min_height (0: off)
+    traversability.raised_height: 0.15   # [m] a scan return (or a return the volume keeps) this high above the ground stands up: only pliable evidence frees its cell, else unknown (LiDAR decides); and a lethal cell needs a return above lethal_min_height (0: off)
     traversability.pliable_min_cost: 0.6 # [0, 1] lowest cost of pliable vegetation (segmentation classes: ground <= 0.5, high_resistance 0.75)
     traversability.edt_backend: edt      # edt (the `edt` package) | scipy
 

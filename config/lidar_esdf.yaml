@@ -19,7 +19,7 @@ lidar_esdf:
     esdf.recenter_distance: 2.0        # [m] sensor offset from the window centre that moves the window
     esdf.min_range: 0.5                # [m] nearer returns are dropped (the robot's own body)
     esdf.max_range: 60.0               # [m] farther returns are dropped
-    esdf.min_obstacle_height: 0.2      # [m] lowest obstacle height above the local ground
+    esdf.min_obstacle_height: 0.15     # [m] lowest obstacle height above the local ground (the simulator's rocks that the Ghost hit stood 0.20-0.22 m: docs/lidar_esdf.md)
     esdf.max_obstacle_height: 0.0      # [m] highest; 0 = robot height from the preset + height_margin
     esdf.height_margin: 0.5            # [m] added to the robot height when max_obstacle_height is 0
     esdf.azimuth_bins: 720             # [1] sectors of the free-space clearing (0.5 deg)

@@ -60,7 +60,7 @@ def test_a_changed_params_file_reaches_the_methods(tmp_path):
     p = tmp_path / "mppi_follower.yaml"
     p.write_text(p.read_text().replace("batch_size: 2000", "batch_size: 321"))
     p = tmp_path / "lidar_esdf.yaml"
-    p.write_text(p.read_text().replace("esdf.min_obstacle_height: 0.2", "esdf.min_obstacle_height: 0.25"))
+    p.write_text(p.read_text().replace("esdf.min_obstacle_height: 0.15", "esdf.min_obstacle_height: 0.25"))
     cfg = BenchConfig(method=MethodConfig(config_dir=str(tmp_path)))
     robot = load_robot("ghost")
     ours = make_method("ours_all", robot, cfg)

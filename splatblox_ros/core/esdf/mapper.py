@@ -88,7 +88,7 @@ class LidarEsdfConfig:
     recenter_distance: float = 2.0
     min_range: float = 0.5
     max_range: float = 60.0
-    min_obstacle_height: float = 0.2
+    min_obstacle_height: float = 0.15
     max_obstacle_height: float = 0.0
     height_margin: float = 0.5
     azimuth_bins: int = 720

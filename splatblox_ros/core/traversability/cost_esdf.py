@@ -130,8 +130,10 @@ class TraversabilityConfig:
         lethal_support_radius: how far from a raised lethal point a low lethal point still counts [m],
             [0, 2]; about the widest part of an obstacle below ``lethal_min_height``.
         raised_height: a scan return higher than this above the local ground stands up [m], [0, 2]
-            (0: off); the LiDAR ESDF's obstacle band starts at 0.2 m. With the scan given
-            (``scan_xyz``), a cell holding such a return is freed by the semantics only if the volume
+            (0: off); the LiDAR ESDF's obstacle band starts at the same 0.15 m (0.2 m until the
+            simulated Ghost drove into rocks 0.20-0.22 m high, whose every return lay below it). With
+            the scan given (``scan_xyz``: the pipeline passes its recent scans and the volume's own
+            returns), a cell holding such a return is freed by the semantics only if the volume
             has pliable evidence at that height there (a point above ``raised_height`` whose cost
             reaches ``pliable_min_cost``); a non-lethal cell without it is unknown (NaN), so the fusion
             keeps the LiDAR's view: what the camera calls ground (a pedestrian in grey read as
@@ -164,7 +166,7 @@ class TraversabilityConfig:
     lethal_min_size: float = 0.0
     lethal_min_height: float = 0.1
     lethal_support_radius: float = 0.3
-    raised_height: float = 0.2
+    raised_height: float = 0.15
     pliable_min_cost: float = 0.6
     edt_backend: str = "edt"
 

@@ -46,5 +46,8 @@ class GSplatVolume:
             cost = np.where(np.repeat(unnamed, len(cost) // len(unnamed)), np.float32(np.nan), cost)
         return _numpy(xyz).reshape(-1, 3), cost, _numpy(opacity).reshape(-1)
 
+    def positions(self) -> np.ndarray:
+        return _numpy(self.mapper.map.anchors)  # spawn positions: the LiDAR's, not the optimised means
+
     def render_cost(self, camera: CameraModel, T_odom_cam: np.ndarray) -> np.ndarray | None:
         return _numpy(self.mapper.render_cost(camera, T_odom_cam))

@@ -39,8 +39,9 @@ class MapperConfig:
         occlusion_cell_deg: coarse image cell of the occlusion test [deg], [0.05, 20].
         occlusion_margin: depth tolerance of the occlusion test [m], [0, 10]; at least 50 % of the depth.
         scan_memory: how many recent scans the standing-return checks of the ESDF use [count], [1, 100]
-            (``TraversabilityConfig.raised_height``): the volume remembers obstacles the latest scan
-            misses between its beams, so one scan alone would mark them unknown.
+            (``TraversabilityConfig.raised_height``) besides the volume's own returns: the volume
+            remembers obstacles the latest scan misses between its beams, so one scan alone would
+            mark them unknown.
         cost_median_px: median filter of the cost image over a square of this many pixels before it
             is painted on the scan [px], 0, 1 (off) or odd in [3, 15]: removes specks of a wrong
             cost smaller than about half the square, high ones (a weight-free segmenter's isolated
@@ -146,14 +147,23 @@ class TraversabilityMapper:
         return GridGround(heights)
 
     def _remember(self, points_odom: np.ndarray, T_odom_base: np.ndarray) -> np.ndarray:
-        """The scan's points over F's bounding box (+ 1 m) joined with those of the previous
-        ``scan_memory - 1`` scans: [K, 3] float32, odom."""
-        pts = np.asarray(points_odom, dtype=np.float32).reshape(-1, 3)
+        """The returns the ESDF's standing-return rules read: the scan's points over F's bounding box
+        (+ 1 m), those of the previous ``scan_memory - 1`` scans, and the volume's own primitives there
+        (``CostVolume.positions``: the returns it keeps, whatever their cost): [K, 3] float32, odom.
+
+        The volume's part is the memory the scans lack: a low rock that the scans saw from afar lies
+        inside the LiDAR's near blind ring once the robot is close (no beam reaches its height any
+        more), while its Gaussians stay; without them its cells would be freed by the costs painted
+        round it (docs/gsplat_mapper.md, "standing returns")."""
         corners = self.trav.region.corners(T_odom_base)
         lo, hi = corners.min(axis=0) - 1.0, corners.max(axis=0) + 1.0
-        near = (pts[:, 0] >= lo[0]) & (pts[:, 0] <= hi[0]) & (pts[:, 1] >= lo[1]) & (pts[:, 1] <= hi[1])
-        self._recent.append(pts[near])
-        return np.concatenate(list(self._recent)) if len(self._recent) > 1 else self._recent[0]
+
+        def near(p: np.ndarray) -> np.ndarray:
+            p = np.asarray(p, dtype=np.float32).reshape(-1, 3)
+            return p[(p[:, 0] >= lo[0]) & (p[:, 0] <= hi[0]) & (p[:, 1] >= lo[1]) & (p[:, 1] <= hi[1])]
+
+        self._recent.append(near(points_odom))
+        return np.concatenate([*self._recent, near(self.volume.positions())])
 
     def update(self, points_odom: np.ndarray, scan_stamp_ns: int, T_odom_base: np.ndarray, cost_image: np.ndarray,
                camera: CameraModel, T_odom_cam: np.ndarray, ground: GroundModel | None = None,

@@ -48,6 +48,11 @@ class CostVolume(Protocol):
         """The cost image [h, w] float32 of a view (NaN where nothing renders), or None if unsupported."""
         ...
 
+    def positions(self) -> np.ndarray:
+        """[M, 3] float32 odom centres of the active primitives: the LiDAR returns the volume keeps
+        (a Gaussian's mean, a kept point), whatever their cost: the mapper's geometric memory."""
+        ...
+
     @property
     def size(self) -> int:
         """Active primitives (Gaussians, or points for the projected backend)."""
@@ -168,6 +173,9 @@ class ProjectedVolume:
 
     def sample_points(self, sample_fraction: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         return self._xyz.copy(), self._cost.copy(), np.ones(len(self._cost), dtype=np.float32)
+
+    def positions(self) -> np.ndarray:
+        return self._xyz
 
     def render_cost(self, camera: CameraModel, T_odom_cam: np.ndarray) -> np.ndarray | None:
         """Nearest-point z-buffer splat of the stored points (one pixel each)."""

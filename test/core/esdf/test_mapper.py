@@ -206,3 +206,19 @@ def test_esdf_reuse_when_obstacles_do_not_change_still_follows_observed_cells() 
     assert m._edt_full is full_before  # the distances were reused, not recomputed
     np.testing.assert_array_equal(e2, signed_distance(m.occupied(), m.cfg.resolution, m.observed()))
     assert (np.isnan(e1) & ~np.isnan(e2)).any()  # newly observed cells got their distances
+
+
+def test_a_stone_lower_than_the_old_band_bottom_is_an_obstacle() -> None:
+    """A stone 0.18 m high (a box standing in for the simulator's rocks of 0.20-0.22 m, whose returns
+    all lay below the old 0.2 m band bottom, and which the simulated Ghost drove into) is an obstacle
+    with the default band (0.15 m); nothing else on the flat ground around it is."""
+    stone = Scene(boxes=[(3.0, -0.3, 3.5, 0.3, 0.18)])
+    m = _mapper()
+    assert m.cfg.min_obstacle_height < 0.18
+    _integrate(m, stone, [pose(0.0, 0.0, SENSOR_HEIGHT)] * 3)
+    occ = m.obstacles()
+    X, Y = occ.cell_centres()
+    is_obs = occ.data == 1
+    d = stone.distance_2d(np.stack([X[is_obs], Y[is_obs]], axis=1))
+    assert is_obs.sum() >= 10 and d.max() < 0.1  # its face, and nothing away from it
+    assert 0.2 < m.esdf().sample(np.array([[2.7, 0.0]]))[0] < 0.4  # 0.3 m in front of its face

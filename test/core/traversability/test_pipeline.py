@@ -11,7 +11,7 @@ from splatblox_ros.core.robot import load_robot
 from splatblox_ros.core.transforms import pose2d
 from splatblox_ros.core.traversability import TraversabilityConfig
 from splatblox_ros.core.traversability.cost_filter import median_cost_image
-from splatblox_ros.core.traversability.pipeline import MapperConfig, TraversabilityMapper
+from splatblox_ros.core.traversability.pipeline import FlatGround, MapperConfig, TraversabilityMapper
 from splatblox_ros.core.traversability.volume import ProjectedVolume, make_cost_volume, occluded_in_view
 from splatblox_ros.navbench.config import CorruptionConfig
 from splatblox_ros.navbench.corruption import corrupt_classes
@@ -291,3 +291,41 @@ def test_an_object_the_camera_cannot_name_falls_back_to_the_lidar(setup):
     on_share, off_share = grids[0.5][2], grids[1.0][2]  # the same views counted; only their use differs
     assert torch.equal(on_share.map.views_unnamed, off_share.map.views_unnamed)
     assert on_share.unnamed().sum() > 100 and not off_share.unnamed().any()
+
+
+def test_a_low_rock_in_the_blind_ring_is_not_freed_by_the_ground_cost_painted_on_it(setup):
+    """A rock 0.22 m high that the camera calls ground (the colour backend names almost none of a grey
+    rock's pixels; the few it names round the silhouette are gravel's). Seen from afar, its returns
+    stand above ``raised_height``, so its cells are unknown and the LiDAR decides there. Once the robot
+    is close, the rock lies in the LiDAR's near blind ring: the scans have no return on it, but the
+    volume still holds its points, painted with the ground's cost. Without the volume's own returns
+    among the standing evidence, those cells were freed (cost 0.1) after ``scan_memory`` scans, and
+    the simulated Ghost drove into such rocks (S2 dev seeds 4, 6). The ground round it stays known."""
+    cam, T_odom_base, T_odom_cam, frame, _ = setup
+    rng = np.random.default_rng(3)
+    rx, ry, rr, top = 2.0, -0.6, 0.3, 0.22
+    ang, rad = rng.uniform(0, 2 * np.pi, 4000), rr * np.sqrt(rng.uniform(0, 1, 4000))
+    dome = np.stack([rx + rad * np.cos(ang), ry + rad * np.sin(ang), top * np.sqrt(1 - (rad / rr) ** 2)], 1)
+    ground = frame.points_odom[(frame.cost_of_point == np.float32(0.1))
+                               & (np.hypot(frame.points_odom[:, 0] - rx, frame.points_odom[:, 1] - ry) > rr)]
+    seen = Frame(np.concatenate([ground, dome]).astype(np.float32), np.full(len(ground) + len(dome), 0.1, np.float32))
+    img = cost_image(seen, cam, T_odom_cam)  # ground's cost on the rock as well
+    cfg = MapperConfig(backend="projected")
+    trav = TraversabilityConfig()
+    assert top - 0.05 > trav.raised_height  # the rock's cap stands up
+    m = TraversabilityMapper(make_cost_volume("projected"), cfg, trav)
+    flat = FlatGround(0.0)  # the true ground: this tests the memory, not the ground estimate (which may climb a rock)
+    first = m.update(seen.points_odom, 1_000, T_odom_base, img, cam, T_odom_cam, ground=flat).grids.cost
+    assert trav.lethal_threshold > 0.1  # (the ground cost frees a cell)
+    X, Y = first.cell_centres()
+    r = np.hypot(X - rx, Y - ry)
+    cap = r < 0.5 * rr  # where the dome is higher than 0.19 m
+    assert np.isnan(first.data[cap]).all()  # standing returns, no pliable evidence: the LiDAR decides
+    blind = ground  # the rock inside the near ring: no beam returns from it any more
+    for k in range(cfg.scan_memory + 2):
+        grids = m.update(blind, 2_000 + k, T_odom_base, img, cam, T_odom_cam, ground=flat).grids
+    assert np.isnan(grids.cost.data[cap]).all()
+    away = (r > 1.0) & grids.in_region
+    before, after = first.data[away], grids.cost.data[away]
+    np.testing.assert_array_equal(np.isfinite(after), np.isfinite(before))  # no ground cell lost to the rule
+    assert np.isfinite(after).sum() > 3000 and np.allclose(after[np.isfinite(after)], 0.1, atol=0.02)

@@ -49,8 +49,8 @@ class CostVolume(Protocol):
         ...
 
     def positions(self) -> np.ndarray:
-        """[M, 3] float32 odom centres of the active primitives: the LiDAR returns the volume keeps
-        (a Gaussian's mean, a kept point), whatever their cost: the mapper's geometric memory."""
+        """[M, 3] float32 odom positions of the active primitives where the LiDAR measured them (a
+        Gaussian's spawn position, a kept point), whatever their cost: the mapper's geometric memory."""
         ...
 
     @property

@@ -493,8 +493,9 @@ def cost_volume_esdf(xyz_odom: np.ndarray, cost: np.ndarray, opacity: np.ndarray
         T_odom_base: 4x4 robot pose in odom (at the scan's stamp).
         ground: local ground height model (odom frame).
         cfg: settings.
-        scan_xyz: [N, 3] float, the LiDAR scan of this update, odom frame [m]; where it has a return
-            above ``cfg.raised_height``, only pliable evidence frees a cell (see the config). None: no check.
+        scan_xyz: [N, 3] float, LiDAR returns, odom frame [m] (the pipeline passes its recent scans and
+            the volume's own returns, ``TraversabilityMapper._remember``); where one stands above
+            ``cfg.raised_height``, only pliable evidence frees a cell (see the config). None: no check.
     Returns:
         :class:`TraversabilityGrids` on an axis-aligned odom grid covering F.
     """

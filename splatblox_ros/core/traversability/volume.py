@@ -175,7 +175,7 @@ class ProjectedVolume:
         return self._xyz.copy(), self._cost.copy(), np.ones(len(self._cost), dtype=np.float32)
 
     def positions(self) -> np.ndarray:
-        return self._xyz
+        return self._xyz  # the store itself, not a copy: callers only read it
 
     def render_cost(self, camera: CameraModel, T_odom_cam: np.ndarray) -> np.ndarray | None:
         """Nearest-point z-buffer splat of the stored points (one pixel each)."""
